@@ -1,0 +1,35 @@
+"""symgbt: continuous-time Gaussian belief trees for motion planning under uncertainty.
+
+``import symgbt as sg`` gives the names a user needs; implementation details live in
+private modules.
+"""
+
+from . import barriers, errors, geometry, kernels
+from ._version import __version__
+from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
+from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables
+from .geometry import Box, Polytope
+from .kernels import IntervalKernel
+from .systems import LinearSystem, dlqr_gain, double_integrator, lqr_gain, single_integrator
+
+__all__ = [
+    "__version__",
+    "LinearSystem",
+    "single_integrator",
+    "double_integrator",
+    "lqr_gain",
+    "dlqr_gain",
+    "GaussianBelief",
+    "BeliefTrajectory",
+    "wasserstein2",
+    "BeliefDynamics",
+    "DiscreteBeliefDynamics",
+    "FlowTables",
+    "Polytope",
+    "Box",
+    "IntervalKernel",
+    "barriers",
+    "geometry",
+    "kernels",
+    "errors",
+]

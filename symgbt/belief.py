@@ -1,0 +1,201 @@
+"""Gaussian beliefs, belief trajectories and the Wasserstein-2 distance between them.
+
+A belief ``b = (x̄, Σ, Λ)`` holds the nominal mean ``x̄``, the estimation-error covariance
+``Σ`` and the covariance ``Λ`` of the state estimate around the nominal. The state itself
+is distributed as ``N(x̄, Γ)`` with the total covariance ``Γ = Σ + Λ``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._linalg import sqrt_psd, symmetrize
+from ._validation import as_array, as_covariance, as_vector
+from .errors import DimensionError
+
+__all__ = ["GaussianBelief", "BeliefTrajectory", "wasserstein2"]
+
+
+class GaussianBelief:
+    """A Gaussian belief ``(mean, Sigma, Lambda)``.
+
+    Parameters
+    ----------
+    mean : array_like, shape (n,)
+        Nominal mean ``x̄``.
+    Sigma : array_like, shape (n, n)
+        Estimation-error covariance (symmetric positive semi-definite).
+    Lambda : array_like, shape (n, n), optional
+        Covariance of the estimate around the nominal; zero by default.
+    """
+
+    __slots__ = ("mean", "Sigma", "Lambda")
+
+    def __init__(self, mean, Sigma, Lambda=None):
+        self.mean = as_vector("mean", mean)
+        n = self.mean.shape[0]
+        self.Sigma = as_covariance("Sigma", Sigma, n=n)
+        self.Lambda = np.zeros((n, n)) if Lambda is None else as_covariance("Lambda", Lambda, n=n)
+
+    @property
+    def n(self):
+        """State dimension."""
+        return self.mean.shape[0]
+
+    @property
+    def total_cov(self):
+        """The total covariance ``Γ = Σ + Λ``."""
+        return self.Sigma + self.Lambda
+
+    def wasserstein2(self, other):
+        """Wasserstein-2 distance between the state distributions ``N(x̄, Γ)``.
+
+        Parameters
+        ----------
+        other : GaussianBelief
+            The other belief.
+
+        Returns
+        -------
+        float
+        """
+        return wasserstein2(self.mean, self.total_cov, other.mean, other.total_cov)
+
+    def copy(self):
+        """A deep copy."""
+        return GaussianBelief(self.mean.copy(), self.Sigma.copy(), self.Lambda.copy())
+
+    def to_dict(self):
+        """Plain-data form for saving."""
+        return {
+            "mean": self.mean.tolist(),
+            "Sigma": self.Sigma.tolist(),
+            "Lambda": self.Lambda.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data):
+        """Inverse of :meth:`to_dict`."""
+        return cls(data["mean"], data["Sigma"], data.get("Lambda"))
+
+    def __repr__(self):
+        return f"GaussianBelief(mean={np.array2string(self.mean, precision=4)}, n={self.n})"
+
+    def __getstate__(self):
+        return (self.mean, self.Sigma, self.Lambda)
+
+    def __setstate__(self, state):
+        self.mean, self.Sigma, self.Lambda = state
+
+
+def wasserstein2(mean1, cov1, mean2, cov2):
+    """Exact Wasserstein-2 distance between ``N(mean1, cov1)`` and ``N(mean2, cov2)``.
+
+    ``W2^2 = |m1 - m2|^2 + tr(C1 + C2 - 2 (C2^{1/2} C1 C2^{1/2})^{1/2})``.
+
+    Parameters
+    ----------
+    mean1, mean2 : array_like, shape (n,)
+        Means.
+    cov1, cov2 : array_like, shape (n, n)
+        Covariances (symmetric positive semi-definite).
+
+    Returns
+    -------
+    float
+    """
+    m1 = as_vector("mean1", mean1)
+    n = m1.shape[0]
+    m2 = as_vector("mean2", mean2, size=n)
+    c1 = as_covariance("cov1", cov1, n=n)
+    c2 = as_covariance("cov2", cov2, n=n)
+    r2 = sqrt_psd(c2)
+    cross = np.linalg.eigvalsh(symmetrize(r2 @ c1 @ r2))
+    bures = np.trace(c1) + np.trace(c2) - 2.0 * np.sum(np.sqrt(np.clip(cross, 0.0, None)))
+    return float(np.sqrt(max(float(np.sum((m1 - m2) ** 2)) + bures, 0.0)))
+
+
+class BeliefTrajectory:
+    """Beliefs along a plan, on a time grid.
+
+    At a measurement time the stored belief is the one after the Kalman update. For the
+    continuous-time model the grid is dense (``k * m + 1`` points for ``k`` intervals of
+    ``m`` sub-steps); for the discrete-time model it holds the measurement times only.
+
+    Parameters
+    ----------
+    times : array_like, shape (N,)
+        Increasing times.
+    means : array_like, shape (N, n)
+        Nominal means.
+    Sigma, Lambda : array_like, shape (N, n, n)
+        Estimation-error and estimate covariances.
+    controls : array_like, shape (k, m), optional
+        The nominal control of each measurement interval.
+    dynamics : BeliefDynamics or DiscreteBeliefDynamics, optional
+        The model that produced the trajectory; needed by :meth:`sample`.
+    t0 : float, optional
+        Start time (default ``times[0]``).
+    """
+
+    def __init__(self, times, means, Sigma, Lambda, controls=None, dynamics=None, t0=None):
+        self.times = as_array("times", times, ndim=1)
+        N = self.times.shape[0]
+        self.means = as_array("means", means, shape=(N, None))
+        n = self.means.shape[1]
+        self.Sigma = as_array("Sigma", Sigma, shape=(N, n, n))
+        self.Lambda = as_array("Lambda", Lambda, shape=(N, n, n))
+        if N == 0 or np.any(np.diff(self.times) <= 0):
+            raise DimensionError("times must be a non-empty strictly increasing array.")
+        self.controls = None if controls is None else as_array("controls", controls, ndim=2)
+        self.dynamics = dynamics
+        self.t0 = float(self.times[0] if t0 is None else t0)
+
+    def __len__(self):
+        return self.times.shape[0]
+
+    @property
+    def total_cov(self):
+        """Total covariance ``Γ = Σ + Λ`` at every grid point, shape (N, n, n)."""
+        return self.Sigma + self.Lambda
+
+    @property
+    def final(self):
+        """The last belief (after the update at the final measurement time)."""
+        return self[-1]
+
+    def __getitem__(self, i):
+        return GaussianBelief(self.means[i], self.Sigma[i], self.Lambda[i])
+
+    def sample(self, t):
+        """The exact belief at time ``t``, re-propagated from the last grid point before it.
+
+        Parameters
+        ----------
+        t : float
+            A time in ``[times[0], times[-1]]``. At a measurement time the belief after the
+            update is returned.
+
+        Returns
+        -------
+        GaussianBelief
+        """
+        t = float(t)
+        lo, hi = self.times[0], self.times[-1]
+        tol = 1e-12 * max(1.0, abs(hi))
+        if not (lo - tol <= t <= hi + tol):
+            raise ValueError(f"t must lie in [{lo}, {hi}]; got {t}.")
+        i = int(np.searchsorted(self.times, t + tol, side="right")) - 1
+        i = min(max(i, 0), len(self) - 1)
+        tau = t - self.times[i]
+        if tau <= tol:
+            return self[i]
+        if self.dynamics is None or self.controls is None:
+            raise ValueError("sample() needs the trajectory's dynamics and controls.")
+        dt = self.dynamics.system.dt
+        k = int(np.floor((self.times[i] - self.t0) / dt + 1e-9))
+        k = min(k, self.controls.shape[0] - 1)
+        return self.dynamics.flow(self[i], self.controls[k], tau)
+
+    def __repr__(self):
+        return f"BeliefTrajectory(N={len(self)}, t=[{self.times[0]:g}, {self.times[-1]:g}])"

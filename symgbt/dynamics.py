@@ -1,0 +1,465 @@
+"""Hybrid belief dynamics: the ODEs of Theorem 1 between measurements, Kalman jumps at them.
+
+Between measurements (``τ ∈ [0, Δt]`` after ``t_k``) the expected belief flows by
+
+    x̄' = A x̄ + B ǔ,   Σ' = A Σ + Σ Aᵀ + G Q Gᵀ,   Λ' = A_cl Λ + Λ A_clᵀ,  A_cl = A − B K,
+
+whose exact solution for LTI systems is tabulated on the sub-step grid (:class:`FlowTables`).
+At a measurement ``S = C Σ⁻ Cᵀ + R``, ``L = Σ⁻ Cᵀ S⁻¹``, ``Σ⁺ = (I − LC) Σ⁻ (I − LC)ᵀ + L R Lᵀ``
+and ``Λ⁺ = Λ⁻ + L S Lᵀ``, so ``Γ = Σ + Λ`` is continuous across the jump.
+
+The right-hand side and the jump are also built symbolically in CasADi
+(:func:`belief_rhs`, :func:`kalman_jump`): those expressions are what the barrier
+derivatives differentiate along and what the compiled interval kernel is made of.
+
+:class:`DiscreteBeliefDynamics` is the discrete-time baseline (the paper's eqs.
+discreteKF1–4), which knows the belief at measurement times only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ._linalg import exact_flow, symmetrize
+from ._validation import as_array, as_positive
+from .belief import BeliefTrajectory, GaussianBelief
+from .errors import DimensionError
+from .systems import LinearSystem, check_gain, dlqr_gain, lqr_gain
+
+__all__ = [
+    "BeliefDynamics",
+    "DiscreteBeliefDynamics",
+    "FlowTables",
+    "belief_rhs",
+    "kalman_jump",
+]
+
+
+# --------------------------------------------------------------------------- symbolic
+def belief_rhs(A, B, M, K, x, Sigma, Lambda, u):
+    """Symbolic right-hand side of Theorem 1.
+
+    Works on CasADi SX/MX symbols and on numeric matrices alike. ``M = G Q Gᵀ``.
+
+    Returns
+    -------
+    xdot, Sigmadot, Lambdadot
+    """
+    Acl = A - ca.mtimes(B, K)
+    xdot = ca.mtimes(A, x) + ca.mtimes(B, u)
+    Sdot = ca.mtimes(A, Sigma) + ca.mtimes(Sigma, A.T) + M
+    Ldot = ca.mtimes(Acl, Lambda) + ca.mtimes(Lambda, Acl.T)
+    return xdot, Sdot, Ldot
+
+
+def kalman_jump(C, R, Sigma, Lambda):
+    """Symbolic Kalman update of the expected belief (Joseph form).
+
+    Returns
+    -------
+    Sigma_plus, Lambda_plus
+    """
+    n = Sigma.shape[0]
+    S = ca.mtimes(ca.mtimes(C, Sigma), C.T) + R
+    # L = Σ Cᵀ S⁻¹, computed as a solve with the symmetric S.
+    L = ca.solve(S, ca.mtimes(C, Sigma)).T
+    IL = ca.DM.eye(n) - ca.mtimes(L, C)
+    Sp = ca.mtimes(ca.mtimes(IL, Sigma), IL.T) + ca.mtimes(ca.mtimes(L, R), L.T)
+    Lp = Lambda + ca.mtimes(ca.mtimes(L, S), L.T)
+    return Sp, Lp
+
+
+# --------------------------------------------------------------------------- tables
+@dataclass(frozen=True)
+class FlowTables:
+    """The exact flow over the sub-step grid ``τ_j = j Δt / m``, ``j = 0..m``.
+
+    Attributes
+    ----------
+    taus : ndarray, shape (m + 1,)
+    Phi : ndarray, shape (m + 1, n, n)
+        ``e^{A τ_j}``.
+    Psi : ndarray, shape (m + 1, n, m_u)
+        ``∫_0^{τ_j} e^{As} ds B``.
+    W : ndarray, shape (m + 1, n, n)
+        ``∫_0^{τ_j} e^{As} G Q Gᵀ e^{Aᵀs} ds``.
+    Phi_cl : ndarray, shape (m + 1, n, n)
+        ``e^{(A − BK) τ_j}``.
+    """
+
+    taus: np.ndarray
+    Phi: np.ndarray
+    Psi: np.ndarray
+    W: np.ndarray
+    Phi_cl: np.ndarray
+
+    @property
+    def substeps(self):
+        """Number of sub-steps ``m``."""
+        return self.taus.shape[0] - 1
+
+
+def _tables(A, B, M, Acl, dt, substeps):
+    taus = np.linspace(0.0, dt, substeps + 1)
+    n, mu = B.shape
+    Phi = np.empty((substeps + 1, n, n))
+    Psi = np.empty((substeps + 1, n, mu))
+    W = np.empty((substeps + 1, n, n))
+    Pcl = np.empty((substeps + 1, n, n))
+    zero_b = np.zeros((n, 0))
+    for j, tau in enumerate(taus):
+        Phi[j], Psi[j], W[j] = exact_flow(A, B, M, tau)
+        Pcl[j] = exact_flow(Acl, zero_b, np.zeros((n, n)), tau)[0]
+    return FlowTables(taus, Phi, Psi, W, Pcl)
+
+
+# --------------------------------------------------------------------------- controls
+def _controls(u, steps, m):
+    u = np.asarray(u, dtype=float)
+    if u.ndim == 1:
+        if steps is None:
+            raise TypeError("steps must be given when u is a single control of shape (m,).")
+        steps = as_positive("steps", steps, integer=True)
+        u = np.broadcast_to(as_array("u", u, shape=(m,)), (steps, m)).copy()
+    elif u.ndim == 2:
+        u = as_array("u", u, shape=(None, m))
+        if u.shape[0] == 0:
+            raise DimensionError("u must hold at least one control; got shape (0, m).")
+        if steps is not None and steps != u.shape[0]:
+            raise DimensionError(
+                f"steps must equal the number of controls u.shape[0] = {u.shape[0]}; got {steps}."
+            )
+    else:
+        raise DimensionError(f"u must have shape ({m},) or (k, {m}); got shape {u.shape}.")
+    return u
+
+
+def _check_belief(belief, n):
+    if not isinstance(belief, GaussianBelief):
+        raise TypeError(f"b0 must be a GaussianBelief; got {type(belief).__name__}.")
+    if belief.n != n:
+        raise DimensionError(f"b0 must have dimension {n}; got {belief.n}.")
+
+
+# --------------------------------------------------------------------------- CT model
+class BeliefDynamics:
+    """The continuous-time hybrid belief model of a system under LQR feedback.
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The system.
+    K : array_like, shape (m, n), optional
+        Feedback gain of ``u = ǔ − K (x̂ − x̌)``; the continuous LQR gain with identity
+        weights by default.
+    """
+
+    def __init__(self, system, K=None):
+        if not isinstance(system, LinearSystem):
+            raise TypeError(f"system must be a LinearSystem; got {type(system).__name__}.")
+        self.system = system
+        self.K = lqr_gain(system) if K is None else check_gain(system, K)
+        self.A_cl = system.A - system.B @ self.K
+        self._tables = {}
+        self._symbolic = None
+
+    # ---------------------------------------------------------- symbolic parts
+    def _build_symbolic(self):
+        s = self.system
+        n, m = s.n_states, s.n_controls
+        x = ca.SX.sym("x", n)
+        S = ca.SX.sym("Sigma", n, n)
+        L = ca.SX.sym("Lambda", n, n)
+        u = ca.SX.sym("u", m)
+        xd, Sd, Ld = belief_rhs(
+            ca.DM(s.A), ca.DM(s.B), ca.DM(s.process_noise), ca.DM(self.K), x, S, L, u
+        )
+        rhs = ca.Function(
+            "belief_rhs", [x, S, L, u], [xd, Sd, Ld],
+            ["x", "Sigma", "Lambda", "u"], ["xdot", "Sigmadot", "Lambdadot"],
+        )
+        Sp, Lp = kalman_jump(ca.DM(s.C), ca.DM(s.R), S, L)
+        jump = ca.Function(
+            "kalman_jump", [S, L], [Sp, Lp], ["Sigma", "Lambda"], ["Sigma_plus", "Lambda_plus"]
+        )
+        self._symbolic = (rhs, jump)
+
+    @property
+    def rhs_function(self):
+        """CasADi Function ``(x, Sigma, Lambda, u) -> (xdot, Sigmadot, Lambdadot)``."""
+        if self._symbolic is None:
+            self._build_symbolic()
+        return self._symbolic[0]
+
+    @property
+    def jump_function(self):
+        """CasADi Function ``(Sigma, Lambda) -> (Sigma_plus, Lambda_plus)`` (Kalman update)."""
+        if self._symbolic is None:
+            self._build_symbolic()
+        return self._symbolic[1]
+
+    # ---------------------------------------------------------- numeric parts
+    def derivative(self, belief, u):
+        """Time derivative ``ḃ = (x̄', Σ', Λ')`` of a belief under nominal control ``u``.
+
+        Parameters
+        ----------
+        belief : GaussianBelief
+            The belief.
+        u : array_like, shape (m,)
+            The nominal control.
+
+        Returns
+        -------
+        tuple of ndarray
+        """
+        s = self.system
+        u = as_array("u", u, shape=(s.n_controls,))
+        xd = s.A @ belief.mean + s.B @ u
+        Sd = s.A @ belief.Sigma + belief.Sigma @ s.A.T + s.process_noise
+        Ld = self.A_cl @ belief.Lambda + belief.Lambda @ self.A_cl.T
+        return xd, Sd, Ld
+
+    def update(self, Sigma, Lambda):
+        """Kalman jump of the expected belief (numpy; batched over leading axes).
+
+        Parameters
+        ----------
+        Sigma, Lambda : ndarray, shape (..., n, n)
+            Covariances just before the measurement.
+
+        Returns
+        -------
+        Sigma_plus, Lambda_plus : ndarray
+        """
+        C, R = self.system.C, self.system.R
+        S = C @ Sigma @ C.T + R
+        L = np.swapaxes(np.linalg.solve(S, C @ Sigma), -1, -2)
+        IL = np.eye(Sigma.shape[-1]) - L @ C
+        Sp = IL @ Sigma @ np.swapaxes(IL, -1, -2) + L @ R @ np.swapaxes(L, -1, -2)
+        Lp = Lambda + L @ S @ np.swapaxes(L, -1, -2)
+        return symmetrize(Sp), symmetrize(Lp)
+
+    def flow(self, belief, u, tau):
+        """Exact flow of ``belief`` under nominal control ``u`` for a time ``tau`` (no jump).
+
+        Parameters
+        ----------
+        belief : GaussianBelief
+            The belief at the start.
+        u : array_like, shape (m,)
+            The nominal control.
+        tau : float
+            Elapsed time, ``0 <= tau``.
+
+        Returns
+        -------
+        GaussianBelief
+        """
+        s = self.system
+        u = as_array("u", u, shape=(s.n_controls,))
+        Phi, Psi, W = exact_flow(s.A, s.B, s.process_noise, tau)
+        Pcl = exact_flow(self.A_cl, np.zeros((s.n_states, 0)), np.zeros_like(s.A), tau)[0]
+        return GaussianBelief(
+            Phi @ belief.mean + Psi @ u,
+            symmetrize(Phi @ belief.Sigma @ Phi.T + W),
+            symmetrize(Pcl @ belief.Lambda @ Pcl.T),
+        )
+
+    def flow_tables(self, substeps=10):
+        """The exact flow tables on the grid of ``substeps`` sub-steps per interval.
+
+        Parameters
+        ----------
+        substeps : int
+            Number of grid sub-steps ``m`` per measurement interval.
+
+        Returns
+        -------
+        FlowTables
+        """
+        substeps = as_positive("substeps", substeps, integer=True)
+        tab = self._tables.get(substeps)
+        if tab is None:
+            s = self.system
+            tab = _tables(s.A, s.B, s.process_noise, self.A_cl, s.dt, substeps)
+            self._tables[substeps] = tab
+        return tab
+
+    def interval(self, belief, u, substeps=10):
+        """One measurement interval on the grid.
+
+        Returns the grid beliefs from the start (after the previous update) to the end
+        (before the next update) and the belief after the update at the end.
+
+        Parameters
+        ----------
+        belief : GaussianBelief
+            Belief at the start of the interval.
+        u : array_like, shape (m,)
+            Nominal control of the interval.
+        substeps : int
+            Grid sub-steps ``m``.
+
+        Returns
+        -------
+        means, Sigma, Lambda : ndarray, shapes (m + 1, n) and (m + 1, n, n)
+        posterior : GaussianBelief
+        """
+        tab = self.flow_tables(substeps)
+        u = as_array("u", u, shape=(self.system.n_controls,))
+        X = tab.Phi @ belief.mean + tab.Psi @ u
+        S = symmetrize(tab.Phi @ belief.Sigma @ np.swapaxes(tab.Phi, 1, 2) + tab.W)
+        L = symmetrize(tab.Phi_cl @ belief.Lambda @ np.swapaxes(tab.Phi_cl, 1, 2))
+        Sp, Lp = self.update(S[-1], L[-1])
+        return X, S, L, GaussianBelief(X[-1], Sp, Lp)
+
+    def propagate(self, b0, u, steps=None, substeps=10, t0=0.0):
+        """Propagate the expected belief over whole measurement intervals.
+
+        Parameters
+        ----------
+        b0 : GaussianBelief
+            Belief at ``t0`` (not updated at ``t0``).
+        u : array_like, shape (m,) or (k, m)
+            One nominal control held for all ``steps`` intervals, or one per interval.
+        steps : int, optional
+            Number of intervals ``k``; required when ``u`` is a single control.
+        substeps : int
+            Grid sub-steps ``m`` per interval.
+        t0 : float
+            Start time.
+
+        Returns
+        -------
+        BeliefTrajectory
+            ``k * m + 1`` grid points; at each measurement time the belief after the update.
+        """
+        s = self.system
+        _check_belief(b0, s.n_states)
+        U = _controls(u, steps, s.n_controls)
+        k = U.shape[0]
+        m = as_positive("substeps", substeps, integer=True)
+        n = s.n_states
+        N = k * m + 1
+        times = t0 + np.arange(N) * (s.dt / m)
+        means = np.empty((N, n))
+        Sig = np.empty((N, n, n))
+        Lam = np.empty((N, n, n))
+        b = b0
+        for i in range(k):
+            X, S, L, b = self.interval(b, U[i], m)
+            sl = slice(i * m, (i + 1) * m)
+            means[sl], Sig[sl], Lam[sl] = X[:-1], S[:-1], L[:-1]
+        means[-1], Sig[-1], Lam[-1] = b.mean, b.Sigma, b.Lambda
+        # Grid times: multiples of dt/m exactly at measurement times.
+        times[::m] = t0 + np.arange(k + 1) * s.dt
+        return BeliefTrajectory(times, means, Sig, Lam, controls=U, dynamics=self, t0=t0)
+
+    def __getstate__(self):
+        # Symbolic objects are rebuilt on demand, never pickled.
+        state = self.__dict__.copy()
+        state["_symbolic"] = None
+        return state
+
+    def __repr__(self):
+        return f"BeliefDynamics({self.system!r})"
+
+
+# --------------------------------------------------------------------------- DT model
+class DiscreteBeliefDynamics:
+    """The discrete-time GBT belief model (the paper's eqs. discreteKF1–4).
+
+    ``F = e^{AΔt}``, ``H = ∫_0^Δt e^{As} ds B``, ``Q_d`` by Van Loan, and the feedback
+    ``u_k = ǔ_k − K_d (x̂_k − x̌_k)`` computed at each measurement and held.
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The system.
+    K : array_like, shape (m, n), optional
+        Discrete feedback gain; the discrete LQR gain with identity weights by default.
+    """
+
+    def __init__(self, system, K=None):
+        if not isinstance(system, LinearSystem):
+            raise TypeError(f"system must be a LinearSystem; got {type(system).__name__}.")
+        self.system = system
+        self.K = dlqr_gain(system) if K is None else check_gain(system, K)
+        self.F, self.H, self.Qd = system.discretize()
+        self.F_cl = self.F - self.H @ self.K
+
+    def step(self, belief, u):
+        """One interval: returns ``(Sigma_prior, posterior belief)``.
+
+        Parameters
+        ----------
+        belief : GaussianBelief
+            Belief at ``t_k`` (after the update there).
+        u : array_like, shape (m,)
+            Nominal control of the interval.
+
+        Returns
+        -------
+        Sigma_prior : ndarray, shape (n, n)
+        posterior : GaussianBelief
+        """
+        C, R = self.system.C, self.system.R
+        x = self.F @ belief.mean + self.H @ np.asarray(u, dtype=float)
+        Sm = self.F @ belief.Sigma @ self.F.T + self.Qd                    # discreteKF1
+        S = C @ Sm @ C.T + R
+        L = np.linalg.solve(S, C @ Sm).T                                     # discreteKF2
+        IL = np.eye(len(x)) - L @ C
+        Sp = IL @ Sm @ IL.T + L @ R @ L.T                                    # discreteKF3
+        Lp = self.F_cl @ belief.Lambda @ self.F_cl.T + L @ S @ L.T          # discreteKF4
+        return symmetrize(Sm), GaussianBelief(x, symmetrize(Sp), symmetrize(Lp))
+
+    def propagate(self, b0, u, steps=None, t0=0.0):
+        """Propagate at measurement times only.
+
+        Parameters
+        ----------
+        b0 : GaussianBelief
+            Belief at ``t0``.
+        u : array_like, shape (m,) or (k, m)
+            One nominal control for all ``steps`` intervals, or one per interval.
+        steps : int, optional
+            Number of intervals; required when ``u`` is a single control.
+        t0 : float
+            Start time.
+
+        Returns
+        -------
+        BeliefTrajectory
+            ``k + 1`` points at the measurement times (after each update).
+        """
+        s = self.system
+        _check_belief(b0, s.n_states)
+        U = _controls(u, steps, s.n_controls)
+        k = U.shape[0]
+        bs = [b0]
+        for i in range(k):
+            bs.append(self.step(bs[-1], U[i])[1])
+        times = t0 + np.arange(k + 1) * s.dt
+        return BeliefTrajectory(
+            times,
+            np.array([b.mean for b in bs]),
+            np.array([b.Sigma for b in bs]),
+            np.array([b.Lambda for b in bs]),
+            controls=U,
+            dynamics=self,
+            t0=t0,
+        )
+
+    def flow(self, belief, u, tau):
+        """The DT model defines beliefs at measurement times only."""
+        raise ValueError(
+            "the discrete-time model defines beliefs at measurement times only; "
+            f"got a time {tau:g} after a grid point."
+        )
+
+    def __repr__(self):
+        return f"DiscreteBeliefDynamics({self.system!r})"

@@ -1,0 +1,438 @@
+"""Convex polytopes and separating half-spaces between a Gaussian belief and an obstacle.
+
+Polytopes are in H-representation ``{p : H p <= g}`` in workspace coordinates (the
+position components of the state). A safe half-space is ``{p : αᵀp >= γ}``.
+
+Two separating half-spaces are offered:
+
+* the *Euclidean* one through the point of the obstacle closest to the mean (closed form
+  for boxes, a small QP for general polytopes);
+* the *minimum-risk* one, maximising ``(αᵀx̄ − γ) / sqrt(αᵀΓα)``. It is the supporting
+  hyperplane at ``q* = argmin_{q ∈ O} (x̄ − q)ᵀ Γ⁻¹ (x̄ − q)`` with ``α ∝ Γ⁻¹ (x̄ − q*)``, and its
+  normalised margin is the Mahalanobis distance from the mean to the obstacle. For boxes it
+  is found by enumerating the faces (closed form); for general polytopes by a cvxpy DPP
+  problem solved with Clarabel, built once per polytope.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linprog
+
+from ._validation import as_array, as_covariance, as_vector
+from .errors import DimensionError, PolytopeError
+
+__all__ = [
+    "Polytope",
+    "Box",
+    "Halfspace",
+    "closest_point_halfspace",
+    "min_risk_halfspace",
+    "normalized_margin",
+    "lift_halfspace",
+]
+
+
+@dataclass(frozen=True)
+class Halfspace:
+    """The half-space ``{p : alpha^T p >= gamma}``.
+
+    Attributes
+    ----------
+    alpha : ndarray, shape (d,)
+        Normal pointing into the safe side.
+    gamma : float
+        Offset.
+    """
+
+    alpha: np.ndarray
+    gamma: float
+
+    def margin(self, point):
+        """Signed margin ``alpha^T p - gamma`` (positive on the safe side)."""
+        return float(self.alpha @ np.asarray(point, dtype=float) - self.gamma)
+
+
+class Polytope:
+    """A bounded convex polytope ``{p : H p <= g}`` with non-empty interior.
+
+    Parameters
+    ----------
+    H : array_like, shape (k, d)
+        Face normals (one row per face, not necessarily unit).
+    g : array_like, shape (k,)
+        Face offsets.
+
+    Raises
+    ------
+    PolytopeError
+        If the polytope is empty, has an empty interior, or is unbounded.
+    """
+
+    def __init__(self, H, g):
+        self.H = as_array("H", H, ndim=2)
+        k, d = self.H.shape
+        self.g = as_vector("g", g, size=k)
+        if d == 0 or k < d + 1:
+            raise PolytopeError(
+                f"H must have at least d + 1 = {d + 1} rows to bound a polytope in {d}-D; "
+                f"got shape {self.H.shape}."
+            )
+        norms = np.linalg.norm(self.H, axis=1)
+        if np.any(norms == 0):
+            raise PolytopeError(f"H must have no zero rows; got zero row {int(np.argmin(norms))}.")
+        self._unit_H = self.H / norms[:, None]
+        self._unit_g = self.g / norms
+        self._center, self._radius = self._check_nonempty_bounded()
+        self._separator = None
+
+    # ------------------------------------------------------------ properties
+    @property
+    def dim(self):
+        """Workspace dimension ``d``."""
+        return self.H.shape[1]
+
+    @property
+    def n_faces(self):
+        """Number of faces ``k``."""
+        return self.H.shape[0]
+
+    @property
+    def unit_faces(self):
+        """``(H, g)`` with unit-norm rows."""
+        return self._unit_H, self._unit_g
+
+    @property
+    def chebyshev_center(self):
+        """Centre of the largest inscribed ball."""
+        return self._center.copy()
+
+    def contains(self, point, tol=0.0):
+        """True when ``H p <= g + tol`` (``point`` may be an (N, d) batch)."""
+        p = np.asarray(point, dtype=float)
+        return np.all(p @ self._unit_H.T <= self._unit_g + tol, axis=-1)
+
+    def signed_distance(self, point):
+        """Largest face violation ``max_i (h_iᵀp − g_i)/|h_i|`` (negative inside)."""
+        p = np.asarray(point, dtype=float)
+        return np.max(p @ self._unit_H.T - self._unit_g, axis=-1)
+
+    def vertices(self):
+        """Vertices (ordered counter-clockwise in 2-D)."""
+        from scipy.spatial import ConvexHull, HalfspaceIntersection
+
+        hs = np.hstack([self.H, -self.g[:, None]])
+        pts = HalfspaceIntersection(hs, self._center).intersections
+        hull = ConvexHull(pts)
+        return pts[hull.vertices]
+
+    def lift(self, position, n):
+        """The polytope in state space: rows of ``H`` placed on the ``position`` indices.
+
+        Parameters
+        ----------
+        position : sequence of int
+            State indices of the workspace coordinates.
+        n : int
+            State dimension.
+
+        Returns
+        -------
+        H_x : ndarray, shape (k, n)
+        g : ndarray, shape (k,)
+        """
+        position = tuple(position)
+        if len(position) != self.dim:
+            raise DimensionError(
+                f"position must have {self.dim} indices for this polytope; got {len(position)}."
+            )
+        Hx = np.zeros((self.n_faces, n))
+        Hx[:, position] = self.H
+        return Hx, self.g.copy()
+
+    def to_dict(self):
+        """Plain-data form for saving."""
+        return {"H": self.H.tolist(), "g": self.g.tolist()}
+
+    @classmethod
+    def from_dict(cls, data):
+        """Inverse of :meth:`to_dict`; boxes come back as :class:`Box`."""
+        if "lo" in data:
+            return Box(data["lo"], data["hi"])
+        return cls(data["H"], data["g"])
+
+    def __repr__(self):
+        return f"Polytope(faces={self.n_faces}, dim={self.dim})"
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_separator"] = None  # cvxpy problems are rebuilt, never pickled
+        return state
+
+    # ------------------------------------------------------------ internals
+    def _check_nonempty_bounded(self):
+        k, d = self.H.shape
+        # Chebyshev ball: max r s.t. h_i^T c + r |h_i| <= g_i (unit rows).
+        c = np.zeros(d + 1)
+        c[-1] = -1.0
+        A = np.hstack([self._unit_H, np.ones((k, 1))])
+        res = linprog(c, A_ub=A, b_ub=self._unit_g, bounds=[(None, None)] * d + [(0, None)],
+                      method="highs")
+        if res.status == 2:
+            raise PolytopeError("the polytope {p : H p <= g} must be non-empty; got an empty set.")
+        if res.status == 3:
+            raise PolytopeError(
+                "the polytope {p : H p <= g} must be bounded; got an unbounded set."
+            )
+        radius = float(res.x[-1])
+        if radius <= 1e-12:
+            raise PolytopeError(
+                "the polytope {p : H p <= g} must have a non-empty interior; "
+                "got a set of inscribed radius 0."
+            )
+        for i, sgn in itertools.product(range(d), (1.0, -1.0)):
+            obj = np.zeros(d)
+            obj[i] = -sgn
+            r = linprog(obj, A_ub=self._unit_H, b_ub=self._unit_g,
+                        bounds=[(None, None)] * d, method="highs")
+            if r.status == 3:
+                raise PolytopeError(
+                    "the polytope {p : H p <= g} must be bounded; "
+                    f"got a set unbounded along {'+' if sgn > 0 else '-'}e_{i}."
+                )
+        return res.x[:d], radius
+
+    def _project(self, mean, cov_inv_factor):
+        """Minimiser of ``|T (x̄ − q)|^2`` over the polytope (cvxpy DPP, Clarabel)."""
+        if self._separator is None:
+            self._separator = _ProjectionProgram(self)
+        return self._separator.solve(mean, cov_inv_factor)
+
+    def _best_face(self, mean, cov):
+        """The face half-space with the largest normalised margin (used inside the set)."""
+        Hn, gn = self._unit_H, self._unit_g
+        margins = gn - Hn @ mean  # safe side of face i: -h_i^T p >= -g_i
+        sig = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Hn, cov, Hn), 1e-300))
+        i = int(np.argmax(margins / sig))
+        return Halfspace(-Hn[i].copy(), float(-gn[i]))
+
+
+class Box(Polytope):
+    """An axis-aligned box ``{p : lo <= p <= hi}``.
+
+    Parameters
+    ----------
+    lo, hi : array_like, shape (d,)
+        Lower and upper corners, ``lo < hi`` componentwise.
+    """
+
+    def __init__(self, lo, hi):
+        lo = as_vector("lo", lo)
+        hi = as_vector("hi", hi, size=lo.shape[0])
+        if np.any(hi <= lo):
+            i = int(np.argmax(hi <= lo))
+            raise PolytopeError(
+                f"hi must exceed lo in every coordinate; got lo[{i}] = {lo[i]} >= hi[{i}] = {hi[i]}."
+            )
+        self.lo, self.hi = lo, hi
+        d = lo.shape[0]
+        eye = np.eye(d)
+        super().__init__(np.vstack([eye, -eye]), np.concatenate([hi, -lo]))
+
+    def _check_nonempty_bounded(self):
+        return 0.5 * (self.lo + self.hi), float(0.5 * np.min(self.hi - self.lo))
+
+    def vertices(self):
+        """Vertices (counter-clockwise in 2-D)."""
+        if self.dim == 2:
+            (x0, y0), (x1, y1) = self.lo, self.hi
+            return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        return np.array(list(itertools.product(*zip(self.lo, self.hi))))
+
+    def to_dict(self):
+        """Plain-data form for saving."""
+        return {"lo": self.lo.tolist(), "hi": self.hi.tolist()}
+
+    def __repr__(self):
+        return f"Box(lo={self.lo.tolist()}, hi={self.hi.tolist()})"
+
+
+# --------------------------------------------------------------------------- separation
+def _check_obstacle(obstacle):
+    if not isinstance(obstacle, Polytope):
+        raise TypeError(f"obstacle must be a Polytope; got {type(obstacle).__name__}.")
+
+
+def closest_point_halfspace(obstacle, point):
+    """Separating half-space through the obstacle's point closest to ``point``.
+
+    ``alpha`` is the unit vector from the closest point to ``point``. When ``point`` lies in
+    the obstacle no separating half-space exists and the face with the largest (negative)
+    margin is returned.
+
+    Parameters
+    ----------
+    obstacle : Polytope
+        The obstacle.
+    point : array_like, shape (d,)
+        A workspace point (the belief's mean position).
+
+    Returns
+    -------
+    Halfspace
+    """
+    _check_obstacle(obstacle)
+    p = as_vector("point", point, size=obstacle.dim)
+    if isinstance(obstacle, Box):
+        q = np.clip(p, obstacle.lo, obstacle.hi)
+    else:
+        q = obstacle._project(p, np.eye(obstacle.dim))
+    d = p - q
+    dist = float(np.linalg.norm(d))
+    if dist <= 1e-12 or obstacle.contains(p):
+        return obstacle._best_face(p, np.eye(obstacle.dim))
+    a = d / dist
+    return Halfspace(a, float(a @ q))
+
+
+def min_risk_halfspace(obstacle, mean, cov):
+    """The separating half-space of least risk for ``N(mean, cov)``.
+
+    Maximises ``(alpha^T mean − gamma) / sqrt(alpha^T cov alpha)`` over half-spaces that
+    contain no point of the obstacle; ``alpha`` is returned with unit norm.
+
+    Parameters
+    ----------
+    obstacle : Polytope
+        The obstacle.
+    mean : array_like, shape (d,)
+        Mean position.
+    cov : array_like, shape (d, d)
+        Position covariance (symmetric positive definite).
+
+    Returns
+    -------
+    Halfspace
+    """
+    _check_obstacle(obstacle)
+    d = obstacle.dim
+    mu = as_vector("mean", mean, size=d)
+    cov = as_covariance("cov", cov, n=d, definite=True)
+    if obstacle.contains(mu):
+        return obstacle._best_face(mu, cov)
+    P = np.linalg.inv(cov)
+    if isinstance(obstacle, Box):
+        q = _box_mahalanobis_projection(obstacle.lo, obstacle.hi, mu, P)
+    else:
+        T = np.linalg.cholesky(P).T
+        q = obstacle._project(mu, T)
+    a = P @ (mu - q)
+    norm = float(np.linalg.norm(a))
+    if norm <= 1e-14:
+        return obstacle._best_face(mu, cov)
+    a = a / norm
+    return Halfspace(a, float(a @ q))
+
+
+def normalized_margin(halfspace, mean, cov):
+    """``(alpha^T mean − gamma) / sqrt(alpha^T cov alpha)``: the quantile ``c`` it allows.
+
+    Parameters
+    ----------
+    halfspace : Halfspace
+        The half-space.
+    mean : array_like, shape (d,)
+        Mean.
+    cov : array_like, shape (d, d)
+        Covariance.
+
+    Returns
+    -------
+    float
+    """
+    a = halfspace.alpha
+    return float((a @ np.asarray(mean) - halfspace.gamma) / np.sqrt(a @ np.asarray(cov) @ a))
+
+
+def lift_halfspace(halfspace, position, n):
+    """The state-space normal of a workspace half-space.
+
+    Parameters
+    ----------
+    halfspace : Halfspace
+        In workspace coordinates.
+    position : sequence of int
+        State indices of the workspace coordinates.
+    n : int
+        State dimension.
+
+    Returns
+    -------
+    alpha_x : ndarray, shape (n,)
+    gamma : float
+    """
+    a = np.zeros(n)
+    a[list(position)] = halfspace.alpha
+    return a, halfspace.gamma
+
+
+def _box_mahalanobis_projection(lo, hi, mu, P):
+    """argmin over the box of ``(mu − q)ᵀ P (mu − q)`` by enumerating the faces.
+
+    The minimiser lies in the relative interior of exactly one face (a choice of free, lower
+    or upper for every coordinate); on that face it is the unconstrained minimiser over the
+    free coordinates. Every feasible candidate is an upper bound, so the least is optimal.
+    """
+    d = mu.shape[0]
+    best, best_q = np.inf, None
+    for pattern in itertools.product((0, 1, 2), repeat=d):
+        q = mu.copy()
+        fixed = [i for i, s in enumerate(pattern) if s]
+        free = [i for i, s in enumerate(pattern) if not s]
+        for i in fixed:
+            q[i] = lo[i] if pattern[i] == 1 else hi[i]
+        if free and fixed:
+            dF = q[fixed] - mu[fixed]
+            q[free] = mu[free] - np.linalg.solve(P[np.ix_(free, free)], P[np.ix_(free, fixed)] @ dF)
+        if np.any(q < lo - 1e-12) or np.any(q > hi + 1e-12):
+            continue
+        r = mu - q
+        val = float(r @ P @ r)
+        if val < best:
+            best, best_q = val, q
+    return best_q
+
+
+class _ProjectionProgram:
+    """``min_q |c − T q|^2  s.t.  H q <= g`` as a DPP problem (parameters ``T``, ``c``)."""
+
+    def __init__(self, polytope):
+        import cvxpy as cp
+
+        d = polytope.dim
+        self.q = cp.Variable(d)
+        self.T = cp.Parameter((d, d))
+        self.c = cp.Parameter(d)
+        Hn, gn = polytope.unit_faces
+        self.constraint = Hn @ self.q <= gn
+        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(self.c - self.T @ self.q)),
+                                  [self.constraint])
+        assert self.problem.is_dpp()
+
+    def solve(self, mean, T):
+        import cvxpy as cp
+
+        self.T.value = T
+        self.c.value = T @ mean
+        self.problem.solve(solver=cp.CLARABEL)
+        if self.problem.status not in ("optimal", "optimal_inaccurate"):
+            raise RuntimeError(f"projection onto the polytope failed: {self.problem.status}")
+        return np.asarray(self.q.value, dtype=float)
+
+    @property
+    def duals(self):
+        """Dual values of the face constraints (KKT certificate)."""
+        return np.asarray(self.constraint.dual_value, dtype=float)
