@@ -214,10 +214,10 @@ class Polytope:
     def _best_face(self, mean, cov):
         """The face half-space with the largest normalised margin (used inside the set)."""
         Hn, gn = self._unit_H, self._unit_g
-        margins = gn - Hn @ mean  # safe side of face i: -h_i^T p >= -g_i
+        margins = Hn @ mean - gn  # safe side of face i: h_i^T p >= g_i
         sig = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Hn, cov, Hn), 1e-300))
         i = int(np.argmax(margins / sig))
-        return Halfspace(-Hn[i].copy(), float(-gn[i]))
+        return Halfspace(Hn[i].copy(), float(gn[i]))
 
 
 class Box(Polytope):

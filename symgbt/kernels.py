@@ -1,1 +1,801 @@
-class IntervalKernel: pass
+"""The compiled interval kernel and its numpy reference.
+
+For one measurement interval, from the belief ``(x̄, Σ, Λ)`` at its start and the nominal
+control ``ǔ``, the kernel returns at every grid point ``τ_j = j Δt / m`` (``j = 0..m``, the
+first with the belief after the previous update, the last with the belief before the next)
+the barrier value ``h`` and the barrier condition ``ḣ + λh`` of every constraint, and the
+belief after the Kalman update at the interval's end.
+
+Constraints, in this order:
+
+1. obstacle boxes, each through the separating half-space at the Euclidean closest point
+   of the box to the mean position (recomputed at every grid point; the face of largest
+   margin when the mean is inside);
+2. general polytope obstacles, each through its face of largest margin (unit normals);
+3. state half-spaces ``αᵀx >= γ`` used directly (workspace and velocity keep-ins);
+4. control faces ``βᵀu >= η``.
+
+The kernel is CasADi SX in compact form: one per-grid-point function, mapped over the grid
+(the generated C is a loop over the grid calling it), and the end-of-interval jump, in one
+function. Flow tables, gain, system matrices and constraint data are inputs, so ``Δt``,
+``K``, noise levels, obstacle positions and risks change without a recompile; only the
+structure is compiled in: dimensions, sparsity patterns, the number of constraints of each
+kind, the outputs, and the grid size ``m + 1``. (The grid size could be left to a run-time
+``Function.map`` over the compiled point kernel, but that costs about 0.3 µs per grid point
+in call overhead, doubling the interval time; a new ``m`` costs one compile instead.)
+The function is generated as C, compiled with the machine's C compiler (``$CC``, else
+``gcc``; flags ``$SYMGBT_CFLAGS``, default ``-O2``), cached on disk (``$SYMGBT_CACHE_DIR``
+or the user cache directory, never the working directory) and called through
+``Function.buffer()`` on preallocated arrays. Without a compiler the same function runs on
+CasADi's virtual machines through the same buffer API, with one warning.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ._validation import as_array, as_positive, as_vector
+from ._version import __version__
+from .barriers import BIG, barrier_rates, control_barrier_terms, state_barrier_terms
+from .dynamics import BeliefDynamics, belief_rhs, kalman_jump
+from .errors import DimensionError
+from .geometry import Box, Polytope
+
+__all__ = [
+    "IntervalConstraints",
+    "IntervalKernel",
+    "IntervalOutput",
+    "interval_reference",
+    "cache_dir",
+]
+
+log = logging.getLogger("symgbt")
+
+_CHECKS = ("barrier", "dense")
+_RISKS = ("uniform", "tight")
+_WARNED_NO_CC = False
+
+
+# --------------------------------------------------------------------------- constraints
+@dataclass
+class IntervalConstraints:
+    """The constraints checked on every interval, in kernel order.
+
+    Parameters
+    ----------
+    n_states, n_controls : int
+        Dimensions of the system.
+    position : tuple of int
+        State indices of the workspace coordinates.
+    box_lo, box_hi : ndarray, shape (nb, d)
+        Obstacle boxes.
+    polytopes : list of (H, g)
+        General obstacles with unit-norm rows ``H`` (k_i, d) and offsets ``g`` (k_i,).
+    alpha : ndarray, shape (nh, n)
+        State half-space normals (keep-ins), ``αᵀx >= γ``.
+    gamma : ndarray, shape (nh,)
+        State half-space offsets.
+    beta : ndarray, shape (nu, m)
+        Control face normals, ``βᵀu >= η``.
+    eta : ndarray, shape (nu,)
+        Control face offsets.
+    kinds : list of str
+        The kind of each constraint ("obstacle", "workspace", "velocity", "control", ...).
+    """
+
+    n_states: int
+    n_controls: int
+    position: tuple
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    polytopes: list
+    alpha: np.ndarray
+    gamma: np.ndarray
+    beta: np.ndarray
+    eta: np.ndarray
+    kinds: list = field(default_factory=list)
+
+    @classmethod
+    def build(cls, system, obstacles=(), halfspaces=(), control_bounds=None,
+              workspace=None, velocity_bounds=None):
+        """Assemble the constraints of a problem.
+
+        Parameters
+        ----------
+        system : LinearSystem
+            The system (dimensions, position and velocity indices).
+        obstacles : sequence of Polytope
+            Obstacles in workspace coordinates; boxes get the closed-form separation.
+        halfspaces : sequence of (alpha, gamma)
+            Extra state half-spaces ``αᵀx >= γ`` (alpha of shape (n,)).
+        control_bounds : Polytope, optional
+            The control set ``U``; each face becomes a control constraint.
+        workspace : Box, optional
+            Workspace keep-in bounds (one half-space per face).
+        velocity_bounds : Box, optional
+            Keep-in bounds of the velocity components (the non-position states, in order).
+
+        Returns
+        -------
+        IntervalConstraints
+        """
+        n, m, pos = system.n_states, system.n_controls, tuple(system.position)
+        d = len(pos)
+        boxes = [o for o in obstacles if isinstance(o, Box)]
+        polys = [o for o in obstacles if not isinstance(o, Box)]
+        for o in obstacles:
+            if not isinstance(o, Polytope):
+                raise TypeError(f"obstacles must be Polytopes; got {type(o).__name__}.")
+            if o.dim != d:
+                raise DimensionError(
+                    f"obstacles must be {d}-D (the workspace); got a {o.dim}-D polytope."
+                )
+        kinds = ["obstacle"] * (len(boxes) + len(polys))
+        alpha, gamma = [], []
+        for a, g in halfspaces:
+            alpha.append(as_vector("halfspace alpha", a, size=n))
+            gamma.append(float(g))
+            kinds.append("halfspace")
+        for box, idx, kind in ((workspace, pos, "workspace"),
+                               (velocity_bounds, system.velocity, "velocity")):
+            if box is None:
+                continue
+            if box.dim != len(idx):
+                raise DimensionError(
+                    f"{kind} bounds must be {len(idx)}-D; got a {box.dim}-D box."
+                )
+            for i, j in enumerate(idx):
+                lo = np.zeros(n)
+                lo[j] = 1.0
+                alpha += [lo, -lo]
+                gamma += [float(box.lo[i]), -float(box.hi[i])]
+                kinds += [kind, kind]
+        beta, eta = np.zeros((0, m)), np.zeros(0)
+        if control_bounds is not None:
+            if control_bounds.dim != m:
+                raise DimensionError(
+                    f"control_bounds must be {m}-D; got a {control_bounds.dim}-D polytope."
+                )
+            Hn, gn = control_bounds.unit_faces
+            beta, eta = -Hn, -gn
+            kinds += ["control"] * len(eta)
+        return cls(
+            n, m, pos,
+            np.array([b.lo for b in boxes]).reshape(len(boxes), d),
+            np.array([b.hi for b in boxes]).reshape(len(boxes), d),
+            [p.unit_faces for p in polys],
+            np.array(alpha).reshape(len(alpha), n),
+            np.array(gamma, dtype=float),
+            beta,
+            eta,
+            kinds,
+        )
+
+    @property
+    def n_boxes(self):
+        """Number of obstacle boxes."""
+        return self.box_lo.shape[0]
+
+    @property
+    def n_constraints(self):
+        """Total number ``M`` of constraints."""
+        return self.n_boxes + len(self.polytopes) + self.alpha.shape[0] + self.beta.shape[0]
+
+
+@dataclass
+class IntervalOutput:
+    """What one interval evaluation returns (arrays of shape (m + 1, M) unless noted).
+
+    Attributes
+    ----------
+    h : ndarray
+        Barrier values.
+    condition : ndarray
+        ``ḣ + λh``.
+    capacity : ndarray or None
+        Largest quantile each constraint allows (``risk="tight"`` only).
+    risk : ndarray or None, shape (m + 1,)
+        ``Σ_j Φ(−capacity_j)`` per grid point (``risk="tight"`` only).
+    mean, Sigma, Lambda : ndarray
+        The belief after the update at the interval's end.
+    """
+
+    h: np.ndarray
+    condition: np.ndarray
+    capacity: np.ndarray | None
+    risk: np.ndarray | None
+    mean: np.ndarray
+    Sigma: np.ndarray
+    Lambda: np.ndarray
+
+    def copy(self):
+        """A copy that later kernel calls do not overwrite."""
+        c = lambda a: None if a is None else np.array(a)  # noqa: E731
+        return IntervalOutput(*(c(getattr(self, k)) for k in self.__dataclass_fields__))
+
+
+# --------------------------------------------------------------------------- cache
+def cache_dir():
+    """Directory of compiled kernels: ``$SYMGBT_CACHE_DIR`` or the user cache directory."""
+    env = os.environ.get("SYMGBT_CACHE_DIR")
+    if env:
+        path = Path(env)
+    else:
+        import platformdirs
+
+        path = Path(platformdirs.user_cache_dir("symgbt")) / "kernels"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _cflags():
+    return os.environ.get("SYMGBT_CFLAGS", "-O2").split()
+
+
+def _find_compiler():
+    cc = os.environ.get("CC", "gcc")
+    return shutil.which(cc) or (shutil.which("cc") if "CC" not in os.environ else None)
+
+
+# --------------------------------------------------------------------------- structure
+def _pattern(*mats, tol=0.0):
+    """Boolean union of the non-zero patterns of matrices of one shape."""
+    mask = np.zeros(np.shape(mats[0])[-2:], dtype=bool)
+    for M in mats:
+        M = np.asarray(M)
+        mask |= np.any(np.abs(M) > tol, axis=tuple(range(M.ndim - 2))) if M.ndim > 2 else (
+            np.abs(M) > tol)
+    return mask
+
+
+def _sparsity(mask):
+    rows, cols = np.nonzero(mask)
+    return ca.Sparsity.triplet(mask.shape[0], mask.shape[1], rows.tolist(), cols.tolist())
+
+
+def _pack(M, sp):
+    """Non-zeros of ``M`` in CasADi's (column-major) order for sparsity ``sp``."""
+    return np.ascontiguousarray(np.asarray(M, float).ravel(order="F")[sp.find()])
+
+
+class _Layout:
+    """Names, sparsity patterns and values of the kernel's inputs."""
+
+    def __init__(self):
+        self.names, self.sparsity, self.shared = [], [], []
+
+    def add(self, name, mask, shared=True):
+        self.names.append(name)
+        self.sparsity.append(_sparsity(mask))
+        self.shared.append(shared)
+
+    def index(self, name):
+        return self.names.index(name)
+
+
+def _build_layout(dyn, cons, tables):
+    s = dyn.system
+    n, m, p = s.n_states, s.n_controls, s.n_outputs
+    lay = _Layout()
+    dense = lambda r, c: np.ones((r, c), dtype=bool)  # noqa: E731
+    lay.add("x0", dense(n, 1))
+    lay.add("S0", dense(n, n))
+    lay.add("L0", dense(n, n))
+    lay.add("u", dense(m, 1))
+    lay.add("A", _pattern(s.A))
+    lay.add("B", _pattern(s.B))
+    lay.add("M", _pattern(s.process_noise))
+    lay.add("K", _pattern(dyn.K))
+    lay.add("C", _pattern(s.C))
+    lay.add("R", _pattern(s.R) | np.eye(p, dtype=bool))
+    eye = np.eye(n, dtype=bool)
+    lay.add("Phi", _pattern(tables.Phi) | eye, shared=False)
+    lay.add("Psi", _pattern(tables.Psi), shared=False)
+    lay.add("W", _pattern(tables.W), shared=False)
+    lay.add("Phi_cl", _pattern(tables.Phi_cl) | eye, shared=False)
+    d = len(cons.position)
+    lay.add("box_lo", dense(d, cons.n_boxes))
+    lay.add("box_hi", dense(d, cons.n_boxes))
+    for i, (H, _) in enumerate(cons.polytopes):
+        lay.add(f"poly_H{i}", dense(d, H.shape[0]))
+        lay.add(f"poly_g{i}", dense(H.shape[0], 1))
+    lay.add("alpha", _pattern(cons.alpha.T) if cons.alpha.size else np.zeros((n, 0), bool))
+    lay.add("gamma", dense(cons.alpha.shape[0], 1))
+    lay.add("beta", _pattern(cons.beta.T) if cons.beta.size else np.zeros((m, 0), bool))
+    lay.add("eta", dense(cons.beta.shape[0], 1))
+    lay.add("c", dense(cons.n_constraints, 1))
+    lay.add("lam", dense(1, 1))
+    return lay
+
+
+def _signature(dyn, cons, layout, risk, check, N):
+    spec = {
+        "version": __version__,
+        "casadi": ca.__version__,
+        "n": dyn.system.n_states,
+        "m": dyn.system.n_controls,
+        "p": dyn.system.n_outputs,
+        "position": list(cons.position),
+        "polys": [int(H.shape[0]) for H, _ in cons.polytopes],
+        "risk": risk,
+        "check": check,
+        "grid": N,
+        "cflags": _cflags(),
+        "inputs": [
+            [name, sp.size1(), sp.size2(), sp.get_triplet()[0], sp.get_triplet()[1]]
+            for name, sp in zip(layout.names, layout.sparsity)
+        ],
+    }
+    text = json.dumps(spec, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------- symbolic
+def _select(cands, key):
+    """Pick, by largest ``key``, one tuple of SX expressions out of ``cands``."""
+    best, best_key = cands[0], key[0]
+    for cand, k in zip(cands[1:], key[1:]):
+        take = k > best_key
+        best = tuple(ca.if_else(take, a, b) for a, b in zip(cand, best))
+        best_key = ca.if_else(take, k, best_key)
+    return best
+
+
+def _terms_outputs(margin, sigma, dmargin, dsigma, c, lam, risk, check):
+    h = margin - c * sigma
+    hdot = dmargin - c * dsigma
+    g = hdot + lam * h
+    r = None
+    if risk == "tight":
+        r1 = ca.if_else(sigma > 0, margin / ca.if_else(sigma > 0, sigma, 1),
+                        ca.if_else(margin >= 0, BIG, -BIG))
+        if check == "dense":
+            r = r1
+        else:
+            num = dmargin + lam * margin
+            den = dsigma + lam * sigma
+            safe = ca.if_else(den != 0, den, 1)
+            r2 = ca.if_else(den > 0, num / safe, BIG)
+            rr = ca.fmin(r1, r2)
+            ok = ca.if_else(den < 0, rr >= num / safe, ca.if_else(den == 0, num >= 0, 1))
+            r = ca.if_else(ok, rr, -BIG)
+    return h, g, r
+
+
+def _build_functions(dyn, cons, layout, risk, check, name):
+    s = dyn.system
+    n = s.n_states
+    sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
+    x0, S0, L0, u = sym["x0"], sym["S0"], sym["L0"], sym["u"]
+    A, B, M, K = sym["A"], sym["B"], sym["M"], sym["K"]
+    Phi, Psi, W, Pcl = sym["Phi"], sym["Psi"], sym["W"], sym["Phi_cl"]
+    c, lam = sym["c"], sym["lam"]
+    S0s = 0.5 * (S0 + S0.T)
+    L0s = 0.5 * (L0 + L0.T)
+
+    # Belief at the grid point and its time derivative (Theorem 1).
+    x = ca.mtimes(Phi, x0) + ca.mtimes(Psi, u)
+    S = ca.mtimes(ca.mtimes(Phi, S0s), Phi.T) + W
+    L = ca.mtimes(ca.mtimes(Pcl, L0s), Pcl.T)
+    xd, Sd, Ld = belief_rhs(A, B, M, K, x, S, L, u)
+    # Barrier derivatives by AD with respect to fresh belief symbols, then evaluated here.
+    xb = ca.SX.sym("xb", n)
+    Sb = ca.SX.sym("Sb", n, n)
+    Lb = ca.SX.sym("Lb", n, n)
+    bvec = ca.vertcat(xb, ca.vec(Sb), ca.vec(Lb))
+    bdot = ca.SX.sym("bdot", bvec.shape[0])
+    a_sym = ca.SX.sym("a", n)
+    g_sym = ca.SX.sym("g")
+    ms, ss = state_barrier_terms(xb, Sb, Lb, a_sym, g_sym)
+    dms, dss = barrier_rates(ms, ss, bvec, bdot)
+    state_fn = ca.Function("state_terms", [xb, Sb, Lb, bdot, a_sym, g_sym], [ms, ss, dms, dss])
+    be_sym = ca.SX.sym("be", s.n_controls)
+    et_sym = ca.SX.sym("et")
+    u_sym = ca.SX.sym("ub", s.n_controls)
+    K_sym = ca.SX.sym("Kb", s.n_controls, n)
+    mu_, su_ = control_barrier_terms(u_sym, Lb, K_sym, be_sym, et_sym)
+    dmu, dsu = barrier_rates(mu_, su_, bvec, bdot)
+    ctrl_fn = ca.Function("control_terms", [xb, Sb, Lb, bdot, u_sym, K_sym, be_sym, et_sym],
+                          [mu_, su_, dmu, dsu])
+    bd = ca.vertcat(xd, ca.vec(Sd), ca.vec(Ld))
+
+    pos = list(cons.position)
+    d = len(pos)
+    p = x[pos]
+
+    def lift(a_ws):
+        return ca.vertcat(*[a_ws[pos.index(i)] if i in pos else 0 for i in range(n)])
+
+    hs, gs, rs = [], [], []
+    k = 0
+
+    def emit(terms):
+        nonlocal k
+        h, g, r = _terms_outputs(*terms, c[k], lam, risk, check)
+        hs.append(h)
+        gs.append(g)
+        rs.append(r)
+        k += 1
+
+    # 1. boxes: the Euclidean closest point. Inside a box no half-space separates; every
+    #    face then has margin <= 0 and the face of largest margin is reported (h <= 0).
+    for i in range(cons.n_boxes):
+        lo, hi = sym["box_lo"][:, i], sym["box_hi"][:, i]
+        q = ca.fmin(ca.fmax(p, lo), hi)
+        dv = p - q
+        d2 = ca.dot(dv, dv)
+        outside = d2 > 1e-24
+        a_out = dv / ca.sqrt(ca.if_else(outside, d2, 1))
+        terms = state_fn(x, S, L, bd, lift(a_out), ca.dot(a_out, q))
+        inside = ca.fmax(ca.mmax(p - hi), ca.mmax(lo - p))
+        emit(tuple(ca.if_else(outside, t, z) for t, z in zip(terms, (inside, 0, 0, 0))))
+    # 2. general polytopes: the face of largest margin.
+    for i, (H, _) in enumerate(cons.polytopes):
+        Hs, gsym = sym[f"poly_H{i}"], sym[f"poly_g{i}"]
+        cands = [(Hs[:, j], gsym[j]) for j in range(H.shape[0])]
+        keys = [ca.dot(Hs[:, j], p) - gsym[j] for j in range(H.shape[0])]
+        a_ws, gam = _select(cands, keys)
+        emit(state_fn(x, S, L, bd, lift(a_ws), gam))
+    # 3. state half-spaces.
+    for i in range(cons.alpha.shape[0]):
+        emit(state_fn(x, S, L, bd, sym["alpha"][:, i], sym["gamma"][i]))
+    # 4. control faces.
+    for i in range(cons.beta.shape[0]):
+        emit(ctrl_fn(x, S, L, bd, u, K, sym["beta"][:, i], sym["eta"][i]))
+
+    outs = [ca.vertcat(*hs), ca.vertcat(*gs)]
+    out_names = ["h", "cond"]
+    if risk == "tight":
+        r = ca.vertcat(*rs)
+        outs += [r, ca.sum1(0.5 * (1 - ca.erf(r / np.sqrt(2.0))))]
+        out_names += ["cap", "risk"]
+    args = [sym[nm] for nm in layout.names]
+    point = ca.Function(f"{name}_point", args, outs, layout.names, out_names,
+                        {"cse": True})
+    Sp, Lp = kalman_jump(sym["C"], sym["R"], S, L)
+    jump_args = [x0, S0, L0, u, Phi, Psi, W, Pcl, sym["C"], sym["R"]]
+    jump = ca.Function(
+        f"{name}_jump", jump_args, [x, 0.5 * (Sp + Sp.T), 0.5 * (Lp + Lp.T)],
+        ["x0", "S0", "L0", "u", "Phi", "Psi", "W", "Phi_cl", "C", "R"],
+        ["x", "Sigma", "Lambda"], {"cse": True},
+    )
+    return point, jump
+
+
+def _build_interval(dyn, cons, layout, risk, check, name, N):
+    """The whole interval as one function: the point kernel mapped over ``N`` grid points
+    (a compact loop in the generated C) and the jump at the end."""
+    point, jump = _build_functions(dyn, cons, layout, risk, check, name)
+    args = [ca.MX.sym(nm, sp if shared else ca.horzcat(*[ca.DM(sp, 1)] * N).sparsity())
+            for nm, sp, shared in zip(layout.names, layout.sparsity, layout.shared)]
+    grid = point.map(N, layout.shared, [False] * point.n_out())(*args)
+    a = dict(zip(layout.names, args))
+    n, m = dyn.system.n_states, dyn.system.n_controls
+    last = {nm: a[nm][:, (N - 1) * w:N * w] for nm, w in
+            (("Phi", n), ("Psi", m), ("W", n), ("Phi_cl", n))}
+    end = jump(a["x0"], a["S0"], a["L0"], a["u"], last["Phi"], last["Psi"], last["W"],
+               last["Phi_cl"], a["C"], a["R"])
+    names = ["h", "cond"] + (["cap", "risk"] if risk == "tight" else []) + ["x", "Sigma", "Lambda"]
+    return ca.Function(name, args, [*grid, *end], layout.names, names)
+
+
+def _compile(functions, name, directory):
+    """Generate C for ``functions``, compile it into ``directory`` and load it."""
+    so = directory / f"{name}.so"
+    cc = _find_compiler()
+    if cc is None:
+        return None
+    with tempfile.TemporaryDirectory(prefix="symgbt-") as tmp:
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for f in functions:
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        tmp_so = Path(tmp) / f"{name}.so"
+        cmd = [cc, *_cflags(), "-fPIC", "-shared", str(Path(tmp) / f"{name}.c"), "-o",
+               str(tmp_so), "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise RuntimeError(f"compiling the interval kernel failed ({' '.join(cmd)}):\n"
+                               f"{res.stderr[-2000:]}")
+        os.replace(tmp_so, so)  # atomic: concurrent processes never see a partial library
+    return so
+
+
+# --------------------------------------------------------------------------- kernel
+class IntervalKernel:
+    """Evaluate one measurement interval: barriers on the grid and the end-of-interval jump.
+
+    Parameters
+    ----------
+    dynamics : BeliefDynamics
+        Belief model (system and gain).
+    constraints : IntervalConstraints
+        The constraints (see :meth:`IntervalConstraints.build`).
+    quantiles : array_like, shape (M,)
+        ``c(δ_j)`` of each constraint (used by ``h`` and ``ḣ + λh``). In ``risk="tight"``
+        mode the capacities are returned as well.
+    substeps : int
+        Grid sub-steps ``m`` per interval.
+    barrier_rate : float, optional
+        ``λ``; by default ``1 / δt = m / Δt``.
+    risk : {"uniform", "tight"}
+        ``"tight"`` adds the capacity of every constraint and the needed total risk per grid
+        point to the outputs.
+    check : {"barrier", "dense"}
+        Whether the tight capacities include the barrier condition.
+    backend : {"auto", "jit", "sx"}
+        ``"jit"`` compiles with the C compiler, ``"sx"`` uses CasADi's SX virtual machine,
+        ``"auto"`` compiles when a compiler is found and warns otherwise.
+    """
+
+    def __init__(self, dynamics, constraints, quantiles, substeps=10, barrier_rate=None,
+                 risk="uniform", check="barrier", backend="auto"):
+        global _WARNED_NO_CC
+        if not isinstance(dynamics, BeliefDynamics):
+            raise TypeError(f"dynamics must be a BeliefDynamics; got {type(dynamics).__name__}.")
+        if not isinstance(constraints, IntervalConstraints):
+            raise TypeError(
+                f"constraints must be IntervalConstraints; got {type(constraints).__name__}."
+            )
+        if risk not in _RISKS:
+            raise ValueError(f"risk must be one of {_RISKS}; got {risk!r}.")
+        if check not in _CHECKS:
+            raise ValueError(f"check must be one of {_CHECKS}; got {check!r}.")
+        if backend not in ("auto", "jit", "sx"):
+            raise ValueError(f"backend must be 'auto', 'jit' or 'sx'; got {backend!r}.")
+        self.dynamics, self.constraints = dynamics, constraints
+        self.substeps = as_positive("substeps", substeps, integer=True)
+        self.tables = dynamics.flow_tables(self.substeps)
+        dt = dynamics.system.dt
+        self.barrier_rate = (self.substeps / dt if barrier_rate is None
+                             else as_positive("barrier_rate", barrier_rate))
+        self.risk, self.check = risk, check
+        M = constraints.n_constraints
+        self.quantiles = as_vector("quantiles", quantiles, size=M)
+        self._layout = _build_layout(dynamics, constraints, self.tables)
+        N = self.substeps + 1
+        key = _signature(dynamics, constraints, self._layout, risk, check, N)
+        self.name = f"symgbt_{key}"
+        self._function = self._load(backend)
+        if self.backend == "sx" and backend == "auto" and not _WARNED_NO_CC:
+            warnings.warn("no C compiler found: the interval kernel runs on CasADi's SX "
+                          "virtual machine (slower); set CC to a compiler to compile it.",
+                          RuntimeWarning, stacklevel=2)
+            _WARNED_NO_CC = True
+        self._setup_buffers(N, M)
+
+    # ---------------------------------------------------------- construction
+    def _load(self, backend):
+        """The interval function: from the disk cache, freshly compiled, or on the SX VM."""
+        N = self.substeps + 1
+        so = cache_dir() / f"{self.name}.so"
+        if backend != "sx" and so.exists():
+            self.backend, self.library = "jit", so
+            return ca.external(self.name, str(so))
+        fn = _build_interval(self.dynamics, self.constraints, self._layout, self.risk,
+                             self.check, self.name, N)
+        if backend != "sx":
+            so = _compile([fn], self.name, cache_dir())
+            if so is not None:
+                log.info("compiled interval kernel %s", so)
+                self.backend, self.library = "jit", so
+                return ca.external(self.name, str(so))
+            if backend == "jit":
+                raise RuntimeError("backend='jit' needs a C compiler (set CC); none was found.")
+        self.backend, self.library = "sx", None
+        return fn
+
+    def _setup_buffers(self, N, M):
+        lay, s, cons, tab = self._layout, self.dynamics.system, self.constraints, self.tables
+        n, m = s.n_states, s.n_controls
+        sp = dict(zip(lay.names, lay.sparsity))
+
+        def stacked(name, T):
+            return np.concatenate([_pack(T[j], sp[name]) for j in range(N)])
+
+        values = {
+            "x0": np.zeros(n), "S0": np.zeros(n * n), "L0": np.zeros(n * n), "u": np.zeros(m),
+            "A": _pack(s.A, sp["A"]), "B": _pack(s.B, sp["B"]),
+            "M": _pack(s.process_noise, sp["M"]), "K": _pack(self.dynamics.K, sp["K"]),
+            "C": _pack(s.C, sp["C"]), "R": _pack(s.R, sp["R"]),
+            "Phi": stacked("Phi", tab.Phi), "Psi": stacked("Psi", tab.Psi),
+            "W": stacked("W", tab.W), "Phi_cl": stacked("Phi_cl", tab.Phi_cl),
+            "box_lo": np.ascontiguousarray(cons.box_lo.ravel()),
+            "box_hi": np.ascontiguousarray(cons.box_hi.ravel()),
+            "alpha": _pack(cons.alpha.T, sp["alpha"]), "gamma": cons.gamma.copy(),
+            "beta": _pack(cons.beta.T, sp["beta"]), "eta": cons.eta.copy(),
+            "c": self.quantiles.copy(), "lam": np.array([self.barrier_rate]),
+        }
+        for i, (H, g) in enumerate(cons.polytopes):
+            values[f"poly_H{i}"] = np.ascontiguousarray(H.ravel())  # (d, k) column-major
+            values[f"poly_g{i}"] = np.ascontiguousarray(g, dtype=float)
+        self._in = {k: np.ascontiguousarray(v, dtype=float) for k, v in values.items()}
+        self._x0, self._S0, self._L0, self._u = (self._in[k] for k in ("x0", "S0", "L0", "u"))
+        self._S0v, self._L0v = self._S0.reshape(n, n), self._L0.reshape(n, n)
+        # Mapped outputs: (M, N) column-major == (N, M) row-major.
+        tight = self.risk == "tight"
+        shapes = [(N, M), (N, M)] + ([(N, M), (N,)] if tight else [])
+        self._out = [np.zeros(sh) for sh in shapes]
+        self._xe, self._Se, self._Le = np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
+        o = self._out
+        self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
+                                      o[3] if tight else None, self._xe, self._Se, self._Le)
+        self._buf, self._eval = self._function.buffer()
+        for i, nm in enumerate(lay.names):
+            self._buf.set_arg(i, memoryview(self._in[nm]))
+        for i, arr in enumerate([*o, self._xe, self._Se, self._Le]):
+            self._buf.set_res(i, memoryview(arr.reshape(-1)))
+
+    # ---------------------------------------------------------- evaluation
+    def set_quantiles(self, quantiles):
+        """Replace the quantiles ``c(δ_j)`` without rebuilding anything.
+
+        Parameters
+        ----------
+        quantiles : array_like, shape (M,)
+            New quantiles.
+        """
+        q = as_vector("quantiles", quantiles, size=self.constraints.n_constraints)
+        self._in["c"][:] = q
+        self.quantiles = q
+
+    def __call__(self, mean, Sigma, Lambda, u):
+        """Evaluate one interval.
+
+        Parameters
+        ----------
+        mean : array_like, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : array_like, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : array_like, shape (m,)
+            Nominal control of the interval.
+
+        Returns
+        -------
+        IntervalOutput
+            Views of internal buffers, overwritten by the next call (use ``.copy()``).
+        """
+        self._x0[:] = mean
+        self._S0v[...] = Sigma
+        self._L0v[...] = Lambda
+        self._u[:] = u
+        self._eval()
+        return self._result
+
+    def evaluate_loaded(self):
+        """Evaluate with the inputs already in the buffers (the fast path)."""
+        self._eval()
+        return self._result
+
+    @property
+    def inputs(self):
+        """The input buffers ``(mean, Sigma (flat), Lambda (flat), u)`` for in-place writes."""
+        return self._x0, self._S0, self._L0, self._u
+
+    def __getstate__(self):
+        raise TypeError("IntervalKernel holds compiled code and cannot be pickled; "
+                        "rebuild it from its dynamics and constraints.")
+
+    def __repr__(self):
+        c = self.constraints
+        return (f"IntervalKernel(backend={self.backend!r}, M={c.n_constraints}, "
+                f"substeps={self.substeps}, risk={self.risk!r}, check={self.check!r})")
+
+
+# --------------------------------------------------------------------------- reference
+def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u, substeps=10,
+                       barrier_rate=None, risk="uniform", check="barrier"):
+    """numpy reference of :class:`IntervalKernel` (closed-form derivatives, no CasADi).
+
+    Vectorised over the grid and over the constraints of each kind; ``ḣ`` is written out by
+    hand (``ḣ = αᵀẋ̄ − c αᵀΓ̇α / (2σ)``) rather than taken by AD, so the two implementations
+    check each other.
+
+    Parameters
+    ----------
+    dynamics : BeliefDynamics
+        Belief model.
+    constraints : IntervalConstraints
+        The constraints.
+    quantiles : array_like, shape (M,)
+        ``c(δ_j)``.
+    mean, Sigma, Lambda : array_like
+        Belief at the interval's start.
+    u : array_like, shape (m,)
+        Nominal control.
+    substeps : int
+        Grid sub-steps.
+    barrier_rate : float, optional
+        ``λ``; ``m / Δt`` by default.
+    risk : {"uniform", "tight"}
+        As in :class:`IntervalKernel`.
+    check : {"barrier", "dense"}
+        As in :class:`IntervalKernel`.
+
+    Returns
+    -------
+    IntervalOutput
+    """
+    from .barriers import capacity, quantile_risk
+
+    s = dynamics.system
+    lam = substeps / s.dt if barrier_rate is None else float(barrier_rate)
+    c = np.asarray(quantiles, dtype=float)
+    tab = dynamics.flow_tables(substeps)
+    x0, S0, L0, u = (np.asarray(v, dtype=float) for v in (mean, Sigma, Lambda, u))
+    PhiT, PclT = np.swapaxes(tab.Phi, 1, 2), np.swapaxes(tab.Phi_cl, 1, 2)
+    X = tab.Phi @ x0 + tab.Psi @ u                                   # (N, n)
+    S = tab.Phi @ S0 @ PhiT + tab.W                                   # (N, n, n)
+    L = tab.Phi_cl @ L0 @ PclT
+    G = S + L
+    Xd = X @ s.A.T + s.B @ u
+    Acl = dynamics.A_cl
+    Gd = s.A @ S + S @ s.A.T + s.process_noise + Acl @ L + L @ Acl.T
+
+    def spread(a, cov, cov_dot):
+        """σ = sqrt(aᵀ cov a) and σ̇ = aᵀ cov_dot a / (2σ) (0 where σ = 0), shape (N, k).
+
+        ``a`` is (k, n) (fixed normals) or (N, k, n) (normals per grid point).
+        """
+        sub = "kn" if a.ndim == 2 else "Nkn"
+        ss = np.einsum(f"{sub},Nnm,{sub[:-1]}m->Nk", a, cov, a)
+        sd = np.einsum(f"{sub},Nnm,{sub[:-1]}m->Nk", a, cov_dot, a)
+        sig = np.sqrt(np.maximum(ss, 0.0))
+        dsig = np.where(ss > 0, sd / (2.0 * np.where(ss > 0, sig, 1.0)), 0.0)
+        return sig, dsig
+
+    pos = list(constraints.position)
+    P, Pd = X[:, pos], Xd[:, pos]
+    Gp, Gdp = G[:, pos][:, :, pos], Gd[:, pos][:, :, pos]
+    blocks = []  # (margin, sigma, dmargin, dsigma), each (N, k)
+    if constraints.n_boxes:
+        lo, hi = constraints.box_lo, constraints.box_hi                 # (nb, d)
+        q = np.clip(P[:, None, :], lo, hi)                              # (N, nb, d)
+        dv = P[:, None, :] - q
+        d2 = np.sum(dv * dv, axis=-1)
+        out = d2 > 1e-24
+        a = dv / np.sqrt(np.where(out, d2, 1.0))[..., None]
+        marg = np.sum(a * dv, axis=-1)                                  # aᵀp − aᵀq
+        sig, dsig = spread(a, Gp, Gdp)
+        dm = np.sum(a * Pd[:, None, :], axis=-1)
+        inside = np.maximum(np.max(P[:, None, :] - hi, axis=-1), np.max(lo - P[:, None, :], axis=-1))
+        blocks.append((np.where(out, marg, inside), np.where(out, sig, 0.0),
+                       np.where(out, dm, 0.0), np.where(out, dsig, 0.0)))
+    for H, g in constraints.polytopes:
+        j = np.argmax(P @ H.T - g, axis=1)
+        a, gam = H[j][:, None, :], g[j][:, None]                        # (N, 1, d)
+        sig, dsig = spread(a, Gp, Gdp)
+        blocks.append((np.sum(a * P[:, None, :], axis=-1) - gam, sig,
+                       np.sum(a * Pd[:, None, :], axis=-1), dsig))
+    if constraints.alpha.shape[0]:
+        al = constraints.alpha
+        sig, dsig = spread(al, G, Gd)
+        blocks.append((X @ al.T - constraints.gamma, sig, Xd @ al.T, dsig))
+    if constraints.beta.shape[0]:
+        kb = constraints.beta @ dynamics.K                             # rows (Kᵀβ)ᵀ
+        Ld = Acl @ L + L @ Acl.T
+        sig, dsig = spread(kb, L, Ld)
+        marg = np.broadcast_to(constraints.beta @ u - constraints.eta, sig.shape)
+        blocks.append((marg, sig, np.zeros_like(sig), dsig))
+    marg, sig, dmarg, dsig = (np.concatenate([b[i] for b in blocks], axis=1) for i in range(4))
+    h = marg - c * sig
+    cond = dmarg - c * dsig + lam * h
+    cap = rsk = None
+    if risk == "tight":
+        cap = capacity(marg, sig, dmarg, dsig, lam, check)
+        rsk = quantile_risk(cap).sum(axis=1)
+    Sp, Lp = dynamics.update(S[-1], L[-1])
+    return IntervalOutput(h, cond, cap, rsk, X[-1].copy(), Sp, Lp)
