@@ -65,14 +65,14 @@ def risk_quantile(delta):
     float or ndarray
     """
     if np.ndim(delta) == 0:
-        return float(ndtri(1.0 - as_probability("delta", delta)))
+        return float(-ndtri(as_probability("delta", delta)))
     d = as_array("delta", delta)
     if np.any((d <= 0) | (d >= 1)):
         from .errors import ProbabilityError
 
         bad = d[(d <= 0) | (d >= 1)][0]
         raise ProbabilityError(f"delta must lie in the open interval (0, 1); got {bad!r}.")
-    return ndtri(1.0 - d)
+    return -ndtri(d)  # = Φ⁻¹(1 − δ), without the cancellation in 1 − δ
 
 
 def quantile_risk(c):
@@ -476,7 +476,8 @@ class RiskAllocationProgram:
         w = as_vector("needs", needs, size=self.delta.shape[0])
         self.needs.value = w
         self.budget.value = p_safe
-        self.problem.solve(solver=cp.CLARABEL)
+        self.problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11,
+                           tol_feas=1e-11)
         feasible = self.problem.status in ("optimal", "optimal_inaccurate")
         deltas = np.asarray(self.delta.value, float) if feasible else w.copy()
         return RiskAllocation(deltas, w, p_safe, feasible)

@@ -1,0 +1,185 @@
+import os
+import pickle
+
+import numpy as np
+import pytest
+from _helpers import ENV4, triple_integrator
+
+import symgbt as sg
+from symgbt import kernels
+from symgbt.barriers import risk_quantile, state_barrier
+from symgbt.geometry import closest_point_halfspace, lift_halfspace
+from symgbt.kernels import IntervalConstraints, IntervalKernel, interval_reference
+
+
+def hexagon(center, radius):
+    ang = np.linspace(0, 2 * np.pi, 7)[:-1]
+    H = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    return sg.Polytope(H, H @ np.asarray(center) + radius)
+
+
+def env4_constraints(system, polytopes=()):
+    obs = [sg.Box(lo, hi) for lo, hi in ENV4] + list(polytopes)
+    vel = sg.Box([-10, -10], [10, 10]) if system.n_states == 4 else None
+    return IntervalConstraints.build(system, obs, control_bounds=sg.Box([-10, -10], [10, 10]),
+                                     workspace=sg.Box([0, 0], [50, 50]), velocity_bounds=vel)
+
+
+def random_beliefs(n, m, count, rng, scale=1.0):
+    for _ in range(count):
+        A, Bm = rng.normal(size=(n, n)), rng.normal(size=(n, n))
+        mean = np.concatenate([rng.uniform(0, 50, 2), rng.normal(scale=2, size=n - 2)])
+        yield (mean, 0.05 * np.eye(n) + 0.05 * scale * A @ A.T, 0.02 * scale * Bm @ Bm.T,
+               rng.uniform(-3, 3, m))
+
+
+def assert_matches(out, ref, tol=1e-10):
+    for name in ("h", "condition", "mean", "Sigma", "Lambda"):
+        a, b = getattr(out, name), getattr(ref, name)
+        scale = max(1.0, np.max(np.abs(b)))
+        np.testing.assert_allclose(a, b, atol=tol * scale, err_msg=name)
+    if ref.capacity is not None:
+        finite = np.abs(ref.capacity) < 1e29
+        np.testing.assert_array_equal(np.abs(out.capacity) < 1e29, finite)
+        np.testing.assert_allclose(out.capacity[finite], ref.capacity[finite], rtol=1e-9,
+                                   atol=1e-9)
+        np.testing.assert_allclose(out.risk, ref.risk, atol=1e-12)
+
+
+@pytest.mark.parametrize("risk, check", [("uniform", "barrier"), ("tight", "barrier"),
+                                         ("tight", "dense")])
+def test_kernel_matches_numpy_reference_double_integrator(risk, check, rng):
+    s = sg.double_integrator()
+    dyn = sg.BeliefDynamics(s)
+    cons = env4_constraints(s, [hexagon((30, 45), 3.0)])
+    M = cons.n_constraints
+    assert M == 7 + 1 + 4 + 4 + 4
+    c = risk_quantile(np.full(M, 0.1 / M))
+    k = IntervalKernel(dyn, cons, c, risk=risk, check=check)
+    assert k.backend == "jit"
+    for x, S, L, u in random_beliefs(4, 2, 40, rng):
+        out = k(x, S, L, u)
+        ref = interval_reference(dyn, cons, c, x, S, L, u, risk=risk, check=check)
+        assert_matches(out, ref)
+
+
+@pytest.mark.parametrize("make", [sg.single_integrator, triple_integrator])
+def test_kernel_matches_reference_other_systems(make, rng):
+    s = make()
+    dyn = sg.BeliefDynamics(s)
+    if s.n_states == 3:  # 1-D workspace, one control
+        cons = IntervalConstraints.build(
+            s, [sg.Box([10.0], [12.0]), sg.Polytope([[1.0], [-1.0]], [30.0, -25.0])],
+            halfspaces=[([0.0, 1.0, 0.0], -5.0)], control_bounds=sg.Box([-3.0], [3.0]),
+            workspace=sg.Box([0.0], [50.0]), velocity_bounds=sg.Box([-4, -4], [4, 4]))
+    else:
+        cons = env4_constraints(s)
+    c = risk_quantile(np.full(cons.n_constraints, 0.01))
+    for substeps in (4, 10):
+        k = IntervalKernel(dyn, cons, c, substeps=substeps, barrier_rate=3.0, risk="tight")
+        for x0, S0, L0, u in random_beliefs(s.n_states, s.n_controls, 15, rng) if s.n_states > 2 \
+                else ((rng.uniform(0, 50, 2), 0.1 * np.eye(2), 0.01 * np.eye(2),
+                       rng.uniform(-5, 5, 2)) for _ in range(15)):
+            x0 = x0.copy()
+            x0[0] = rng.uniform(0, 50)
+            ref = interval_reference(dyn, cons, c, x0, S0, L0, u, substeps=substeps,
+                                     barrier_rate=3.0, risk="tight")
+            assert_matches(k(x0, S0, L0, u), ref)
+
+
+def test_kernel_agrees_with_the_barrier_functions(rng):
+    """The box barrier at a grid point equals h of the Euclidean half-space (independent path)."""
+    s = sg.double_integrator()
+    dyn = sg.BeliefDynamics(s)
+    box = sg.Box([17, 17], [33, 33])
+    cons = IntervalConstraints.build(s, [box])
+    k = IntervalKernel(dyn, cons, [risk_quantile(0.01)], substeps=5)
+    b0 = sg.GaussianBelief([10, 12, 1, 0.5], 0.1 * np.eye(4), 0.03 * np.eye(4))
+    u = np.array([0.5, 1.0])
+    out = k(b0.mean, b0.Sigma, b0.Lambda, u).copy()
+    X, S, L, post = dyn.interval(b0, u, 5)
+    for j in range(6):
+        hs = closest_point_halfspace(box, X[j, :2])
+        a, g = lift_halfspace(hs, (0, 1), 4)
+        assert out.h[j, 0] == pytest.approx(state_barrier(X[j], S[j] + L[j], a, g, 0.01),
+                                            abs=1e-10)
+    np.testing.assert_allclose(out.Sigma, post.Sigma, atol=1e-12)
+    np.testing.assert_allclose(out.Lambda, post.Lambda, atol=1e-12)
+
+
+def test_inside_an_obstacle_is_never_safe():
+    s = sg.single_integrator()
+    cons = IntervalConstraints.build(s, [sg.Box([17, 17], [33, 33])])
+    k = IntervalKernel(sg.BeliefDynamics(s), cons, [2.0])
+    out = k([20.0, 25.0], 0.1 * np.eye(2), np.zeros((2, 2)), [0.0, 0.0])
+    assert np.all(out.h < 0)
+
+
+def test_sx_backend_and_no_compiler_fallback(rng, monkeypatch):
+    s = sg.double_integrator()
+    dyn = sg.BeliefDynamics(s)
+    cons = env4_constraints(s)
+    c = risk_quantile(np.full(cons.n_constraints, 0.005))
+    jit = IntervalKernel(dyn, cons, c)
+    sx = IntervalKernel(dyn, cons, c, backend="sx")
+    assert sx.backend == "sx"
+    monkeypatch.setattr(kernels, "_WARNED_NO_CC", False)
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    monkeypatch.setenv("SYMGBT_CACHE_DIR", os.environ["SYMGBT_CACHE_DIR"] + "-nocc")
+    with pytest.warns(RuntimeWarning, match="no C compiler found"):
+        vm = IntervalKernel(dyn, cons, c, substeps=7)
+    assert vm.backend == "sx"
+    with pytest.raises(RuntimeError, match="needs a C compiler"):
+        IntervalKernel(dyn, cons, c, substeps=7, backend="jit")
+    for x, S, L, u in random_beliefs(4, 2, 5, rng):
+        a = jit(x, S, L, u).copy()
+        b = sx(x, S, L, u)
+        assert_matches(b, a, tol=1e-12)
+        assert_matches(vm(x, S, L, u), interval_reference(dyn, cons, c, x, S, L, u, substeps=7))
+
+
+def test_compiled_kernel_is_cached_on_disk(tmp_path, monkeypatch):
+    monkeypatch.setenv("SYMGBT_CACHE_DIR", str(tmp_path / "cache"))
+    s = sg.single_integrator()
+    cons = IntervalConstraints.build(s, [sg.Box([17, 17], [33, 33])])
+    dyn = sg.BeliefDynamics(s)
+    k1 = IntervalKernel(dyn, cons, [2.0])
+    assert k1.library.parent == tmp_path / "cache"
+    mtime = k1.library.stat().st_mtime_ns
+    # Different Δt, gain and obstacle position: same structure, no recompile.
+    s2 = sg.single_integrator(dt=0.25)
+    dyn2 = sg.BeliefDynamics(s2, K=2 * dyn.K)
+    cons2 = IntervalConstraints.build(s2, [sg.Box([5, 5], [9, 30])])
+    k2 = IntervalKernel(dyn2, cons2, [2.5])
+    assert k2.library == k1.library and k2.library.stat().st_mtime_ns == mtime
+    x = ([3.0, 4.0], 0.1 * np.eye(2), 0.02 * np.eye(2), [1.0, 2.0])
+    assert_matches(k2(*x), interval_reference(dyn2, cons2, [2.5], *x))
+    assert not any(p.suffix in (".so", ".c") for p in __import__("pathlib").Path.cwd().iterdir())
+    with pytest.raises(TypeError, match="cannot be pickled"):
+        pickle.dumps(k1)
+
+
+def test_set_quantiles_without_rebuild():
+    s = sg.single_integrator()
+    cons = IntervalConstraints.build(s, [sg.Box([17, 17], [33, 33])])
+    dyn = sg.BeliefDynamics(s)
+    k = IntervalKernel(dyn, cons, [1.0])
+    x = ([10.0, 10.0], 0.1 * np.eye(2), 0.02 * np.eye(2), [1.0, 1.0])
+    k.set_quantiles([3.0])
+    assert_matches(k(*x), interval_reference(dyn, cons, [3.0], *x))
+
+
+def test_bad_kernel_input():
+    s = sg.single_integrator()
+    dyn = sg.BeliefDynamics(s)
+    cons = IntervalConstraints.build(s, [sg.Box([17, 17], [33, 33])])
+    with pytest.raises(ValueError, match="risk must be one of"):
+        IntervalKernel(dyn, cons, [1.0], risk="loose")
+    with pytest.raises(ValueError, match="check must be one of"):
+        IntervalKernel(dyn, cons, [1.0], check="sometimes")
+    with pytest.raises(sg.errors.DimensionError, match=r"quantiles must have shape \(1,\)"):
+        IntervalKernel(dyn, cons, [1.0, 2.0])
+    with pytest.raises(sg.errors.DimensionError, match="obstacles must be 2-D"):
+        IntervalConstraints.build(s, [sg.Box([0, 0, 0], [1, 1, 1])])
+    with pytest.raises(ValueError, match="barrier_rate must be a positive finite number"):
+        IntervalKernel(dyn, cons, [1.0], barrier_rate=0.0)
