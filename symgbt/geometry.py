@@ -235,7 +235,8 @@ class Box(Polytope):
         if np.any(hi <= lo):
             i = int(np.argmax(hi <= lo))
             raise PolytopeError(
-                f"hi must exceed lo in every coordinate; got lo[{i}] = {lo[i]} >= hi[{i}] = {hi[i]}."
+                "hi must exceed lo in every coordinate; "
+                f"got lo[{i}] = {lo[i]} >= hi[{i}] = {hi[i]}."
             )
         self.lo, self.hi = lo, hi
         d = lo.shape[0]

@@ -46,7 +46,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ._validation import as_array, as_positive, as_vector
+from ._validation import as_positive, as_vector
 from ._version import __version__
 from .barriers import BIG, barrier_rates, control_barrier_terms, state_barrier_terms
 from .dynamics import BeliefDynamics, belief_rhs, kalman_jump
@@ -412,7 +412,6 @@ def _build_functions(dyn, cons, layout, risk, check, name):
     bd = ca.vertcat(xd, ca.vec(Sd), ca.vec(Ld))
 
     pos = list(cons.position)
-    d = len(pos)
     p = x[pos]
 
     def lift(a_ws):
@@ -771,7 +770,8 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
         marg = np.sum(a * dv, axis=-1)                                  # aᵀp − aᵀq
         sig, dsig = spread(a, Gp, Gdp)
         dm = np.sum(a * Pd[:, None, :], axis=-1)
-        inside = np.maximum(np.max(P[:, None, :] - hi, axis=-1), np.max(lo - P[:, None, :], axis=-1))
+        inside = np.maximum(np.max(P[:, None, :] - hi, axis=-1),
+                            np.max(lo - P[:, None, :], axis=-1))
         blocks.append((np.where(out, marg, inside), np.where(out, sig, 0.0),
                        np.where(out, dm, 0.0), np.where(out, dsig, 0.0)))
     for H, g in constraints.polytopes:

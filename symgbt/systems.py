@@ -142,7 +142,8 @@ class LinearSystem:
         rank = np.linalg.matrix_rank(ctrb)
         if rank < n:
             raise ControllabilityError(
-                f"(A, B) must be controllable; got a controllability matrix of rank {rank} < n = {n}."
+                "(A, B) must be controllable; "
+                f"got a controllability matrix of rank {rank} < n = {n}."
             )
         obsv = control.obsv(self.A, self.C)
         rank = np.linalg.matrix_rank(obsv)

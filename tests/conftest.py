@@ -1,8 +1,6 @@
 import numpy as np
 import pytest
 
-import symgbt as sg
-
 
 @pytest.fixture(scope="session", autouse=True)
 def _kernel_cache(tmp_path_factory):

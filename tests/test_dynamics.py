@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from _helpers import triple_integrator
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
@@ -7,8 +8,6 @@ from scipy.linalg import expm, solve_discrete_are
 
 import symgbt as sg
 from symgbt.errors import DimensionError
-
-from _helpers import triple_integrator
 
 
 def _ode(dyn, u):

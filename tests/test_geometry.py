@@ -77,9 +77,9 @@ def test_min_risk_margin_is_the_mahalanobis_distance():
     mr = min_risk_halfspace(box, mean, cov)
     # Brute force over a fine grid of the boundary of the box.
     t = np.linspace(0, 1, 4001)
-    edges = np.concatenate([
-        np.stack([17 + 16 * t, np.full_like(t, 17)], 1), np.stack([np.full_like(t, 17), 17 + 16 * t], 1),
-        np.stack([17 + 16 * t, np.full_like(t, 33)], 1), np.stack([np.full_like(t, 33), 17 + 16 * t], 1)])
+    side, fix = 17 + 16 * t, np.ones_like(t)
+    edges = np.concatenate([np.stack([side, 17 * fix], 1), np.stack([17 * fix, side], 1),
+                            np.stack([side, 33 * fix], 1), np.stack([33 * fix, side], 1)])
     d = edges - mean
     maha = np.sqrt(np.min(np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d)))
     assert normalized_margin(mr, mean, cov) == pytest.approx(maha, rel=1e-5)

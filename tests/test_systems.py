@@ -64,7 +64,8 @@ def _args(**over):
     "over, err, match",
     [
         (dict(A=np.zeros((4, 3))), DimensionError, r"A must be square; got shape \(4, 3\)"),
-        (dict(B=np.zeros((3, 2))), DimensionError, r"B must have shape \(4, n\); got shape \(3, 2\)"),
+        (dict(B=np.zeros((3, 2))), DimensionError,
+         r"B must have shape \(4, n\); got shape \(3, 2\)"),
         (dict(Q=np.eye(3)), DimensionError, r"Q must be symmetric positive semi-definite with "
                                               r"shape \(2, 2\); got shape \(3, 3\)"),
         (dict(Q=np.array([[0.1, 0.05], [0.0, 0.1]])), CovarianceError, "Q must be symmetric"),

@@ -1,0 +1,132 @@
+"""Speed of the interval kernel: one Δt interval of the 4-D double integrator, m = 10,
+7 boxes (env4) + 4 workspace and 4 velocity keep-ins + 4 control faces.
+
+Prints a table and writes ``benchmarks/results/bench_kernel.json``. All variants run side by
+side in one process, interleaved, on identical inputs.
+
+    python benchmarks/bench_kernel.py [--calls 5000] [--repeats 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import symgbt as sg
+from symgbt.barriers import risk_quantile
+from symgbt.kernels import IntervalConstraints, IntervalKernel, interval_reference
+
+ENV4 = [([8, 12], [14, 18]), ([20, 4], [26, 12]), ([18, 20], [24, 28]), ([32, 14], [40, 22]),
+        ([10, 34], [18, 42]), ([28, 30], [36, 38]), ([40, 28], [46, 34])]
+
+
+def setup():
+    system = sg.double_integrator()
+    dyn = sg.BeliefDynamics(system)
+    cons = IntervalConstraints.build(
+        system, [sg.Box(lo, hi) for lo, hi in ENV4], control_bounds=sg.Box([-10, -10], [10, 10]),
+        workspace=sg.Box([0, 0], [50, 50]), velocity_bounds=sg.Box([-10, -10], [10, 10]))
+    c = np.full(cons.n_constraints, risk_quantile(0.1 / cons.n_constraints))
+    return dyn, cons, c
+
+
+def per_call(fn, calls, repeats):
+    """Median and best time per call (µs) over ``repeats`` batches of ``calls``."""
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        times.append((time.perf_counter() - t) / calls * 1e6)
+    return float(np.median(times)), float(np.min(times))
+
+
+CACHED_LOAD = """
+import time, sys
+sys.path.insert(0, {root!r})
+import numpy as np
+from benchmarks.bench_kernel import setup
+from symgbt.kernels import IntervalKernel
+dyn, cons, c = setup()
+t = time.perf_counter()
+IntervalKernel(dyn, cons, c, risk={risk!r})
+print(time.perf_counter() - t)
+"""
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=5000)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_kernel.json"))
+    args = ap.parse_args(argv)
+
+    dyn, cons, c = setup()
+    rng = np.random.default_rng(0)
+    x0 = np.array([15.0, 19.0, 2.0, 1.0])
+    A = rng.normal(size=(4, 4))
+    S0, L0, u = 0.1 * np.eye(4) + 0.01 * A @ A.T, 0.05 * np.eye(4), np.array([1.0, -0.5])
+    rows, record = [], {"host": platform.node(), "python": platform.python_version(),
+                        "machine": platform.machine(), "cpu_count": os.cpu_count(),
+                        "constraints": cons.n_constraints, "substeps": 10, "variants": {}}
+    root = str(Path(__file__).resolve().parent.parent)
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["SYMGBT_CACHE_DIR"] = cache
+        for risk in ("uniform", "tight"):
+            t = time.perf_counter()
+            k = IntervalKernel(dyn, cons, c, risk=risk)
+            first = time.perf_counter() - t
+            t = time.perf_counter()
+            k = IntervalKernel(dyn, cons, c, risk=risk)
+            cached_in = time.perf_counter() - t
+            out = subprocess.run([sys.executable, "-c", CACHED_LOAD.format(root=root, risk=risk)],
+                                 capture_output=True, text=True, env=dict(os.environ), check=True)
+            cached_new = float(out.stdout.strip().splitlines()[-1])
+            sx = IntervalKernel(dyn, cons, c, risk=risk, backend="sx")
+            ref = interval_reference(dyn, cons, c, x0, S0, L0, u, risk=risk)
+            err = float(np.max(np.abs(k(x0, S0, L0, u).h - ref.h)))
+            timings = {}
+            # Interleave the variants so that machine noise hits them alike.
+            variants = {
+                "compiled (call)": lambda k=k: k(x0, S0, L0, u),
+                "compiled (loaded buffers)": k.evaluate_loaded,
+                "SX virtual machine": lambda sx=sx: sx(x0, S0, L0, u),
+                "numpy reference": lambda risk=risk: interval_reference(
+                    dyn, cons, c, x0, S0, L0, u, risk=risk),
+            }
+            for name, fn in variants.items():
+                calls = args.calls if "numpy" not in name and "SX" not in name else args.calls // 20
+                timings[name] = per_call(fn, max(calls, 50), args.repeats)
+            ratio = timings["numpy reference"][0] / timings["compiled (call)"][0]
+            record["variants"][risk] = {
+                "first_compile_s": first, "cached_load_same_process_s": cached_in,
+                "cached_load_new_process_s": cached_new,
+                "per_interval_us": {k_: {"median": v[0], "best": v[1]} for k_, v in timings.items()},
+                "speedup_vs_numpy": ratio, "max_abs_diff_vs_reference": err,
+            }
+            for name, (med, best) in timings.items():
+                rows.append((risk, name, f"{med:9.2f}", f"{best:9.2f}"))
+            rows.append((risk, "speed-up compiled vs numpy", f"{ratio:9.1f}x", ""))
+            rows.append((risk, "first JIT compile (s)", f"{first:9.3f}", ""))
+            rows.append((risk, "cached load, new process (s)", f"{cached_new:9.4f}", ""))
+            rows.append((risk, "cached load, same process (s)", f"{cached_in:9.4f}", ""))
+    w = max(len(r[1]) for r in rows)
+    print(f"{'risk':8} {'what':{w}} {'median':>10} {'best':>10}   (µs per interval unless noted)")
+    for r in rows:
+        print(f"{r[0]:8} {r[1]:{w}} {r[2]:>10} {r[3]:>10}")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(record, indent=2))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
