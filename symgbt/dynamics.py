@@ -455,7 +455,22 @@ class DiscreteBeliefDynamics:
         )
 
     def flow(self, belief, u, tau):
-        """The DT model defines beliefs at measurement times only."""
+        """Not defined: the DT model knows beliefs at measurement times only.
+
+        Parameters
+        ----------
+        belief : GaussianBelief
+            Belief at a measurement time.
+        u : array_like, shape (m,)
+            Nominal control.
+        tau : float
+            Elapsed time.
+
+        Raises
+        ------
+        ValueError
+            Always.
+        """
         raise ValueError(
             "the discrete-time model defines beliefs at measurement times only; "
             f"got a time {tau:g} after a grid point."

@@ -52,7 +52,17 @@ class Halfspace:
     gamma: float
 
     def margin(self, point):
-        """Signed margin ``alpha^T p - gamma`` (positive on the safe side)."""
+        """Signed margin ``alpha^T p - gamma`` (positive on the safe side).
+
+        Parameters
+        ----------
+        point : array_like, shape (d,)
+            A point.
+
+        Returns
+        -------
+        float
+        """
         return float(self.alpha @ np.asarray(point, dtype=float) - self.gamma)
 
 
@@ -111,12 +121,34 @@ class Polytope:
         return self._center.copy()
 
     def contains(self, point, tol=0.0):
-        """True when ``H p <= g + tol`` (``point`` may be an (N, d) batch)."""
+        """Whether ``H p <= g + tol`` (unit-norm rows).
+
+        Parameters
+        ----------
+        point : array_like, shape (d,) or (N, d)
+            Point(s) in workspace coordinates.
+        tol : float
+            Slack on every face.
+
+        Returns
+        -------
+        bool or ndarray of bool
+        """
         p = np.asarray(point, dtype=float)
         return np.all(p @ self._unit_H.T <= self._unit_g + tol, axis=-1)
 
     def signed_distance(self, point):
-        """Largest face violation ``max_i (h_iᵀp − g_i)/|h_i|`` (negative inside)."""
+        """Largest face violation ``max_i (h_iᵀp − g_i)/|h_i|`` (negative inside).
+
+        Parameters
+        ----------
+        point : array_like, shape (d,) or (N, d)
+            Point(s) in workspace coordinates.
+
+        Returns
+        -------
+        float or ndarray
+        """
         p = np.asarray(point, dtype=float)
         return np.max(p @ self._unit_H.T - self._unit_g, axis=-1)
 

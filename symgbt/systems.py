@@ -96,7 +96,12 @@ class LinearSystem:
         return self.G @ self.Q @ self.G.T
 
     def discretize(self, dt=None):
-        """Exact zero-order-hold discretisation over ``dt`` (default: the sampling time).
+        """Exact zero-order-hold discretisation.
+
+        Parameters
+        ----------
+        dt : float, optional
+            Time step; the measurement interval by default.
 
         Returns
         -------

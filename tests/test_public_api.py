@@ -1,0 +1,61 @@
+"""Every public callable is documented in numpydoc style, parameter by parameter."""
+
+import inspect
+import re
+
+import symgbt as sg
+
+MODULES = [sg, sg.barriers, sg.geometry, sg.kernels, sg.errors]
+
+
+def public_callables():
+    seen = set()
+    for mod in MODULES:
+        for name in getattr(mod, "__all__", []):
+            obj = getattr(mod, name)
+            if inspect.ismodule(obj) or not callable(obj) or id(obj) in seen:
+                continue
+            seen.add(id(obj))
+            yield f"{mod.__name__}.{name}", obj
+            if inspect.isclass(obj):
+                for attr, member in vars(obj).items():
+                    if attr.startswith("_") or not inspect.isfunction(member):
+                        continue
+                    yield f"{mod.__name__}.{name}.{attr}", member
+
+
+def documented_params(doc):
+    m = re.search(r"Parameters\n\s*-{5,}\n(.*?)(\n\s*\n\s*[A-Z][a-z]+\n\s*-{5,}|\Z)", doc, re.S)
+    if not m:
+        return set()
+    names = set()
+    for line in m.group(1).splitlines():
+        hit = re.match(r"\s*([A-Za-z_][\w, ]*?)\s*:", line)
+        if hit and not line.startswith(" " * 8):
+            names.update(n.strip() for n in hit.group(1).split(","))
+    return names
+
+
+def test_every_public_parameter_is_documented():
+    missing = []
+    for qual, obj in public_callables():
+        doc = inspect.getdoc(obj) or ""
+        if not doc:
+            missing.append(f"{qual}: no docstring")
+            continue
+        target = obj.__init__ if inspect.isclass(obj) else obj
+        if inspect.isclass(obj) and issubclass(obj, BaseException):
+            continue
+        try:
+            params = [p for p in inspect.signature(target).parameters.values()
+                      if p.name not in ("self", "cls") and p.kind not in (p.VAR_POSITIONAL,
+                                                                           p.VAR_KEYWORD)]
+        except (TypeError, ValueError):
+            continue
+        if inspect.isclass(obj) and hasattr(obj, "__dataclass_fields__") and "Attributes" in doc:
+            continue
+        have = documented_params(doc)
+        for p in params:
+            if p.name not in have:
+                missing.append(f"{qual}: parameter {p.name!r} undocumented")
+    assert not missing, "\n".join(missing)
