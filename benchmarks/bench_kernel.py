@@ -110,7 +110,8 @@ def main(argv=None):
             record["variants"][risk] = {
                 "first_compile_s": first, "cached_load_same_process_s": cached_in,
                 "cached_load_new_process_s": cached_new,
-                "per_interval_us": {k_: {"median": v[0], "best": v[1]} for k_, v in timings.items()},
+                "per_interval_us": {name: {"median": v[0], "best": v[1]}
+                                    for name, v in timings.items()},
                 "speedup_vs_numpy": ratio, "max_abs_diff_vs_reference": err,
             }
             for name, (med, best) in timings.items():
