@@ -476,8 +476,8 @@ class RiskAllocationProgram:
         w = as_vector("needs", needs, size=self.delta.shape[0])
         self.needs.value = w
         self.budget.value = p_safe
-        self.problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11,
-                           tol_feas=1e-11)
+        self.problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-9, tol_gap_rel=1e-9,
+                           tol_feas=1e-9)
         feasible = self.problem.status in ("optimal", "optimal_inaccurate")
         deltas = np.asarray(self.delta.value, float) if feasible else w.copy()
         return RiskAllocation(deltas, w, p_safe, feasible)

@@ -113,8 +113,11 @@ def test_water_filling_matches_the_convex_program(needs, p_safe):
     if alloc.feasible:
         # Same optimum: equal objective to solver precision; the maximiser is then close
         # (the objective is flat to second order around it).
+        # (Clarabel's answer may exceed the budget by its feasibility tolerance, ~1e-9, which
+        # moves Σ log δ by up to ~1e-9 · Σ 1/δ_j.)
+        slack = 1e-8 * np.sum(1.0 / alloc.deltas)
         assert np.sum(np.log(alloc.deltas)) == pytest.approx(np.sum(np.log(ref.deltas)),
-                                                             abs=1e-7)
+                                                             abs=slack)
         np.testing.assert_allclose(alloc.deltas, ref.deltas, atol=1e-4 * p_safe)
         assert alloc.deltas.sum() == pytest.approx(p_safe, rel=1e-9)
         assert np.all(alloc.deltas >= np.asarray(needs) - 1e-15)
