@@ -250,14 +250,10 @@ def _find_compiler():
 
 
 # --------------------------------------------------------------------------- structure
-def _pattern(*mats, tol=0.0):
-    """Boolean union of the non-zero patterns of matrices of one shape."""
-    mask = np.zeros(np.shape(mats[0])[-2:], dtype=bool)
-    for M in mats:
-        M = np.asarray(M)
-        mask |= np.any(np.abs(M) > tol, axis=tuple(range(M.ndim - 2))) if M.ndim > 2 else (
-            np.abs(M) > tol)
-    return mask
+def _pattern(M):
+    """Structural non-zeros of a matrix, or of a stack of matrices (union over the stack)."""
+    nz = np.abs(np.asarray(M)) > 0
+    return np.any(nz, axis=tuple(range(nz.ndim - 2))) if nz.ndim > 2 else nz
 
 
 def _sparsity(mask):
@@ -280,9 +276,6 @@ class _Layout:
         self.names.append(name)
         self.sparsity.append(_sparsity(mask))
         self.shared.append(shared)
-
-    def index(self, name):
-        return self.names.index(name)
 
 
 def _build_layout(dyn, cons, tables):
