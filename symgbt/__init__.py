@@ -4,12 +4,15 @@
 private modules.
 """
 
-from . import barriers, errors, geometry, kernels
+from . import barriers, benchmarks, errors, geometry, kernels, planners, validity
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
 from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables
 from .geometry import Box, Polytope
 from .kernels import IntervalKernel
+from .plan import Plan, PlanResult, PlanStatus
+from .planners import RRT, SST, plan
+from .problem import Problem
 from .systems import LinearSystem, dlqr_gain, double_integrator, lqr_gain, single_integrator
 
 __all__ = [
@@ -28,6 +31,16 @@ __all__ = [
     "Polytope",
     "Box",
     "IntervalKernel",
+    "Problem",
+    "plan",
+    "RRT",
+    "SST",
+    "Plan",
+    "PlanResult",
+    "PlanStatus",
+    "benchmarks",
+    "validity",
+    "planners",
     "barriers",
     "geometry",
     "kernels",

@@ -392,6 +392,27 @@ class DiscreteBeliefDynamics:
         self.F, self.H, self.Qd = system.discretize()
         self.F_cl = self.F - self.H @ self.K
 
+    def grid_tables(self):
+        """The DT model as a two-point grid ``(t_k, t_{k+1})`` in :class:`FlowTables` form.
+
+        ``Phi = (I, F)``, ``Psi = (0, H)``, ``W = (0, Q_d)``, ``Phi_cl = (I, F − H K_d)``: the
+        second point is the prior at the next measurement, and the Kalman jump applied to it
+        gives discreteKF3–4. The interval kernel evaluates the DT model on this grid.
+
+        Returns
+        -------
+        FlowTables
+        """
+        n, mu = self.H.shape
+        eye, zero = np.eye(n), np.zeros((n, n))
+        return FlowTables(
+            np.array([0.0, self.system.dt]),
+            np.stack([eye, self.F]),
+            np.stack([np.zeros((n, mu)), self.H]),
+            np.stack([zero, self.Qd]),
+            np.stack([eye, self.F_cl]),
+        )
+
     def step(self, belief, u):
         """One interval: returns ``(Sigma_prior, posterior belief)``.
 

@@ -14,6 +14,9 @@ __all__ = [
     "ControllabilityError",
     "ObservabilityError",
     "PolytopeError",
+    "InfeasibleStartError",
+    "InvalidGoalError",
+    "InfeasibleControlError",
 ]
 
 
@@ -47,3 +50,15 @@ class ObservabilityError(SymgbtError, ValueError):
 
 class PolytopeError(SymgbtError, ValueError):
     """A polytope is empty, unbounded or malformed."""
+
+
+class InfeasibleStartError(SymgbtError, ValueError):
+    """The start belief already violates a chance constraint."""
+
+
+class InvalidGoalError(SymgbtError, ValueError):
+    """The goal region is outside the workspace, inside an obstacle, or too small."""
+
+
+class InfeasibleControlError(SymgbtError, ValueError):
+    """The feedback gain's own spread leaves no nominal control inside the control bounds."""

@@ -49,7 +49,7 @@ import numpy as np
 from ._validation import as_positive, as_vector
 from ._version import __version__
 from .barriers import BIG, barrier_rates, control_barrier_terms, state_barrier_terms
-from .dynamics import BeliefDynamics, belief_rhs, kalman_jump
+from .dynamics import BeliefDynamics, FlowTables, belief_rhs, kalman_jump
 from .errors import DimensionError
 from .geometry import Box, Polytope
 
@@ -530,10 +530,14 @@ class IntervalKernel:
     backend : {"auto", "jit", "sx"}
         ``"jit"`` compiles with the C compiler, ``"sx"`` uses CasADi's SX virtual machine,
         ``"auto"`` compiles when a compiler is found and warns otherwise.
+    tables : FlowTables, optional
+        Grid tables to use instead of ``dynamics.flow_tables(substeps)``; the grid then has
+        ``len(tables.taus)`` points. The discrete-time checker passes the two-point grid
+        ``(I, F)`` of the DT model here.
     """
 
     def __init__(self, dynamics, constraints, quantiles, substeps=10, barrier_rate=None,
-                 risk="uniform", check="barrier", backend="auto"):
+                 risk="uniform", check="barrier", backend="auto", tables=None):
         global _WARNED_NO_CC
         if not isinstance(dynamics, BeliefDynamics):
             raise TypeError(f"dynamics must be a BeliefDynamics; got {type(dynamics).__name__}.")
@@ -549,7 +553,11 @@ class IntervalKernel:
             raise ValueError(f"backend must be 'auto', 'jit' or 'sx'; got {backend!r}.")
         self.dynamics, self.constraints = dynamics, constraints
         self.substeps = as_positive("substeps", substeps, integer=True)
-        self.tables = dynamics.flow_tables(self.substeps)
+        if tables is None:
+            tables = dynamics.flow_tables(self.substeps)
+        elif not isinstance(tables, FlowTables):
+            raise TypeError(f"tables must be FlowTables; got {type(tables).__name__}.")
+        self.tables = tables
         dt = dynamics.system.dt
         self.barrier_rate = (self.substeps / dt if barrier_rate is None
                              else as_positive("barrier_rate", barrier_rate))
@@ -557,7 +565,7 @@ class IntervalKernel:
         M = constraints.n_constraints
         self.quantiles = as_vector("quantiles", quantiles, size=M)
         self._layout = _build_layout(dynamics, constraints, self.tables)
-        N = self.substeps + 1
+        N = self.tables.taus.shape[0]
         key = _signature(dynamics, constraints, self._layout, risk, check, N)
         self.name = f"symgbt_{key}"
         self._function = self._load(backend)
@@ -571,7 +579,7 @@ class IntervalKernel:
     # ---------------------------------------------------------- construction
     def _load(self, backend):
         """The interval function: from the disk cache, freshly compiled, or on the SX VM."""
-        N = self.substeps + 1
+        N = self.tables.taus.shape[0]
         so = cache_dir() / f"{self.name}.so"
         if backend != "sx" and so.exists():
             self.backend, self.library = "jit", so
@@ -689,7 +697,7 @@ class IntervalKernel:
 
 # --------------------------------------------------------------------------- reference
 def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u, substeps=10,
-                       barrier_rate=None, risk="uniform", check="barrier"):
+                       barrier_rate=None, risk="uniform", check="barrier", tables=None):
     """numpy reference of :class:`IntervalKernel` (closed-form derivatives, no CasADi).
 
     Vectorised over the grid and over the constraints of each kind; ``ḣ`` is written out by
@@ -716,6 +724,8 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
         As in :class:`IntervalKernel`.
     check : {"barrier", "dense"}
         As in :class:`IntervalKernel`.
+    tables : FlowTables, optional
+        As in :class:`IntervalKernel`.
 
     Returns
     -------
@@ -726,7 +736,7 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
     s = dynamics.system
     lam = substeps / s.dt if barrier_rate is None else float(barrier_rate)
     c = np.asarray(quantiles, dtype=float)
-    tab = dynamics.flow_tables(substeps)
+    tab = dynamics.flow_tables(substeps) if tables is None else tables
     x0, S0, L0, u = (np.asarray(v, dtype=float) for v in (mean, Sigma, Lambda, u))
     PhiT, PclT = np.swapaxes(tab.Phi, 1, 2), np.swapaxes(tab.Phi_cl, 1, 2)
     X = tab.Phi @ x0 + tab.Psi @ u                                   # (N, n)

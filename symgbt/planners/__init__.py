@@ -1,0 +1,105 @@
+"""Belief-tree planners: GBT-RRT and GBT-SST, their tree storage and stop conditions."""
+
+from ._base import TreePlanner
+from ._tree import BeliefTree
+from .rrt import RRT
+from .sst import SST
+from .termination import (
+    AllOf,
+    AnyOf,
+    CostReached,
+    FirstSolution,
+    IterationLimit,
+    SearchState,
+    StopCondition,
+    TimeLimit,
+)
+
+__all__ = [
+    "RRT",
+    "SST",
+    "TreePlanner",
+    "BeliefTree",
+    "StopCondition",
+    "SearchState",
+    "TimeLimit",
+    "IterationLimit",
+    "FirstSolution",
+    "CostReached",
+    "AnyOf",
+    "AllOf",
+    "planner",
+    "plan",
+]
+
+_PLANNERS = {"rrt": RRT, "sst": SST}
+
+
+def planner(name, **params):
+    """A planner by name.
+
+    Parameters
+    ----------
+    name : {"rrt", "sst"}
+        Planner name.
+    **params
+        Its parameters.
+
+    Returns
+    -------
+    TreePlanner
+    """
+    return _by_name(name, params)
+
+
+def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iterations=None,
+         stop=None, callback=None, callback_every=100, **params):
+    """Plan on ``problem``: the one-call entry point.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    planner : {"rrt", "sst"} or TreePlanner
+        The planner, by name (then ``params`` are its parameters) or as an instance.
+    mode : {"ct", "dt"}
+        Continuous-time or discrete-time validity.
+    seed : int or numpy.random.Generator, optional
+        Randomness of the search.
+    time_limit : float, optional
+        Wall-clock budget in seconds (default 30). RRT stops earlier at the first solution;
+        SST uses the whole budget.
+    max_iterations : int, optional
+        Iteration budget.
+    stop : StopCondition, optional
+        Replaces the planner's default stop condition (the budgets still apply).
+    callback : callable, optional
+        ``callback(iteration, nodes, best_cost, elapsed)``; returning True stops.
+    callback_every : int
+        Iterations between callbacks.
+    **params
+        Planner parameters (only with a planner given by name).
+
+    Returns
+    -------
+    PlanResult
+    """
+    if isinstance(planner, TreePlanner):
+        if params:
+            raise TypeError(f"params must be empty when planner is an instance; got "
+                            f"{sorted(params)} (use planner.set_params).")
+        algo = planner
+    else:
+        algo = _by_name(planner, params)
+    return algo.solve(problem, mode=mode, seed=seed, stop=stop, time_limit=time_limit,
+                      max_iterations=max_iterations, callback=callback,
+                      callback_every=callback_every)
+
+
+def _by_name(name, params):
+    try:
+        cls = _PLANNERS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"planner must be one of {sorted(_PLANNERS)} or a TreePlanner; "
+                         f"got {name!r}.") from None
+    return cls(**params)

@@ -1,0 +1,255 @@
+"""Array storage of a belief tree and its Wasserstein-2 nearest neighbour.
+
+Nodes live in a structure of arrays grown geometrically (doubling); removed nodes free
+their slot for reuse. The nearest-neighbour query is one vectorised expression over the
+stored nodes.
+
+The metric is the Wasserstein-2 distance between the node's state distribution
+``N(x̄, Γ)`` and the sample ``N(s, S_s)``, both restricted to the sampled coordinates (the
+positions, and the velocities where they are bounded). The sample covariance ``S_s`` is
+fixed, so the covariance part of
+
+    W2² = |x̄ − s|² + tr Γ + tr S_s − 2 tr (S_s^{1/2} Γ S_s^{1/2})^{1/2}
+
+is a constant of each node, computed once when the node is added; with the default point
+sample (``S_s = 0``) it is ``tr Γ``. A query is then ``base − 2 key·s + |s|²`` with
+``base = |key|² + (that constant)`` stored per node, so the distance to every node costs one
+matrix-vector product. Nodes that may not be expanded carry ``base = inf``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._linalg import sqrt_psd, symmetrize
+
+
+class BeliefTree:
+    """A tree of beliefs with their edges.
+
+    Parameters
+    ----------
+    n, m : int
+        State and control dimensions.
+    max_steps : int
+        Most intervals of one edge.
+    key_index : array_like of int
+        State indices the metric uses.
+    sample_cov : ndarray, shape (ns, ns)
+        Covariance of the samples (zeros for point samples).
+    capacity : int
+        Initial number of node slots.
+    """
+
+    _FIELDS = ("mean", "Sigma", "Lambda", "key", "base", "parent", "cost", "depth",
+               "edge_u", "edge_k", "children", "alive", "active")
+
+    def __init__(self, n, m, max_steps, key_index, sample_cov, capacity=256):
+        self.n, self.m, self.max_steps = n, m, max_steps
+        self.key_index = np.asarray(key_index, dtype=int)
+        ns = self.key_index.shape[0]
+        self.sample_cov = np.asarray(sample_cov, dtype=float).reshape(ns, ns)
+        self._point = not np.any(self.sample_cov)
+        self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
+        self._sample_trace = float(np.trace(self.sample_cov))
+        self._kx = np.ix_(self.key_index, self.key_index)
+        self.size = 0          # high-water mark of used slots
+        self.n_alive = 0
+        self._free = []
+        self._allocate(capacity)
+
+    # ---------------------------------------------------------------- storage
+    def _allocate(self, cap):
+        n, m, k, ns = self.n, self.m, self.max_steps, self.key_index.shape[0]
+        new = {
+            "mean": np.zeros((cap, n)),
+            "Sigma": np.zeros((cap, n, n)),
+            "Lambda": np.zeros((cap, n, n)),
+            "key": np.zeros((cap, ns)),
+            "base": np.full(cap, np.inf),
+            "parent": np.full(cap, -1, dtype=np.int64),
+            "cost": np.full(cap, np.inf),
+            "depth": np.zeros(cap, dtype=np.int64),
+            "edge_u": np.zeros((cap, k, m)),
+            "edge_k": np.zeros(cap, dtype=np.int64),
+            "children": np.zeros(cap, dtype=np.int64),
+            "alive": np.zeros(cap, dtype=bool),
+            "active": np.zeros(cap, dtype=bool),
+        }
+        for name, arr in new.items():
+            old = getattr(self, name, None)
+            if old is not None:
+                arr[: old.shape[0]] = old
+            setattr(self, name, arr)
+        self.capacity = cap
+
+    def covariance_constant(self, Sigma, Lambda):
+        """The covariance part of ``W2²`` between a node and the sample distribution.
+
+        Parameters
+        ----------
+        Sigma, Lambda : ndarray, shape (n, n)
+            The node's covariances.
+
+        Returns
+        -------
+        float
+        """
+        G = (Sigma + Lambda)[self._kx]
+        if self._point:
+            return float(np.trace(G))
+        r = self._sample_root
+        ev = np.linalg.eigvalsh(symmetrize(r @ G @ r))
+        return float(np.trace(G) + self._sample_trace - 2.0 * np.sum(np.sqrt(np.clip(ev, 0, None))))
+
+    def add(self, parent, mean, Sigma, Lambda, cost, controls):
+        """Add a node; returns its index.
+
+        Parameters
+        ----------
+        parent : int
+            Parent index (-1 for the root).
+        mean : ndarray, shape (n,)
+            Mean.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances (after the update at the node's measurement time).
+        cost : float
+            Cost from the root.
+        controls : ndarray, shape (k, m)
+            Nominal controls of the edge from the parent (``k = 0`` for the root).
+
+        Returns
+        -------
+        int
+        """
+        if self._free:
+            i = self._free.pop()
+        else:
+            if self.size == self.capacity:
+                self._allocate(2 * self.capacity)
+            i = self.size
+            self.size += 1
+        self.mean[i] = mean
+        self.Sigma[i] = Sigma
+        self.Lambda[i] = Lambda
+        key = mean[self.key_index]
+        self.key[i] = key
+        self.base[i] = key @ key + self.covariance_constant(Sigma, Lambda)
+        self.parent[i] = parent
+        self.cost[i] = cost
+        k = len(controls)
+        self.edge_k[i] = k
+        self.edge_u[i, :k] = controls
+        self.children[i] = 0
+        self.alive[i] = self.active[i] = True
+        if parent >= 0:
+            self.children[parent] += 1
+            self.depth[i] = self.depth[parent] + k
+        else:
+            self.depth[i] = 0
+        self.n_alive += 1
+        return i
+
+    def deactivate(self, i):
+        """Keep node ``i`` in the tree but never select it for expansion again.
+
+        Parameters
+        ----------
+        i : int
+            Node index.
+        """
+        self.active[i] = False
+        self.base[i] = np.inf
+
+    def remove(self, i):
+        """Remove node ``i`` (a leaf) and free its slot.
+
+        Parameters
+        ----------
+        i : int
+            Node index.
+        """
+        if self.children[i]:
+            raise ValueError(f"only leaves can be removed; node {i} has children.")
+        self.alive[i] = self.active[i] = False
+        self.base[i] = np.inf
+        p = self.parent[i]
+        if p >= 0:
+            self.children[p] -= 1
+        self.parent[i] = -1
+        self._free.append(i)
+        self.n_alive -= 1
+
+    # ---------------------------------------------------------------- queries
+    def distances2(self, sample_key):
+        """``W2²`` from every slot to the sample (``inf`` for inactive and free slots).
+
+        Parameters
+        ----------
+        sample_key : ndarray, shape (ns,)
+            Sampled mean.
+
+        Returns
+        -------
+        ndarray, shape (size,)
+        """
+        s = self.size
+        return self.base[:s] - 2.0 * (self.key[:s] @ sample_key) + sample_key @ sample_key
+
+    def nearest(self, sample_key):
+        """Index of the active node nearest to the sample.
+
+        Parameters
+        ----------
+        sample_key : ndarray, shape (ns,)
+            Sampled mean.
+
+        Returns
+        -------
+        int
+        """
+        s = self.size
+        return int(np.argmin(self.base[:s] - 2.0 * (self.key[:s] @ sample_key)))
+
+    def path(self, i):
+        """Node indices from the root to ``i``.
+
+        Parameters
+        ----------
+        i : int
+            Node index.
+
+        Returns
+        -------
+        list of int
+        """
+        out = []
+        while i >= 0:
+            out.append(int(i))
+            i = self.parent[i]
+        return out[::-1]
+
+    def controls_to(self, i):
+        """The nominal controls from the root to node ``i``, shape (k, m).
+
+        Parameters
+        ----------
+        i : int
+            Node index.
+
+        Returns
+        -------
+        ndarray
+        """
+        nodes = self.path(i)[1:]
+        if not nodes:
+            return np.zeros((0, self.m))
+        return np.concatenate([self.edge_u[j, : self.edge_k[j]] for j in nodes])
+
+    @property
+    def nbytes(self):
+        """Bytes held by the node arrays."""
+        return int(sum(getattr(self, f).nbytes for f in self._FIELDS))
+
+    def __len__(self):
+        return self.n_alive
