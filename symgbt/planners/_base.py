@@ -28,7 +28,7 @@ from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem, goal_risk, steady_state
 from ..validity import GoalTest, validity_checker
 from ._tree import BeliefTree
-from .termination import FirstSolution, IterationLimit, SearchState, StopCondition, TimeLimit
+from .termination import IterationLimit, SearchState, StopCondition, TimeLimit
 
 __all__ = ["TreePlanner", "COMMON_DEFAULTS"]
 
@@ -248,9 +248,10 @@ class TreePlanner:
         return float(u @ u) * self._dt
 
     def _extend(self, checker, goal, tree, i, key, st, stats):
-        """Propagate one edge from node ``i``; returns ``(node, reached)`` or ``(None, False)``.
+        """Propagate one edge from node ``i`` toward ``key``.
 
-        The node is added to the tree by the caller through ``self._accept``.
+        Returns ``(mean, Sigma, Lambda, cost, controls, reached)`` of the new node, or None
+        when no interval is valid; the caller decides whether to add it.
         """
         k = int(st.steps[st.i])
         x = tree.mean[i]
@@ -266,7 +267,8 @@ class TreePlanner:
             if r >= 0:
                 stats["rejected"][checker.kinds[r]] += 1
                 break
-            x, S, L = checker.end
+            # copies: a failing next interval overwrites the kernel's outputs
+            x, S, L = (a.copy() for a in checker.end)
             cost += c
             done += 1
             if goal(x, S, L):
@@ -274,7 +276,7 @@ class TreePlanner:
                 break
         if done == 0 or (done < k and not reached and not self.keep_prefix):
             return None
-        return x.copy(), S.copy(), L.copy(), cost, np.repeat(u[None], done, axis=0), reached
+        return x, S, L, cost, np.repeat(u[None], done, axis=0), reached
 
     # ---------------------------------------------------------------- driver
     def solve(self, problem, mode="ct", seed=None, stop=None, time_limit=None,
