@@ -223,6 +223,7 @@ class GoalTest:
         self.p_safe = problem.p_safe
         self._H, self._g = problem.goal.unit_faces
         self._ix = np.ix_(self.position, self.position)
+        self._half = self.p_safe < 0.5
 
     def risk(self, mean, Sigma, Lambda):
         """Boole bound on ``P(x ∉ X_goal)``.
@@ -255,8 +256,7 @@ class GoalTest:
         -------
         bool
         """
-        p = mean[self.position]
-        if np.any(self._H @ p > self._g) and self.p_safe < 0.5:
+        if self._half and (self._H @ mean[self.position] - self._g).max() > 0.0:
             return False  # a mean outside the goal leaves at least half the mass outside
         return self.risk(mean, Sigma, Lambda) <= self.p_safe
 

@@ -51,10 +51,15 @@ _BLOCK = 512
 
 
 class _Stream:
-    """Random numbers drawn in blocks (one generator call per block, not per use)."""
+    """Random numbers drawn in blocks (one generator call per block, not per use).
 
-    def __init__(self, rng, ns, m, nc, max_steps):
-        self.rng, self.ns, self.m, self.nc, self.max_steps = rng, ns, m, nc, max_steps
+    ``controls[i]`` holds the ``nc`` candidate controls of iteration ``i`` already scaled
+    into the bounding box of ``U``, plus one spare row for the steering control.
+    """
+
+    def __init__(self, rng, ns, nc, max_steps, ulo, uhi):
+        self.rng, self.ns, self.nc, self.max_steps = rng, ns, nc, max_steps
+        self.ulo, self.uspan = ulo, uhi - ulo
         self.i = _BLOCK
 
     def refill(self):
@@ -62,7 +67,9 @@ class _Stream:
         self.unit = r.random((_BLOCK, self.ns))
         self.bias = r.random(_BLOCK)
         self.steps = r.integers(1, self.max_steps + 1, _BLOCK)
-        self.controls = r.random((_BLOCK, self.nc, self.m))
+        m = self.ulo.shape[0]
+        self.controls = np.empty((_BLOCK, self.nc + 1, m))
+        self.controls[:, : self.nc] = self.ulo + r.random((_BLOCK, self.nc, m)) * self.uspan
         self.i = 0
 
 
@@ -163,6 +170,7 @@ class TreePlanner:
             PsiK.append(F @ PsiK[-1] + H)
         self._PhiKs = [P[idx] for P in PhiK]
         self._PsiKs = [P[idx] for P in PsiK]
+        self._PsiKsT = [np.ascontiguousarray(P.T) for P in self._PsiKs]
         self._pinv = [np.linalg.pinv(P) if k else None for k, P in enumerate(self._PsiKs)]
         # Nominal positions on the dense grid of one interval: P = T [x; u].
         ct = dyn.flow_tables(problem.substeps)
@@ -214,26 +222,29 @@ class TreePlanner:
         return self._lo + u * self._span
 
     def _control(self, st, x, key, k):
-        """The nominal control of the edge: the best candidate toward the sample."""
-        i = st.i
-        cands = self._ulo + st.controls[i] * (self._uhi - self._ulo)
-        if not self._ubox:
-            inside = np.all(cands @ self._U_H.T <= self._U_g, axis=1)
-            cands = cands[inside]
+        """The nominal control of the edge: the candidate whose mean ends nearest the sample."""
+        nc = self.n_candidates
+        cands = st.controls[st.i]
+        r = key - self._PhiKs[k] @ x                      # what the control must add
         if self.steer:
-            u = self._pinv[k] @ (key - self._PhiKs[k] @ x)
+            u = cands[nc]
+            np.dot(self._pinv[k], r, out=u)
             if self._ubox:
-                u = np.clip(u, self._slo, self._shi)
-                cands = np.vstack([cands, u[None]])
-            elif np.all(self._U_H @ u <= self._U_g_tight):
-                cands = np.vstack([cands, u[None]])
-        if len(cands) == 0:
-            return None
+                np.minimum(np.maximum(u, self._slo, out=u), self._shi, out=u)
+                cands = cands if nc else cands[nc:]
+            else:
+                ok = (self._U_H @ u <= self._U_g_tight).all()
+                cands = cands if ok else cands[:nc]
+        else:
+            cands = cands[:nc]
+        if not self._ubox:
+            cands = cands[(cands @ self._U_H.T <= self._U_g).all(axis=1)]
+            if len(cands) == 0:
+                return None
         if len(cands) == 1:
             return cands[0]
-        ends = self._PhiKs[k] @ x + cands @ self._PsiKs[k].T
-        diff = ends - key
-        return cands[int(np.argmin(np.einsum("ij,ij->i", diff, diff)))]
+        diff = cands @ self._PsiKsT[k] - r
+        return cands[int(np.argmin((diff * diff).sum(axis=1)))]
 
     def _interval_cost(self, x, u):
         if self.cost == "length":
@@ -351,7 +362,7 @@ class TreePlanner:
                           sample_cov)
         root = tree.add(-1, b.mean, b.Sigma, b.Lambda, 0.0, np.zeros((0, s.n_controls)))
         nc = self.n_candidates
-        st = _Stream(rng, len(problem.sample_indices), s.n_controls, nc, self.max_steps)
+        st = _Stream(rng, len(problem.sample_indices), nc, self.max_steps, self._ulo, self._uhi)
         state = SearchState(0, 1, math.inf, 0.0)
         self._search = {"best": None, "best_cost": math.inf, "first": None, "history": [],
                         "closest": (goal.distance(b.mean), np.zeros((0, s.n_controls))),

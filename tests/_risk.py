@@ -1,0 +1,51 @@
+"""An independent measure of a CT plan's risk: exact Gaussian probabilities per constraint.
+
+For every point of a belief grid: P(position in each obstacle box) by inclusion-exclusion of
+the bivariate normal CDF, P(outside each workspace/velocity face) and P(control outside each
+face of U) by the normal CDF. Their sum is the Boole bound of the paper's chance constraint
+computed without separating half-spaces, so it must stay below P_safe.
+"""
+
+import numpy as np
+from scipy.stats import multivariate_normal, norm
+
+
+def box_probability(mean, cov, lo, hi):
+    """P(x in [lo, hi]) for x ~ N(mean, cov) in 2-D (inclusion-exclusion of the CDF)."""
+    mvn = multivariate_normal(mean=mean, cov=cov, allow_singular=True)
+    c = lambda x, y: mvn.cdf([x, y])  # noqa: E731
+    return max(c(hi[0], hi[1]) - c(lo[0], hi[1]) - c(hi[0], lo[1]) + c(lo[0], lo[1]), 0.0)
+
+
+def exact_risks(problem, means, Sigma, Lambda, controls, substeps):
+    """Per-point total risk (N,) of a dense CT belief grid."""
+    s = problem.system
+    pos = list(s.position)
+    K = problem.gain
+    N = means.shape[0]
+    out = np.zeros(N)
+    for j in range(N):
+        G = Sigma[j] + Lambda[j]
+        Gp = G[np.ix_(pos, pos)]
+        p = means[j, pos]
+        r = 0.0
+        for o in problem.obstacles:
+            r += box_probability(p, Gp, o.lo, o.hi)
+        for box, idx in ((problem.bounds, pos), (problem.velocity_bounds, list(s.velocity))):
+            if box is None:
+                continue
+            for i, k in enumerate(idx):
+                sd = np.sqrt(G[k, k])
+                r += norm.cdf((box.lo[i] - means[j, k]) / sd) + norm.sf((box.hi[i] - means[j, k]) / sd)
+        k_int = min(j // substeps, len(controls) - 1)
+        u = controls[k_int]
+        Cu = K @ Lambda[j] @ K.T
+        U = problem.control_bounds
+        for i in range(U.dim):
+            sd = np.sqrt(max(Cu[i, i], 0.0))
+            if sd == 0:
+                r += float(u[i] < U.lo[i]) + float(u[i] > U.hi[i])
+            else:
+                r += norm.cdf((U.lo[i] - u[i]) / sd) + norm.sf((U.hi[i] - u[i]) / sd)
+        out[j] = r
+    return out

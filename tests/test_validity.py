@@ -1,0 +1,147 @@
+import numpy as np
+import pytest
+from _risk import box_probability
+
+import symgbt as sg
+from symgbt.barriers import control_barrier, state_barrier
+from symgbt.geometry import closest_point_halfspace, lift_halfspace
+from symgbt.kernels import interval_reference
+from symgbt.validity import ContinuousValidity, DiscreteValidity, GoalTest
+
+
+def reference_verdict(problem, out, check):
+    """-1 or the first violated column, from a numpy IntervalOutput."""
+    bad = out.h < 0
+    if check == "barrier":
+        bad = bad | (out.condition < 0)
+    if not bad.any():
+        return -1
+    i = int(np.argmax(bad.any(axis=1)))
+    return int(np.argmax(bad[i]))
+
+
+def near_obstacle_intervals(problem, count, rng):
+    """Intervals starting around the obstacles, half of them heading into one."""
+    n, m = problem.system.n_states, problem.system.n_controls
+    out = []
+    for _ in range(count):
+        o = problem.obstacles[rng.integers(len(problem.obstacles))]
+        p = rng.uniform(o.lo - 4, o.hi + 4)
+        mean = np.zeros(n)
+        mean[:2] = np.clip(p, 1, 49)
+        if n == 4:
+            mean[2:] = rng.uniform(-3, 3, 2)
+        S = 0.1 * np.eye(n)
+        L = rng.uniform(0.0, 0.2) * np.eye(n)
+        out.append((mean, S, L, rng.uniform(-9, 9, m)))
+    return out
+
+
+@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
+@pytest.mark.parametrize("check", ["barrier", "dense"])
+def test_ct_checker_agrees_with_the_numpy_reference(system, check, rng):
+    p = sg.benchmarks.problem("env4", system=system).replace(check=check)
+    chk = ContinuousValidity(p)
+    verdicts = []
+    for mean, S, L, u in near_obstacle_intervals(p, 150, rng):
+        ref = interval_reference(p.dynamics, p.constraints, p.quantiles, mean, S, L, u,
+                                 substeps=p.substeps, barrier_rate=p.barrier_rate, check=check)
+        v = chk(mean, S, L, u)
+        assert v == reference_verdict(p, ref, check)
+        np.testing.assert_allclose(chk.end[0], ref.mean, atol=1e-10)
+        np.testing.assert_allclose(chk.end[1], ref.Sigma, atol=1e-10)
+        verdicts.append(v)
+    kinds = {chk.kind(v) for v in verdicts if v >= 0}
+    assert -1 in verdicts and "obstacle" in kinds  # both outcomes were exercised
+
+
+def test_barrier_check_is_stricter_than_dense(rng):
+    p = sg.benchmarks.problem("env4")
+    barrier, dense = ContinuousValidity(p), ContinuousValidity(p.replace(check="dense"))
+    n_strict = 0
+    for mean, S, L, u in near_obstacle_intervals(p, 200, rng):
+        vb, vd = barrier(mean, S, L, u), dense(mean, S, L, u)
+        if vb == -1:
+            assert vd == -1
+        n_strict += vb >= 0 and vd == -1
+    assert n_strict > 0
+
+
+def test_tight_risk_accepts_what_uniform_accepts(rng):
+    p = sg.benchmarks.problem("env4")
+    uni, tight = ContinuousValidity(p), ContinuousValidity(p.replace(risk="tight"))
+    for mean, S, L, u in near_obstacle_intervals(p, 200, rng):
+        if uni(mean, S, L, u) == -1:
+            assert tight(mean, S, L, u) == -1
+            assert tight.kernel._result.risk.max() <= p.p_safe
+
+
+@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
+def test_dt_checker_is_the_dt_model_at_measurement_times(system, rng):
+    p = sg.benchmarks.problem("env4", system=system)
+    dtm = p.dt_dynamics
+    chk = DiscreteValidity(p)
+    delta = p.p_safe / p.n_constraints
+    pos, n = list(p.system.position), p.system.n_states
+    Hn, gn = p.control_bounds.unit_faces
+    seen = set()
+    for mean, S, L, u in near_obstacle_intervals(p, 120, rng):
+        b = sg.GaussianBelief(mean, S, L)
+        S_prior, post = dtm.step(b, u)
+        v = chk(mean, S, L, u)
+        np.testing.assert_allclose(chk.end[0], post.mean, atol=1e-10)
+        np.testing.assert_allclose(chk.end[1], post.Sigma, atol=1e-10)
+        np.testing.assert_allclose(chk.end[2], post.Lambda, atol=1e-10)
+        # Independent evaluation: obstacles and keep-ins at t_k and t_{k+1} (Γ continuous),
+        # control faces with K_d Λ⁺ K_dᵀ at t_k.
+        hs = []
+        for x, G in ((mean, S + L), (post.mean, post.Sigma + post.Lambda)):
+            row = []
+            for o in p.obstacles:
+                a, g = lift_halfspace(closest_point_halfspace(o, x[pos]), pos, n)
+                row.append(state_barrier(x, G, a, g, delta))
+            for a, g in zip(p.constraints.alpha, p.constraints.gamma):
+                row.append(state_barrier(x, G, a, g, delta))
+            hs.append(row)
+        hu = [control_barrier(u, dtm.K, L, -Hn[j], -gn[j], delta) for j in range(len(gn))]
+        ok = min(hs[0] + hs[1] + hu) >= 0
+        assert (v == -1) == ok
+        seen.add(ok)
+    assert seen == {True, False}
+
+
+def test_dt_misses_a_wall_crossed_between_measurements():
+    # A thin wall crossed within one interval at full speed: the mean is clear of it at both
+    # measurement times, so only the continuous-time check sees the collision.
+    p = sg.Problem(sg.single_integrator(), sg.GaussianBelief([12.0, 25.0], 0.1 * np.eye(2)),
+                   [sg.Box([14.5, 20.0], [15.0, 30.0])], sg.Box([42, 42], [48, 48]),
+                   sg.Box([0, 0], [50, 50]), sg.Box([-10, -10], [10, 10]), 0.1)
+    b, u = p.start, np.array([10.0, 0.0])
+    ct, dt = ContinuousValidity(p), DiscreteValidity(p)
+    assert dt(b.mean, b.Sigma, b.Lambda, u) == -1
+    v = ct(b.mean, b.Sigma, b.Lambda, u)
+    assert v >= 0 and ct.kind(v) == "obstacle"
+
+
+def test_goal_test_bounds_the_exact_probability(rng):
+    p = sg.benchmarks.problem("env1")
+    goal = GoalTest(p)
+    passed = 0
+    for _ in range(60):
+        mean = rng.uniform(41, 49, 2)
+        S = rng.uniform(0.02, 1.0) * np.eye(2)
+        outside = 1.0 - box_probability(mean, S, p.goal.lo, p.goal.hi)
+        bound = goal.risk(mean, S, np.zeros((2, 2)))
+        assert bound >= outside - 1e-9
+        if goal(mean, S, np.zeros((2, 2))):
+            passed += 1
+            assert outside <= p.p_safe
+    assert 0 < passed < 60
+    assert goal(np.array([45.0, 45.0]), 0.1 * np.eye(2), np.zeros((2, 2)))
+    assert not goal(np.array([41.9, 45.0]), 1e-6 * np.eye(2), np.zeros((2, 2)))
+    assert goal.distance(np.array([40.0, 45.0])) == pytest.approx(2.0)
+
+
+def test_checker_rejects_unknown_mode():
+    with pytest.raises(ValueError, match="mode must be 'ct' or 'dt'"):
+        sg.validity.validity_checker(sg.benchmarks.problem("env1"), "hybrid")
