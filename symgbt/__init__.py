@@ -4,7 +4,7 @@
 private modules.
 """
 
-from . import barriers, benchmarks, errors, geometry, kernels, planners, validity
+from . import barriers, benchmarks, errors, geometry, kernels, planners, problem, validity
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
 from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables
@@ -41,6 +41,7 @@ __all__ = [
     "benchmarks",
     "validity",
     "planners",
+    "problem",
     "barriers",
     "geometry",
     "kernels",

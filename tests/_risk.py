@@ -35,8 +35,8 @@ def exact_risks(problem, means, Sigma, Lambda, controls, substeps):
             if box is None:
                 continue
             for i, k in enumerate(idx):
-                sd = np.sqrt(G[k, k])
-                r += norm.cdf((box.lo[i] - means[j, k]) / sd) + norm.sf((box.hi[i] - means[j, k]) / sd)
+                sd, x = np.sqrt(G[k, k]), means[j, k]
+                r += norm.cdf((box.lo[i] - x) / sd) + norm.sf((box.hi[i] - x) / sd)
         k_int = min(j // substeps, len(controls) - 1)
         u = controls[k_int]
         Cu = K @ Lambda[j] @ K.T

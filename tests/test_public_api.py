@@ -1,11 +1,14 @@
 """Every public callable is documented in numpydoc style, parameter by parameter."""
 
+import importlib
 import inspect
 import re
 
 import symgbt as sg
 
-MODULES = [sg, sg.barriers, sg.geometry, sg.kernels, sg.errors]
+MODULES = [sg, sg.barriers, sg.geometry, sg.kernels, sg.errors, sg.validity, sg.planners,
+           sg.benchmarks, sg.problem, importlib.import_module("symgbt.plan"),
+           sg.planners.termination]
 
 
 def public_callables():

@@ -385,11 +385,12 @@ class TreePlanner:
                 if callback(it, tree.n_alive, state.best_cost, state.elapsed):
                     break
         elapsed = time.perf_counter() - t0
+        self.tree_ = tree
         if callback is not None:
             callback(it, tree.n_alive, state.best_cost, elapsed)
         srch = self._search
         stats.update(
-            iterations=it, nodes=tree.n_alive, elapsed=elapsed,
+            iterations=it, nodes=tree.n_alive, nodes_added=tree.n_added, elapsed=elapsed,
             iterations_per_second=it / elapsed if elapsed > 0 else 0.0,
             time_to_first_solution=srch["first"], cost_history=srch["history"],
             memory_bytes=tree.nbytes, seed=seed_record,

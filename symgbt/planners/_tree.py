@@ -42,7 +42,7 @@ class BeliefTree:
     """
 
     _FIELDS = ("mean", "Sigma", "Lambda", "key", "base", "parent", "cost", "depth",
-               "edge_u", "edge_k", "children", "alive", "active")
+               "edge_u", "edge_k", "children", "alive", "active", "goal")
 
     def __init__(self, n, m, max_steps, key_index, sample_cov, capacity=256):
         self.n, self.m, self.max_steps = n, m, max_steps
@@ -55,6 +55,7 @@ class BeliefTree:
         self._kx = np.ix_(self.key_index, self.key_index)
         self.size = 0          # high-water mark of used slots
         self.n_alive = 0
+        self.n_added = 0
         self._free = []
         self._allocate(capacity)
 
@@ -75,6 +76,7 @@ class BeliefTree:
             "children": np.zeros(cap, dtype=np.int64),
             "alive": np.zeros(cap, dtype=bool),
             "active": np.zeros(cap, dtype=bool),
+            "goal": np.zeros(cap, dtype=bool),
         }
         for name, arr in new.items():
             old = getattr(self, name, None)
@@ -142,12 +144,14 @@ class BeliefTree:
         self.edge_u[i, :k] = controls
         self.children[i] = 0
         self.alive[i] = self.active[i] = True
+        self.goal[i] = False
         if parent >= 0:
             self.children[parent] += 1
             self.depth[i] = self.depth[parent] + k
         else:
             self.depth[i] = 0
         self.n_alive += 1
+        self.n_added += 1
         return i
 
     def deactivate(self, i):
@@ -160,6 +164,17 @@ class BeliefTree:
         """
         self.active[i] = False
         self.base[i] = np.inf
+
+    def mark_goal(self, i):
+        """Mark node ``i`` as reaching the goal; it is not expanded further.
+
+        Parameters
+        ----------
+        i : int
+            Node index.
+        """
+        self.goal[i] = True
+        self.deactivate(i)
 
     def remove(self, i):
         """Remove node ``i`` (a leaf) and free its slot.

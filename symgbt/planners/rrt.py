@@ -43,6 +43,11 @@ class RRT(TreePlanner):
         ``Σ |ǔ_k|² Δt``. Default "length".
     backend : {"auto", "jit", "sx"}
         Backend of the interval kernel. Default "auto".
+
+    Attributes
+    ----------
+    tree_ : BeliefTree
+        The tree of the last :meth:`solve`.
     """
 
     name = "rrt"
@@ -66,7 +71,7 @@ class RRT(TreePlanner):
         x, S, L, cost, controls, reached = edge
         j = tree.add(i, x, S, L, cost, controls)
         if reached:
-            tree.deactivate(j)
+            tree.mark_goal(j)
             self._record_solution(tree, j, cost, state, time.perf_counter() - t0)
         else:
             self._note_closest(tree, j)

@@ -56,6 +56,11 @@ class SST(TreePlanner):
         δ_s (> 0). Default 2.5 % of the workspace diagonal (1.8 for the suite).
     bound : bool
         Discard nodes that cannot improve on the best solution. Default True.
+
+    Attributes
+    ----------
+    tree_ : BeliefTree
+        The tree of the last :meth:`solve`.
     """
 
     name = "sst"
@@ -175,7 +180,7 @@ class SST(TreePlanner):
             if rep >= 0 and tree.alive[rep]:
                 self._prune(tree, rep)
         if reached:
-            tree.deactivate(j)
+            tree.mark_goal(j)
             self._record_solution(tree, j, cost, state, time.perf_counter() - t0)
         else:
             self._note_closest(tree, j)

@@ -1,0 +1,256 @@
+import json
+
+import numpy as np
+import pytest
+from _risk import exact_risks
+
+import symgbt as sg
+from symgbt.barriers import quantile_risk
+from symgbt.kernels import interval_reference
+from symgbt.planners import (
+    BeliefTree,
+    CostReached,
+    FirstSolution,
+    IterationLimit,
+    SearchState,
+    TimeLimit,
+)
+from symgbt.validity import GoalTest
+
+BUDGET = 60.0  # generous wall-clock cap; the searches below stop far earlier
+
+
+@pytest.fixture(scope="module")
+def problems():
+    return {(env, s): sg.benchmarks.problem(env, system=s)
+            for env in ("env1", "env4", "env6") for s in sg.benchmarks.SYSTEMS}
+
+
+@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
+@pytest.mark.parametrize("mode", ["ct", "dt"])
+@pytest.mark.parametrize("planner", ["rrt", "sst"])
+def test_planners_solve_a_small_problem(problems, planner, mode, system):
+    p = problems[("env1", system)]
+    stop = FirstSolution() | IterationLimit(20000)
+    r = sg.plan(p, planner, mode, seed=3, time_limit=BUDGET, stop=stop)
+    assert r.solved and r.status is sg.PlanStatus.SOLVED
+    plan = r.plan
+    k, m = plan.controls.shape
+    assert plan.mode == mode and m == p.system.n_controls
+    assert len(plan.belief) == (k * p.substeps + 1 if mode == "ct" else k + 1)
+    np.testing.assert_allclose(plan.gain, p.gain if mode == "ct" else p.dt_gain)
+    assert np.all(np.abs(plan.controls) <= 10.0)
+    assert GoalTest(p)(plan.belief.means[-1], plan.belief.Sigma[-1], plan.belief.Lambda[-1])
+    assert r.cost == pytest.approx(plan.length(), rel=1e-9)
+    assert r.stats["nodes"] >= 2 and r.stats["iterations"] >= 1
+    assert r.stats["time_to_first_solution"] is not None
+
+
+@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
+@pytest.mark.parametrize("env", ["env4", "env6"])
+def test_ct_plans_keep_the_chance_constraint_on_a_finer_grid(problems, env, system):
+    """Re-propagate independently (numpy, 4x finer grid) and measure the risk two ways."""
+    p = problems[(env, system)]
+    r = sg.plan(p, "rrt", "ct", seed=11, time_limit=BUDGET)
+    assert r.solved
+    U, fine_m = r.plan.controls, 4 * p.substeps
+    fine = sg.BeliefDynamics(p.system, p.gain).propagate(p.start, U, substeps=fine_m)
+    # 1. exact Gaussian probabilities of each constraint (box CDFs, faces), summed (Boole).
+    exact = exact_risks(p, fine.means, fine.Sigma, fine.Lambda, U, fine_m)
+    assert exact.max() <= p.p_safe
+    # 2. the separating half-spaces of the numpy reference: Σ_j Φ(−margin_j/σ_j) per point.
+    zeros = np.zeros(p.n_constraints)
+    for k, u in enumerate(U):
+        b = fine[k * fine_m]
+        out = interval_reference(p.dynamics, p.constraints, zeros, b.mean, b.Sigma, b.Lambda,
+                                 u, substeps=fine_m, risk="tight", check="dense")
+        assert quantile_risk(out.capacity).sum(axis=1).max() <= p.p_safe
+
+
+def test_same_seed_same_tree_and_plan(problems):
+    p = problems[("env4", "single_integrator")]
+    runs = []
+    for seed in (5, 5, 6):
+        planner = sg.SST()
+        r = planner.solve(p, "ct", seed=seed, max_iterations=1500)
+        t = planner.tree_
+        runs.append((r, t.mean[: t.size].copy(), t.parent[: t.size].copy()))
+    (a, ma, pa), (b, mb, pb), (c, mc, _) = runs
+    np.testing.assert_array_equal(ma, mb)
+    np.testing.assert_array_equal(pa, pb)
+    np.testing.assert_array_equal(a.plan.controls, b.plan.controls)
+    assert a.cost == b.cost and a.stats["rejected"] == b.stats["rejected"]
+    assert ma.shape != mc.shape or not np.array_equal(ma, mc)
+
+
+def test_a_generator_seed_is_used_and_not_recorded(problems):
+    p = problems[("env1", "single_integrator")]
+    r1 = sg.plan(p, seed=np.random.default_rng(2), max_iterations=300)
+    r2 = sg.plan(p, seed=2, max_iterations=300)
+    np.testing.assert_array_equal(r1.plan.controls, r2.plan.controls)
+    assert r1.seed is None and r2.seed == 2 and r2.stats["seed"] == 2
+
+
+def test_sst_prunes_and_keeps_a_consistent_tree(problems):
+    p = problems[("env4", "single_integrator")]
+    planner = sg.SST()
+    r = planner.solve(p, "ct", seed=1, max_iterations=4000)
+    t = planner.tree_
+    assert r.solved and r.stats["pruned"] > 0
+    alive = np.flatnonzero(t.alive[: t.size])
+    assert len(alive) == r.stats["nodes"] == len(t)
+    counts = np.bincount(t.parent[alive][t.parent[alive] >= 0], minlength=t.size)
+    np.testing.assert_array_equal(counts[alive], t.children[alive])
+    for i in alive[1:]:
+        assert t.alive[t.parent[i]]
+        if t.children[i] == 0:  # every leaf is expandable or has reached the goal
+            assert t.active[i] or t.goal[i]
+    # every node ever added is either still in the tree or was pruned from it
+    assert r.stats["nodes_added"] == len(alive) + r.stats["pruned"]
+    assert sorted(np.flatnonzero(~t.alive[: t.size])) == sorted(t._free)
+    # the anytime search only ever improves its best cost
+    costs = [c for _, _, c in r.stats["cost_history"]]
+    assert costs == sorted(costs, reverse=True) and costs[-1] == r.cost
+
+
+def test_sst_improves_on_rrt(problems):
+    p = problems[("env4", "single_integrator")]
+    rrt = [sg.plan(p, "rrt", seed=s, time_limit=BUDGET).cost for s in range(4)]
+    sst = [sg.plan(p, "sst", seed=s, max_iterations=3000, time_limit=BUDGET).cost
+           for s in range(4)]
+    assert np.mean(sst) < np.mean(rrt)
+    straight = np.linalg.norm(np.array([42.0, 42.0]) - 5.0)
+    assert min(sst) >= straight  # no plan is shorter than the straight line to the goal
+
+
+def test_nearest_neighbour_is_the_w2_nearest(rng):
+    for sample_var in (0.0, 0.3):
+        tree = BeliefTree(4, 2, 3, [0, 1, 2, 3], sample_var * np.eye(4))
+        beliefs = []
+        for _ in range(300):
+            A = rng.normal(size=(4, 4))
+            S, L = 0.1 * np.eye(4) + 0.05 * A @ A.T, 0.02 * np.eye(4)
+            mean = rng.uniform(0, 10, 4)
+            tree.add(-1 if not beliefs else 0, mean, S, L, 0.0, np.zeros((1, 2)))
+            beliefs.append((mean, S + L))
+        for _ in range(20):
+            s = rng.uniform(0, 10, 4)
+            w2 = [sg.wasserstein2(mu, G, s, sample_var * np.eye(4)) for mu, G in beliefs]
+            assert tree.nearest(s) == int(np.argmin(w2))
+            np.testing.assert_allclose(np.sqrt(np.maximum(tree.distances2(s), 0)), w2,
+                                       atol=1e-6)
+
+
+def test_tree_grows_and_frees_slots():
+    tree = BeliefTree(2, 2, 2, [0, 1], np.zeros((2, 2)), capacity=2)
+    root = tree.add(-1, np.zeros(2), np.eye(2), np.zeros((2, 2)), 0.0, np.zeros((0, 2)))
+    kids = [tree.add(root, np.full(2, i), np.eye(2), np.zeros((2, 2)), 1.0, np.ones((2, 2)))
+            for i in range(5)]
+    assert tree.capacity == 8 and len(tree) == 6 and tree.children[root] == 5
+    with pytest.raises(ValueError, match="only leaves"):
+        tree.remove(root)
+    tree.remove(kids[2])
+    assert len(tree) == 5 and tree.children[root] == 4
+    j = tree.add(kids[0], np.full(2, 9.0), np.eye(2), np.zeros((2, 2)), 2.0, np.ones((1, 2)))
+    assert j == kids[2] and tree.depth[j] == 3 and tree.path(j) == [root, kids[0], j]
+    assert tree.controls_to(j).shape == (3, 2)
+
+
+def test_stop_conditions_and_callback(problems):
+    p = problems[("env4", "single_integrator")]
+    r = sg.plan(p, "sst", seed=0, stop=IterationLimit(250), time_limit=BUDGET)
+    assert r.stats["iterations"] == 250
+    seen = []
+
+    def cb(iteration, nodes, best_cost, elapsed):
+        seen.append((iteration, nodes, best_cost, elapsed))
+        return iteration >= 300
+
+    r = sg.plan(p, "sst", seed=0, time_limit=BUDGET, callback=cb, callback_every=100)
+    assert r.stats["iterations"] == 300
+    assert [s[0] for s in seen] == [100, 200, 300, 300]
+    assert all(isinstance(s[1], int) and s[3] >= 0 for s in seen)
+    # cost reached: stop as soon as the best cost is below a generous target
+    r = sg.plan(p, "sst", seed=0, time_limit=BUDGET, stop=CostReached(1e9))
+    assert r.solved and r.cost <= 1e9 and len(r.stats["cost_history"]) == 1
+    state = SearchState(iteration=10, nodes=3, best_cost=5.0, elapsed=2.0)
+    assert (TimeLimit(1.0) | IterationLimit(100))(state)
+    assert not (TimeLimit(1.0) & IterationLimit(100))(state)
+    assert (FirstSolution() & CostReached(5.0))(state)
+    assert len((TimeLimit(1) | FirstSolution() | IterationLimit(5)).conditions) == 3
+
+
+def test_a_search_that_runs_out_returns_what_it_found(problems):
+    p = problems[("env6", "double_integrator")]
+    r = sg.plan(p, "rrt", seed=0, max_iterations=40)
+    assert r.status is sg.PlanStatus.APPROXIMATE and not r.solved
+    assert r.plan is not None and np.isfinite(r.cost) and "ends" in r.message
+    d_end = GoalTest(p).distance(r.plan.belief.means[-1])
+    assert d_end < GoalTest(p).distance(p.start.mean)
+
+
+def test_save_and_load_round_trip_exactly(problems, tmp_path):
+    for mode in ("ct", "dt"):
+        p = problems[("env4", "double_integrator")]
+        r = sg.plan(p, "sst", mode, seed=4, max_iterations=800)
+        path = r.save(tmp_path / f"result_{mode}.json")
+        data = json.loads(path.read_text())  # plain JSON, no pickled objects
+        assert data["format"].startswith("symgbt-plan-result")
+        q = sg.PlanResult.load(path)
+        assert q.status is r.status and q.cost == r.cost and q.seed == r.seed
+        assert q.stats == json.loads(json.dumps(data["stats"]))
+        assert q.params == r.params and q.mode == mode and q.planner == "sst"
+        for name in ("times", "means", "Sigma", "Lambda"):
+            np.testing.assert_array_equal(getattr(q.plan.belief, name),
+                                          getattr(r.plan.belief, name))
+        np.testing.assert_array_equal(q.plan.controls, r.plan.controls)
+        np.testing.assert_array_equal(q.plan.gain, r.plan.gain)
+        assert q.problem.to_dict() == p.to_dict()
+        if mode == "ct":
+            t = 0.5 * (q.plan.belief.times[3] + q.plan.belief.times[4])
+            a, b = q.plan.belief.sample(t), r.plan.belief.sample(t)
+            np.testing.assert_array_equal(a.mean, b.mean)
+    with pytest.raises(ValueError, match="saved PlanResult"):
+        sg.PlanResult.from_dict({"format": "other"})
+
+
+def test_costs(problems):
+    p = problems[("env1", "single_integrator")]
+    r = sg.plan(p, "rrt", seed=0, cost="duration", time_limit=BUDGET)
+    assert r.cost == pytest.approx(r.plan.duration)
+    r = sg.plan(p, "rrt", seed=0, cost="effort", time_limit=BUDGET)
+    assert r.cost == pytest.approx(np.sum(r.plan.controls ** 2) * p.system.dt)
+
+
+def test_parameters_in_the_scikit_learn_manner(problems):
+    p = problems[("env1", "single_integrator")]
+    sst = sg.SST(selection_radius=2.0)
+    assert sst.get_params()["selection_radius"] == 2.0
+    assert sst.set_params(pruning_radius=0.5, goal_bias=0.1) is sst
+    assert sst.get_params()["pruning_radius"] == 0.5
+    with pytest.raises(TypeError, match="unexpected keyword argument 'radius'"):
+        sg.SST(radius=1.0)
+    with pytest.raises(TypeError, match="unknown parameters"):
+        sst.set_params(radius=1.0)
+    with pytest.raises(TypeError, match="unexpected keyword argument 'colour'"):
+        sg.plan(p, "rrt", colour="red")
+    with pytest.raises(ValueError, match="goal_bias must lie in"):
+        sg.plan(p, "rrt", goal_bias=1.5, max_iterations=5)
+    with pytest.raises(ValueError, match="max_steps must be an integer"):
+        sg.plan(p, "rrt", max_steps=0, max_iterations=5)
+    with pytest.raises(ValueError, match="n_candidates must be >= 1 when steer is False"):
+        sg.plan(p, "rrt", n_candidates=0, steer=False, max_iterations=5)
+    with pytest.raises(ValueError, match="cost must be one of"):
+        sg.plan(p, "rrt", cost="risk", max_iterations=5)
+    with pytest.raises(ValueError, match="selection_radius must be a positive number"):
+        sg.plan(p, "sst", selection_radius=-1.0, max_iterations=5)
+    with pytest.raises(ValueError, match="planner must be one of"):
+        sg.plan(p, "prm")
+    with pytest.raises(ValueError, match="mode must be 'ct' or 'dt'"):
+        sg.plan(p, "rrt", "hybrid")
+    with pytest.raises(ValueError, match="needs a budget"):
+        sg.plan(p, "sst", time_limit=None)
+    with pytest.raises(TypeError, match="callback must be callable"):
+        sg.plan(p, "rrt", callback=3, max_iterations=5)
+    with pytest.raises(TypeError, match="params must be empty"):
+        sg.plan(p, sg.RRT(), goal_bias=0.2)
