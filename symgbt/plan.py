@@ -267,9 +267,9 @@ class PlanResult:
                              f"got format {data.get('format')!r}.")
         plan = None if data["plan"] is None else Plan.from_dict(data["plan"])
         problem = None if data["problem"] is None else Problem.from_dict(data["problem"])
-        return cls(PlanStatus(data["status"]), plan, _unnum(data["cost"]), data["stats"],
-                   data["seed"], data["planner"], data["mode"], data["params"], problem,
-                   data.get("message", ""))
+        return cls(PlanStatus(data["status"]), plan, _unnum(data["cost"]),
+                   _unplain(data["stats"]), data["seed"], data["planner"], data["mode"],
+                   data["params"], problem, data.get("message", ""))
 
     def save(self, path):
         """Write the result as JSON.
@@ -315,6 +315,17 @@ def _num(x):
 
 def _unnum(x):
     return float(x)
+
+
+def _unplain(obj):
+    """Inverse of :func:`_plain` for the non-finite floats it wrote as strings."""
+    if isinstance(obj, dict):
+        return {k: _unplain(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_unplain(v) for v in obj]
+    if obj in ("inf", "-inf", "nan"):
+        return float(obj)
+    return obj
 
 
 def _plain(obj):

@@ -198,7 +198,7 @@ def test_save_and_load_round_trip_exactly(problems, tmp_path):
         assert data["format"].startswith("symgbt-plan-result")
         q = sg.PlanResult.load(path)
         assert q.status is r.status and q.cost == r.cost and q.seed == r.seed
-        assert q.stats == json.loads(json.dumps(data["stats"]))
+        assert json.dumps(q.stats, sort_keys=True) == json.dumps(r.stats, sort_keys=True)
         assert q.params == r.params and q.mode == mode and q.planner == "sst"
         for name in ("times", "means", "Sigma", "Lambda"):
             np.testing.assert_array_equal(getattr(q.plan.belief, name),

@@ -22,7 +22,6 @@ import time
 
 import numpy as np
 
-from ..errors import InfeasibleControlError
 from ..geometry import Box
 from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem, goal_risk, steady_state
@@ -334,11 +333,7 @@ class TreePlanner:
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         seed_record = None if isinstance(seed, np.random.Generator) else seed
         t_setup = time.perf_counter()
-        try:
-            checker = self._setup(problem, mode)
-        except InfeasibleControlError as exc:
-            return self._result(PlanStatus.INVALID_GOAL, None, problem, mode, seed_record,
-                                {"setup_time": time.perf_counter() - t_setup}, str(exc))
+        checker = self._setup(problem, mode)
         self._dt = problem.system.dt
         self._N_ct = problem.substeps + 1
         goal = GoalTest(problem)
