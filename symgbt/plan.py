@@ -96,8 +96,12 @@ class Plan:
         -------
         Plan
         """
-        controls = np.asarray(controls, dtype=float)
-        if mode == "ct":
+        controls = np.asarray(controls, dtype=float).reshape(-1, system.n_controls)
+        if len(controls) == 0:  # the start already meets the goal test
+            model = (BeliefDynamics if mode == "ct" else DiscreteBeliefDynamics)(system, gain)
+            traj = BeliefTrajectory([0.0], start.mean[None], start.Sigma[None],
+                                    start.Lambda[None], controls=controls, dynamics=model)
+        elif mode == "ct":
             traj = BeliefDynamics(system, gain).propagate(start, controls, substeps=substeps)
         elif mode == "dt":
             traj = DiscreteBeliefDynamics(system, gain).propagate(start, controls)

@@ -254,3 +254,13 @@ def test_parameters_in_the_scikit_learn_manner(problems):
         sg.plan(p, "rrt", callback=3, max_iterations=5)
     with pytest.raises(TypeError, match="params must be empty"):
         sg.plan(p, sg.RRT(), goal_bias=0.2)
+
+
+def test_a_start_that_meets_the_goal_test_is_a_plan_of_no_intervals():
+    p = sg.Problem(sg.single_integrator(), sg.GaussianBelief([45.0, 45.0], 0.1 * np.eye(2)),
+                   [sg.Box([17, 17], [33, 33])], sg.Box([42, 42], [48, 48]),
+                   sg.Box([0, 0], [50, 50]), sg.Box([-10, -10], [10, 10]), 0.1)
+    for mode in ("ct", "dt"):
+        r = sg.plan(p, "rrt", mode, seed=0, time_limit=BUDGET)
+        assert r.solved and r.cost == 0.0 and r.plan.n_intervals == 0
+        assert len(r.plan.belief) == 1 and r.stats["iterations"] == 0

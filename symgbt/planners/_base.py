@@ -127,10 +127,9 @@ class TreePlanner:
         p = self.get_params()
         if not (isinstance(p["goal_bias"], numbers.Real) and 0 <= p["goal_bias"] < 1):
             raise ValueError(f"goal_bias must lie in [0, 1); got {p['goal_bias']!r}.")
-        for name in ("max_steps",):
-            v = p[name]
-            if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1; got {v!r}.")
+        v = p["max_steps"]
+        if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"max_steps must be an integer >= 1; got {v!r}.")
         v = p["n_candidates"]
         if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < 0:
             raise ValueError(f"n_candidates must be an integer >= 0; got {v!r}.")
@@ -421,14 +420,13 @@ class TreePlanner:
 
     def _check_start(self, problem, checker, mode):
         b = problem.start
-        r = checker(b.mean, b.Sigma, b.Lambda, np.zeros(problem.system.n_controls))
-        h0 = checker.kernel._result.h[0]
+        checker(b.mean, b.Sigma, b.Lambda, np.zeros(problem.system.n_controls))
+        h0 = checker.kernel._result.h[0]       # the start itself, first grid point
         bad = np.flatnonzero(problem.state_columns & (h0 < 0))
         if bad.size:
             j = int(bad[0])
             return (f"the start violates {checker.names[j]} under the {mode.upper()} check "
                     f"(h = {h0[j]:.4g}).")
-        del r
         return None
 
     def _result(self, status, plan, problem, mode, seed, stats, msg, cost=math.inf):
