@@ -4,7 +4,17 @@
 private modules.
 """
 
-from . import barriers, benchmarks, errors, geometry, kernels, planners, problem, validity
+from . import (
+    barriers,
+    benchmarks,
+    errors,
+    geometry,
+    kernels,
+    montecarlo,
+    planners,
+    problem,
+    validity,
+)
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
 from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables
@@ -41,6 +51,7 @@ __all__ = [
     "benchmarks",
     "validity",
     "planners",
+    "montecarlo",
     "problem",
     "barriers",
     "geometry",
