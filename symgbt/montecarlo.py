@@ -34,7 +34,8 @@ from .geometry import Box
 from .plan import Plan
 from .problem import Problem
 
-__all__ = ["evaluate", "MonteCarloReport", "clopper_pearson_upper"]
+__all__ = ["evaluate", "MonteCarloReport", "clopper_pearson_upper", "paper_tables", "PaperTables",
+           "PAPER_TABLE2", "PAPER_TABLE3"]
 
 KINDS = ("obstacle", "workspace", "velocity", "control")
 
@@ -473,3 +474,198 @@ class _Simulator:
         )
         return rep
 
+
+
+# --------------------------------------------------------------------------- paper tables
+#: The paper's Table II (probability of avoiding obstacles and reaching the goal).
+PAPER_TABLE2 = {
+    "CT-RRT": {"env3": 1.00, "env4": 1.00, "env5": 1.00, "env6": 0.95},
+    "DT-RRT": {"env3": 0.65, "env4": 0.31, "env5": 0.15, "env6": 0.06},
+    "CT-SST": {"env3": 1.00, "env4": 1.00, "env5": 1.00, "env6": 0.94},
+    "DT-SST": {"env3": 0.63, "env4": 0.22, "env5": 0.12, "env6": 0.05},
+}
+#: The paper's Table III (fraction of plans whose chance constraint held).
+PAPER_TABLE3 = {
+    "CT-RRT": {"env3": 1.00, "env4": 0.98, "env5": 0.97, "env6": 0.91},
+    "DT-RRT": {"env3": 0.61, "env4": 0.14, "env5": 0.04, "env6": 0.00},
+    "CT-SST": {"env3": 1.00, "env4": 0.98, "env5": 0.96, "env6": 0.92},
+    "DT-SST": {"env3": 0.59, "env4": 0.11, "env5": 0.03, "env6": 0.00},
+}
+_LIMITS = {"single_integrator": 30.0, "double_integrator": 60.0}
+
+
+def _table_job(job):
+    env, system, mode, planner, seed, n_rollouts, sst_time, fine_steps = job
+    from . import benchmarks
+    from .planners import plan as make_plan
+
+    problem = benchmarks.problem(env, system=system)
+    limit = _LIMITS[system]
+    if planner == "sst":
+        res = make_plan(problem, "sst", mode, seed=seed, time_limit=None,
+                        stop=_SolvedAfter(sst_time, limit))
+    else:
+        res = make_plan(problem, "rrt", mode, seed=seed, time_limit=limit)
+    row = {"env": env, "system": system, "mode": mode, "planner": planner, "seed": seed,
+           "solved": res.solved, "cost": res.cost if res.solved else None}
+    if res.solved:
+        rep = evaluate(problem, res.plan, n_rollouts=n_rollouts, seed=seed,
+                       fine_steps=fine_steps, n_samples=0)
+        row.update(success=rep.success_probability,
+                   collision_free=rep.collision_free_probability,
+                   goal=rep.goal_probability, max_violation=rep.max_violation_probability,
+                   max_violation_upper=rep.max_violation_upper,
+                   satisfied=rep.chance_constraint_satisfied)
+    return row
+
+
+class _SolvedAfter:
+    """Stop once solved and past ``budget`` seconds, or at ``limit``."""
+
+    def __init__(self, budget, limit):
+        self.budget, self.limit = budget, limit
+
+    def __call__(self, s):
+        return s.elapsed >= self.limit or (s.solved and s.elapsed >= self.budget)
+
+
+class PaperTables:
+    """The paper's Tables II and III as measured here, beside the paper's numbers.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One record per plan (planning outcome and Monte-Carlo figures).
+    table2, table3 : dict
+        ``{(system, algorithm): {env: value}}``: mean success probability, and the fraction
+        of plans whose chance constraint held.
+    settings : dict
+        The run's settings.
+    """
+
+    def __init__(self, rows, settings):
+        self.rows, self.settings = rows, settings
+        self.table2, self.table3, self.solved = {}, {}, {}
+        for r in rows:
+            key = (r["system"], f"{r['mode'].upper()}-{r['planner'].upper()}")
+            self.solved.setdefault(key, {}).setdefault(r["env"], [0, 0])
+            self.solved[key][r["env"]][1] += 1
+            if not r["solved"]:
+                continue
+            self.solved[key][r["env"]][0] += 1
+            self.table2.setdefault(key, {}).setdefault(r["env"], []).append(r["success"])
+            self.table3.setdefault(key, {}).setdefault(r["env"], []).append(r["satisfied"])
+        for t in (self.table2, self.table3):
+            for key in t:
+                t[key] = {e: float(np.mean(v)) for e, v in t[key].items()}
+
+    def markdown(self):
+        """Both tables as markdown: measured value, then the paper's in parentheses.
+
+        Returns
+        -------
+        str
+        """
+        envs = list(self.settings["envs"])
+        out = []
+        for title, table, paper in (
+                ("Table II: probability of avoiding obstacles and reaching the goal",
+                 self.table2, PAPER_TABLE2),
+                ("Table III: fraction of plans whose chance constraint held",
+                 self.table3, PAPER_TABLE3)):
+            out.append(f"**{title}** (measured; paper in parentheses)\n")
+            out.append("| system | algorithm | " + " | ".join(envs) + " |")
+            out.append("|---|---|" + "---|" * len(envs))
+            for key in sorted(table):
+                system, algo = key
+                cells = []
+                for e in envs:
+                    v = table[key].get(e)
+                    ref = paper.get(algo, {}).get(e)
+                    ns, nt = self.solved[key].get(e, [0, 0])
+                    txt = "—" if v is None else f"{v:.2f}"
+                    if ref is not None:
+                        txt += f" ({ref:.2f})"
+                    if ns < nt:
+                        txt += f" [{ns}/{nt} solved]"
+                    cells.append(txt)
+                out.append(f"| {system} | {algo} | " + " | ".join(cells) + " |")
+            out.append("")
+        return "\n".join(out)
+
+    def to_dict(self):
+        """Plain data: settings, both tables, the paper's tables and every row."""
+        key = lambda k: f"{k[0]} {k[1]}"  # noqa: E731
+        return {"settings": self.settings,
+                "table2": {key(k): v for k, v in self.table2.items()},
+                "table3": {key(k): v for k, v in self.table3.items()},
+                "solved": {key(k): v for k, v in self.solved.items()},
+                "paper_table2": PAPER_TABLE2, "paper_table3": PAPER_TABLE3,
+                "rows": self.rows}
+
+
+def paper_tables(envs=("env3", "env4", "env5", "env6"),
+                 systems=("single_integrator", "double_integrator"), modes=("ct", "dt"),
+                 planners=("rrt", "sst"), n_plans=10, n_rollouts=500, sst_time=1.0,
+                 fine_steps=None, seed=0, workers=1, callback=None):
+    """The paper's experiment (section V.C–D): plan, simulate, tabulate.
+
+    For every environment, system, mode and planner: ``n_plans`` plans (seeds spawned from
+    ``seed``), each simulated with ``n_rollouts`` rollouts. RRT stops at its first solution
+    (within 30 s single / 60 s double integrator); SST runs ``sst_time`` seconds or to its
+    first solution. The paper used 100 plans × 5000 rollouts.
+
+    Parameters
+    ----------
+    envs : sequence of str
+        Suite environments (the paper's tables use env3–env6).
+    systems : sequence of str
+        ``"single_integrator"`` and/or ``"double_integrator"``.
+    modes : sequence of str
+        ``"ct"`` and/or ``"dt"``.
+    planners : sequence of str
+        ``"rrt"`` and/or ``"sst"``.
+    n_plans : int
+        Plans per cell.
+    n_rollouts : int
+        Rollouts per plan.
+    sst_time : float
+        SST's planning budget in seconds.
+    fine_steps : int, optional
+        Fine steps per interval (``4 m`` by default).
+    seed : int
+        Root seed; plan ``i`` of every cell uses the ``i``-th spawned child.
+    workers : int
+        Processes to spread the plans over (1: in this process).
+    callback : callable, optional
+        ``callback(done, total)`` after each plan.
+
+    Returns
+    -------
+    PaperTables
+    """
+    n_plans = _positive_int("n_plans", n_plans)
+    n_rollouts = _positive_int("n_rollouts", n_rollouts)
+    workers = _positive_int("workers", workers)
+    children = np.random.SeedSequence(seed).spawn(n_plans)
+    seeds = [int(c.generate_state(1)[0]) for c in children]
+    jobs = [(e, s, m, p, sd, n_rollouts, float(sst_time), fine_steps)
+            for s in systems for e in envs for m in modes for p in planners for sd in seeds]
+    rows = []
+    if workers == 1:
+        for i, job in enumerate(jobs):
+            rows.append(_table_job(job))
+            if callback is not None:
+                callback(i + 1, len(jobs))
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for i, row in enumerate(pool.map(_table_job, jobs)):
+                rows.append(row)
+                if callback is not None:
+                    callback(i + 1, len(jobs))
+    settings = {"envs": list(envs), "systems": list(systems), "modes": list(modes),
+                "planners": list(planners), "n_plans": n_plans, "n_rollouts": n_rollouts,
+                "sst_time": sst_time, "fine_steps": fine_steps, "seed": seed}
+    return PaperTables(rows, settings)

@@ -1,0 +1,83 @@
+"""Speed and memory of the Monte-Carlo simulator.
+
+For both systems of the suite: a 40-interval plan on env1 (hand-made, the figures do not
+depend on the path), 5,000 rollouts with M = 40 fine steps per interval (1,601 fine steps per
+rollout), in chunks of 2,000 rollouts; rollout fine-steps per second (median of repeats) and
+the peak memory the simulation allocates (tracemalloc).
+
+Prints a table and writes ``benchmarks/results/bench_montecarlo.json``.
+
+    python benchmarks/bench_montecarlo.py [--rollouts 5000] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+import symgbt as sg
+from symgbt.montecarlo import evaluate
+
+
+def plan_for(problem, intervals=40):
+    """A 40-interval plan: out along the bottom of the workspace and back."""
+    k = intervals // 2
+    controls = np.vstack([np.tile([2.0, 0.5], (k, 1)), np.tile([-1.0, 0.5], (intervals - k, 1))])
+    return sg.Plan.from_controls("ct", problem.system, problem.gain, problem.start, controls,
+                                 problem.substeps)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rollouts", type=int, default=5000)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--fine-steps", type=int, default=40)
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" /
+                                          "bench_montecarlo.json"))
+    args = ap.parse_args(argv)
+    rows = []
+    for system in sg.benchmarks.SYSTEMS:
+        p = sg.benchmarks.problem("env1", system=system)
+        for mode in ("ct", "dt"):
+            gain = p.gain if mode == "ct" else p.dt_gain
+            base = plan_for(p)
+            plan = sg.Plan.from_controls(mode, p.system, gain, p.start, base.controls,
+                                         p.substeps)
+            times = []
+            for r in range(args.repeats):
+                t = time.perf_counter()
+                rep = evaluate(p, plan, n_rollouts=args.rollouts, seed=r,
+                               fine_steps=args.fine_steps)
+                times.append(time.perf_counter() - t)
+            steps = args.rollouts * (len(rep.times) - 1)
+            tracemalloc.start()
+            evaluate(p, plan, n_rollouts=args.rollouts, seed=0, fine_steps=args.fine_steps)
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            med = float(np.median(times))
+            rows.append({"system": system, "mode": mode, "rollouts": args.rollouts,
+                         "intervals": plan.n_intervals, "fine_steps": args.fine_steps,
+                         "seconds": med, "rollout_steps_per_second": steps / med,
+                         "peak_bytes": peak})
+    print(f"{'system':18s} {'mode':4s} {'rollouts':>8s} {'seconds':>8s} {'M steps/s':>10s} "
+          f"{'peak MB':>8s}")
+    for r in rows:
+        print(f"{r['system']:18s} {r['mode']:4s} {r['rollouts']:8d} {r['seconds']:8.2f} "
+              f"{r['rollout_steps_per_second'] / 1e6:10.2f} {r['peak_bytes'] / 1e6:8.1f}")
+    out = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
+                       "cpus": os.cpu_count()}, "symgbt": sg.__version__, "rows": rows}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
