@@ -532,15 +532,20 @@ class _SolvedAfter:
 class PaperTables:
     """The paper's Tables II and III as measured here, beside the paper's numbers.
 
-    Attributes
+    Parameters
     ----------
     rows : list of dict
         One record per plan (planning outcome and Monte-Carlo figures).
+    settings : dict
+        The run's settings (``envs`` at least).
+
+    Attributes
+    ----------
     table2, table3 : dict
         ``{(system, algorithm): {env: value}}``: mean success probability, and the fraction
         of plans whose chance constraint held.
-    settings : dict
-        The run's settings.
+    solved : dict
+        ``{(system, algorithm): {env: [solved, attempted]}}``.
     """
 
     def __init__(self, rows, settings):

@@ -119,3 +119,24 @@ def test_plots_draw_real_artists(tmp_path):
     fig.savefig(tmp_path / "mc.png")
     assert (tmp_path / "mc.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     plt.close(fig)
+
+
+@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
+def test_ct_plans_keep_their_chance_constraint_on_the_suite(system):
+    N = 1000
+    for env in sg.benchmarks.names():
+        p = sg.benchmarks.problem(env, system=system)
+        r = sg.plan(p, "rrt", "ct", seed=0, time_limit=60)
+        rep = evaluate(p, r.plan, n_rollouts=N, seed=0)
+        tol = 3 * np.sqrt(p.p_safe * (1 - p.p_safe) / N)  # sampling error at p = P_safe
+        assert rep.max_violation_probability <= p.p_safe + tol, env
+
+
+def test_dt_plans_violate_between_measurements_on_a_walled_environment():
+    p = sg.benchmarks.problem("env5")
+    worst = 0.0
+    for seed in range(3):
+        r = sg.plan(p, "rrt", "dt", seed=seed, time_limit=30)
+        rep = evaluate(p, r.plan, n_rollouts=500, seed=seed)
+        worst = max(worst, rep.max_violation_probability)
+    assert worst > p.p_safe
