@@ -1,21 +1,79 @@
-"""The ``symgbt`` command."""
+"""The ``symgbt`` command.
+
+    symgbt plan --env env6 --system double_integrator --planner sst --mode ct --out DIR
+    symgbt validate DIR/plan.json --rollouts 5000
+    symgbt bench --runs 20 --workers 2 --out DIR [--validate 1000] [--scheduler ADDRESS]
+    symgbt envs
+    symgbt plot DIR/plan.json
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import time
+from pathlib import Path
 
 from ._version import __version__
+from .errors import SymgbtError
 
 
 def build_parser():
     """The argument parser of the ``symgbt`` command."""
+    from . import benchmarks
+
     parser = argparse.ArgumentParser(
         prog="symgbt",
         description="Continuous-time Gaussian belief trees for motion planning under uncertainty.",
     )
     parser.add_argument("--version", action="version", version=f"symgbt {__version__}")
-    parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("plan", help="plan on a built-in or TOML problem; write plan and PNG")
+    p.add_argument("--env", default="env6", choices=benchmarks.names())
+    p.add_argument("--system", default="single_integrator", choices=benchmarks.SYSTEMS)
+    p.add_argument("--control-limit", type=float, default=10.0)
+    p.add_argument("--problem", metavar="FILE", help="a TOML problem (overrides --env)")
+    p.add_argument("--planner", choices=("rrt", "sst"), default=None)
+    p.add_argument("--mode", choices=("ct", "dt"), default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--time-limit", type=float, default=None)
+    p.add_argument("--risk", choices=("uniform", "tight"))
+    p.add_argument("--check", choices=("barrier", "dense"))
+    p.add_argument("--barrier-rate", type=float)
+    p.add_argument("--out", default="out", help="output directory")
+
+    v = sub.add_parser("validate", help="Monte Carlo on a saved plan")
+    v.add_argument("plan", help="a plan.json written by `symgbt plan`")
+    v.add_argument("--rollouts", type=int, default=5000)
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--fine-steps", type=int, default=None)
+    v.add_argument("--out", default=None, help="output directory (default: the plan's)")
+
+    b = sub.add_parser("bench", help="Table I (and II-III) over the suite")
+    b.add_argument("--systems", nargs="+", default=list(benchmarks.SYSTEMS),
+                   choices=benchmarks.SYSTEMS)
+    b.add_argument("--envs", nargs="+", default=benchmarks.names(), choices=benchmarks.names())
+    b.add_argument("--planners", nargs="+", default=["rrt", "sst"], choices=("rrt", "sst"))
+    b.add_argument("--modes", nargs="+", default=["ct", "dt"], choices=("ct", "dt"))
+    b.add_argument("--runs", type=int, default=20)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--time-limit", type=float, default=None)
+    b.add_argument("--sst-time", type=float, default=None)
+    b.add_argument("--control-limit", type=float, default=10.0)
+    b.add_argument("--validate", type=int, default=0, metavar="ROLLOUTS",
+                   help="Monte-Carlo rollouts per plan (Tables II-III)")
+    group = b.add_mutually_exclusive_group()
+    group.add_argument("--workers", type=int, default=None)
+    group.add_argument("--scheduler", default=None, help="address of a Dask scheduler")
+    b.add_argument("--out", default="bench")
+
+    sub.add_parser("envs", help="list the built-in problems")
+
+    pl = sub.add_parser("plot", help="redraw a saved plan")
+    pl.add_argument("plan", help="a plan.json written by `symgbt plan`")
+    pl.add_argument("--out", default=None, help="PNG file (default: next to the plan)")
     return parser
 
 
@@ -37,6 +95,205 @@ def main(argv=None):
     if args.command is None:
         parser.print_help()
         return 0
+    try:
+        return {"plan": _plan, "validate": _validate, "bench": _bench, "envs": _envs,
+                "plot": _plot}[args.command](args)
+    except (SymgbtError, FileNotFoundError) as exc:
+        print(f"symgbt {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+# --------------------------------------------------------------------------- commands
+def _plan(args):
+    import numpy as np
+
+    from . import benchmarks
+    from .planners import plan as make_plan
+    from .problem import load_toml
+
+    settings = {}
+    if args.problem:
+        problem, settings = load_toml(args.problem)
+        name = Path(args.problem).stem
+    else:
+        problem = benchmarks.problem(args.env, args.system, args.control_limit)
+        name = f"{args.env} {args.system}"
+    changes = {k: v for k, v in (("risk", args.risk), ("check", args.check),
+                                 ("barrier_rate", args.barrier_rate)) if v is not None}
+    if changes:
+        problem = problem.replace(**changes)
+    planner = args.planner or settings.pop("name", "rrt")
+    mode = args.mode or settings.pop("mode", "ct")
+    seed = args.seed if args.seed is not None else settings.pop("seed", 0)
+    limit = args.time_limit or settings.pop("time_limit", 30.0)
+    for k in ("name", "mode", "seed", "time_limit"):
+        settings.pop(k, None)
+    from .planners import planner as make_planner
+
+    algo = make_planner(planner, **settings)
+    res = make_plan(problem, algo, mode, seed=seed, time_limit=limit)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res.save(out / "plan.json")
+    if res.plan is not None:
+        b = res.plan.belief
+        np.savez(out / "plan.npz", controls=res.plan.controls, gain=res.plan.gain,
+                 times=b.times, means=b.means, Sigma=b.Sigma, Lambda=b.Lambda)
+    png = _draw_result(res, out / "plan.png", tree=algo.tree_, title=name)
+    st = res.stats
+    t1 = st.get("time_to_first_solution")
+    print(f"{mode.upper()}-{planner.upper()} on {name}: {res.status.value}; cost {res.cost:.2f}; "
+          f"first solution {'—' if t1 is None else f'{t1:.3f} s'}; {st['elapsed']:.2f} s, "
+          f"{st['iterations']} iterations, {st['nodes']} nodes")
+    print(f"wrote {out / 'plan.json'}, {png}" + (f", {out / 'plan.npz'}" if res.plan else ""))
+    return 0 if res.solved else 1
+
+
+def _draw_result(res, path, tree=None, title=""):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .plotting import plot_plan, plot_tree, plot_workspace
+
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    plot_workspace(res.problem, ax=ax)
+    if tree is not None:
+        plot_tree(tree, ax=ax)
+    if res.plan is not None:
+        plot_plan(res.plan, ax=ax, at="measurements",
+                  label=f"{res.mode.upper()}-{res.planner.upper()} (cost {res.cost:.1f})")
+    ax.set_title(f"{title}: {res.status.value}", fontsize=10)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _load(path):
+    from .plan import PlanResult
+
+    res = PlanResult.load(path)
+    if res.plan is None or res.problem is None:
+        raise SymgbtError(f"{path} holds no plan (status {res.status.value}).")
+    return res
+
+
+def _validate(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .montecarlo import evaluate
+    from .plotting import plot_montecarlo
+
+    res = _load(args.plan)
+    rep = evaluate(res.problem, res.plan, n_rollouts=args.rollouts, seed=args.seed,
+                   fine_steps=args.fine_steps)
+    out = Path(args.out) if args.out else Path(args.plan).parent
+    out.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5), width_ratios=[1, 1.3])
+    plot_montecarlo(rep, res.problem, ax=axes)
+    fig.tight_layout()
+    fig.savefig(out / "validation.png", dpi=120)
+    plt.close(fig)
+    (out / "validation.json").write_text(json.dumps(rep.to_dict()))
+    print(f"{rep.n_rollouts} rollouts of the {res.mode.upper()} plan: success "
+          f"{rep.success_probability:.4f} (collision-free {rep.collision_free_probability:.4f}, "
+          f"goal {rep.goal_probability:.4f}); max p̂ {rep.max_violation_probability:.4f} at "
+          f"t = {rep.max_violation_time:.2f} s (upper bound {rep.max_violation_upper:.4f}); "
+          f"chance constraint {'held' if rep.chance_constraint_satisfied else 'VIOLATED'} "
+          f"(P_safe {rep.p_safe:g})")
+    print(f"wrote {out / 'validation.png'}, {out / 'validation.json'}")
+    return 0
+
+
+class _Progress:
+    """A progress bar on standard error."""
+
+    def __init__(self, total, width=30, stream=None):
+        self.total, self.width, self.t0 = total, width, time.time()
+        self.stream = sys.stderr if stream is None else stream
+
+    def __call__(self, done, total, record):
+        n = int(self.width * done / total)
+        el = time.time() - self.t0
+        eta = el / done * (total - done)
+        self.stream.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {done}/{total} runs, "
+                          f"{el:.0f} s, ~{eta:.0f} s left ")
+        if done == total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _bench(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import benchmarks
+    from .plotting import plot_bench
+
+    specs = benchmarks.run_specs(args.systems, args.envs, args.planners, args.modes, args.runs,
+                                 args.seed, args.time_limit, args.sst_time, args.control_limit,
+                                 args.validate)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jsonl = out / "runs.jsonl"
+    t0 = time.time()
+    records = benchmarks.sweep(specs, out=jsonl, workers=args.workers, scheduler=args.scheduler,
+                               progress=_Progress(len(specs)))
+    wall = time.time() - t0
+    benchmarks.write_csv(records, out / "runs.csv")
+    table = benchmarks.table1(records)
+    cmd = "symgbt bench " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["bench"] else \
+        f"symgbt bench --runs {args.runs}"
+    md = (f"Produced by `{cmd}` ({len(specs)} runs, {wall:.0f} s, symgbt {__version__}).\n"
+          "Time: time to first solution (s) of the solved runs; cost: path length at the end of "
+          "the run (RRT: first solution; SST: after its anytime budget).\n\n"
+          + benchmarks.table_markdown(table))
+    (out / "table1.md").write_text(md)
+    (out / "table1.json").write_text(json.dumps(
+        {" ".join(k): v for k, v in table.items()}, indent=1))
+    for metric in ("time", "cost"):
+        systems = sorted({k[0] for k in table})
+        fig, axes = plt.subplots(len(systems), 1, figsize=(10, 3.6 * len(systems)),
+                                 squeeze=False)
+        for ax, system in zip(axes[:, 0], systems):
+            plot_bench({k: v for k, v in table.items() if k[0] == system}, metric, ax=ax)
+            ax.set_title(f"{system}, U = [-{args.control_limit:g}, {args.control_limit:g}]²",
+                         fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out / f"bars_{metric}.png", dpi=110)
+        plt.close(fig)
+    print(md)
+    print(f"wrote {out}/runs.jsonl, runs.csv, table1.md, table1.json, bars_time.png, "
+          "bars_cost.png")
+    return 0
+
+
+def _envs(args):
+    from . import benchmarks
+
+    for name in benchmarks.names():
+        p = benchmarks.problem(name)
+        boxes = "; ".join(f"[{o.lo[0]:g}, {o.hi[0]:g}]×[{o.lo[1]:g}, {o.hi[1]:g}]"
+                          for o in p.obstacles)
+        print(f"{name}: {benchmarks.describe(name)} — {len(p.obstacles)} obstacles: {boxes}")
+    print("systems: " + ", ".join(benchmarks.SYSTEMS) + " (workspace [0, 50]², goal "
+          "[42, 48]², P_safe 0.1, Δt 0.5, m 10)")
+    return 0
+
+
+def _plot(args):
+    res = _load(args.plan)
+    path = Path(args.out) if args.out else Path(args.plan).with_suffix(".png")
+    _draw_result(res, path, title=Path(args.plan).stem)
+    print(f"wrote {path}")
     return 0
 
 

@@ -17,6 +17,7 @@ __all__ = [
     "InfeasibleStartError",
     "InvalidGoalError",
     "InfeasibleControlError",
+    "ProblemFileError",
 ]
 
 
@@ -62,3 +63,7 @@ class InvalidGoalError(SymgbtError, ValueError):
 
 class InfeasibleControlError(SymgbtError, ValueError):
     """The feedback gain's own spread leaves no nominal control inside the control bounds."""
+
+
+class ProblemFileError(SymgbtError, ValueError):
+    """A problem file is malformed; the message names the key."""

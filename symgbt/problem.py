@@ -32,7 +32,7 @@ from .geometry import Box, Polytope
 from .kernels import IntervalConstraints, interval_reference
 from .systems import LinearSystem, check_gain, dlqr_gain, lqr_gain
 
-__all__ = ["Problem"]
+__all__ = ["Problem", "load_toml"]
 
 _RISKS = ("uniform", "tight")
 _CHECKS = ("barrier", "dense")
@@ -478,3 +478,157 @@ def check_control_reachable(problem, K, steady, gain_name):
             f"(the tightened set is empty). Widen control_bounds, raise p_safe or use a "
             f"gentler gain."
         )
+
+
+# --------------------------------------------------------------------------- TOML
+_TOP_KEYS = {"system", "start", "obstacles", "goal", "bounds", "control_bounds",
+             "velocity_bounds", "p_safe", "settings", "planner"}
+_SETTINGS = {"substeps", "risk", "check", "barrier_rate", "gain"}
+
+
+def load_toml(path):
+    """Read a problem (and optional planner settings) from a TOML file.
+
+    The file holds::
+
+        p_safe = 0.1
+        [system]            # either a built-in robot ...
+        kind = "double_integrator"   # or "single_integrator"; dim, dt, process_noise,
+        dt = 0.5                     # measurement_noise are optional
+        # ... or the matrices: A, B, G, Q, C, R, dt, position
+        [start]
+        mean = [5.0, 5.0, 0.0, 0.0]
+        Sigma = 0.1                  # a matrix, or a variance meaning variance * I
+        [[obstacles]]                # boxes (lo, hi) or polytopes (H, g), any number
+        lo = [17.0, 17.0]
+        hi = [33.0, 33.0]
+        [goal]                       # lo/hi or H/g
+        [bounds]                     # lo/hi (the workspace)
+        [control_bounds]             # lo/hi or H/g
+        [velocity_bounds]            # optional, lo/hi
+        [settings]                   # optional: substeps, risk, check, barrier_rate, gain
+        [planner]                    # optional: name, mode, time_limit, seed, parameters
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    problem : Problem
+    planner : dict
+        The ``[planner]`` table (empty when absent).
+
+    Raises
+    ------
+    ProblemFileError
+        Naming the key that is missing or wrong.
+    """
+    from pathlib import Path
+
+    import tomllib
+
+    from .errors import ProblemFileError, SymgbtError
+    from .systems import double_integrator, single_integrator
+
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemFileError(f"{path}: not valid TOML ({exc}).") from None
+
+    def fail(key, msg):
+        raise ProblemFileError(f"{path}: key {key!r}: {msg}")
+
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        fail(sorted(unknown)[0], f"unknown key; expected some of {sorted(_TOP_KEYS)}.")
+
+    def need(table, key, where):
+        if key not in table:
+            fail(f"{where}.{key}" if where else key, "missing.")
+        return table[key]
+
+    def build(key, fn, *args, **kw):
+        try:
+            return fn(*args, **kw)
+        except (SymgbtError, ValueError, TypeError) as exc:
+            err = str(exc)
+        fail(key, err)
+
+    def polytope(key, table, box_only=False):
+        if not isinstance(table, dict):
+            fail(key, f"must be a table with lo/hi{'' if box_only else ' or H/g'}; "
+                      f"got {type(table).__name__}.")
+        extra = set(table) - {"lo", "hi", "H", "g"}
+        if extra:
+            fail(f"{key}.{sorted(extra)[0]}", "unknown key; expected lo/hi or H/g.")
+        if "lo" in table or "hi" in table:
+            return build(key, Box, need(table, "lo", key), need(table, "hi", key))
+        if box_only:
+            fail(key, "must give lo and hi.")
+        if "H" in table or "g" in table:
+            return build(key, Polytope, need(table, "H", key), need(table, "g", key))
+        fail(key, "must give lo and hi (a box) or H and g (a polytope).")
+
+    sysd = need(data, "system", "")
+    if not isinstance(sysd, dict):
+        fail("system", "must be a table.")
+    kind = sysd.get("kind")
+    if kind is not None:
+        makers = {"single_integrator": single_integrator, "double_integrator": double_integrator}
+        if kind not in makers:
+            fail("system.kind", f"must be one of {sorted(makers)}; got {kind!r}.")
+        extra = set(sysd) - {"kind", "dim", "dt", "process_noise", "measurement_noise", "C"}
+        if extra:
+            fail(f"system.{sorted(extra)[0]}", "unknown key for a built-in system.")
+        args = {k: v for k, v in sysd.items() if k != "kind"}
+        system = build("system", makers[kind], **args)
+    else:
+        mats = {k: need(sysd, k, "system") for k in ("A", "B", "G", "Q", "C", "R", "dt")}
+        system = build("system", LinearSystem, **mats, position=sysd.get("position", (0, 1)))
+    n = system.n_states
+    st = need(data, "start", "")
+    if not isinstance(st, dict):
+        fail("start", "must be a table with mean and Sigma.")
+    extra = set(st) - {"mean", "Sigma", "Lambda"}
+    if extra:
+        fail(f"start.{sorted(extra)[0]}", "unknown key; expected mean, Sigma, Lambda.")
+    mean = need(st, "mean", "start")
+    Sig = need(st, "Sigma", "start")
+    if np.isscalar(Sig):
+        Sig = float(Sig) * np.eye(n)
+    Lam = st.get("Lambda")
+    if Lam is not None and np.isscalar(Lam):
+        Lam = float(Lam) * np.eye(n)
+    start = build("start", GaussianBelief, mean, Sig, Lam)
+    obs = data.get("obstacles", [])
+    if not isinstance(obs, list):
+        fail("obstacles", "must be an array of tables ([[obstacles]]).")
+    obstacles = [polytope(f"obstacles[{i}]", o) for i, o in enumerate(obs)]
+    goal = polytope("goal", need(data, "goal", ""))
+    bounds = polytope("bounds", need(data, "bounds", ""), box_only=True)
+    ubox = polytope("control_bounds", need(data, "control_bounds", ""))
+    vb = data.get("velocity_bounds")
+    vel = None if vb is None else polytope("velocity_bounds", vb, box_only=True)
+    settings = data.get("settings", {})
+    extra = set(settings) - _SETTINGS
+    if extra:
+        fail(f"settings.{sorted(extra)[0]}", f"unknown key; expected some of {sorted(_SETTINGS)}.")
+    p_safe = need(data, "p_safe", "")
+    keys = {"InfeasibleStartError": "start", "InvalidGoalError": "goal",
+            "InfeasibleControlError": "control_bounds", "ProbabilityError": "p_safe"}
+    try:
+        prob = Problem(system, start, obstacles, goal, bounds, ubox, p_safe, velocity_bounds=vel,
+                       **settings)
+    except (SymgbtError, ValueError, TypeError) as exc:
+        key, err = keys.get(type(exc).__name__, "settings"), str(exc)
+    else:
+        key = None
+    if key is not None:
+        fail(key, err)
+    planner = data.get("planner", {})
+    if not isinstance(planner, dict):
+        fail("planner", "must be a table.")
+    return prob, dict(planner)

@@ -1,0 +1,292 @@
+"""Figures. Every function takes ``ax=None`` (a new figure when None), never shows anything,
+and returns the artists it drew; matplotlib is imported only when a figure is made.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "plot_workspace",
+    "plot_plan",
+    "plot_tree",
+    "plot_barriers",
+    "plot_montecarlo",
+    "plot_environments",
+    "plot_bench",
+]
+
+
+def _axes(ax, **fig_kw):
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(**fig_kw)
+    return ax
+
+
+def plot_workspace(problem, ax=None):
+    """The workspace with its obstacles, the goal and the start.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    ax : matplotlib Axes, optional
+        Where to draw.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    from matplotlib.patches import Polygon, Rectangle
+
+    ax = _axes(ax, figsize=(5.5, 5.5))
+    lo, hi = problem.bounds.lo, problem.bounds.hi
+    arts = [ax.add_patch(Rectangle(lo, *(hi - lo), fill=False, color="k", lw=1))]
+    for o in problem.obstacles:
+        arts.append(ax.add_patch(Polygon(o.vertices(), color="0.35", zorder=1)))
+    arts.append(ax.add_patch(Polygon(problem.goal.vertices(), color="C2", alpha=0.35,
+                                     zorder=1, label="goal")))
+    pos = list(problem.system.position)
+    arts += ax.plot(*problem.start.mean[pos], "k*", ms=10, zorder=5, label="start")
+    pad = 0.02 * (hi - lo)
+    ax.set(xlim=(lo[0] - pad[0], hi[0] + pad[0]), ylim=(lo[1] - pad[1], hi[1] + pad[1]),
+           aspect="equal", xlabel="x", ylabel="y")
+    return arts
+
+
+def _ellipse(mean, cov, sigma, **kw):
+    from matplotlib.patches import Ellipse
+
+    w, V = np.linalg.eigh(cov)
+    ang = np.degrees(np.arctan2(V[1, 1], V[0, 1]))
+    return Ellipse(mean, *(2 * sigma * np.sqrt(np.maximum(w[::-1], 0))), angle=ang, **kw)
+
+
+def plot_plan(plan, ax=None, sigma=2.0, at="grid", color="C0", label=None, every=1):
+    """A plan's nominal path with σ-ellipses of the total covariance ``Γ``.
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan.
+    ax : matplotlib Axes, optional
+        Where to draw.
+    sigma : float
+        Ellipse size in standard deviations.
+    at : {"grid", "measurements"}
+        Ellipses at every point of the belief grid (dense for CT plans) or at the
+        measurement times only.
+    color : str
+        Colour.
+    label : str, optional
+        Legend label of the path.
+    every : int
+        Draw every ``every``-th ellipse.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    if at not in ("grid", "measurements"):
+        raise ValueError(f"at must be 'grid' or 'measurements'; got {at!r}.")
+    ax = _axes(ax, figsize=(5.5, 5.5))
+    b = plan.belief
+    pos = list(plan.system.position)[:2]
+    arts = ax.plot(b.means[:, pos[0]], b.means[:, pos[1]], "-", color=color, lw=1.5,
+                   label=label, zorder=3)
+    step = plan.substeps if (at == "measurements" and plan.mode == "ct") else 1
+    G = b.total_cov
+    for i in range(0, len(b), step * max(1, int(every))):
+        e = _ellipse(b.means[i, pos], G[i][np.ix_(pos, pos)], sigma, fill=False, color=color,
+                     lw=0.6, alpha=0.8, zorder=3)
+        arts.append(ax.add_patch(e))
+    return arts
+
+
+def plot_tree(tree, ax=None, color="0.6", max_edges=20000):
+    """The edges of a belief tree, drawn as chords between node means (workspace).
+
+    Parameters
+    ----------
+    tree : BeliefTree
+        A planner's ``tree_``.
+    ax : matplotlib Axes, optional
+        Where to draw.
+    color : str
+        Edge colour.
+    max_edges : int
+        Draw at most this many edges (the first ones).
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    from matplotlib.collections import LineCollection
+
+    ax = _axes(ax, figsize=(5.5, 5.5))
+    idx = np.flatnonzero(tree.alive[: tree.size] & (tree.parent[: tree.size] >= 0))[:max_edges]
+    k = tree.key_index[:2]
+    segs = np.stack([tree.mean[tree.parent[idx]][:, k], tree.mean[idx][:, k]], axis=1)
+    lc = LineCollection(segs, colors=color, linewidths=0.4, zorder=2)
+    arts = [ax.add_collection(lc)]
+    arts += ax.plot(tree.mean[idx][:, k[0]], tree.mean[idx][:, k[1]], ".", color=color, ms=1.5,
+                    zorder=2)
+    return arts
+
+
+def plot_barriers(problem, plan, ax=None):
+    """``h(t)`` and ``ḣ + λh`` per constraint along a CT plan, and the risk it uses.
+
+    Evaluated with the numpy reference on the plan's grid. The third panel is the risk the
+    plan needs at each grid point (``Σ_j Φ(−capacity_j)``, tight allocation) against
+    ``P_safe``; with uniform allocation each constraint holds ``P_safe / M`` of it.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    plan : Plan
+        A CT plan.
+    ax : sequence of three matplotlib Axes, optional
+        Where to draw ``h``, ``ḣ + λh`` and the risk.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    from .barriers import quantile_risk
+    from .kernels import interval_reference
+
+    if plan.mode != "ct":
+        raise ValueError("plan must be a CT plan (barriers live on the dense grid); got a "
+                         f"{plan.mode!r} plan.")
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    a1, a2, a3 = ax
+    m = plan.substeps
+    H, D, R, T = [], [], [], []
+    for k, u in enumerate(plan.controls):
+        b = plan.belief[k * m]
+        out = interval_reference(problem.dynamics, problem.constraints, problem.quantiles,
+                                 b.mean, b.Sigma, b.Lambda, u, substeps=m,
+                                 barrier_rate=problem.barrier_rate, risk="tight",
+                                 check=problem.check)
+        H.append(out.h)
+        D.append(out.condition)
+        R.append(quantile_risk(out.capacity).sum(axis=1))
+        T.append(k * plan.system.dt + problem.dynamics.flow_tables(m).taus)
+    H, D, R, T = (np.concatenate(v) for v in (H, D, R, T))
+    arts = []
+    names = problem.constraint_names
+    for j in range(H.shape[1]):
+        # constraints that come within 5 units of their limit get a label
+        close = np.min(H[:, j]) < 5.0
+        arts += a1.plot(T, H[:, j], lw=0.9 if close else 0.5, alpha=1 if close else 0.4,
+                        label=names[j][:28] if close else None)
+        arts += a2.plot(T, D[:, j], lw=0.6, alpha=0.7)
+    arts += a1.plot(T, H.min(axis=1), "k.", ms=2, label="grid points (min)")
+    arts.append(a1.axhline(0, color="C3", lw=1))
+    arts.append(a2.axhline(0, color="C3", lw=1))
+    a1.set(ylabel="h", ylim=(min(-0.5, H.min() - 0.5), min(H.max(), 15)),
+           title="barrier values along the plan")
+    a1.legend(fontsize=6, ncol=2)
+    a2.set(ylabel="ḣ + λh", ylim=(min(-1, D.min() - 1), np.percentile(D, 90) + 5))
+    arts += a3.semilogy(T, np.maximum(R, 1e-300), "C0-", lw=1, label="risk needed (tight)")
+    arts.append(a3.axhline(problem.p_safe, color="C3", ls="--", lw=1,
+                           label=f"P_safe = {problem.p_safe:g}"))
+    a3.set(xlabel="time (s)", ylabel="risk", ylim=(1e-12, 1))
+    a3.legend(fontsize=7)
+    return arts
+
+
+def plot_montecarlo(report, problem, ax=None):
+    """Monte-Carlo rollouts in the workspace and ``p̂(t)`` against ``P_safe``.
+
+    Parameters
+    ----------
+    report : MonteCarloReport
+        The report.
+    problem : Problem
+        The problem.
+    ax : sequence of two matplotlib Axes, optional
+        Where to draw the rollouts and ``p̂(t)``.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(1, 2, figsize=(12, 5), width_ratios=[1, 1.3])
+    return report.plot_rollouts(problem, ax=ax[0]) + report.plot(ax=ax[1])
+
+
+def plot_environments(system="single_integrator", axes=None):
+    """The six environments of the suite (the paper's Figure 2).
+
+    Parameters
+    ----------
+    system : str
+        Which system's problems to draw (the geometry is the same).
+    axes : array of six matplotlib Axes, optional
+        Where to draw.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    from . import benchmarks
+
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        _, axes = plt.subplots(2, 3, figsize=(12, 8))
+    arts = []
+    for ax, name in zip(np.ravel(axes), benchmarks.names()):
+        arts += plot_workspace(benchmarks.problem(name, system=system), ax=ax)
+        ax.set_title(f"{name}: {benchmarks.describe(name)}", fontsize=9)
+    return arts
+
+
+def plot_bench(table, metric="time", ax=None):
+    """Bar plots of a benchmark table in the style of the paper's Figure 3.
+
+    Parameters
+    ----------
+    table : dict
+        ``{(system, env, mode, planner): {"mean_time", "std_time", "mean_cost",
+        "std_cost", ...}}`` as made by :func:`symgbt.benchmarks.table1`.
+    metric : {"time", "cost"}
+        What to draw.
+    ax : matplotlib Axes, optional
+        Where to draw.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    if metric not in ("time", "cost"):
+        raise ValueError(f"metric must be 'time' or 'cost'; got {metric!r}.")
+    ax = _axes(ax, figsize=(10, 4))
+    envs = sorted({k[1] for k in table})
+    groups = sorted({(k[0], k[2], k[3]) for k in table})
+    width = 0.8 / max(len(groups), 1)
+    x = np.arange(len(envs))
+    arts = []
+    for i, (system, mode, planner) in enumerate(groups):
+        vals = [table.get((system, e, mode, planner), {}) for e in envs]
+        mean = [v.get(f"mean_{metric}") or 0.0 for v in vals]
+        std = [v.get(f"std_{metric}") or 0.0 for v in vals]
+        label = f"{mode.upper()}-{planner.upper()}" + (f" {system}" if len(
+            {g[0] for g in groups}) > 1 else "")
+        arts.append(ax.bar(x + (i - (len(groups) - 1) / 2) * width, mean, width, yerr=std,
+                           capsize=2, label=label))
+    ax.set_xticks(x, envs)
+    ax.set(ylabel="time to first solution (s)" if metric == "time" else "cost (path length)")
+    ax.legend(fontsize=7, ncol=2)
+    return arts

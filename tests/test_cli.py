@@ -1,0 +1,137 @@
+import json
+import re
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+import symgbt as sg
+from symgbt import benchmarks
+from symgbt.cli import main
+from symgbt.errors import ProblemFileError
+from symgbt.problem import load_toml
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def test_plan_validate_plot(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["plan", "--env", "env1", "--planner", "rrt", "--mode", "ct", "--seed", "1",
+                 "--time-limit", "20", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "CT-RRT on env1 single_integrator: solved" in text
+    for name in ("plan.json", "plan.npz", "plan.png"):
+        assert (out / name).exists()
+    assert (out / "plan.png").read_bytes()[:8] == PNG
+    res = sg.PlanResult.load(out / "plan.json")
+    assert res.solved and res.problem.to_dict() == benchmarks.problem("env1").to_dict()
+    # the saved plan re-validated
+    assert main(["validate", str(out / "plan.json"), "--rollouts", "300", "--seed", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "300 rollouts of the CT plan" in text and "chance constraint held" in text
+    rep = json.loads((out / "validation.json").read_text())
+    assert rep["n_rollouts"] == 300 and rep["chance_constraint_satisfied"]
+    assert (out / "validation.png").read_bytes()[:8] == PNG
+    assert main(["plot", str(out / "plan.json"), "--out", str(tmp_path / "again.png")]) == 0
+    assert (tmp_path / "again.png").read_bytes()[:8] == PNG
+
+
+def test_plan_options_and_a_problem_file(tmp_path, capsys):
+    out = tmp_path / "dense"
+    assert main(["plan", "--env", "env4", "--system", "double_integrator", "--planner", "sst",
+                 "--mode", "dt", "--time-limit", "0.5", "--check", "dense", "--risk", "tight",
+                 "--out", str(out)]) == 0
+    res = sg.PlanResult.load(out / "plan.json")
+    assert res.mode == "dt" and res.planner == "sst"
+    assert res.problem.check == "dense" and res.problem.risk == "tight"
+    capsys.readouterr()
+    ex = benchmarks.__file__.replace("symgbt/benchmarks.py", "examples/problems/offset_walls.toml")
+    assert main(["plan", "--problem", ex, "--out", str(tmp_path / "toml")]) == 0
+    assert "on offset_walls: solved" in capsys.readouterr().out
+
+
+def test_envs_lists_the_suite(capsys):
+    assert main(["envs"]) == 0
+    text = capsys.readouterr().out
+    for name in benchmarks.names():
+        assert f"{name}: " in text
+    assert "[26.5, 50]×[22, 28]" in text
+
+
+def test_malformed_problem_files_name_the_key(tmp_path, capsys):
+    good = (benchmarks.__file__.replace("symgbt/benchmarks.py",
+                                        "examples/problems/offset_walls.toml"))
+    text = open(good).read()
+    cases = {
+        "hi = [50.0, 33.0]\n": ("", "'obstacles[1].hi': missing"),
+        'kind = "double_integrator"': ('kind = "unicycle"', "'system.kind'"),
+        "p_safe = 0.1": ("p_safe = 1.5", "'p_safe'"),
+        "mean = [5.0, 5.0, 0.0, 0.0]": ("mean = [20.0, 16.0, 0.0, 0.0]", "'start'"),
+        'risk = "uniform"': ('risk = "greedy"', "'settings'"),
+        "# A user problem": ("colour = 3\n# A user problem", "'colour': unknown key"),
+        "[velocity_bounds]\n": ("[velocity_bounds]\nmid = 1\n",
+                                "'velocity_bounds.mid': unknown key"),
+    }
+    for old, (new, key) in cases.items():
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text.replace(old, new, 1))
+        with pytest.raises(ProblemFileError, match=re.escape(key)):
+            load_toml(bad)
+        assert main(["plan", "--problem", str(bad), "--out", str(tmp_path / "x")]) == 2
+        assert key.split(":")[0] in capsys.readouterr().err
+    bad.write_text("p_safe = [")
+    with pytest.raises(ProblemFileError, match="not valid TOML"):
+        load_toml(bad)
+
+
+def test_bench_on_a_process_pool(tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert main(["bench", "--systems", "single_integrator", "--envs", "env1", "--planners",
+                 "rrt", "sst", "--modes", "ct", "--runs", "2", "--workers", "2",
+                 "--sst-time", "0.2", "--validate", "100", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "4/4 runs" in captured.err  # the progress bar
+    lines = (out / "runs.jsonl").read_text().splitlines()
+    assert len(lines) == 4
+    recs = [json.loads(x) for x in lines]
+    assert {r["planner"] for r in recs} == {"rrt", "sst"} and all(r["solved"] for r in recs)
+    assert len({r["seed"] for r in recs}) == 2  # run i of every cell shares seed i
+    md = (out / "table1.md").read_text()
+    assert "CT-RRT" in md and "CC held (III)" in md
+    assert (out / "runs.csv").read_text().count("\n") == 5
+    for name in ("bars_time.png", "bars_cost.png"):
+        assert (out / name).read_bytes()[:8] == PNG
+
+
+def test_bench_on_a_dask_local_cluster(tmp_path, capsys):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        out = tmp_path / "dask"
+        assert main(["bench", "--systems", "single_integrator", "--envs", "env1", "env2",
+                     "--planners", "rrt", "--modes", "ct", "dt", "--runs", "1",
+                     "--scheduler", cluster.scheduler_address, "--out", str(out)]) == 0
+    recs = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(recs) == 4 and all(r["solved"] for r in recs)
+    assert all(r["version"] == sg.__version__ and r["host"] for r in recs)
+
+
+def test_an_interrupted_sweep_keeps_its_records(tmp_path):
+    specs = benchmarks.run_specs(["single_integrator"], ["env1"], ["rrt"], ["ct", "dt"], runs=2)
+    path = tmp_path / "runs.jsonl"
+
+    def stop_after_first(done, total, record):
+        raise KeyboardInterrupt
+
+    with ThreadPoolExecutor(1) as pool, pytest.raises(KeyboardInterrupt):
+        benchmarks.sweep(specs, out=path, executor=pool, progress=stop_after_first)
+    assert len(path.read_text().splitlines()) == 1
+
+
+def test_run_specs_validate_their_arguments():
+    with pytest.raises(ValueError, match="planners must be among"):
+        benchmarks.run_specs(planners=["prm"])
+    with pytest.raises(ValueError, match="name must be one of"):
+        benchmarks.run_specs(envs=["env9"])
+    specs = benchmarks.run_specs(runs=3)
+    assert len(specs) == 2 * 6 * 2 * 2 * 3
+    assert specs[0].time_limit == 30.0 and specs[-1].time_limit == 60.0
