@@ -12,6 +12,7 @@ from . import (
     kernels,
     montecarlo,
     planners,
+    plotting,
     problem,
     validity,
 )
@@ -52,6 +53,7 @@ __all__ = [
     "validity",
     "planners",
     "montecarlo",
+    "plotting",
     "problem",
     "barriers",
     "geometry",

@@ -183,8 +183,8 @@ def plot_barriers(problem, plan, ax=None):
     arts = []
     names = problem.constraint_names
     for j in range(H.shape[1]):
-        # constraints that come within 5 units of their limit get a label
-        close = np.min(H[:, j]) < 5.0
+        # the constraints that come within 2 units of their limit get a label
+        close = np.min(H[:, j]) < 2.0
         arts += a1.plot(T, H[:, j], lw=0.9 if close else 0.5, alpha=1 if close else 0.4,
                         label=names[j][:28] if close else None)
         arts += a2.plot(T, D[:, j], lw=0.6, alpha=0.7)
@@ -193,7 +193,7 @@ def plot_barriers(problem, plan, ax=None):
     arts.append(a2.axhline(0, color="C3", lw=1))
     a1.set(ylabel="h", ylim=(min(-0.5, H.min() - 0.5), min(H.max(), 15)),
            title="barrier values along the plan")
-    a1.legend(fontsize=6, ncol=2)
+    a1.legend(fontsize=7, loc="upper right", framealpha=0.9)
     a2.set(ylabel="ḣ + λh", ylim=(min(-1, D.min() - 1), np.percentile(D, 90) + 5))
     arts += a3.semilogy(T, np.maximum(R, 1e-300), "C0-", lw=1, label="risk needed (tight)")
     arts.append(a3.axhline(problem.p_safe, color="C3", ls="--", lw=1,

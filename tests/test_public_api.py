@@ -8,7 +8,7 @@ import symgbt as sg
 
 MODULES = [sg, sg.barriers, sg.geometry, sg.kernels, sg.errors, sg.validity, sg.planners,
            sg.benchmarks, sg.problem, importlib.import_module("symgbt.plan"),
-           sg.planners.termination, sg.montecarlo]
+           sg.planners.termination, sg.montecarlo, sg.plotting]
 
 
 def public_callables():

@@ -1,0 +1,51 @@
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pytest  # noqa: E402
+
+import symgbt as sg  # noqa: E402
+from symgbt import benchmarks, plotting  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def solved():
+    p = benchmarks.problem("env2")
+    planner = sg.RRT()
+    return p, planner.solve(p, "ct", seed=0, time_limit=30), planner.tree_
+
+
+def test_every_figure_returns_its_artists_and_saves(solved, tmp_path):
+    p, r, tree = solved
+    fig, ax = plt.subplots()
+    arts = plotting.plot_workspace(p, ax=ax)
+    assert len(arts) == 1 + len(p.obstacles) + 2          # bounds, obstacles, goal, start
+    n_tree = len(plotting.plot_tree(tree, ax=ax))
+    dense = plotting.plot_plan(r.plan, ax=ax, at="grid")
+    meas = plotting.plot_plan(r.plan, ax=ax, at="measurements")
+    k = r.plan.n_intervals
+    assert n_tree == 2 and len(dense) == 1 + k * p.substeps + 1 and len(meas) == 1 + k + 1
+    fig.savefig(tmp_path / "a.png")
+    fig, axes = plt.subplots(3, 1)
+    # h and ḣ + λh per constraint, the grid points, two zero lines, the risk and P_safe
+    assert len(plotting.plot_barriers(p, r.plan, ax=axes)) == 2 * p.n_constraints + 5
+    table = benchmarks.table1([benchmarks.run(s) for s in benchmarks.run_specs(
+        ["single_integrator"], ["env1", "env2"], ["rrt"], ["ct", "dt"], runs=2)])
+    fig, ax = plt.subplots()
+    bars = plotting.plot_bench(table, "cost", ax=ax)
+    assert len(bars) == 2 and all(len(b) == 2 for b in bars)  # 2 algorithms x 2 envs
+    fig.savefig(tmp_path / "b.png")
+    assert (tmp_path / "b.png").read_bytes()[:4] == b"\x89PNG"
+    plt.close("all")
+
+
+def test_figure_arguments_are_checked(solved):
+    p, r, _ = solved
+    with pytest.raises(ValueError, match="at must be 'grid' or 'measurements'"):
+        plotting.plot_plan(r.plan, at="nodes")
+    with pytest.raises(ValueError, match="metric must be 'time' or 'cost'"):
+        plotting.plot_bench({}, "risk")
+    dt = sg.Plan.from_controls("dt", p.system, p.dt_gain, p.start, r.plan.controls)
+    with pytest.raises(ValueError, match="plan must be a CT plan"):
+        plotting.plot_barriers(p, dt)
+    plt.close("all")
