@@ -384,7 +384,7 @@ def _constraint_names(problem):
     return names
 
 
-def steady_state(tables, dynamics, max_intervals=1000, tol=1e-12):
+def steady_state(tables, dynamics, max_intervals=1000, tol=1e-12, start=None):
     """The periodic steady state of the covariances under repeated intervals.
 
     Parameters
@@ -397,19 +397,27 @@ def steady_state(tables, dynamics, max_intervals=1000, tol=1e-12):
         Iteration cap.
     tol : float
         Convergence tolerance on the posterior covariances.
+    start : GaussianBelief, optional
+        Where to start the iteration (zero covariances by default); the transient from it is
+        returned too.
 
     Returns
     -------
     dict
-        ``Sigma``, ``Lambda`` (grid over one steady interval, (N, n, n)) and ``Gamma_meas``
-        (total covariance at a measurement time).
+        ``Sigma``, ``Lambda`` (grid over one steady interval, (N, n, n)), ``Gamma_meas``
+        (total covariance at a measurement time) and ``Lambda_transient`` (every grid point
+        of every interval until convergence, (k N, n, n)).
     """
     n = tables.Phi.shape[1]
     S, L = np.zeros((n, n)), np.zeros((n, n))
+    if start is not None:
+        S, L = start.Sigma.copy(), start.Lambda.copy()
     PhiT, PclT = np.swapaxes(tables.Phi, 1, 2), np.swapaxes(tables.Phi_cl, 1, 2)
+    transient = []
     for _ in range(max_intervals):
         Sg = tables.Phi @ S @ PhiT + tables.W
         Lg = tables.Phi_cl @ L @ PclT
+        transient.append(Lg)
         Sp, Lp = dynamics.update(Sg[-1], Lg[-1])
         done = max(np.abs(Sp - S).max(), np.abs(Lp - L).max()) <= tol * (1 + np.abs(Lp).max())
         S, L = Sp, Lp
@@ -417,7 +425,8 @@ def steady_state(tables, dynamics, max_intervals=1000, tol=1e-12):
             break
     Sg = tables.Phi @ S @ PhiT + tables.W
     Lg = tables.Phi_cl @ L @ PclT
-    return {"Sigma": Sg, "Lambda": Lg, "Gamma_meas": S + L}
+    return {"Sigma": Sg, "Lambda": Lg, "Gamma_meas": S + L,
+            "Lambda_transient": np.concatenate(transient + [Lg])}
 
 
 def goal_risk(goal, point, cov):

@@ -264,3 +264,13 @@ def test_a_start_that_meets_the_goal_test_is_a_plan_of_no_intervals():
         r = sg.plan(p, "rrt", mode, seed=0, time_limit=BUDGET)
         assert r.solved and r.cost == 0.0 and r.plan.n_intervals == 0
         assert len(r.plan.belief) == 1 and r.stats["iterations"] == 0
+
+
+def test_figure3_variant_is_solved_despite_the_feedback_spread():
+    """U = [-1, 1]²: the feedback's spread just after the first update leaves |ǔ| <~ 0.36;
+    the steering control is clipped into the box that spread allows, so the tree grows."""
+    p = sg.benchmarks.problem("env1", control_limit=1.0)
+    for mode in ("ct", "dt"):
+        r = sg.plan(p, "rrt", mode, seed=0, max_iterations=20000, time_limit=BUDGET)
+        assert r.solved, mode
+        assert np.all(np.abs(r.plan.controls) <= 0.37)

@@ -184,10 +184,12 @@ class TreePlanner:
         self._ulo, self._uhi = verts.min(axis=0), verts.max(axis=0)
         self._ubox = isinstance(U, Box)
         K = checker.kernel.dynamics.K
-        steady = steady_state(tab if mode == "dt" else ct, dyn)
+        steady = steady_state(tab if mode == "dt" else ct, dyn, start=problem.start)
         Hn, gn = U.unit_faces
         kb = Hn @ K
-        sig = np.sqrt(np.maximum(np.einsum("kn,Nnm,km->Nk", kb, steady["Lambda"], kb), 0)).max(0)
+        # the largest spread of the control, transient from the start included
+        lam = steady["Lambda_transient"]
+        sig = np.sqrt(np.maximum(np.einsum("kn,Nnm,km->Nk", kb, lam, kb), 0)).max(0)
         c = problem.quantiles[~problem.state_columns]
         self._U_H, self._U_g_tight = Hn, gn - c * sig
         self._U_g = gn
