@@ -31,21 +31,11 @@ from pathlib import Path
 import numpy as np
 
 import symgbt as sg
-from symgbt.planners import BeliefTree, IterationLimit
+from symgbt.planners import BeliefTree, FirstSolution, IterationLimit, TimeLimit
 
 LIMIT = {"single_integrator": 30.0, "double_integrator": 60.0}
 SST_BUDGET = {"single_integrator": 3.0, "double_integrator": 5.0}
 SHORT = {"single_integrator": "SI", "double_integrator": "DI"}
-
-
-class _AnytimeStop:
-    """Stop at the limit, or once solved and past the budget."""
-
-    def __init__(self, budget, limit):
-        self.budget, self.limit = budget, limit
-
-    def __call__(self, s):
-        return s.elapsed >= self.limit or (s.solved and s.elapsed >= self.budget)
 
 
 def run_one(job):
@@ -56,7 +46,7 @@ def run_one(job):
     elif variant == "dense":
         p = p.replace(check="dense")
     if planner == "sst":
-        stop = _AnytimeStop(sst_budget, limit)
+        stop = TimeLimit(limit) | (FirstSolution() & TimeLimit(sst_budget))
         r = sg.plan(p, "sst", mode, seed=seed, stop=stop, time_limit=None)
     else:
         r = sg.plan(p, "rrt", mode, seed=seed, time_limit=limit)

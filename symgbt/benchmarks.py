@@ -274,14 +274,6 @@ def run_specs(systems=SYSTEMS, envs=None, planners=("rrt", "sst"), modes=("ct", 
     return out
 
 
-class _AnytimeStop:
-    def __init__(self, budget, limit):
-        self.budget, self.limit = budget, limit
-
-    def __call__(self, s):
-        return s.elapsed >= self.limit or (s.solved and s.elapsed >= self.budget)
-
-
 def run(spec):
     """Carry out one run (a top-level function, so process pools and Dask can ship it).
 
@@ -296,12 +288,13 @@ def run(spec):
     """
     from ._version import __version__
     from .montecarlo import evaluate
+    from .planners import FirstSolution, TimeLimit
     from .planners import plan as make_plan
 
     prob = problem(spec.env, system=spec.system, control_limit=spec.control_limit)
     if spec.planner == "sst":
-        res = make_plan(prob, "sst", spec.mode, seed=spec.seed, time_limit=None,
-                        stop=_AnytimeStop(spec.sst_time, spec.time_limit))
+        stop = TimeLimit(spec.time_limit) | (FirstSolution() & TimeLimit(spec.sst_time))
+        res = make_plan(prob, "sst", spec.mode, seed=spec.seed, time_limit=None, stop=stop)
     else:
         res = make_plan(prob, "rrt", spec.mode, seed=spec.seed, time_limit=spec.time_limit)
     st = res.stats

@@ -497,13 +497,14 @@ _LIMITS = {"single_integrator": 30.0, "double_integrator": 60.0}
 def _table_job(job):
     env, system, mode, planner, seed, n_rollouts, sst_time, fine_steps = job
     from . import benchmarks
+    from .planners import FirstSolution, TimeLimit
     from .planners import plan as make_plan
 
     problem = benchmarks.problem(env, system=system)
     limit = _LIMITS[system]
     if planner == "sst":
-        res = make_plan(problem, "sst", mode, seed=seed, time_limit=None,
-                        stop=_SolvedAfter(sst_time, limit))
+        stop = TimeLimit(limit) | (FirstSolution() & TimeLimit(sst_time))
+        res = make_plan(problem, "sst", mode, seed=seed, time_limit=None, stop=stop)
     else:
         res = make_plan(problem, "rrt", mode, seed=seed, time_limit=limit)
     row = {"env": env, "system": system, "mode": mode, "planner": planner, "seed": seed,
@@ -517,16 +518,6 @@ def _table_job(job):
                    max_violation_upper=rep.max_violation_upper,
                    satisfied=rep.chance_constraint_satisfied)
     return row
-
-
-class _SolvedAfter:
-    """Stop once solved and past ``budget`` seconds, or at ``limit``."""
-
-    def __init__(self, budget, limit):
-        self.budget, self.limit = budget, limit
-
-    def __call__(self, s):
-        return s.elapsed >= self.limit or (s.solved and s.elapsed >= self.budget)
 
 
 class PaperTables:
