@@ -270,6 +270,9 @@ def test_figure3_variant_is_solved_despite_the_feedback_spread():
     """U = [-1, 1]²: the feedback's spread just after the first update leaves |ǔ| <~ 0.36;
     the steering control is clipped into the box that spread allows, so the tree grows."""
     p = sg.benchmarks.problem("env1", control_limit=1.0)
+    sst = sg.plan(p, "sst", "ct", seed=0, stop=FirstSolution() | IterationLimit(20000))
+    # SST's default pruning radius shrinks to half an edge's reach, so the tree grows
+    assert sst.solved and sst.stats["pruning_radius"] < 0.7
     for mode in ("ct", "dt"):
         r = sg.plan(p, "rrt", mode, seed=0, max_iterations=20000, time_limit=BUDGET)
         assert r.solved, mode

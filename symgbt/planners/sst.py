@@ -51,9 +51,11 @@ class SST(TreePlanner):
         Interval kernel backend. Default "auto".
     selection_radius : float, optional
         δ_BN (> 0), in the units of the sampled coordinates. Default 5 % of the diagonal
-        of the workspace (3.5 for the suite's 50 × 50).
+        of the workspace (3.5 for the suite's 50 × 50), at most the reach of one edge.
     pruning_radius : float, optional
-        δ_s (> 0). Default 2.5 % of the workspace diagonal (1.8 for the suite).
+        δ_s (> 0). Default 2.5 % of the workspace diagonal (1.8 for the suite), at most
+        half the reach of one edge (0.64 for the suite's single integrator with
+        U = [−1, 1]²).
     bound : bool
         Discard nodes that cannot improve on the best solution. Default True.
 
@@ -76,17 +78,32 @@ class SST(TreePlanner):
                          pruning_radius=pruning_radius, bound=bound)
 
     def _validate_extra(self, problem):
-        diag = float(np.linalg.norm(problem.bounds.hi - problem.bounds.lo))
-        for name, frac in (("selection_radius", 0.05), ("pruning_radius", 0.025)):
+        for name in ("selection_radius", "pruning_radius"):
             v = getattr(self, name)
-            if v is None:
-                v = frac * diag
-            elif not (isinstance(v, numbers.Real) and np.isfinite(v) and v > 0):
+            if v is not None and not (isinstance(v, numbers.Real) and np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number; got {v!r}.")
-            setattr(self, "_" + name, float(v))
+
+    def _radii(self, problem):
+        """δ_BN and δ_s: as given, else scaled to the workspace and to one edge's reach.
+
+        The defaults are 5 % and 2.5 % of the workspace diagonal, but at most the reach of
+        the longest edge (``max_steps`` intervals at the largest steering control) and half
+        of it: a new node must be able to leave its parent's witness region, or slow systems
+        (small ``U``) never grow past the root.
+        """
+        diag = float(np.linalg.norm(problem.bounds.hi - problem.bounds.lo))
+        corners = np.array(np.meshgrid(*zip(self._slo, self._shi))).reshape(len(self._slo), -1).T \
+            if self._ubox else problem.control_bounds.vertices()
+        reach = float(np.max(np.linalg.norm(corners @ self._PsiKsT[self.max_steps], axis=1)))
+        bn = self.selection_radius if self.selection_radius is not None else min(0.05 * diag,
+                                                                                  reach)
+        ps = self.pruning_radius if self.pruning_radius is not None else min(0.025 * diag,
+                                                                             0.5 * reach)
+        self._selection_radius, self._pruning_radius = float(bn), float(ps)
 
     # ---------------------------------------------------------------- witnesses
     def _begin(self, problem, tree, root):
+        self._radii(problem)
         ns = len(problem.sample_indices)
         cap = 256
         self._wkey = np.zeros((cap, ns))
