@@ -254,7 +254,8 @@ def plot_environments(system="single_integrator", axes=None):
 
 
 def plot_bench(table, metric="time", ax=None):
-    """Bar plots of a benchmark table in the style of the paper's Figure 3.
+    """Bar plots of a benchmark table in the style of the paper's Figure 3 (mean and one
+    standard deviation, cut at zero).
 
     Parameters
     ----------
@@ -284,7 +285,8 @@ def plot_bench(table, metric="time", ax=None):
         std = [v.get(f"std_{metric}") or 0.0 for v in vals]
         label = f"{mode.upper()}-{planner.upper()}" + (f" {system}" if len(
             {g[0] for g in groups}) > 1 else "")
-        arts.append(ax.bar(x + (i - (len(groups) - 1) / 2) * width, mean, width, yerr=std,
+        err = [np.minimum(std, mean), std]  # a time or cost is never negative
+        arts.append(ax.bar(x + (i - (len(groups) - 1) / 2) * width, mean, width, yerr=err,
                            capsize=2, label=label))
     ax.set_xticks(x, envs)
     ax.set(ylabel="time to first solution (s)" if metric == "time" else "cost (path length)")
