@@ -90,12 +90,15 @@ class MonteCarloReport:
         ``max p̂ <= P_safe``.
     grid_times : ndarray
         The plan's belief grid (CT: dense, DT: measurement times).
-    mean, cov : ndarray
-        Empirical mean and covariance of the true state at ``grid_times`` (to compare with
-        the belief's mean and ``Γ``).
-    Sigma_hat, Lambda_hat : ndarray
-        Empirical covariances of the estimation error and of the estimate around the
-        nominal at ``grid_times`` (after the update at measurement times).
+    mean : ndarray
+        Empirical mean of the true state at ``grid_times`` (to compare with the belief's).
+    cov : ndarray
+        Empirical covariance of the true state at ``grid_times`` (to compare with ``Γ``).
+    Sigma_hat : ndarray
+        Empirical covariance of the estimation error at ``grid_times`` (after the update at
+        measurement times; to compare with ``Σ``).
+    Lambda_hat : ndarray
+        Empirical covariance of the estimate around the nominal (to compare with ``Λ``).
     samples : ndarray, shape (n_samples, K M + 1, d)
         Positions of the first rollouts, for plotting.
     """
