@@ -103,7 +103,18 @@ class MonteCarloReport:
         Positions of the first rollouts, for plotting.
     """
 
+    _FIELDS = frozenset({
+        "n_rollouts", "seed", "fine_steps", "mode", "p_safe", "confidence",
+        "success_probability", "collision_free_probability", "goal_probability",
+        "control_ok_probability", "times", "violation_probability", "violation_by_kind",
+        "max_violation_probability", "max_violation_time", "max_violation_upper",
+        "chance_constraint_satisfied", "grid_times", "mean", "cov", "Sigma_hat",
+        "Lambda_hat", "samples", "_state_counts", "_control_counts"})
+
     def __init__(self, **fields):
+        unknown = set(fields) - self._FIELDS
+        if unknown:
+            raise TypeError(f"MonteCarloReport got unknown fields {sorted(unknown)}.")
         self.__dict__.update(fields)
 
     @property

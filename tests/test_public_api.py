@@ -62,3 +62,35 @@ def test_every_public_parameter_is_documented():
             if p.name not in have:
                 missing.append(f"{qual}: parameter {p.name!r} undocumented")
     assert not missing, "\n".join(missing)
+
+
+def test_no_keyword_argument_is_silently_ignored():
+    """Public callables that take **kwargs are few, and each rejects an unknown keyword."""
+    import pytest
+
+    takes = set()
+    for qual, obj in public_callables():
+        target = obj.__init__ if inspect.isclass(obj) else obj
+        if not getattr(target, "__module__", "").startswith("symgbt"):
+            continue  # an __init__ inherited from object, Exception or Enum
+        params = inspect.signature(target).parameters.values()
+        if any(p.kind is p.VAR_KEYWORD for p in params):
+            takes.add(qual)
+    assert takes == {
+        "symgbt.Problem.replace", "symgbt.plan", "symgbt.planners.TreePlanner",
+        "symgbt.planners.TreePlanner.set_params", "symgbt.planners.planner",
+        "symgbt.montecarlo.MonteCarloReport",
+    }
+    problem = sg.benchmarks.problem("env1")
+    with pytest.raises(TypeError, match="unknown"):
+        sg.RRT().set_params(bogus=1)
+    with pytest.raises(TypeError, match="unknown"):
+        sg.planners.TreePlanner(bogus=1)
+    with pytest.raises(TypeError, match="bogus"):
+        sg.plan(problem, "rrt", bogus=1)
+    with pytest.raises(TypeError, match="bogus"):
+        sg.planners.planner("sst", bogus=1)
+    with pytest.raises(TypeError, match="unknown"):
+        problem.replace(bogus=1)
+    with pytest.raises(TypeError, match="unknown fields"):
+        sg.montecarlo.MonteCarloReport(bogus=1)
