@@ -154,6 +154,8 @@ class RunSpec:
         Half-width of ``U``.
     validate : int
         Monte-Carlo rollouts of the plan (0: none).
+    fine_steps : int or None
+        Monte-Carlo fine steps per interval (``4 m`` when None).
     """
 
     env: str
@@ -166,6 +168,7 @@ class RunSpec:
     sst_time: float = 2.0
     control_limit: float = 10.0
     validate: int = 0
+    fine_steps: int | None = None
 
 
 @dataclasses.dataclass
@@ -192,8 +195,10 @@ class RunRecord:
         Search size.
     elapsed : float
         Seconds of search.
-    success, max_violation : float or None
-        Monte-Carlo success probability and max p̂ (validated runs).
+    success, collision_free, goal : float or None
+        Monte-Carlo success, collision-free and goal probabilities (validated runs).
+    max_violation, max_violation_upper : float or None
+        Max p̂ and its Clopper–Pearson upper bound (validated runs).
     satisfied : bool or None
         Whether the chance constraint held in the Monte Carlo.
     version, host : str
@@ -215,14 +220,18 @@ class RunRecord:
     nodes: int
     elapsed: float
     success: float | None = None
+    collision_free: float | None = None
+    goal: float | None = None
     max_violation: float | None = None
+    max_violation_upper: float | None = None
     satisfied: bool | None = None
     version: str = ""
     host: str = ""
 
 
 def run_specs(systems=SYSTEMS, envs=None, planners=("rrt", "sst"), modes=("ct", "dt"), runs=20,
-              seed=0, time_limit=None, sst_time=None, control_limit=10.0, validate=0):
+              seed=0, time_limit=None, sst_time=None, control_limit=10.0, validate=0,
+              fine_steps=None):
     """The runs of a sweep, one per cell and run index.
 
     Parameters
@@ -241,6 +250,8 @@ def run_specs(systems=SYSTEMS, envs=None, planners=("rrt", "sst"), modes=("ct", 
         Half-width of ``U`` (10 in the suite, 1 for the Figure 3 variant).
     validate : int
         Monte-Carlo rollouts per solved plan (0: none).
+    fine_steps : int, optional
+        Monte-Carlo fine steps per interval (``4 m`` by default).
 
     Returns
     -------
@@ -270,7 +281,8 @@ def run_specs(systems=SYSTEMS, envs=None, planners=("rrt", "sst"), modes=("ct", 
                 for planner in planners:
                     for i, sd in enumerate(seeds):
                         out.append(RunSpec(env, system, planner, mode, i, sd, float(tl),
-                                           float(st), float(control_limit), int(validate)))
+                                           float(st), float(control_limit), int(validate),
+                                           fine_steps))
     return out
 
 
@@ -305,9 +317,13 @@ def run(spec):
                     float(st.get("elapsed", 0.0)), version=__version__,
                     host=socket.gethostname())
     if spec.validate and res.solved:
-        rep = evaluate(prob, res.plan, n_rollouts=spec.validate, seed=spec.seed, n_samples=0)
+        rep = evaluate(prob, res.plan, n_rollouts=spec.validate, seed=spec.seed,
+                       fine_steps=spec.fine_steps, n_samples=0)
         rec.success = rep.success_probability
+        rec.collision_free = rep.collision_free_probability
+        rec.goal = rep.goal_probability
         rec.max_violation = rep.max_violation_probability
+        rec.max_violation_upper = rep.max_violation_upper
         rec.satisfied = rep.chance_constraint_satisfied
     return rec
 

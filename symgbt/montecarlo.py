@@ -23,6 +23,7 @@ memory stays bounded whatever their number.
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
 
 import numpy as np
@@ -505,35 +506,6 @@ PAPER_TABLE3 = {
     "CT-SST": {"env3": 1.00, "env4": 0.98, "env5": 0.96, "env6": 0.92},
     "DT-SST": {"env3": 0.59, "env4": 0.11, "env5": 0.03, "env6": 0.00},
 }
-_LIMITS = {"single_integrator": 30.0, "double_integrator": 60.0}
-
-
-def _table_job(job):
-    env, system, mode, planner, seed, n_rollouts, sst_time, fine_steps = job
-    from . import benchmarks
-    from .planners import FirstSolution, TimeLimit
-    from .planners import plan as make_plan
-
-    problem = benchmarks.problem(env, system=system)
-    limit = _LIMITS[system]
-    if planner == "sst":
-        stop = TimeLimit(limit) | (FirstSolution() & TimeLimit(sst_time))
-        res = make_plan(problem, "sst", mode, seed=seed, time_limit=None, stop=stop)
-    else:
-        res = make_plan(problem, "rrt", mode, seed=seed, time_limit=limit)
-    row = {"env": env, "system": system, "mode": mode, "planner": planner, "seed": seed,
-           "solved": res.solved, "cost": res.cost if res.solved else None}
-    if res.solved:
-        rep = evaluate(problem, res.plan, n_rollouts=n_rollouts, seed=seed,
-                       fine_steps=fine_steps, n_samples=0)
-        row.update(success=rep.success_probability,
-                   collision_free=rep.collision_free_probability,
-                   goal=rep.goal_probability, max_violation=rep.max_violation_probability,
-                   max_violation_upper=rep.max_violation_upper,
-                   satisfied=rep.chance_constraint_satisfied)
-    return row
-
-
 class PaperTables:
     """The paper's Tables II and III as measured here, beside the paper's numbers.
 
@@ -657,24 +629,21 @@ def paper_tables(envs=("env3", "env4", "env5", "env6"),
     n_plans = _positive_int("n_plans", n_plans)
     n_rollouts = _positive_int("n_rollouts", n_rollouts)
     workers = _positive_int("workers", workers)
-    children = np.random.SeedSequence(seed).spawn(n_plans)
-    seeds = [int(c.generate_state(1)[0]) for c in children]
-    jobs = [(e, s, m, p, sd, n_rollouts, float(sst_time), fine_steps)
-            for s in systems for e in envs for m in modes for p in planners for sd in seeds]
-    rows = []
-    if workers == 1:
-        for i, job in enumerate(jobs):
-            rows.append(_table_job(job))
-            if callback is not None:
-                callback(i + 1, len(jobs))
-    else:
-        from concurrent.futures import ProcessPoolExecutor
+    from . import benchmarks
 
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for i, row in enumerate(pool.map(_table_job, jobs)):
-                rows.append(row)
-                if callback is not None:
-                    callback(i + 1, len(jobs))
+    specs = benchmarks.run_specs(systems, envs, planners, modes, runs=n_plans, seed=seed,
+                                 sst_time=float(sst_time), validate=n_rollouts,
+                                 fine_steps=fine_steps)
+    if workers == 1:
+        records = []
+        for i, spec in enumerate(specs):
+            records.append(benchmarks.run(spec))
+            if callback is not None:
+                callback(i + 1, len(specs))
+    else:
+        progress = None if callback is None else (lambda done, total, _: callback(done, total))
+        records = benchmarks.sweep(specs, workers=workers, progress=progress)
+    rows = [dataclasses.asdict(r) for r in records]
     settings = {"envs": list(envs), "systems": list(systems), "modes": list(modes),
                 "planners": list(planners), "n_plans": n_plans, "n_rollouts": n_rollouts,
                 "sst_time": sst_time, "fine_steps": fine_steps, "seed": seed}

@@ -271,7 +271,7 @@ class PlanResult:
                              f"got format {data.get('format')!r}.")
         plan = None if data["plan"] is None else Plan.from_dict(data["plan"])
         problem = None if data["problem"] is None else Problem.from_dict(data["problem"])
-        return cls(PlanStatus(data["status"]), plan, _unnum(data["cost"]),
+        return cls(PlanStatus(data["status"]), plan, float(data["cost"]),
                    _unplain(data["stats"]), data["seed"], data["planner"], data["mode"],
                    data["params"], problem, data.get("message", ""))
 
@@ -315,10 +315,6 @@ class PlanResult:
 def _num(x):
     x = float(x)
     return x if np.isfinite(x) else ("inf" if x > 0 else "-inf" if x < 0 else "nan")
-
-
-def _unnum(x):
-    return float(x)
 
 
 def _unplain(obj):

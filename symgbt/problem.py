@@ -454,6 +454,27 @@ def goal_risk(goal, point, cov):
     return quantile_risk((gn - p @ Hn.T) / sig).sum(axis=-1)
 
 
+def control_spread(control_bounds, K, Lambda):
+    """Largest spread ``max_t sqrt(βⱼᵀKΛ(t)Kᵀβⱼ)`` of the feedback along each face of ``U``.
+
+    Parameters
+    ----------
+    control_bounds : Polytope
+        The control set ``U``.
+    K : ndarray, shape (m, n)
+        The feedback gain.
+    Lambda : ndarray, shape (N, n, n)
+        Estimate covariances over time.
+
+    Returns
+    -------
+    ndarray, shape (faces,)
+    """
+    kb = control_bounds.unit_faces[0] @ K                              # rows βᵀK (sign-free)
+    s2 = np.einsum("kn,Nnm,km->Nk", kb, Lambda, kb)
+    return np.sqrt(np.maximum(s2, 0.0)).max(axis=0)
+
+
 def check_control_reachable(problem, K, steady, gain_name):
     """Raise :class:`InfeasibleControlError` when no nominal control keeps the control faces.
 
@@ -469,9 +490,7 @@ def check_control_reachable(problem, K, steady, gain_name):
         How to name the gain in the message.
     """
     Hn, gn = problem.control_bounds.unit_faces
-    kb = Hn @ K                                                       # rows βᵀK (sign-free)
-    s2 = np.einsum("kn,Nnm,km->Nk", kb, steady["Lambda"], kb)
-    sig = np.sqrt(np.maximum(s2, 0.0)).max(axis=0)
+    sig = control_spread(problem.control_bounds, K, steady["Lambda"])
     ctrl = ~problem.state_columns
     if problem.risk == "uniform":
         c = problem.quantiles[ctrl]

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..geometry import Box
 from ..plan import Plan, PlanResult, PlanStatus
-from ..problem import Problem, goal_risk, steady_state
+from ..problem import Problem, control_spread, goal_risk, steady_state
 from ..validity import GoalTest, validity_checker
 from ._tree import BeliefTree
 from .termination import IterationLimit, SearchState, StopCondition, TimeLimit
@@ -176,8 +176,9 @@ class TreePlanner:
         self._T = np.concatenate([ct.Phi[:, pos, :], ct.Psi[:, pos, :]], axis=2).reshape(
             -1, s.n_states + s.n_controls)
         self._d = len(pos)
+        self._N_ct = problem.substeps + 1
+        self._dt = s.dt
         self._straight = not np.any(s.A)
-        self._pos = np.array(pos)
         # Control sampling box and the steering box (U tightened by the feedback's spread).
         U = problem.control_bounds
         verts = U.vertices()
@@ -186,10 +187,8 @@ class TreePlanner:
         K = checker.kernel.dynamics.K
         steady = steady_state(tab if mode == "dt" else ct, dyn, start=problem.start)
         Hn, gn = U.unit_faces
-        kb = Hn @ K
         # the largest spread of the control, transient from the start included
-        lam = steady["Lambda_transient"]
-        sig = np.sqrt(np.maximum(np.einsum("kn,Nnm,km->Nk", kb, lam, kb), 0)).max(0)
+        sig = control_spread(U, K, steady["Lambda_transient"])
         c = problem.quantiles[~problem.state_columns]
         self._U_H, self._U_g_tight = Hn, gn - c * sig
         self._U_g = gn
@@ -335,8 +334,6 @@ class TreePlanner:
         seed_record = None if isinstance(seed, np.random.Generator) else seed
         t_setup = time.perf_counter()
         checker = self._setup(problem, mode)
-        self._dt = problem.system.dt
-        self._N_ct = problem.substeps + 1
         goal = GoalTest(problem)
         stats = {"rejected": {kind: 0 for kind in dict.fromkeys(checker.kinds)},
                  "setup_time": time.perf_counter() - t_setup}

@@ -223,8 +223,7 @@ class BeliefTree:
         -------
         int
         """
-        s = self.size
-        return int(np.argmin(self.base[:s] - 2.0 * (self.key[:s] @ sample_key)))
+        return int(np.argmin(self.distances2(sample_key)))
 
     def path(self, i):
         """Node indices from the root to ``i``.

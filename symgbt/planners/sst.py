@@ -114,8 +114,6 @@ class SST(TreePlanner):
         self._discarded = 0
         self._bounded = 0
         self._kx = np.ix_(problem.sample_indices, problem.sample_indices)
-        self._gH, self._gg = problem.goal.unit_faces
-        self._posk = np.arange(len(problem.system.position))  # positions lead the key
         self._new_witness(tree, root)
 
     def _new_witness(self, tree, i):
@@ -162,8 +160,8 @@ class SST(TreePlanner):
     def _lower_bound(self, x):
         if self.cost != "length":
             return 0.0
-        p = x[self._pos]
-        return max(float(np.max(self._gH @ p - self._gg)), 0.0)
+        # the largest face violation is a lower bound of the Euclidean distance to the goal
+        return max(self._search["goal"].distance(x), 0.0)
 
     # ---------------------------------------------------------------- iteration
     def _iterate(self, checker, goal, tree, st, stats, state, t0):
