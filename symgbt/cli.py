@@ -109,6 +109,7 @@ def _plan(args):
 
     from . import benchmarks
     from .planners import plan as make_plan
+    from .planners import planner as make_planner
     from .problem import load_toml
 
     settings = {}
@@ -122,14 +123,13 @@ def _plan(args):
                                  ("barrier_rate", args.barrier_rate)) if v is not None}
     if changes:
         problem = problem.replace(**changes)
+    # the command line overrides the file's [planner] table; the rest of it are parameters
     planner = args.planner or settings.pop("name", "rrt")
     mode = args.mode or settings.pop("mode", "ct")
-    seed = args.seed if args.seed is not None else settings.pop("seed", 0)
+    seed = settings.pop("seed", 0) if args.seed is None else args.seed
     limit = args.time_limit or settings.pop("time_limit", 30.0)
     for k in ("name", "mode", "seed", "time_limit"):
         settings.pop(k, None)
-    from .planners import planner as make_planner
-
     algo = make_planner(planner, **settings)
     res = make_plan(problem, algo, mode, seed=seed, time_limit=limit)
     out = Path(args.out)
