@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -23,18 +22,14 @@ import numpy as np
 
 import symgbt as sg
 from symgbt.barriers import risk_quantile
-from symgbt.kernels import IntervalConstraints, IntervalKernel, interval_reference
-
-ENV4 = [([8, 12], [14, 18]), ([20, 4], [26, 12]), ([18, 20], [24, 28]), ([32, 14], [40, 22]),
-        ([10, 34], [18, 42]), ([28, 30], [36, 38]), ([40, 28], [46, 34])]
+from symgbt.kernels import IntervalKernel, interval_reference
 
 
 def setup():
-    system = sg.double_integrator()
-    dyn = sg.BeliefDynamics(system)
-    cons = IntervalConstraints.build(
-        system, [sg.Box(lo, hi) for lo, hi in ENV4], control_bounds=sg.Box([-10, -10], [10, 10]),
-        workspace=sg.Box([0, 0], [50, 50]), velocity_bounds=sg.Box([-10, -10], [10, 10]))
+    """The env4 double-integrator problem's dynamics, constraints and uniform quantiles."""
+    p = sg.benchmarks.problem("env4", system="double_integrator")
+    dyn = sg.BeliefDynamics(p.system, p.gain)
+    cons = p.constraints
     c = np.full(cons.n_constraints, risk_quantile(0.1 / cons.n_constraints))
     return dyn, cons, c
 
@@ -75,8 +70,7 @@ def main(argv=None):
     x0 = np.array([15.0, 19.0, 2.0, 1.0])
     A = rng.normal(size=(4, 4))
     S0, L0, u = 0.1 * np.eye(4) + 0.01 * A @ A.T, 0.05 * np.eye(4), np.array([1.0, -0.5])
-    rows, record = [], {"host": platform.node(), "python": platform.python_version(),
-                        "machine": platform.machine(), "cpu_count": os.cpu_count(),
+    rows, record = [], {"machine": sg.experiments.machine(),
                         "constraints": cons.n_constraints, "substeps": 10, "variants": {}}
     root = str(Path(__file__).resolve().parent.parent)
     with tempfile.TemporaryDirectory() as cache:

@@ -14,9 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import sys
 import time
 import tracemalloc
 from pathlib import Path
@@ -28,11 +25,10 @@ from symgbt.montecarlo import evaluate
 
 
 def plan_for(problem, intervals=40):
-    """A 40-interval plan: out along the bottom of the workspace and back."""
+    """The controls of a 40-interval plan: out along the bottom of the workspace and back."""
     k = intervals // 2
     controls = np.vstack([np.tile([2.0, 0.5], (k, 1)), np.tile([-1.0, 0.5], (intervals - k, 1))])
-    return sg.Plan.from_controls("ct", problem.system, problem.gain, problem.start, controls,
-                                 problem.substeps)
+    return controls
 
 
 def main(argv=None):
@@ -47,10 +43,7 @@ def main(argv=None):
     for system in sg.benchmarks.SYSTEMS:
         p = sg.benchmarks.problem("env1", system=system)
         for mode in ("ct", "dt"):
-            gain = p.gain if mode == "ct" else p.dt_gain
-            base = plan_for(p)
-            plan = sg.Plan.from_controls(mode, p.system, gain, p.start, base.controls,
-                                         p.substeps)
+            plan = sg.Plan.from_controls(p, plan_for(p), mode)
             times = []
             for r in range(args.repeats):
                 t = time.perf_counter()
@@ -72,8 +65,7 @@ def main(argv=None):
     for r in rows:
         print(f"{r['system']:18s} {r['mode']:4s} {r['rollouts']:8d} {r['seconds']:8.2f} "
               f"{r['rollout_steps_per_second'] / 1e6:10.2f} {r['peak_bytes'] / 1e6:8.1f}")
-    out = {"machine": {"python": sys.version.split()[0], "platform": platform.platform(),
-                       "cpus": os.cpu_count()}, "symgbt": sg.__version__, "rows": rows}
+    out = {"machine": sg.experiments.machine(), "rows": rows}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")

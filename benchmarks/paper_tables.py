@@ -39,9 +39,9 @@ def main(argv=None):
         if done % 20 == 0 or done == total:
             print(f"  {done}/{total} plans ({time.time() - t0:.0f} s)", flush=True)
 
-    tables = sg.montecarlo.paper_tables(n_plans=args.plans, n_rollouts=args.rollouts,
-                                        sst_time=args.sst_time, seed=args.seed,
-                                        workers=args.workers, callback=progress)
+    tables = sg.experiments.paper_tables(n_plans=args.plans, n_rollouts=args.rollouts,
+                                         sst_time=args.sst_time, seed=args.seed,
+                                         workers=args.workers, callback=progress)
     md = tables.markdown()
     header = (f"{args.plans} plans per cell, {args.rollouts} rollouts per plan, SST budget "
               f"{args.sst_time:g} s, seed {args.seed}; {time.time() - t0:.0f} s.\n\n")
@@ -51,6 +51,7 @@ def main(argv=None):
     out.with_suffix(".md").write_text(header + md)
     data = tables.to_dict()
     data["wall_seconds"] = time.time() - t0
+    data["machine"] = sg.experiments.machine()
     out.with_suffix(".json").write_text(json.dumps(data, indent=1))
     print(f"wrote {out.with_suffix('.md')} and {out.with_suffix('.json')}")
 

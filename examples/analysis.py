@@ -35,8 +35,8 @@ path = Path(__file__).resolve().parent.parent / "docs" / "bench" / "runs.jsonl"
 if path.exists():
     records = [json.loads(line) for line in path.read_text().splitlines()]
 else:  # a small sweep of our own
-    specs = sg.benchmarks.run_specs(["single_integrator"], ["env1", "env4"], runs=2)
-    records = [sg.benchmarks.run(s).__dict__ for s in specs]
+    specs = sg.experiments.run_specs(["single_integrator"], ["env1", "env4"], runs=2)
+    records = [sg.experiments.run(s).__dict__ for s in specs]
 print(f"{len(records)} records; fields: {sorted(records[0])}")
 try:  # pandas is optional; the records are flat dicts either way
     import pandas as pd
@@ -45,8 +45,8 @@ try:  # pandas is optional; the records are flat dicts either way
     print(df.groupby(["system", "mode", "planner"])[["time_to_first_solution", "cost"]].mean())
 except ImportError:
     pass
-table = sg.benchmarks.table1(records)
-print(sg.benchmarks.table_markdown(table)[:800])
+table = sg.experiments.table1(records)
+print(sg.experiments.table_markdown(table)[:800])
 
 # %% Cost against time to the first solution, per algorithm
 fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))

@@ -23,7 +23,8 @@ from matplotlib.patches import Ellipse, Rectangle  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 from symgbt.barriers import risk_quantile  # noqa: E402
-from symgbt.kernels import IntervalConstraints, IntervalKernel  # noqa: E402
+from symgbt.constraints import Constraints  # noqa: E402
+from symgbt.kernels import IntervalKernel  # noqa: E402
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--out", default="out", help="directory for the figure")
@@ -45,10 +46,8 @@ traj = dynamics.propagate(start, controls, substeps=10)
 print(f"{len(traj)} grid points; final mean {np.round(traj.final.mean, 3)}")
 
 # %% Barriers of every constraint along the plan, from the compiled kernel
-obstacles = [sg.Box(lo, hi) for lo, hi in [
-    ([8, 12], [14, 18]), ([20, 4], [26, 12]), ([18, 20], [24, 28]), ([32, 14], [40, 22]),
-    ([10, 34], [18, 42]), ([28, 30], [36, 38]), ([40, 28], [46, 34])]]
-constraints = IntervalConstraints.build(
+obstacles = sg.benchmarks.problem("env4").obstacles
+constraints = Constraints.build(
     system, obstacles, control_bounds=sg.Box([-10, -10], [10, 10]),
     workspace=sg.Box([0, 0], [50, 50]), velocity_bounds=sg.Box([-10, -10], [10, 10]))
 M = constraints.n_constraints

@@ -20,7 +20,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import symgbt as sg  # noqa: E402
-from symgbt.problem import steady_state  # noqa: E402
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--out", default="out")
@@ -38,7 +37,7 @@ rows = []
 for ru in weights:
     K = sg.lqr_gain(base.system, Ru=ru * np.eye(2))
     problem = base.replace(gain=K)
-    ss = steady_state(problem.dynamics.flow_tables(problem.substeps), problem.dynamics)
+    ss = sg.models.model(problem, "ct").steady_state()      # the CT model with this gain
     lam = float(np.trace(ss["Lambda"][0]))
     sigma_u = float(np.sqrt(np.max((K @ ss["Lambda"] @ K.T)[:, 0, 0])))
     cost, succ, ctrl = [], [], []

@@ -1,20 +1,26 @@
 """symgbt: continuous-time Gaussian belief trees for motion planning under uncertainty.
 
 ``import symgbt as sg`` gives the names a user needs; implementation details live in
-private modules.
+private modules. The data flow one way: a :class:`Problem` (a declaration) is read by a
+belief model (:mod:`symgbt.models`), a planner asks the model and returns a
+:class:`PlanResult` with a :class:`Plan`, which :mod:`symgbt.montecarlo` simulates and
+:mod:`symgbt.plotting` draws.
 """
 
 from . import (
     barriers,
     benchmarks,
+    constraints,
     errors,
+    experiments,
     geometry,
+    io,
     kernels,
+    models,
     montecarlo,
     planners,
     plotting,
     problem,
-    validity,
 )
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
@@ -50,7 +56,10 @@ __all__ = [
     "PlanResult",
     "PlanStatus",
     "benchmarks",
-    "validity",
+    "constraints",
+    "experiments",
+    "io",
+    "models",
     "planners",
     "montecarlo",
     "plotting",

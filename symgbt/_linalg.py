@@ -33,6 +33,6 @@ def symmetrize(M):
 
 
 def sqrt_psd(M):
-    """Symmetric square root of a symmetric positive semi-definite matrix."""
+    """Symmetric square root of a symmetric positive semi-definite matrix (last two axes)."""
     w, V = np.linalg.eigh(symmetrize(M))
-    return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
+    return (V * np.sqrt(np.clip(w, 0.0, None))[..., None, :]) @ np.swapaxes(V, -1, -2)

@@ -9,8 +9,10 @@ and for a control face ``{u : βᵀu >= η}``
     h_u = βᵀǔ − η − c(δ) sqrt(βᵀ K Λ Kᵀ β).
 
 The barrier condition (Theorem 2) is ``ḣ + λ h >= 0`` with ``ḣ = ∂h/∂b · ḃ`` taken by
-CasADi's algorithmic differentiation along the symbolic right-hand side, the half-space held
-fixed. Where a square root's argument is zero its derivative is taken as 0.
+CasADi's algorithmic differentiation along the belief's time derivative ``ḃ``, the half-space
+held fixed. :func:`barrier_functions` builds that derivative once, as CasADi Functions of
+the margin ``αᵀx̄ − γ``, the spread ``σ`` and their rates; the compiled interval kernel is
+made of them. Where a square root's argument is zero its derivative is taken as 0.
 
 Risk is allocated by Boole's inequality: ``uniform`` gives every one of the ``M``
 constraints ``P_safe / M``; ``tight`` gives each constraint exactly the risk it needs,
@@ -29,7 +31,7 @@ import numpy as np
 from scipy.special import ndtr, ndtri
 
 from ._validation import as_array, as_probability, as_vector
-from .dynamics import BeliefDynamics, belief_rhs
+from .errors import ArgumentError, ProbabilityError
 
 __all__ = [
     "risk_quantile",
@@ -37,18 +39,23 @@ __all__ = [
     "uniform_risk",
     "state_barrier",
     "control_barrier",
-    "barrier_derivative",
-    "barrier_condition",
+    "barrier_functions",
     "capacity",
     "required_risk",
     "allocate_risk",
     "RiskAllocation",
     "RiskAllocationProgram",
     "BIG",
+    "RISKS",
+    "CHECKS",
 ]
 
 #: Stand-in for an unbounded capacity (no risk needed) and its negative (infeasible).
 BIG = 1e30
+#: The risk allocations: ``P_safe / M`` per constraint, or each constraint's need, summed.
+RISKS = ("uniform", "tight")
+#: The checks: ``h ≥ 0`` and the barrier condition at every grid point, or ``h ≥ 0`` only.
+CHECKS = ("barrier", "dense")
 
 
 # --------------------------------------------------------------------------- quantiles
@@ -68,10 +75,9 @@ def risk_quantile(delta):
         return float(-ndtri(as_probability("delta", delta)))
     d = as_array("delta", delta)
     if np.any((d <= 0) | (d >= 1)):
-        from .errors import ProbabilityError
-
         bad = d[(d <= 0) | (d >= 1)][0]
-        raise ProbabilityError(f"delta must lie in the open interval (0, 1); got {bad!r}.")
+        raise ProbabilityError(f"delta must lie in the open interval (0, 1); got {bad!r}.",
+                               "delta")
     return -ndtri(d)  # = Φ⁻¹(1 − δ), without the cancellation in 1 − δ
 
 
@@ -106,7 +112,8 @@ def uniform_risk(p_safe, n_constraints):
     """
     p_safe = as_probability("p_safe", p_safe)
     if int(n_constraints) < 1:
-        raise ValueError(f"n_constraints must be at least 1; got {n_constraints!r}.")
+        raise ArgumentError(f"n_constraints must be at least 1; got {n_constraints!r}.",
+                            "n_constraints")
     return p_safe / int(n_constraints)
 
 
@@ -133,54 +140,57 @@ def control_barrier_terms(u, Lambda, K, beta, eta):
     return margin, sigma
 
 
-def _belief_vector(x, S, L):
-    return ca.vertcat(x, ca.vec(S), ca.vec(L))
-
-
 def barrier_rates(margin, sigma, b, bdot):
     """Directional derivatives of ``(margin, σ)`` along ``ḃ`` by forward-mode AD."""
     d = ca.jtimes(ca.vertcat(margin, sigma), b, bdot)
     return d[0], d[1]
 
 
-class _SymbolicBarriers:
-    """CasADi Functions of the barriers of one :class:`BeliefDynamics`, built once."""
+_FUNCTIONS = {}
 
-    def __init__(self, dynamics):
-        s = dynamics.system
-        n, m = s.n_states, s.n_controls
+
+def barrier_functions(n_states, n_controls):
+    """The symbolic barrier terms and their rates along the belief flow, built once per size.
+
+    ``state(x, Sigma, Lambda, bdot, alpha, gamma) -> (margin, sigma, dmargin, dsigma)`` for a
+    state half-space ``αᵀx ≥ γ`` and ``control(x, Sigma, Lambda, bdot, u, K, beta, eta)`` for
+    a control face ``βᵀu ≥ η``; ``bdot`` is the time derivative of the belief
+    ``(x, vec Σ, vec Λ)``, and the rates are ``∂(·)/∂b · ḃ`` by CasADi's forward-mode AD
+    (:func:`casadi.jtimes`). Then ``h = margin − c σ`` and ``ḣ = dmargin − c dsigma``. The
+    compiled interval kernel evaluates these Functions at every grid point.
+
+    Parameters
+    ----------
+    n_states, n_controls : int
+        Dimensions ``n`` and ``m``.
+
+    Returns
+    -------
+    state, control : casadi.Function
+    """
+    key = (int(n_states), int(n_controls))
+    if key not in _FUNCTIONS:
+        n, m = key
         x = ca.SX.sym("x", n)
         S = ca.SX.sym("Sigma", n, n)
         L = ca.SX.sym("Lambda", n, n)
-        u = ca.SX.sym("u", m)
-        a = ca.SX.sym("alpha", n)
-        g = ca.SX.sym("gamma")
-        be = ca.SX.sym("beta", m)
-        et = ca.SX.sym("eta")
-        c = ca.SX.sym("c")
-        K = ca.DM(dynamics.K)
-        xd, Sd, Ld = belief_rhs(
-            ca.DM(s.A), ca.DM(s.B), ca.DM(s.process_noise), K, x, S, L, u
-        )
-        b, bd = _belief_vector(x, S, L), _belief_vector(xd, Sd, Ld)
-        mx, sx = state_barrier_terms(x, S, L, a, g)
-        hx = mx - c * sx
-        hx_dot = ca.jtimes(hx, b, bd)
+        b = ca.vertcat(x, ca.vec(S), ca.vec(L))
+        bdot = ca.SX.sym("bdot", b.shape[0])
+        a, g = ca.SX.sym("alpha", n), ca.SX.sym("gamma")
+        ms, ss = state_barrier_terms(x, S, L, a, g)
+        state = ca.Function("state_terms", [x, S, L, bdot, a, g],
+                            [ms, ss, *barrier_rates(ms, ss, b, bdot)],
+                            ["x", "Sigma", "Lambda", "bdot", "alpha", "gamma"],
+                            ["margin", "sigma", "dmargin", "dsigma"])
+        u, K = ca.SX.sym("u", m), ca.SX.sym("K", m, n)
+        be, et = ca.SX.sym("beta", m), ca.SX.sym("eta")
         mu, su = control_barrier_terms(u, L, K, be, et)
-        hu = mu - c * su
-        hu_dot = ca.jtimes(hu, b, bd)
-        self.state = ca.Function("state_barrier", [x, S, L, u, a, g, c], [hx, hx_dot])
-        self.control = ca.Function("control_barrier", [x, S, L, u, be, et, c], [hu, hu_dot])
-
-
-def _symbolic(dynamics):
-    if not isinstance(dynamics, BeliefDynamics):
-        raise TypeError(f"dynamics must be a BeliefDynamics; got {type(dynamics).__name__}.")
-    sym = getattr(dynamics, "_barriers", None)
-    if sym is None:
-        sym = _SymbolicBarriers(dynamics)
-        dynamics._barriers = sym
-    return sym
+        control = ca.Function("control_terms", [x, S, L, bdot, u, K, be, et],
+                              [mu, su, *barrier_rates(mu, su, b, bdot)],
+                              ["x", "Sigma", "Lambda", "bdot", "u", "K", "beta", "eta"],
+                              ["margin", "sigma", "dmargin", "dsigma"])
+        _FUNCTIONS[key] = (state, control)
+    return _FUNCTIONS[key]
 
 
 # --------------------------------------------------------------------------- numeric
@@ -243,69 +253,6 @@ def control_barrier(u, K, Lambda, beta, eta, delta):
     return float(beta @ u - eta - risk_quantile(delta) * np.sqrt(s))
 
 
-def barrier_derivative(dynamics, belief, u, alpha, gamma, delta, kind="state"):
-    """``(h, ḣ)`` with ``ḣ = ∂h/∂b · ḃ`` by CasADi's algorithmic differentiation.
-
-    Parameters
-    ----------
-    dynamics : BeliefDynamics
-        Supplies ``ḃ`` (Theorem 1) and, for control faces, the gain ``K``.
-    belief : GaussianBelief
-        The belief ``b``.
-    u : array_like, shape (m,)
-        Nominal control.
-    alpha : array_like
-        Half-space normal: shape (n,) for ``kind="state"``, (m,) for ``kind="control"``.
-    gamma : float
-        Half-space offset.
-    delta : float
-        Risk in (0, 1).
-    kind : {"state", "control"}
-        Which barrier.
-
-    Returns
-    -------
-    h, hdot : float
-    """
-    sym = _symbolic(dynamics)
-    if kind not in ("state", "control"):
-        raise ValueError(f"kind must be 'state' or 'control'; got {kind!r}.")
-    fn = sym.state if kind == "state" else sym.control
-    c = risk_quantile(delta)
-    h, hd = fn(belief.mean, belief.Sigma, belief.Lambda, u, alpha, gamma, c)
-    return float(h), float(hd)
-
-
-def barrier_condition(dynamics, belief, u, alpha, gamma, delta, rate, kind="state"):
-    """``ḣ + λ h``: non-negative where the barrier condition of Theorem 2 holds.
-
-    Parameters
-    ----------
-    dynamics : BeliefDynamics
-        The belief model.
-    belief : GaussianBelief
-        The belief.
-    u : array_like, shape (m,)
-        Nominal control.
-    alpha : array_like
-        Half-space normal (state or control, see ``kind``).
-    gamma : float
-        Half-space offset.
-    delta : float
-        Risk in (0, 1).
-    rate : float
-        The barrier rate ``λ > 0``.
-    kind : {"state", "control"}
-        Which barrier.
-
-    Returns
-    -------
-    float
-    """
-    h, hd = barrier_derivative(dynamics, belief, u, alpha, gamma, delta, kind=kind)
-    return hd + float(rate) * h
-
-
 def capacity(margin, sigma, margin_rate, sigma_rate, rate, check="barrier"):
     """The largest quantile ``c`` for which the constraint holds (vectorised).
 
@@ -314,31 +261,41 @@ def capacity(margin, sigma, margin_rate, sigma_rate, rate, check="barrier"):
     where it vanishes it needs ``ṁ + λ m >= 0``. Returns ``-BIG`` when no ``c`` works and
     ``BIG`` when every ``c`` does.
 
+    The same expression serves NumPy arrays and CasADi symbols (the compiled kernel's
+    ``risk="tight"`` outputs are built from it).
+
     Parameters
     ----------
-    margin, sigma, margin_rate, sigma_rate : array_like
+    margin, sigma, margin_rate, sigma_rate : array_like or casadi.SX
         ``m = αᵀx̄ − γ``, ``σ``, and their time derivatives.
-    rate : float
+    rate : float or casadi.SX
         Barrier rate ``λ``.
     check : {"barrier", "dense"}
         ``"dense"`` uses ``h >= 0`` only.
 
     Returns
     -------
-    ndarray
+    ndarray or casadi.SX
     """
-    m, s = np.asarray(margin, float), np.asarray(sigma, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r1 = np.where(s > 0, m / np.where(s > 0, s, 1.0), np.where(m >= 0, BIG, -BIG))
-        if check == "dense":
-            return r1
+    symbolic = isinstance(margin, ca.SX)
+    if symbolic:
+        where, fmin = ca.if_else, ca.fmin
+        m, s = margin, sigma
+        num = margin_rate + rate * m
+        den = sigma_rate + rate * s
+    else:
+        where, fmin = np.where, np.minimum
+        m, s = np.asarray(margin, float), np.asarray(sigma, float)
         num = np.asarray(margin_rate, float) + rate * m
         den = np.asarray(sigma_rate, float) + rate * s
-        safe = np.where(den != 0, den, 1.0)
-        r2 = np.where(den > 0, num / safe, BIG)
-        r = np.minimum(r1, r2)
-        ok = np.where(den < 0, r >= num / safe, np.where(den == 0, num >= 0, True))
-    return np.where(ok, r, -BIG)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = where(s > 0, m / where(s > 0, s, 1.0), where(m >= 0, BIG, -BIG))
+        if check == "dense":
+            return r1
+        safe = where(den != 0, den, 1.0)
+        r = fmin(r1, where(den > 0, num / safe, BIG))
+        ok = where(den < 0, r >= num / safe, where(den == 0, num >= 0, True))
+        return where(ok, r, -BIG)
 
 
 def required_risk(margin, sigma, margin_rate, sigma_rate, rate, check="barrier"):
@@ -410,7 +367,8 @@ def allocate_risk(needs, p_safe):
     p_safe = as_probability("p_safe", p_safe)
     w = as_vector("needs", needs)
     if np.any(w < 0) or np.any(w > 1):
-        raise ValueError("needs must lie in [0, 1]; got values outside.")
+        raise ArgumentError(f"needs must lie in [0, 1]; got {w[(w < 0) | (w > 1)][0]!r}.",
+                            "needs")
     if w.sum() > p_safe:
         return RiskAllocation(w.copy(), w, p_safe, False)
     srt = np.sort(w)[::-1]
@@ -446,7 +404,8 @@ class RiskAllocationProgram:
 
         M = int(n_constraints)
         if M < 1:
-            raise ValueError(f"n_constraints must be at least 1; got {n_constraints!r}.")
+            raise ArgumentError(f"n_constraints must be at least 1; got {n_constraints!r}.",
+                                "n_constraints")
         self.delta = cp.Variable(M)
         self.needs = cp.Parameter(M, nonneg=True)
         self.budget = cp.Parameter(nonneg=True)

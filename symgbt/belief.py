@@ -13,7 +13,7 @@ from ._linalg import sqrt_psd, symmetrize
 from ._validation import as_array, as_covariance, as_vector
 from .errors import DimensionError
 
-__all__ = ["GaussianBelief", "BeliefTrajectory", "wasserstein2"]
+__all__ = ["GaussianBelief", "BeliefTrajectory", "wasserstein2", "bures2"]
 
 
 class GaussianBelief:
@@ -91,7 +91,7 @@ class GaussianBelief:
 def wasserstein2(mean1, cov1, mean2, cov2):
     """Exact Wasserstein-2 distance between ``N(mean1, cov1)`` and ``N(mean2, cov2)``.
 
-    ``W2^2 = |m1 - m2|^2 + tr(C1 + C2 - 2 (C2^{1/2} C1 C2^{1/2})^{1/2})``.
+    ``W2² = |m1 − m2|² + B²(C1, C2)`` with the squared Bures distance of :func:`bures2`.
 
     Parameters
     ----------
@@ -109,10 +109,36 @@ def wasserstein2(mean1, cov1, mean2, cov2):
     m2 = as_vector("mean2", mean2, size=n)
     c1 = as_covariance("cov1", cov1, n=n)
     c2 = as_covariance("cov2", cov2, n=n)
-    r2 = sqrt_psd(c2)
-    cross = np.linalg.eigvalsh(symmetrize(r2 @ c1 @ r2))
-    bures = np.trace(c1) + np.trace(c2) - 2.0 * np.sum(np.sqrt(np.clip(cross, 0.0, None)))
-    return float(np.sqrt(max(float(np.sum((m1 - m2) ** 2)) + bures, 0.0)))
+    return float(np.sqrt(float(np.sum((m1 - m2) ** 2)) + float(bures2(c1, c2))))
+
+
+def bures2(cov1, cov2, root2=None):
+    """Squared Bures distance ``tr(C1 + C2 − 2 (C2^{1/2} C1 C2^{1/2})^{1/2})``, never negative.
+
+    The covariance part of the squared Wasserstein-2 distance between Gaussians. It is
+    batched over the leading axes of either argument (NumPy broadcasting), and clipped at 0:
+    for equal or nearly equal covariances rounding makes the trace expression slightly
+    negative, and its square root would be NaN. This is the one implementation the
+    planners' nearest-neighbour queries and SST's witnesses use.
+
+    Parameters
+    ----------
+    cov1 : array_like, shape (..., n, n)
+        Covariance(s) ``C1``.
+    cov2 : array_like, shape (..., n, n)
+        Covariance(s) ``C2``.
+    root2 : array_like, shape (..., n, n), optional
+        ``C2^{1/2}`` when already known (a fixed ``C2`` queried many times).
+
+    Returns
+    -------
+    float or ndarray
+    """
+    c1, c2 = np.asarray(cov1, dtype=float), np.asarray(cov2, dtype=float)
+    r2 = sqrt_psd(c2) if root2 is None else root2
+    ev = np.linalg.eigvalsh(symmetrize(r2 @ c1 @ r2))
+    tr = np.trace(c1, axis1=-2, axis2=-1) + np.trace(c2, axis1=-2, axis2=-1)
+    return np.maximum(tr - 2.0 * np.sqrt(np.clip(ev, 0.0, None)).sum(axis=-1), 0.0)
 
 
 class BeliefTrajectory:
@@ -153,6 +179,15 @@ class BeliefTrajectory:
 
     def __len__(self):
         return self.times.shape[0]
+
+    @property
+    def stride(self):
+        """Grid points per measurement interval: ``m`` on a dense grid, 1 at measurement times.
+
+        ``belief[::stride]`` are the beliefs at the measurement times.
+        """
+        k = 0 if self.controls is None else self.controls.shape[0]
+        return max(1, (len(self) - 1) // k) if k else 1
 
     @property
     def total_cov(self):

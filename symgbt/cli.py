@@ -5,14 +5,20 @@
     symgbt bench --runs 20 --workers 2 --out DIR [--validate 1000] [--scheduler ADDRESS]
     symgbt envs
     symgbt plot DIR/plan.json
+
+Every failure ends the command with a one-line message on standard error and exit status 2
+(``SYMGBT_DEBUG=1`` prints the traceback as well); ``plan`` exits with 1 when the search
+ended without reaching the goal.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
+import traceback
 from pathlib import Path
 
 from ._version import __version__
@@ -20,8 +26,14 @@ from .errors import SymgbtError
 
 
 def build_parser():
-    """The argument parser of the ``symgbt`` command."""
-    from . import benchmarks
+    """The argument parser of the ``symgbt`` command.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+    """
+    from . import benchmarks, models
+    from .planners import PLANNERS
 
     parser = argparse.ArgumentParser(
         prog="symgbt",
@@ -35,10 +47,13 @@ def build_parser():
     p.add_argument("--system", default="single_integrator", choices=benchmarks.SYSTEMS)
     p.add_argument("--control-limit", type=float, default=10.0)
     p.add_argument("--problem", metavar="FILE", help="a TOML problem (overrides --env)")
-    p.add_argument("--planner", choices=("rrt", "sst"), default=None)
-    p.add_argument("--mode", choices=("ct", "dt"), default=None)
+    p.add_argument("--planner", choices=PLANNERS, default=None)
+    p.add_argument("--mode", choices=models.MODES, default=None)
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--time-limit", type=float, default=None)
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="seconds (default: the file's, else 30)")
+    p.add_argument("--max-iterations", type=int, default=None,
+                   help="iteration budget (with or instead of the time limit)")
     p.add_argument("--risk", choices=("uniform", "tight"))
     p.add_argument("--check", choices=("barrier", "dense"))
     p.add_argument("--barrier-rate", type=float)
@@ -55,8 +70,8 @@ def build_parser():
     b.add_argument("--systems", nargs="+", default=list(benchmarks.SYSTEMS),
                    choices=benchmarks.SYSTEMS)
     b.add_argument("--envs", nargs="+", default=benchmarks.names(), choices=benchmarks.names())
-    b.add_argument("--planners", nargs="+", default=["rrt", "sst"], choices=("rrt", "sst"))
-    b.add_argument("--modes", nargs="+", default=["ct", "dt"], choices=("ct", "dt"))
+    b.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=PLANNERS)
+    b.add_argument("--modes", nargs="+", default=list(models.MODES), choices=models.MODES)
     b.add_argument("--runs", type=int, default=20)
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--time-limit", type=float, default=None)
@@ -98,8 +113,15 @@ def main(argv=None):
     try:
         return {"plan": _plan, "validate": _validate, "bench": _bench, "envs": _envs,
                 "plot": _plot}[args.command](args)
-    except (SymgbtError, FileNotFoundError) as exc:
-        print(f"symgbt {args.command}: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print(f"symgbt {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # every failure is one line and status 2, never a traceback
+        if os.environ.get("SYMGBT_DEBUG"):
+            traceback.print_exc()
+        what = "" if isinstance(exc, SymgbtError | OSError) else f"{type(exc).__name__}: "
+        line = " ".join(str(exc).split()) or type(exc).__name__
+        print(f"symgbt {args.command}: error: {what}{line}", file=sys.stderr)
         return 2
 
 
@@ -108,9 +130,10 @@ def _plan(args):
     import numpy as np
 
     from . import benchmarks
+    from .io import load_toml
+    from .plan import PlanStatus
     from .planners import plan as make_plan
     from .planners import planner as make_planner
-    from .problem import load_toml
 
     settings = {}
     if args.problem:
@@ -127,11 +150,13 @@ def _plan(args):
     planner = args.planner or settings.pop("name", "rrt")
     mode = args.mode or settings.pop("mode", "ct")
     seed = settings.pop("seed", 0) if args.seed is None else args.seed
-    limit = args.time_limit or settings.pop("time_limit", 30.0)
+    limit = settings.pop("time_limit", None if args.max_iterations else 30.0) \
+        if args.time_limit is None else args.time_limit
     for k in ("name", "mode", "seed", "time_limit"):
         settings.pop(k, None)
     algo = make_planner(planner, **settings)
-    res = make_plan(problem, algo, mode, seed=seed, time_limit=limit)
+    res = make_plan(problem, algo, mode, seed=seed, time_limit=limit,
+                    max_iterations=args.max_iterations)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res.save(out / "plan.json")
@@ -139,6 +164,8 @@ def _plan(args):
         b = res.plan.belief
         np.savez(out / "plan.npz", controls=res.plan.controls, gain=res.plan.gain,
                  times=b.times, means=b.means, Sigma=b.Sigma, Lambda=b.Lambda)
+    if res.status in (PlanStatus.INVALID_START, PlanStatus.INVALID_GOAL):
+        raise SymgbtError(f"{res.status.value}: {res.message} (wrote {out / 'plan.json'})")
     png = _draw_result(res, out / "plan.png", tree=algo.tree_, title=name)
     st = res.stats
     t1 = st.get("time_to_first_solution")
@@ -235,27 +262,27 @@ def _bench(args):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import benchmarks
+    from . import experiments
     from .plotting import plot_bench
 
-    specs = benchmarks.run_specs(args.systems, args.envs, args.planners, args.modes, args.runs,
-                                 args.seed, args.time_limit, args.sst_time, args.control_limit,
-                                 args.validate)
+    specs = experiments.run_specs(args.systems, args.envs, args.planners, args.modes,
+                                  args.runs, args.seed, args.time_limit, args.sst_time,
+                                  args.control_limit, args.validate)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jsonl = out / "runs.jsonl"
     t0 = time.time()
-    records = benchmarks.sweep(specs, out=jsonl, workers=args.workers, scheduler=args.scheduler,
-                               progress=_Progress(len(specs)))
+    records = experiments.sweep(specs, out=jsonl, workers=args.workers,
+                                scheduler=args.scheduler, progress=_Progress(len(specs)))
     wall = time.time() - t0
-    benchmarks.write_csv(records, out / "runs.csv")
-    table = benchmarks.table1(records)
+    experiments.write_csv(records, out / "runs.csv")
+    table = experiments.table1(records)
     cmd = "symgbt bench " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["bench"] else \
         f"symgbt bench --runs {args.runs}"
     md = (f"Produced by `{cmd}` ({len(specs)} runs, {wall:.0f} s, symgbt {__version__}).\n"
           "Time: time to first solution (s) of the solved runs; cost: path length at the end of "
           "the run (RRT: first solution; SST: after its anytime budget).\n\n"
-          + benchmarks.table_markdown(table))
+          + experiments.table_markdown(table))
     (out / "table1.md").write_text(md)
     (out / "table1.json").write_text(json.dumps(
         {" ".join(k): v for k, v in table.items()}, indent=1))

@@ -35,6 +35,7 @@ __all__ = [
     "FlowTables",
     "belief_rhs",
     "kalman_jump",
+    "kalman_update",
 ]
 
 
@@ -42,7 +43,22 @@ __all__ = [
 def belief_rhs(A, B, M, K, x, Sigma, Lambda, u):
     """Symbolic right-hand side of Theorem 1.
 
-    Works on CasADi SX/MX symbols and on numeric matrices alike. ``M = G Q Gᵀ``.
+    Works on CasADi SX/MX symbols and on numeric matrices alike.
+
+    Parameters
+    ----------
+    A, B : casadi matrix
+        Drift and input matrices.
+    M : casadi matrix
+        The diffusion ``G Q Gᵀ``.
+    K : casadi matrix
+        The feedback gain.
+    x : casadi vector
+        The mean.
+    Sigma, Lambda : casadi matrix
+        The covariances.
+    u : casadi vector
+        The nominal control.
 
     Returns
     -------
@@ -58,6 +74,15 @@ def belief_rhs(A, B, M, K, x, Sigma, Lambda, u):
 def kalman_jump(C, R, Sigma, Lambda):
     """Symbolic Kalman update of the expected belief (Joseph form).
 
+    Parameters
+    ----------
+    C : casadi matrix
+        Measurement matrix.
+    R : casadi matrix
+        Measurement covariance.
+    Sigma, Lambda : casadi matrix
+        Covariances just before the measurement.
+
     Returns
     -------
     Sigma_plus, Lambda_plus
@@ -70,6 +95,33 @@ def kalman_jump(C, R, Sigma, Lambda):
     Sp = ca.mtimes(ca.mtimes(IL, Sigma), IL.T) + ca.mtimes(ca.mtimes(L, R), L.T)
     Lp = Lambda + ca.mtimes(ca.mtimes(L, S), L.T)
     return Sp, Lp
+
+
+def kalman_update(C, R, Sigma, Lambda):
+    """Kalman update of the expected belief in numpy (Joseph form; batched over leading axes).
+
+    The numeric twin of :func:`kalman_jump`: ``S = CΣ⁻Cᵀ + R``, ``L = Σ⁻CᵀS⁻¹``,
+    ``Σ⁺ = (I − LC)Σ⁻(I − LC)ᵀ + LRLᵀ``, ``Λ⁺ = Λ⁻ + LSLᵀ``, both symmetrised.
+
+    Parameters
+    ----------
+    C : ndarray, shape (p, n)
+        Measurement matrix.
+    R : ndarray, shape (p, p)
+        Measurement covariance.
+    Sigma, Lambda : ndarray, shape (..., n, n)
+        Covariances just before the measurement.
+
+    Returns
+    -------
+    Sigma_plus, Lambda_plus : ndarray
+    """
+    S = C @ Sigma @ C.T + R
+    L = np.swapaxes(np.linalg.solve(S, C @ Sigma), -1, -2)
+    IL = np.eye(Sigma.shape[-1]) - L @ C
+    Sp = IL @ Sigma @ np.swapaxes(IL, -1, -2) + L @ R @ np.swapaxes(L, -1, -2)
+    Lp = Lambda + L @ S @ np.swapaxes(L, -1, -2)
+    return symmetrize(Sp), symmetrize(Lp)
 
 
 # --------------------------------------------------------------------------- tables
@@ -100,6 +152,31 @@ class FlowTables:
     def substeps(self):
         """Number of sub-steps ``m``."""
         return self.taus.shape[0] - 1
+
+    def flow(self, mean, Sigma, Lambda, u=None):
+        """The exact flow from one belief to every grid point (no jump, not symmetrised).
+
+        The one numpy implementation of the interval flow: the belief model, the numpy
+        kernel reference and the steady-state iteration all call it.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,) or None
+            Mean at the interval's start (None: covariances only).
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start.
+        u : ndarray, shape (m_u,), optional
+            Nominal control (needed with ``mean``).
+
+        Returns
+        -------
+        means : ndarray, shape (N, n) or None
+        Sigma, Lambda : ndarray, shape (N, n, n)
+        """
+        X = None if mean is None else self.Phi @ mean + self.Psi @ u
+        S = self.Phi @ Sigma @ np.swapaxes(self.Phi, 1, 2) + self.W
+        L = self.Phi_cl @ Lambda @ np.swapaxes(self.Phi_cl, 1, 2)
+        return X, S, L
 
 
 def _tables(A, B, M, Acl, dt, substeps):
@@ -235,13 +312,7 @@ class BeliefDynamics:
         -------
         Sigma_plus, Lambda_plus : ndarray
         """
-        C, R = self.system.C, self.system.R
-        S = C @ Sigma @ C.T + R
-        L = np.swapaxes(np.linalg.solve(S, C @ Sigma), -1, -2)
-        IL = np.eye(Sigma.shape[-1]) - L @ C
-        Sp = IL @ Sigma @ np.swapaxes(IL, -1, -2) + L @ R @ np.swapaxes(L, -1, -2)
-        Lp = Lambda + L @ S @ np.swapaxes(L, -1, -2)
-        return symmetrize(Sp), symmetrize(Lp)
+        return kalman_update(self.system.C, self.system.R, Sigma, Lambda)
 
     def flow(self, belief, u, tau):
         """Exact flow of ``belief`` under nominal control ``u`` for a time ``tau`` (no jump).
@@ -311,9 +382,8 @@ class BeliefDynamics:
         """
         tab = self.flow_tables(substeps)
         u = as_array("u", u, shape=(self.system.n_controls,))
-        X = tab.Phi @ belief.mean + tab.Psi @ u
-        S = symmetrize(tab.Phi @ belief.Sigma @ np.swapaxes(tab.Phi, 1, 2) + tab.W)
-        L = symmetrize(tab.Phi_cl @ belief.Lambda @ np.swapaxes(tab.Phi_cl, 1, 2))
+        X, S, L = tab.flow(belief.mean, belief.Sigma, belief.Lambda, u)
+        S, L = symmetrize(S), symmetrize(L)
         Sp, Lp = self.update(S[-1], L[-1])
         return X, S, L, GaussianBelief(X[-1], Sp, Lp)
 
@@ -428,15 +498,12 @@ class DiscreteBeliefDynamics:
         Sigma_prior : ndarray, shape (n, n)
         posterior : GaussianBelief
         """
-        C, R = self.system.C, self.system.R
         x = self.F @ belief.mean + self.H @ np.asarray(u, dtype=float)
         Sm = self.F @ belief.Sigma @ self.F.T + self.Qd                    # discreteKF1
-        S = C @ Sm @ C.T + R
-        L = np.linalg.solve(S, C @ Sm).T                                     # discreteKF2
-        IL = np.eye(len(x)) - L @ C
-        Sp = IL @ Sm @ IL.T + L @ R @ L.T                                    # discreteKF3
-        Lp = self.F_cl @ belief.Lambda @ self.F_cl.T + L @ S @ L.T          # discreteKF4
-        return symmetrize(Sm), GaussianBelief(x, symmetrize(Sp), symmetrize(Lp))
+        Lm = self.F_cl @ belief.Lambda @ self.F_cl.T
+        # discreteKF2-4: the Kalman gain, the posterior Σ, and Λ⁺ = Λ⁻ + L S Lᵀ
+        Sp, Lp = kalman_update(self.system.C, self.system.R, Sm, Lm)
+        return symmetrize(Sm), GaussianBelief(x, Sp, Lp)
 
     def propagate(self, b0, u, steps=None, t0=0.0):
         """Propagate at measurement times only.

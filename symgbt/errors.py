@@ -1,12 +1,16 @@
 """Exceptions raised by symgbt.
 
-Every exception subclasses a built-in (``ValueError`` or ``TypeError``) so that callers
-can catch it without importing symgbt, and every message names the offending argument,
-what was expected and what was given.
+Every exception subclasses a built-in (``ValueError``, ``TypeError`` or ``RuntimeError``) so
+that callers can catch it without importing symgbt, every message names the offending
+argument, what was expected and what was given, and :attr:`SymgbtError.parameter` names the
+argument itself (``"start"``, ``"obstacles[1]"``, ``"p_safe"``), so that a reader of a problem
+file can point at the key without parsing the message.
 """
 
 __all__ = [
     "SymgbtError",
+    "ArgumentError",
+    "ArgumentTypeError",
     "DimensionError",
     "NonFiniteError",
     "CovarianceError",
@@ -18,11 +22,33 @@ __all__ = [
     "InvalidGoalError",
     "InfeasibleControlError",
     "ProblemFileError",
+    "KernelCompileError",
+    "SolverError",
 ]
 
 
 class SymgbtError(Exception):
-    """Base class of all symgbt errors."""
+    """Base class of all symgbt errors.
+
+    Parameters
+    ----------
+    message : str
+        What was expected and what was given.
+    parameter : str, optional
+        The argument the error is about (``None`` when it is about no single one).
+    """
+
+    def __init__(self, message, parameter=None):
+        super().__init__(message)
+        self.parameter = parameter
+
+
+class ArgumentError(SymgbtError, ValueError):
+    """An argument has a value outside its documented range or set of choices."""
+
+
+class ArgumentTypeError(SymgbtError, TypeError):
+    """An argument has the wrong type."""
 
 
 class DimensionError(SymgbtError, ValueError):
@@ -66,4 +92,24 @@ class InfeasibleControlError(SymgbtError, ValueError):
 
 
 class ProblemFileError(SymgbtError, ValueError):
-    """A problem file is malformed; the message names the key."""
+    """A problem file is malformed; the message and :attr:`parameter` name the key."""
+
+
+class KernelCompileError(SymgbtError, RuntimeError):
+    """The C compiler failed on the generated interval kernel.
+
+    Parameters
+    ----------
+    message : str
+        One line: the command and the compiler's first error.
+    details : str, optional
+        The compiler's whole error output.
+    """
+
+    def __init__(self, message, details=""):
+        super().__init__(message)
+        self.details = details
+
+
+class SolverError(SymgbtError, RuntimeError):
+    """A convex solver did not reach an optimal solution of a subproblem that has one."""

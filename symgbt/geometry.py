@@ -6,7 +6,9 @@ position components of the state). A safe half-space is ``{p : αᵀp >= γ}``.
 Two separating half-spaces are offered:
 
 * the *Euclidean* one through the point of the obstacle closest to the mean (closed form
-  for boxes, a small QP for general polytopes);
+  for boxes, a small QP for general polytopes). The compiled interval kernel uses it for
+  boxes; for a general polytope obstacle the kernel uses the face of largest margin, a valid
+  separating half-space that needs no QP per grid point;
 * the *minimum-risk* one, maximising ``(αᵀx̄ − γ) / sqrt(αᵀΓα)``. It is the supporting
   hyperplane at ``q* = argmin_{q ∈ O} (x̄ − q)ᵀ Γ⁻¹ (x̄ − q)`` with ``α ∝ Γ⁻¹ (x̄ − q*)``, and its
   normalised margin is the Mahalanobis distance from the mean to the obstacle. For boxes it
@@ -23,7 +25,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from ._validation import as_array, as_covariance, as_vector
-from .errors import DimensionError, PolytopeError
+from .errors import ArgumentTypeError, DimensionError, PolytopeError, SolverError
 
 __all__ = [
     "Polytope",
@@ -152,8 +154,75 @@ class Polytope:
         p = np.asarray(point, dtype=float)
         return np.max(p @ self._unit_H.T - self._unit_g, axis=-1)
 
+    def bounding_box(self):
+        """The smallest axis-aligned box holding the polytope, one LP per face of the box.
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (d,)
+        """
+        d = self.dim
+        lo, hi = np.empty(d), np.empty(d)
+        for i in range(d):
+            for sgn, out in ((1.0, lo), (-1.0, hi)):
+                obj = np.zeros(d)
+                obj[i] = sgn
+                r = linprog(obj, A_ub=self._unit_H, b_ub=self._unit_g,
+                            bounds=[(None, None)] * d, method="highs")
+                out[i] = r.x[i]
+        return lo, hi
+
+    def intersect(self, other):
+        """The intersection with another polytope of the same dimension.
+
+        Parameters
+        ----------
+        other : Polytope
+            The other polytope.
+
+        Returns
+        -------
+        Polytope
+            A :class:`Box` when both are boxes.
+
+        Raises
+        ------
+        PolytopeError
+            When the intersection is empty or has an empty interior.
+        """
+        if isinstance(self, Box) and isinstance(other, Box):
+            return Box(np.maximum(self.lo, other.lo), np.minimum(self.hi, other.hi))
+        return Polytope(np.vstack([self.H, other.H]), np.concatenate([self.g, other.g]))
+
+    def contains_polytope(self, other, tol=1e-9):
+        """Whether ``other`` lies inside this polytope: one LP per face, no vertices.
+
+        Parameters
+        ----------
+        other : Polytope
+            The polytope that may be inside.
+        tol : float
+            Slack on every face.
+
+        Returns
+        -------
+        bool
+        """
+        Hn, gn = self.unit_faces
+        oH, og = other.unit_faces
+        d = self.dim
+        for h, g in zip(Hn, gn):
+            r = linprog(-h, A_ub=oH, b_ub=og, bounds=[(None, None)] * d, method="highs")
+            if -r.fun > g + tol:
+                return False
+        return True
+
     def vertices(self):
-        """Vertices (ordered counter-clockwise in 2-D)."""
+        """Vertices (ordered counter-clockwise in 2-D).
+
+        Enumerated with Qhull: meant for drawing low-dimensional polytopes; it takes time
+        exponential in the dimension, so no check of a problem relies on it.
+        """
         from scipy.spatial import ConvexHull, HalfspaceIntersection
 
         hs = np.hstack([self.H, -self.g[:, None]])
@@ -278,6 +347,15 @@ class Box(Polytope):
     def _check_nonempty_bounded(self):
         return 0.5 * (self.lo + self.hi), float(0.5 * np.min(self.hi - self.lo))
 
+    def bounding_box(self):
+        """The box itself: ``(lo, hi)``.
+
+        Returns
+        -------
+        lo, hi : ndarray, shape (d,)
+        """
+        return self.lo.copy(), self.hi.copy()
+
     def vertices(self):
         """Vertices (counter-clockwise in 2-D)."""
         if self.dim == 2:
@@ -296,7 +374,8 @@ class Box(Polytope):
 # --------------------------------------------------------------------------- separation
 def _check_obstacle(obstacle):
     if not isinstance(obstacle, Polytope):
-        raise TypeError(f"obstacle must be a Polytope; got {type(obstacle).__name__}.")
+        raise ArgumentTypeError(f"obstacle must be a Polytope; got {type(obstacle).__name__}.",
+                                "obstacle")
 
 
 def closest_point_halfspace(obstacle, point):
@@ -453,16 +532,19 @@ class _ProjectionProgram:
         self.constraint = Hn @ self.q <= gn
         self.problem = cp.Problem(cp.Minimize(cp.sum_squares(self.c - self.T @ self.q)),
                                   [self.constraint])
-        assert self.problem.is_dpp()
 
     def solve(self, mean, T):
         import cvxpy as cp
 
         self.T.value = T
         self.c.value = T @ mean
-        self.problem.solve(solver=cp.CLARABEL)
+        try:
+            self.problem.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError as exc:
+            raise SolverError(f"projection onto the polytope failed: {exc}") from None
         if self.problem.status not in ("optimal", "optimal_inaccurate"):
-            raise RuntimeError(f"projection onto the polytope failed: {self.problem.status}")
+            raise SolverError(f"projection onto the polytope failed: the solver reported "
+                              f"{self.problem.status!r}.")
         return np.asarray(self.q.value, dtype=float)
 
     @property

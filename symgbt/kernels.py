@@ -6,14 +6,11 @@ first with the belief after the previous update, the last with the belief before
 the barrier value ``h`` and the barrier condition ``ḣ + λh`` of every constraint, and the
 belief after the Kalman update at the interval's end.
 
-Constraints, in this order:
-
-1. obstacle boxes, each through the separating half-space at the Euclidean closest point
-   of the box to the mean position (recomputed at every grid point; the face of largest
-   margin when the mean is inside);
-2. general polytope obstacles, each through its face of largest margin (unit normals);
-3. state half-spaces ``αᵀx >= γ`` used directly (workspace and velocity keep-ins);
-4. control faces ``βᵀu >= η``.
+The constraints and their order are those of :class:`symgbt.constraints.Constraints`:
+obstacle boxes through the separating half-space at the Euclidean closest point of the box
+to the mean position (recomputed at every grid point; the face of largest margin when the
+mean is inside), general polytope obstacles through their face of largest margin, state
+half-spaces used directly, control faces.
 
 The kernel is CasADi SX in compact form: one per-grid-point function, mapped over the grid
 (the generated C is a loop over the grid calling it), and the end-of-interval jump, in one
@@ -40,21 +37,27 @@ import shutil
 import subprocess
 import tempfile
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from ._validation import as_positive, as_vector
+from ._validation import as_choice, as_positive, as_vector
 from ._version import __version__
-from .barriers import BIG, barrier_rates, control_barrier_terms, state_barrier_terms
-from .dynamics import BeliefDynamics, FlowTables, belief_rhs, kalman_jump
-from .errors import DimensionError
-from .geometry import Box, Polytope
+from .barriers import CHECKS, RISKS, barrier_functions, capacity, required_risk
+from .constraints import Constraints
+from .dynamics import (
+    BeliefDynamics,
+    DiscreteBeliefDynamics,
+    FlowTables,
+    belief_rhs,
+    kalman_jump,
+    kalman_update,
+)
+from .errors import ArgumentError, ArgumentTypeError, KernelCompileError
 
 __all__ = [
-    "IntervalConstraints",
     "IntervalKernel",
     "IntervalOutput",
     "interval_reference",
@@ -63,137 +66,12 @@ __all__ = [
 
 log = logging.getLogger("symgbt")
 
-_CHECKS = ("barrier", "dense")
-_RISKS = ("uniform", "tight")
+# Bumped whenever the generated expression changes, so that no stale library is loaded.
+_KERNEL_FORMAT = 2
 _WARNED_NO_CC = False
 
 
-# --------------------------------------------------------------------------- constraints
-@dataclass
-class IntervalConstraints:
-    """The constraints checked on every interval, in kernel order.
-
-    Parameters
-    ----------
-    n_states, n_controls : int
-        Dimensions of the system.
-    position : tuple of int
-        State indices of the workspace coordinates.
-    box_lo, box_hi : ndarray, shape (nb, d)
-        Obstacle boxes.
-    polytopes : list of (H, g)
-        General obstacles with unit-norm rows ``H`` (k_i, d) and offsets ``g`` (k_i,).
-    alpha : ndarray, shape (nh, n)
-        State half-space normals (keep-ins), ``αᵀx >= γ``.
-    gamma : ndarray, shape (nh,)
-        State half-space offsets.
-    beta : ndarray, shape (nu, m)
-        Control face normals, ``βᵀu >= η``.
-    eta : ndarray, shape (nu,)
-        Control face offsets.
-    kinds : list of str
-        The kind of each constraint ("obstacle", "workspace", "velocity", "control", ...).
-    """
-
-    n_states: int
-    n_controls: int
-    position: tuple
-    box_lo: np.ndarray
-    box_hi: np.ndarray
-    polytopes: list
-    alpha: np.ndarray
-    gamma: np.ndarray
-    beta: np.ndarray
-    eta: np.ndarray
-    kinds: list = field(default_factory=list)
-
-    @classmethod
-    def build(cls, system, obstacles=(), halfspaces=(), control_bounds=None,
-              workspace=None, velocity_bounds=None):
-        """Assemble the constraints of a problem.
-
-        Parameters
-        ----------
-        system : LinearSystem
-            The system (dimensions, position and velocity indices).
-        obstacles : sequence of Polytope
-            Obstacles in workspace coordinates; boxes get the closed-form separation.
-        halfspaces : sequence of (alpha, gamma)
-            Extra state half-spaces ``αᵀx >= γ`` (alpha of shape (n,)).
-        control_bounds : Polytope, optional
-            The control set ``U``; each face becomes a control constraint.
-        workspace : Box, optional
-            Workspace keep-in bounds (one half-space per face).
-        velocity_bounds : Box, optional
-            Keep-in bounds of the velocity components (the non-position states, in order).
-
-        Returns
-        -------
-        IntervalConstraints
-        """
-        n, m, pos = system.n_states, system.n_controls, tuple(system.position)
-        d = len(pos)
-        boxes = [o for o in obstacles if isinstance(o, Box)]
-        polys = [o for o in obstacles if not isinstance(o, Box)]
-        for o in obstacles:
-            if not isinstance(o, Polytope):
-                raise TypeError(f"obstacles must be Polytopes; got {type(o).__name__}.")
-            if o.dim != d:
-                raise DimensionError(
-                    f"obstacles must be {d}-D (the workspace); got a {o.dim}-D polytope."
-                )
-        kinds = ["obstacle"] * (len(boxes) + len(polys))
-        alpha, gamma = [], []
-        for a, g in halfspaces:
-            alpha.append(as_vector("halfspace alpha", a, size=n))
-            gamma.append(float(g))
-            kinds.append("halfspace")
-        for box, idx, kind in ((workspace, pos, "workspace"),
-                               (velocity_bounds, system.velocity, "velocity")):
-            if box is None:
-                continue
-            if box.dim != len(idx):
-                raise DimensionError(
-                    f"{kind} bounds must be {len(idx)}-D; got a {box.dim}-D box."
-                )
-            for i, j in enumerate(idx):
-                lo = np.zeros(n)
-                lo[j] = 1.0
-                alpha += [lo, -lo]
-                gamma += [float(box.lo[i]), -float(box.hi[i])]
-                kinds += [kind, kind]
-        beta, eta = np.zeros((0, m)), np.zeros(0)
-        if control_bounds is not None:
-            if control_bounds.dim != m:
-                raise DimensionError(
-                    f"control_bounds must be {m}-D; got a {control_bounds.dim}-D polytope."
-                )
-            Hn, gn = control_bounds.unit_faces
-            beta, eta = -Hn, -gn
-            kinds += ["control"] * len(eta)
-        return cls(
-            n, m, pos,
-            np.array([b.lo for b in boxes]).reshape(len(boxes), d),
-            np.array([b.hi for b in boxes]).reshape(len(boxes), d),
-            [p.unit_faces for p in polys],
-            np.array(alpha).reshape(len(alpha), n),
-            np.array(gamma, dtype=float),
-            beta,
-            eta,
-            kinds,
-        )
-
-    @property
-    def n_boxes(self):
-        """Number of obstacle boxes."""
-        return self.box_lo.shape[0]
-
-    @property
-    def n_constraints(self):
-        """Total number ``M`` of constraints."""
-        return self.n_boxes + len(self.polytopes) + self.alpha.shape[0] + self.beta.shape[0]
-
-
+# --------------------------------------------------------------------------- outputs
 @dataclass
 class IntervalOutput:
     """What one interval evaluation returns (arrays of shape (m + 1, M) unless noted).
@@ -316,6 +194,7 @@ def _build_layout(dyn, cons, tables):
 def _signature(dyn, cons, layout, risk, check, N):
     spec = {
         "version": __version__,
+        "format": _KERNEL_FORMAT,
         "casadi": ca.__version__,
         "n": dyn.system.n_states,
         "m": dyn.system.n_controls,
@@ -350,20 +229,7 @@ def _terms_outputs(margin, sigma, dmargin, dsigma, c, lam, risk, check):
     h = margin - c * sigma
     hdot = dmargin - c * dsigma
     g = hdot + lam * h
-    r = None
-    if risk == "tight":
-        r1 = ca.if_else(sigma > 0, margin / ca.if_else(sigma > 0, sigma, 1),
-                        ca.if_else(margin >= 0, BIG, -BIG))
-        if check == "dense":
-            r = r1
-        else:
-            num = dmargin + lam * margin
-            den = dsigma + lam * sigma
-            safe = ca.if_else(den != 0, den, 1)
-            r2 = ca.if_else(den > 0, num / safe, BIG)
-            rr = ca.fmin(r1, r2)
-            ok = ca.if_else(den < 0, rr >= num / safe, ca.if_else(den == 0, num >= 0, 1))
-            r = ca.if_else(ok, rr, -BIG)
+    r = capacity(margin, sigma, dmargin, dsigma, lam, check) if risk == "tight" else None
     return h, g, r
 
 
@@ -383,25 +249,8 @@ def _build_functions(dyn, cons, layout, risk, check, name):
     S = ca.mtimes(ca.mtimes(Phi, S0s), Phi.T) + W
     L = ca.mtimes(ca.mtimes(Pcl, L0s), Pcl.T)
     xd, Sd, Ld = belief_rhs(A, B, M, K, x, S, L, u)
-    # Barrier derivatives by AD with respect to fresh belief symbols, then evaluated here.
-    xb = ca.SX.sym("xb", n)
-    Sb = ca.SX.sym("Sb", n, n)
-    Lb = ca.SX.sym("Lb", n, n)
-    bvec = ca.vertcat(xb, ca.vec(Sb), ca.vec(Lb))
-    bdot = ca.SX.sym("bdot", bvec.shape[0])
-    a_sym = ca.SX.sym("a", n)
-    g_sym = ca.SX.sym("g")
-    ms, ss = state_barrier_terms(xb, Sb, Lb, a_sym, g_sym)
-    dms, dss = barrier_rates(ms, ss, bvec, bdot)
-    state_fn = ca.Function("state_terms", [xb, Sb, Lb, bdot, a_sym, g_sym], [ms, ss, dms, dss])
-    be_sym = ca.SX.sym("be", s.n_controls)
-    et_sym = ca.SX.sym("et")
-    u_sym = ca.SX.sym("ub", s.n_controls)
-    K_sym = ca.SX.sym("Kb", s.n_controls, n)
-    mu_, su_ = control_barrier_terms(u_sym, Lb, K_sym, be_sym, et_sym)
-    dmu, dsu = barrier_rates(mu_, su_, bvec, bdot)
-    ctrl_fn = ca.Function("control_terms", [xb, Sb, Lb, bdot, u_sym, K_sym, be_sym, et_sym],
-                          [mu_, su_, dmu, dsu])
+    # The barrier terms and their rates along ḃ (one symbolic derivative, barriers.py).
+    state_fn, ctrl_fn = barrier_functions(n, s.n_controls)
     bd = ca.vertcat(xd, ca.vec(Sd), ca.vec(Ld))
 
     pos = list(cons.position)
@@ -497,10 +346,18 @@ def _compile(functions, name, directory):
         tmp_so = Path(tmp) / f"{name}.so"
         cmd = [cc, *_cflags(), "-fPIC", "-shared", str(Path(tmp) / f"{name}.c"), "-o",
                str(tmp_so), "-lm"]
-        res = subprocess.run(cmd, capture_output=True, text=True)
+        try:
+            res = subprocess.run(cmd, capture_output=True, text=True)
+        except OSError as exc:
+            raise KernelCompileError(f"the C compiler {cc!r} could not be run ({exc}); set CC "
+                                     "to a working compiler.") from None
         if res.returncode != 0:
-            raise RuntimeError(f"compiling the interval kernel failed ({' '.join(cmd)}):\n"
-                               f"{res.stderr[-2000:]}")
+            first = next((ln for ln in res.stderr.splitlines() if "error" in ln.lower()),
+                         res.stderr.strip().splitlines()[0] if res.stderr.strip() else "")
+            raise KernelCompileError(
+                f"compiling the interval kernel with {cc!r} failed (exit {res.returncode})"
+                + (f": {first.strip()}" if first else "") + "; set CC to a working compiler.",
+                details=f"{' '.join(cmd)}\n{res.stderr}")
         os.replace(tmp_so, so)  # atomic: concurrent processes never see a partial library
     return so
 
@@ -511,10 +368,10 @@ class IntervalKernel:
 
     Parameters
     ----------
-    dynamics : BeliefDynamics
-        Belief model (system and gain).
-    constraints : IntervalConstraints
-        The constraints (see :meth:`IntervalConstraints.build`).
+    dynamics : BeliefDynamics or DiscreteBeliefDynamics
+        Belief dynamics: the system and the feedback gain ``K``.
+    constraints : Constraints
+        The constraints (see :meth:`symgbt.constraints.Constraints.build`).
     quantiles : array_like, shape (M,)
         ``c(δ_j)`` of each constraint (used by ``h`` and ``ḣ + λh``). In ``risk="tight"``
         mode the capacities are returned as well.
@@ -532,36 +389,43 @@ class IntervalKernel:
         ``"auto"`` compiles when a compiler is found and warns otherwise.
     tables : FlowTables, optional
         Grid tables to use instead of ``dynamics.flow_tables(substeps)``; the grid then has
-        ``len(tables.taus)`` points. The discrete-time checker passes the two-point grid
-        ``(I, F)`` of the DT model here.
+        ``len(tables.taus)`` points. The discrete-time model passes its two-point grid
+        ``(I, F)`` here (required for a :class:`~symgbt.DiscreteBeliefDynamics`).
+
+    Raises
+    ------
+    KernelCompileError
+        When the C compiler fails on the generated code.
     """
 
     def __init__(self, dynamics, constraints, quantiles, substeps=10, barrier_rate=None,
                  risk="uniform", check="barrier", backend="auto", tables=None):
         global _WARNED_NO_CC
-        if not isinstance(dynamics, BeliefDynamics):
-            raise TypeError(f"dynamics must be a BeliefDynamics; got {type(dynamics).__name__}.")
-        if not isinstance(constraints, IntervalConstraints):
-            raise TypeError(
-                f"constraints must be IntervalConstraints; got {type(constraints).__name__}."
-            )
-        if risk not in _RISKS:
-            raise ValueError(f"risk must be one of {_RISKS}; got {risk!r}.")
-        if check not in _CHECKS:
-            raise ValueError(f"check must be one of {_CHECKS}; got {check!r}.")
-        if backend not in ("auto", "jit", "sx"):
-            raise ValueError(f"backend must be 'auto', 'jit' or 'sx'; got {backend!r}.")
+        if not isinstance(dynamics, BeliefDynamics | DiscreteBeliefDynamics):
+            raise ArgumentTypeError(
+                "dynamics must be a BeliefDynamics or DiscreteBeliefDynamics; got "
+                f"{type(dynamics).__name__}.", "dynamics")
+        if not isinstance(constraints, Constraints):
+            raise ArgumentTypeError(
+                f"constraints must be Constraints; got {type(constraints).__name__}.",
+                "constraints")
+        self.risk = as_choice("risk", risk, RISKS)
+        self.check = as_choice("check", check, CHECKS)
+        as_choice("backend", backend, ("auto", "jit", "sx"))
         self.dynamics, self.constraints = dynamics, constraints
         self.substeps = as_positive("substeps", substeps, integer=True)
         if tables is None:
+            if not isinstance(dynamics, BeliefDynamics):
+                raise ArgumentTypeError("tables must be given for a DiscreteBeliefDynamics "
+                                        "(its two-point grid_tables()); got None.", "tables")
             tables = dynamics.flow_tables(self.substeps)
         elif not isinstance(tables, FlowTables):
-            raise TypeError(f"tables must be FlowTables; got {type(tables).__name__}.")
+            raise ArgumentTypeError(f"tables must be FlowTables; got {type(tables).__name__}.",
+                                    "tables")
         self.tables = tables
         dt = dynamics.system.dt
         self.barrier_rate = (self.substeps / dt if barrier_rate is None
                              else as_positive("barrier_rate", barrier_rate))
-        self.risk, self.check = risk, check
         M = constraints.n_constraints
         self.quantiles = as_vector("quantiles", quantiles, size=M)
         self._layout = _build_layout(dynamics, constraints, self.tables)
@@ -593,7 +457,8 @@ class IntervalKernel:
                 self.backend, self.library = "jit", so
                 return ca.external(self.name, str(so))
             if backend == "jit":
-                raise RuntimeError("backend='jit' needs a C compiler (set CC); none was found.")
+                raise ArgumentError("backend='jit' needs a C compiler (set CC); none was found.",
+                                    "backend")
         self.backend, self.library = "sx", None
         return fn
 
@@ -701,14 +566,14 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
     """numpy reference of :class:`IntervalKernel` (closed-form derivatives, no CasADi).
 
     Vectorised over the grid and over the constraints of each kind; ``ḣ`` is written out by
-    hand (``ḣ = αᵀẋ̄ − c αᵀΓ̇α / (2σ)``) rather than taken by AD, so the two implementations
-    check each other.
+    hand (``ḣ = αᵀẋ̄ − c αᵀΓ̇α / (2σ)``, :meth:`Constraints.state_terms`) rather than taken by
+    AD, so the two implementations check each other.
 
     Parameters
     ----------
-    dynamics : BeliefDynamics
-        Belief model.
-    constraints : IntervalConstraints
+    dynamics : BeliefDynamics or DiscreteBeliefDynamics
+        Belief dynamics (system and gain).
+    constraints : Constraints
         The constraints.
     quantiles : array_like, shape (M,)
         ``c(δ_j)``.
@@ -731,74 +596,26 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
     -------
     IntervalOutput
     """
-    from .barriers import capacity, quantile_risk
-
-    s = dynamics.system
+    s, K = dynamics.system, dynamics.K
     lam = substeps / s.dt if barrier_rate is None else float(barrier_rate)
     c = np.asarray(quantiles, dtype=float)
     tab = dynamics.flow_tables(substeps) if tables is None else tables
     x0, S0, L0, u = (np.asarray(v, dtype=float) for v in (mean, Sigma, Lambda, u))
-    PhiT, PclT = np.swapaxes(tab.Phi, 1, 2), np.swapaxes(tab.Phi_cl, 1, 2)
-    X = tab.Phi @ x0 + tab.Psi @ u                                   # (N, n)
-    S = tab.Phi @ S0 @ PhiT + tab.W                                   # (N, n, n)
-    L = tab.Phi_cl @ L0 @ PclT
+    X, S, L = tab.flow(x0, S0, L0, u)                                 # (N, n), (N, n, n)
     G = S + L
     Xd = X @ s.A.T + s.B @ u
-    Acl = dynamics.A_cl
-    Gd = s.A @ S + S @ s.A.T + s.process_noise + Acl @ L + L @ Acl.T
-
-    def spread(a, cov, cov_dot):
-        """σ = sqrt(aᵀ cov a) and σ̇ = aᵀ cov_dot a / (2σ) (0 where σ = 0), shape (N, k).
-
-        ``a`` is (k, n) (fixed normals) or (N, k, n) (normals per grid point).
-        """
-        sub = "kn" if a.ndim == 2 else "Nkn"
-        ss = np.einsum(f"{sub},Nnm,{sub[:-1]}m->Nk", a, cov, a)
-        sd = np.einsum(f"{sub},Nnm,{sub[:-1]}m->Nk", a, cov_dot, a)
-        sig = np.sqrt(np.maximum(ss, 0.0))
-        dsig = np.where(ss > 0, sd / (2.0 * np.where(ss > 0, sig, 1.0)), 0.0)
-        return sig, dsig
-
-    pos = list(constraints.position)
-    P, Pd = X[:, pos], Xd[:, pos]
-    Gp, Gdp = G[:, pos][:, :, pos], Gd[:, pos][:, :, pos]
-    blocks = []  # (margin, sigma, dmargin, dsigma), each (N, k)
-    if constraints.n_boxes:
-        lo, hi = constraints.box_lo, constraints.box_hi                 # (nb, d)
-        q = np.clip(P[:, None, :], lo, hi)                              # (N, nb, d)
-        dv = P[:, None, :] - q
-        d2 = np.sum(dv * dv, axis=-1)
-        out = d2 > 1e-24
-        a = dv / np.sqrt(np.where(out, d2, 1.0))[..., None]
-        marg = np.sum(a * dv, axis=-1)                                  # aᵀp − aᵀq
-        sig, dsig = spread(a, Gp, Gdp)
-        dm = np.sum(a * Pd[:, None, :], axis=-1)
-        inside = np.maximum(np.max(P[:, None, :] - hi, axis=-1),
-                            np.max(lo - P[:, None, :], axis=-1))
-        blocks.append((np.where(out, marg, inside), np.where(out, sig, 0.0),
-                       np.where(out, dm, 0.0), np.where(out, dsig, 0.0)))
-    for H, g in constraints.polytopes:
-        j = np.argmax(P @ H.T - g, axis=1)
-        a, gam = H[j][:, None, :], g[j][:, None]                        # (N, 1, d)
-        sig, dsig = spread(a, Gp, Gdp)
-        blocks.append((np.sum(a * P[:, None, :], axis=-1) - gam, sig,
-                       np.sum(a * Pd[:, None, :], axis=-1), dsig))
-    if constraints.alpha.shape[0]:
-        al = constraints.alpha
-        sig, dsig = spread(al, G, Gd)
-        blocks.append((X @ al.T - constraints.gamma, sig, Xd @ al.T, dsig))
+    Acl = s.A - s.B @ K
+    Ld = Acl @ L + L @ Acl.T
+    Gd = s.A @ S + S @ s.A.T + s.process_noise + Ld
+    parts = [constraints.state_terms(X, Xd, G, Gd)]
     if constraints.beta.shape[0]:
-        kb = constraints.beta @ dynamics.K                             # rows (Kᵀβ)ᵀ
-        Ld = Acl @ L + L @ Acl.T
-        sig, dsig = spread(kb, L, Ld)
-        marg = np.broadcast_to(constraints.beta @ u - constraints.eta, sig.shape)
-        blocks.append((marg, sig, np.zeros_like(sig), dsig))
-    marg, sig, dmarg, dsig = (np.concatenate([b[i] for b in blocks], axis=1) for i in range(4))
+        parts.append(constraints.control_terms(u, K, L, Ld))
+    marg, sig, dmarg, dsig = (np.concatenate([p[i] for p in parts], axis=1) for i in range(4))
     h = marg - c * sig
     cond = dmarg - c * dsig + lam * h
     cap = rsk = None
     if risk == "tight":
         cap = capacity(marg, sig, dmarg, dsig, lam, check)
-        rsk = quantile_risk(cap).sum(axis=1)
-    Sp, Lp = dynamics.update(S[-1], L[-1])
+        rsk = required_risk(marg, sig, dmarg, dsig, lam, check).sum(axis=1)
+    Sp, Lp = kalman_update(s.C, s.R, S[-1], L[-1])
     return IntervalOutput(h, cond, cap, rsk, X[-1].copy(), Sp, Lp)

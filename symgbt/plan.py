@@ -1,9 +1,10 @@
 """Plans and planning results, with saving and loading that never pickles.
 
 A :class:`Plan` is what a controller executes: one nominal control per measurement interval
-from ``t0 = 0``, the feedback gain, the mode whose belief model it was checked with, and the
-expected belief along it. A :class:`PlanResult` adds the status of the search, the cost and
-the statistics. Both save to JSON (floats written with ``repr``, so a round trip is exact).
+from ``t0 = 0``, the feedback gain, the name of the belief model it was checked with
+(:mod:`symgbt.models`), and the expected belief along it. A :class:`PlanResult` adds the
+status of the search, the cost and the statistics. Both save to JSON (floats written with
+``repr``, so a round trip is exact).
 """
 
 from __future__ import annotations
@@ -14,9 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from . import models
 from ._validation import as_array
-from .belief import BeliefTrajectory, GaussianBelief
-from .dynamics import BeliefDynamics, DiscreteBeliefDynamics
+from .belief import BeliefTrajectory
+from .errors import ArgumentError, ArgumentTypeError
+from .io import problem_from_dict, problem_to_dict
 from .systems import LinearSystem
 
 __all__ = ["Plan", "PlanResult", "PlanStatus"]
@@ -44,8 +47,8 @@ class Plan:
 
     Parameters
     ----------
-    mode : {"ct", "dt"}
-        The belief model the plan was checked with.
+    mode : str
+        The name of the belief model the plan was checked with (:data:`symgbt.models.MODES`).
     system : LinearSystem
         The system.
     gain : array_like, shape (m, n)
@@ -60,54 +63,61 @@ class Plan:
     """
 
     def __init__(self, mode, system, gain, controls, belief, substeps=10):
-        if mode not in ("ct", "dt"):
-            raise ValueError(f"mode must be 'ct' or 'dt'; got {mode!r}.")
+        self._model = models.model_class(mode)
         if not isinstance(system, LinearSystem):
-            raise TypeError(f"system must be a LinearSystem; got {type(system).__name__}.")
+            raise ArgumentTypeError(
+                f"system must be a LinearSystem; got {type(system).__name__}.", "system")
         self.mode = mode
         self.system = system
         self.gain = as_array("gain", gain, shape=(system.n_controls, system.n_states))
         self.controls = as_array("controls", controls, shape=(None, system.n_controls))
         if not isinstance(belief, BeliefTrajectory):
-            raise TypeError(f"belief must be a BeliefTrajectory; got {type(belief).__name__}.")
+            raise ArgumentTypeError(
+                f"belief must be a BeliefTrajectory; got {type(belief).__name__}.", "belief")
         self.belief = belief
         self.substeps = int(substeps)
 
     @classmethod
-    def from_controls(cls, mode, system, gain, start, controls, substeps=10):
-        """Build a plan by propagating ``start`` under ``controls`` with the mode's model.
+    def from_model(cls, model, controls):
+        """The plan of ``controls`` under a belief model, from its problem's start.
 
         Parameters
         ----------
-        mode : {"ct", "dt"}
-            Belief model.
-        system : LinearSystem
-            The system.
-        gain : array_like, shape (m, n)
-            Feedback gain.
-        start : GaussianBelief
-            Belief at ``t0 = 0``.
+        model : BeliefModel
+            The model (:func:`symgbt.models.model`).
         controls : array_like, shape (k, m)
             Nominal controls.
-        substeps : int
-            Grid sub-steps for the CT belief.
 
         Returns
         -------
         Plan
         """
-        controls = np.asarray(controls, dtype=float).reshape(-1, system.n_controls)
-        if len(controls) == 0:  # the start already meets the goal test
-            model = (BeliefDynamics if mode == "ct" else DiscreteBeliefDynamics)(system, gain)
-            traj = BeliefTrajectory([0.0], start.mean[None], start.Sigma[None],
-                                    start.Lambda[None], controls=controls, dynamics=model)
-        elif mode == "ct":
-            traj = BeliefDynamics(system, gain).propagate(start, controls, substeps=substeps)
-        elif mode == "dt":
-            traj = DiscreteBeliefDynamics(system, gain).propagate(start, controls)
-        else:
-            raise ValueError(f"mode must be 'ct' or 'dt'; got {mode!r}.")
-        return cls(mode, system, gain, controls, traj, substeps)
+        m = model.system.n_controls
+        controls = np.zeros((0, m)) if np.size(controls) == 0 else \
+            as_array("controls", controls, shape=(None, m))
+        return cls(model.mode, model.system, model.gain, controls, model.trajectory(controls),
+                   model.substeps)
+
+    @classmethod
+    def from_controls(cls, problem, controls, mode="ct", gain=None):
+        """The plan of ``controls`` on ``problem``, its belief propagated by the model.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem (start belief, system, sub-steps).
+        controls : array_like, shape (k, m)
+            Nominal controls, one per measurement interval.
+        mode : str
+            The belief model (:data:`symgbt.models.MODES`).
+        gain : array_like, shape (m, n), optional
+            Feedback gain; the model's default.
+
+        Returns
+        -------
+        Plan
+        """
+        return cls.from_model(models.model(problem, mode, gain=gain), controls)
 
     @property
     def n_intervals(self):
@@ -131,7 +141,7 @@ class Plan:
         -------
         float
         """
-        P = _dense_positions(self)
+        P = self._model.dense_means(self)[:, list(self.system.position)]
         return float(np.sum(np.linalg.norm(np.diff(P, axis=0), axis=1)))
 
     def to_dict(self):
@@ -167,26 +177,16 @@ class Plan:
         """
         system = LinearSystem.from_dict(data["system"])
         gain = np.array(data["gain"], dtype=float)
-        model = (BeliefDynamics if data["mode"] == "ct" else DiscreteBeliefDynamics)(system, gain)
+        dynamics = models.model_class(data["mode"]).belief_dynamics(system, gain)
         b = data["belief"]
         controls = np.array(data["controls"], dtype=float).reshape(-1, system.n_controls)
         traj = BeliefTrajectory(b["times"], b["means"], b["Sigma"], b["Lambda"],
-                                controls=controls, dynamics=model, t0=b["t0"])
+                                controls=controls, dynamics=dynamics, t0=b["t0"])
         return cls(data["mode"], system, gain, controls, traj, data.get("substeps", 10))
 
     def __repr__(self):
         return (f"Plan(mode={self.mode!r}, intervals={self.n_intervals}, "
                 f"duration={self.duration:g})")
-
-
-def _dense_positions(plan):
-    """Nominal mean positions on the dense grid (the DT belief is re-gridded exactly)."""
-    pos = list(plan.system.position)
-    if plan.mode == "ct":
-        return plan.belief.means[:, pos]
-    dyn = BeliefDynamics(plan.system, plan.gain)
-    start = GaussianBelief(plan.belief.means[0], plan.belief.Sigma[0], plan.belief.Lambda[0])
-    return dyn.propagate(start, plan.controls, substeps=plan.substeps).means[:, pos]
 
 
 class PlanResult:
@@ -206,9 +206,9 @@ class PlanResult:
     seed : int or None
         The seed of the search.
     planner : str
-        ``"rrt"`` or ``"sst"``.
+        The planner's name (``"rrt"``, ``"sst"``).
     mode : str
-        ``"ct"`` or ``"dt"``.
+        The belief model's name (``"ct"``, ``"dt"``).
     params : dict
         The planner's parameters.
     problem : Problem, optional
@@ -248,7 +248,7 @@ class PlanResult:
             "params": _plain(self.params),
             "message": self.message,
             "plan": None if self.plan is None else self.plan.to_dict(),
-            "problem": None if self.problem is None else self.problem.to_dict(),
+            "problem": None if self.problem is None else problem_to_dict(self.problem),
         }
 
     @classmethod
@@ -264,13 +264,12 @@ class PlanResult:
         -------
         PlanResult
         """
-        from .problem import Problem
-
-        if data.get("format") != _FORMAT:
-            raise ValueError(f"data must be a saved PlanResult ({_FORMAT}); "
-                             f"got format {data.get('format')!r}.")
+        if not isinstance(data, dict) or data.get("format") != _FORMAT:
+            got = data.get("format") if isinstance(data, dict) else type(data).__name__
+            raise ArgumentError(f"data must be a saved PlanResult ({_FORMAT}); "
+                                f"got format {got!r}.", "data")
         plan = None if data["plan"] is None else Plan.from_dict(data["plan"])
-        problem = None if data["problem"] is None else Problem.from_dict(data["problem"])
+        problem = None if data["problem"] is None else problem_from_dict(data["problem"])
         return cls(PlanStatus(data["status"]), plan, float(data["cost"]),
                    _unplain(data["stats"]), data["seed"], data["planner"], data["mode"],
                    data["params"], problem, data.get("message", ""))

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import models
+
 __all__ = [
     "plot_workspace",
     "plot_plan",
@@ -96,7 +98,7 @@ def plot_plan(plan, ax=None, sigma=2.0, at="grid", color="C0", label=None, every
     pos = list(plan.system.position)[:2]
     arts = ax.plot(b.means[:, pos[0]], b.means[:, pos[1]], "-", color=color, lw=1.5,
                    label=label, zorder=3)
-    step = plan.substeps if (at == "measurements" and plan.mode == "ct") else 1
+    step = b.stride if at == "measurements" else 1
     G = b.total_cov
     for i in range(0, len(b), step * max(1, int(every))):
         e = _ellipse(b.means[i, pos], G[i][np.ix_(pos, pos)], sigma, fill=False, color=color,
@@ -137,9 +139,11 @@ def plot_tree(tree, ax=None, color="0.6", max_edges=20000):
 
 
 def plot_barriers(problem, plan, ax=None):
-    """``h(t)`` and ``ḣ + λh`` per constraint along a CT plan, and the risk it uses.
+    """``h(t)`` and ``ḣ + λh`` per constraint along a plan, and the risk it uses.
 
-    Evaluated with the numpy reference on the plan's grid. The third panel is the risk the
+    Evaluated with the numpy reference on the grid of the plan's belief model (every grid
+    point of a continuous-time plan, the measurement times of a discrete-time one; the
+    barrier condition means something only for the former). The third panel is the risk the
     plan needs at each grid point (``Σ_j Φ(−capacity_j)``, tight allocation) against
     ``P_safe``; with uniform allocation each constraint holds ``P_safe / M`` of it.
 
@@ -148,7 +152,7 @@ def plot_barriers(problem, plan, ax=None):
     problem : Problem
         The problem.
     plan : Plan
-        A CT plan.
+        The plan.
     ax : sequence of three matplotlib Axes, optional
         Where to draw ``h``, ``ḣ + λh`` and the risk.
 
@@ -157,28 +161,22 @@ def plot_barriers(problem, plan, ax=None):
     list of matplotlib artists
     """
     from .barriers import quantile_risk
-    from .kernels import interval_reference
 
-    if plan.mode != "ct":
-        raise ValueError("plan must be a CT plan (barriers live on the dense grid); got a "
-                         f"{plan.mode!r} plan.")
     if ax is None:
         import matplotlib.pyplot as plt
 
         _, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     a1, a2, a3 = ax
-    m = plan.substeps
+    model = models.model(problem, plan.mode, gain=plan.gain)
+    stride = plan.belief.stride
     H, D, R, T = [], [], [], []
     for k, u in enumerate(plan.controls):
-        b = plan.belief[k * m]
-        out = interval_reference(problem.dynamics, problem.constraints, problem.quantiles,
-                                 b.mean, b.Sigma, b.Lambda, u, substeps=m,
-                                 barrier_rate=problem.barrier_rate, risk="tight",
-                                 check=problem.check)
+        b = plan.belief[k * stride]
+        out = model.reference(b.mean, b.Sigma, b.Lambda, u, risk="tight")
         H.append(out.h)
         D.append(out.condition)
         R.append(quantile_risk(out.capacity).sum(axis=1))
-        T.append(k * plan.system.dt + problem.dynamics.flow_tables(m).taus)
+        T.append(k * plan.system.dt + model.tables.taus)
     H, D, R, T = (np.concatenate(v) for v in (H, D, R, T))
     arts = []
     names = problem.constraint_names

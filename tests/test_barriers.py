@@ -50,6 +50,18 @@ def test_h_decreases_as_delta_decreases(d1, d2, seed):
     assert B.state_barrier(mean, cov, a, 0.3, lo) <= B.state_barrier(mean, cov, a, 0.3, hi) + 1e-12
 
 
+def _terms(dyn, b, u, kind, normal, offset):
+    """(margin, sigma, dmargin, dsigma) of the kernel's symbolic barrier functions at ``b``."""
+    state, control = B.barrier_functions(dyn.system.n_states, dyn.system.n_controls)
+    xd, Sd, Ld = dyn.derivative(b, u)
+    bdot = np.concatenate([xd, Sd.ravel(order="F"), Ld.ravel(order="F")])
+    if kind == "state":
+        out = state(b.mean, b.Sigma, b.Lambda, bdot, normal, offset)
+    else:
+        out = control(b.mean, b.Sigma, b.Lambda, bdot, u, dyn.K, normal, offset)
+    return [float(v) for v in out]
+
+
 def test_hdot_by_ad_matches_finite_differences_along_the_flow():
     s = sg.double_integrator()
     dyn = sg.BeliefDynamics(s)
@@ -57,9 +69,10 @@ def test_hdot_by_ad_matches_finite_differences_along_the_flow():
     A = r.normal(size=(4, 4))
     b = sg.GaussianBelief([5, 5, 1.0, -0.5], 0.1 * np.eye(4) + 0.01 * A @ A.T, 0.05 * np.eye(4))
     u = np.array([0.7, -1.2])
-    eps = 1e-5
+    eps, c = 1e-5, B.risk_quantile(0.01)
     for a, g in (([1.0, 0.3, 0.0, 0.0], 2.0), ([0.0, 0.0, -1.0, 0.0], -10.0)):
-        h, hd = B.barrier_derivative(dyn, b, u, a, g, 0.01)
+        m, sig, dm, ds = _terms(dyn, b, u, "state", a, g)
+        h, hd = m - c * sig, dm - c * ds
         bp, bm = dyn.flow(b, u, eps), dyn.flow(b, u, 0.0)
         fd = (B.state_barrier(bp.mean, bp.total_cov, a, g, 0.01)
               - B.state_barrier(bm.mean, bm.total_cov, a, g, 0.01)) / eps
@@ -67,19 +80,20 @@ def test_hdot_by_ad_matches_finite_differences_along_the_flow():
         assert hd == pytest.approx(fd, rel=1e-4, abs=1e-6)
     # Control face: h_u changes through Λ only.
     beta, eta = np.array([-1.0, 0.0]), -10.0
-    h, hd = B.barrier_derivative(dyn, b, u, beta, eta, 0.01, kind="control")
+    m, sig, dm, ds = _terms(dyn, b, u, "control", beta, eta)
+    assert dm == 0.0
     fd = (B.control_barrier(u, dyn.K, dyn.flow(b, u, eps).Lambda, beta, eta, 0.01)
           - B.control_barrier(u, dyn.K, b.Lambda, beta, eta, 0.01)) / eps
-    assert hd == pytest.approx(fd, rel=1e-4)
-    cond = B.barrier_condition(dyn, b, u, beta, eta, 0.01, rate=20.0, kind="control")
-    assert cond == pytest.approx(hd + 20.0 * h)
+    assert dm - c * ds == pytest.approx(fd, rel=1e-4)
+    assert m - c * sig == pytest.approx(B.control_barrier(u, dyn.K, b.Lambda, beta, eta, 0.01),
+                                        rel=1e-12)
 
 
 def test_zero_spread_gives_zero_derivative_not_nan():
     dyn = sg.BeliefDynamics(sg.double_integrator())
     b = sg.GaussianBelief([5, 5, 0, 0], 0.1 * np.eye(4))  # Λ = 0
-    h, hd = B.barrier_derivative(dyn, b, [1.0, 0.0], [-1.0, 0.0], -10.0, 0.01, kind="control")
-    assert h == pytest.approx(9.0) and hd == 0.0
+    m, sig, dm, ds = _terms(dyn, b, np.array([1.0, 0.0]), "control", [-1.0, 0.0], -10.0)
+    assert m == pytest.approx(9.0) and sig == 0.0 and dm == 0.0 and ds == 0.0
 
 
 def test_capacity_is_where_the_constraints_become_active():

@@ -5,10 +5,10 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 import symgbt as sg
-from symgbt import benchmarks
+from symgbt import benchmarks, experiments
 from symgbt.cli import main
 from symgbt.errors import ProblemFileError
-from symgbt.problem import load_toml
+from symgbt.io import load_toml, problem_to_dict
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -16,14 +16,15 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def test_plan_validate_plot(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["plan", "--env", "env1", "--planner", "rrt", "--mode", "ct", "--seed", "1",
-                 "--time-limit", "20", "--out", str(out)]) == 0
+                 "--max-iterations", "20000", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "CT-RRT on env1 single_integrator: solved" in text
     for name in ("plan.json", "plan.npz", "plan.png"):
         assert (out / name).exists()
     assert (out / "plan.png").read_bytes()[:8] == PNG
     res = sg.PlanResult.load(out / "plan.json")
-    assert res.solved and res.problem.to_dict() == benchmarks.problem("env1").to_dict()
+    assert res.solved
+    assert problem_to_dict(res.problem) == problem_to_dict(benchmarks.problem("env1"))
     # the saved plan re-validated
     assert main(["validate", str(out / "plan.json"), "--rollouts", "300", "--seed", "2"]) == 0
     text = capsys.readouterr().out
@@ -38,14 +39,15 @@ def test_plan_validate_plot(tmp_path, capsys):
 def test_plan_options_and_a_problem_file(tmp_path, capsys):
     out = tmp_path / "dense"
     assert main(["plan", "--env", "env4", "--system", "double_integrator", "--planner", "sst",
-                 "--mode", "dt", "--time-limit", "0.5", "--check", "dense", "--risk", "tight",
-                 "--out", str(out)]) == 0
+                 "--mode", "dt", "--max-iterations", "2000", "--check", "dense", "--risk",
+                 "tight", "--out", str(out)]) == 0
     res = sg.PlanResult.load(out / "plan.json")
     assert res.mode == "dt" and res.planner == "sst"
     assert res.problem.check == "dense" and res.problem.risk == "tight"
     capsys.readouterr()
     ex = benchmarks.__file__.replace("symgbt/benchmarks.py", "examples/problems/offset_walls.toml")
-    assert main(["plan", "--problem", ex, "--out", str(tmp_path / "toml")]) == 0
+    assert main(["plan", "--problem", ex, "--max-iterations", "20000", "--out",
+                 str(tmp_path / "toml")]) == 0
     assert "on offset_walls: solved" in capsys.readouterr().out
 
 
@@ -66,7 +68,7 @@ def test_malformed_problem_files_name_the_key(tmp_path, capsys):
         'kind = "double_integrator"': ('kind = "unicycle"', "'system.kind'"),
         "p_safe = 0.1": ("p_safe = 1.5", "'p_safe'"),
         "mean = [5.0, 5.0, 0.0, 0.0]": ("mean = [20.0, 16.0, 0.0, 0.0]", "'start'"),
-        'risk = "uniform"': ('risk = "greedy"', "'settings'"),
+        'risk = "uniform"': ('risk = "greedy"', "'settings.risk'"),
         "# A user problem": ("colour = 3\n# A user problem", "'colour': unknown key"),
         "[velocity_bounds]\n": ("[velocity_bounds]\nmid = 1\n",
                                 "'velocity_bounds.mid': unknown key"),
@@ -116,22 +118,60 @@ def test_bench_on_a_dask_local_cluster(tmp_path, capsys):
 
 
 def test_an_interrupted_sweep_keeps_its_records(tmp_path):
-    specs = benchmarks.run_specs(["single_integrator"], ["env1"], ["rrt"], ["ct", "dt"], runs=2)
+    specs = experiments.run_specs(["single_integrator"], ["env1"], ["rrt"], ["ct", "dt"], runs=2)
     path = tmp_path / "runs.jsonl"
 
     def stop_after_first(done, total, record):
         raise KeyboardInterrupt
 
     with ThreadPoolExecutor(1) as pool, pytest.raises(KeyboardInterrupt):
-        benchmarks.sweep(specs, out=path, executor=pool, progress=stop_after_first)
+        experiments.sweep(specs, out=path, executor=pool, progress=stop_after_first)
     assert len(path.read_text().splitlines()) == 1
 
 
 def test_run_specs_validate_their_arguments():
     with pytest.raises(ValueError, match="planners must be among"):
-        benchmarks.run_specs(planners=["prm"])
+        experiments.run_specs(planners=["prm"])
+    with pytest.raises(ValueError, match="modes must be among"):
+        experiments.run_specs(modes=["hybrid"])
     with pytest.raises(ValueError, match="name must be one of"):
-        benchmarks.run_specs(envs=["env9"])
-    specs = benchmarks.run_specs(runs=3)
+        experiments.run_specs(envs=["env9"])
+    specs = experiments.run_specs(runs=3)
     assert len(specs) == 2 * 6 * 2 * 2 * 3
     assert specs[0].time_limit == 30.0 and specs[-1].time_limit == 60.0
+
+
+def test_every_failure_is_one_line_and_status_2(tmp_path, capsys, monkeypatch):
+    """A compiler that fails, a missing file, a time limit of 0: one line, exit 2."""
+    monkeypatch.setenv("SYMGBT_CACHE_DIR", str(tmp_path / "fresh-cache"))
+    monkeypatch.setenv("CC", "/bin/false")
+    assert main(["plan", "--env", "env1", "--max-iterations", "5", "--out",
+                 str(tmp_path / "cc")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "compiling the interval kernel with '/bin/false' failed" in err
+    assert "Traceback" not in err
+    monkeypatch.delenv("CC")
+    assert main(["validate", str(tmp_path / "missing.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "missing.json" in err
+    assert main(["plan", "--env", "env1", "--time-limit", "0", "--out", str(tmp_path / "t0")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "seconds must be a positive finite number; got 0.0" in err
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    assert main(["plot", str(bad)]) == 2
+    assert "saved PlanResult" in capsys.readouterr().err
+
+
+def test_a_goal_too_small_for_the_spread_is_reported_by_key(tmp_path, capsys):
+    ex = benchmarks.__file__.replace("symgbt/benchmarks.py", "examples/problems/offset_walls.toml")
+    text = open(ex).read()
+    old = "[goal]\nlo = [42.0, 42.0]\nhi = [48.0, 48.0]"
+    assert old in text
+    src = tmp_path / "small_goal.toml"
+    src.write_text(text.replace(old, "[goal]\nlo = [44.0, 44.0]\nhi = [44.5, 44.5]"))
+    with pytest.raises(ProblemFileError, match="key 'goal': goal must be large enough") as exc:
+        load_toml(src)
+    assert exc.value.parameter == "goal"
+    assert main(["plan", "--problem", str(src), "--out", str(tmp_path / "x")]) == 2
+    assert "'goal'" in capsys.readouterr().err

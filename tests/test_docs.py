@@ -20,5 +20,5 @@ def test_docs_build_without_warnings(tmp_path):
         assert (tmp_path / "html" / f"{page}.html").exists()
     api = (tmp_path / "html" / "api.html").read_text()
     for name in ("symgbt.planners.plan", "symgbt.montecarlo.evaluate", "symgbt.planners.SST",
-                 "symgbt.problem.load_toml", "symgbt.plotting.plot_barriers"):
+                 "symgbt.io.load_toml", "symgbt.plotting.plot_barriers"):
         assert f'id="{name}"' in api, name

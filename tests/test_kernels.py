@@ -3,13 +3,14 @@ import pickle
 
 import numpy as np
 import pytest
-from _helpers import ENV4, triple_integrator
+from _helpers import triple_integrator
 
 import symgbt as sg
 from symgbt import kernels
 from symgbt.barriers import risk_quantile, state_barrier
+from symgbt.constraints import Constraints
 from symgbt.geometry import closest_point_halfspace, lift_halfspace
-from symgbt.kernels import IntervalConstraints, IntervalKernel, interval_reference
+from symgbt.kernels import IntervalKernel, interval_reference
 
 
 def hexagon(center, radius):
@@ -19,9 +20,9 @@ def hexagon(center, radius):
 
 
 def env4_constraints(system, polytopes=()):
-    obs = [sg.Box(lo, hi) for lo, hi in ENV4] + list(polytopes)
+    obs = sg.benchmarks.problem("env4").obstacles + list(polytopes)
     vel = sg.Box([-10, -10], [10, 10]) if system.n_states == 4 else None
-    return IntervalConstraints.build(system, obs, control_bounds=sg.Box([-10, -10], [10, 10]),
+    return Constraints.build(system, obs, control_bounds=sg.Box([-10, -10], [10, 10]),
                                      workspace=sg.Box([0, 0], [50, 50]), velocity_bounds=vel)
 
 
@@ -68,7 +69,7 @@ def test_kernel_matches_reference_other_systems(make, rng):
     s = make()
     dyn = sg.BeliefDynamics(s)
     if s.n_states == 3:  # 1-D workspace, one control
-        cons = IntervalConstraints.build(
+        cons = Constraints.build(
             s, [sg.Box([10.0], [12.0]), sg.Polytope([[1.0], [-1.0]], [30.0, -25.0])],
             halfspaces=[([0.0, 1.0, 0.0], -5.0)], control_bounds=sg.Box([-3.0], [3.0]),
             workspace=sg.Box([0.0], [50.0]), velocity_bounds=sg.Box([-4, -4], [4, 4]))
@@ -92,7 +93,7 @@ def test_kernel_agrees_with_the_barrier_functions(rng):
     s = sg.double_integrator()
     dyn = sg.BeliefDynamics(s)
     box = sg.Box([17, 17], [33, 33])
-    cons = IntervalConstraints.build(s, [box])
+    cons = Constraints.build(s, [box])
     k = IntervalKernel(dyn, cons, [risk_quantile(0.01)], substeps=5)
     b0 = sg.GaussianBelief([10, 12, 1, 0.5], 0.1 * np.eye(4), 0.03 * np.eye(4))
     u = np.array([0.5, 1.0])
@@ -109,7 +110,7 @@ def test_kernel_agrees_with_the_barrier_functions(rng):
 
 def test_inside_an_obstacle_is_never_safe():
     s = sg.single_integrator()
-    cons = IntervalConstraints.build(s, [sg.Box([17, 17], [33, 33])])
+    cons = Constraints.build(s, [sg.Box([17, 17], [33, 33])])
     k = IntervalKernel(sg.BeliefDynamics(s), cons, [2.0])
     out = k([20.0, 25.0], 0.1 * np.eye(2), np.zeros((2, 2)), [0.0, 0.0])
     assert np.all(out.h < 0)
@@ -129,7 +130,7 @@ def test_sx_backend_and_no_compiler_fallback(rng, monkeypatch):
     with pytest.warns(RuntimeWarning, match="no C compiler found"):
         vm = IntervalKernel(dyn, cons, c, substeps=7)
     assert vm.backend == "sx"
-    with pytest.raises(RuntimeError, match="needs a C compiler"):
+    with pytest.raises(sg.errors.ArgumentError, match="needs a C compiler"):
         IntervalKernel(dyn, cons, c, substeps=7, backend="jit")
     for x, S, L, u in random_beliefs(4, 2, 5, rng):
         a = jit(x, S, L, u).copy()
@@ -141,7 +142,7 @@ def test_sx_backend_and_no_compiler_fallback(rng, monkeypatch):
 def test_compiled_kernel_is_cached_on_disk(tmp_path, monkeypatch):
     monkeypatch.setenv("SYMGBT_CACHE_DIR", str(tmp_path / "cache"))
     s = sg.single_integrator()
-    cons = IntervalConstraints.build(s, [sg.Box([17, 17], [33, 33])])
+    cons = Constraints.build(s, [sg.Box([17, 17], [33, 33])])
     dyn = sg.BeliefDynamics(s)
     k1 = IntervalKernel(dyn, cons, [2.0])
     assert k1.library.parent == tmp_path / "cache"
@@ -149,7 +150,7 @@ def test_compiled_kernel_is_cached_on_disk(tmp_path, monkeypatch):
     # Different Δt, gain and obstacle position: same structure, no recompile.
     s2 = sg.single_integrator(dt=0.25)
     dyn2 = sg.BeliefDynamics(s2, K=2 * dyn.K)
-    cons2 = IntervalConstraints.build(s2, [sg.Box([5, 5], [9, 30])])
+    cons2 = Constraints.build(s2, [sg.Box([5, 5], [9, 30])])
     k2 = IntervalKernel(dyn2, cons2, [2.5])
     assert k2.library == k1.library and k2.library.stat().st_mtime_ns == mtime
     x = ([3.0, 4.0], 0.1 * np.eye(2), 0.02 * np.eye(2), [1.0, 2.0])
@@ -161,7 +162,7 @@ def test_compiled_kernel_is_cached_on_disk(tmp_path, monkeypatch):
 
 def test_set_quantiles_without_rebuild():
     s = sg.single_integrator()
-    cons = IntervalConstraints.build(s, [sg.Box([17, 17], [33, 33])])
+    cons = Constraints.build(s, [sg.Box([17, 17], [33, 33])])
     dyn = sg.BeliefDynamics(s)
     k = IntervalKernel(dyn, cons, [1.0])
     x = ([10.0, 10.0], 0.1 * np.eye(2), 0.02 * np.eye(2), [1.0, 1.0])
@@ -172,7 +173,7 @@ def test_set_quantiles_without_rebuild():
 def test_bad_kernel_input():
     s = sg.single_integrator()
     dyn = sg.BeliefDynamics(s)
-    cons = IntervalConstraints.build(s, [sg.Box([17, 17], [33, 33])])
+    cons = Constraints.build(s, [sg.Box([17, 17], [33, 33])])
     with pytest.raises(ValueError, match="risk must be one of"):
         IntervalKernel(dyn, cons, [1.0], risk="loose")
     with pytest.raises(ValueError, match="check must be one of"):
@@ -180,6 +181,6 @@ def test_bad_kernel_input():
     with pytest.raises(sg.errors.DimensionError, match=r"quantiles must have shape \(1,\)"):
         IntervalKernel(dyn, cons, [1.0, 2.0])
     with pytest.raises(sg.errors.DimensionError, match="obstacles must be 2-D"):
-        IntervalConstraints.build(s, [sg.Box([0, 0, 0], [1, 1, 1])])
+        Constraints.build(s, [sg.Box([0, 0, 0], [1, 1, 1])])
     with pytest.raises(ValueError, match="barrier_rate must be a positive finite number"):
         IntervalKernel(dyn, cons, [1.0], barrier_rate=0.0)

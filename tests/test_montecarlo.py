@@ -5,8 +5,11 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import symgbt as sg  # noqa: E402
-from symgbt.montecarlo import clopper_pearson_upper, evaluate  # noqa: E402
-from symgbt.validity import ContinuousValidity, DiscreteValidity  # noqa: E402
+from symgbt.models import model  # noqa: E402
+from symgbt.montecarlo import SEED_BLOCK, clopper_pearson_upper, evaluate  # noqa: E402
+from symgbt.planners import FirstSolution, IterationLimit  # noqa: E402
+
+FIRST = FirstSolution() | IterationLimit(20000)
 
 
 def open_problem(system):
@@ -23,15 +26,15 @@ def open_problem(system):
 def assert_moments(rep, traj, N):
     """Empirical mean and covariances within 5 standard errors of the belief, entrywise."""
     G = traj.total_cov
-    for name, emp, model in (("mean", rep.mean, traj.means), ("cov", rep.cov, G),
-                             ("Sigma", rep.Sigma_hat, traj.Sigma),
-                             ("Lambda", rep.Lambda_hat, traj.Lambda)):
+    for name, emp, ref in (("mean", rep.mean, traj.means), ("cov", rep.cov, G),
+                           ("Sigma", rep.Sigma_hat, traj.Sigma),
+                           ("Lambda", rep.Lambda_hat, traj.Lambda)):
         if name == "mean":
             se = np.sqrt(np.diagonal(G, axis1=1, axis2=2) / N)
         else:
-            d = np.diagonal(model, axis1=1, axis2=2)
-            se = np.sqrt((d[:, :, None] * d[:, None, :] + model ** 2) / N)
-        assert np.all(np.abs(emp - model) <= 5 * se + 1e-12), name
+            d = np.diagonal(ref, axis1=1, axis2=2)
+            se = np.sqrt((d[:, :, None] * d[:, None, :] + ref ** 2) / N)
+        assert np.all(np.abs(emp - ref) <= 5 * se + 1e-12), name
 
 
 @pytest.mark.parametrize("system", [sg.single_integrator(), sg.double_integrator()])
@@ -40,8 +43,7 @@ def test_empirical_moments_agree_with_the_belief_model(system, mode):
     p = open_problem(system)
     controls = np.array([[4.0, 1.0], [3.0, 2.0], [0.0, 3.0], [-2.0, 2.0], [1.0, -1.0],
                          [2.0, 0.0]])
-    gain = p.gain if mode == "ct" else p.dt_gain
-    plan = sg.Plan.from_controls(mode, p.system, gain, p.start, controls, p.substeps)
+    plan = sg.Plan.from_controls(p, controls, mode)
     N = 4000
     rep = evaluate(p, plan, n_rollouts=N, seed=7, chunk_size=1500)
     np.testing.assert_allclose(rep.grid_times, plan.belief.times, atol=1e-12)
@@ -57,12 +59,12 @@ def test_a_corner_cut_between_measurements():
                    sg.Box([0, 0], [50, 50]), sg.Box([-10, -10], [10, 10]), 0.1)
     u = np.array([[10.0, 0.0]])
     b = p.start
-    assert DiscreteValidity(p)(b.mean, b.Sigma, b.Lambda, u[0]) == -1
-    ct = ContinuousValidity(p)
-    v = ct(b.mean, b.Sigma, b.Lambda, u[0])
-    assert v >= 0 and ct.kind(v) == "obstacle"
-    for mode, gain in (("dt", p.dt_gain), ("ct", p.gain)):
-        plan = sg.Plan.from_controls(mode, p.system, gain, b, u)
+    assert model(p, "dt").check(b.mean, b.Sigma, b.Lambda, u[0]) == -1
+    ct = model(p, "ct")
+    v = ct.check(b.mean, b.Sigma, b.Lambda, u[0])
+    assert v >= 0 and ct.kinds[v] == "obstacle"
+    for mode in ("dt", "ct"):
+        plan = sg.Plan.from_controls(p, u, mode)
         rep = evaluate(p, plan, n_rollouts=3000, seed=1)
         assert not rep.chance_constraint_satisfied
         i = int(np.argmax(rep.violation_probability))
@@ -71,17 +73,25 @@ def test_a_corner_cut_between_measurements():
         assert rep.violation_by_kind["obstacle"][[0, -1]].max() < 0.01
 
 
-def test_same_seed_same_report():
+def test_same_seed_same_report_whatever_the_chunk_size():
+    """The seed fixes every rollout (one stream per block of rollouts), not the chunking: the
+    counts and probabilities are equal, the moments equal to rounding (sums by chunk)."""
     p = sg.benchmarks.problem("env3")
-    r = sg.plan(p, "rrt", "ct", seed=0, time_limit=30)
-    a = evaluate(p, r.plan, n_rollouts=500, seed=3)
-    b = evaluate(p, r.plan, n_rollouts=500, seed=3)
-    c = evaluate(p, r.plan, n_rollouts=500, seed=4)
-    np.testing.assert_array_equal(a.violation_probability, b.violation_probability)
-    np.testing.assert_array_equal(a.cov, b.cov)
+    r = sg.plan(p, "rrt", "ct", seed=0, stop=FIRST)
+    n = 2 * SEED_BLOCK + 101
+    a = evaluate(p, r.plan, n_rollouts=n, seed=3)
+    b = evaluate(p, r.plan, n_rollouts=n, seed=3, chunk_size=1)      # one block at a time
+    c = evaluate(p, r.plan, n_rollouts=n, seed=4)
+    for name in ("violation_probability", "_state_counts", "_control_counts"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    for k in a.violation_by_kind:
+        np.testing.assert_array_equal(a.violation_by_kind[k], b.violation_by_kind[k])
     assert a.success_probability == b.success_probability
+    # (the covariance is E[xxᵀ] − x̄x̄ᵀ with |x| ~ 50: rounding of the sums is ~1e-12 absolute)
+    np.testing.assert_allclose(a.cov, b.cov, rtol=1e-10, atol=1e-9)
+    np.testing.assert_array_equal(a.samples, b.samples)
     assert not np.array_equal(a.cov, c.cov)
-    assert a.to_dict()["n_rollouts"] == 500
+    assert a.to_dict()["n_rollouts"] == n
 
 
 def test_clopper_pearson():
@@ -93,7 +103,7 @@ def test_clopper_pearson():
 
 def test_input_errors():
     p = sg.benchmarks.problem("env1")
-    plan = sg.Plan.from_controls("ct", p.system, p.gain, p.start, [[1.0, 1.0]])
+    plan = sg.Plan.from_controls(p, [[1.0, 1.0]])
     with pytest.raises(ValueError, match="fine_steps must be a multiple"):
         evaluate(p, plan, fine_steps=15)
     with pytest.raises(ValueError, match="n_rollouts must be a positive integer"):
@@ -109,7 +119,7 @@ def test_plots_draw_real_artists(tmp_path):
     import matplotlib.pyplot as plt
 
     p = sg.benchmarks.problem("env3")
-    r = sg.plan(p, "rrt", "dt", seed=0, time_limit=30)
+    r = sg.plan(p, "rrt", "dt", seed=0, stop=FIRST)
     rep = evaluate(p, r.plan, n_rollouts=200, seed=0, n_samples=10)
     fig, (a1, a2) = plt.subplots(1, 2)
     arts = rep.plot(ax=a1)
@@ -126,7 +136,7 @@ def test_ct_plans_keep_their_chance_constraint_on_the_suite(system):
     N = 1000
     for env in sg.benchmarks.names():
         p = sg.benchmarks.problem(env, system=system)
-        r = sg.plan(p, "rrt", "ct", seed=0, time_limit=60)
+        r = sg.plan(p, "rrt", "ct", seed=0, stop=FIRST)
         rep = evaluate(p, r.plan, n_rollouts=N, seed=0)
         tol = 3 * np.sqrt(p.p_safe * (1 - p.p_safe) / N)  # sampling error at p = P_safe
         assert rep.max_violation_probability <= p.p_safe + tol, env
@@ -136,7 +146,7 @@ def test_dt_plans_violate_between_measurements_on_a_walled_environment():
     p = sg.benchmarks.problem("env5")
     worst = 0.0
     for seed in range(3):
-        r = sg.plan(p, "rrt", "dt", seed=seed, time_limit=30)
+        r = sg.plan(p, "rrt", "dt", seed=seed, stop=FIRST)
         rep = evaluate(p, r.plan, n_rollouts=500, seed=seed)
         worst = max(worst, rep.max_violation_probability)
     assert worst > p.p_safe

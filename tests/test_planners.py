@@ -15,9 +15,8 @@ from symgbt.planners import (
     SearchState,
     TimeLimit,
 )
-from symgbt.validity import GoalTest
 
-BUDGET = 60.0  # generous wall-clock cap; the searches below stop far earlier
+RRT_BUDGET = FirstSolution() | IterationLimit(20000)  # deterministic: RRT stops far earlier
 
 
 @pytest.fixture(scope="module")
@@ -31,16 +30,15 @@ def problems():
 @pytest.mark.parametrize("planner", ["rrt", "sst"])
 def test_planners_solve_a_small_problem(problems, planner, mode, system):
     p = problems[("env1", system)]
-    stop = FirstSolution() | IterationLimit(20000)
-    r = sg.plan(p, planner, mode, seed=3, time_limit=BUDGET, stop=stop)
+    r = sg.plan(p, planner, mode, seed=3, stop=RRT_BUDGET)
     assert r.solved and r.status is sg.PlanStatus.SOLVED
     plan = r.plan
     k, m = plan.controls.shape
     assert plan.mode == mode and m == p.system.n_controls
     assert len(plan.belief) == (k * p.substeps + 1 if mode == "ct" else k + 1)
-    np.testing.assert_allclose(plan.gain, p.gain if mode == "ct" else p.dt_gain)
+    np.testing.assert_allclose(plan.gain, p.gain if mode == "ct" else sg.dlqr_gain(p.system))
     assert np.all(np.abs(plan.controls) <= 10.0)
-    assert GoalTest(p)(plan.belief.means[-1], plan.belief.Sigma[-1], plan.belief.Lambda[-1])
+    assert p.goal_test(plan.belief.means[-1], plan.belief.Sigma[-1], plan.belief.Lambda[-1])
     assert r.cost == pytest.approx(plan.length(), rel=1e-9)
     assert r.stats["nodes"] >= 2 and r.stats["iterations"] >= 1
     assert r.stats["time_to_first_solution"] is not None
@@ -51,10 +49,15 @@ def test_planners_solve_a_small_problem(problems, planner, mode, system):
 def test_ct_plans_keep_the_chance_constraint_on_a_finer_grid(problems, env, system):
     """Re-propagate independently (numpy, 4x finer grid) and measure the risk two ways."""
     p = problems[(env, system)]
-    r = sg.plan(p, "rrt", "ct", seed=11, time_limit=BUDGET)
+    r = sg.plan(p, "rrt", "ct", seed=11, stop=RRT_BUDGET)
     assert r.solved
-    U, fine_m = r.plan.controls, 4 * p.substeps
-    fine = sg.BeliefDynamics(p.system, p.gain).propagate(p.start, U, substeps=fine_m)
+    assert_keeps_its_chance_constraint(p, r.plan)
+
+
+def assert_keeps_its_chance_constraint(p, plan):
+    U, fine_m = plan.controls, 4 * p.substeps
+    dyn = sg.BeliefDynamics(p.system, plan.gain)
+    fine = dyn.propagate(p.start, U, substeps=fine_m)
     # 1. exact Gaussian probabilities of each constraint (box CDFs, faces), summed (Boole).
     exact = exact_risks(p, fine.means, fine.Sigma, fine.Lambda, U, fine_m)
     assert exact.max() <= p.p_safe
@@ -62,7 +65,7 @@ def test_ct_plans_keep_the_chance_constraint_on_a_finer_grid(problems, env, syst
     zeros = np.zeros(p.n_constraints)
     for k, u in enumerate(U):
         b = fine[k * fine_m]
-        out = interval_reference(p.dynamics, p.constraints, zeros, b.mean, b.Sigma, b.Lambda,
+        out = interval_reference(dyn, p.constraints, zeros, b.mean, b.Sigma, b.Lambda,
                                  u, substeps=fine_m, risk="tight", check="dense")
         assert quantile_risk(out.capacity).sum(axis=1).max() <= p.p_safe
 
@@ -115,9 +118,8 @@ def test_sst_prunes_and_keeps_a_consistent_tree(problems):
 
 def test_sst_improves_on_rrt(problems):
     p = problems[("env4", "single_integrator")]
-    rrt = [sg.plan(p, "rrt", seed=s, time_limit=BUDGET).cost for s in range(4)]
-    sst = [sg.plan(p, "sst", seed=s, max_iterations=3000, time_limit=BUDGET).cost
-           for s in range(4)]
+    rrt = [sg.plan(p, "rrt", seed=s, stop=RRT_BUDGET).cost for s in range(4)]
+    sst = [sg.plan(p, "sst", seed=s, max_iterations=3000).cost for s in range(4)]
     assert np.mean(sst) < np.mean(rrt)
     straight = np.linalg.norm(np.array([42.0, 42.0]) - 5.0)
     assert min(sst) >= straight  # no plan is shorter than the straight line to the goal
@@ -158,7 +160,7 @@ def test_tree_grows_and_frees_slots():
 
 def test_stop_conditions_and_callback(problems):
     p = problems[("env4", "single_integrator")]
-    r = sg.plan(p, "sst", seed=0, stop=IterationLimit(250), time_limit=BUDGET)
+    r = sg.plan(p, "sst", seed=0, stop=IterationLimit(250))
     assert r.stats["iterations"] == 250
     seen = []
 
@@ -166,13 +168,18 @@ def test_stop_conditions_and_callback(problems):
         seen.append((iteration, nodes, best_cost, elapsed))
         return iteration >= 300
 
-    r = sg.plan(p, "sst", seed=0, time_limit=BUDGET, callback=cb, callback_every=100)
+    r = sg.plan(p, "sst", seed=0, max_iterations=5000, callback=cb, callback_every=100)
     assert r.stats["iterations"] == 300
     assert [s[0] for s in seen] == [100, 200, 300, 300]
     assert all(isinstance(s[1], int) and s[3] >= 0 for s in seen)
-    # cost reached: stop as soon as the best cost is below a generous target
-    r = sg.plan(p, "sst", seed=0, time_limit=BUDGET, stop=CostReached(1e9))
-    assert r.solved and r.cost <= 1e9 and len(r.stats["cost_history"]) == 1
+    # cost reached: the search stops at the first improvement that meets the target
+    full = sg.plan(p, "sst", seed=0, max_iterations=3000)
+    costs = [c for _, _, c in full.stats["cost_history"]]
+    assert len(costs) >= 3
+    target = 0.5 * (costs[1] + costs[2])  # met by the third solution, not the second
+    r = sg.plan(p, "sst", seed=0, stop=CostReached(target) | IterationLimit(3000))
+    assert r.cost == costs[2] <= target < costs[1]
+    assert r.stats["iterations"] == full.stats["cost_history"][2][1]
     state = SearchState(iteration=10, nodes=3, best_cost=5.0, elapsed=2.0)
     assert (TimeLimit(1.0) | IterationLimit(100))(state)
     assert not (TimeLimit(1.0) & IterationLimit(100))(state)
@@ -185,8 +192,8 @@ def test_a_search_that_runs_out_returns_what_it_found(problems):
     r = sg.plan(p, "rrt", seed=0, max_iterations=40)
     assert r.status is sg.PlanStatus.APPROXIMATE and not r.solved
     assert r.plan is not None and np.isfinite(r.cost) and "ends" in r.message
-    d_end = GoalTest(p).distance(r.plan.belief.means[-1])
-    assert d_end < GoalTest(p).distance(p.start.mean)
+    d_end = p.goal_test.distance(r.plan.belief.means[-1])
+    assert d_end < p.goal_test.distance(p.start.mean)
 
 
 def test_save_and_load_round_trip_exactly(problems, tmp_path):
@@ -205,7 +212,7 @@ def test_save_and_load_round_trip_exactly(problems, tmp_path):
                                           getattr(r.plan.belief, name))
         np.testing.assert_array_equal(q.plan.controls, r.plan.controls)
         np.testing.assert_array_equal(q.plan.gain, r.plan.gain)
-        assert q.problem.to_dict() == p.to_dict()
+        assert sg.io.problem_to_dict(q.problem) == sg.io.problem_to_dict(p)
         if mode == "ct":
             t = 0.5 * (q.plan.belief.times[3] + q.plan.belief.times[4])
             a, b = q.plan.belief.sample(t), r.plan.belief.sample(t)
@@ -216,9 +223,9 @@ def test_save_and_load_round_trip_exactly(problems, tmp_path):
 
 def test_costs(problems):
     p = problems[("env1", "single_integrator")]
-    r = sg.plan(p, "rrt", seed=0, cost="duration", time_limit=BUDGET)
+    r = sg.plan(p, "rrt", seed=0, cost="duration", stop=RRT_BUDGET)
     assert r.cost == pytest.approx(r.plan.duration)
-    r = sg.plan(p, "rrt", seed=0, cost="effort", time_limit=BUDGET)
+    r = sg.plan(p, "rrt", seed=0, cost="effort", stop=RRT_BUDGET)
     assert r.cost == pytest.approx(np.sum(r.plan.controls ** 2) * p.system.dt)
 
 
@@ -246,8 +253,10 @@ def test_parameters_in_the_scikit_learn_manner(problems):
         sg.plan(p, "sst", selection_radius=-1.0, max_iterations=5)
     with pytest.raises(ValueError, match="planner must be one of"):
         sg.plan(p, "prm")
-    with pytest.raises(ValueError, match="mode must be 'ct' or 'dt'"):
+    with pytest.raises(ValueError, match=r"mode must be one of \('ct', 'dt'\)"):
         sg.plan(p, "rrt", "hybrid")
+    with pytest.raises(TypeError, match="steer must be True or False"):
+        sg.plan(p, "rrt", steer="no", max_iterations=5)
     with pytest.raises(ValueError, match="needs a budget"):
         sg.plan(p, "sst", time_limit=None)
     with pytest.raises(TypeError, match="callback must be callable"):
@@ -261,8 +270,9 @@ def test_a_start_that_meets_the_goal_test_is_a_plan_of_no_intervals():
                    [sg.Box([17, 17], [33, 33])], sg.Box([42, 42], [48, 48]),
                    sg.Box([0, 0], [50, 50]), sg.Box([-10, -10], [10, 10]), 0.1)
     for mode in ("ct", "dt"):
-        r = sg.plan(p, "rrt", mode, seed=0, time_limit=BUDGET)
+        r = sg.plan(p, "rrt", mode, seed=0, stop=RRT_BUDGET)
         assert r.solved and r.cost == 0.0 and r.plan.n_intervals == 0
+        assert r.stats["time_to_first_solution"] == 0.0
         assert len(r.plan.belief) == 1 and r.stats["iterations"] == 0
 
 
@@ -274,7 +284,139 @@ def test_figure3_variant_is_solved_despite_the_feedback_spread():
     # SST's default pruning radius shrinks to half an edge's reach, so the tree grows
     assert sst.solved and sst.stats["pruning_radius"] < 0.7
     for mode in ("ct", "dt"):
-        r = sg.plan(p, "rrt", mode, seed=0, max_iterations=20000, time_limit=BUDGET)
+        r = sg.plan(p, "rrt", mode, seed=0, stop=RRT_BUDGET)
         assert r.solved, mode
         # CT: c(δ)σ_u peaks at 0.64 after the first update; the DT gain spreads less
         assert np.all(np.abs(r.plan.controls) <= (0.37 if mode == "ct" else 0.47))
+
+
+# --------------------------------------------------------------------------- statuses
+def small_problem(**changes):
+    args = dict(system=sg.single_integrator(), start=sg.GaussianBelief([5.0, 5.0], 0.1 * np.eye(2)),
+                obstacles=[sg.Box([17, 17], [33, 33])], goal=sg.Box([42, 42], [48, 48]),
+                bounds=sg.Box([0, 0], [50, 50]), control_bounds=sg.Box([-10, -10], [10, 10]),
+                p_safe=0.1)
+    args.update(changes)
+    return sg.Problem(**args)
+
+
+def test_a_goal_too_small_for_the_models_spread_is_an_invalid_goal():
+    p = small_problem(goal=sg.Box([44, 44], [44.5, 44.5]))
+    for mode in ("ct", "dt"):
+        r = sg.plan(p, "rrt", mode, seed=0, max_iterations=10)
+        assert r.status is sg.PlanStatus.INVALID_GOAL and r.plan is None and not r.solved
+        assert "large enough" in r.message and r.stats == {}
+
+
+def test_control_bounds_the_feedback_cannot_keep_make_an_invalid_start():
+    # The double integrator's feedback alone spreads its control beyond U = [-1, 1]^2.
+    di = sg.double_integrator()
+    p = sg.Problem(di, sg.GaussianBelief([5.0, 5.0, 0, 0], 0.1 * np.eye(4)), [],
+                   sg.Box([42, 42], [48, 48]), sg.Box([0, 0], [50, 50]), sg.Box([-1, -1], [1, 1]),
+                   0.1, velocity_bounds=sg.Box([-10, -10], [10, 10]))
+    for mode in ("ct", "dt"):
+        r = sg.plan(p, "sst", mode, seed=0, max_iterations=10)
+        assert r.status is sg.PlanStatus.INVALID_START and r.plan is None
+        assert "control_bounds must leave room" in r.message
+
+
+def test_a_start_boxed_in_by_its_own_spread_times_out():
+    """Walls 0.85 from the start on every side: the start's h is positive (c σ0 = 0.76), but
+    before the first measurement Σ grows to 0.15 and c σ = 0.93 > 0.85 for any control."""
+    x0, gap = 25.0, 0.85
+    walls = [sg.Box([x0 - gap - 2, x0 - 3], [x0 - gap, x0 + 3]),
+             sg.Box([x0 + gap, x0 - 3], [x0 + gap + 2, x0 + 3]),
+             sg.Box([x0 - 3, x0 - gap - 2], [x0 + 3, x0 - gap]),
+             sg.Box([x0 - 3, x0 + gap], [x0 + 3, x0 + gap + 2])]
+    p = small_problem(start=sg.GaussianBelief([x0, x0], 0.1 * np.eye(2)), obstacles=walls)
+    r = sg.plan(p, "rrt", "ct", seed=0, max_iterations=200)
+    assert r.status is sg.PlanStatus.TIMEOUT and r.plan is None and r.cost == np.inf
+    assert r.stats["nodes"] == 1 and sum(r.stats["rejected"].values()) > 0
+
+
+def test_tight_risk_plans_from_a_start_that_only_tight_risk_admits():
+    """x = 0.5 from the wall: uniform risk (c = 2.4) rejects the start, the tight allocation
+    (total need 0.057 <= 0.1) accepts it, and the planner plans from it (it used to return
+    INVALID_START: its own start check used the uniform quantiles)."""
+    start = sg.GaussianBelief([0.5, 5.0], 0.1 * np.eye(2))
+    with pytest.raises(sg.errors.InfeasibleStartError):
+        small_problem(start=start)
+    p = small_problem(start=start, risk="tight")
+    for planner in ("rrt", "sst"):
+        r = sg.plan(p, planner, "ct", seed=1, stop=RRT_BUDGET)
+        assert r.status is sg.PlanStatus.SOLVED, r.message
+        assert_keeps_its_chance_constraint(p, r.plan)
+
+
+def test_a_polytope_control_set_and_polytope_obstacles_end_to_end():
+    octagon = np.array([[np.cos(a), np.sin(a)] for a in np.arange(8) * np.pi / 4])
+    U = sg.Polytope(octagon, np.full(8, 9.0))                # |u| <= 9 along 8 directions
+    hexagon = sg.Polytope(octagon[::-1][:6] * 0 + np.array(
+        [[np.cos(a), np.sin(a)] for a in np.arange(6) * np.pi / 3]),
+        np.array([[np.cos(a), np.sin(a)] for a in np.arange(6) * np.pi / 3]) @ [25.0, 25.0]
+        + 7.0)
+    p = small_problem(obstacles=[hexagon, sg.Box([30, 8], [38, 20])], control_bounds=U)
+    r = sg.plan(p, "rrt", "ct", seed=2, stop=RRT_BUDGET)
+    assert r.solved
+    assert np.all(r.plan.controls @ U.unit_faces[0].T <= U.unit_faces[1] + 1e-12)
+    # the planner's own check against an independent one: the separating faces, Boole
+    dyn = sg.BeliefDynamics(p.system, p.gain)
+    zeros = np.zeros(p.n_constraints)
+    for k, u in enumerate(r.plan.controls):
+        b = r.plan.belief[k * p.substeps]
+        out = interval_reference(dyn, p.constraints, zeros, b.mean, b.Sigma, b.Lambda, u,
+                                 substeps=4 * p.substeps, risk="tight", check="dense")
+        assert quantile_risk(out.capacity).sum(axis=1).max() <= p.p_safe
+    rep = sg.montecarlo.evaluate(p, r.plan, n_rollouts=1000, seed=0)
+    tol = 3 * np.sqrt(p.p_safe * (1 - p.p_safe) / 1000)
+    assert rep.max_violation_probability <= p.p_safe + tol
+
+
+def test_keep_prefix_false_keeps_only_whole_edges():
+    """RRT adds one node per iteration unless the edge is rejected; a rejected edge counts
+    once in ``rejected``. Without prefixes a rejected edge adds nothing, with them the valid
+    intervals before the violation still make a node."""
+    p = sg.benchmarks.problem("env4")
+    added = {}
+    for keep in (True, False):
+        r = sg.RRT(keep_prefix=keep).solve(p, "ct", seed=4, max_iterations=800,
+                                           stop=IterationLimit(800))
+        rejected = sum(r.stats["rejected"].values())
+        added[keep] = r.stats["nodes_added"] - 1
+        if keep:
+            assert added[keep] > r.stats["iterations"] - rejected
+        else:
+            assert added[keep] == r.stats["iterations"] - rejected
+
+
+def test_a_sampled_belief_with_covariance_changes_the_metric_not_the_guarantee():
+    p = sg.benchmarks.problem("env4", system="double_integrator")
+    planner = sg.RRT(sample_cov=0.5)
+    r = planner.solve(p, "ct", seed=3, stop=RRT_BUDGET)
+    assert r.solved
+    assert_keeps_its_chance_constraint(p, r.plan)
+    # the tree's metric is the exact W2 to N(s, 0.5 I) on the sampled coordinates
+    t, idx = planner.tree_, p.sample_indices
+    s_ = np.array([20.0, 30.0, 1.0, -1.0])
+    alive = np.flatnonzero(t.alive[: t.size] & t.active[: t.size])
+    w2 = [sg.wasserstein2(t.mean[i][idx], (t.Sigma[i] + t.Lambda[i])[np.ix_(idx, idx)], s_,
+                          0.5 * np.eye(4)) for i in alive]
+    np.testing.assert_allclose(np.sqrt(t.distances2(s_)[alive]), w2, rtol=1e-9)
+    with pytest.raises(ValueError, match="sample_cov"):
+        sg.plan(p, "rrt", sample_cov=-1.0, max_iterations=5)
+
+
+def test_solve_is_re_entrant():
+    """A solve started inside another solve's callback leaves the outer search intact."""
+    p, q = sg.benchmarks.problem("env4"), sg.benchmarks.problem("env1")
+    planner = sg.SST()
+    alone = planner.solve(p, "ct", seed=7, max_iterations=600)
+    inner = []
+
+    def cb(iteration, nodes, best_cost, elapsed):
+        if iteration == 200:
+            inner.append(planner.solve(q, "dt", seed=1, max_iterations=300))
+
+    outer = planner.solve(p, "ct", seed=7, max_iterations=600, callback=cb, callback_every=100)
+    np.testing.assert_array_equal(outer.plan.controls, alone.plan.controls)
+    assert outer.stats["nodes"] == alone.stats["nodes"] and inner[0].mode == "dt"

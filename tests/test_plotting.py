@@ -5,14 +5,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pytest  # noqa: E402
 
 import symgbt as sg  # noqa: E402
-from symgbt import benchmarks, plotting  # noqa: E402
+from symgbt import benchmarks, experiments, plotting  # noqa: E402
+from symgbt.planners import FirstSolution, IterationLimit  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def solved():
     p = benchmarks.problem("env2")
     planner = sg.RRT()
-    return p, planner.solve(p, "ct", seed=0, time_limit=30), planner.tree_
+    return p, planner.solve(p, "ct", seed=0, stop=FirstSolution() | IterationLimit(20000)), \
+        planner.tree_
 
 
 def test_every_figure_returns_its_artists_and_saves(solved, tmp_path):
@@ -29,7 +31,7 @@ def test_every_figure_returns_its_artists_and_saves(solved, tmp_path):
     fig, axes = plt.subplots(3, 1)
     # h and ḣ + λh per constraint, the grid points, two zero lines, the risk and P_safe
     assert len(plotting.plot_barriers(p, r.plan, ax=axes)) == 2 * p.n_constraints + 5
-    table = benchmarks.table1([benchmarks.run(s) for s in benchmarks.run_specs(
+    table = experiments.table1([experiments.run(s) for s in experiments.run_specs(
         ["single_integrator"], ["env1", "env2"], ["rrt"], ["ct", "dt"], runs=2)])
     fig, ax = plt.subplots()
     bars = plotting.plot_bench(table, "cost", ax=ax)
@@ -45,7 +47,15 @@ def test_figure_arguments_are_checked(solved):
         plotting.plot_plan(r.plan, at="nodes")
     with pytest.raises(ValueError, match="metric must be 'time' or 'cost'"):
         plotting.plot_bench({}, "risk")
-    dt = sg.Plan.from_controls("dt", p.system, p.dt_gain, p.start, r.plan.controls)
-    with pytest.raises(ValueError, match="plan must be a CT plan"):
-        plotting.plot_barriers(p, dt)
     plt.close("all")
+
+
+def test_barriers_of_a_dt_plan_are_drawn_at_its_measurement_times(solved):
+    p, r, _ = solved
+    dt = sg.Plan.from_controls(p, r.plan.controls, "dt")
+    fig, axes = plt.subplots(3, 1)
+    arts = plotting.plot_barriers(p, dt, ax=axes)
+    assert len(arts) == 2 * p.n_constraints + 5
+    # two points per interval: t_k and t_{k+1}
+    assert len(arts[0].get_xdata()) == 2 * dt.n_intervals
+    plt.close(fig)

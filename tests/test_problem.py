@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 
@@ -99,8 +101,12 @@ def test_goal_errors():
         single(goal=sg.Box([60, 60], [70, 70]))
     with pytest.raises(InvalidGoalError, match="inside obstacles"):
         single(goal=sg.Box([20, 20], [25, 25]))
-    with pytest.raises(InvalidGoalError, match="large enough"):
-        single(goal=sg.Box([44, 44], [44.5, 44.5]))
+    # too small for the steady-state spread: a property of the belief model, not the data
+    small = single(goal=sg.Box([44, 44], [44.5, 44.5]))
+    for mode in sg.models.MODES:
+        with pytest.raises(InvalidGoalError, match="large enough") as exc:
+            sg.models.model(small, mode).check_feasible()
+        assert exc.value.parameter == "goal"
 
 
 def test_input_errors():
@@ -126,8 +132,9 @@ def test_input_errors():
 
 def test_round_trip_and_replace():
     p = sg.benchmarks.problem("env4", system="double_integrator")
-    q = sg.Problem.from_dict(p.to_dict())
-    assert q.to_dict() == p.to_dict()
+    data = sg.io.problem_to_dict(p)
+    q = sg.io.problem_from_dict(json.loads(json.dumps(data)))
+    assert sg.io.problem_to_dict(q) == data
     r = p.replace(check="dense", substeps=20)
     assert r.check == "dense" and r.barrier_rate == 40.0  # the default λ follows m
     assert p.replace(barrier_rate=1.0).barrier_rate == 1.0
@@ -135,6 +142,28 @@ def test_round_trip_and_replace():
         p.replace(colour="red")
 
 
-def test_dt_gain_is_the_discrete_lqr_gain():
-    p = sg.benchmarks.problem("env1")
-    np.testing.assert_allclose(p.dt_gain, sg.dlqr_gain(p.system))
+def test_errors_carry_the_parameter_they_are_about():
+    cases = {
+        "start": dict(start=sg.GaussianBelief([20.0, 20.0], 0.1 * np.eye(2))),
+        "p_safe": dict(p_safe=1.5),
+        "goal": dict(goal=sg.Box([60, 60], [70, 70])),
+        "risk": dict(risk="greedy"),
+        "substeps": dict(substeps=0),
+        "gain": dict(gain=np.zeros((2, 3))),
+        "obstacles[1]": dict(obstacles=[sg.Box([17, 17], [33, 33]), sg.Box([1, 1, 1], [2, 2, 2])]),
+        "control_bounds": dict(control_bounds=sg.Box([-1], [1])),
+        "system": dict(system="single_integrator"),
+    }
+    for parameter, change in cases.items():
+        with pytest.raises(sg.errors.SymgbtError) as exc:
+            single(**change)
+        assert exc.value.parameter == parameter, (parameter, str(exc.value))
+
+
+def test_no_vertex_enumeration_on_the_goal_checks():
+    """A goal inside a general polytope obstacle is found by linear programs."""
+    hexagon = sg.Polytope([[1, 0], [-1, 0], [0, 1], [0, -1], [1, 1], [-1, -1]],
+                          [30, -10, 30, -10, 55, -25])
+    with pytest.raises(InvalidGoalError, match=r"inside obstacles\[0\]"):
+        single(obstacles=[hexagon], goal=sg.Box([20, 20], [25, 25]))
+    single(obstacles=[hexagon], goal=sg.Box([26, 26], [34, 34]))  # partly outside: fine

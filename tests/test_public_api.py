@@ -1,14 +1,34 @@
 """Every public callable is documented in numpydoc style, parameter by parameter."""
 
+import enum
 import importlib
 import inspect
+import pkgutil
 import re
 
 import symgbt as sg
 
-MODULES = [sg, sg.barriers, sg.geometry, sg.kernels, sg.errors, sg.validity, sg.planners,
-           sg.benchmarks, sg.problem, importlib.import_module("symgbt.plan"),
-           sg.planners.termination, sg.montecarlo, sg.plotting]
+
+def public_modules():
+    """Every module of the package whose name has no leading underscore, walked by pkgutil."""
+    out = [sg]
+    for info in pkgutil.walk_packages(sg.__path__, prefix="symgbt."):
+        if not any(part.startswith("_") for part in info.name.split(".")[1:]):
+            out.append(importlib.import_module(info.name))
+    return out
+
+
+MODULES = public_modules()
+
+
+def test_the_walk_finds_the_modules():
+    names = {m.__name__ for m in MODULES}
+    for name in ("symgbt.dynamics", "symgbt.systems", "symgbt.belief", "symgbt.models",
+                 "symgbt.models.lti", "symgbt.constraints", "symgbt.io", "symgbt.experiments",
+                 "symgbt.planners.termination", "symgbt.cli"):
+        assert name in names
+    for m in MODULES:
+        assert hasattr(m, "__all__") or m.__name__ == "symgbt.cli", m.__name__
 
 
 def public_callables():
@@ -46,11 +66,10 @@ def test_every_public_parameter_is_documented():
         if not doc:
             missing.append(f"{qual}: no docstring")
             continue
-        target = obj.__init__ if inspect.isclass(obj) else obj
-        if inspect.isclass(obj) and issubclass(obj, BaseException):
+        if inspect.isclass(obj) and issubclass(obj, BaseException | enum.Enum):
             continue
         try:
-            params = [p for p in inspect.signature(target).parameters.values()
+            params = [p for p in inspect.signature(obj).parameters.values()
                       if p.name not in ("self", "cls") and p.kind not in (p.VAR_POSITIONAL,
                                                                            p.VAR_KEYWORD)]
         except (TypeError, ValueError):
@@ -73,19 +92,25 @@ def test_no_keyword_argument_is_silently_ignored():
         target = obj.__init__ if inspect.isclass(obj) else obj
         if not getattr(target, "__module__", "").startswith("symgbt"):
             continue  # an __init__ inherited from object, Exception or Enum
-        params = inspect.signature(target).parameters.values()
+        params = inspect.signature(obj).parameters.values()
         if any(p.kind is p.VAR_KEYWORD for p in params):
             takes.add(qual)
     assert takes == {
-        "symgbt.Problem.replace", "symgbt.plan", "symgbt.planners.TreePlanner",
-        "symgbt.planners.TreePlanner.set_params", "symgbt.planners.planner",
-        "symgbt.montecarlo.MonteCarloReport",
+        "symgbt.Problem.replace", "symgbt.plan", "symgbt.planners.TreePlanner.set_params",
+        "symgbt.planners.planner", "symgbt.montecarlo.MonteCarloReport",
     }
     problem = sg.benchmarks.problem("env1")
     with pytest.raises(TypeError, match="unknown"):
         sg.RRT().set_params(bogus=1)
-    with pytest.raises(TypeError, match="unknown"):
+    with pytest.raises(TypeError, match="bogus"):
         sg.planners.TreePlanner(bogus=1)
+    with pytest.raises(TypeError, match="bogus"):
+        sg.SST(bogus=1)
+    # the planners' full signatures, derived from the __init__ chain
+    assert list(inspect.signature(sg.SST).parameters)[:3] == ["goal_bias", "max_steps",
+                                                               "n_candidates"]
+    assert set(sg.SST().get_params()) == set(inspect.signature(sg.SST).parameters)
+    assert sg.SST().get_params()["bound"] is True and sg.RRT().get_params()["max_steps"] == 5
     with pytest.raises(TypeError, match="bogus"):
         sg.plan(problem, "rrt", bogus=1)
     with pytest.raises(TypeError, match="bogus"):

@@ -1,5 +1,6 @@
 """Belief-tree planners: GBT-RRT and GBT-SST, their tree storage and stop conditions."""
 
+from ..errors import ArgumentError, ArgumentTypeError
 from ._base import TreePlanner
 from ._tree import BeliefTree
 from .rrt import RRT
@@ -30,9 +31,13 @@ __all__ = [
     "AllOf",
     "planner",
     "plan",
+    "PLANNERS",
 ]
 
 _PLANNERS = {"rrt": RRT, "sst": SST}
+
+#: The planners by name.
+PLANNERS = tuple(_PLANNERS)
 
 
 def planner(name, **params):
@@ -62,8 +67,9 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
         The problem.
     planner : {"rrt", "sst"} or TreePlanner
         The planner, by name (then ``params`` are its parameters) or as an instance.
-    mode : {"ct", "dt"}
-        Continuous-time or discrete-time validity.
+    mode : str
+        The belief model (:data:`symgbt.models.MODES`): ``"ct"`` (continuous-time checks on
+        the dense grid) or ``"dt"`` (the discrete-time baseline).
     seed : int or numpy.random.Generator, optional
         Randomness of the search.
     time_limit : float, optional
@@ -86,8 +92,8 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
     """
     if isinstance(planner, TreePlanner):
         if params:
-            raise TypeError(f"params must be empty when planner is an instance; got "
-                            f"{sorted(params)} (use planner.set_params).")
+            raise ArgumentTypeError(f"params must be empty when planner is an instance; got "
+                                    f"{sorted(params)} (use planner.set_params).", "params")
         algo = planner
     else:
         algo = _by_name(planner, params)
@@ -100,6 +106,6 @@ def _by_name(name, params):
     try:
         cls = _PLANNERS[name]
     except (KeyError, TypeError):
-        raise ValueError(f"planner must be one of {sorted(_PLANNERS)} or a TreePlanner; "
-                         f"got {name!r}.") from None
+        raise ArgumentError(f"planner must be one of {sorted(_PLANNERS)} or a TreePlanner; "
+                            f"got {name!r}.", "planner") from None
     return cls(**params)

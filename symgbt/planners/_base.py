@@ -1,20 +1,20 @@
-"""What GBT-RRT and GBT-SST share: parameters, sampling, steering, edge propagation,
-results.
+"""What GBT-RRT and GBT-SST share: parameters, sampling, edge propagation, results.
 
-An edge from a node lasts ``1 .. max_steps`` measurement intervals (drawn uniformly) under
-one nominal control. The control is the best, by the distance of the propagated nominal
-mean to the sample, of ``n_candidates`` controls drawn uniformly in ``U`` and, with
-``steer=True``, the least-squares control that would bring the mean to the sample in that
-many intervals (clipped into ``U`` tightened by the feedback's steady-state spread, where
-the control constraints can hold). The candidates are compared as one batch on the mean
-alone (it does not depend on the covariances); only the chosen one is checked. The edge is
-checked interval by interval (:mod:`symgbt.validity`) and the goal test applied at each
-measurement time; with ``keep_prefix=True`` the valid intervals before a violation are
-kept as an edge of their own.
+A planner asks the belief model (:mod:`symgbt.models`) everything that depends on the model:
+the nominal control of an edge toward a sample (the model's steering, from candidate
+controls the planner draws), the check of each interval and the belief after it, the cost
+of an interval, and whether any plan can exist at all. An edge from a node lasts
+``1 .. max_steps`` measurement intervals (drawn uniformly) under one nominal control; it is
+checked interval by interval and the goal test applied at each measurement time; with
+``keep_prefix=True`` the valid intervals before a violation are kept as an edge of their own.
+
+Everything one solve works on lives in a :class:`_Search` record, so a planner object holds
+only its parameters (and, afterwards, ``tree_``) and :meth:`TreePlanner.solve` is re-entrant.
 """
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
 import numbers
@@ -22,30 +22,20 @@ import time
 
 import numpy as np
 
-from ..geometry import Box
+from .. import models
+from .._validation import as_bool, as_choice, as_covariance
+from ..errors import ArgumentError, ArgumentTypeError, InfeasibleControlError, InvalidGoalError
 from ..plan import Plan, PlanResult, PlanStatus
-from ..problem import Problem, control_spread, goal_risk, steady_state
-from ..validity import GoalTest, validity_checker
+from ..problem import Problem
 from ._tree import BeliefTree
 from .termination import IterationLimit, SearchState, StopCondition, TimeLimit
 
-__all__ = ["TreePlanner", "COMMON_DEFAULTS"]
+__all__ = ["TreePlanner"]
 
 log = logging.getLogger("symgbt")
 
 _COSTS = ("length", "duration", "effort")
-
-#: Parameters shared by the tree planners, with their defaults.
-COMMON_DEFAULTS = {
-    "goal_bias": 0.05,
-    "max_steps": 5,
-    "n_candidates": 4,
-    "steer": True,
-    "keep_prefix": True,
-    "sample_cov": 0.0,
-    "cost": "length",
-    "backend": "auto",
-}
+_BACKENDS = ("auto", "jit", "sx")
 _BLOCK = 512
 
 
@@ -72,22 +62,128 @@ class _Stream:
         self.i = 0
 
 
+class _Search:
+    """Everything one solve works on: the model, the tree, the random stream, the best plan.
+
+    Parameters
+    ----------
+    planner : TreePlanner
+        The planner (its parameters).
+    problem : Problem
+        The problem.
+    model : BeliefModel
+        The belief model.
+    rng : numpy.random.Generator
+        Randomness of the search.
+    sample_cov : ndarray
+        Covariance of the sampled belief.
+    """
+
+    def __init__(self, planner, problem, model, rng, sample_cov):
+        s, b = problem.system, problem.start
+        self.problem, self.model, self.goal = problem, model, problem.goal_test
+        self.steer = model.steering(planner.max_steps)
+        self.key_index = problem.sample_indices
+        self.tree = BeliefTree(s.n_states, s.n_controls, planner.max_steps, self.key_index,
+                               sample_cov)
+        self.root = self.tree.add(-1, b.mean, b.Sigma, b.Lambda, 0.0,
+                                  np.zeros((0, s.n_controls)))
+        ulo, uhi = problem.control_bounds.bounding_box()
+        self.stream = _Stream(rng, len(self.key_index), planner.n_candidates,
+                              planner.max_steps, ulo, uhi)
+        # Sampling: uniform over the sampled coordinates, or in the goal's part of the
+        # workspace (its bounding box, rejected into the goal polytope) with goal_bias.
+        lo, hi = problem.sample_bounds
+        self.lo, self.span = lo, hi - lo
+        glo, ghi = problem.goal.intersect(problem.bounds).bounding_box()
+        self.glo, self.gspan = glo, ghi - glo
+        self.goal_H, self.goal_g = problem.goal.unit_faces
+        self.d = len(s.position)
+        self.dt = s.dt
+        self.state = SearchState(0, 1, math.inf, 0.0)
+        self.stats = {"rejected": {kind: 0 for kind in dict.fromkeys(model.kinds)}}
+        self.best, self.best_cost, self.first, self.history = None, math.inf, None, []
+        self.closest = (self.goal.distance(b.mean), np.zeros((0, s.n_controls)))
+        self.t0 = time.perf_counter()
+
+    def record_solution(self, i, cost, elapsed=None):
+        """A node that reached the goal at ``cost``: keep it when it is the best so far."""
+        if cost < self.best_cost:
+            elapsed = time.perf_counter() - self.t0 if elapsed is None else elapsed
+            self.best_cost = cost
+            self.best = self.tree.controls_to(i)
+            if self.first is None:
+                self.first = elapsed
+            self.history.append([elapsed, self.state.iteration + 1, cost])
+            self.state.best_cost = cost
+
+    def note_closest(self, i):
+        """A node that did not reach the goal: keep it when it is the closest so far."""
+        d = self.goal.distance(self.tree.mean[i])
+        if d < self.closest[0]:
+            self.closest = (d, self.tree.controls_to(i))
+
+
 class TreePlanner:
     """Base class of the belief-tree planners (parameters in the scikit-learn manner).
 
-    Parameters are stored as given and validated by :meth:`solve`; see the subclasses.
+    Parameters are stored as given and validated by :meth:`solve`; their names and
+    defaults are those of the ``__init__`` signatures (this class's and a subclass's).
+
+    Parameters
+    ----------
+    goal_bias : float
+        Probability of sampling in the goal, in [0, 1).
+    max_steps : int
+        Most measurement intervals of one edge (>= 1).
+    n_candidates : int
+        Controls drawn uniformly in ``U`` per iteration (>= 0).
+    steer : bool
+        Add the model's steering control to the candidates.
+    keep_prefix : bool
+        Keep the valid intervals of an edge that fails later on.
+    sample_cov : float or array_like
+        Covariance of the sampled belief: a variance ``s`` (meaning ``s I``) or an
+        ``(ns, ns)`` matrix over the sampled coordinates.
+    cost : {"length", "duration", "effort"}
+        Nominal path length in the workspace, plan duration, or control effort
+        ``Σ |ǔ_k|² Δt``.
+    backend : {"auto", "jit", "sx"}
+        Backend of the interval kernel.
     """
 
     name = None
-    _defaults = {}
 
-    def __init__(self, **params):
-        unknown = set(params) - set(self._defaults)
-        if unknown:
-            raise TypeError(f"{type(self).__name__} got unknown parameters {sorted(unknown)}; "
-                            f"expected some of {sorted(self._defaults)}.")
-        for k, v in {**self._defaults, **params}.items():
-            setattr(self, k, v)
+    def __init__(self, goal_bias=0.05, max_steps=5, n_candidates=4, steer=True,
+                 keep_prefix=True, sample_cov=0.0, cost="length", backend="auto"):
+        self.goal_bias = goal_bias
+        self.max_steps = max_steps
+        self.n_candidates = n_candidates
+        self.steer = steer
+        self.keep_prefix = keep_prefix
+        self.sample_cov = sample_cov
+        self.cost = cost
+        self.backend = backend
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        # The signature users see: every parameter of the class and its bases.
+        params = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default)
+                  for name, default in cls._defaults().items()]
+        cls.__signature__ = inspect.Signature(params)
+
+    @classmethod
+    def _defaults(cls):
+        """Parameter names and defaults, from the ``__init__`` signatures along the MRO."""
+        out = {}
+        for klass in reversed(cls.__mro__):
+            init = vars(klass).get("__init__")
+            if init is None or not issubclass(klass, TreePlanner):
+                continue
+            for p in inspect.signature(init).parameters.values():
+                if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+                    out[p.name] = p.default
+        return out
 
     def get_params(self):
         """The planner's parameters as a dict.
@@ -96,7 +192,7 @@ class TreePlanner:
         -------
         dict
         """
-        return {k: getattr(self, k) for k in self._defaults}
+        return {k: getattr(self, k) for k in self._defaults()}
 
     def set_params(self, **params):
         """Change parameters (validated at the next :meth:`solve`).
@@ -110,178 +206,101 @@ class TreePlanner:
         -------
         self
         """
-        unknown = set(params) - set(self._defaults)
+        names = self._defaults()
+        unknown = set(params) - set(names)
         if unknown:
-            raise TypeError(f"{type(self).__name__} got unknown parameters {sorted(unknown)}; "
-                            f"expected some of {sorted(self._defaults)}.")
+            raise ArgumentTypeError(
+                f"{type(self).__name__} got unknown parameters {sorted(unknown)}; expected "
+                f"some of {sorted(names)}.", sorted(unknown)[0])
         for k, v in params.items():
             setattr(self, k, v)
         return self
 
     def __repr__(self):
-        changed = {k: v for k, v in self.get_params().items() if v != self._defaults[k]}
+        defaults = self._defaults()
+        changed = {k: v for k, v in self.get_params().items() if not _same(v, defaults[k])}
         return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
 
     # ---------------------------------------------------------------- validation
     def _validate(self, problem):
         p = self.get_params()
-        if not (isinstance(p["goal_bias"], numbers.Real) and 0 <= p["goal_bias"] < 1):
-            raise ValueError(f"goal_bias must lie in [0, 1); got {p['goal_bias']!r}.")
+        gb = p["goal_bias"]
+        if isinstance(gb, bool) or not (isinstance(gb, numbers.Real) and 0 <= gb < 1):
+            raise ArgumentError(f"goal_bias must lie in [0, 1); got {gb!r}.", "goal_bias")
         v = p["max_steps"]
         if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < 1:
-            raise ValueError(f"max_steps must be an integer >= 1; got {v!r}.")
+            raise ArgumentError(f"max_steps must be an integer >= 1; got {v!r}.", "max_steps")
         v = p["n_candidates"]
         if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < 0:
-            raise ValueError(f"n_candidates must be an integer >= 0; got {v!r}.")
-        if v == 0 and not p["steer"]:
-            raise ValueError("n_candidates must be >= 1 when steer is False; got 0.")
-        if p["cost"] not in _COSTS:
-            raise ValueError(f"cost must be one of {_COSTS}; got {p['cost']!r}.")
+            raise ArgumentError(f"n_candidates must be an integer >= 0; got {v!r}.",
+                                "n_candidates")
+        steer = as_bool("steer", p["steer"])
+        as_bool("keep_prefix", p["keep_prefix"])
+        if v == 0 and not steer:
+            raise ArgumentError("n_candidates must be >= 1 when steer is False; got 0.",
+                                "n_candidates")
+        as_choice("cost", p["cost"], _COSTS)
+        as_choice("backend", p["backend"], _BACKENDS)
         ns = len(problem.sample_indices)
         sc = p["sample_cov"]
-        if np.isscalar(sc):
-            if not (np.isfinite(sc) and sc >= 0):
-                raise ValueError(f"sample_cov must be a variance >= 0 or an ({ns}, {ns}) "
-                                 f"covariance; got {sc!r}.")
-            cov = float(sc) * np.eye(ns)
-        else:
-            from .._validation import as_covariance
-
-            cov = as_covariance("sample_cov", sc, n=ns)
-        return cov
-
-    # ---------------------------------------------------------------- set-up
-    def _setup(self, problem, mode):
-        """Everything the loop needs, built once per solve."""
-        s = problem.system
-        checker = validity_checker(problem, mode, backend=self.backend)
-        tab = checker.tables
-        N = tab.taus.shape[0]
-        idx = problem.sample_indices
-        self._key_index = idx
-        dyn = problem.dynamics
-        # Flow over k whole intervals under one control (mean only): x_k = Φ_k x + Ψ_k u.
-        F, H = s.discretize()[:2]
-        PhiK, PsiK = [np.eye(s.n_states)], [np.zeros((s.n_states, s.n_controls))]
-        for _ in range(self.max_steps):
-            PhiK.append(F @ PhiK[-1])
-            PsiK.append(F @ PsiK[-1] + H)
-        self._PhiKs = [P[idx] for P in PhiK]
-        self._PsiKs = [P[idx] for P in PsiK]
-        self._PsiKsT = [np.ascontiguousarray(P.T) for P in self._PsiKs]
-        self._pinv = [np.linalg.pinv(P) if k else None for k, P in enumerate(self._PsiKs)]
-        # Nominal positions on the dense grid of one interval: P = T [x; u].
-        ct = dyn.flow_tables(problem.substeps)
-        pos = list(s.position)
-        self._T = np.concatenate([ct.Phi[:, pos, :], ct.Psi[:, pos, :]], axis=2).reshape(
-            -1, s.n_states + s.n_controls)
-        self._d = len(pos)
-        self._N_ct = problem.substeps + 1
-        self._dt = s.dt
-        self._straight = not np.any(s.A)
-        # Control sampling box and the steering box (U tightened by the feedback's spread).
-        U = problem.control_bounds
-        verts = U.vertices()
-        self._ulo, self._uhi = verts.min(axis=0), verts.max(axis=0)
-        self._ubox = isinstance(U, Box)
-        K = checker.kernel.dynamics.K
-        steady = steady_state(tab if mode == "dt" else ct, dyn, start=problem.start)
-        Hn, gn = U.unit_faces
-        # the largest spread of the control, transient from the start included
-        sig = control_spread(U, K, steady["Lambda_transient"])
-        c = problem.quantiles[~problem.state_columns]
-        self._U_H, self._U_g_tight = Hn, gn - c * sig
-        self._U_g = gn
-        if self._ubox:
-            d = U.dim
-            self._slo = U.lo + (c * sig)[d:]
-            self._shi = U.hi - (c * sig)[:d]
-        lo, hi = problem.sample_bounds
-        self._lo, self._span = lo, hi - lo
-        gv = _goal_vertices(problem)
-        self._glo, self._gspan = gv.min(axis=0), gv.max(axis=0) - gv.min(axis=0)
-        self._goal_H, self._goal_g = problem.goal.unit_faces
-        self._steady = steady
-        self._N = N
-        return checker
+        if np.isscalar(sc) and not isinstance(sc, str):
+            if isinstance(sc, bool) or not (isinstance(sc, numbers.Real) and np.isfinite(sc)
+                                            and sc >= 0):
+                raise ArgumentError(f"sample_cov must be a variance >= 0 or an ({ns}, {ns}) "
+                                    f"covariance; got {sc!r}.", "sample_cov")
+            return float(sc) * np.eye(ns)
+        return as_covariance("sample_cov", sc, n=ns)
 
     # ---------------------------------------------------------------- pieces
-    def _sample(self, st):
+    def _sample(self, search):
         """A sampled mean on the sampled coordinates (goal-biased)."""
+        st = search.stream
         i = st.i
         u = st.unit[i]
         if st.bias[i] < self.goal_bias:
-            d = self._d
-            key = self._lo + u * self._span
-            g = self._glo + u[:d] * self._gspan
+            d = search.d
+            key = search.lo + u * search.span
+            g = search.glo + u[:d] * search.gspan
             # rejection into a general goal polytope: fall back to the box sample
-            if np.all(self._goal_H @ g <= self._goal_g):
+            if np.all(search.goal_H @ g <= search.goal_g):
                 key[:d] = g
             return key
-        return self._lo + u * self._span
+        return search.lo + u * search.span
 
-    def _control(self, st, x, key, k):
-        """The nominal control of the edge: the candidate whose mean ends nearest the sample."""
-        nc = self.n_candidates
-        cands = st.controls[st.i]
-        r = key - self._PhiKs[k] @ x                      # what the control must add
-        if self.steer:
-            u = cands[nc]
-            np.dot(self._pinv[k], r, out=u)
-            if self._ubox:
-                np.minimum(np.maximum(u, self._slo, out=u), self._shi, out=u)
-                cands = cands if nc else cands[nc:]
-            else:
-                ok = (self._U_H @ u <= self._U_g_tight).all()
-                cands = cands if ok else cands[:nc]
-        else:
-            cands = cands[:nc]
-        if not self._ubox:
-            cands = cands[(cands @ self._U_H.T <= self._U_g).all(axis=1)]
-            if len(cands) == 0:
-                return None
-        if len(cands) == 1:
-            return cands[0]
-        diff = cands @ self._PsiKsT[k] - r
-        return cands[int(np.argmin((diff * diff).sum(axis=1)))]
-
-    def _interval_cost(self, x, u):
+    def _interval_cost(self, search, x, u):
         if self.cost == "length":
-            if self._straight:
-                dp = (self._PsiKs[1][: self._d] @ u)
-                return math.sqrt(dp @ dp)
-            P = (self._T @ np.concatenate([x, u])).reshape(self._N_ct, self._d)
-            dP = P[1:] - P[:-1]
-            return float(np.sqrt(np.einsum("ij,ij->i", dP, dP)).sum())
+            return search.model.interval_length(x, u)
         if self.cost == "duration":
-            return self._dt
-        return float(u @ u) * self._dt
+            return search.dt
+        return float(u @ u) * search.dt
 
-    def _extend(self, checker, goal, tree, i, key, st, stats):
+    def _extend(self, search, i, key):
         """Propagate one edge from node ``i`` toward ``key``.
 
         Returns ``(mean, Sigma, Lambda, cost, controls, reached)`` of the new node, or None
         when no interval is valid; the caller decides whether to add it.
         """
+        st, tree, model = search.stream, search.tree, search.model
         k = int(st.steps[st.i])
         x = tree.mean[i]
-        u = self._control(st, x, key, k)
+        u = search.steer(x, key, k, st.controls[st.i], self.n_candidates, self.steer)
         if u is None:
             return None
         S, L = tree.Sigma[i], tree.Lambda[i]
         cost = tree.cost[i]
         done, reached = 0, False
+        rejected = search.stats["rejected"]
         for _ in range(k):
-            c = self._interval_cost(x, u)
-            r = checker(x, S, L, u)
+            c = self._interval_cost(search, x, u)
+            r = model.check(x, S, L, u)
             if r >= 0:
-                stats["rejected"][checker.kinds[r]] += 1
+                rejected[model.kinds[r]] += 1
                 break
             # copies: a failing next interval overwrites the kernel's outputs
-            x, S, L = (a.copy() for a in checker.end)
+            x, S, L = (a.copy() for a in model.end)
             cost += c
             done += 1
-            if goal(x, S, L):
+            if search.goal(x, S, L):
                 reached = True
                 break
         if done == 0 or (done < k and not reached and not self.keep_prefix):
@@ -297,9 +316,9 @@ class TreePlanner:
         ----------
         problem : Problem
             The problem.
-        mode : {"ct", "dt"}
-            Continuous-time (dense grid, barrier condition) or discrete-time (measurement
-            times only) validity.
+        mode : str
+            The belief model (:data:`symgbt.models.MODES`): ``"ct"`` checks every interval on
+            the dense grid with the barrier condition, ``"dt"`` the measurement times only.
         seed : int or numpy.random.Generator, optional
             Randomness of the search; the same seed gives the same tree and plan.
         stop : StopCondition or callable, optional
@@ -318,58 +337,52 @@ class TreePlanner:
         Returns
         -------
         PlanResult
+            With status ``INVALID_GOAL`` when the model's spread cannot meet the goal test,
+            ``INVALID_START`` when no control from the start keeps the control constraints,
+            ``SOLVED``, ``APPROXIMATE`` (a plan to the node closest to the goal) or
+            ``TIMEOUT`` (no edge left the start).
         """
         if not isinstance(problem, Problem):
-            raise TypeError(f"problem must be a Problem; got {type(problem).__name__}.")
-        if mode not in ("ct", "dt"):
-            raise ValueError(f"mode must be 'ct' or 'dt'; got {mode!r}.")
+            raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
+                                    "problem")
+        models.model_class(mode)
         sample_cov = self._validate(problem)
         self._validate_extra(problem)
         stop = self._stop_condition(stop, time_limit, max_iterations)
         if callback is not None and not callable(callback):
-            raise TypeError(f"callback must be callable; got {type(callback).__name__}.")
-        if not isinstance(callback_every, numbers.Integral) or callback_every < 1:
-            raise ValueError(f"callback_every must be an integer >= 1; got {callback_every!r}.")
+            raise ArgumentTypeError(
+                f"callback must be callable; got {type(callback).__name__}.", "callback")
+        if isinstance(callback_every, bool) or not isinstance(callback_every, numbers.Integral) \
+                or callback_every < 1:
+            raise ArgumentError(f"callback_every must be an integer >= 1; got "
+                                f"{callback_every!r}.", "callback_every")
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         seed_record = None if isinstance(seed, np.random.Generator) else seed
         t_setup = time.perf_counter()
-        checker = self._setup(problem, mode)
-        goal = GoalTest(problem)
-        stats = {"rejected": {kind: 0 for kind in dict.fromkeys(checker.kinds)},
-                 "setup_time": time.perf_counter() - t_setup}
-        b = problem.start
-        invalid = self._check_start(problem, checker, mode)
-        if invalid is not None:
+        model = models.model(problem, mode, backend=self.backend)
+        try:
+            model.check_feasible()
+        except InvalidGoalError as exc:
+            return self._result(PlanStatus.INVALID_GOAL, None, problem, mode, seed_record,
+                                {}, str(exc))
+        except InfeasibleControlError as exc:
             return self._result(PlanStatus.INVALID_START, None, problem, mode, seed_record,
-                                stats, invalid)
-        if mode == "dt":
-            pos = list(problem.system.position)
-            center = problem.goal.chebyshev_center
-            r = goal_risk(problem.goal, center, self._steady["Gamma_meas"][np.ix_(pos, pos)])
-            if r > problem.p_safe:
-                return self._result(PlanStatus.INVALID_GOAL, None, problem, mode, seed_record,
-                                    stats, f"the DT model's steady spread leaves {r:.3g} outside "
-                                    f"the goal even at its centre (p_safe {problem.p_safe:g}).")
-        s = problem.system
-        tree = BeliefTree(s.n_states, s.n_controls, self.max_steps, problem.sample_indices,
-                          sample_cov)
-        root = tree.add(-1, b.mean, b.Sigma, b.Lambda, 0.0, np.zeros((0, s.n_controls)))
-        nc = self.n_candidates
-        st = _Stream(rng, len(problem.sample_indices), nc, self.max_steps, self._ulo, self._uhi)
-        state = SearchState(0, 1, math.inf, 0.0)
-        self._search = {"best": None, "best_cost": math.inf, "first": None, "history": [],
-                        "closest": (goal.distance(b.mean), np.zeros((0, s.n_controls))),
-                        "goal": goal}
-        if goal(b.mean, b.Sigma, b.Lambda):
-            self._record_solution(tree, root, 0.0, state, 0.0)
-        self._begin(problem, tree, root)
-        t0 = time.perf_counter()
+                                {}, f"no control from the start keeps the control chance "
+                                    f"constraints: {exc}")
+        search = _Search(self, problem, model, rng, sample_cov)
+        stats, state, tree, st = search.stats, search.state, search.tree, search.stream
+        b = problem.start
+        if search.goal(b.mean, b.Sigma, b.Lambda):
+            search.record_solution(search.root, 0.0, elapsed=0.0)
+        self._begin(search)
+        stats["setup_time"] = time.perf_counter() - t_setup
+        t0 = search.t0 = time.perf_counter()
         it = 0
         while not stop(state):
             if st.i == _BLOCK:
                 st.refill()
             it += 1
-            self._iterate(checker, goal, tree, st, stats, state, t0)
+            self._iterate(search)
             st.i += 1
             state.iteration = it
             state.nodes = tree.n_alive
@@ -381,29 +394,27 @@ class TreePlanner:
         self.tree_ = tree
         if callback is not None:
             callback(it, tree.n_alive, state.best_cost, elapsed)
-        srch = self._search
         stats.update(
             iterations=it, nodes=tree.n_alive, nodes_added=tree.n_added, elapsed=elapsed,
             iterations_per_second=it / elapsed if elapsed > 0 else 0.0,
-            time_to_first_solution=srch["first"], cost_history=srch["history"],
+            time_to_first_solution=search.first, cost_history=search.history,
             memory_bytes=tree.nbytes, seed=seed_record,
         )
-        stats.update(self._extra_stats())
-        if srch["best"] is not None:
-            controls, cost = srch["best"], srch["best_cost"]
+        stats.update(self._extra_stats(search))
+        if search.best is not None:
+            controls, cost = search.best, search.best_cost
             status, msg = PlanStatus.SOLVED, "reached the goal"
         else:
-            dist, controls = srch["closest"]
+            dist, controls = search.closest
             cost = math.inf
             if len(controls) == 0:
                 status, msg = PlanStatus.TIMEOUT, "stopped before any edge left the start"
             else:
                 status = PlanStatus.APPROXIMATE
-                msg = (f"stopped without reaching the goal; the plan ends {dist:.3g} from it")
+                msg = f"stopped without reaching the goal; the plan ends {dist:.3g} from it"
         plan = None
         if len(controls) or status is PlanStatus.SOLVED:
-            gain = checker.kernel.dynamics.K
-            plan = Plan.from_controls(mode, s, gain, b, controls, problem.substeps)
+            plan = Plan.from_model(model, controls)
             if status is not PlanStatus.SOLVED:
                 cost = self._plan_cost(plan)
         log.info("%s-%s: %s after %d iterations, %d nodes, %.3g s", mode, self.name, msg, it,
@@ -417,42 +428,16 @@ class TreePlanner:
             return plan.duration
         return float(np.sum(plan.controls ** 2) * plan.system.dt)
 
-    def _check_start(self, problem, checker, mode):
-        b = problem.start
-        checker(b.mean, b.Sigma, b.Lambda, np.zeros(problem.system.n_controls))
-        h0 = checker.kernel._result.h[0]       # the start itself, first grid point
-        bad = np.flatnonzero(problem.state_columns & (h0 < 0))
-        if bad.size:
-            j = int(bad[0])
-            return (f"the start violates {checker.names[j]} under the {mode.upper()} check "
-                    f"(h = {h0[j]:.4g}).")
-        return None
-
     def _result(self, status, plan, problem, mode, seed, stats, msg, cost=math.inf):
         return PlanResult(status, plan, cost, stats, seed, self.name, mode, self.get_params(),
                           problem, msg)
-
-    def _record_solution(self, tree, i, cost, state, elapsed):
-        srch = self._search
-        if cost < srch["best_cost"]:
-            srch["best_cost"] = cost
-            srch["best"] = tree.controls_to(i)
-            if srch["first"] is None:
-                srch["first"] = elapsed
-            srch["history"].append([elapsed, state.iteration + 1, cost])
-            state.best_cost = cost
-
-    def _note_closest(self, tree, i):
-        srch = self._search
-        d = srch["goal"].distance(tree.mean[i])
-        if d < srch["closest"][0]:
-            srch["closest"] = (d, tree.controls_to(i))
 
     def _stop_condition(self, stop, time_limit, max_iterations):
         conds = []
         if stop is not None:
             if not callable(stop):
-                raise TypeError(f"stop must be a StopCondition or callable; got {stop!r}.")
+                raise ArgumentTypeError(
+                    f"stop must be a StopCondition or callable; got {stop!r}.", "stop")
             conds.append(stop)
         else:
             conds += self._default_stop()
@@ -461,8 +446,8 @@ class TreePlanner:
         if max_iterations is not None:
             conds.append(IterationLimit(max_iterations))
         if not conds:
-            raise ValueError("the search needs a budget: give time_limit, max_iterations or "
-                             "stop; got none.")
+            raise ArgumentError("the search needs a budget: give time_limit, max_iterations "
+                                "or stop; got none.", "time_limit")
         if len(conds) == 1:
             return conds[0]
         out = conds[0]
@@ -477,13 +462,13 @@ class TreePlanner:
     def _validate_extra(self, problem):
         pass
 
-    def _begin(self, problem, tree, root):
+    def _begin(self, search):
         pass
 
-    def _extra_stats(self):
+    def _extra_stats(self, search):
         return {}
 
-    def _iterate(self, checker, goal, tree, st, stats, state, t0):
+    def _iterate(self, search):
         raise NotImplementedError
 
 
@@ -495,11 +480,8 @@ class _Wrap(StopCondition):
         return bool(self.fn(state))
 
 
-def _goal_vertices(problem):
-    """Vertices of the goal's part inside the workspace (for goal-biased sampling)."""
-    from ..geometry import Polytope
-
-    g, ws = problem.goal, problem.bounds
-    return Polytope(np.vstack([g.H, ws.H]), np.concatenate([g.g, ws.g])).vertices()
-
-
+def _same(a, b):
+    try:
+        return bool(np.all(a == b)) and np.shape(a) == np.shape(b)
+    except (TypeError, ValueError):
+        return a is b

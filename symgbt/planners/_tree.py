@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._linalg import sqrt_psd, symmetrize
+from .._linalg import sqrt_psd
+from ..belief import bures2
 
 
 class BeliefTree:
@@ -51,7 +52,6 @@ class BeliefTree:
         self.sample_cov = np.asarray(sample_cov, dtype=float).reshape(ns, ns)
         self._point = not np.any(self.sample_cov)
         self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
-        self._sample_trace = float(np.trace(self.sample_cov))
         self._kx = np.ix_(self.key_index, self.key_index)
         self.size = 0          # high-water mark of used slots
         self.n_alive = 0
@@ -100,9 +100,7 @@ class BeliefTree:
         G = (Sigma + Lambda)[self._kx]
         if self._point:
             return float(np.trace(G))
-        r = self._sample_root
-        ev = np.linalg.eigvalsh(symmetrize(r @ G @ r))
-        return float(np.trace(G) + self._sample_trace - 2.0 * np.sum(np.sqrt(np.clip(ev, 0, None))))
+        return float(bures2(G, self.sample_cov, root2=self._sample_root))
 
     def add(self, parent, mean, Sigma, Lambda, cost, controls):
         """Add a node; returns its index.

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import time
-
-from ._base import COMMON_DEFAULTS, TreePlanner
+from ._base import TreePlanner
 from .termination import FirstSolution
 
 __all__ = ["RRT"]
-
 
 
 class RRT(TreePlanner):
@@ -31,7 +28,8 @@ class RRT(TreePlanner):
         Controls drawn uniformly in ``U`` per iteration (>= 0); the one whose propagated
         mean ends nearest the sample is used. Default 4.
     steer : bool
-        Add the least-squares steering control to the candidates. Default True.
+        Add the model's steering control (for LTI models the least-squares control toward
+        the sample) to the candidates. Default True.
     keep_prefix : bool
         Keep the valid intervals of an edge that fails later on. Default True.
     sample_cov : float or array_like
@@ -51,27 +49,21 @@ class RRT(TreePlanner):
     """
 
     name = "rrt"
-    _defaults = COMMON_DEFAULTS
-
-    def __init__(self, goal_bias=0.05, max_steps=5, n_candidates=4, steer=True,
-                 keep_prefix=True, sample_cov=0.0, cost="length", backend="auto"):
-        super().__init__(goal_bias=goal_bias, max_steps=max_steps, n_candidates=n_candidates,
-                         steer=steer, keep_prefix=keep_prefix, sample_cov=sample_cov,
-                         cost=cost, backend=backend)
 
     def _default_stop(self):
         return [FirstSolution()]
 
-    def _iterate(self, checker, goal, tree, st, stats, state, t0):
-        key = self._sample(st)
+    def _iterate(self, search):
+        tree = search.tree
+        key = self._sample(search)
         i = tree.nearest(key)
-        edge = self._extend(checker, goal, tree, i, key, st, stats)
+        edge = self._extend(search, i, key)
         if edge is None:
             return
         x, S, L, cost, controls, reached = edge
         j = tree.add(i, x, S, L, cost, controls)
         if reached:
             tree.mark_goal(j)
-            self._record_solution(tree, j, cost, state, time.perf_counter() - t0)
+            search.record_solution(j, cost)
         else:
-            self._note_closest(tree, j)
+            search.note_closest(j)

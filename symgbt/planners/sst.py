@@ -18,12 +18,13 @@ The search is anytime: it runs until its budget, records the best cost over time
 from __future__ import annotations
 
 import numbers
-import time
 
 import numpy as np
 
 from .._linalg import sqrt_psd
-from ._base import COMMON_DEFAULTS, TreePlanner
+from ..belief import bures2
+from ..errors import ArgumentError
+from ._base import TreePlanner
 
 __all__ = ["SST"]
 
@@ -33,6 +34,15 @@ class SST(TreePlanner):
 
     Parameters
     ----------
+    selection_radius : float, optional
+        δ_BN (> 0), in the units of the sampled coordinates. Default 5 % of the diagonal
+        of the workspace, at most the reach of one edge.
+    pruning_radius : float, optional
+        δ_s (> 0). Default 2.5 % of the workspace diagonal, at most half the reach of one
+        edge (so that a new node can leave its parent's witness region when controls are
+        small).
+    bound : bool
+        Discard nodes that cannot improve on the best solution. Default True.
     goal_bias : float
         Probability of sampling in the goal, in [0, 1). Default 0.05.
     max_steps : int
@@ -40,7 +50,7 @@ class SST(TreePlanner):
     n_candidates : int
         Random controls per iteration (>= 0). Default 4.
     steer : bool
-        Add the steering control to the candidates. Default True.
+        Add the model's steering control to the candidates. Default True.
     keep_prefix : bool
         Keep the valid prefix of an edge that fails. Default True.
     sample_cov : float or array_like
@@ -49,15 +59,8 @@ class SST(TreePlanner):
         Cost to minimise. Default "length".
     backend : {"auto", "jit", "sx"}
         Interval kernel backend. Default "auto".
-    selection_radius : float, optional
-        δ_BN (> 0), in the units of the sampled coordinates. Default 5 % of the diagonal
-        of the workspace (3.5 for the suite's 50 × 50), at most the reach of one edge.
-    pruning_radius : float, optional
-        δ_s (> 0). Default 2.5 % of the workspace diagonal (1.8 for the suite), at most
-        half the reach of one edge (0.64 for the suite's single integrator with
-        U = [−1, 1]²).
-    bound : bool
-        Discard nodes that cannot improve on the best solution. Default True.
+    **common
+        The parameters of :class:`~symgbt.planners.TreePlanner` above (by keyword).
 
     Attributes
     ----------
@@ -66,24 +69,23 @@ class SST(TreePlanner):
     """
 
     name = "sst"
-    _defaults = {**COMMON_DEFAULTS, "selection_radius": None, "pruning_radius": None,
-                 "bound": True}
 
-    def __init__(self, goal_bias=0.05, max_steps=5, n_candidates=4, steer=True,
-                 keep_prefix=True, sample_cov=0.0, cost="length", backend="auto",
-                 selection_radius=None, pruning_radius=None, bound=True):
-        super().__init__(goal_bias=goal_bias, max_steps=max_steps, n_candidates=n_candidates,
-                         steer=steer, keep_prefix=keep_prefix, sample_cov=sample_cov,
-                         cost=cost, backend=backend, selection_radius=selection_radius,
-                         pruning_radius=pruning_radius, bound=bound)
+    def __init__(self, selection_radius=None, pruning_radius=None, bound=True, **common):
+        super().__init__(**common)
+        self.selection_radius = selection_radius
+        self.pruning_radius = pruning_radius
+        self.bound = bound
 
     def _validate_extra(self, problem):
         for name in ("selection_radius", "pruning_radius"):
             v = getattr(self, name)
-            if v is not None and not (isinstance(v, numbers.Real) and np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number; got {v!r}.")
+            if v is not None and (isinstance(v, bool) or not (
+                    isinstance(v, numbers.Real) and np.isfinite(v) and v > 0)):
+                raise ArgumentError(f"{name} must be a positive number; got {v!r}.", name)
+        if not isinstance(self.bound, bool | np.bool_):
+            raise ArgumentError(f"bound must be True or False; got {self.bound!r}.", "bound")
 
-    def _radii(self, problem):
+    def _radii(self, search):
         """δ_BN and δ_s: as given, else scaled to the workspace and to one edge's reach.
 
         The defaults are 5 % and 2.5 % of the workspace diagonal, but at most the reach of
@@ -91,117 +93,116 @@ class SST(TreePlanner):
         of it: a new node must be able to leave its parent's witness region, or slow systems
         (small ``U``) never grow past the root.
         """
-        diag = float(np.linalg.norm(problem.bounds.hi - problem.bounds.lo))
-        corners = np.array(np.meshgrid(*zip(self._slo, self._shi))).reshape(len(self._slo), -1).T \
-            if self._ubox else problem.control_bounds.vertices()
-        reach = float(np.max(np.linalg.norm(corners @ self._PsiKsT[self.max_steps], axis=1)))
+        bounds = search.problem.bounds
+        diag = float(np.linalg.norm(bounds.hi - bounds.lo))
+        reach = search.steer.reach
         bn = self.selection_radius if self.selection_radius is not None else min(0.05 * diag,
                                                                                   reach)
         ps = self.pruning_radius if self.pruning_radius is not None else min(0.025 * diag,
                                                                              0.5 * reach)
-        self._selection_radius, self._pruning_radius = float(bn), float(ps)
+        return float(bn), float(ps)
 
     # ---------------------------------------------------------------- witnesses
-    def _begin(self, problem, tree, root):
-        self._radii(problem)
-        ns = len(problem.sample_indices)
-        cap = 256
-        self._wkey = np.zeros((cap, ns))
-        self._wcov = np.zeros((cap, ns, ns))
-        self._wrep = np.full(cap, -1, dtype=np.int64)
-        self._nw = 0
-        self._pruned = 0
-        self._discarded = 0
-        self._bounded = 0
-        self._kx = np.ix_(problem.sample_indices, problem.sample_indices)
-        self._new_witness(tree, root)
+    def _begin(self, search):
+        search.selection_radius, search.pruning_radius = self._radii(search)
+        search.witnesses = _Witnesses(len(search.key_index), search.pruning_radius)
+        search.kx = np.ix_(search.key_index, search.key_index)
+        search.counts = {"pruned": 0, "discarded": 0, "bounded": 0}
+        self._new_witness(search, search.root)
 
-    def _new_witness(self, tree, i):
-        if self._nw == self._wkey.shape[0]:
-            for name in ("_wkey", "_wcov", "_wrep"):
-                a = getattr(self, name)
-                b = np.zeros((2 * a.shape[0], *a.shape[1:]), dtype=a.dtype)
-                b[: a.shape[0]] = a
-                setattr(self, name, b)
-        w = self._nw
-        self._wkey[w] = tree.key[i]
-        self._wcov[w] = (tree.Sigma[i] + tree.Lambda[i])[self._kx]
-        self._wrep[w] = i
-        self._nw += 1
-        return w
+    def _new_witness(self, search, i):
+        tree = search.tree
+        search.witnesses.add(tree.key[i], (tree.Sigma[i] + tree.Lambda[i])[search.kx], i)
 
-    def _nearest_witness(self, key, cov):
-        """Index of the witness nearest (W2) to the belief, or -1 beyond δ_s."""
-        nw = self._nw
-        dk = self._wkey[:nw] - key
-        d2 = np.einsum("ij,ij->i", dk, dk)
-        r2 = self._pruning_radius ** 2
-        cand = np.flatnonzero(d2 <= r2)          # |Δmean| <= W2, so a safe pre-filter
-        if cand.size == 0:
-            return -1
-        root = sqrt_psd(cov)
-        Wc = self._wcov[cand]
-        ev = np.linalg.eigvalsh(root @ Wc @ root)
-        bures = (np.trace(cov) + np.trace(Wc, axis1=1, axis2=2)
-                 - 2.0 * np.sqrt(np.clip(ev, 0.0, None)).sum(axis=1))
-        w2 = d2[cand] + np.maximum(bures, 0.0)
-        j = int(np.argmin(w2))
-        return int(cand[j]) if w2[j] <= r2 else -1
-
-    def _prune(self, tree, i):
+    def _prune(self, search, i):
         """Deactivate node ``i``; remove it and its inactive ancestors while they are leaves."""
+        tree = search.tree
         tree.deactivate(i)
         while i > 0 and tree.children[i] == 0 and not tree.active[i]:
             p = int(tree.parent[i])
             tree.remove(i)
-            self._pruned += 1
+            search.counts["pruned"] += 1
             i = p
 
-    def _lower_bound(self, x):
+    def _lower_bound(self, search, x):
         if self.cost != "length":
             return 0.0
         # the largest face violation is a lower bound of the Euclidean distance to the goal
-        return max(self._search["goal"].distance(x), 0.0)
+        return max(search.goal.distance(x), 0.0)
 
     # ---------------------------------------------------------------- iteration
-    def _iterate(self, checker, goal, tree, st, stats, state, t0):
-        key = self._sample(st)
+    def _iterate(self, search):
+        tree, wit = search.tree, search.witnesses
+        key = self._sample(search)
         d2 = tree.distances2(key)
-        near = d2 <= self._selection_radius ** 2
+        near = d2 <= search.selection_radius ** 2
         if near.any():
             i = int(np.argmin(np.where(near, tree.cost[: tree.size], np.inf)))
         else:
             i = int(np.argmin(d2))
-        edge = self._extend(checker, goal, tree, i, key, st, stats)
+        edge = self._extend(search, i, key)
         if edge is None:
             return
         x, S, L, cost, controls, reached = edge
-        if self.bound and cost + self._lower_bound(x) >= state.best_cost:
-            self._bounded += 1
+        if self.bound and cost + self._lower_bound(search, x) >= search.state.best_cost:
+            search.counts["bounded"] += 1
             return
-        xkey = x[self._key_index]
-        w = self._nearest_witness(xkey, (S + L)[self._kx])
+        w = wit.nearest(x[search.key_index], (S + L)[search.kx])
         if w >= 0:
-            rep = int(self._wrep[w])
+            rep = int(wit.rep[w])
             if rep >= 0 and tree.alive[rep] and tree.cost[rep] <= cost:
-                self._discarded += 1
+                search.counts["discarded"] += 1
                 return
         j = tree.add(i, x, S, L, cost, controls)
         if w < 0:
-            self._new_witness(tree, j)
+            self._new_witness(search, j)
         else:
-            rep = int(self._wrep[w])
-            self._wrep[w] = j
+            rep = int(wit.rep[w])
+            wit.rep[w] = j
             if rep >= 0 and tree.alive[rep]:
-                self._prune(tree, rep)
+                self._prune(search, rep)
         if reached:
             tree.mark_goal(j)
-            self._record_solution(tree, j, cost, state, time.perf_counter() - t0)
+            search.record_solution(j, cost)
         else:
-            self._note_closest(tree, j)
+            search.note_closest(j)
 
-    def _extra_stats(self):
-        return {"witnesses": self._nw, "pruned": self._pruned, "discarded": self._discarded,
-                "bounded": self._bounded, "selection_radius": self._selection_radius,
-                "pruning_radius": self._pruning_radius}
+    def _extra_stats(self, search):
+        return {"witnesses": search.witnesses.count, **search.counts,
+                "selection_radius": search.selection_radius,
+                "pruning_radius": search.pruning_radius}
 
+
+class _Witnesses:
+    """SST's witnesses: beliefs at least δ_s apart (W2 on the sampled coordinates), each with
+    its representative node; arrays grown by doubling."""
+
+    def __init__(self, ns, radius, capacity=256):
+        self.key = np.zeros((capacity, ns))
+        self.cov = np.zeros((capacity, ns, ns))
+        self.rep = np.full(capacity, -1, dtype=np.int64)
+        self.count = 0
+        self.r2 = radius ** 2
+
+    def add(self, key, cov, rep):
+        if self.count == self.key.shape[0]:
+            for name in ("key", "cov", "rep"):
+                a = getattr(self, name)
+                b = np.zeros((2 * a.shape[0], *a.shape[1:]), dtype=a.dtype)
+                b[: a.shape[0]] = a
+                setattr(self, name, b)
+        w = self.count
+        self.key[w], self.cov[w], self.rep[w] = key, cov, rep
+        self.count += 1
+        return w
+
+    def nearest(self, key, cov):
+        """Index of the witness nearest (W2) to the belief ``N(key, cov)``, or -1 beyond δ_s."""
+        dk = self.key[: self.count] - key
+        d2 = np.einsum("ij,ij->i", dk, dk)
+        cand = np.flatnonzero(d2 <= self.r2)          # |Δmean| <= W2, so a safe pre-filter
+        if cand.size == 0:
+            return -1
+        w2 = d2[cand] + bures2(self.cov[cand], cov, root2=sqrt_psd(cov))
+        j = int(np.argmin(w2))
+        return int(cand[j]) if w2[j] <= self.r2 else -1

@@ -6,7 +6,7 @@ import symgbt as sg
 from symgbt.barriers import control_barrier, state_barrier
 from symgbt.geometry import closest_point_halfspace, lift_halfspace
 from symgbt.kernels import interval_reference
-from symgbt.validity import ContinuousValidity, DiscreteValidity, GoalTest
+from symgbt.models import model
 
 
 def reference_verdict(problem, out, check):
@@ -41,26 +41,27 @@ def near_obstacle_intervals(problem, count, rng):
 @pytest.mark.parametrize("check", ["barrier", "dense"])
 def test_ct_checker_agrees_with_the_numpy_reference(system, check, rng):
     p = sg.benchmarks.problem("env4", system=system).replace(check=check)
-    chk = ContinuousValidity(p)
+    chk = model(p, "ct")
+    dyn = sg.BeliefDynamics(p.system, p.gain)
     verdicts = []
     for mean, S, L, u in near_obstacle_intervals(p, 150, rng):
-        ref = interval_reference(p.dynamics, p.constraints, p.quantiles, mean, S, L, u,
+        ref = interval_reference(dyn, p.constraints, p.quantiles, mean, S, L, u,
                                  substeps=p.substeps, barrier_rate=p.barrier_rate, check=check)
-        v = chk(mean, S, L, u)
+        v = chk.check(mean, S, L, u)
         assert v == reference_verdict(p, ref, check)
         np.testing.assert_allclose(chk.end[0], ref.mean, atol=1e-10)
         np.testing.assert_allclose(chk.end[1], ref.Sigma, atol=1e-10)
         verdicts.append(v)
-    kinds = {chk.kind(v) for v in verdicts if v >= 0}
+    kinds = {chk.kinds[v] for v in verdicts if v >= 0}
     assert -1 in verdicts and "obstacle" in kinds  # both outcomes were exercised
 
 
 def test_barrier_check_is_stricter_than_dense(rng):
     p = sg.benchmarks.problem("env4")
-    barrier, dense = ContinuousValidity(p), ContinuousValidity(p.replace(check="dense"))
+    barrier, dense = model(p, "ct"), model(p.replace(check="dense"), "ct")
     n_strict = 0
     for mean, S, L, u in near_obstacle_intervals(p, 200, rng):
-        vb, vd = barrier(mean, S, L, u), dense(mean, S, L, u)
+        vb, vd = barrier.check(mean, S, L, u), dense.check(mean, S, L, u)
         if vb == -1:
             assert vd == -1
         n_strict += vb >= 0 and vd == -1
@@ -69,18 +70,19 @@ def test_barrier_check_is_stricter_than_dense(rng):
 
 def test_tight_risk_accepts_what_uniform_accepts(rng):
     p = sg.benchmarks.problem("env4")
-    uni, tight = ContinuousValidity(p), ContinuousValidity(p.replace(risk="tight"))
+    uni, tight = model(p, "ct"), model(p.replace(risk="tight"), "ct")
     for mean, S, L, u in near_obstacle_intervals(p, 200, rng):
-        if uni(mean, S, L, u) == -1:
-            assert tight(mean, S, L, u) == -1
+        if uni.check(mean, S, L, u) == -1:
+            assert tight.check(mean, S, L, u) == -1
             assert tight.kernel._result.risk.max() <= p.p_safe
 
 
 @pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
 def test_dt_checker_is_the_dt_model_at_measurement_times(system, rng):
     p = sg.benchmarks.problem("env4", system=system)
-    dtm = p.dt_dynamics
-    chk = DiscreteValidity(p)
+    chk = model(p, "dt")
+    dtm = chk.dynamics
+    np.testing.assert_allclose(dtm.K, sg.dlqr_gain(p.system))
     delta = p.p_safe / p.n_constraints
     pos, n = list(p.system.position), p.system.n_states
     Hn, gn = p.control_bounds.unit_faces
@@ -88,7 +90,7 @@ def test_dt_checker_is_the_dt_model_at_measurement_times(system, rng):
     for mean, S, L, u in near_obstacle_intervals(p, 120, rng):
         b = sg.GaussianBelief(mean, S, L)
         S_prior, post = dtm.step(b, u)
-        v = chk(mean, S, L, u)
+        v = chk.check(mean, S, L, u)
         np.testing.assert_allclose(chk.end[0], post.mean, atol=1e-10)
         np.testing.assert_allclose(chk.end[1], post.Sigma, atol=1e-10)
         np.testing.assert_allclose(chk.end[2], post.Lambda, atol=1e-10)
@@ -117,15 +119,15 @@ def test_dt_misses_a_wall_crossed_between_measurements():
                    [sg.Box([14.5, 20.0], [15.0, 30.0])], sg.Box([42, 42], [48, 48]),
                    sg.Box([0, 0], [50, 50]), sg.Box([-10, -10], [10, 10]), 0.1)
     b, u = p.start, np.array([10.0, 0.0])
-    ct, dt = ContinuousValidity(p), DiscreteValidity(p)
-    assert dt(b.mean, b.Sigma, b.Lambda, u) == -1
-    v = ct(b.mean, b.Sigma, b.Lambda, u)
-    assert v >= 0 and ct.kind(v) == "obstacle"
+    ct, dt = model(p, "ct"), model(p, "dt")
+    assert dt.check(b.mean, b.Sigma, b.Lambda, u) == -1
+    v = ct.check(b.mean, b.Sigma, b.Lambda, u)
+    assert v >= 0 and ct.kinds[v] == "obstacle"
 
 
 def test_goal_test_bounds_the_exact_probability(rng):
     p = sg.benchmarks.problem("env1")
-    goal = GoalTest(p)
+    goal = p.goal_test
     passed = 0
     for _ in range(60):
         mean = rng.uniform(41, 49, 2)
@@ -142,6 +144,6 @@ def test_goal_test_bounds_the_exact_probability(rng):
     assert goal.distance(np.array([40.0, 45.0])) == pytest.approx(2.0)
 
 
-def test_checker_rejects_unknown_mode():
-    with pytest.raises(ValueError, match="mode must be 'ct' or 'dt'"):
-        sg.validity.validity_checker(sg.benchmarks.problem("env1"), "hybrid")
+def test_the_factory_rejects_an_unknown_mode():
+    with pytest.raises(sg.errors.ArgumentError, match=r"mode must be one of \('ct', 'dt'\)"):
+        model(sg.benchmarks.problem("env1"), "hybrid")

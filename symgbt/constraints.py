@@ -1,0 +1,447 @@
+"""The constraints of a problem, built once, and the goal test.
+
+:class:`Constraints` is the one place that knows which constraints a problem has, in which
+order, with which name and kind. Everything else (the compiled kernel and its numpy
+reference, the belief models, the start check of a problem, the Monte-Carlo simulator, the
+figures) reads them from here. The order is:
+
+1. obstacles: the boxes first, then the general polytopes, one constraint each (its
+   separating half-space is chosen per grid point);
+2. state half-spaces ``αᵀx ≥ γ`` used directly: extra half-spaces, then the workspace
+   faces, then the velocity faces (lower then upper bound, coordinate by coordinate);
+3. the faces ``βᵀu ≥ η`` of the control set ``U``.
+
+:meth:`Constraints.state_terms` and :meth:`Constraints.control_terms` evaluate, in numpy, the
+margin ``αᵀx̄ − γ`` and spread ``σ = sqrt(αᵀΓα)`` of every constraint and their time
+derivatives; ``h = margin − c(δ) σ``. :class:`GoalTest` is the goal condition
+``P(x ∈ X_goal) ≥ 1 − P_safe``, bounded by Boole over the goal's faces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validation import as_vector
+from .barriers import quantile_risk
+from .errors import ArgumentTypeError, DimensionError
+from .geometry import Box, Polytope
+
+__all__ = ["Constraints", "GoalTest", "goal_risk", "KINDS"]
+
+#: The kinds of constraint, in the order of :class:`Constraints`.
+KINDS = ("obstacle", "halfspace", "workspace", "velocity", "control")
+
+_AXES = "xyzw"
+
+
+@dataclass(frozen=True, eq=False)
+class Constraints:
+    """The constraints checked along a plan, in the order of the module docstring.
+
+    Build them with :meth:`build`.
+
+    Attributes
+    ----------
+    n_states, n_controls : int
+        Dimensions of the system.
+    position : tuple of int
+        State indices of the workspace coordinates.
+    box_lo, box_hi : ndarray, shape (nb, d)
+        Obstacle boxes.
+    polytopes : list of (H, g)
+        General obstacles with unit-norm rows ``H`` (k_i, d) and offsets ``g`` (k_i,).
+    alpha : ndarray, shape (nh, n)
+        State half-space normals (keep-ins), ``αᵀx >= γ``.
+    gamma : ndarray, shape (nh,)
+        State half-space offsets.
+    beta : ndarray, shape (nu, m)
+        Control face normals, ``βᵀu >= η``.
+    eta : ndarray, shape (nu,)
+        Control face offsets.
+    kinds : tuple of str
+        The kind of each constraint (one of :data:`KINDS`).
+    names : tuple of str
+        A readable name of each constraint (``"obstacles[2] Box(...)"``,
+        ``"workspace bound p_x >= 0"``, ``"control bound u_y <= 10"``).
+    """
+
+    n_states: int
+    n_controls: int
+    position: tuple
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    polytopes: list
+    alpha: np.ndarray
+    gamma: np.ndarray
+    beta: np.ndarray
+    eta: np.ndarray
+    kinds: tuple
+    names: tuple
+
+    @classmethod
+    def build(cls, system, obstacles=(), halfspaces=(), control_bounds=None,
+              workspace=None, velocity_bounds=None):
+        """Assemble the constraints of a problem.
+
+        Parameters
+        ----------
+        system : LinearSystem
+            The system (dimensions, position and velocity indices).
+        obstacles : sequence of Polytope
+            Obstacles in workspace coordinates; boxes get the closed-form separation.
+        halfspaces : sequence of (alpha, gamma)
+            Extra state half-spaces ``αᵀx >= γ`` (alpha of shape (n,)).
+        control_bounds : Polytope, optional
+            The control set ``U``; each face becomes a control constraint.
+        workspace : Box, optional
+            Workspace keep-in bounds (one half-space per face).
+        velocity_bounds : Box, optional
+            Keep-in bounds of the velocity components (the non-position states, in order).
+
+        Returns
+        -------
+        Constraints
+        """
+        n, m, pos = system.n_states, system.n_controls, tuple(system.position)
+        d = len(pos)
+        for i, o in enumerate(obstacles):
+            if not isinstance(o, Polytope):
+                raise ArgumentTypeError(
+                    f"obstacles[{i}] must be a Polytope; got {type(o).__name__}.",
+                    f"obstacles[{i}]")
+            if o.dim != d:
+                raise DimensionError(
+                    f"obstacles must be {d}-D (the workspace); got a {o.dim}-D polytope at "
+                    f"obstacles[{i}].", f"obstacles[{i}]")
+        order = [i for i, o in enumerate(obstacles) if isinstance(o, Box)] + \
+                [i for i, o in enumerate(obstacles) if not isinstance(o, Box)]
+        boxes = [obstacles[i] for i in order if isinstance(obstacles[i], Box)]
+        polys = [obstacles[i] for i in order if not isinstance(obstacles[i], Box)]
+        kinds = ["obstacle"] * len(order)
+        names = [f"obstacles[{i}] {obstacles[i]!r}" for i in order]
+        alpha, gamma = [], []
+        for j, (a, g) in enumerate(halfspaces):
+            alpha.append(as_vector(f"halfspaces[{j}] alpha", a, size=n))
+            gamma.append(float(g))
+            kinds.append("halfspace")
+            names.append(f"halfspaces[{j}]")
+        for box, idx, kind, label in ((workspace, pos, "workspace", "p"),
+                                      (velocity_bounds, system.velocity, "velocity", "v")):
+            if box is None:
+                continue
+            if box.dim != len(idx):
+                raise DimensionError(
+                    f"{kind} bounds must be {len(idx)}-D; got a {box.dim}-D box.",
+                    "bounds" if kind == "workspace" else "velocity_bounds")
+            for i, j in enumerate(idx):
+                e = np.zeros(n)
+                e[j] = 1.0
+                alpha += [e, -e]
+                gamma += [float(box.lo[i]), -float(box.hi[i])]
+                kinds += [kind, kind]
+                ax = _axis(i, box.dim)
+                names += [f"{kind} bound {label}_{ax} >= {box.lo[i]:g}",
+                          f"{kind} bound {label}_{ax} <= {box.hi[i]:g}"]
+        beta, eta = np.zeros((0, m)), np.zeros(0)
+        if control_bounds is not None:
+            if control_bounds.dim != m:
+                raise DimensionError(
+                    f"control_bounds must be {m}-D; got a {control_bounds.dim}-D polytope.",
+                    "control_bounds")
+            Hn, gn = control_bounds.unit_faces
+            beta, eta = -Hn, -gn
+            kinds += ["control"] * len(eta)
+            names += _control_names(control_bounds)
+        return cls(
+            n, m, pos,
+            np.array([b.lo for b in boxes]).reshape(len(boxes), d),
+            np.array([b.hi for b in boxes]).reshape(len(boxes), d),
+            [p.unit_faces for p in polys],
+            np.array(alpha).reshape(len(alpha), n),
+            np.array(gamma, dtype=float),
+            beta,
+            eta,
+            tuple(kinds),
+            tuple(names),
+        )
+
+    # ---------------------------------------------------------------- sizes
+    @property
+    def n_boxes(self):
+        """Number of obstacle boxes."""
+        return self.box_lo.shape[0]
+
+    @property
+    def n_constraints(self):
+        """Total number ``M`` of constraints."""
+        return self.n_boxes + len(self.polytopes) + self.alpha.shape[0] + self.beta.shape[0]
+
+    @property
+    def n_state(self):
+        """Number of state constraints (obstacles and keep-ins); the controls come after."""
+        return self.n_constraints - self.beta.shape[0]
+
+    @property
+    def state_mask(self):
+        """Boolean mask of the state constraints among the ``M``."""
+        mask = np.zeros(self.n_constraints, dtype=bool)
+        mask[: self.n_state] = True
+        return mask
+
+    # ---------------------------------------------------------------- numpy terms
+    def state_terms(self, X, Xd, G, Gd):
+        """Margins and spreads of the state constraints at a batch of beliefs.
+
+        Obstacle boxes use the half-space through the Euclidean closest point of the box to
+        the mean position (inside a box: the largest face margin, ``≤ 0``, and no spread);
+        general polytopes their face of largest margin. ``σ̇ = αᵀΓ̇α / (2σ)`` (0 where σ = 0),
+        the half-space held fixed.
+
+        Parameters
+        ----------
+        X, Xd : ndarray, shape (N, n)
+            Means and their time derivatives.
+        G, Gd : ndarray, shape (N, n, n)
+            Total covariances ``Γ = Σ + Λ`` and their time derivatives.
+
+        Returns
+        -------
+        margin, sigma, dmargin, dsigma : ndarray, shape (N, n_state)
+        """
+        pos = list(self.position)
+        P, Pd = X[:, pos], Xd[:, pos]
+        Gp, Gdp = G[:, pos][:, :, pos], Gd[:, pos][:, :, pos]
+        blocks = []  # (margin, sigma, dmargin, dsigma), each (N, k)
+        if self.n_boxes:
+            lo, hi = self.box_lo, self.box_hi                             # (nb, d)
+            q = np.clip(P[:, None, :], lo, hi)                            # (N, nb, d)
+            dv = P[:, None, :] - q
+            d2 = np.sum(dv * dv, axis=-1)
+            out = d2 > 1e-24
+            a = dv / np.sqrt(np.where(out, d2, 1.0))[..., None]
+            marg = np.sum(a * dv, axis=-1)                                # aᵀp − aᵀq
+            sig, dsig = _spread(a, Gp, Gdp)
+            dm = np.sum(a * Pd[:, None, :], axis=-1)
+            inside = np.maximum(np.max(P[:, None, :] - hi, axis=-1),
+                                np.max(lo - P[:, None, :], axis=-1))
+            blocks.append((np.where(out, marg, inside), np.where(out, sig, 0.0),
+                           np.where(out, dm, 0.0), np.where(out, dsig, 0.0)))
+        for H, g in self.polytopes:
+            j = np.argmax(P @ H.T - g, axis=1)
+            a, gam = H[j][:, None, :], g[j][:, None]                      # (N, 1, d)
+            sig, dsig = _spread(a, Gp, Gdp)
+            blocks.append((np.sum(a * P[:, None, :], axis=-1) - gam, sig,
+                           np.sum(a * Pd[:, None, :], axis=-1), dsig))
+        if self.alpha.shape[0]:
+            al = self.alpha
+            sig, dsig = _spread(al, G, Gd)
+            blocks.append((X @ al.T - self.gamma, sig, Xd @ al.T, dsig))
+        N = X.shape[0]
+        if not blocks:
+            return tuple(np.zeros((N, 0)) for _ in range(4))
+        return tuple(np.concatenate([b[i] for b in blocks], axis=1) for i in range(4))
+
+    def control_terms(self, u, K, L, Ld):
+        """Margins and spreads of the control faces: ``βᵀǔ − η`` and ``sqrt(βᵀKΛKᵀβ)``.
+
+        Parameters
+        ----------
+        u : ndarray, shape (m,)
+            Nominal control.
+        K : ndarray, shape (m, n)
+            Feedback gain.
+        L, Ld : ndarray, shape (N, n, n)
+            Estimate covariances ``Λ`` and their time derivatives.
+
+        Returns
+        -------
+        margin, sigma, dmargin, dsigma : ndarray, shape (N, n_controls faces)
+        """
+        kb = self.beta @ K                                               # rows (Kᵀβ)ᵀ
+        sig, dsig = _spread(kb, L, Ld)
+        marg = np.broadcast_to(self.beta @ u - self.eta, sig.shape)
+        return marg, sig, np.zeros_like(sig), dsig
+
+    # ---------------------------------------------------------------- membership
+    def state_violations(self, X):
+        """Which states violate each kind of state constraint (deterministic membership).
+
+        A state is in violation of an obstacle when its position lies in the (closed)
+        obstacle, of a keep-in when ``αᵀx < γ``.
+
+        Parameters
+        ----------
+        X : ndarray, shape (c, n)
+            States.
+
+        Returns
+        -------
+        dict of str to ndarray of bool, shape (c,)
+            One entry per kind present among the state constraints.
+        """
+        out = {}
+        if self.n_boxes or self.polytopes:
+            p = X[:, list(self.position)]
+            hit = np.zeros(X.shape[0], dtype=bool)
+            if self.n_boxes:
+                inside = (p[:, None, :] >= self.box_lo) & (p[:, None, :] <= self.box_hi)
+                hit |= inside.all(axis=2).any(axis=1)
+            for H, g in self.polytopes:
+                hit |= (p @ H.T <= g).all(axis=1)
+            out["obstacle"] = hit
+        if self.alpha.shape[0]:
+            bad = X @ self.alpha.T - self.gamma < 0.0
+            kinds = np.array(self.kinds[self.n_state - self.alpha.shape[0]: self.n_state])
+            for kind in dict.fromkeys(kinds):
+                out[kind] = bad[:, kinds == kind].any(axis=1)
+        return out
+
+    def control_violations(self, U):
+        """Which controls lie outside ``U`` (``βᵀu < η`` on some face).
+
+        Parameters
+        ----------
+        U : ndarray, shape (c, m)
+            Controls.
+
+        Returns
+        -------
+        ndarray of bool, shape (c,)
+        """
+        return (U @ self.beta.T < self.eta).any(axis=1)
+
+    def __repr__(self):
+        counts = {k: self.kinds.count(k) for k in KINDS if k in self.kinds}
+        return f"Constraints(M={self.n_constraints}, {counts})"
+
+
+def _axis(i, dim):
+    return _AXES[i] if dim <= 4 else str(i)
+
+
+def _control_names(U):
+    if isinstance(U, Box):
+        ax = [_axis(i, U.dim) for i in range(U.dim)]
+        return ([f"control bound u_{a} <= {h:g}" for a, h in zip(ax, U.hi)]
+                + [f"control bound u_{a} >= {lo:g}" for a, lo in zip(ax, U.lo)])
+    Hn, gn = U.unit_faces
+    return [f"control face {j} ({np.array2string(Hn[j], precision=3)}·u <= {gn[j]:.4g})"
+            for j in range(len(gn))]
+
+
+def _spread(a, cov, cov_dot):
+    """σ = sqrt(aᵀ cov a) and σ̇ = aᵀ cov_dot a / (2σ) (0 where σ = 0), shape (N, k).
+
+    ``a`` is (k, n) (fixed normals) or (N, k, n) (normals per grid point).
+    """
+    sub = "kn" if a.ndim == 2 else "Nkn"
+    ss = np.einsum(f"{sub},Nnm,{sub[:-1]}m->Nk", a, cov, a)
+    sd = np.einsum(f"{sub},Nnm,{sub[:-1]}m->Nk", a, cov_dot, a)
+    sig = np.sqrt(np.maximum(ss, 0.0))
+    dsig = np.where(ss > 0, sd / (2.0 * np.where(ss > 0, sig, 1.0)), 0.0)
+    return sig, dsig
+
+
+# --------------------------------------------------------------------------- goal
+def goal_risk(goal, point, cov):
+    """Boole bound on ``P(x ∉ goal)`` for ``x ~ N(point, cov)`` (workspace coordinates).
+
+    Parameters
+    ----------
+    goal : Polytope
+        The goal region.
+    point : array_like, shape (d,) or (N, d)
+        Mean position(s).
+    cov : array_like, shape (d, d) or (N, d, d)
+        Position covariance(s).
+
+    Returns
+    -------
+    float or ndarray
+        ``Σ_i Φ(−(g_i − h_iᵀp)/σ_i)`` over the goal's unit faces.
+    """
+    Hn, gn = goal.unit_faces
+    p = np.asarray(point, dtype=float)
+    cov = np.asarray(cov, dtype=float)
+    s2 = np.einsum("kd,...de,ke->...k", Hn, cov, Hn)
+    sig = np.sqrt(np.maximum(s2, 1e-300))
+    return quantile_risk((gn - p @ Hn.T) / sig).sum(axis=-1)
+
+
+class GoalTest:
+    """``P(x ∈ X_goal) ≥ 1 − P_safe``, bounded by Boole over the goal's faces.
+
+    With ``x ~ N(x̄, Γ)`` restricted to the workspace coordinates, the belief passes when
+    ``Σ_i Φ(−(g_i − h_iᵀp̄)/σ_i) ≤ P_safe`` (unit face normals ``h_i``,
+    ``σ_i² = h_iᵀΓ_p h_i``). Tested at measurement times.
+
+    Parameters
+    ----------
+    goal : Polytope
+        The goal region in workspace coordinates.
+    position : sequence of int
+        State indices of the workspace coordinates.
+    p_safe : float
+        The risk bound.
+    """
+
+    def __init__(self, goal, position, p_safe):
+        self.goal = goal
+        self.position = np.array(position)
+        self.p_safe = float(p_safe)
+        self._H, self._g = goal.unit_faces
+        self._ix = np.ix_(self.position, self.position)
+        self._half = self.p_safe < 0.5
+
+    def risk(self, mean, Sigma, Lambda):
+        """Boole bound on ``P(x ∉ X_goal)``.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances.
+
+        Returns
+        -------
+        float
+        """
+        G = (Sigma + Lambda)[self._ix]
+        return float(goal_risk(self.goal, mean[self.position], G))
+
+    def __call__(self, mean, Sigma, Lambda):
+        """Whether the belief meets the goal test.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances.
+
+        Returns
+        -------
+        bool
+        """
+        if self._half and (self._H @ mean[self.position] - self._g).max() > 0.0:
+            return False  # a mean outside the goal leaves at least half the mass outside
+        return self.risk(mean, Sigma, Lambda) <= self.p_safe
+
+    def distance(self, mean):
+        """Signed distance of the mean position to the goal (negative inside).
+
+        The largest face violation, a lower bound of the Euclidean distance outside.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean.
+
+        Returns
+        -------
+        float
+        """
+        return float(self.goal.signed_distance(mean[self.position]))

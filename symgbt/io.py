@@ -1,0 +1,265 @@
+"""Problems as plain data and as TOML files.
+
+:func:`problem_to_dict` and :func:`problem_from_dict` turn a :class:`~symgbt.Problem` into
+lists, floats and strings and back (exactly: floats survive a JSON round trip);
+:func:`load_toml` reads a problem file and names the key of anything wrong in it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import tomllib
+
+from . import models
+from .belief import GaussianBelief
+from .errors import ProblemFileError, SymgbtError
+from .geometry import Box, Polytope
+from .problem import Problem
+from .systems import LinearSystem, double_integrator, single_integrator
+
+__all__ = ["problem_to_dict", "problem_from_dict", "load_toml"]
+
+
+def problem_to_dict(problem):
+    """Plain-data form of a problem (lists, floats and strings) for saving.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+
+    Returns
+    -------
+    dict
+    """
+    a = problem.arguments()
+    return {
+        "system": a["system"].to_dict(),
+        "start": a["start"].to_dict(),
+        "obstacles": [o.to_dict() for o in a["obstacles"]],
+        "goal": a["goal"].to_dict(),
+        "bounds": a["bounds"].to_dict(),
+        "control_bounds": a["control_bounds"].to_dict(),
+        "velocity_bounds": (None if a["velocity_bounds"] is None
+                            else a["velocity_bounds"].to_dict()),
+        "p_safe": a["p_safe"],
+        "gain": a["gain"].tolist(),
+        "substeps": a["substeps"],
+        "risk": a["risk"],
+        "barrier_rate": a["barrier_rate"],
+        "check": a["check"],
+    }
+
+
+def problem_from_dict(data):
+    """Inverse of :func:`problem_to_dict`.
+
+    Parameters
+    ----------
+    data : dict
+        As produced by :func:`problem_to_dict`.
+
+    Returns
+    -------
+    Problem
+    """
+    vb = data.get("velocity_bounds")
+    return Problem(
+        LinearSystem.from_dict(data["system"]),
+        GaussianBelief.from_dict(data["start"]),
+        [Polytope.from_dict(o) for o in data["obstacles"]],
+        Polytope.from_dict(data["goal"]),
+        Polytope.from_dict(data["bounds"]),
+        Polytope.from_dict(data["control_bounds"]),
+        data["p_safe"],
+        gain=data.get("gain"),
+        velocity_bounds=None if vb is None else Polytope.from_dict(vb),
+        substeps=data.get("substeps", 10),
+        risk=data.get("risk", "uniform"),
+        barrier_rate=data.get("barrier_rate"),
+        check=data.get("check", "barrier"),
+    )
+
+
+# --------------------------------------------------------------------------- TOML
+_TOP_KEYS = {"system", "start", "obstacles", "goal", "bounds", "control_bounds",
+             "velocity_bounds", "p_safe", "settings", "planner"}
+_SETTINGS = {"substeps", "risk", "check", "barrier_rate", "gain"}
+_BUILT_IN = {"single_integrator": single_integrator, "double_integrator": double_integrator}
+
+
+def load_toml(path):
+    """Read a problem (and optional planner settings) from a TOML file.
+
+    The file holds::
+
+        p_safe = 0.1
+        [system]            # either a built-in robot ...
+        kind = "double_integrator"   # or "single_integrator"; dim, dt, process_noise,
+        dt = 0.5                     # measurement_noise are optional
+        # ... or the matrices: A, B, G, Q, C, R, dt, position
+        [start]
+        mean = [5.0, 5.0, 0.0, 0.0]
+        Sigma = 0.1                  # a matrix, or a variance meaning variance * I
+        [[obstacles]]                # boxes (lo, hi) or polytopes (H, g), any number
+        lo = [17.0, 17.0]
+        hi = [33.0, 33.0]
+        [goal]                       # lo/hi or H/g
+        [bounds]                     # lo/hi (the workspace)
+        [control_bounds]             # lo/hi or H/g
+        [velocity_bounds]            # optional, lo/hi
+        [settings]                   # optional: substeps, risk, check, barrier_rate, gain
+        [planner]                    # optional: name, mode, time_limit, seed, parameters
+
+    The problem is also checked against the belief model of the ``[planner]`` table's mode
+    (``"ct"`` by default), so that a goal too small for its spread or control bounds its
+    feedback cannot keep are reported with their key.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    problem : Problem
+    planner : dict
+        The ``[planner]`` table (empty when absent).
+
+    Raises
+    ------
+    ProblemFileError
+        Naming the key that is missing or wrong (also as its ``parameter``).
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemFileError(f"{path}: not valid TOML ({exc}).") from None
+    except UnicodeDecodeError as exc:
+        raise ProblemFileError(f"{path}: not a text file ({exc}).") from None
+    reader = _Reader(path)
+    return reader.read(data)
+
+
+class _Reader:
+    """Reads the tables of a problem file, naming the key of whatever fails."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def fail(self, key, msg):
+        raise ProblemFileError(f"{self.path}: key {key!r}: {msg}", key)
+
+    def need(self, table, key, where):
+        if key not in table:
+            self.fail(f"{where}.{key}" if where else key, "missing.")
+        return table[key]
+
+    def build(self, key, fn, *args, **kw):
+        try:
+            return fn(*args, **kw)
+        except SymgbtError as exc:
+            err = str(exc)
+        self.fail(key, err)
+
+    def table(self, key, value, what):
+        if not isinstance(value, dict):
+            self.fail(key, f"must be a table with {what}; got {type(value).__name__}.")
+        return value
+
+    def polytope(self, key, table, box_only=False):
+        self.table(key, table, "lo/hi" if box_only else "lo/hi or H/g")
+        extra = set(table) - {"lo", "hi", "H", "g"}
+        if extra:
+            self.fail(f"{key}.{sorted(extra)[0]}", "unknown key; expected lo/hi or H/g.")
+        box, poly = {"lo", "hi"} & set(table), {"H", "g"} & set(table)
+        if box and poly:
+            self.fail(key, "must give either lo/hi (a box) or H/g (a polytope), not both.")
+        if box:
+            return self.build(key, Box, self.need(table, "lo", key), self.need(table, "hi", key))
+        if box_only:
+            self.fail(key, "must give lo and hi.")
+        if poly:
+            return self.build(key, Polytope, self.need(table, "H", key),
+                              self.need(table, "g", key))
+        self.fail(key, "must give lo and hi (a box) or H and g (a polytope).")
+
+    def system(self, sysd):
+        self.table("system", sysd, "kind or the matrices A, B, G, Q, C, R, dt")
+        kind = sysd.get("kind")
+        if kind is not None:
+            if kind not in _BUILT_IN:
+                self.fail("system.kind", f"must be one of {sorted(_BUILT_IN)}; got {kind!r}.")
+            extra = set(sysd) - {"kind", "dim", "dt", "process_noise", "measurement_noise", "C"}
+            if extra:
+                self.fail(f"system.{sorted(extra)[0]}", "unknown key for a built-in system.")
+            args = {k: v for k, v in sysd.items() if k != "kind"}
+            return self.build("system", _BUILT_IN[kind], **args)
+        extra = set(sysd) - {"A", "B", "G", "Q", "C", "R", "dt", "position"}
+        if extra:
+            self.fail(f"system.{sorted(extra)[0]}",
+                      "unknown key; expected kind, or A, B, G, Q, C, R, dt, position.")
+        mats = {k: self.need(sysd, k, "system") for k in ("A", "B", "G", "Q", "C", "R", "dt")}
+        return self.build("system", LinearSystem, **mats, position=sysd.get("position", (0, 1)))
+
+    def start(self, st, n):
+        self.table("start", st, "mean and Sigma")
+        extra = set(st) - {"mean", "Sigma", "Lambda"}
+        if extra:
+            self.fail(f"start.{sorted(extra)[0]}", "unknown key; expected mean, Sigma, Lambda.")
+        mean = self.need(st, "mean", "start")
+        Sig = self.need(st, "Sigma", "start")
+        if np.isscalar(Sig):
+            Sig = float(Sig) * np.eye(n)
+        Lam = st.get("Lambda")
+        if Lam is not None and np.isscalar(Lam):
+            Lam = float(Lam) * np.eye(n)
+        return self.build("start", GaussianBelief, mean, Sig, Lam)
+
+    def key_of(self, parameter):
+        """The file key of a :class:`Problem` argument."""
+        if parameter in _SETTINGS:
+            return f"settings.{parameter}"
+        return parameter if parameter is not None else "settings"
+
+    def read(self, data):
+        unknown = set(data) - _TOP_KEYS
+        if unknown:
+            self.fail(sorted(unknown)[0], f"unknown key; expected some of {sorted(_TOP_KEYS)}.")
+        system = self.system(self.need(data, "system", ""))
+        start = self.start(self.need(data, "start", ""), system.n_states)
+        obs = data.get("obstacles", [])
+        if not isinstance(obs, list):
+            self.fail("obstacles", "must be an array of tables ([[obstacles]]).")
+        obstacles = [self.polytope(f"obstacles[{i}]", o) for i, o in enumerate(obs)]
+        goal = self.polytope("goal", self.need(data, "goal", ""))
+        bounds = self.polytope("bounds", self.need(data, "bounds", ""), box_only=True)
+        ubox = self.polytope("control_bounds", self.need(data, "control_bounds", ""))
+        vb = data.get("velocity_bounds")
+        vel = None if vb is None else self.polytope("velocity_bounds", vb, box_only=True)
+        settings = self.table("settings", data.get("settings", {}), "some of "
+                              f"{sorted(_SETTINGS)}")
+        extra = set(settings) - _SETTINGS
+        if extra:
+            self.fail(f"settings.{sorted(extra)[0]}",
+                      f"unknown key; expected some of {sorted(_SETTINGS)}.")
+        p_safe = self.need(data, "p_safe", "")
+        planner = self.table("planner", data.get("planner", {}), "name, mode, time_limit, "
+                             "seed and planner parameters")
+        try:
+            problem = Problem(system, start, obstacles, goal, bounds, ubox, p_safe,
+                              velocity_bounds=vel, **settings)
+            mode = planner.get("mode", "ct")
+            try:
+                model = models.model(problem, mode)
+            except SymgbtError as exc:
+                self.fail("planner.mode", str(exc))
+            model.check_feasible()
+        except ProblemFileError:
+            raise
+        except SymgbtError as exc:
+            self.fail(self.key_of(exc.parameter), str(exc))
+        return problem, dict(planner)

@@ -1,0 +1,207 @@
+"""The belief-model interface: everything that differs between belief models."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from ..errors import ArgumentTypeError
+from ..problem import Problem
+
+__all__ = ["BeliefModel"]
+
+
+class BeliefModel(ABC):
+    """A belief model of a problem: how beliefs evolve, are checked and are steered.
+
+    A model owns everything that differs between models (continuous-time or discrete-time
+    checks, LTI or not, one gain or several): the feedback gain(s), the nominal over one or
+    several intervals, the steering control toward a sampled point, the interval check
+    (kernel call, verdict, belief after the update), the steady state and the feasibility
+    checks with their error messages, the belief along a plan, the interval's cost pieces,
+    and the controller the plan assumes in closed loop. The planners, :class:`~symgbt.Plan`,
+    :mod:`symgbt.montecarlo` and :mod:`symgbt.plotting` talk to a model and never ask which
+    one it is.
+
+    Subclasses set :attr:`mode`, the name that picks them in ``sg.plan(..., mode=...)``.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    backend : {"auto", "jit", "sx"}
+        Backend of the compiled interval kernel.
+
+    Attributes
+    ----------
+    problem : Problem
+        The problem.
+    constraints : Constraints
+        Its constraints (order, names and kinds).
+    gain : ndarray, shape (m, n)
+        The feedback gain of the controller the model assumes.
+    end : tuple of ndarray
+        The belief ``(mean, Sigma, Lambda)`` after the update at the end of the interval
+        last checked (views that the next check overwrites).
+    """
+
+    #: The name of the model (``plan.mode``).
+    mode = None
+
+    def __init__(self, problem, backend="auto"):
+        if not isinstance(problem, Problem):
+            raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
+                                    "problem")
+        self.problem = problem
+        self.constraints = problem.constraints
+        self.backend = backend
+
+    @property
+    def kinds(self):
+        """The kind of each constraint (``"obstacle"``, ``"workspace"``, ..., ``"control"``)."""
+        return self.constraints.kinds
+
+    @property
+    def names(self):
+        """The readable name of each constraint."""
+        return self.constraints.names
+
+    # ---------------------------------------------------------------- feasibility
+    @abstractmethod
+    def check_feasible(self):
+        """Raise when no plan can exist under this model.
+
+        Raises
+        ------
+        InvalidGoalError
+            When the model's own steady-state spread cannot meet the goal test.
+        InfeasibleControlError
+            When the feedback's spread leaves no nominal control inside the control set.
+        """
+
+    # ---------------------------------------------------------------- planning
+    @abstractmethod
+    def steering(self, max_steps):
+        """The steering of one search: proposes the nominal control of an edge.
+
+        Parameters
+        ----------
+        max_steps : int
+            Most measurement intervals of one edge.
+
+        Returns
+        -------
+        object
+            Called as ``steer(mean, key, k, candidates, n_candidates, steer)``; returns the
+            chosen control or None (see the LTI models); ``steer.reach`` is the largest
+            distance the mean can move in one edge of ``max_steps`` intervals.
+        """
+
+    @abstractmethod
+    def check(self, mean, Sigma, Lambda, u):
+        """Check one measurement interval from a belief under a nominal control.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        int
+            ``-1`` when valid, else the index of the violated constraint; :attr:`end`
+            then holds the belief after the update at the interval's end.
+        """
+
+    @abstractmethod
+    def interval_length(self, mean, u):
+        """Length of the nominal path in the workspace over one interval.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        float
+        """
+
+    # ---------------------------------------------------------------- plans
+    @abstractmethod
+    def trajectory(self, controls):
+        """The expected belief from the problem's start under ``controls``.
+
+        Parameters
+        ----------
+        controls : array_like, shape (k, m)
+            One nominal control per measurement interval.
+
+        Returns
+        -------
+        BeliefTrajectory
+            On the model's grid (dense for a continuous-time model).
+        """
+
+    @classmethod
+    @abstractmethod
+    def belief_dynamics(cls, system, gain):
+        """The belief dynamics of the model for a system and gain (no problem needed).
+
+        What a saved plan needs to re-propagate its belief between grid points.
+
+        Parameters
+        ----------
+        system : LinearSystem
+            The system.
+        gain : array_like, shape (m, n)
+            The feedback gain.
+
+        Returns
+        -------
+        object
+            With ``system``, ``K``, ``propagate`` and ``flow``.
+        """
+
+    @classmethod
+    @abstractmethod
+    def dense_means(cls, plan):
+        """The nominal means of a plan on its dense grid (``k m + 1`` points).
+
+        Parameters
+        ----------
+        plan : Plan
+            A plan of this model.
+
+        Returns
+        -------
+        ndarray, shape (k m + 1, n)
+        """
+
+    # ---------------------------------------------------------------- closed loop
+    @abstractmethod
+    def feedback(self, controls, fine_steps):
+        """The controller the plan assumes, for the Monte-Carlo simulation.
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+            The plan's nominal controls.
+        fine_steps : int
+            Fine steps per measurement interval.
+
+        Returns
+        -------
+        object
+            ``begin(k, d)`` at the start of interval ``k``, ``step(j, d) -> (d, u)`` for
+            fine step ``j`` of it, and ``control(k, d)``, the control at ``t_k``; ``held``
+            says whether ``u`` is constant over an interval.
+        """
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self.problem!r})"

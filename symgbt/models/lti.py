@@ -1,0 +1,764 @@
+"""The belief models of linear time-invariant systems: continuous-time (CT) and the
+discrete-time baseline (DT).
+
+Both take the exact LTI flow: the nominal mean over ``k`` whole intervals under one control
+is ``x_k = Φ_k x + Ψ_k u`` (``Φ_k = F^k``, ``Ψ_k = Σ_{i<k} F^i H``), so the least-squares
+control that brings the sampled coordinates of the mean to a sample is ``Ψ_k⁺ (s − Φ_k x)``.
+The steering clips it into ``U`` tightened by the feedback's largest control spread over the
+transient from the start (the spread peaks just after the first update, above its steady
+value), where the control chance constraints can hold.
+
+* :class:`ContinuousLTI` (``mode="ct"``): the hybrid belief of Theorem 1 with the continuous
+  gain, every interval checked on the dense grid of ``m`` sub-steps by the compiled kernel:
+  ``h ≥ 0`` and, with ``check="barrier"``, ``ḣ + λh ≥ 0`` at every grid point (both sides of
+  every measurement); with ``risk="tight"`` the risks each constraint needs, summed, against
+  ``P_safe``. Its controller feeds back the continuously predicted estimate.
+* :class:`DiscreteLTI` (``mode="dt"``): the discrete-time GBT baseline (discrete LQR gain,
+  eqs. discreteKF1–4) checked at the measurement times only: the control faces at the start
+  of each interval with ``K_d Λ⁺ K_dᵀ`` (the feedback is computed there and held), the state
+  constraints at its end. Its controller holds the feedback over each interval.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import linprog
+
+from .._linalg import exact_flow
+from ..barriers import quantile_risk, risk_quantile
+from ..belief import BeliefTrajectory
+from ..constraints import goal_risk
+from ..dynamics import BeliefDynamics, DiscreteBeliefDynamics, kalman_update
+from ..errors import InfeasibleControlError, InvalidGoalError
+from ..geometry import Box
+from ..kernels import IntervalKernel, interval_reference
+from ..systems import check_gain, dlqr_gain
+from ._base import BeliefModel
+
+__all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
+
+
+class _LTIModel(BeliefModel):
+    """What the CT and DT models of an LTI system share."""
+
+    #: Name of the gain in messages.
+    _gain_name = None
+
+    def __init__(self, problem, gain=None, backend="auto"):
+        super().__init__(problem, backend)
+        self.system = problem.system
+        if gain is None:
+            K = self._default_gain(problem)
+            self._gain_label = self._gain_name
+        else:
+            K = check_gain(problem.system, gain, "gain")
+            self._gain_label = "the given gain"
+        self.dynamics = self.belief_dynamics(self.system, K)
+        self.gain = self.dynamics.K
+        self.substeps = problem.substeps
+        self.tables = self._grid_tables()
+        self._kernel = None
+        self.end = None
+        # The nominal path of one interval: straight under a constant control when A = 0,
+        # else the positions on the dense grid, P = T [x; u].
+        s, pos = self.system, list(self.system.position)
+        self._straight = not np.any(s.A)
+        self._H_pos = s.discretize()[1][pos]
+        dense = self._dense_tables()
+        self._T = np.concatenate([dense.Phi[:, pos, :], dense.Psi[:, pos, :]], axis=2).reshape(
+            -1, s.n_states + s.n_controls)
+
+    # ---------------------------------------------------------------- pieces
+    @classmethod
+    def _default_gain(cls, problem):
+        raise NotImplementedError
+
+    def _grid_tables(self):
+        raise NotImplementedError
+
+    def _dense_tables(self):
+        """The exact flow on the dense grid of one interval (what the nominal path uses)."""
+        raise NotImplementedError
+
+    def trajectory(self, controls):
+        """The expected belief from the problem's start under ``controls``.
+
+        Parameters
+        ----------
+        controls : array_like, shape (k, m)
+            One nominal control per measurement interval (``k = 0``: the start alone).
+
+        Returns
+        -------
+        BeliefTrajectory
+        """
+        start = self.problem.start
+        controls = np.asarray(controls, dtype=float).reshape(-1, self.system.n_controls)
+        if len(controls) == 0:  # the start already meets the goal test
+            return BeliefTrajectory([0.0], start.mean[None], start.Sigma[None],
+                                    start.Lambda[None], controls=controls,
+                                    dynamics=self.dynamics)
+        return self._propagate(start, controls)
+
+    # ---------------------------------------------------------------- steady state
+    def steady_state(self, start=None, max_intervals=1000, tol=1e-12):
+        """The periodic steady state of the covariances under repeated intervals.
+
+        Parameters
+        ----------
+        start : GaussianBelief, optional
+            Where to start the iteration (zero covariances by default); the transient from
+            it is returned too.
+        max_intervals : int
+            Iteration cap.
+        tol : float
+            Convergence tolerance on the posterior covariances.
+
+        Returns
+        -------
+        dict
+            ``Sigma``, ``Lambda`` (grid over one steady interval, (N, n, n)), ``Gamma_meas``
+            (total covariance at a measurement time, after the update) and
+            ``Lambda_transient`` (every grid point of every interval until convergence).
+        """
+        tab, C, R = self.tables, self.system.C, self.system.R
+        n = self.system.n_states
+        S, L = np.zeros((n, n)), np.zeros((n, n))
+        if start is not None:
+            S, L = start.Sigma.copy(), start.Lambda.copy()
+        transient = []
+        for _ in range(max_intervals):
+            _, Sg, Lg = tab.flow(None, S, L)
+            transient.append(Lg)
+            Sp, Lp = kalman_update(C, R, Sg[-1], Lg[-1])
+            done = max(np.abs(Sp - S).max(), np.abs(Lp - L).max()) <= tol * (1 + np.abs(Lp).max())
+            S, L = Sp, Lp
+            if done:
+                break
+        _, Sg, Lg = tab.flow(None, S, L)
+        return {"Sigma": Sg, "Lambda": Lg, "Gamma_meas": S + L,
+                "Lambda_transient": np.concatenate(transient + [Lg])}
+
+    def check_feasible(self):
+        """Raise when the model's steady state rules every plan out.
+
+        The goal must be large enough for the goal test ``P(x ∈ X_goal) ≥ 1 − P_safe`` at
+        the steady-state spread, even at its centre; and with the steady-state estimate
+        covariance ``Λ∞`` the control ``u = ǔ − K(x̂ − x̌)`` spreads by
+        ``σ_j = sqrt(βⱼᵀKΛ∞Kᵀβⱼ)`` along each face of ``U``: some nominal ``ǔ`` must keep
+        every face with its risk, ``{ǔ : βⱼᵀǔ ≥ ηⱼ + c(δⱼ)σⱼ} ≠ ∅``.
+
+        Raises
+        ------
+        InvalidGoalError
+            When the goal is too small for the spread.
+        InfeasibleControlError
+            When the tightened control set is empty.
+        """
+        p = self.problem
+        steady = self.steady_state()
+        pos = list(self.system.position)
+        inside = p.goal.intersect(p.bounds)
+        risk = goal_risk(p.goal, inside.chebyshev_center, steady["Gamma_meas"][np.ix_(pos, pos)])
+        if risk > p.p_safe:
+            raise InvalidGoalError(
+                f"goal must be large enough for the goal test P(x in goal) >= 1 - p_safe; even "
+                f"at its centre the steady-state spread of the {self.mode.upper()} model leaves "
+                f"{risk:.3g} > p_safe = {p.p_safe:g} outside it.", "goal")
+        U = p.control_bounds
+        Hn, gn = U.unit_faces
+        sig = control_spread(U, self.gain, steady["Lambda"])
+        ctrl = ~p.state_columns
+        if p.risk == "uniform":
+            c = p.quantiles[ctrl]
+        else:
+            c = np.full(len(gn), risk_quantile(p.p_safe / len(gn)))
+        res = linprog(np.zeros(Hn.shape[1]), A_ub=Hn, b_ub=gn - c * sig,
+                      bounds=[(None, None)] * Hn.shape[1], method="highs")
+        if res.status == 2:
+            raise InfeasibleControlError(
+                f"control_bounds must leave room for the feedback's spread: with "
+                f"{self._gain_label} the steady-state control spreads by σ = "
+                f"{np.array2string(sig, precision=3)} along the faces, and with c(δ) = "
+                f"{c.max():.3g} no nominal control keeps every face (the tightened set is "
+                f"empty). Widen control_bounds, raise p_safe or use a gentler gain.",
+                "control_bounds")
+
+    # ---------------------------------------------------------------- steering
+    def steering(self, max_steps):
+        """The least-squares steering of one search (see the module docstring).
+
+        Parameters
+        ----------
+        max_steps : int
+            Most measurement intervals of one edge.
+
+        Returns
+        -------
+        LeastSquaresSteering
+        """
+        return LeastSquaresSteering(self, max_steps)
+
+    def interval_length(self, mean, u):
+        """Length of the nominal path in the workspace over one interval (dense grid).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        float
+        """
+        if self._straight:
+            dp = self._H_pos @ u
+            return math.sqrt(dp @ dp)
+        P = (self._T @ np.concatenate([mean, u])).reshape(self.substeps + 1, -1)
+        dP = P[1:] - P[:-1]
+        return float(np.sqrt(np.einsum("ij,ij->i", dP, dP)).sum())
+
+    # ---------------------------------------------------------------- checking
+    @property
+    def kernel(self):
+        """The compiled interval kernel of this model (built on first use)."""
+        if self._kernel is None:
+            self._build_kernel()
+        return self._kernel
+
+    def reference(self, mean, Sigma, Lambda, u, risk=None):
+        """The interval of :meth:`check` evaluated by the numpy reference (no kernel).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start.
+        u : ndarray, shape (m,)
+            Nominal control.
+        risk : {"uniform", "tight"}, optional
+            The problem's allocation by default; ``"tight"`` adds each constraint's
+            capacity and the risk needed per grid point.
+
+        Returns
+        -------
+        IntervalOutput
+            On the model's grid (:attr:`tables`).
+        """
+        p = self.problem
+        return interval_reference(self.dynamics, p.constraints, p.quantiles, mean, Sigma,
+                                  Lambda, u, risk=p.risk if risk is None else risk,
+                                  tables=self.tables, **self._check_settings())
+
+    def _build_kernel(self):
+        p = self.problem
+        k = IntervalKernel(self.dynamics, p.constraints, p.quantiles, risk=p.risk,
+                           backend=self.backend, tables=self.tables, **self._check_settings())
+        self._kernel = k
+        out = k._result
+        self._h, self._cond = out.h, out.condition
+        self._cap, self._risk = out.capacity, out.risk
+        self.end = (out.mean, out.Sigma, out.Lambda)
+        self._x, self._S, self._L, self._u = k.inputs
+        n = self.system.n_states
+        self._Sv, self._Lv = self._S.reshape(n, n), self._L.reshape(n, n)
+        self._n_state = self.constraints.n_state
+        self._barrier = self.problem.check == "barrier"
+        self._p_safe = self.problem.p_safe
+
+    def check(self, mean, Sigma, Lambda, u):
+        """Check one measurement interval (see the module docstring).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        int
+            ``-1`` when valid, else the index of the violated constraint (the first at the
+            first failing grid point; in tight mode the one with the least capacity there).
+        """
+        if self._kernel is None:
+            self._build_kernel()
+        self._x[:] = mean
+        self._Sv[...] = Sigma
+        self._Lv[...] = Lambda
+        self._u[:] = u
+        self._kernel.evaluate_loaded()
+        return self._verdict()
+
+    # ---------------------------------------------------------------- closed loop
+    def feedback(self, controls, fine_steps):
+        """The controller the plan assumes, for the Monte-Carlo simulation.
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+            The plan's nominal controls.
+        fine_steps : int
+            Fine steps per measurement interval.
+
+        Returns
+        -------
+        ContinuousFeedback or HeldFeedback
+        """
+        return self._feedback_type(self.system, self.gain, np.asarray(controls, float),
+                                   self.system.dt / fine_steps, fine_steps)
+
+
+class ContinuousLTI(_LTIModel):
+    """The continuous-time belief model of an LTI system (see the module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (its ``gain``, ``substeps``, ``risk``, ``check``, ``barrier_rate``).
+    gain : array_like, shape (m, n), optional
+        Feedback gain; the problem's (continuous LQR by default).
+    backend : {"auto", "jit", "sx"}
+        Kernel backend.
+    """
+
+    mode = "ct"
+    _gain_name = "the continuous LQR gain"
+
+    @classmethod
+    def _default_gain(cls, problem):
+        return problem.gain
+
+    @classmethod
+    def belief_dynamics(cls, system, gain):
+        """The continuous-time hybrid belief dynamics.
+
+        Parameters
+        ----------
+        system : LinearSystem
+            The system.
+        gain : array_like, shape (m, n)
+            The feedback gain.
+
+        Returns
+        -------
+        BeliefDynamics
+        """
+        return BeliefDynamics(system, gain)
+
+    @classmethod
+    def dense_means(cls, plan):
+        """The nominal means of a plan on its dense grid: its belief's own grid.
+
+        Parameters
+        ----------
+        plan : Plan
+            A plan of this model.
+
+        Returns
+        -------
+        ndarray, shape (k m + 1, n)
+        """
+        return plan.belief.means
+
+    def _grid_tables(self):
+        return self.dynamics.flow_tables(self.substeps)
+
+    _dense_tables = _grid_tables
+
+    def _propagate(self, start, controls):
+        return self.dynamics.propagate(start, controls, substeps=self.substeps)
+
+    def _check_settings(self):
+        p = self.problem
+        return dict(substeps=p.substeps, barrier_rate=p.barrier_rate, check=p.check)
+
+    def _verdict(self):
+        if self._risk is not None:
+            r = self._risk
+            if r.max() <= self._p_safe:
+                return -1
+            i = int(np.argmax(r > self._p_safe))
+            return int(np.argmin(self._cap[i]))
+        h = self._h
+        if self._barrier:
+            if h.min() >= 0.0 and self._cond.min() >= 0.0:
+                return -1
+            bad = (h < 0.0) | (self._cond < 0.0)
+        else:
+            if h.min() >= 0.0:
+                return -1
+            bad = h < 0.0
+        i = int(np.argmax(bad.any(axis=1)))
+        return int(np.argmax(bad[i]))
+
+    @property
+    def _feedback_type(self):
+        return ContinuousFeedback
+
+
+class DiscreteLTI(_LTIModel):
+    """The discrete-time baseline belief model of an LTI system (see the module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (its ``risk``; the DT check is ``h ≥ 0`` at measurement times).
+    gain : array_like, shape (m, n), optional
+        Discrete feedback gain; the discrete LQR gain with identity weights by default.
+    backend : {"auto", "jit", "sx"}
+        Kernel backend.
+    """
+
+    mode = "dt"
+    _gain_name = "the discrete LQR gain"
+
+    @classmethod
+    def _default_gain(cls, problem):
+        return dlqr_gain(problem.system)
+
+    @classmethod
+    def belief_dynamics(cls, system, gain):
+        """The discrete-time belief dynamics (measurement times only).
+
+        Parameters
+        ----------
+        system : LinearSystem
+            The system.
+        gain : array_like, shape (m, n)
+            The discrete feedback gain.
+
+        Returns
+        -------
+        DiscreteBeliefDynamics
+        """
+        return DiscreteBeliefDynamics(system, gain)
+
+    @classmethod
+    def dense_means(cls, plan):
+        """The nominal means of a plan on the dense grid, re-propagated exactly.
+
+        The DT belief lives at the measurement times; its nominal mean between them is the
+        same exact LTI flow as the continuous-time model's.
+
+        Parameters
+        ----------
+        plan : Plan
+            A plan of this model.
+
+        Returns
+        -------
+        ndarray, shape (k m + 1, n)
+        """
+        dyn = BeliefDynamics(plan.system, plan.gain)
+        return dyn.propagate(plan.belief[0], plan.controls, substeps=plan.substeps).means
+
+    def _grid_tables(self):
+        return self.dynamics.grid_tables()
+
+    def _dense_tables(self):
+        return BeliefDynamics(self.system, self.gain).flow_tables(self.substeps)
+
+    def _propagate(self, start, controls):
+        return self.dynamics.propagate(start, controls)
+
+    def _check_settings(self):
+        return dict(substeps=1, barrier_rate=None, check="dense")
+
+    def _verdict(self):
+        ns = self._n_state
+        if self._risk is not None:
+            # Boole at t_k: states and the held control there; at t_{k+1}: the states (its
+            # control is checked at the start of the next interval).
+            if self._risk[0] > self._p_safe:
+                return int(np.argmin(self._cap[0]))
+            if quantile_risk(self._cap[1, :ns]).sum() > self._p_safe:
+                return int(np.argmin(self._cap[1, :ns]))
+            return -1
+        h0, h1 = self._h[0], self._h[1, :ns]
+        if h0.min() >= 0.0 and h1.min() >= 0.0:
+            return -1
+        if h0.min() < 0.0:
+            return int(np.argmax(h0 < 0.0))
+        return int(np.argmax(h1 < 0.0))
+
+    @property
+    def _feedback_type(self):
+        return HeldFeedback
+
+
+# --------------------------------------------------------------------------- steering
+class LeastSquaresSteering:
+    """The steering of one search for an LTI model (see the module docstring).
+
+    Parameters
+    ----------
+    model : ContinuousLTI or DiscreteLTI
+        The model.
+    max_steps : int
+        Most measurement intervals of one edge.
+
+    Attributes
+    ----------
+    reach : float
+        The largest distance, in the sampled coordinates, that the mean moves in one edge
+        of ``max_steps`` intervals under a control of the (tightened) control set.
+    """
+
+    def __init__(self, model, max_steps):
+        p, s = model.problem, model.system
+        idx = p.sample_indices
+        F, H = s.discretize()[:2]
+        PhiK, PsiK = [np.eye(s.n_states)], [np.zeros((s.n_states, s.n_controls))]
+        for _ in range(max_steps):
+            PhiK.append(F @ PhiK[-1])
+            PsiK.append(F @ PsiK[-1] + H)
+        self._PhiK = [P[idx] for P in PhiK]
+        PsiKs = [P[idx] for P in PsiK]
+        self._PsiKT = [np.ascontiguousarray(P.T) for P in PsiKs]
+        self._pinv = [np.linalg.pinv(P) if k else None for k, P in enumerate(PsiKs)]
+        # The steering box: U tightened by the largest spread of the control, the transient
+        # from the start included.
+        U = p.control_bounds
+        Hn, gn = U.unit_faces
+        steady = model.steady_state(start=p.start)
+        sig = control_spread(U, model.gain, steady["Lambda_transient"])
+        c = p.quantiles[~p.state_columns]
+        self._U_H, self._U_g_tight, self._U_g = Hn, gn - c * sig, gn
+        self._box = isinstance(U, Box)
+        if self._box:
+            d = U.dim
+            self._lo = U.lo + (c * sig)[d:]
+            self._hi = U.hi - (c * sig)[:d]
+            corners = np.array(np.meshgrid(*zip(self._lo, self._hi))).reshape(d, -1).T
+        else:
+            corners = U.vertices()
+        self.reach = float(np.max(np.linalg.norm(corners @ self._PsiKT[max_steps], axis=1)))
+
+    def __call__(self, mean, key, k, candidates, n_candidates, steer):
+        """The nominal control of an edge: the candidate whose mean ends nearest the sample.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the edge's start.
+        key : ndarray, shape (ns,)
+            The sample, on the sampled coordinates.
+        k : int
+            Intervals of the edge.
+        candidates : ndarray, shape (n_candidates + 1, m)
+            Controls drawn in the bounding box of ``U``; the last row is scratch space for
+            the steering control.
+        n_candidates : int
+            How many of the rows are drawn candidates.
+        steer : bool
+            Whether to add the least-squares steering control.
+
+        Returns
+        -------
+        ndarray, shape (m,) or None
+            None when no candidate lies in ``U``.
+        """
+        nc = n_candidates
+        cands = candidates
+        r = key - self._PhiK[k] @ mean                    # what the control must add
+        if steer:
+            u = cands[nc]
+            np.dot(self._pinv[k], r, out=u)
+            if self._box:
+                np.minimum(np.maximum(u, self._lo, out=u), self._hi, out=u)
+                cands = cands if nc else cands[nc:]
+            else:
+                ok = (self._U_H @ u <= self._U_g_tight).all()
+                cands = cands if ok else cands[:nc]
+        else:
+            cands = cands[:nc]
+        if not self._box:
+            cands = cands[(cands @ self._U_H.T <= self._U_g).all(axis=1)]
+            if len(cands) == 0:
+                return None
+        if len(cands) == 1:
+            return cands[0]
+        diff = cands @ self._PsiKT[k] - r
+        return cands[int(np.argmin((diff * diff).sum(axis=1)))]
+
+
+def control_spread(control_bounds, K, Lambda):
+    """Largest spread ``max_t sqrt(βⱼᵀKΛ(t)Kᵀβⱼ)`` of the feedback along each face of ``U``.
+
+    Parameters
+    ----------
+    control_bounds : Polytope
+        The control set ``U``.
+    K : ndarray, shape (m, n)
+        The feedback gain.
+    Lambda : ndarray, shape (N, n, n)
+        Estimate covariances over time.
+
+    Returns
+    -------
+    ndarray, shape (faces,)
+    """
+    kb = control_bounds.unit_faces[0] @ K                              # rows βᵀK (sign-free)
+    s2 = np.einsum("kn,Nnm,km->Nk", kb, Lambda, kb)
+    return np.sqrt(np.maximum(s2, 0.0)).max(axis=0)
+
+
+# --------------------------------------------------------------------------- closed loop
+class ContinuousFeedback:
+    """``u(t) = ǔ_k − K d(t)`` on the continuously predicted estimate, ``ḋ = (A − BK) d``.
+
+    ``d = x̂ − x̌`` is the deviation of the estimate from the nominal (error coordinates of
+    the Monte-Carlo simulation).
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The system.
+    gain : ndarray, shape (m, n)
+        The feedback gain.
+    controls : ndarray, shape (k, m)
+        The nominal controls.
+    step : float
+        The fine time step.
+    fine_steps : int
+        Fine steps per interval.
+    """
+
+    held = False
+
+    def __init__(self, system, gain, controls, step, fine_steps):
+        self.controls = controls
+        self.gain_T = gain.T.copy()
+        self.closed_T = expm((system.A - system.B @ gain) * step).T.copy()
+
+    def control(self, k, d):
+        """The control at ``t_k`` for deviations ``d``.
+
+        Parameters
+        ----------
+        k : int
+            Interval index.
+        d : ndarray, shape (c, n)
+            Deviations of the estimate from the nominal.
+
+        Returns
+        -------
+        ndarray, shape (c, m)
+        """
+        return self.controls[k] - d @ self.gain_T
+
+    def begin(self, k, d):
+        """Start interval ``k`` (after the update at ``t_k``).
+
+        Parameters
+        ----------
+        k : int
+            Interval index.
+        d : ndarray, shape (c, n)
+            Deviations at ``t_k``.
+        """
+        self._uk = self.controls[k]
+
+    def step(self, j, d):
+        """Advance the deviations by one fine step; return them and the control.
+
+        Parameters
+        ----------
+        j : int
+            Fine step within the interval (1 .. fine_steps).
+        d : ndarray, shape (c, n)
+            Deviations one fine step earlier.
+
+        Returns
+        -------
+        d, u : ndarray
+        """
+        d = d @ self.closed_T
+        return d, self._uk - d @ self.gain_T
+
+
+class HeldFeedback:
+    """``u_k = ǔ_k − K_d d_k`` computed at ``t_k`` after the update and held until ``t_{k+1}``.
+
+    Then ``d(t_k + τ) = (Φ(τ) − Ψ(τ) K_d) d_k``.
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The system.
+    gain : ndarray, shape (m, n)
+        The discrete feedback gain.
+    controls : ndarray, shape (k, m)
+        The nominal controls.
+    step : float
+        The fine time step.
+    fine_steps : int
+        Fine steps per interval.
+    """
+
+    held = True
+
+    def __init__(self, system, gain, controls, step, fine_steps):
+        self.controls = controls
+        self.gain_T = gain.T.copy()
+        n = system.n_states
+        D = np.empty((fine_steps + 1, n, n))               # Φ(τ_j) − Ψ(τ_j) K_d
+        for j in range(fine_steps + 1):
+            P, Q, _ = exact_flow(system.A, system.B, np.zeros((n, n)), j * step)
+            D[j] = P - Q @ gain
+        self.held_T = np.swapaxes(D, 1, 2).copy()
+
+    def control(self, k, d):
+        """The control at ``t_k`` for deviations ``d``.
+
+        Parameters
+        ----------
+        k : int
+            Interval index.
+        d : ndarray, shape (c, n)
+            Deviations of the estimate from the nominal.
+
+        Returns
+        -------
+        ndarray, shape (c, m)
+        """
+        return self.controls[k] - d @ self.gain_T
+
+    def begin(self, k, d):
+        """Start interval ``k``: compute the held control from the deviations at ``t_k``.
+
+        Parameters
+        ----------
+        k : int
+            Interval index.
+        d : ndarray, shape (c, n)
+            Deviations at ``t_k`` (after the update).
+        """
+        self._dk = d
+        self._u = self.control(k, d)
+
+    def step(self, j, d):
+        """The deviations ``j`` fine steps into the interval, and the held control.
+
+        Parameters
+        ----------
+        j : int
+            Fine step within the interval (1 .. fine_steps).
+        d : ndarray, shape (c, n)
+            Deviations one fine step earlier (unused: the held loop is exact from ``t_k``).
+
+        Returns
+        -------
+        d, u : ndarray
+        """
+        return self._dk @ self.held_T[j], self._u
