@@ -19,61 +19,50 @@ Prints the tables and writes ``benchmarks/results/bench_planners.json``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import os
-import platform
-import sys
 import time
 import tracemalloc
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 import symgbt as sg
-from symgbt.planners import BeliefTree, FirstSolution, IterationLimit, TimeLimit
+from symgbt.experiments import run_specs, sweep
+from symgbt.planners import BeliefTree, IterationLimit
 
 LIMIT = {"single_integrator": 30.0, "double_integrator": 60.0}
 SST_BUDGET = {"single_integrator": 3.0, "double_integrator": 5.0}
 SHORT = {"single_integrator": "SI", "double_integrator": "DI"}
+VARIANTS = {"lambda1": {"barrier_rate": 1.0}, "dense": {"check": "dense"}}
 
 
-def run_one(job):
-    env, system, planner, mode, seed, variant, limit, sst_budget = job
-    p = sg.benchmarks.problem(env, system=system)
-    if variant == "lambda1":
-        p = p.replace(barrier_rate=1.0)
-    elif variant == "dense":
-        p = p.replace(check="dense")
-    if planner == "sst":
-        stop = TimeLimit(limit) | (FirstSolution() & TimeLimit(sst_budget))
-        r = sg.plan(p, "sst", mode, seed=seed, stop=stop, time_limit=None)
-    else:
-        r = sg.plan(p, "rrt", mode, seed=seed, time_limit=limit)
-    st = r.stats
-    return {
-        "env": env, "system": system, "planner": planner, "mode": mode, "seed": seed,
-        "variant": variant, "solved": r.solved, "cost": r.cost if r.solved else None,
-        "time_to_first_solution": st["time_to_first_solution"],
-        "iterations": st["iterations"], "elapsed": st["elapsed"],
-        "iterations_per_second": st["iterations_per_second"], "nodes": st["nodes"],
-        "rejected": st["rejected"],
-    }
+def specs(seeds, variant_seeds, variant_limit):
+    """The suite cells, then the CT-RRT variants, as harness runs."""
+    out = []
+    for system in sg.benchmarks.SYSTEMS:
+        out += run_specs([system], runs=seeds, time_limit=LIMIT[system],
+                         sst_time=SST_BUDGET[system])
+    for variant, changes in VARIANTS.items():
+        out += run_specs(sg.benchmarks.SYSTEMS, planners=["rrt"], modes=["ct"],
+                         runs=variant_seeds, time_limit=variant_limit, variant=variant,
+                         changes=changes)
+    return out
 
 
 def summarise(rows):
-    solved = [r for r in rows if r["solved"]]
-    t1 = [r["time_to_first_solution"] for r in solved]
-    its = sum(r["iterations"] for r in rows)
-    secs = sum(r["elapsed"] for r in rows)
+    solved = [r for r in rows if r.solved]
+    t1 = [r.time_to_first_solution for r in solved]
+    its = sum(r.iterations for r in rows)
+    secs = sum(r.elapsed for r in rows)
     return {
         "runs": len(rows),
         "solved": len(solved),
         "median_t1": float(np.median(t1)) if t1 else None,
         "max_t1": float(np.max(t1)) if t1 else None,
         "it_per_s": its / secs if secs > 0 else None,
-        "median_nodes": float(np.median([r["nodes"] for r in rows])),
-        "mean_cost": float(np.mean([r["cost"] for r in solved])) if solved else None,
+        "median_nodes": float(np.median([r.nodes for r in rows])),
+        "mean_cost": float(np.mean([r.cost for r in solved])) if solved else None,
     }
 
 
@@ -141,28 +130,16 @@ def main(argv=None):
     # Compile (or load) every kernel once before the timed runs.
     for system in systems:
         for env in envs:
-            for mode in ("ct", "dt"):
+            for mode in sg.models.MODES:
                 sg.plan(sg.benchmarks.problem(env, system=system), "rrt", mode, seed=0,
                         max_iterations=1)
-    jobs = []
-    for system in systems:
-        for env in envs:
-            for mode in ("ct", "dt"):
-                for planner in ("rrt", "sst"):
-                    for seed in range(args.seeds):
-                        jobs.append((env, system, planner, mode, seed, "suite", LIMIT[system],
-                                     SST_BUDGET[system]))
-            for variant in ("lambda1", "dense"):
-                for seed in range(args.variant_seeds):
-                    jobs.append((env, system, "rrt", "ct", seed, variant, args.variant_limit,
-                                 None))
+    jobs = specs(args.seeds, args.variant_seeds, args.variant_limit)
     t0 = time.time()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        rows = list(pool.map(run_one, jobs, chunksize=1))
+    rows = sweep(jobs, workers=args.workers)
     wall = time.time() - t0
     groups = {}
     for r in rows:
-        key = (r["variant"], SHORT[r["system"]], r["env"], r["mode"].upper(), r["planner"].upper())
+        key = (r.variant or "suite", SHORT[r.system], r.env, r.mode.upper(), r.planner.upper())
         groups.setdefault(key, []).append(r)
     summary = {k: summarise(v) for k, v in groups.items()}
     keys = [("suite", SHORT[s], e, m, pl) for s in systems for e in envs
@@ -192,12 +169,11 @@ def main(argv=None):
     print(f"100,000-node DI tree: arrays {mem['array_bytes'] / 1e6:.1f} MB, traced peak "
           f"{mem['traced_peak_bytes'] / 1e6:.1f} MB")
     out = {
-        "machine": {"python": sys.version.split()[0], "platform": platform.platform(),
-                    "cpus": os.cpu_count(), "workers": args.workers},
-        "symgbt": sg.__version__, "wall_seconds": wall, "seeds": args.seeds,
+        "machine": {**sg.experiments.machine(), "workers": args.workers},
+        "wall_seconds": wall, "seeds": args.seeds,
         "summary": {" ".join(k): v for k, v in summary.items()},
         "sst_over_rrt_cost": ratios, "ct_vs_dt_per_iteration": periter, "tree_memory": mem,
-        "runs": rows,
+        "runs": [dataclasses.asdict(r) for r in rows],
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))

@@ -6,11 +6,12 @@ import numpy as np
 from scipy.linalg import expm
 
 
-def exact_flow(A, B, M, tau):
+def exact_flow(A, B, D, tau):
     """Return ``(Phi, Psi, W)`` of the LTI flow over a time ``tau >= 0``.
 
     ``Phi = e^{A tau}``, ``Psi = int_0^tau e^{A s} ds B`` and
-    ``W = int_0^tau e^{A s} M e^{A^T s} ds`` (Van Loan's block exponential).
+    ``W = int_0^tau e^{A s} D e^{A^T s} ds`` for a diffusion ``D = G Q Gᵀ`` (Van Loan's
+    block exponential).
     """
     n, m = B.shape
     blk = np.zeros((n + m, n + m))
@@ -20,7 +21,7 @@ def exact_flow(A, B, M, tau):
     Phi, Psi = E[:n, :n], E[:n, n:]
     van = np.zeros((2 * n, 2 * n))
     van[:n, :n] = -A
-    van[:n, n:] = M
+    van[:n, n:] = D
     van[n:, n:] = A.T
     V = expm(van * tau)
     W = V[n:, n:].T @ V[:n, n:]

@@ -40,7 +40,7 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- symbolic
-def belief_rhs(A, B, M, K, x, Sigma, Lambda, u):
+def belief_rhs(A, B, D, K, x, Sigma, Lambda, u):
     """Symbolic right-hand side of Theorem 1.
 
     Works on CasADi SX/MX symbols and on numeric matrices alike.
@@ -49,7 +49,7 @@ def belief_rhs(A, B, M, K, x, Sigma, Lambda, u):
     ----------
     A, B : casadi matrix
         Drift and input matrices.
-    M : casadi matrix
+    D : casadi matrix
         The diffusion ``G Q Gᵀ``.
     K : casadi matrix
         The feedback gain.
@@ -66,7 +66,7 @@ def belief_rhs(A, B, M, K, x, Sigma, Lambda, u):
     """
     Acl = A - ca.mtimes(B, K)
     xdot = ca.mtimes(A, x) + ca.mtimes(B, u)
-    Sdot = ca.mtimes(A, Sigma) + ca.mtimes(Sigma, A.T) + M
+    Sdot = ca.mtimes(A, Sigma) + ca.mtimes(Sigma, A.T) + D
     Ldot = ca.mtimes(Acl, Lambda) + ca.mtimes(Lambda, Acl.T)
     return xdot, Sdot, Ldot
 
@@ -179,7 +179,7 @@ class FlowTables:
         return X, S, L
 
 
-def _tables(A, B, M, Acl, dt, substeps):
+def _tables(A, B, D, Acl, dt, substeps):
     taus = np.linspace(0.0, dt, substeps + 1)
     n, mu = B.shape
     Phi = np.empty((substeps + 1, n, n))
@@ -188,7 +188,7 @@ def _tables(A, B, M, Acl, dt, substeps):
     Pcl = np.empty((substeps + 1, n, n))
     zero_b = np.zeros((n, 0))
     for j, tau in enumerate(taus):
-        Phi[j], Psi[j], W[j] = exact_flow(A, B, M, tau)
+        Phi[j], Psi[j], W[j] = exact_flow(A, B, D, tau)
         Pcl[j] = exact_flow(Acl, zero_b, np.zeros((n, n)), tau)[0]
     return FlowTables(taus, Phi, Psi, W, Pcl)
 

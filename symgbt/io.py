@@ -7,10 +7,10 @@ lists, floats and strings and back (exactly: floats survive a JSON round trip);
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
-import tomllib
 
 from . import models
 from .belief import GaussianBelief

@@ -167,7 +167,7 @@ def _build_layout(dyn, cons, tables):
     lay.add("u", dense(m, 1))
     lay.add("A", _pattern(s.A))
     lay.add("B", _pattern(s.B))
-    lay.add("M", _pattern(s.process_noise))
+    lay.add("D", _pattern(s.process_noise))
     lay.add("K", _pattern(dyn.K))
     lay.add("C", _pattern(s.C))
     lay.add("R", _pattern(s.R) | np.eye(p, dtype=bool))
@@ -238,7 +238,7 @@ def _build_functions(dyn, cons, layout, risk, check, name):
     n = s.n_states
     sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
     x0, S0, L0, u = sym["x0"], sym["S0"], sym["L0"], sym["u"]
-    A, B, M, K = sym["A"], sym["B"], sym["M"], sym["K"]
+    A, B, D, K = sym["A"], sym["B"], sym["D"], sym["K"]
     Phi, Psi, W, Pcl = sym["Phi"], sym["Psi"], sym["W"], sym["Phi_cl"]
     c, lam = sym["c"], sym["lam"]
     S0s = 0.5 * (S0 + S0.T)
@@ -248,7 +248,7 @@ def _build_functions(dyn, cons, layout, risk, check, name):
     x = ca.mtimes(Phi, x0) + ca.mtimes(Psi, u)
     S = ca.mtimes(ca.mtimes(Phi, S0s), Phi.T) + W
     L = ca.mtimes(ca.mtimes(Pcl, L0s), Pcl.T)
-    xd, Sd, Ld = belief_rhs(A, B, M, K, x, S, L, u)
+    xd, Sd, Ld = belief_rhs(A, B, D, K, x, S, L, u)
     # The barrier terms and their rates along ḃ (one symbolic derivative, barriers.py).
     state_fn, ctrl_fn = barrier_functions(n, s.n_controls)
     bd = ca.vertcat(xd, ca.vec(Sd), ca.vec(Ld))
@@ -473,7 +473,7 @@ class IntervalKernel:
         values = {
             "x0": np.zeros(n), "S0": np.zeros(n * n), "L0": np.zeros(n * n), "u": np.zeros(m),
             "A": _pack(s.A, sp["A"]), "B": _pack(s.B, sp["B"]),
-            "M": _pack(s.process_noise, sp["M"]), "K": _pack(self.dynamics.K, sp["K"]),
+            "D": _pack(s.process_noise, sp["D"]), "K": _pack(self.dynamics.K, sp["K"]),
             "C": _pack(s.C, sp["C"]), "R": _pack(s.R, sp["R"]),
             "Phi": stacked("Phi", tab.Phi), "Psi": stacked("Psi", tab.Psi),
             "W": stacked("W", tab.W), "Phi_cl": stacked("Phi_cl", tab.Phi_cl),

@@ -256,11 +256,11 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
                             "system.", "plan")
     n_rollouts = _positive_int("n_rollouts", n_rollouts)
     chunk_size = _positive_int("chunk_size", chunk_size)
-    m = plan.substeps
-    M = 4 * m if fine_steps is None else _positive_int("fine_steps", fine_steps)
-    if M % m:
-        raise ArgumentError(f"fine_steps must be a multiple of the plan's substeps m = {m}; "
-                            f"got {M}.", "fine_steps")
+    substeps = plan.substeps
+    fine_steps = 4 * substeps if fine_steps is None else _positive_int("fine_steps", fine_steps)
+    if fine_steps % substeps:
+        raise ArgumentError(f"fine_steps must be a multiple of the plan's substeps m = "
+                            f"{substeps}; got {fine_steps}.", "fine_steps")
     if isinstance(n_samples, bool) or not isinstance(n_samples, numbers.Integral) \
             or n_samples < 0:
         raise ArgumentError(f"n_samples must be an integer >= 0; got {n_samples!r}.",
@@ -276,7 +276,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         streams = [np.random.default_rng(c) for c in ss.spawn(blocks)]
     per_chunk = max(1, -(-chunk_size // SEED_BLOCK))
-    sim = _Simulator(problem, plan, M)
+    sim = _Simulator(problem, plan, fine_steps)
     acc = sim.accumulators(n_samples)
     done = 0
     for b0 in range(0, blocks, per_chunk):
@@ -374,7 +374,8 @@ class _Simulator:
     def run(self, noise, acc, keep):
         s = self.problem.system
         n, c = s.n_states, noise.rows
-        cons, ctrl, M, xn = self.constraints, self.controller, self.fine_steps, self.nominal
+        cons, ctrl, xn = self.constraints, self.controller, self.nominal
+        fine = self.fine_steps
         b0 = self.problem.start
         e = noise.normal(n) @ sqrt_psd(b0.Sigma)
         d = noise.normal(n) @ sqrt_psd(b0.Lambda)
@@ -412,8 +413,8 @@ class _Simulator:
         for k in range(self.n_intervals):
             ctrl.begin(k, d)
             held_bad = None
-            for j in range(1, M + 1):
-                i = k * M + j
+            for j in range(1, fine + 1):
+                i = k * fine + j
                 e = e @ self.Phi_T + noise.normal(n) @ self.noise_T
                 d, u = ctrl.step(j, d)
                 if ctrl.held:
@@ -423,7 +424,7 @@ class _Simulator:
                 else:
                     ctrl_bad = cons.control_violations(u)
                 x = xn[i] + d + e
-                if j == M:
+                if j == fine:
                     y = e @ self.C_T + noise.normal(p) @ self.R_root_T
                     Ly = y @ self.kalman_T[k]
                     e = e - Ly
@@ -441,10 +442,10 @@ class _Simulator:
         acc["kept"] += keep
 
     def report(self, acc, N, seed, confidence):
-        M = self.fine_steps
+        fine = self.fine_steps
         times = np.arange(self.steps + 1) * self.step
         # measurement times exactly
-        times[::M] = np.arange(self.n_intervals + 1) * self.dt
+        times[::fine] = np.arange(self.n_intervals + 1) * self.dt
         p_state = acc["state"] / N
         p_ctrl = acc["control"] / N
         p = p_state + p_ctrl
@@ -460,7 +461,7 @@ class _Simulator:
         _, Se = cov("se", "see")
         _, Sd = cov("sd", "sdd")
         return MonteCarloReport(
-            n_rollouts=N, seed=seed, fine_steps=M, mode=self.plan.mode,
+            n_rollouts=N, seed=seed, fine_steps=fine, mode=self.plan.mode,
             p_safe=self.problem.p_safe, confidence=confidence,
             success_probability=acc["success"] / N,
             collision_free_probability=acc["free"] / N,

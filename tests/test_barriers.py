@@ -120,21 +120,32 @@ def test_capacity_is_where_the_constraints_become_active():
 
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(0, 0.02), min_size=1, max_size=12), st.floats(0.05, 0.5))
-def test_water_filling_matches_the_convex_program(needs, p_safe):
+def test_water_filling_is_the_optimum_of_the_convex_program(needs, p_safe):
     alloc = B.allocate_risk(needs, p_safe)
-    ref = B.RiskAllocationProgram(len(needs)).solve(needs, p_safe)
+    prog = B.RiskAllocationProgram(len(needs))
+    ref = prog.solve(needs, p_safe)
     assert alloc.feasible == ref.feasible
-    if alloc.feasible:
-        # Same optimum: equal objective to solver precision; the maximiser is then close
-        # (the objective is flat to second order around it).
-        # (Clarabel's answer may exceed the budget by its feasibility tolerance, ~1e-9, which
-        # moves Σ log δ by up to ~1e-9 · Σ 1/δ_j.)
-        slack = 1e-8 * np.sum(1.0 / alloc.deltas)
-        assert np.sum(np.log(alloc.deltas)) == pytest.approx(np.sum(np.log(ref.deltas)),
-                                                             abs=slack)
-        np.testing.assert_allclose(alloc.deltas, ref.deltas, atol=1e-4 * p_safe)
-        assert alloc.deltas.sum() == pytest.approx(p_safe, rel=1e-9)
-        assert np.all(alloc.deltas >= np.asarray(needs) - 1e-15)
+    if not alloc.feasible:
+        return
+    w, d = np.asarray(needs), alloc.deltas
+    # Certificate (KKT of max Σ log δ s.t. δ ≥ w, Σ δ ≤ P): the budget is used, every
+    # constraint above its need sits at one level ν, and every one at its need has w ≥ ν.
+    assert d.sum() == pytest.approx(p_safe, rel=1e-9)
+    assert np.all(d >= w - 1e-15)
+    free = d > w
+    if free.any():
+        nu = d[free]
+        np.testing.assert_allclose(nu, nu[0], rtol=1e-12)
+        assert np.all(w[~free] >= nu[0] * (1 - 1e-9))
+    # The solver's answer is feasible up to its tolerance, so it is no better than the
+    # optimum, and equal to it when the solver reports an accurate optimum. (Clarabel's answer
+    # may exceed the budget by its feasibility tolerance, ~1e-9, which moves Σ log δ by up to
+    # ~1e-9 · Σ 1/δ_j.)
+    slack = 1e-8 * np.sum(1.0 / d)
+    assert np.sum(np.log(d)) >= np.sum(np.log(ref.deltas)) - slack
+    if prog.problem.status == "optimal":
+        assert np.sum(np.log(d)) == pytest.approx(np.sum(np.log(ref.deltas)), abs=slack)
+        np.testing.assert_allclose(d, ref.deltas, atol=1e-4 * p_safe)
 
 
 def test_infeasible_allocation():

@@ -147,3 +147,70 @@ def test_goal_test_bounds_the_exact_probability(rng):
 def test_the_factory_rejects_an_unknown_mode():
     with pytest.raises(sg.errors.ArgumentError, match=r"mode must be one of \('ct', 'dt'\)"):
         model(sg.benchmarks.problem("env1"), "hybrid")
+
+
+# --------------------------------------------------------------------------- steady state
+@pytest.mark.parametrize("mode", ["ct", "dt"])
+@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
+def test_steady_state_solves_the_discrete_lyapunov_equation(mode, system):
+    """At steady state Λ⁺ = Φ_cl Λ⁺ Φ_clᵀ + L S Lᵀ over one interval (Φ_cl = e^{(A−BK)Δt}
+    for the continuous gain, F − H K_d for the discrete one), with the steady Kalman gain
+    from the discrete Riccati equation."""
+    from scipy.linalg import expm, solve_discrete_are, solve_discrete_lyapunov
+
+    p = sg.benchmarks.problem("env1", system=system)
+    m = model(p, mode)
+    s = p.system
+    F, H, Qd = s.discretize()
+    # steady prior covariance of the Kalman filter (the filtering DARE), then its gain
+    P = solve_discrete_are(F.T, s.C.T, Qd, s.R)
+    S = s.C @ P @ s.C.T + s.R
+    L = np.linalg.solve(S, s.C @ P).T
+    K = m.gain
+    Fcl = expm((s.A - s.B @ K) * s.dt) if mode == "ct" else F - H @ K
+    lam = solve_discrete_lyapunov(Fcl, L @ S @ L.T)
+    ss = m.steady_state()
+    np.testing.assert_allclose(ss["Lambda"][0], lam, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(ss["Sigma"][-1], P, rtol=1e-8, atol=1e-12)   # prior
+    np.testing.assert_allclose(ss["Gamma_meas"], ss["Sigma"][0] + ss["Lambda"][0], atol=1e-12)
+
+
+def test_feasibility_checks_belong_to_the_model():
+    p = sg.Problem(sg.double_integrator(), sg.GaussianBelief([5, 5, 0, 0], 0.1 * np.eye(4)),
+                   [], sg.Box([42, 42], [48, 48]), sg.Box([0, 0], [50, 50]),
+                   sg.Box([-1, -1], [1, 1]), 0.1, velocity_bounds=sg.Box([-10, -10], [10, 10]))
+    for mode, gain in (("ct", "continuous"), ("dt", "discrete")):
+        with pytest.raises(sg.errors.InfeasibleControlError,
+                           match=f"with the {gain} LQR gain the steady-state control") as exc:
+            model(p, mode).check_feasible()
+        assert exc.value.parameter == "control_bounds"
+    with pytest.raises(sg.errors.InfeasibleControlError, match="with the given gain"):
+        model(p, "ct", gain=p.gain).check_feasible()
+    model(p.replace(control_bounds=sg.Box([-10, -10], [10, 10])), "dt").check_feasible()
+
+
+def test_the_models_closed_loop_is_the_one_it_checks():
+    """CT feedback: d(t) = e^{(A−BK)t} d0 on the fine grid; DT: (Φ(τ) − Ψ(τ)K_d) d_k, held u."""
+    from scipy.linalg import expm
+
+    p = sg.benchmarks.problem("env1", system="double_integrator")
+    d0 = np.random.default_rng(0).normal(size=(5, 4))
+    U = np.array([[1.0, 2.0]])
+    for mode in ("ct", "dt"):
+        m = model(p, mode)
+        fb = m.feedback(U, 8)
+        fb.begin(0, d0)
+        d, us = d0, []
+        for j in range(1, 9):
+            d, u = fb.step(j, d)
+            us.append(u)
+        s = p.system
+        if mode == "ct":
+            want = d0 @ expm((s.A - s.B @ m.gain) * s.dt).T
+            assert not fb.held
+        else:
+            F, H, _ = s.discretize()
+            want = d0 @ (F - H @ m.gain).T
+            assert fb.held and all(u is us[0] for u in us)
+            np.testing.assert_allclose(us[0], U[0] - d0 @ m.gain.T)
+        np.testing.assert_allclose(d, want, rtol=1e-10, atol=1e-12)

@@ -119,3 +119,24 @@ def test_no_keyword_argument_is_silently_ignored():
         problem.replace(bogus=1)
     with pytest.raises(TypeError, match="unknown fields"):
         sg.montecarlo.MonteCarloReport(bogus=1)
+
+
+def test_the_declared_python_has_what_the_package_imports():
+    """The package reads TOML with ``tomllib`` (standard from Python 3.11): the lowest
+    Python declared in pyproject.toml must have it, and ruff must lint for that version."""
+    import ast
+    import tomllib
+    from pathlib import Path
+
+    root = Path(sg.__file__).parent
+    meta = tomllib.loads((root.parent / "pyproject.toml").read_text())
+    low = re.match(r">=\s*3\.(\d+)", meta["project"]["requires-python"])
+    assert low, meta["project"]["requires-python"]
+    uses_tomllib = any(
+        isinstance(n, ast.Import | ast.ImportFrom)
+        and any((a.name if isinstance(n, ast.Import) else n.module or "") == "tomllib"
+                for a in (n.names if isinstance(n, ast.Import) else [n]))
+        for p in root.rglob("*.py") for n in ast.walk(ast.parse(p.read_text())))
+    if uses_tomllib:
+        assert int(low.group(1)) >= 11
+    assert meta["tool"]["ruff"]["target-version"] == f"py3{low.group(1)}"
