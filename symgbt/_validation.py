@@ -154,6 +154,17 @@ def as_bool(name, value):
     return bool(value)
 
 
+def check_names(what, given, allowed):
+    """Raise :class:`ArgumentTypeError` naming the first of ``given`` not in ``allowed``.
+
+    ``what`` starts the message: ``"replace() got unknown arguments"``.
+    """
+    unknown = sorted(set(given) - set(allowed))
+    if unknown:
+        raise ArgumentTypeError(f"{what} {unknown}; expected some of {sorted(allowed)}.",
+                                unknown[0])
+
+
 def _fmt_shape(shape):
     inner = ", ".join("n" if s is None else str(s) for s in shape)
     return f"({inner},)" if len(shape) == 1 else f"({inner})"

@@ -413,14 +413,15 @@ class GoalTest:
         return float(goal_risk(self.goal, mean[self.position], G))
 
     def __call__(self, mean, Sigma, Lambda):
-        """Whether the belief meets the goal test.
+        """Whether the belief meets the goal test: ``risk(mean, Sigma, Lambda) ≤ P_safe``.
+
+        A mean outside the goal fails at once when ``P_safe < 1/2`` (at least half the mass
+        is outside then).
 
         Parameters
         ----------
-        mean : ndarray, shape (n,)
-            Mean.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances.
+        mean, Sigma, Lambda : ndarray
+            The belief, as for :meth:`risk`.
 
         Returns
         -------

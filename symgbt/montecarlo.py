@@ -35,6 +35,7 @@ from scipy.stats import beta as beta_dist
 
 from . import models
 from ._linalg import exact_flow, sqrt_psd, symmetrize
+from ._validation import check_names
 from .errors import ArgumentError, ArgumentTypeError
 from .plan import Plan
 from .problem import Problem
@@ -117,9 +118,7 @@ class MonteCarloReport:
         "Lambda_hat", "samples", "_state_counts", "_control_counts"})
 
     def __init__(self, **fields):
-        unknown = set(fields) - self._FIELDS
-        if unknown:
-            raise TypeError(f"MonteCarloReport got unknown fields {sorted(unknown)}.")
+        check_names("MonteCarloReport got unknown fields", fields, self._FIELDS)
         self.__dict__.update(fields)
 
     @property
@@ -148,7 +147,7 @@ class MonteCarloReport:
         }
 
     def plot(self, ax=None):
-        """Draw ``p̂(t)`` by kind and in total against ``P_safe``.
+        """Draw ``p̂(t)`` by kind and in total against ``P_safe`` (:func:`plotting.plot_violations`).
 
         Parameters
         ----------
@@ -159,26 +158,12 @@ class MonteCarloReport:
         -------
         list of matplotlib artists
         """
-        if ax is None:
-            import matplotlib.pyplot as plt
+        from .plotting import plot_violations
 
-            ax = plt.figure(figsize=(7, 4)).add_subplot()
-        arts = []
-        for kind, p in self.violation_by_kind.items():
-            if np.any(p > 0):
-                arts += ax.plot(self.times, p, lw=0.8, label=kind)
-        arts += ax.plot(self.times, self.violation_probability, "k-", lw=1.4,
-                        label="p̂(t) = p̂_state + p̂_control")
-        arts.append(ax.axhline(self.p_safe, color="C3", ls="--", lw=1,
-                               label=f"P_safe = {self.p_safe:g}"))
-        ax.set(xlabel="time (s)", ylabel="violation probability",
-               title=f"{self.mode.upper()} plan, {self.n_rollouts} rollouts: "
-                     f"success {self.success_probability:.3f}")
-        ax.legend(fontsize=8)
-        return arts
+        return plot_violations(self, ax=ax)
 
     def plot_rollouts(self, problem, ax=None):
-        """Draw the sampled rollouts in the workspace with the obstacles and the goal.
+        """Draw the sampled rollouts in the workspace (:func:`plotting.plot_rollouts`).
 
         Parameters
         ----------
@@ -191,21 +176,9 @@ class MonteCarloReport:
         -------
         list of matplotlib artists
         """
-        from matplotlib.patches import Polygon
+        from .plotting import plot_rollouts
 
-        if ax is None:
-            import matplotlib.pyplot as plt
-
-            ax = plt.figure(figsize=(5, 5)).add_subplot()
-        arts = []
-        for o in problem.obstacles:
-            arts.append(ax.add_patch(Polygon(o.vertices(), color="0.35")))
-        arts.append(ax.add_patch(Polygon(problem.goal.vertices(), color="C2", alpha=0.3)))
-        for s in self.samples:
-            arts += ax.plot(s[:, 0], s[:, 1], lw=0.5, alpha=0.6)
-        lo, hi = problem.bounds.lo, problem.bounds.hi
-        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), aspect="equal")
-        return arts
+        return plot_rollouts(self, problem, ax=ax)
 
     def __repr__(self):
         return (f"MonteCarloReport({self.mode}, n={self.n_rollouts}, "

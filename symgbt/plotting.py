@@ -14,6 +14,8 @@ __all__ = [
     "plot_tree",
     "plot_barriers",
     "plot_montecarlo",
+    "plot_violations",
+    "plot_rollouts",
     "plot_environments",
     "plot_bench",
 ]
@@ -201,6 +203,59 @@ def plot_barriers(problem, plan, ax=None):
     return arts
 
 
+def plot_violations(report, ax=None):
+    """``p̂(t)`` of a Monte-Carlo report, by kind and in total, against ``P_safe``.
+
+    Parameters
+    ----------
+    report : MonteCarloReport
+        The report.
+    ax : matplotlib Axes, optional
+        Where to draw.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    ax = _axes(ax, figsize=(7, 4))
+    arts = []
+    for kind, p in report.violation_by_kind.items():
+        if np.any(p > 0):
+            arts += ax.plot(report.times, p, lw=0.8, label=kind)
+    arts += ax.plot(report.times, report.violation_probability, "k-", lw=1.4,
+                    label="p̂(t) = p̂_state + p̂_control")
+    arts.append(ax.axhline(report.p_safe, color="C3", ls="--", lw=1,
+                           label=f"P_safe = {report.p_safe:g}"))
+    ax.set(xlabel="time (s)", ylabel="violation probability",
+           title=f"{report.mode.upper()} plan, {report.n_rollouts} rollouts: "
+                 f"success {report.success_probability:.3f}")
+    ax.legend(fontsize=8)
+    return arts
+
+
+def plot_rollouts(report, problem, ax=None):
+    """The sampled rollouts of a Monte-Carlo report in the workspace.
+
+    Parameters
+    ----------
+    report : MonteCarloReport
+        The report (its ``samples``).
+    problem : Problem
+        The problem (obstacles, goal, workspace).
+    ax : matplotlib Axes, optional
+        Where to draw.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    ax = _axes(ax, figsize=(5.5, 5.5))
+    arts = plot_workspace(problem, ax=ax)
+    for s in report.samples:
+        arts += ax.plot(s[:, 0], s[:, 1], lw=0.5, alpha=0.6)
+    return arts
+
+
 def plot_montecarlo(report, problem, ax=None):
     """Monte-Carlo rollouts in the workspace and ``p̂(t)`` against ``P_safe``.
 
@@ -221,7 +276,7 @@ def plot_montecarlo(report, problem, ax=None):
         import matplotlib.pyplot as plt
 
         _, ax = plt.subplots(1, 2, figsize=(12, 5), width_ratios=[1, 1.3])
-    return report.plot_rollouts(problem, ax=ax[0]) + report.plot(ax=ax[1])
+    return plot_rollouts(report, problem, ax=ax[0]) + plot_violations(report, ax=ax[1])
 
 
 def plot_environments(system="single_integrator", axes=None):

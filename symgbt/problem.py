@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validation import as_choice, as_positive, as_probability
+from ._validation import as_choice, as_positive, as_probability, check_names
 from .barriers import CHECKS, RISKS, capacity, quantile_risk, risk_quantile, uniform_risk
 from .belief import GaussianBelief
 from .constraints import Constraints, GoalTest
@@ -200,10 +200,7 @@ class Problem:
         Problem
         """
         args = self.arguments()
-        unknown = set(changes) - set(args)
-        if unknown:
-            raise ArgumentTypeError(f"replace() got unknown arguments {sorted(unknown)}; "
-                                    f"expected some of {sorted(args)}.", sorted(unknown)[0])
+        check_names("replace() got unknown arguments", changes, args)
         args.update(changes)
         if "substeps" in changes and "barrier_rate" not in changes and self._default_rate:
             args["barrier_rate"] = None

@@ -200,19 +200,7 @@ def single_integrator(dim=2, dt=0.5, process_noise=0.1, measurement_noise=0.1, C
     -------
     LinearSystem
     """
-    dim = as_positive("dim", dim, integer=True)
-    C = np.eye(dim) if C is None else C
-    p = np.shape(C)[0] if np.ndim(C) == 2 else dim
-    return LinearSystem(
-        A=np.zeros((dim, dim)),
-        B=np.eye(dim),
-        G=np.eye(dim),
-        Q=_noise("process_noise", process_noise, dim),
-        C=C,
-        R=_noise("measurement_noise", measurement_noise, p),
-        dt=dt,
-        position=tuple(range(dim)),
-    )
+    return _integrator_chain(1, dim, dt, process_noise, measurement_noise, C)
 
 
 def double_integrator(dim=2, dt=0.5, process_noise=0.1, measurement_noise=0.1, C=None):
@@ -222,26 +210,24 @@ def double_integrator(dim=2, dt=0.5, process_noise=0.1, measurement_noise=0.1, C
 
     Parameters
     ----------
-    dim : int
-        Workspace dimension; the state has ``2 * dim`` components.
-    dt : float
-        Measurement interval (the benchmark suite uses 0.5).
-    process_noise : float or array_like
-        Intensity ``Q`` (``dim`` x ``dim``; scalar means ``q * I``).
-    measurement_noise : float or array_like
-        Measurement covariance ``R`` (scalar means ``r * I``).
-    C : array_like, optional
-        Measurement matrix; full-state measurement ``I`` by default.
+    dim, dt, process_noise, measurement_noise, C : int, float, float or array_like, ...
+        As for :func:`single_integrator`; the state has ``2 * dim`` components, ``Q`` is
+        ``dim`` x ``dim`` and ``C`` is full-state measurement ``I`` by default.
 
     Returns
     -------
     LinearSystem
     """
+    return _integrator_chain(2, dim, dt, process_noise, measurement_noise, C)
+
+
+def _integrator_chain(order, dim, dt, process_noise, measurement_noise, C):
+    """``order`` integrators in series per workspace axis; noise and control enter the last."""
     dim = as_positive("dim", dim, integer=True)
-    n = 2 * dim
+    n = order * dim
     A = np.zeros((n, n))
-    A[:dim, dim:] = np.eye(dim)
-    B = np.vstack([np.zeros((dim, dim)), np.eye(dim)])
+    A[: n - dim, dim:] = np.eye(n - dim)
+    B = np.vstack([np.zeros((n - dim, dim)), np.eye(dim)])
     C = np.eye(n) if C is None else C
     p = np.shape(C)[0] if np.ndim(C) == 2 else n
     return LinearSystem(
@@ -293,12 +279,8 @@ def dlqr_gain(system, Qx=None, Ru=None):
 
     Parameters
     ----------
-    system : LinearSystem
-        The system.
-    Qx : array_like, optional
-        State weight (n, n), positive semi-definite; identity by default.
-    Ru : array_like, optional
-        Control weight (m, m), positive definite; identity by default.
+    system, Qx, Ru : LinearSystem, array_like, array_like
+        The system and the weights, as for :func:`lqr_gain`.
 
     Returns
     -------

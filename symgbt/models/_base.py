@@ -60,11 +60,6 @@ class BeliefModel(ABC):
         """The kind of each constraint (``"obstacle"``, ``"workspace"``, ..., ``"control"``)."""
         return self.constraints.kinds
 
-    @property
-    def names(self):
-        """The readable name of each constraint."""
-        return self.constraints.names
-
     # ---------------------------------------------------------------- feasibility
     @abstractmethod
     def check_feasible(self):

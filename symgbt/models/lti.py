@@ -41,6 +41,132 @@ from ._base import BeliefModel
 __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
 
 
+# --------------------------------------------------------------------------- closed loop
+class _Feedback:
+    """What the closed-loop controllers share: the nominal controls and ``u = ǔ_k − K d``.
+
+    ``d = x̂ − x̌`` is the deviation of the estimate from the nominal (error coordinates of
+    the Monte-Carlo simulation).
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The system.
+    gain : ndarray, shape (m, n)
+        The feedback gain.
+    controls : ndarray, shape (k, m)
+        The nominal controls.
+    step : float
+        The fine time step.
+    fine_steps : int
+        Fine steps per interval.
+    """
+
+    held = False
+
+    def __init__(self, system, gain, controls, step, fine_steps):
+        self.controls = controls
+        self.gain_T = gain.T.copy()
+
+    def control(self, k, d):
+        """The control at ``t_k`` for deviations ``d``.
+
+        Parameters
+        ----------
+        k : int
+            Interval index.
+        d : ndarray, shape (c, n)
+            Deviations of the estimate from the nominal.
+
+        Returns
+        -------
+        ndarray, shape (c, m)
+        """
+        return self.controls[k] - d @ self.gain_T
+
+
+class ContinuousFeedback(_Feedback):
+    """``u(t) = ǔ_k − K d(t)`` on the continuously predicted estimate, ``ḋ = (A − BK) d``."""
+
+    def __init__(self, system, gain, controls, step, fine_steps):
+        super().__init__(system, gain, controls, step, fine_steps)
+        self.closed_T = expm((system.A - system.B @ gain) * step).T.copy()
+
+    def begin(self, k, d):
+        """Start interval ``k`` (after the update at ``t_k``).
+
+        Parameters
+        ----------
+        k : int
+            Interval index.
+        d : ndarray, shape (c, n)
+            Deviations at ``t_k``.
+        """
+        self._uk = self.controls[k]
+
+    def step(self, j, d):
+        """Advance the deviations by one fine step; return them and the control.
+
+        Parameters
+        ----------
+        j : int
+            Fine step within the interval (1 .. fine_steps).
+        d : ndarray, shape (c, n)
+            Deviations one fine step earlier.
+
+        Returns
+        -------
+        d, u : ndarray
+        """
+        d = d @ self.closed_T
+        return d, self._uk - d @ self.gain_T
+
+
+class HeldFeedback(_Feedback):
+    """``u_k = ǔ_k − K_d d_k`` computed at ``t_k`` after the update and held until ``t_{k+1}``;
+    then ``d(t_k + τ) = (Φ(τ) − Ψ(τ) K_d) d_k``."""
+
+    held = True
+
+    def __init__(self, system, gain, controls, step, fine_steps):
+        super().__init__(system, gain, controls, step, fine_steps)
+        n = system.n_states
+        D = np.empty((fine_steps + 1, n, n))               # Φ(τ_j) − Ψ(τ_j) K_d
+        for j in range(fine_steps + 1):
+            P, Q, _ = exact_flow(system.A, system.B, np.zeros((n, n)), j * step)
+            D[j] = P - Q @ gain
+        self.held_T = np.swapaxes(D, 1, 2).copy()
+
+    def begin(self, k, d):
+        """Start interval ``k``: compute the held control from the deviations at ``t_k``.
+
+        Parameters
+        ----------
+        k : int
+            Interval index.
+        d : ndarray, shape (c, n)
+            Deviations at ``t_k`` (after the update).
+        """
+        self._dk = d
+        self._u = self.control(k, d)
+
+    def step(self, j, d):
+        """The deviations ``j`` fine steps into the interval, and the held control.
+
+        Parameters
+        ----------
+        j : int
+            Fine step within the interval (1 .. fine_steps).
+        d : ndarray, shape (c, n)
+            Deviations one fine step earlier (unused: the held loop is exact from ``t_k``).
+
+        Returns
+        -------
+        d, u : ndarray
+        """
+        return self._dk @ self.held_T[j], self._u
+
+
 class _LTIModel(BeliefModel):
     """What the CT and DT models of an LTI system share."""
 
@@ -73,6 +199,10 @@ class _LTIModel(BeliefModel):
 
     # ---------------------------------------------------------------- pieces
     @classmethod
+    def belief_dynamics(cls, system, gain):
+        return cls._dynamics_type(system, gain)
+
+    @classmethod
     def _default_gain(cls, problem):
         raise NotImplementedError
 
@@ -84,17 +214,6 @@ class _LTIModel(BeliefModel):
         raise NotImplementedError
 
     def trajectory(self, controls):
-        """The expected belief from the problem's start under ``controls``.
-
-        Parameters
-        ----------
-        controls : array_like, shape (k, m)
-            One nominal control per measurement interval (``k = 0``: the start alone).
-
-        Returns
-        -------
-        BeliefTrajectory
-        """
         start = self.problem.start
         controls = np.asarray(controls, dtype=float).reshape(-1, self.system.n_controls)
         if len(controls) == 0:  # the start already meets the goal test
@@ -189,33 +308,9 @@ class _LTIModel(BeliefModel):
 
     # ---------------------------------------------------------------- steering
     def steering(self, max_steps):
-        """The least-squares steering of one search (see the module docstring).
-
-        Parameters
-        ----------
-        max_steps : int
-            Most measurement intervals of one edge.
-
-        Returns
-        -------
-        LeastSquaresSteering
-        """
         return LeastSquaresSteering(self, max_steps)
 
     def interval_length(self, mean, u):
-        """Length of the nominal path in the workspace over one interval (dense grid).
-
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        u : ndarray, shape (m,)
-            Nominal control.
-
-        Returns
-        -------
-        float
-        """
         if self._straight:
             dp = self._H_pos @ u
             return math.sqrt(dp @ dp)
@@ -273,23 +368,6 @@ class _LTIModel(BeliefModel):
         self._p_safe = self.problem.p_safe
 
     def check(self, mean, Sigma, Lambda, u):
-        """Check one measurement interval (see the module docstring).
-
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances at the interval's start (after the previous update).
-        u : ndarray, shape (m,)
-            Nominal control.
-
-        Returns
-        -------
-        int
-            ``-1`` when valid, else the index of the violated constraint (the first at the
-            first failing grid point; in tight mode the one with the least capacity there).
-        """
         if self._kernel is None:
             self._build_kernel()
         self._x[:] = mean
@@ -301,19 +379,6 @@ class _LTIModel(BeliefModel):
 
     # ---------------------------------------------------------------- closed loop
     def feedback(self, controls, fine_steps):
-        """The controller the plan assumes, for the Monte-Carlo simulation.
-
-        Parameters
-        ----------
-        controls : ndarray, shape (k, m)
-            The plan's nominal controls.
-        fine_steps : int
-            Fine steps per measurement interval.
-
-        Returns
-        -------
-        ContinuousFeedback or HeldFeedback
-        """
         return self._feedback_type(self.system, self.gain, np.asarray(controls, float),
                                    self.system.dt / fine_steps, fine_steps)
 
@@ -338,37 +403,11 @@ class ContinuousLTI(_LTIModel):
     def _default_gain(cls, problem):
         return problem.gain
 
-    @classmethod
-    def belief_dynamics(cls, system, gain):
-        """The continuous-time hybrid belief dynamics.
-
-        Parameters
-        ----------
-        system : LinearSystem
-            The system.
-        gain : array_like, shape (m, n)
-            The feedback gain.
-
-        Returns
-        -------
-        BeliefDynamics
-        """
-        return BeliefDynamics(system, gain)
+    _dynamics_type = BeliefDynamics
 
     @classmethod
     def dense_means(cls, plan):
-        """The nominal means of a plan on its dense grid: its belief's own grid.
-
-        Parameters
-        ----------
-        plan : Plan
-            A plan of this model.
-
-        Returns
-        -------
-        ndarray, shape (k m + 1, n)
-        """
-        return plan.belief.means
+        return plan.belief.means                 # the belief's own grid is the dense one
 
     def _grid_tables(self):
         return self.dynamics.flow_tables(self.substeps)
@@ -401,9 +440,7 @@ class ContinuousLTI(_LTIModel):
         i = int(np.argmax(bad.any(axis=1)))
         return int(np.argmax(bad[i]))
 
-    @property
-    def _feedback_type(self):
-        return ContinuousFeedback
+    _feedback_type = ContinuousFeedback
 
 
 class DiscreteLTI(_LTIModel):
@@ -426,39 +463,12 @@ class DiscreteLTI(_LTIModel):
     def _default_gain(cls, problem):
         return dlqr_gain(problem.system)
 
-    @classmethod
-    def belief_dynamics(cls, system, gain):
-        """The discrete-time belief dynamics (measurement times only).
-
-        Parameters
-        ----------
-        system : LinearSystem
-            The system.
-        gain : array_like, shape (m, n)
-            The discrete feedback gain.
-
-        Returns
-        -------
-        DiscreteBeliefDynamics
-        """
-        return DiscreteBeliefDynamics(system, gain)
+    _dynamics_type = DiscreteBeliefDynamics
 
     @classmethod
     def dense_means(cls, plan):
-        """The nominal means of a plan on the dense grid, re-propagated exactly.
-
-        The DT belief lives at the measurement times; its nominal mean between them is the
-        same exact LTI flow as the continuous-time model's.
-
-        Parameters
-        ----------
-        plan : Plan
-            A plan of this model.
-
-        Returns
-        -------
-        ndarray, shape (k m + 1, n)
-        """
+        # The DT belief lives at the measurement times; its nominal mean between them is the
+        # same exact LTI flow as the continuous-time model's.
         dyn = BeliefDynamics(plan.system, plan.gain)
         return dyn.propagate(plan.belief[0], plan.controls, substeps=plan.substeps).means
 
@@ -491,9 +501,7 @@ class DiscreteLTI(_LTIModel):
             return int(np.argmax(h0 < 0.0))
         return int(np.argmax(h1 < 0.0))
 
-    @property
-    def _feedback_type(self):
-        return HeldFeedback
+    _feedback_type = HeldFeedback
 
 
 # --------------------------------------------------------------------------- steering
@@ -611,154 +619,3 @@ def control_spread(control_bounds, K, Lambda):
     kb = control_bounds.unit_faces[0] @ K                              # rows βᵀK (sign-free)
     s2 = np.einsum("kn,Nnm,km->Nk", kb, Lambda, kb)
     return np.sqrt(np.maximum(s2, 0.0)).max(axis=0)
-
-
-# --------------------------------------------------------------------------- closed loop
-class ContinuousFeedback:
-    """``u(t) = ǔ_k − K d(t)`` on the continuously predicted estimate, ``ḋ = (A − BK) d``.
-
-    ``d = x̂ − x̌`` is the deviation of the estimate from the nominal (error coordinates of
-    the Monte-Carlo simulation).
-
-    Parameters
-    ----------
-    system : LinearSystem
-        The system.
-    gain : ndarray, shape (m, n)
-        The feedback gain.
-    controls : ndarray, shape (k, m)
-        The nominal controls.
-    step : float
-        The fine time step.
-    fine_steps : int
-        Fine steps per interval.
-    """
-
-    held = False
-
-    def __init__(self, system, gain, controls, step, fine_steps):
-        self.controls = controls
-        self.gain_T = gain.T.copy()
-        self.closed_T = expm((system.A - system.B @ gain) * step).T.copy()
-
-    def control(self, k, d):
-        """The control at ``t_k`` for deviations ``d``.
-
-        Parameters
-        ----------
-        k : int
-            Interval index.
-        d : ndarray, shape (c, n)
-            Deviations of the estimate from the nominal.
-
-        Returns
-        -------
-        ndarray, shape (c, m)
-        """
-        return self.controls[k] - d @ self.gain_T
-
-    def begin(self, k, d):
-        """Start interval ``k`` (after the update at ``t_k``).
-
-        Parameters
-        ----------
-        k : int
-            Interval index.
-        d : ndarray, shape (c, n)
-            Deviations at ``t_k``.
-        """
-        self._uk = self.controls[k]
-
-    def step(self, j, d):
-        """Advance the deviations by one fine step; return them and the control.
-
-        Parameters
-        ----------
-        j : int
-            Fine step within the interval (1 .. fine_steps).
-        d : ndarray, shape (c, n)
-            Deviations one fine step earlier.
-
-        Returns
-        -------
-        d, u : ndarray
-        """
-        d = d @ self.closed_T
-        return d, self._uk - d @ self.gain_T
-
-
-class HeldFeedback:
-    """``u_k = ǔ_k − K_d d_k`` computed at ``t_k`` after the update and held until ``t_{k+1}``.
-
-    Then ``d(t_k + τ) = (Φ(τ) − Ψ(τ) K_d) d_k``.
-
-    Parameters
-    ----------
-    system : LinearSystem
-        The system.
-    gain : ndarray, shape (m, n)
-        The discrete feedback gain.
-    controls : ndarray, shape (k, m)
-        The nominal controls.
-    step : float
-        The fine time step.
-    fine_steps : int
-        Fine steps per interval.
-    """
-
-    held = True
-
-    def __init__(self, system, gain, controls, step, fine_steps):
-        self.controls = controls
-        self.gain_T = gain.T.copy()
-        n = system.n_states
-        D = np.empty((fine_steps + 1, n, n))               # Φ(τ_j) − Ψ(τ_j) K_d
-        for j in range(fine_steps + 1):
-            P, Q, _ = exact_flow(system.A, system.B, np.zeros((n, n)), j * step)
-            D[j] = P - Q @ gain
-        self.held_T = np.swapaxes(D, 1, 2).copy()
-
-    def control(self, k, d):
-        """The control at ``t_k`` for deviations ``d``.
-
-        Parameters
-        ----------
-        k : int
-            Interval index.
-        d : ndarray, shape (c, n)
-            Deviations of the estimate from the nominal.
-
-        Returns
-        -------
-        ndarray, shape (c, m)
-        """
-        return self.controls[k] - d @ self.gain_T
-
-    def begin(self, k, d):
-        """Start interval ``k``: compute the held control from the deviations at ``t_k``.
-
-        Parameters
-        ----------
-        k : int
-            Interval index.
-        d : ndarray, shape (c, n)
-            Deviations at ``t_k`` (after the update).
-        """
-        self._dk = d
-        self._u = self.control(k, d)
-
-    def step(self, j, d):
-        """The deviations ``j`` fine steps into the interval, and the held control.
-
-        Parameters
-        ----------
-        j : int
-            Fine step within the interval (1 .. fine_steps).
-        d : ndarray, shape (c, n)
-            Deviations one fine step earlier (unused: the held loop is exact from ``t_k``).
-
-        Returns
-        -------
-        d, u : ndarray
-        """
-        return self._dk @ self.held_T[j], self._u

@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from .. import models
-from .._validation import as_bool, as_choice, as_covariance
+from .._validation import as_bool, as_choice, as_covariance, check_names
 from ..errors import ArgumentError, ArgumentTypeError, InfeasibleControlError, InvalidGoalError
 from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem
@@ -206,12 +206,7 @@ class TreePlanner:
         -------
         self
         """
-        names = self._defaults()
-        unknown = set(params) - set(names)
-        if unknown:
-            raise ArgumentTypeError(
-                f"{type(self).__name__} got unknown parameters {sorted(unknown)}; expected "
-                f"some of {sorted(names)}.", sorted(unknown)[0])
+        check_names(f"{type(self).__name__} got unknown parameters", params, self._defaults())
         for k, v in params.items():
             setattr(self, k, v)
         return self
