@@ -74,6 +74,12 @@ class BeliefModel(ABC):
         """
 
     # ---------------------------------------------------------------- planning
+    def prepare(self):
+        """Build what the checks need (a compiled kernel, say) before a search starts its clock.
+
+        A model builds it on the first :meth:`check` otherwise.
+        """
+
     @abstractmethod
     def steering(self, max_steps):
         """The steering of one search: proposes the nominal control of an edge.

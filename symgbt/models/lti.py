@@ -367,6 +367,10 @@ class _LTIModel(BeliefModel):
         self._barrier = self.problem.check == "barrier"
         self._p_safe = self.problem.p_safe
 
+    def prepare(self):
+        if self._kernel is None:
+            self._build_kernel()
+
     def check(self, mean, Sigma, Lambda, u):
         if self._kernel is None:
             self._build_kernel()

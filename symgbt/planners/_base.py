@@ -364,6 +364,7 @@ class TreePlanner:
             return self._result(PlanStatus.INVALID_START, None, problem, mode, seed_record,
                                 {}, f"no control from the start keeps the control chance "
                                     f"constraints: {exc}")
+        model.prepare()
         search = _Search(self, problem, model, rng, sample_cov)
         stats, state, tree, st = search.stats, search.state, search.tree, search.stream
         b = problem.start
