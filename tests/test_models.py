@@ -214,3 +214,23 @@ def test_the_models_closed_loop_is_the_one_it_checks():
             assert fb.held and all(u is us[0] for u in us)
             np.testing.assert_allclose(us[0], U[0] - d0 @ m.gain.T)
         np.testing.assert_allclose(d, want, rtol=1e-10, atol=1e-12)
+
+
+def test_the_steering_box_is_tightened_by_the_transient_spread():
+    """The feedback's control spread peaks just after the first update, above its steady
+    value; the steering control toward a far sample is clipped at U tightened by that peak."""
+    from symgbt.models.lti import control_spread
+
+    p = sg.benchmarks.problem("env1", control_limit=1.0)
+    m = model(p, "ct")
+    steady = control_spread(p.control_bounds, m.gain, m.steady_state()["Lambda"])
+    peak = control_spread(p.control_bounds, m.gain,
+                          m.steady_state(start=p.start)["Lambda_transient"])
+    assert np.all(peak > 1.05 * steady)
+    c = p.quantiles[~p.state_columns]
+    steer = m.steering(max_steps=5)
+    cands = np.zeros((1, 2))            # no random candidates, one row for the steering control
+    u = steer(p.start.mean, np.array([49.0, 49.0]), 1, cands, 0, True)
+    np.testing.assert_allclose(u, p.control_bounds.hi - (c * peak)[:2], rtol=1e-12)
+    u = steer(p.start.mean, np.array([0.0, 0.0]), 1, cands, 0, True)
+    np.testing.assert_allclose(u, p.control_bounds.lo + (c * peak)[2:], rtol=1e-12)
