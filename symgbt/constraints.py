@@ -19,6 +19,7 @@ derivatives; ``h = margin − c(δ) σ``. :class:`GoalTest` is the goal conditio
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -282,21 +283,42 @@ class Constraints:
             One entry per kind present among the state constraints.
         """
         out = {}
+        Xt = np.ascontiguousarray(X.T)                 # one row per state: fast comparisons
         if self.n_boxes or self.polytopes:
-            p = X[:, list(self.position)]
+            P = Xt[list(self.position)]
             hit = np.zeros(X.shape[0], dtype=bool)
-            if self.n_boxes:
-                inside = (p[:, None, :] >= self.box_lo) & (p[:, None, :] <= self.box_hi)
-                hit |= inside.all(axis=2).any(axis=1)
+            for lo, hi in zip(self.box_lo, self.box_hi):
+                inside = (P[0] >= lo[0]) & (P[0] <= hi[0])
+                for i in range(1, P.shape[0]):
+                    inside &= (P[i] >= lo[i]) & (P[i] <= hi[i])
+                hit |= inside
             for H, g in self.polytopes:
-                hit |= (p @ H.T <= g).all(axis=1)
+                hit |= (H @ P <= g[:, None]).all(axis=0)
             out["obstacle"] = hit
-        if self.alpha.shape[0]:
-            bad = X @ self.alpha.T - self.gamma < 0.0
-            kinds = np.array(self.kinds[self.n_state - self.alpha.shape[0]: self.n_state])
-            for kind in dict.fromkeys(kinds):
-                out[kind] = bad[:, kinds == kind].any(axis=1)
+        for kind, faces in self._keep_in_groups:
+            hit = None
+            for j, sign, gamma, alpha in faces:
+                bad = (Xt[j] < gamma if sign > 0 else Xt[j] > -gamma) if alpha is None \
+                    else alpha @ Xt < gamma
+                hit = bad if hit is None else hit | bad
+            out[kind] = hit
         return out
+
+    @functools.cached_property
+    def _keep_in_groups(self):
+        """The state half-spaces by kind, in order: ``(kind, faces)`` with each face
+        ``(j, ±1, γ, None)`` when ``α = ±e_j`` (a bound on one state, compared directly) or
+        ``(None, 0, γ, α)`` otherwise."""
+        kinds = self.kinds[self.n_state - self.alpha.shape[0]: self.n_state]
+        groups = {}
+        for a, g, kind in zip(self.alpha, self.gamma, kinds):
+            nz = np.flatnonzero(a)
+            if len(nz) == 1 and abs(a[nz[0]]) == 1.0:
+                face = (int(nz[0]), float(a[nz[0]]), float(g), None)
+            else:
+                face = (None, 0.0, float(g), a)
+            groups.setdefault(kind, []).append(face)
+        return list(groups.items())
 
     def control_violations(self, U):
         """Which controls lie outside ``U`` (``βᵀu < η`` on some face).

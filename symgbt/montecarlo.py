@@ -43,7 +43,7 @@ from .problem import Problem
 __all__ = ["evaluate", "MonteCarloReport", "clopper_pearson_upper", "SEED_BLOCK"]
 
 #: Rollouts that share one random stream (a chunk holds whole blocks).
-SEED_BLOCK = 250
+SEED_BLOCK = 1000
 
 
 def clopper_pearson_upper(k, n, confidence=0.95):
@@ -274,9 +274,16 @@ class _BlockStreams:
     def __init__(self, streams, sizes):
         self.streams, self.sizes = streams, sizes
         self.rows = sum(sizes)
+        self._buffers = {}
 
     def normal(self, cols):
-        out = np.empty((self.rows, cols))
+        """``(rows, cols)`` standard normals, each block's rows drawn from its stream.
+
+        The array is a buffer that the next call with the same ``cols`` overwrites.
+        """
+        out = self._buffers.get(cols)
+        if out is None:
+            out = self._buffers[cols] = np.empty((self.rows, cols))
         i = 0
         for rng, k in zip(self.streams, self.sizes):
             rng.standard_normal(out=out[i:i + k])
@@ -358,10 +365,11 @@ class _Simulator:
         g = 0
 
         def record(i, x, ctrl_bad):
-            st = np.zeros(c, dtype=bool)
+            st = None
             for kind, hit in cons.state_violations(x).items():
                 acc[kind][i] += np.count_nonzero(hit)
-                st |= hit
+                st = hit if st is None else st | hit
+            st = np.zeros(c, dtype=bool) if st is None else st
             acc["state"][i] += np.count_nonzero(st)
             acc["control"][i] += np.count_nonzero(ctrl_bad)
             np.logical_or(bad_state, st, out=bad_state)
