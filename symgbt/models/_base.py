@@ -79,6 +79,7 @@ class BeliefModel(ABC):
 
         A model builds it on the first :meth:`check` otherwise.
         """
+        return None  # a model with nothing to build
 
     @abstractmethod
     def steering(self, max_steps):
