@@ -61,10 +61,9 @@ def as_array(name, value, ndim=None, shape=None):
 
 def as_vector(name, value, size=None):
     """Return a finite 1-D float array; scalars are promoted when ``size`` is 1."""
-    arr = np.array(value, dtype=float) if np.isscalar(value) else value
     if np.isscalar(value) and size == 1:
-        arr = np.atleast_1d(arr)
-    return as_array(name, arr, shape=(size,))
+        value = [value]
+    return as_array(name, value, shape=(size,))
 
 
 def as_matrix(name, value, rows=None, cols=None):
@@ -152,6 +151,18 @@ def as_bool(name, value):
     if not isinstance(value, bool | np.bool_):
         raise ArgumentTypeError(f"{name} must be True or False; got {value!r}.", name)
     return bool(value)
+
+
+def as_seed(name, seed):
+    """Check ``seed``: None, a non-negative integer, a ``SeedSequence`` or a ``Generator``."""
+    if seed is None or isinstance(seed, np.random.SeedSequence | np.random.Generator):
+        return seed
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise ArgumentTypeError(f"{name} must be a non-negative integer, a numpy SeedSequence "
+                                f"or Generator, or None; got {seed!r}.", name)
+    if seed < 0:
+        raise ArgumentError(f"{name} must be a non-negative integer; got {seed!r}.", name)
+    return int(seed)
 
 
 def check_names(what, given, allowed):

@@ -25,6 +25,34 @@ from ._version import __version__
 from .errors import SymgbtError
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _number(kind, low, strict):
+    """An argparse type: a number of ``kind`` above ``low`` (or at least, if not strict)."""
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            what = "an integer" if kind is int else "a number"
+            raise argparse.ArgumentTypeError(f"expected {what}; got {text!r}") from None
+        if not (value > low if strict else value >= low) or value != value:
+            rel = ">" if strict else ">="
+            raise argparse.ArgumentTypeError(f"expected a number {rel} {low:g}; got {text!r}")
+        return value
+    parse.__name__ = kind.__name__
+    return parse
+
+
+_POS_INT = _number(int, 0, True)
+_NONNEG_INT = _number(int, 0, False)
+_POS_FLOAT = _number(float, 0.0, True)
+
+
 def build_parser():
     """The argument parser of the ``symgbt`` command.
 
@@ -35,7 +63,7 @@ def build_parser():
     from . import benchmarks, models
     from .planners import PLANNERS
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="symgbt",
         description="Continuous-time Gaussian belief trees for motion planning under uncertainty.",
     )
@@ -45,25 +73,25 @@ def build_parser():
     p = sub.add_parser("plan", help="plan on a built-in or TOML problem; write plan and PNG")
     p.add_argument("--env", default="env6", choices=benchmarks.names())
     p.add_argument("--system", default="single_integrator", choices=benchmarks.SYSTEMS)
-    p.add_argument("--control-limit", type=float, default=10.0)
+    p.add_argument("--control-limit", type=_POS_FLOAT, default=10.0)
     p.add_argument("--problem", metavar="FILE", help="a TOML problem (overrides --env)")
     p.add_argument("--planner", choices=PLANNERS, default=None)
     p.add_argument("--mode", choices=models.MODES, default=None)
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--time-limit", type=float, default=None,
+    p.add_argument("--seed", type=_NONNEG_INT, default=None)
+    p.add_argument("--time-limit", type=_POS_FLOAT, default=None,
                    help="seconds (default: the file's, else 30)")
-    p.add_argument("--max-iterations", type=int, default=None,
+    p.add_argument("--max-iterations", type=_POS_INT, default=None,
                    help="iteration budget (with or instead of the time limit)")
     p.add_argument("--risk", choices=("uniform", "tight"))
     p.add_argument("--check", choices=("barrier", "dense"))
-    p.add_argument("--barrier-rate", type=float)
+    p.add_argument("--barrier-rate", type=_POS_FLOAT)
     p.add_argument("--out", default="out", help="output directory")
 
     v = sub.add_parser("validate", help="Monte Carlo on a saved plan")
     v.add_argument("plan", help="a plan.json written by `symgbt plan`")
-    v.add_argument("--rollouts", type=int, default=5000)
-    v.add_argument("--seed", type=int, default=0)
-    v.add_argument("--fine-steps", type=int, default=None)
+    v.add_argument("--rollouts", type=_POS_INT, default=5000)
+    v.add_argument("--seed", type=_NONNEG_INT, default=0)
+    v.add_argument("--fine-steps", type=_POS_INT, default=None)
     v.add_argument("--out", default=None, help="output directory (default: the plan's)")
 
     b = sub.add_parser("bench", help="Table I (and II-III) over the suite")
@@ -72,17 +100,22 @@ def build_parser():
     b.add_argument("--envs", nargs="+", default=benchmarks.names(), choices=benchmarks.names())
     b.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=PLANNERS)
     b.add_argument("--modes", nargs="+", default=list(models.MODES), choices=models.MODES)
-    b.add_argument("--runs", type=int, default=20)
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--time-limit", type=float, default=None)
-    b.add_argument("--sst-time", type=float, default=None)
-    b.add_argument("--control-limit", type=float, default=10.0)
-    b.add_argument("--validate", type=int, default=0, metavar="ROLLOUTS",
+    b.add_argument("--runs", type=_POS_INT, default=20)
+    b.add_argument("--seed", type=_NONNEG_INT, default=0)
+    b.add_argument("--time-limit", type=_POS_FLOAT, default=None)
+    b.add_argument("--sst-time", type=_POS_FLOAT, default=None)
+    b.add_argument("--control-limit", type=_POS_FLOAT, default=10.0)
+    b.add_argument("--validate", type=_NONNEG_INT, default=0, metavar="ROLLOUTS",
                    help="Monte-Carlo rollouts per plan (Tables II-III)")
     group = b.add_mutually_exclusive_group()
-    group.add_argument("--workers", type=int, default=None)
+    group.add_argument("--workers", type=_POS_INT, default=None)
     group.add_argument("--scheduler", default=None, help="address of a Dask scheduler")
     b.add_argument("--out", default="bench")
+    again = b.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true",
+                       help="skip the runs already in OUT/runs.jsonl and complete the tables")
+    again.add_argument("--force", action="store_true",
+                       help="start over, discarding OUT/runs.jsonl")
 
     sub.add_parser("envs", help="list the built-in problems")
 
@@ -125,6 +158,33 @@ def main(argv=None):
         return 2
 
 
+# --------------------------------------------------------------------------- files
+def _input_file(option, path):
+    """``path`` as a readable file, or an error naming the option."""
+    p = Path(path)
+    if not p.exists():
+        raise SymgbtError(f"{option}: {str(p)!r} does not exist.", option)
+    if not p.is_file():
+        raise SymgbtError(f"{option}: {str(p)!r} is not a file.", option)
+    if not os.access(p, os.R_OK):
+        raise SymgbtError(f"{option}: {str(p)!r} cannot be read.", option)
+    return p
+
+
+def _output_dir(option, path):
+    """``path`` created as a directory and written to once, before any work is done."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        probe = p / f".symgbt-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise SymgbtError(f"{option}: {str(p)!r} cannot be written to "
+                          f"({exc.strerror or exc}).", option) from None
+    return p
+
+
 # --------------------------------------------------------------------------- commands
 def _plan(args):
     import numpy as np
@@ -135,9 +195,10 @@ def _plan(args):
     from .planners import plan as make_plan
     from .planners import planner as make_planner
 
+    out = _output_dir("--out", args.out)
     settings = {}
     if args.problem:
-        problem, settings = load_toml(args.problem)
+        problem, settings = load_toml(_input_file("--problem", args.problem))
         name = Path(args.problem).stem
     else:
         problem = benchmarks.problem(args.env, args.system, args.control_limit)
@@ -157,8 +218,6 @@ def _plan(args):
     algo = make_planner(planner, **settings)
     res = make_plan(problem, algo, mode, seed=seed, time_limit=limit,
                     max_iterations=args.max_iterations)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     res.save(out / "plan.json")
     if res.plan is not None:
         b = res.plan.belief
@@ -166,13 +225,20 @@ def _plan(args):
                  times=b.times, means=b.means, Sigma=b.Sigma, Lambda=b.Lambda)
     if res.status in (PlanStatus.INVALID_START, PlanStatus.INVALID_GOAL):
         raise SymgbtError(f"{res.status.value}: {res.message} (wrote {out / 'plan.json'})")
-    png = _draw_result(res, out / "plan.png", tree=algo.tree_, title=name)
+    written = [out / "plan.json"] + ([out / "plan.npz"] if res.plan is not None else [])
+    try:  # the work is saved: a figure that cannot be drawn is reported, not fatal
+        written.append(_draw_result(res, out / "plan.png", tree=algo.tree_, title=name))
+    except Exception as exc:  # noqa: BLE001
+        print(f"symgbt plan: warning: no figure ({type(exc).__name__}: {exc})", file=sys.stderr)
     st = res.stats
     t1 = st.get("time_to_first_solution")
-    print(f"{mode.upper()}-{planner.upper()} on {name}: {res.status.value}; cost {res.cost:.2f}; "
-          f"first solution {'—' if t1 is None else f'{t1:.3f} s'}; {st['elapsed']:.2f} s, "
-          f"{st['iterations']} iterations, {st['nodes']} nodes")
-    print(f"wrote {out / 'plan.json'}, {png}" + (f", {out / 'plan.npz'}" if res.plan else ""))
+    stopped = " (interrupted)" if st.get("interrupted") else ""
+    print(f"{mode.upper()}-{planner.upper()} on {name}: {res.status.value}{stopped}; cost "
+          f"{res.cost:.2f}; first solution {'—' if t1 is None else f'{t1:.3f} s'}; "
+          f"{st['elapsed']:.2f} s, {st['iterations']} iterations, {st['nodes']} nodes")
+    print("wrote " + ", ".join(str(p) for p in written))
+    if st.get("interrupted"):
+        return 130
     return 0 if res.solved else 1
 
 
@@ -187,7 +253,7 @@ def _draw_result(res, path, tree=None, title=""):
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     plot_workspace(res.problem, ax=ax)
     if tree is not None:
-        plot_tree(tree, ax=ax)
+        plot_tree(tree, ax=ax, position=res.problem.system.position, dt=res.problem.system.dt)
     if res.plan is not None:
         plot_plan(res.plan, ax=ax, at="measurements",
                   label=f"{res.mode.upper()}-{res.planner.upper()} (cost {res.cost:.1f})")
@@ -202,9 +268,9 @@ def _draw_result(res, path, tree=None, title=""):
 def _load(path):
     from .plan import PlanResult
 
-    res = PlanResult.load(path)
+    res = PlanResult.load(_input_file("PLAN", path))
     if res.plan is None or res.problem is None:
-        raise SymgbtError(f"{path} holds no plan (status {res.status.value}).")
+        raise SymgbtError(f"{path} holds no plan (status {res.status.value}).", "PLAN")
     return res
 
 
@@ -218,10 +284,9 @@ def _validate(args):
     from .plotting import plot_montecarlo
 
     res = _load(args.plan)
+    out = _output_dir("--out", args.out if args.out else Path(args.plan).parent)
     rep = evaluate(res.problem, res.plan, n_rollouts=args.rollouts, seed=args.seed,
                    fine_steps=args.fine_steps)
-    out = Path(args.out) if args.out else Path(args.plan).parent
-    out.mkdir(parents=True, exist_ok=True)
     fig, axes = plt.subplots(1, 2, figsize=(12, 5), width_ratios=[1, 1.3])
     plot_montecarlo(rep, res.problem, ax=axes)
     fig.tight_layout()
@@ -260,26 +325,58 @@ def _bench(args):
     import matplotlib
 
     matplotlib.use("Agg")
+
+    from . import experiments
+
+    specs = experiments.run_specs(args.systems, args.envs, args.planners, args.modes,
+                                  args.runs, args.seed, args.time_limit, args.sst_time,
+                                  args.control_limit, args.validate)
+    out = _output_dir("--out", args.out)
+    jsonl = out / "runs.jsonl"
+    todo = specs
+    if jsonl.exists() and jsonl.stat().st_size and not args.force:
+        if not args.resume:
+            raise SymgbtError(f"--out: {str(jsonl)!r} already holds records; give --resume to "
+                              "complete that sweep or --force to start over.", "--out")
+        done, skipped = experiments.read_records(jsonl)
+        keys = {experiments.run_key(r) for r in done}
+        todo = [sp for sp in specs if experiments.run_key(sp) not in keys]
+        print(f"resuming: {len(specs) - len(todo)} of {len(specs)} runs already in {jsonl}"
+              + (f" ({skipped} incomplete lines skipped)" if skipped else ""), file=sys.stderr)
+    elif args.force and jsonl.exists():
+        jsonl.unlink()
+    t0 = time.time()
+    interrupted = False
+    try:
+        if todo:
+            experiments.sweep(todo, out=jsonl, workers=args.workers, scheduler=args.scheduler,
+                              progress=_Progress(len(todo)))
+    except KeyboardInterrupt:
+        interrupted = True
+    wall = time.time() - t0
+    wanted = {experiments.run_key(sp) for sp in specs}
+    records = [r for r in (experiments.read_records(jsonl)[0] if jsonl.exists() else [])
+               if experiments.run_key(r) in wanted]
+    _bench_tables(args, out, records, len(specs), wall)
+    if interrupted:
+        print(f"symgbt bench: interrupted after {len(records)} of {len(specs)} runs; the "
+              f"tables cover those; `--resume` completes the sweep", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _bench_tables(args, out, records, n_specs, wall):
     import matplotlib.pyplot as plt
 
     from . import experiments
     from .plotting import plot_bench
 
-    specs = experiments.run_specs(args.systems, args.envs, args.planners, args.modes,
-                                  args.runs, args.seed, args.time_limit, args.sst_time,
-                                  args.control_limit, args.validate)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    jsonl = out / "runs.jsonl"
-    t0 = time.time()
-    records = experiments.sweep(specs, out=jsonl, workers=args.workers,
-                                scheduler=args.scheduler, progress=_Progress(len(specs)))
-    wall = time.time() - t0
     experiments.write_csv(records, out / "runs.csv")
     table = experiments.table1(records)
     cmd = "symgbt bench " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["bench"] else \
         f"symgbt bench --runs {args.runs}"
-    md = (f"Produced by `{cmd}` ({len(specs)} runs, {wall:.0f} s, symgbt {__version__}).\n"
+    md = (f"Produced by `{cmd}` ({len(records)} of {n_specs} runs, {wall:.0f} s, symgbt "
+          f"{__version__}).\n"
           "Time: time to first solution (s) of the solved runs; cost: path length at the end of "
           "the run (RRT: first solution; SST: after its anytime budget).\n\n"
           + experiments.table_markdown(table))
@@ -288,8 +385,8 @@ def _bench(args):
         {" ".join(k): v for k, v in table.items()}, indent=1))
     for metric in ("time", "cost"):
         systems = sorted({k[0] for k in table})
-        fig, axes = plt.subplots(len(systems), 1, figsize=(10, 3.6 * len(systems)),
-                                 squeeze=False)
+        fig, axes = plt.subplots(max(1, len(systems)), 1,
+                                 figsize=(10, 3.6 * max(1, len(systems))), squeeze=False)
         for ax, system in zip(axes[:, 0], systems):
             plot_bench({k: v for k, v in table.items() if k[0] == system}, metric, ax=ax)
             ax.set_title(f"{system}, U = [-{args.control_limit:g}, {args.control_limit:g}]²",
@@ -300,7 +397,6 @@ def _bench(args):
     print(md)
     print(f"wrote {out}/runs.jsonl, runs.csv, table1.md, table1.json, bars_time.png, "
           "bars_cost.png")
-    return 0
 
 
 def _envs(args):
@@ -319,6 +415,7 @@ def _envs(args):
 def _plot(args):
     res = _load(args.plan)
     path = Path(args.out) if args.out else Path(args.plan).with_suffix(".png")
+    _output_dir("--out", path.parent)
     _draw_result(res, path, title=Path(args.plan).stem)
     print(f"wrote {path}")
     return 0

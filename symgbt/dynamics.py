@@ -238,7 +238,7 @@ class BeliefDynamics:
         if not isinstance(system, LinearSystem):
             raise TypeError(f"system must be a LinearSystem; got {type(system).__name__}.")
         self.system = system
-        self.K = lqr_gain(system) if K is None else check_gain(system, K)
+        self.K = lqr_gain(system) if K is None else check_gain(system, K, stable=False)
         self.A_cl = system.A - system.B @ self.K
         self._tables = {}
         self._symbolic = None
@@ -458,7 +458,7 @@ class DiscreteBeliefDynamics:
         if not isinstance(system, LinearSystem):
             raise TypeError(f"system must be a LinearSystem; got {type(system).__name__}.")
         self.system = system
-        self.K = dlqr_gain(system) if K is None else check_gain(system, K)
+        self.K = dlqr_gain(system) if K is None else check_gain(system, K, stable=False)
         self.F, self.H, self.Qd = system.discretize()
         self.F_cl = self.F - self.H @ self.K
 

@@ -22,6 +22,7 @@ __all__ = [
     "InvalidGoalError",
     "InfeasibleControlError",
     "ProblemFileError",
+    "ResultFileError",
     "KernelCompileError",
     "SolverError",
 ]
@@ -93,6 +94,10 @@ class InfeasibleControlError(SymgbtError, ValueError):
 
 class ProblemFileError(SymgbtError, ValueError):
     """A problem file is malformed; the message and :attr:`parameter` name the key."""
+
+
+class ResultFileError(SymgbtError, ValueError):
+    """A saved result is unreadable or malformed; the message names the file and the key."""
 
 
 class KernelCompileError(SymgbtError, RuntimeError):

@@ -29,8 +29,8 @@ from .planners import PLANNERS, FirstSolution, TimeLimit
 from .planners import plan as make_plan
 
 __all__ = ["RunSpec", "RunRecord", "run_specs", "run", "sweep", "table1", "table_markdown",
-           "write_csv", "machine", "paper_tables", "PaperTables", "PAPER_TABLE2",
-           "PAPER_TABLE3"]
+           "write_csv", "machine", "run_key", "read_records", "RUN_KEY", "paper_tables",
+           "PaperTables", "PAPER_TABLE2", "PAPER_TABLE3"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -240,6 +240,60 @@ def run(spec):
         rec.max_violation_upper = rep.max_violation_upper
         rec.satisfied = rep.chance_constraint_satisfied
     return rec
+
+
+#: The fields that say which run a record is (a sweep's runs are unique by them).
+RUN_KEY = ("env", "system", "planner", "mode", "run", "seed", "control_limit", "variant")
+
+
+def run_key(run):
+    """The identity of a run, from a :class:`RunSpec`, a :class:`RunRecord` or a record dict.
+
+    Parameters
+    ----------
+    run : RunSpec, RunRecord or dict
+        The run.
+
+    Returns
+    -------
+    tuple
+    """
+    d = dataclasses.asdict(run) if dataclasses.is_dataclass(run) else run
+    return tuple(d.get(k, "" if k == "variant" else None) for k in RUN_KEY)
+
+
+def read_records(path):
+    """The records of a JSON Lines file written by :func:`sweep`, the last of each run.
+
+    A line that is not a complete record (a sweep killed while writing it) is skipped.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    records : list of dict
+        One per run, in the order of their last line.
+    skipped : int
+        Lines that were not records.
+    """
+    fields = {f.name for f in dataclasses.fields(RunRecord)}
+    out, skipped = {}, 0
+    for line in Path(path).read_text(errors="replace").splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            rec = None
+        if not isinstance(rec, dict) or not set(RUN_KEY) - {"variant"} <= set(rec) \
+                or not set(rec) <= fields:
+            skipped += bool(line.strip())
+            continue
+        key = run_key(rec)
+        out.pop(key, None)
+        out[key] = rec
+    return list(out.values()), skipped
 
 
 def sweep(specs, out=None, workers=None, scheduler=None, executor=None, progress=None):

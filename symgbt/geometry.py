@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from ._validation import as_array, as_covariance, as_vector
-from .errors import ArgumentTypeError, DimensionError, PolytopeError, SolverError
+from .errors import ArgumentError, ArgumentTypeError, DimensionError, PolytopeError, SolverError
 
 __all__ = [
     "Polytope",
@@ -218,17 +218,70 @@ class Polytope:
         return True
 
     def vertices(self):
-        """Vertices (ordered counter-clockwise in 2-D).
+        """Vertices (ordered counter-clockwise in 2-D), for polytopes of 1 to 3 dimensions.
 
-        Enumerated with Qhull: meant for drawing low-dimensional polytopes; it takes time
-        exponential in the dimension, so no check of a problem relies on it.
+        Enumerated with Qhull in 2-D and 3-D: meant for drawing. Enumeration takes time
+        exponential in the dimension, so no check of a problem relies on it and it refuses
+        more than 3 dimensions (draw a :meth:`projection` instead).
+
+        Returns
+        -------
+        ndarray, shape (k, d)
+
+        Raises
+        ------
+        ArgumentError
+            For a polytope of more than 3 dimensions.
         """
+        if self.dim == 1:
+            lo, hi = self.bounding_box()
+            return np.array([lo, hi])
+        if self.dim > 3:
+            raise ArgumentError(f"vertices() enumerates polytopes of up to 3 dimensions; this "
+                                f"one has {self.dim} (use projection() or bounding_box()).",
+                                "polytope")
         from scipy.spatial import ConvexHull, HalfspaceIntersection
 
         hs = np.hstack([self.H, -self.g[:, None]])
         pts = HalfspaceIntersection(hs, self._center).intersections
         hull = ConvexHull(pts)
         return pts[hull.vertices]
+
+    def projection(self, axes=(0, 1), directions=64):
+        """The polygon of the projection onto two coordinates (counter-clockwise vertices).
+
+        Exact for boxes and for 2-D polytopes; otherwise the convex hull of the polytope's
+        support points along ``directions`` directions of the plane (one LP each), which
+        lies inside the true projection and touches it in every one of those directions.
+
+        Parameters
+        ----------
+        axes : pair of int
+            The two coordinates.
+        directions : int
+            Directions of the plane to support (ignored when the projection is exact).
+
+        Returns
+        -------
+        ndarray, shape (k, 2)
+        """
+        i, j = (int(a) for a in axes)
+        if self.dim == 2 and (i, j) == (0, 1):
+            return self.vertices()
+        if isinstance(self, Box):
+            (x0, y0), (x1, y1) = self.lo[[i, j]], self.hi[[i, j]]
+            return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        from scipy.spatial import ConvexHull
+
+        pts = []
+        for ang in np.linspace(0, 2 * np.pi, int(directions), endpoint=False):
+            obj = np.zeros(self.dim)
+            obj[i], obj[j] = -np.cos(ang), -np.sin(ang)
+            r = linprog(obj, A_ub=self._unit_H, b_ub=self._unit_g,
+                        bounds=[(None, None)] * self.dim, method="highs")
+            pts.append(r.x[[i, j]])
+        pts = np.unique(np.round(np.array(pts), 12), axis=0)
+        return pts[ConvexHull(pts).vertices]
 
     def lift(self, position, n):
         """The polytope in state space: rows of ``H`` placed on the ``position`` indices.
@@ -357,7 +410,18 @@ class Box(Polytope):
         return self.lo.copy(), self.hi.copy()
 
     def vertices(self):
-        """Vertices (counter-clockwise in 2-D)."""
+        """Vertices (counter-clockwise in 2-D): the ``2^d`` corners, up to 12 dimensions.
+
+        Returns
+        -------
+        ndarray, shape (2^d, d)
+        """
+        if self.dim > 12:
+            raise ArgumentError(f"vertices() lists the 2^d corners of boxes of up to 12 "
+                                f"dimensions; this one has {self.dim} (use bounding_box()).",
+                                "polytope")
+        if self.dim == 1:
+            return np.array([self.lo, self.hi])
         if self.dim == 2:
             (x0, y0), (x1, y1) = self.lo, self.hi
             return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])

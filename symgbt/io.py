@@ -211,6 +211,9 @@ class _Reader:
         if extra:
             self.fail(f"start.{sorted(extra)[0]}", "unknown key; expected mean, Sigma, Lambda.")
         mean = self.need(st, "mean", "start")
+        if np.ndim(mean) != 1 or len(mean) != n:
+            self.fail("start.mean", f"must be a list of {n} numbers (the system's states); got "
+                                    f"{mean!r}.")
         Sig = self.need(st, "Sigma", "start")
         if np.isscalar(Sig):
             Sig = float(Sig) * np.eye(n)

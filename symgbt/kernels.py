@@ -43,6 +43,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from . import _cache
 from ._validation import as_choice, as_positive, as_vector
 from ._version import __version__
 from .barriers import CHECKS, RISKS, barrier_functions, capacity, required_risk
@@ -106,16 +107,14 @@ class IntervalOutput:
 
 # --------------------------------------------------------------------------- cache
 def cache_dir():
-    """Directory of compiled kernels: ``$SYMGBT_CACHE_DIR`` or the user cache directory."""
-    env = os.environ.get("SYMGBT_CACHE_DIR")
-    if env:
-        path = Path(env)
-    else:
-        import platformdirs
+    """Directory compiled kernels are written to: ``$SYMGBT_CACHE_DIR`` or the user cache
+    directory (a private temporary one, with a warning, when that cannot be written).
 
-        path = Path(platformdirs.user_cache_dir("symgbt")) / "kernels"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+    Returns
+    -------
+    Path
+    """
+    return _cache.cache_dir()
 
 
 def _cflags():
@@ -332,20 +331,15 @@ def _build_interval(dyn, cons, layout, risk, check, name, N):
     return ca.Function(name, args, [*grid, *end], layout.names, names)
 
 
-def _compile(functions, name, directory):
-    """Generate C for ``functions``, compile it into ``directory`` and load it."""
-    so = directory / f"{name}.so"
-    cc = _find_compiler()
-    if cc is None:
-        return None
+def _compile(functions, name, cc, out):
+    """Generate C for ``functions`` and compile it with ``cc`` into the library ``out``."""
     with tempfile.TemporaryDirectory(prefix="symgbt-") as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         for f in functions:
             cg.add(f)
         cg.generate(tmp + os.sep)
-        tmp_so = Path(tmp) / f"{name}.so"
         cmd = [cc, *_cflags(), "-fPIC", "-shared", str(Path(tmp) / f"{name}.c"), "-o",
-               str(tmp_so), "-lm"]
+               str(out), "-lm"]
         try:
             res = subprocess.run(cmd, capture_output=True, text=True)
         except OSError as exc:
@@ -358,8 +352,6 @@ def _compile(functions, name, directory):
                 f"compiling the interval kernel with {cc!r} failed (exit {res.returncode})"
                 + (f": {first.strip()}" if first else "") + "; set CC to a working compiler.",
                 details=f"{' '.join(cmd)}\n{res.stderr}")
-        os.replace(tmp_so, so)  # atomic: concurrent processes never see a partial library
-    return so
 
 
 # --------------------------------------------------------------------------- kernel
@@ -400,7 +392,6 @@ class IntervalKernel:
 
     def __init__(self, dynamics, constraints, quantiles, substeps=10, barrier_rate=None,
                  risk="uniform", check="barrier", backend="auto", tables=None):
-        global _WARNED_NO_CC
         if not isinstance(dynamics, BeliefDynamics | DiscreteBeliefDynamics):
             raise ArgumentTypeError(
                 "dynamics must be a BeliefDynamics or DiscreteBeliefDynamics; got "
@@ -433,32 +424,38 @@ class IntervalKernel:
         key = _signature(dynamics, constraints, self._layout, risk, check, N)
         self.name = f"symgbt_{key}"
         self._function = self._load(backend)
-        if self.backend == "sx" and backend == "auto" and not _WARNED_NO_CC:
-            warnings.warn("no C compiler found: the interval kernel runs on CasADi's SX "
-                          "virtual machine (slower); set CC to a compiler to compile it.",
-                          RuntimeWarning, stacklevel=2)
-            _WARNED_NO_CC = True
         self._setup_buffers(N, M)
 
     # ---------------------------------------------------------- construction
     def _load(self, backend):
         """The interval function: from the disk cache, freshly compiled, or on the SX VM."""
+        global _WARNED_NO_CC
+        if backend != "sx":
+            so = _cache.lookup(self.name)
+            if so is not None:
+                self.backend, self.library = "jit", so
+                return ca.external(self.name, str(so))
         N = self.tables.taus.shape[0]
-        so = cache_dir() / f"{self.name}.so"
-        if backend != "sx" and so.exists():
-            self.backend, self.library = "jit", so
-            return ca.external(self.name, str(so))
         fn = _build_interval(self.dynamics, self.constraints, self._layout, self.risk,
                              self.check, self.name, N)
         if backend != "sx":
-            so = _compile([fn], self.name, cache_dir())
+            cc = _find_compiler()
+            if cc is None and backend == "jit":
+                raise ArgumentError("backend='jit' needs a C compiler (set CC); none was found.",
+                                    "backend")
+            so = None if cc is None else _cache.store(
+                self.name, lambda out: _compile([fn], self.name, cc, out))
             if so is not None:
                 log.info("compiled interval kernel %s", so)
                 self.backend, self.library = "jit", so
                 return ca.external(self.name, str(so))
-            if backend == "jit":
-                raise ArgumentError("backend='jit' needs a C compiler (set CC); none was found.",
-                                    "backend")
+            if backend == "auto" and not _WARNED_NO_CC:
+                why = ("no C compiler found" if cc is None
+                       else "no directory could be written for the compiled kernel")
+                warnings.warn(f"{why}: the interval kernel runs on CasADi's SX virtual machine "
+                              "(slower); set CC to a compiler and SYMGBT_CACHE_DIR to a "
+                              "writable directory to compile it.", RuntimeWarning, stacklevel=3)
+                _WARNED_NO_CC = True
         self.backend, self.library = "sx", None
         return fn
 

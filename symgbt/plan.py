@@ -10,21 +10,23 @@ status of the search, the cost and the statistics. Both save to JSON (floats wri
 from __future__ import annotations
 
 import enum
+import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 
 from . import models
-from ._validation import as_array
+from ._validation import as_array, as_positive
 from .belief import BeliefTrajectory
-from .errors import ArgumentError, ArgumentTypeError
+from .errors import ArgumentTypeError, DimensionError, ResultFileError, SymgbtError
 from .io import problem_from_dict, problem_to_dict
 from .systems import LinearSystem
 
-__all__ = ["Plan", "PlanResult", "PlanStatus"]
+__all__ = ["Plan", "PlanResult", "PlanStatus", "problem_digest"]
 
 _FORMAT = "symgbt-plan-result/1"
+_KEYS = ("status", "cost", "stats", "seed", "planner", "mode", "params", "plan", "problem")
 
 
 class PlanStatus(enum.Enum):
@@ -60,9 +62,18 @@ class Plan:
         CT: the dense grid, ``k m + 1`` points; DT: the measurement times, ``k + 1`` points.
     substeps : int
         Grid sub-steps ``m`` of the CT belief.
+    problem_digest : dict, optional
+        Short digests of the parts of the problem the plan was made for (see
+        :func:`problem_digest`); :func:`symgbt.montecarlo.evaluate` compares them.
+
+    Raises
+    ------
+    DimensionError
+        When the belief's grid does not match the controls (its number of points or its
+        last time).
     """
 
-    def __init__(self, mode, system, gain, controls, belief, substeps=10):
+    def __init__(self, mode, system, gain, controls, belief, substeps=10, problem_digest=None):
         self._model = models.model_class(mode)
         if not isinstance(system, LinearSystem):
             raise ArgumentTypeError(
@@ -75,7 +86,18 @@ class Plan:
             raise ArgumentTypeError(
                 f"belief must be a BeliefTrajectory; got {type(belief).__name__}.", "belief")
         self.belief = belief
-        self.substeps = int(substeps)
+        self.substeps = as_positive("substeps", substeps, integer=True)
+        k = self.controls.shape[0]
+        want = self._model.grid_points(k, self.substeps)
+        if len(belief) != want:
+            raise DimensionError(
+                f"belief must hold {want} grid points for {k} intervals of a {mode!r} plan "
+                f"with {self.substeps} sub-steps; got {len(belief)}.", "belief")
+        end = belief.t0 + k * system.dt
+        if abs(belief.times[-1] - end) > 1e-9 * max(1.0, abs(end)):
+            raise DimensionError(f"belief must end at t = {end:g} ({k} intervals of "
+                                 f"{system.dt:g}); got {belief.times[-1]:g}.", "belief")
+        self.problem_digest = None if problem_digest is None else dict(problem_digest)
 
     @classmethod
     def from_model(cls, model, controls):
@@ -96,7 +118,7 @@ class Plan:
         controls = np.zeros((0, m)) if np.size(controls) == 0 else \
             as_array("controls", controls, shape=(None, m))
         return cls(model.mode, model.system, model.gain, controls, model.trajectory(controls),
-                   model.substeps)
+                   model.substeps, problem_digest(model.problem))
 
     @classmethod
     def from_controls(cls, problem, controls, mode="ct", gain=None):
@@ -160,6 +182,7 @@ class Plan:
                 "Lambda": b.Lambda.tolist(),
                 "t0": b.t0,
             },
+            "problem_digest": self.problem_digest,
         }
 
     @classmethod
@@ -182,7 +205,27 @@ class Plan:
         controls = np.array(data["controls"], dtype=float).reshape(-1, system.n_controls)
         traj = BeliefTrajectory(b["times"], b["means"], b["Sigma"], b["Lambda"],
                                 controls=controls, dynamics=dynamics, t0=b["t0"])
-        return cls(data["mode"], system, gain, controls, traj, data.get("substeps", 10))
+        return cls(data["mode"], system, gain, controls, traj, data.get("substeps", 10),
+                   data.get("problem_digest"))
+
+    def differences(self, problem):
+        """The parts of ``problem`` that differ from the problem the plan was made for.
+
+        Parameters
+        ----------
+        problem : Problem
+            A problem.
+
+        Returns
+        -------
+        list of str
+            Keys of :func:`symgbt.io.problem_to_dict` (``"start"``, ``"obstacles"``, ...);
+            empty when they agree or when the plan carries no digest.
+        """
+        if self.problem_digest is None:
+            return []
+        now = problem_digest(problem)
+        return [k for k in now if self.problem_digest.get(k) != now[k]]
 
     def __repr__(self):
         return (f"Plan(mode={self.mode!r}, intervals={self.n_intervals}, "
@@ -265,14 +308,34 @@ class PlanResult:
         PlanResult
         """
         if not isinstance(data, dict) or data.get("format") != _FORMAT:
-            got = data.get("format") if isinstance(data, dict) else type(data).__name__
-            raise ArgumentError(f"data must be a saved PlanResult ({_FORMAT}); "
-                                f"got format {got!r}.", "data")
-        plan = None if data["plan"] is None else Plan.from_dict(data["plan"])
-        problem = None if data["problem"] is None else problem_from_dict(data["problem"])
-        return cls(PlanStatus(data["status"]), plan, float(data["cost"]),
-                   _unplain(data["stats"]), data["seed"], data["planner"], data["mode"],
-                   data["params"], problem, data.get("message", ""))
+            got = (f"format {data.get('format')!r}" if isinstance(data, dict)
+                   else f"a JSON {type(data).__name__}")
+            raise ResultFileError(f"data must be a saved PlanResult ({_FORMAT}); got {got}.",
+                                  "data")
+        missing = [k for k in _KEYS if k not in data]
+        if missing:
+            raise ResultFileError(f"key {missing[0]!r}: missing from the saved PlanResult.",
+                                  missing[0])
+        key = "status"
+        try:
+            status = PlanStatus(data["status"])
+            key = "plan"
+            plan = None if data["plan"] is None else Plan.from_dict(data["plan"])
+            key = "problem"
+            problem = None if data["problem"] is None else problem_from_dict(data["problem"])
+            key = "cost"
+            cost = float(data["cost"])
+            key = "stats"
+            stats = _unplain(dict(data["stats"]))
+            key = "params"
+            params = dict(data["params"])
+        except (SymgbtError, KeyError, TypeError, ValueError, AttributeError) as exc:
+            what = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise ResultFileError(f"key {key!r}: {what}", key) from None
+        if plan is not None and problem is not None and plan.system != problem.system:
+            raise ResultFileError("key 'plan': the plan's system is not the problem's.", "plan")
+        return cls(status, plan, cost, stats, data["seed"], data["planner"], data["mode"],
+                   params, problem, data.get("message", ""))
 
     def save(self, path):
         """Write the result as JSON.
@@ -302,13 +365,49 @@ class PlanResult:
         Returns
         -------
         PlanResult
+
+        Raises
+        ------
+        ResultFileError
+            Naming the file and what is wrong with it (not JSON, not a saved result, a key
+            missing or malformed).
         """
-        return cls.from_dict(json.loads(Path(path).read_text()))
+        path = Path(path)
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError:
+            raise ResultFileError(f"{path}: not a text file (a saved PlanResult is JSON).",
+                                  "path") from None
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ResultFileError(f"{path}: not valid JSON ({exc}); a saved PlanResult is "
+                                  "the JSON that PlanResult.save writes.", "path") from None
+        try:
+            return cls.from_dict(data)
+        except ResultFileError as exc:
+            raise ResultFileError(f"{path}: {exc}", exc.parameter) from None
 
     def __repr__(self):
         return (f"PlanResult(status={self.status.value!r}, planner={self.planner!r}, "
                 f"mode={self.mode!r}, cost={self.cost:.4g}, "
                 f"iterations={self.stats.get('iterations')}, nodes={self.stats.get('nodes')})")
+
+
+def problem_digest(problem):
+    """Short digests of the parts of a problem (keys of :func:`symgbt.io.problem_to_dict`).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+
+    Returns
+    -------
+    dict of str to str
+    """
+    return {k: hashlib.sha256(json.dumps(v, sort_keys=True).encode()).hexdigest()[:12]
+            for k, v in problem_to_dict(problem).items()}
 
 
 def _num(x):

@@ -1,5 +1,9 @@
 """Figures. Every function takes ``ax=None`` (a new figure when None), never shows anything,
 and returns the artists it drew; matplotlib is imported only when a figure is made.
+
+A workspace of more than two dimensions is drawn as its projection on the first two
+position coordinates; a one-dimensional one as space against time (position on the
+horizontal axis, time upward, obstacles as vertical bands).
 """
 
 from __future__ import annotations
@@ -47,16 +51,28 @@ def plot_workspace(problem, ax=None):
 
     ax = _axes(ax, figsize=(5.5, 5.5))
     lo, hi = problem.bounds.lo, problem.bounds.hi
-    arts = [ax.add_patch(Rectangle(lo, *(hi - lo), fill=False, color="k", lw=1))]
-    for o in problem.obstacles:
-        arts.append(ax.add_patch(Polygon(o.vertices(), color="0.35", zorder=1)))
-    arts.append(ax.add_patch(Polygon(problem.goal.vertices(), color="C2", alpha=0.35,
-                                     zorder=1, label="goal")))
     pos = list(problem.system.position)
-    arts += ax.plot(*problem.start.mean[pos], "k*", ms=10, zorder=5, label="start")
+    if problem.bounds.dim == 1:
+        arts = [ax.axvline(lo[0], color="k", lw=1), ax.axvline(hi[0], color="k", lw=1)]
+        for o in problem.obstacles:
+            olo, ohi = o.bounding_box()
+            arts.append(ax.axvspan(olo[0], ohi[0], color="0.35", zorder=1))
+        glo, ghi = problem.goal.bounding_box()
+        arts.append(ax.axvspan(glo[0], ghi[0], color="C2", alpha=0.35, zorder=1, label="goal"))
+        arts += ax.plot(problem.start.mean[pos[0]], 0.0, "k*", ms=10, zorder=5, label="start")
+        pad = 0.02 * (hi[0] - lo[0])
+        ax.set(xlim=(lo[0] - pad, hi[0] + pad), xlabel="x", ylabel="time (s)")
+        return arts
+    arts = [ax.add_patch(Rectangle(lo[:2], *(hi - lo)[:2], fill=False, color="k", lw=1))]
+    for o in problem.obstacles:
+        arts.append(ax.add_patch(Polygon(o.projection(), color="0.35", zorder=1)))
+    arts.append(ax.add_patch(Polygon(problem.goal.projection(), color="C2", alpha=0.35,
+                                     zorder=1, label="goal")))
+    arts += ax.plot(*problem.start.mean[pos[:2]], "k*", ms=10, zorder=5, label="start")
     pad = 0.02 * (hi - lo)
+    projected = " (projection)" if problem.bounds.dim > 2 else ""
     ax.set(xlim=(lo[0] - pad[0], hi[0] + pad[0]), ylim=(lo[1] - pad[1], hi[1] + pad[1]),
-           aspect="equal", xlabel="x", ylabel="y")
+           aspect="equal", xlabel="x" + projected, ylabel="y" + projected)
     return arts
 
 
@@ -98,10 +114,18 @@ def plot_plan(plan, ax=None, sigma=2.0, at="grid", color="C0", label=None, every
     ax = _axes(ax, figsize=(5.5, 5.5))
     b = plan.belief
     pos = list(plan.system.position)[:2]
-    arts = ax.plot(b.means[:, pos[0]], b.means[:, pos[1]], "-", color=color, lw=1.5,
-                   label=label, zorder=3)
     step = b.stride if at == "measurements" else 1
     G = b.total_cov
+    if len(pos) == 1:  # space against time, with the σ band
+        x, t = b.means[:, pos[0]], b.times
+        sd = sigma * np.sqrt(np.maximum(G[:, pos[0], pos[0]], 0.0))
+        arts = ax.plot(x, t, "-", color=color, lw=1.5, label=label, zorder=3)
+        arts.append(ax.fill_betweenx(t, x - sd, x + sd, color=color, alpha=0.2, lw=0,
+                                     zorder=2))
+        arts += ax.plot(x[::step], t[::step], ".", color=color, ms=3, zorder=3)
+        return arts
+    arts = ax.plot(b.means[:, pos[0]], b.means[:, pos[1]], "-", color=color, lw=1.5,
+                   label=label, zorder=3)
     for i in range(0, len(b), step * max(1, int(every))):
         e = _ellipse(b.means[i, pos], G[i][np.ix_(pos, pos)], sigma, fill=False, color=color,
                      lw=0.6, alpha=0.8, zorder=3)
@@ -109,7 +133,7 @@ def plot_plan(plan, ax=None, sigma=2.0, at="grid", color="C0", label=None, every
     return arts
 
 
-def plot_tree(tree, ax=None, color="0.6", max_edges=20000):
+def plot_tree(tree, ax=None, color="0.6", max_edges=20000, position=None, dt=1.0):
     """The edges of a belief tree, drawn as chords between node means (workspace).
 
     Parameters
@@ -122,6 +146,11 @@ def plot_tree(tree, ax=None, color="0.6", max_edges=20000):
         Edge colour.
     max_edges : int
         Draw at most this many edges (the first ones).
+    position : sequence of int, optional
+        State indices of the workspace coordinates (the first sampled coordinates by
+        default); with one, nodes are drawn at (position, time).
+    dt : float
+        Time of one interval, for the time axis of a one-dimensional workspace.
 
     Returns
     -------
@@ -131,12 +160,18 @@ def plot_tree(tree, ax=None, color="0.6", max_edges=20000):
 
     ax = _axes(ax, figsize=(5.5, 5.5))
     idx = np.flatnonzero(tree.alive[: tree.size] & (tree.parent[: tree.size] >= 0))[:max_edges]
-    k = tree.key_index[:2]
-    segs = np.stack([tree.mean[tree.parent[idx]][:, k], tree.mean[idx][:, k]], axis=1)
+    pos = list(tree.key_index[:2] if position is None else position)[:2]
+    if len(pos) == 1:  # (x, t): the depth of a node is its number of intervals
+        def xy(i):
+            return np.stack([tree.mean[i][:, pos[0]], tree.depth[i] * dt], axis=1)
+    else:
+        def xy(i):
+            return tree.mean[i][:, pos]
+    segs = np.stack([xy(tree.parent[idx]), xy(idx)], axis=1)
     lc = LineCollection(segs, colors=color, linewidths=0.4, zorder=2)
     arts = [ax.add_collection(lc)]
-    arts += ax.plot(tree.mean[idx][:, k[0]], tree.mean[idx][:, k[1]], ".", color=color, ms=1.5,
-                    zorder=2)
+    pts = xy(idx)
+    arts += ax.plot(pts[:, 0], pts[:, 1], ".", color=color, ms=1.5, zorder=2)
     return arts
 
 
@@ -252,7 +287,8 @@ def plot_rollouts(report, problem, ax=None):
     ax = _axes(ax, figsize=(5.5, 5.5))
     arts = plot_workspace(problem, ax=ax)
     for s in report.samples:
-        arts += ax.plot(s[:, 0], s[:, 1], lw=0.5, alpha=0.6)
+        x, y = (s[:, 0], report.times) if s.shape[1] == 1 else (s[:, 0], s[:, 1])
+        arts += ax.plot(x, y, lw=0.5, alpha=0.6)
     return arts
 
 

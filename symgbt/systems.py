@@ -13,7 +13,7 @@ import numpy as np
 
 from ._linalg import exact_flow
 from ._validation import as_covariance, as_matrix, as_positive
-from .errors import ControllabilityError, DimensionError, ObservabilityError
+from .errors import ArgumentError, ControllabilityError, DimensionError, ObservabilityError
 
 __all__ = [
     "LinearSystem",
@@ -58,12 +58,19 @@ class LinearSystem:
     def __init__(self, A, B, G, Q, C, R, dt, position=(0, 1)):
         self.A = as_matrix("A", A)
         n = self.A.shape[0]
-        if self.A.shape != (n, n):
-            raise DimensionError(f"A must be square; got shape {self.A.shape}.")
+        if self.A.shape != (n, n) or n == 0:
+            raise DimensionError(f"A must be a non-empty square matrix; got shape "
+                                 f"{self.A.shape}.", "A")
         self.B = as_matrix("B", B, rows=n)
         self.G = as_matrix("G", G, rows=n)
-        self.Q = as_covariance("Q", Q, n=self.G.shape[1])
         self.C = as_matrix("C", C, cols=n)
+        for name, M, axis, what in (("B", self.B, 1, "control"), ("G", self.G, 1, "noise"),
+                                    ("C", self.C, 0, "output")):
+            if M.shape[axis] == 0:
+                raise DimensionError(f"{name} must have at least one {what} "
+                                     f"{'column' if axis else 'row'}; got shape {M.shape}.",
+                                     name)
+        self.Q = as_covariance("Q", Q, n=self.G.shape[1])
         self.R = as_covariance("R", R, n=self.C.shape[0], definite=True)
         self.dt = as_positive("dt", dt)
         self.position = _as_indices("position", position, n)
@@ -148,14 +155,13 @@ class LinearSystem:
         if rank < n:
             raise ControllabilityError(
                 "(A, B) must be controllable; "
-                f"got a controllability matrix of rank {rank} < n = {n}."
-            )
+                f"got a controllability matrix of rank {rank} < n = {n}.", "B")
         obsv = control.obsv(self.A, self.C)
         rank = np.linalg.matrix_rank(obsv)
         if rank < n:
             raise ObservabilityError(
-                f"(A, C) must be observable; got an observability matrix of rank {rank} < n = {n}."
-            )
+                f"(A, C) must be observable; got an observability matrix of rank {rank} < n = {n}.",
+                "C")
 
 
 def _as_indices(name, value, n):
@@ -298,6 +304,29 @@ def _check_system(system):
         raise TypeError(f"system must be a LinearSystem; got {type(system).__name__}.")
 
 
-def check_gain(system, K, name="K"):
-    """Validate a feedback gain against ``system``; return it as an (m, n) array."""
-    return as_matrix(name, K, rows=system.n_controls, cols=system.n_states)
+def check_gain(system, K, name="K", discrete=False, stable=True):
+    """Validate a feedback gain against ``system``; return it as an (m, n) array.
+
+    With ``stable`` the gain must stabilise the closed loop: ``A − BK`` Hurwitz, or, for the
+    discrete-time feedback held over ``dt`` (``discrete=True``), ``F − HK`` inside the unit
+    circle.
+    """
+    K = as_matrix(name, K, rows=system.n_controls, cols=system.n_states)
+    if not stable:
+        return K
+    if discrete:
+        F, H, _ = system.discretize()
+        ev = np.linalg.eigvals(F - H @ K)
+        bad = ev[np.abs(ev) >= 1.0]
+        what = "F − H·{0} (the feedback held over dt) has an eigenvalue of modulus {1:.4g}"
+        worst = bad[np.argmax(np.abs(bad))] if bad.size else None
+        if worst is not None:
+            raise ArgumentError(f"{name} must stabilise the closed loop; "
+                                + what.format(name, abs(worst)) + ".", name)
+    else:
+        ev = np.linalg.eigvals(system.A - system.B @ K)
+        if np.any(ev.real >= 0.0):
+            worst = ev[np.argmax(ev.real)]
+            raise ArgumentError(f"{name} must stabilise the closed loop; A − B·{name} has an "
+                                f"eigenvalue with real part {worst.real:.4g} >= 0.", name)
+    return K

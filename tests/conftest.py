@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-# CI runs a fixed set of examples (reproducible); local runs explore new ones.
-settings.register_profile("ci", derandomize=True, deadline=None)
-if os.environ.get("CI"):
-    settings.load_profile("ci")
+# The suite runs a fixed set of examples (reproducible, here and in CI);
+# SYMGBT_EXPLORE=1 lets hypothesis search for new ones.
+settings.register_profile("fixed", derandomize=True, deadline=None)
+settings.register_profile("explore", deadline=None)
+settings.load_profile("explore" if os.environ.get("SYMGBT_EXPLORE") else "fixed")
 
 
 @pytest.fixture(scope="session", autouse=True)

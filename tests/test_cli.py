@@ -154,9 +154,11 @@ def test_every_failure_is_one_line_and_status_2(tmp_path, capsys, monkeypatch):
     assert main(["validate", str(tmp_path / "missing.json")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "missing.json" in err
-    assert main(["plan", "--env", "env1", "--time-limit", "0", "--out", str(tmp_path / "t0")]) == 2
+    with pytest.raises(SystemExit) as exc:          # argparse: one line, status 2
+        main(["plan", "--env", "env1", "--time-limit", "0", "--out", str(tmp_path / "t0")])
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "seconds must be a positive finite number; got 0.0" in err
+    assert exc.value.code == 2 and err.count("\n") == 1
+    assert "argument --time-limit: expected a number > 0; got '0'" in err
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
     assert main(["plot", str(bad)]) == 2

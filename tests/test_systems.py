@@ -63,7 +63,8 @@ def _args(**over):
 @pytest.mark.parametrize(
     "over, err, match",
     [
-        (dict(A=np.zeros((4, 3))), DimensionError, r"A must be square; got shape \(4, 3\)"),
+        (dict(A=np.zeros((4, 3))), DimensionError,
+         r"A must be a non-empty square matrix; got shape \(4, 3\)"),
         (dict(B=np.zeros((3, 2))), DimensionError,
          r"B must have shape \(4, n\); got shape \(3, 2\)"),
         (dict(Q=np.eye(3)), DimensionError, r"Q must be symmetric positive semi-definite with "

@@ -172,6 +172,23 @@ class BeliefModel(ABC):
 
     @classmethod
     @abstractmethod
+    def grid_points(cls, n_intervals, substeps):
+        """The number of points of the model's belief grid along ``n_intervals`` intervals.
+
+        Parameters
+        ----------
+        n_intervals : int
+            Measurement intervals.
+        substeps : int
+            Grid sub-steps per interval of the problem.
+
+        Returns
+        -------
+        int
+        """
+
+    @classmethod
+    @abstractmethod
     def dense_means(cls, plan):
         """The nominal means of a plan on its dense grid (``k m + 1`` points).
 

@@ -180,7 +180,7 @@ class _LTIModel(BeliefModel):
             K = self._default_gain(problem)
             self._gain_label = self._gain_name
         else:
-            K = check_gain(problem.system, gain, "gain")
+            K = check_gain(problem.system, gain, "gain", discrete=self._discrete)
             self._gain_label = "the given gain"
         self.dynamics = self.belief_dynamics(self.system, K)
         self.gain = self.dynamics.K
@@ -402,12 +402,17 @@ class ContinuousLTI(_LTIModel):
 
     mode = "ct"
     _gain_name = "the continuous LQR gain"
+    _discrete = False
 
     @classmethod
     def _default_gain(cls, problem):
         return problem.gain
 
     _dynamics_type = BeliefDynamics
+
+    @classmethod
+    def grid_points(cls, n_intervals, substeps):
+        return n_intervals * substeps + 1          # the dense grid
 
     @classmethod
     def dense_means(cls, plan):
@@ -462,12 +467,17 @@ class DiscreteLTI(_LTIModel):
 
     mode = "dt"
     _gain_name = "the discrete LQR gain"
+    _discrete = True
 
     @classmethod
     def _default_gain(cls, problem):
         return dlqr_gain(problem.system)
 
     _dynamics_type = DiscreteBeliefDynamics
+
+    @classmethod
+    def grid_points(cls, n_intervals, substeps):
+        return n_intervals + 1                     # the measurement times
 
     @classmethod
     def dense_means(cls, plan):
@@ -552,8 +562,8 @@ class LeastSquaresSteering:
             self._lo = U.lo + (c * sig)[d:]
             self._hi = U.hi - (c * sig)[:d]
             corners = np.array(np.meshgrid(*zip(self._lo, self._hi))).reshape(d, -1).T
-        else:
-            corners = U.vertices()
+        else:  # vertices for small control sets, else support points along the axes (LPs)
+            corners = U.vertices() if U.dim <= 3 else _axis_supports(U)
         self.reach = float(np.max(np.linalg.norm(corners @ self._PsiKT[max_steps], axis=1)))
 
     def __call__(self, mean, key, k, candidates, n_candidates, steer):
@@ -602,6 +612,20 @@ class LeastSquaresSteering:
             return cands[0]
         diff = cands @ self._PsiKT[k] - r
         return cands[int(np.argmin((diff * diff).sum(axis=1)))]
+
+
+def _axis_supports(polytope):
+    """Points of the polytope farthest along ±e_i (one LP each)."""
+    d = polytope.dim
+    Hn, gn = polytope.unit_faces
+    out = []
+    for i in range(d):
+        for sgn in (1.0, -1.0):
+            obj = np.zeros(d)
+            obj[i] = -sgn
+            out.append(linprog(obj, A_ub=Hn, b_ub=gn, bounds=[(None, None)] * d,
+                               method="highs").x)
+    return np.array(out)
 
 
 def control_spread(control_bounds, K, Lambda):

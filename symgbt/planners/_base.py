@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from .. import models
-from .._validation import as_bool, as_choice, as_covariance, check_names
+from .._validation import as_bool, as_choice, as_covariance, as_positive, as_seed, check_names
 from ..errors import ArgumentError, ArgumentTypeError, InfeasibleControlError, InvalidGoalError
 from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem
@@ -314,8 +314,11 @@ class TreePlanner:
         mode : str
             The belief model (:data:`symgbt.models.MODES`): ``"ct"`` checks every interval on
             the dense grid with the barrier condition, ``"dt"`` the measurement times only.
-        seed : int or numpy.random.Generator, optional
-            Randomness of the search; the same seed gives the same tree and plan.
+        seed : int, numpy.random.SeedSequence or numpy.random.Generator, optional
+            Randomness of the search. The same seed gives the same tree and plan when the
+            search stops by iterations or a cost (not by time: the iterations done within a
+            time limit vary with the machine's speed); RRT's plan, found at its first
+            solution, is the same whatever the time limit as long as it is found within it.
         stop : StopCondition or callable, optional
             When to stop; by default the planner's own (see the subclass) combined with
             ``time_limit`` and ``max_iterations``.
@@ -335,7 +338,9 @@ class TreePlanner:
             With status ``INVALID_GOAL`` when the model's spread cannot meet the goal test,
             ``INVALID_START`` when no control from the start keeps the control constraints,
             ``SOLVED``, ``APPROXIMATE`` (a plan to the node closest to the goal) or
-            ``TIMEOUT`` (no edge left the start).
+            ``TIMEOUT`` (no edge left the start). An interrupt (``KeyboardInterrupt``,
+            Ctrl-C) ends the search like a stop condition: the result is what it found, with
+            ``stats["interrupted"]`` True.
         """
         if not isinstance(problem, Problem):
             raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
@@ -351,8 +356,9 @@ class TreePlanner:
                 or callback_every < 1:
             raise ArgumentError(f"callback_every must be an integer >= 1; got "
                                 f"{callback_every!r}.", "callback_every")
+        seed = as_seed("seed", seed)
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        seed_record = None if isinstance(seed, np.random.Generator) else seed
+        seed_record = seed if seed is None or isinstance(seed, int) else None
         t_setup = time.perf_counter()
         model = models.model(problem, mode, backend=self.backend)
         try:
@@ -373,19 +379,23 @@ class TreePlanner:
         self._begin(search)
         stats["setup_time"] = time.perf_counter() - t_setup
         t0 = search.t0 = time.perf_counter()
-        it = 0
-        while not stop(state):
-            if st.i == _BLOCK:
-                st.refill()
-            it += 1
-            self._iterate(search)
-            st.i += 1
-            state.iteration = it
-            state.nodes = tree.n_alive
-            state.elapsed = time.perf_counter() - t0
-            if callback is not None and it % callback_every == 0:
-                if callback(it, tree.n_alive, state.best_cost, state.elapsed):
-                    break
+        it, interrupted = 0, False
+        try:
+            while not stop(state):
+                if st.i == _BLOCK:
+                    st.refill()
+                it += 1
+                self._iterate(search)
+                st.i += 1
+                state.iteration = it
+                state.nodes = tree.n_alive
+                state.elapsed = time.perf_counter() - t0
+                if callback is not None and it % callback_every == 0:
+                    if callback(it, tree.n_alive, state.best_cost, state.elapsed):
+                        break
+        except KeyboardInterrupt:  # an interrupt ends the search; what it found is returned
+            interrupted = True
+            log.warning("%s search interrupted after %d iterations", self.name, it)
         elapsed = time.perf_counter() - t0
         self.tree_ = tree
         if callback is not None:
@@ -394,7 +404,7 @@ class TreePlanner:
             iterations=it, nodes=tree.n_alive, nodes_added=tree.n_added, elapsed=elapsed,
             iterations_per_second=it / elapsed if elapsed > 0 else 0.0,
             time_to_first_solution=search.first, cost_history=search.history,
-            memory_bytes=tree.nbytes, seed=seed_record,
+            memory_bytes=tree.nbytes, seed=seed_record, interrupted=interrupted,
         )
         stats.update(self._extra_stats(search))
         if search.best is not None:
@@ -438,9 +448,10 @@ class TreePlanner:
         else:
             conds += self._default_stop()
         if time_limit is not None:
-            conds.append(TimeLimit(time_limit))
+            conds.append(TimeLimit(as_positive("time_limit", time_limit)))
         if max_iterations is not None:
-            conds.append(IterationLimit(max_iterations))
+            conds.append(IterationLimit(as_positive("max_iterations", max_iterations,
+                                                    integer=True)))
         if not conds:
             raise ArgumentError("the search needs a budget: give time_limit, max_iterations "
                                 "or stop; got none.", "time_limit")
