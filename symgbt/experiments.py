@@ -270,7 +270,7 @@ def read_records(path):
     Parameters
     ----------
     path : str or Path
-        The file.
+        The JSON Lines file of records.
 
     Returns
     -------

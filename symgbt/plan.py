@@ -301,7 +301,7 @@ class PlanResult:
         Parameters
         ----------
         data : dict
-            As produced by :meth:`to_dict`.
+            A saved result, as :meth:`to_dict` wrote it (and JSON read it back).
 
         Returns
         -------
@@ -400,11 +400,12 @@ def problem_digest(problem):
     Parameters
     ----------
     problem : Problem
-        The problem.
+        The problem to fingerprint.
 
     Returns
     -------
     dict of str to str
+        A 12-hex-digit SHA-256 prefix of each part's JSON.
     """
     return {k: hashlib.sha256(json.dumps(v, sort_keys=True).encode()).hexdigest()[:12]
             for k, v in problem_to_dict(problem).items()}

@@ -46,7 +46,7 @@ class _Feedback:
     """What the closed-loop controllers share: the nominal controls and ``u = ǔ_k − K d``.
 
     ``d = x̂ − x̌`` is the deviation of the estimate from the nominal (error coordinates of
-    the Monte-Carlo simulation).
+    the Monte-Carlo simulation); ``d`` arrays hold one row per rollout.
 
     Parameters
     ----------
@@ -69,20 +69,17 @@ class _Feedback:
         self.gain_T = gain.T.copy()
 
     def control(self, k, d):
-        """The control at ``t_k`` for deviations ``d``.
-
-        Parameters
-        ----------
-        k : int
-            Interval index.
-        d : ndarray, shape (c, n)
-            Deviations of the estimate from the nominal.
-
-        Returns
-        -------
-        ndarray, shape (c, m)
-        """
+        """The control at ``t_k`` for deviations ``d`` (shape (c, n)); shape (c, m)."""
         return self.controls[k] - d @ self.gain_T
+
+    def begin(self, k, d):
+        """Start interval ``k`` with the deviations ``d`` at ``t_k`` (after its update)."""
+        raise NotImplementedError
+
+    def step(self, j, d):
+        """``(d, u)`` at fine step ``j`` (1 .. fine_steps) of the interval, from ``d`` one
+        fine step earlier."""
+        raise NotImplementedError
 
 
 class ContinuousFeedback(_Feedback):
@@ -93,38 +90,17 @@ class ContinuousFeedback(_Feedback):
         self.closed_T = expm((system.A - system.B @ gain) * step).T.copy()
 
     def begin(self, k, d):
-        """Start interval ``k`` (after the update at ``t_k``).
-
-        Parameters
-        ----------
-        k : int
-            Interval index.
-        d : ndarray, shape (c, n)
-            Deviations at ``t_k``.
-        """
         self._uk = self.controls[k]
 
     def step(self, j, d):
-        """Advance the deviations by one fine step; return them and the control.
-
-        Parameters
-        ----------
-        j : int
-            Fine step within the interval (1 .. fine_steps).
-        d : ndarray, shape (c, n)
-            Deviations one fine step earlier.
-
-        Returns
-        -------
-        d, u : ndarray
-        """
         d = d @ self.closed_T
         return d, self._uk - d @ self.gain_T
 
 
 class HeldFeedback(_Feedback):
     """``u_k = ǔ_k − K_d d_k`` computed at ``t_k`` after the update and held until ``t_{k+1}``;
-    then ``d(t_k + τ) = (Φ(τ) − Ψ(τ) K_d) d_k``."""
+    then ``d(t_k + τ) = (Φ(τ) − Ψ(τ) K_d) d_k`` (exact from ``t_k``, so ``step`` ignores the
+    previous ``d``)."""
 
     held = True
 
@@ -138,32 +114,10 @@ class HeldFeedback(_Feedback):
         self.held_T = np.swapaxes(D, 1, 2).copy()
 
     def begin(self, k, d):
-        """Start interval ``k``: compute the held control from the deviations at ``t_k``.
-
-        Parameters
-        ----------
-        k : int
-            Interval index.
-        d : ndarray, shape (c, n)
-            Deviations at ``t_k`` (after the update).
-        """
         self._dk = d
         self._u = self.control(k, d)
 
     def step(self, j, d):
-        """The deviations ``j`` fine steps into the interval, and the held control.
-
-        Parameters
-        ----------
-        j : int
-            Fine step within the interval (1 .. fine_steps).
-        d : ndarray, shape (c, n)
-            Deviations one fine step earlier (unused: the held loop is exact from ``t_k``).
-
-        Returns
-        -------
-        d, u : ndarray
-        """
         return self._dk @ self.held_T[j], self._u
 
 
