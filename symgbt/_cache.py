@@ -55,7 +55,11 @@ def lookup(name):
             continue
         if _verified(so):
             return so
-        log.warning("discarding the damaged cached kernel %s", so)
+        if _sidecar(so).exists():
+            log.warning("discarding the damaged cached kernel %s (it does not match its "
+                        "checksum)", so)
+        else:  # written before checksums, or its writer stopped in between
+            log.info("rebuilding the cached kernel %s, which has no checksum", so)
         for p in (so, _sidecar(so)):
             try:
                 p.unlink()
