@@ -41,6 +41,8 @@ __all__ = [
     "control_barrier",
     "barrier_functions",
     "capacity",
+    "chord_lower",
+    "certified_bounds",
     "required_risk",
     "allocate_risk",
     "RiskAllocation",
@@ -54,8 +56,9 @@ __all__ = [
 BIG = 1e30
 #: The risk allocations: ``P_safe / M`` per constraint, or each constraint's need, summed.
 RISKS = ("uniform", "tight")
-#: The checks: ``h ≥ 0`` and the barrier condition at every grid point, or ``h ≥ 0`` only.
-CHECKS = ("barrier", "dense")
+#: The checks: ``h ≥ 0`` and the barrier condition at every grid point, ``h ≥ 0`` only, or a
+#: certified lower bound of ``h`` over every sub-interval (every instant).
+CHECKS = ("barrier", "dense", "certified")
 
 
 # --------------------------------------------------------------------------- quantiles
@@ -296,6 +299,76 @@ def capacity(margin, sigma, margin_rate, sigma_rate, rate, check="barrier"):
         r = fmin(r1, where(den > 0, num / safe, BIG))
         ok = where(den < 0, r >= num / safe, where(den == 0, num >= 0, True))
         return where(ok, r, -BIG)
+
+
+def chord_lower(fa, fb, curvature, length):
+    """A lower bound of ``min f`` over ``[0, L]`` when ``f'' <= K`` there: the chord minus ``K L²/8``.
+
+    ``g = f − chord`` vanishes at both ends and ``g − K τ(τ − L)/2`` is concave, hence
+    non-negative: ``f(τ) >= chord(τ) − K τ(L − τ)/2 >= min(f(0), f(L)) − max(K, 0) L²/8``. (A
+    concave ``f``, ``K <= 0``, takes its minimum at an end.) Works on NumPy arrays and CasADi
+    symbols.
+
+    Parameters
+    ----------
+    fa, fb : array_like or casadi.SX
+        ``f(0)`` and ``f(L)``.
+    curvature : array_like or casadi.SX
+        ``K``, an upper bound of ``f''`` on the interval.
+    length : float or casadi.SX
+        ``L``.
+
+    Returns
+    -------
+    ndarray or casadi.SX
+    """
+    symbolic = any(isinstance(v, ca.SX) for v in (fa, fb, curvature, length))
+    fmin, fmax = (ca.fmin, ca.fmax) if symbolic else (np.minimum, np.maximum)
+    return fmin(fa, fb) - fmax(curvature, 0.0) * (length * length / 8.0)
+
+
+def certified_bounds(ma, mb, m_curv, sa, sb, s_curv, s_var, c, length):
+    """Certified lower bounds of ``h = m − c sqrt(s)`` and of ``m / sqrt(s)`` over ``[0, L]``.
+
+    From the margin ``m`` and the variance ``s`` at both ends, an upper bound ``m_curv`` of
+    ``m''`` and the range ``s_curv ± s_var`` of ``s''`` on the interval, by
+    :func:`chord_lower`: ``m >= lower(m)`` and ``lower(s) <= s <= upper(s)`` (the latter from
+    ``(−s)'' <= s_var − s_curv``), so ``h >= lower(m) − c sqrt(upper(s))`` for ``c >= 0``.
+    The capacity ``m / sqrt(s)`` (what the tight allocation needs) is bounded by ``lower(m)``
+    over the largest (``lower(m) >= 0``) or least (``lower(m) < 0``) variance. Works on NumPy
+    arrays and CasADi symbols.
+
+    Parameters
+    ----------
+    ma, mb : array_like or casadi.SX
+        ``m`` at both ends.
+    m_curv : array_like or casadi.SX
+        An upper bound of ``m''`` on the interval.
+    sa, sb : array_like or casadi.SX
+        ``s`` at both ends.
+    s_curv, s_var : array_like or casadi.SX
+        ``s'' ∈ [s_curv − s_var, s_curv + s_var]`` on the interval.
+    c : array_like or casadi.SX
+        The quantile ``c(δ)``, non-negative.
+    length : float or casadi.SX
+        ``L``.
+
+    Returns
+    -------
+    lower, capacity : ndarray or casadi.SX
+    """
+    symbolic = any(isinstance(v, ca.SX) for v in (ma, sa, c, length))
+    sel, fmax, sqrt = (ca.if_else, ca.fmax, ca.sqrt) if symbolic \
+        else (np.where, np.maximum, np.sqrt)
+    m_lo = chord_lower(ma, mb, m_curv, length)
+    s_hi = -chord_lower(-sa, -sb, s_var - s_curv, length)
+    lower = m_lo - c * sqrt(fmax(s_hi, 0.0))
+    s_lo = chord_lower(sa, sb, s_curv + s_var, length)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap = sel(m_lo >= 0,
+                  sel(s_hi > 0, m_lo / sqrt(sel(s_hi > 0, s_hi, 1.0)), BIG),
+                  sel(s_lo > 0, m_lo / sqrt(sel(s_lo > 0, s_lo, 1.0)), -BIG))
+    return lower, cap
 
 
 def required_risk(margin, sigma, margin_rate, sigma_rate, rate, check="barrier"):

@@ -192,13 +192,66 @@ class Constraints:
         return mask
 
     # ---------------------------------------------------------------- numpy terms
+    def state_halfspaces(self, X):
+        """The half-space of every state constraint at a batch of means, in state space.
+
+        Obstacle boxes take the half-space through the Euclidean closest point of the box to
+        the mean position, general polytopes their face of largest margin (either way a
+        half-space whose complement holds the obstacle); keep-ins their own. A mean inside a
+        box has no separating half-space: ``inside`` says so and ``inside_margin`` is its
+        largest face margin (``≤ 0``).
+
+        Parameters
+        ----------
+        X : ndarray, shape (N, n)
+            Means.
+
+        Returns
+        -------
+        alpha : ndarray, shape (N, n_state, n)
+            Normals (unit norm), lifted to the state.
+        gamma : ndarray, shape (N, n_state)
+            Offsets: the safe side is ``αᵀx >= γ``.
+        inside : ndarray of bool, shape (N, n_state)
+        inside_margin : ndarray, shape (N, n_state)
+        """
+        N, n = X.shape
+        pos = list(self.position)
+        P = X[:, pos]
+        parts = []  # (alpha (N, k, n), gamma, inside, inside_margin)
+        if self.n_boxes:
+            lo, hi = self.box_lo, self.box_hi                             # (nb, d)
+            q = np.clip(P[:, None, :], lo, hi)                            # (N, nb, d)
+            dv = P[:, None, :] - q
+            d2 = np.sum(dv * dv, axis=-1)
+            inside = d2 <= 1e-24
+            a = dv / np.sqrt(np.where(inside, 1.0, d2))[..., None]
+            A = np.zeros((N, self.n_boxes, n))
+            A[..., pos] = a
+            im = np.maximum(np.max(P[:, None, :] - hi, axis=-1), np.max(lo - P[:, None, :],
+                                                                        axis=-1))
+            parts.append((A, np.sum(a * q, axis=-1), inside, im))
+        for H, g in self.polytopes:
+            j = np.argmax(P @ H.T - g, axis=1)
+            A = np.zeros((N, 1, n))
+            A[:, 0, pos] = H[j]
+            parts.append((A, g[j][:, None], np.zeros((N, 1), bool), np.zeros((N, 1))))
+        if self.alpha.shape[0]:
+            k = self.alpha.shape[0]
+            parts.append((np.broadcast_to(self.alpha, (N, k, n)),
+                          np.broadcast_to(self.gamma, (N, k)), np.zeros((N, k), bool),
+                          np.zeros((N, k))))
+        if not parts:
+            return (np.zeros((N, 0, n)), np.zeros((N, 0)), np.zeros((N, 0), bool),
+                    np.zeros((N, 0)))
+        return tuple(np.concatenate([p[i] for p in parts], axis=1) for i in range(4))
+
     def state_terms(self, X, Xd, G, Gd):
         """Margins and spreads of the state constraints at a batch of beliefs.
 
-        Obstacle boxes use the half-space through the Euclidean closest point of the box to
-        the mean position (inside a box: the largest face margin, ``≤ 0``, and no spread);
-        general polytopes their face of largest margin. ``σ̇ = αᵀΓ̇α / (2σ)`` (0 where σ = 0),
-        the half-space held fixed.
+        With the half-spaces of :meth:`state_halfspaces` (inside a box: the largest face
+        margin, ``≤ 0``, and no spread), ``σ̇ = αᵀΓ̇α / (2σ)`` (0 where σ = 0), the half-space
+        held fixed.
 
         Parameters
         ----------
@@ -211,38 +264,12 @@ class Constraints:
         -------
         margin, sigma, dmargin, dsigma : ndarray, shape (N, n_state)
         """
-        pos = list(self.position)
-        P, Pd = X[:, pos], Xd[:, pos]
-        Gp, Gdp = G[:, pos][:, :, pos], Gd[:, pos][:, :, pos]
-        blocks = []  # (margin, sigma, dmargin, dsigma), each (N, k)
-        if self.n_boxes:
-            lo, hi = self.box_lo, self.box_hi                             # (nb, d)
-            q = np.clip(P[:, None, :], lo, hi)                            # (N, nb, d)
-            dv = P[:, None, :] - q
-            d2 = np.sum(dv * dv, axis=-1)
-            out = d2 > 1e-24
-            a = dv / np.sqrt(np.where(out, d2, 1.0))[..., None]
-            marg = np.sum(a * dv, axis=-1)                                # aᵀp − aᵀq
-            sig, dsig = _spread(a, Gp, Gdp)
-            dm = np.sum(a * Pd[:, None, :], axis=-1)
-            inside = np.maximum(np.max(P[:, None, :] - hi, axis=-1),
-                                np.max(lo - P[:, None, :], axis=-1))
-            blocks.append((np.where(out, marg, inside), np.where(out, sig, 0.0),
-                           np.where(out, dm, 0.0), np.where(out, dsig, 0.0)))
-        for H, g in self.polytopes:
-            j = np.argmax(P @ H.T - g, axis=1)
-            a, gam = H[j][:, None, :], g[j][:, None]                      # (N, 1, d)
-            sig, dsig = _spread(a, Gp, Gdp)
-            blocks.append((np.sum(a * P[:, None, :], axis=-1) - gam, sig,
-                           np.sum(a * Pd[:, None, :], axis=-1), dsig))
-        if self.alpha.shape[0]:
-            al = self.alpha
-            sig, dsig = _spread(al, G, Gd)
-            blocks.append((X @ al.T - self.gamma, sig, Xd @ al.T, dsig))
-        N = X.shape[0]
-        if not blocks:
-            return tuple(np.zeros((N, 0)) for _ in range(4))
-        return tuple(np.concatenate([b[i] for b in blocks], axis=1) for i in range(4))
+        alpha, gamma, inside, im = self.state_halfspaces(X)
+        sig, dsig = _spread(alpha, G, Gd)
+        marg = np.einsum("Nkn,Nn->Nk", alpha, X) - gamma
+        dm = np.einsum("Nkn,Nn->Nk", alpha, Xd)
+        return (np.where(inside, im, marg), np.where(inside, 0.0, sig),
+                np.where(inside, 0.0, dm), np.where(inside, 0.0, dsig))
 
     def control_terms(self, u, K, L, Ld):
         """Margins and spreads of the control faces: ``βᵀǔ − η`` and ``sqrt(βᵀKΛKᵀβ)``.

@@ -46,7 +46,8 @@ import numpy as np
 from . import _cache
 from ._validation import as_choice, as_positive, as_vector
 from ._version import __version__
-from .barriers import CHECKS, RISKS, barrier_functions, capacity, required_risk
+from .barriers import (BIG, CHECKS, RISKS, barrier_functions, capacity, certified_bounds,
+                       quantile_risk, required_risk)
 from .constraints import Constraints
 from .dynamics import (
     BeliefDynamics,
@@ -67,8 +68,12 @@ __all__ = [
 
 log = logging.getLogger("symgbt")
 
-# Bumped whenever the generated expression changes, so that no stale library is loaded.
-_KERNEL_FORMAT = 2
+# The generated expression is written by these modules: their text is part of every kernel's
+# signature, so that no library built from other code is ever loaded.
+_KERNEL_SOURCES = hashlib.sha256(b"".join(
+    (Path(__file__).parent / nm).read_bytes() for nm in ("kernels.py", "barriers.py",
+                                                         "dynamics.py", "constraints.py")
+)).hexdigest()[:16]
 _WARNED_NO_CC = False
 
 
@@ -80,9 +85,10 @@ class IntervalOutput:
     Attributes
     ----------
     h : ndarray
-        Barrier values.
-    condition : ndarray
-        ``ḣ + λh``.
+        Barrier values; with ``check="certified"``, shape (m, M): the certified lower bound
+        of ``h`` over each sub-interval.
+    condition : ndarray or None
+        ``ḣ + λh`` (None with ``check="certified"``).
     capacity : ndarray or None
         Largest quantile each constraint allows (``risk="tight"`` only).
     risk : ndarray or None, shape (m + 1,)
@@ -92,7 +98,7 @@ class IntervalOutput:
     """
 
     h: np.ndarray
-    condition: np.ndarray
+    condition: np.ndarray | None
     capacity: np.ndarray | None
     risk: np.ndarray | None
     mean: np.ndarray
@@ -155,7 +161,7 @@ class _Layout:
         self.shared.append(shared)
 
 
-def _build_layout(dyn, cons, tables):
+def _build_layout(dyn, cons, tables, check="barrier"):
     s = dyn.system
     n, m, p = s.n_states, s.n_controls, s.n_outputs
     lay = _Layout()
@@ -187,13 +193,15 @@ def _build_layout(dyn, cons, tables):
     lay.add("eta", dense(cons.beta.shape[0], 1))
     lay.add("c", dense(cons.n_constraints, 1))
     lay.add("lam", dense(1, 1))
+    if check == "certified":
+        lay.add("kap", dense(4, 1))
     return lay
 
 
 def _signature(dyn, cons, layout, risk, check, N):
     spec = {
         "version": __version__,
-        "format": _KERNEL_FORMAT,
+        "sources": _KERNEL_SOURCES,
         "casadi": ca.__version__,
         "n": dyn.system.n_states,
         "m": dyn.system.n_controls,
@@ -316,19 +324,150 @@ def _build_functions(dyn, cons, layout, risk, check, name):
 
 def _build_interval(dyn, cons, layout, risk, check, name, N):
     """The whole interval as one function: the point kernel mapped over ``N`` grid points
-    (a compact loop in the generated C) and the jump at the end."""
+    (a compact loop in the generated C), or with ``check="certified"`` the sub-interval kernel
+    mapped over the ``N − 1`` pairs of neighbours, and the jump at the end."""
     point, jump = _build_functions(dyn, cons, layout, risk, check, name)
     args = [ca.MX.sym(nm, sp if shared else ca.horzcat(*[ca.DM(sp, 1)] * N).sparsity())
             for nm, sp, shared in zip(layout.names, layout.sparsity, layout.shared)]
-    grid = point.map(N, layout.shared, [False] * point.n_out())(*args)
     a = dict(zip(layout.names, args))
     n, m = dyn.system.n_states, dyn.system.n_controls
+    if check == "certified":
+        grid = _certified_grid(dyn, cons, layout, risk, name, N, a)
+    else:
+        grid = point.map(N, layout.shared, [False] * point.n_out())(*args)
     last = {nm: a[nm][:, (N - 1) * w:N * w] for nm, w in
             (("Phi", n), ("Psi", m), ("W", n), ("Phi_cl", n))}
     end = jump(a["x0"], a["S0"], a["L0"], a["u"], last["Phi"], last["Psi"], last["W"],
                last["Phi_cl"], a["C"], a["R"])
-    names = ["h", "cond"] + (["cap", "risk"] if risk == "tight" else []) + ["x", "Sigma", "Lambda"]
-    return ca.Function(name, args, [*grid, *end], layout.names, names)
+    if check == "certified":
+        names = ["lower"] + (["cap", "risk"] if risk == "tight" else [])
+    else:
+        names = ["h", "cond"] + (["cap", "risk"] if risk == "tight" else [])
+    return ca.Function(name, args, [*grid, *end], layout.names,
+                       names + ["x", "Sigma", "Lambda"])
+
+
+def _certified_grid(dyn, cons, layout, risk, name, N, a):
+    """The certified bounds of the ``N − 1`` sub-intervals of one interval: the belief, its
+    derivatives and the norms of its second derivatives at every grid point (one map over
+    ``N``), then the bounds of each pair of neighbours (one map over ``N − 1``)."""
+    points, pairs, ends, starts = _build_certified(dyn, cons, layout, risk, name)
+    n = dyn.system.n_states
+    at = points.map(N, [True] * 8 + [False] * 4, [False] * points.n_out())(
+        *(a[nm] for nm in points.name_in()))
+    vals = dict(zip(points.name_out(), at))
+    width = {nm: (n if vals[nm].shape[1] == n * N else 1) for nm in vals}
+    first = [vals[nm][:, : (N - 1) * width[nm]] for nm in starts]
+    second = [vals[nm][:, width[nm]:] for nm in ends]
+    shared = [nm for nm in pairs.name_in() if nm in layout.names]
+    out = pairs.map(N - 1, [False] * (len(first) + len(second)) + [True] * len(shared),
+                    [False] * pairs.n_out())(*first, *second, *(a[nm] for nm in shared))
+    return list(out) if isinstance(out, list | tuple) else [out]
+
+
+def _build_certified(dyn, cons, layout, risk, name):
+    """The two stages of the certified check (SX; the numpy twin is
+    :func:`certified_reference` with the continuous-time model's flow).
+
+    Returns ``points`` (belief quantities at one grid point), ``pairs`` (the bounds of one
+    sub-interval from the quantities at its two ends) and the names of the ``points``
+    outputs that ``pairs`` takes at the end and at the start of the sub-interval."""
+    n, m = dyn.system.n_states, dyn.system.n_controls
+    sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
+    x0, S0, L0, u = sym["x0"], sym["S0"], sym["L0"], sym["u"]
+    A, B, D, K = sym["A"], sym["B"], sym["D"], sym["K"]
+    Acl = A - ca.mtimes(B, K)
+    S0s, L0s = 0.5 * (S0 + S0.T), 0.5 * (L0 + L0.T)
+    Phi, Pcl = sym["Phi"], sym["Phi_cl"]
+    x = ca.mtimes(Phi, x0) + ca.mtimes(sym["Psi"], u)
+    S = ca.mtimes(ca.mtimes(Phi, S0s), Phi.T) + sym["W"]
+    Lm = ca.mtimes(ca.mtimes(Pcl, L0s), Pcl.T)
+    xd = ca.mtimes(A, x) + ca.mtimes(B, u)
+    Sd = ca.mtimes(A, S) + ca.mtimes(S, A.T) + D
+    Ld = ca.mtimes(Acl, Lm) + ca.mtimes(Lm, Acl.T)
+    Sdd = ca.mtimes(A, Sd) + ca.mtimes(Sd, A.T)
+    Ldd = ca.mtimes(Acl, Ld) + ca.mtimes(Ld, Acl.T)
+    controls = cons.beta.shape[0] > 0
+    point_in = ["x0", "S0", "L0", "u", "A", "B", "D", "K", "Phi", "Psi", "W", "Phi_cl"]
+    point_out = {"x": x, "G": S + Lm, "Gdd": Sdd + Ldd, "xdd": ca.mtimes(A, xd),
+                 "nS": ca.norm_fro(Sdd), "nL": ca.norm_fro(Ldd),
+                 "yn": ca.sqrt(ca.dot(x, x) + ca.dot(u, u))}
+    if controls:
+        point_out.update(L=Lm, Ldd=Ldd)
+    points = ca.Function(f"{name}_cert_points", [sym[nm] for nm in point_in],
+                         list(point_out.values()), point_in, list(point_out), {"cse": True})
+
+    # the pair stage
+    ends = ["x", "G"] + (["L"] if controls else [])
+    starts = [nm for nm in point_out]
+    pa = {nm: ca.SX.sym(nm, point_out[nm].sparsity()) for nm in starts}
+    pb = {nm: ca.SX.sym(nm + "_b", point_out[nm].sparsity()) for nm in ends}
+    c, kap = sym["c"], sym["kap"]
+    k1, kA, kF, step = kap[0], kap[1], kap[2], kap[3]     # CertificationFlow.constants, δt
+    A2 = ca.mtimes(A, A)
+    M3 = ca.vertcat(ca.mtimes(A2, A).T, ca.mtimes(A2, B).T)
+    xa, xb = pa["x"], pb["x"]
+    lows, caps = [], []
+    pos = list(cons.position)
+    p = xa[pos]
+
+    def lift(a_ws):
+        return ca.vertcat(*[a_ws[pos.index(i)] if i in pos else 0 for i in range(n)])
+
+    def state(alpha, gamma, k):
+        q = lambda M: ca.dot(alpha, ca.mtimes(M, alpha))  # noqa: E731
+        ma, mb = ca.dot(alpha, xa) - gamma, ca.dot(alpha, xb) - gamma
+        var_m = ca.norm_2(ca.mtimes(M3, alpha)) * k1 * pa["yn"]
+        var_s = (pa["nS"] * kA + pa["nL"] * kF) * ca.dot(alpha, alpha)
+        return certified_bounds(ma, mb, ca.dot(alpha, pa["xdd"]) + var_m, q(pa["G"]),
+                                q(pb["G"]), q(pa["Gdd"]), var_s, c[k], step)
+
+    k = 0
+    for i in range(cons.n_boxes):
+        lo, hi = sym["box_lo"][:, i], sym["box_hi"][:, i]
+        qpt = ca.fmin(ca.fmax(p, lo), hi)
+        dv = p - qpt
+        d2 = ca.dot(dv, dv)
+        outside = d2 > 1e-24
+        a_out = dv / ca.sqrt(ca.if_else(outside, d2, 1))
+        low, cap = state(lift(a_out), ca.dot(a_out, qpt), k)
+        inside = ca.fmax(ca.mmax(p - hi), ca.mmax(lo - p))
+        lows.append(ca.if_else(outside, low, inside))
+        caps.append(ca.if_else(outside, cap, -BIG))
+        k += 1
+    for i, (H, _) in enumerate(cons.polytopes):
+        Hs, gsym = sym[f"poly_H{i}"], sym[f"poly_g{i}"]
+        cands = [(Hs[:, j], gsym[j]) for j in range(H.shape[0])]
+        keys = [ca.dot(Hs[:, j], p) - gsym[j] for j in range(H.shape[0])]
+        a_ws, gam = _select(cands, keys)
+        low, cap = state(lift(a_ws), gam, k)
+        lows.append(low)
+        caps.append(cap)
+        k += 1
+    for i in range(cons.alpha.shape[0]):
+        low, cap = state(sym["alpha"][:, i], sym["gamma"][i], k)
+        lows.append(low)
+        caps.append(cap)
+        k += 1
+    for i in range(cons.beta.shape[0]):
+        w = ca.mtimes(K.T, sym["beta"][:, i])
+        qa, qb, qdd = (ca.dot(w, ca.mtimes(M, w)) for M in (pa["L"], pb["L"], pa["Ldd"]))
+        mu = ca.dot(sym["beta"][:, i], u) - sym["eta"][i]
+        low, cap = certified_bounds(mu, mu, 0, qa, qb, qdd,
+                                    pa["nL"] * kF * ca.dot(w, w), c[k], step)
+        lows.append(low)
+        caps.append(cap)
+        k += 1
+    outs, out_names = [ca.vertcat(*lows)], ["lower"]
+    if risk == "tight":
+        r = ca.vertcat(*caps)
+        outs += [r, ca.sum1(0.5 * (1 - ca.erf(r / np.sqrt(2.0))))]
+        out_names += ["cap", "risk"]
+    shared = [nm for nm, sh in zip(layout.names, layout.shared) if sh]
+    args = [pa[nm] for nm in starts] + [pb[nm] for nm in ends] + [sym[nm] for nm in shared]
+    arg_names = starts + [nm + "_b" for nm in ends] + shared
+    pairs = ca.Function(f"{name}_cert_pairs", args, outs, arg_names, out_names, {"cse": True})
+    return points, pairs, ends, starts
 
 
 def _compile(functions, name, cc, out):
@@ -374,8 +513,11 @@ class IntervalKernel:
     risk : {"uniform", "tight"}
         ``"tight"`` adds the capacity of every constraint and the needed total risk per grid
         point to the outputs.
-    check : {"barrier", "dense"}
-        Whether the tight capacities include the barrier condition.
+    check : {"barrier", "dense", "certified"}
+        Whether the tight capacities include the barrier condition; ``"certified"`` returns,
+        for every sub-interval and constraint, a certified lower bound of ``h`` over the whole
+        sub-interval instead of values at the grid points (the continuous-time flow
+        ``Λ' = (A − BK)Λ + Λ(A − BK)ᵀ``; see :func:`certified_reference`).
     backend : {"auto", "jit", "sx"}
         ``"jit"`` compiles with the C compiler, ``"sx"`` uses CasADi's SX virtual machine,
         ``"auto"`` compiles when a compiler is found and warns otherwise.
@@ -419,7 +561,7 @@ class IntervalKernel:
                              else as_positive("barrier_rate", barrier_rate))
         M = constraints.n_constraints
         self.quantiles = as_vector("quantiles", quantiles, size=M)
-        self._layout = _build_layout(dynamics, constraints, self.tables)
+        self._layout = _build_layout(dynamics, constraints, self.tables, self.check)
         N = self.tables.taus.shape[0]
         key = _signature(dynamics, constraints, self._layout, risk, check, N)
         self.name = f"symgbt_{key}"
@@ -480,6 +622,8 @@ class IntervalKernel:
             "beta": _pack(cons.beta.T, sp["beta"]), "eta": cons.eta.copy(),
             "c": self.quantiles.copy(), "lam": np.array([self.barrier_rate]),
         }
+        if self.check == "certified":
+            values["kap"] = self._certification_constants()
         for i, (H, g) in enumerate(cons.polytopes):
             values[f"poly_H{i}"] = np.ascontiguousarray(H.ravel())  # (d, k) column-major
             values[f"poly_g{i}"] = np.ascontiguousarray(g, dtype=float)
@@ -488,17 +632,31 @@ class IntervalKernel:
         self._S0v, self._L0v = self._S0.reshape(n, n), self._L0.reshape(n, n)
         # Mapped outputs: (M, N) column-major == (N, M) row-major.
         tight = self.risk == "tight"
-        shapes = [(N, M), (N, M)] + ([(N, M), (N,)] if tight else [])
+        if self.check == "certified":   # per sub-interval: lower bounds (and capacities, risk)
+            shapes = [(N - 1, M)] + ([(N - 1, M), (N - 1,)] if tight else [])
+        else:
+            shapes = [(N, M), (N, M)] + ([(N, M), (N,)] if tight else [])
         self._out = [np.zeros(sh) for sh in shapes]
         self._xe, self._Se, self._Le = np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
         o = self._out
-        self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
-                                      o[3] if tight else None, self._xe, self._Se, self._Le)
+        if self.check == "certified":
+            self._result = IntervalOutput(o[0], None, o[1] if tight else None,
+                                          o[2] if tight else None, self._xe, self._Se, self._Le)
+        else:
+            self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
+                                          o[3] if tight else None, self._xe, self._Se, self._Le)
         self._buf, self._eval = self._function.buffer()
         for i, nm in enumerate(lay.names):
             self._buf.set_arg(i, memoryview(self._in[nm]))
         for i, arr in enumerate([*o, self._xe, self._Se, self._Le]):
             self._buf.set_res(i, memoryview(arr.reshape(-1)))
+
+    def _certification_constants(self):
+        s = self.dynamics.system
+        n = s.n_states
+        flow = CertificationFlow(self.tables, s.A - s.B @ self.dynamics.K, self.tables.Phi_cl,
+                                 np.eye(n), np.eye(n), self.dynamics.K.T)
+        return np.append(flow.constants(s), self.tables.taus[1] - self.tables.taus[0])
 
     # ---------------------------------------------------------- evaluation
     def set_quantiles(self, quantiles):
@@ -584,8 +742,9 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
         ``λ``; ``m / Δt`` by default.
     risk : {"uniform", "tight"}
         As in :class:`IntervalKernel`.
-    check : {"barrier", "dense"}
-        As in :class:`IntervalKernel`.
+    check : {"barrier", "dense", "certified"}
+        As in :class:`IntervalKernel`, but the values at the grid points are returned for
+        ``"certified"`` as for ``"dense"`` (its bounds: :func:`certified_reference`).
     tables : FlowTables, optional
         As in :class:`IntervalKernel`.
 
@@ -593,6 +752,7 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
     -------
     IntervalOutput
     """
+    check = "dense" if check == "certified" else check
     s, K = dynamics.system, dynamics.K
     lam = substeps / s.dt if barrier_rate is None else float(barrier_rate)
     c = np.asarray(quantiles, dtype=float)
@@ -616,3 +776,180 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
         rsk = required_risk(marg, sig, dmarg, dsig, lam, check).sum(axis=1)
     Sp, Lp = kalman_update(s.C, s.R, S[-1], L[-1])
     return IntervalOutput(h, cond, cap, rsk, X[-1].copy(), Sp, Lp)
+
+
+# --------------------------------------------------------------------------- certified
+@dataclass(frozen=True)
+class CertificationFlow:
+    """How a belief model's belief evolves between the grid points of one interval.
+
+    The mean and ``Σ`` follow the system (``tables``: ``Φ``, ``Ψ``, ``W`` on the grid). The
+    covariance of the estimate's deviation from the nominal is written as ``Λ̃`` in a space of
+    its own, with ``Λ̃(0) = J Λ Jᵀ`` and ``Λ̃' = F Λ̃ + Λ̃ Fᵀ``; a state normal ``α`` reads it as
+    ``(R_s α)ᵀ Λ̃ (R_s α)``, a control face ``β`` (the feedback's spread) as
+    ``(R_c β)ᵀ Λ̃ (R_c β)``. The continuous-time model has ``Λ̃ = Λ``, ``F = A − BK``,
+    ``R_c = Kᵀ``; the discrete-time model's held feedback lives in ``[d; v]`` with
+    ``F = [[A, B], [0, 0]]``, ``J = [I; −K_d]``.
+
+    Attributes
+    ----------
+    tables : FlowTables
+        The grid and the system's flow on it.
+    F : ndarray, shape (k, k)
+        Generator of ``Λ̃``.
+    E : ndarray, shape (N, k, k)
+        ``e^{F τ_j}`` on the grid.
+    J : ndarray, shape (k, n)
+        ``Λ̃(0) = J Λ Jᵀ``.
+    Rs : ndarray, shape (k, n)
+        Readout of a state normal.
+    Rc : ndarray, shape (k, m)
+        Readout of a control normal.
+    """
+
+    tables: FlowTables
+    F: np.ndarray
+    E: np.ndarray
+    J: np.ndarray
+    Rs: np.ndarray
+    Rc: np.ndarray
+
+    def constants(self, system):
+        """``κ1 = (e^{|Ā|δt} − 1)/|Ā|``, ``κ_A = e^{2|A|δt} − 1``, ``κ_F = e^{2|F|δt} − 1``.
+
+        ``Ā = [[A, B], [0, 0]]`` generates the nominal ``[x̄; u]``; ``|·|`` is the spectral
+        norm and ``δt`` the grid step.
+
+        Parameters
+        ----------
+        system : LinearSystem
+            The system.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+        """
+        n, m = system.n_states, system.n_controls
+        Abar = np.zeros((n + m, n + m))
+        Abar[:n, :n], Abar[:n, n:] = system.A, system.B
+        step = float(self.tables.taus[1] - self.tables.taus[0])
+        nb = np.linalg.norm(Abar, 2)
+        k1 = step if nb == 0 else np.expm1(nb * step) / nb
+        return np.array([k1, np.expm1(2 * np.linalg.norm(system.A, 2) * step),
+                         np.expm1(2 * np.linalg.norm(self.F, 2) * step)])
+
+
+@dataclass
+class CertifiedOutput:
+    """The certified lower bounds of one interval (arrays over its ``N − 1`` sub-intervals).
+
+    Attributes
+    ----------
+    lower : ndarray, shape (N − 1, M)
+        A lower bound of ``min h_j`` over each sub-interval (``h_j = αᵀx̄ − γ − c(δ_j)σ``, the
+        half-space of the sub-interval's first point held fixed).
+    risk : ndarray or None, shape (N − 1,)
+        An upper bound of ``Σ_j Φ(−m_j/σ_j)`` over each sub-interval (``risk="tight"``).
+    """
+
+    lower: np.ndarray
+    risk: np.ndarray | None
+
+
+def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambda, u,
+                        risk="uniform"):
+    """numpy version of the certified check of one interval (the proof is in docs/concepts).
+
+    On each sub-interval ``[τ_i, τ_{i+1}]`` the half-space of ``τ_i`` is held fixed and, with
+    the margin ``m = αᵀx̄ − γ`` and the variance ``s = αᵀΓα``, ``h = m − c sqrt(s)`` is
+    bounded from below by ``lower(m) − c sqrt(upper(s))``
+    (:func:`symgbt.barriers.certified_bounds`), each bound by the chord between the values at
+    the two ends and a bound of the second derivative over the sub-interval:
+    ``m̈ = α̃ᵀĀ²y`` varies by at most ``|Ā³ᵀα̃| κ1 |y(τ_i)|`` (``y = [x̄; u]``), and
+    ``s̈ = αᵀΦΣ''Φᵀα + rᵀ e^{Fτ}Λ̃''e^{Fᵀτ}r``
+    by at most ``‖Σ''‖_F κ_A |α|² + ‖Λ̃''‖_F κ_F |r|²`` (:meth:`CertificationFlow.constants`).
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The system.
+    flow : CertificationFlow
+        The model's belief between grid points.
+    constraints : Constraints
+        The constraints.
+    quantiles : array_like, shape (M,)
+        ``c(δ_j)``.
+    mean, Sigma, Lambda : array_like
+        Belief at the interval's start.
+    u : array_like, shape (m,)
+        Nominal control.
+    risk : {"uniform", "tight"}
+        ``"tight"`` adds the bound of the total needed risk per sub-interval.
+
+    Returns
+    -------
+    CertifiedOutput
+    """
+    A, B, D = system.A, system.B, system.process_noise
+    tab = flow.tables
+    L = float(tab.taus[1] - tab.taus[0])
+    k1, kA, kF = flow.constants(system)
+    c = np.asarray(quantiles, dtype=float)
+    x0, S0, L0, u = (np.asarray(v, dtype=float) for v in (mean, Sigma, Lambda, u))
+    T = lambda M: np.swapaxes(M, -1, -2)  # noqa: E731
+    X, S, _ = tab.flow(x0, S0, np.zeros_like(S0), u)
+    Xd = X @ A.T + B @ u
+    Xdd = Xd @ A.T
+    ynorm = np.sqrt(np.sum(X * X, axis=1) + u @ u)
+    Sd = A @ S + S @ A.T + D
+    Sdd = A @ Sd + Sd @ A.T
+    F, E = flow.F, flow.E
+    Lt = E @ (flow.J @ L0 @ flow.J.T) @ T(E)
+    Ltd = F @ Lt + Lt @ F.T
+    Ltdd = F @ Ltd + Ltd @ F.T
+    nS, nL = np.linalg.norm(Sdd, axis=(1, 2)), np.linalg.norm(Ltdd, axis=(1, 2))
+    A3 = A @ A @ A
+    M3 = np.vstack([A3.T, (A @ A @ B).T])                        # Ā³ᵀ [α; 0] = M3 α
+    # state constraints: the half-space of each sub-interval's first point
+    alpha, gamma, inside, im = constraints.state_halfspaces(X[:-1])      # (N-1, Ms, n)
+    r = alpha @ flow.Rs.T                                                  # (N-1, Ms, k)
+
+    def quad(v, M):       # vᵀ M v for v (N-1, K, dim) and M (N-1, dim, dim)
+        return np.einsum("Nkd,Nde,Nke->Nk", v, M, v)
+
+    def spread(v, w, shift):
+        """``s`` at grid points ``i + shift`` for the normals of sub-interval ``i``."""
+        i = slice(shift, len(X) - 1 + shift)
+        return quad(v, S[i]) + quad(w, Lt[i])
+
+    ma = np.einsum("Nkn,Nn->Nk", alpha, X[:-1]) - gamma
+    mb = np.einsum("Nkn,Nn->Nk", alpha, X[1:]) - gamma
+    mdd = np.einsum("Nkn,Nn->Nk", alpha, Xdd[:-1])
+    var_m = np.linalg.norm(alpha @ M3.T, axis=-1) * k1 * ynorm[:-1, None]
+    sa, sb = spread(alpha, r, 0), spread(alpha, r, 1)
+    sdd = quad(alpha, Sdd[:-1]) + quad(r, Ltdd[:-1])
+    var_s = (nS[:-1, None] * kA * np.sum(alpha * alpha, axis=-1)
+             + nL[:-1, None] * kF * np.sum(r * r, axis=-1))
+    state = certified_bounds(ma, mb, mdd + var_m, sa, sb, sdd, var_s,
+                             c[: constraints.n_state], L)
+    lo_x = np.where(inside, im, state[0])
+    # control faces: a constant margin and the feedback's spread
+    beta, eta = constraints.beta, constraints.eta
+    N1 = len(X) - 1
+    if beta.shape[0]:
+        rc = np.broadcast_to(beta @ flow.Rc.T, (N1, beta.shape[0], flow.F.shape[0]))
+        mu = np.broadcast_to(beta @ u - eta, (N1, beta.shape[0]))
+        ctrl = certified_bounds(mu, mu, 0.0, quad(rc, Lt[:-1]), quad(rc, Lt[1:]),
+                                quad(rc, Ltdd[:-1]),
+                                nL[:-1, None] * kF * np.sum(rc * rc, axis=-1),
+                                c[constraints.n_state:], L)
+        lo_u = ctrl[0]
+    else:
+        lo_u = np.zeros((N1, 0))
+    lower = np.concatenate([lo_x, lo_u], axis=1)
+    total = None
+    if risk == "tight":
+        cap = np.concatenate([np.where(inside, -BIG, state[1]),
+                              ctrl[1] if beta.shape[0] else np.zeros((N1, 0))], axis=1)
+        total = quantile_risk(cap).sum(axis=1)
+    return CertifiedOutput(lower, total)

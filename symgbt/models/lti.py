@@ -34,7 +34,7 @@ from ..constraints import goal_risk
 from ..dynamics import BeliefDynamics, DiscreteBeliefDynamics, kalman_update
 from ..errors import InfeasibleControlError, InvalidGoalError
 from ..geometry import Box
-from ..kernels import IntervalKernel, interval_reference
+from ..kernels import CertificationFlow, IntervalKernel, certified_reference, interval_reference
 from ..systems import check_gain, dlqr_gain
 from ._base import BeliefModel
 
@@ -141,6 +141,7 @@ class _LTIModel(BeliefModel):
         self.substeps = problem.substeps
         self.tables = self._grid_tables()
         self._kernel = None
+        self._cert = None
         self.end = None
         # The nominal path of one interval: straight under a constant control when A = 0,
         # else the positions on the dense grid, P = T [x; u].
@@ -321,6 +322,37 @@ class _LTIModel(BeliefModel):
         self._barrier = self.problem.check == "barrier"
         self._p_safe = self.problem.p_safe
 
+    def certification_flow(self):
+        """The model's belief between the grid points of one interval, for certificates.
+
+        Returns
+        -------
+        CertificationFlow
+        """
+        if self._cert is None:
+            self._cert = self._certification_flow()
+        return self._cert
+
+    def certify_interval(self, mean, Sigma, Lambda, u):
+        """Certified lower bounds of every constraint over one interval (numpy).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        CertifiedOutput
+        """
+        p = self.problem
+        return certified_reference(self.system, self.certification_flow(), p.constraints,
+                                   p.quantiles, mean, Sigma, Lambda, u, risk=p.risk)
+
     def prepare(self):
         if self._kernel is None:
             self._build_kernel()
@@ -379,6 +411,11 @@ class ContinuousLTI(_LTIModel):
 
     def _propagate(self, start, controls):
         return self.dynamics.propagate(start, controls, substeps=self.substeps)
+
+    def _certification_flow(self):
+        n = self.system.n_states
+        return CertificationFlow(self.tables, self.dynamics.A_cl, self.tables.Phi_cl,
+                                 np.eye(n), np.eye(n), self.gain.T.copy())
 
     def _check_settings(self):
         p = self.problem
@@ -448,6 +485,20 @@ class DiscreteLTI(_LTIModel):
 
     def _propagate(self, start, controls):
         return self.dynamics.propagate(start, controls)
+
+    def _certification_flow(self):
+        # The held feedback: d(t_k + τ) = (Φ(τ) − Ψ(τ)K_d) d_k, so [d; v] with v = −K_d d_k
+        # constant follows ż = Ā z, Ā = [[A, B], [0, 0]], from z = [I; −K_d] d_k.
+        s = self.system
+        n, m = s.n_states, s.n_controls
+        tables = self._dense_tables()
+        Abar = np.zeros((n + m, n + m))
+        Abar[:n, :n], Abar[:n, n:] = s.A, s.B
+        E = np.stack([expm(Abar * t) for t in tables.taus])
+        J = np.vstack([np.eye(n), -self.gain])
+        Rs = np.vstack([np.eye(n), np.zeros((m, n))])
+        Rc = np.vstack([np.zeros((n, m)), np.eye(m)])
+        return CertificationFlow(tables, Abar, E, J, Rs, Rc)
 
     def _check_settings(self):
         return dict(substeps=1, barrier_rate=None, check="dense")
