@@ -3,13 +3,14 @@
 ``import symgbt as sg`` gives the names a user needs; implementation details live in
 private modules. The data flow one way: a :class:`Problem` (a declaration) is read by a
 belief model (:mod:`symgbt.models`), a planner asks the model and returns a
-:class:`PlanResult` with a :class:`Plan`, which :mod:`symgbt.montecarlo` simulates and
-:mod:`symgbt.plotting` draws.
+:class:`PlanResult` with a :class:`Plan`, which :func:`certify` proves (or not),
+:mod:`symgbt.montecarlo` simulates and :mod:`symgbt.plotting` draws.
 """
 
 from . import (
     barriers,
     benchmarks,
+    certificate,
     constraints,
     errors,
     experiments,
@@ -24,6 +25,7 @@ from . import (
 )
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
+from .certificate import Certificate, certify
 from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables
 from .geometry import Box, Polytope
 from .kernels import IntervalKernel
@@ -55,7 +57,10 @@ __all__ = [
     "Plan",
     "PlanResult",
     "PlanStatus",
+    "certify",
+    "Certificate",
     "benchmarks",
+    "certificate",
     "constraints",
     "experiments",
     "io",

@@ -302,7 +302,7 @@ def capacity(margin, sigma, margin_rate, sigma_rate, rate, check="barrier"):
 
 
 def chord_lower(fa, fb, curvature, length):
-    """A lower bound of ``min f`` over ``[0, L]`` when ``f'' <= K`` there: the chord minus ``K L²/8``.
+    """A lower bound of ``min f`` on ``[0, L]`` when ``f'' <= K``: the chord minus ``K L²/8``.
 
     ``g = f − chord`` vanishes at both ends and ``g − K τ(τ − L)/2`` is concave, hence
     non-negative: ``f(τ) >= chord(τ) − K τ(L − τ)/2 >= min(f(0), f(L)) − max(K, 0) L²/8``. (A
@@ -333,7 +333,9 @@ def certified_bounds(ma, mb, m_curv, sa, sb, s_curv, s_var, c, length):
     From the margin ``m`` and the variance ``s`` at both ends, an upper bound ``m_curv`` of
     ``m''`` and the range ``s_curv ± s_var`` of ``s''`` on the interval, by
     :func:`chord_lower`: ``m >= lower(m)`` and ``lower(s) <= s <= upper(s)`` (the latter from
-    ``(−s)'' <= s_var − s_curv``), so ``h >= lower(m) − c sqrt(upper(s))`` for ``c >= 0``.
+    ``(−s)'' <= s_var − s_curv``), so ``h >= lower(m) − c sqrt(upper(s))`` for ``c >= 0``
+    (every risk at most 1/2, which a problem's allocation always is: it has at least four
+    constraints).
     The capacity ``m / sqrt(s)`` (what the tight allocation needs) is bounded by ``lower(m)``
     over the largest (``lower(m) >= 0``) or least (``lower(m) < 0``) variance. Works on NumPy
     arrays and CasADi symbols.
@@ -349,7 +351,7 @@ def certified_bounds(ma, mb, m_curv, sa, sb, s_curv, s_var, c, length):
     s_curv, s_var : array_like or casadi.SX
         ``s'' ∈ [s_curv − s_var, s_curv + s_var]`` on the interval.
     c : array_like or casadi.SX
-        The quantile ``c(δ)``, non-negative.
+        The quantile ``c(δ) >= 0``.
     length : float or casadi.SX
         ``L``.
 

@@ -2,13 +2,14 @@
 
     symgbt plan --env env6 --system double_integrator --planner sst --mode ct --out DIR
     symgbt validate DIR/plan.json --rollouts 5000
+    symgbt certify DIR/plan.json [--substeps M]
     symgbt bench --runs 20 --workers 2 --out DIR [--validate 1000] [--scheduler ADDRESS]
     symgbt envs
     symgbt plot DIR/plan.json
 
 Every failure ends the command with a one-line message on standard error and exit status 2
 (``SYMGBT_DEBUG=1`` prints the traceback as well); ``plan`` exits with 1 when the search
-ended without reaching the goal.
+ended without reaching the goal, ``certify`` when the plan is not certified.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ def build_parser():
     argparse.ArgumentParser
     """
     from . import benchmarks, models
+    from .barriers import CHECKS
     from .planners import PLANNERS
 
     parser = _Parser(
@@ -83,7 +85,7 @@ def build_parser():
     p.add_argument("--max-iterations", type=_POS_INT, default=None,
                    help="iteration budget (with or instead of the time limit)")
     p.add_argument("--risk", choices=("uniform", "tight"))
-    p.add_argument("--check", choices=("barrier", "dense"))
+    p.add_argument("--check", choices=CHECKS)
     p.add_argument("--barrier-rate", type=_POS_FLOAT)
     p.add_argument("--out", default="out", help="output directory")
 
@@ -93,6 +95,12 @@ def build_parser():
     v.add_argument("--seed", type=_NONNEG_INT, default=0)
     v.add_argument("--fine-steps", type=_POS_INT, default=None)
     v.add_argument("--out", default=None, help="output directory (default: the plan's)")
+
+    c = sub.add_parser("certify", help="prove a saved plan safe at every instant, or not")
+    c.add_argument("plan", help="a plan.json written by `symgbt plan`")
+    c.add_argument("--substeps", type=_POS_INT, default=None,
+                   help="sub-intervals per measurement interval (default: the plan's)")
+    c.add_argument("--out", default=None, help="output directory (default: the plan's)")
 
     b = sub.add_parser("bench", help="Table I (and II-III) over the suite")
     b.add_argument("--systems", nargs="+", default=list(benchmarks.SYSTEMS),
@@ -144,8 +152,8 @@ def main(argv=None):
         parser.print_help()
         return 0
     try:
-        return {"plan": _plan, "validate": _validate, "bench": _bench, "envs": _envs,
-                "plot": _plot}[args.command](args)
+        return {"plan": _plan, "validate": _validate, "certify": _certify, "bench": _bench,
+                "envs": _envs, "plot": _plot}[args.command](args)
     except KeyboardInterrupt:
         print(f"symgbt {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -301,6 +309,35 @@ def _validate(args):
           f"(P_safe {rep.p_safe:g})")
     print(f"wrote {out / 'validation.png'}, {out / 'validation.json'}")
     return 0
+
+
+def _certify(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .certificate import certify
+
+    res = _load(args.plan)
+    out = _output_dir("--out", args.out if args.out else Path(args.plan).parent)
+    cert = certify(res.problem, res.plan, substeps=args.substeps)
+    (out / "certificate.json").write_text(json.dumps(cert.to_dict()))
+    try:
+        tight = cert.risk is not None
+        fig, ax = plt.subplots(2 if tight else 1, 1, figsize=(9, 6.5 if tight else 4.5),
+                               sharex=True)
+        cert.plot(ax=ax)
+        fig.tight_layout()
+        fig.savefig(out / "certificate.png", dpi=120)
+        plt.close(fig)
+        wrote = f"{out / 'certificate.png'}, {out / 'certificate.json'}"
+    except Exception as exc:  # the verdict stands without its figure
+        print(f"symgbt certify: warning: the figure failed ({exc})", file=sys.stderr)
+        wrote = str(out / "certificate.json")
+    print(cert.summary())
+    print(f"wrote {wrote}")
+    return 0 if cert.valid else 1
 
 
 class _Progress:

@@ -46,8 +46,16 @@ import numpy as np
 from . import _cache
 from ._validation import as_choice, as_positive, as_vector
 from ._version import __version__
-from .barriers import (BIG, CHECKS, RISKS, barrier_functions, capacity, certified_bounds,
-                       quantile_risk, required_risk)
+from .barriers import (
+    BIG,
+    CHECKS,
+    RISKS,
+    barrier_functions,
+    capacity,
+    certified_bounds,
+    quantile_risk,
+    required_risk,
+)
 from .constraints import Constraints
 from .dynamics import (
     BeliefDynamics,
@@ -372,7 +380,7 @@ def _build_certified(dyn, cons, layout, risk, name):
     Returns ``points`` (belief quantities at one grid point), ``pairs`` (the bounds of one
     sub-interval from the quantities at its two ends) and the names of the ``points``
     outputs that ``pairs`` takes at the end and at the start of the sub-interval."""
-    n, m = dyn.system.n_states, dyn.system.n_controls
+    n = dyn.system.n_states
     sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
     x0, S0, L0, u = sym["x0"], sym["S0"], sym["L0"], sym["u"]
     A, B, D, K = sym["A"], sym["B"], sym["D"], sym["K"]
@@ -560,7 +568,7 @@ class IntervalKernel:
         self.barrier_rate = (self.substeps / dt if barrier_rate is None
                              else as_positive("barrier_rate", barrier_rate))
         M = constraints.n_constraints
-        self.quantiles = as_vector("quantiles", quantiles, size=M)
+        self.quantiles = _certifiable(as_vector("quantiles", quantiles, size=M), self.check)
         self._layout = _build_layout(dynamics, constraints, self.tables, self.check)
         N = self.tables.taus.shape[0]
         key = _signature(dynamics, constraints, self._layout, risk, check, N)
@@ -667,7 +675,8 @@ class IntervalKernel:
         quantiles : array_like, shape (M,)
             New quantiles.
         """
-        q = as_vector("quantiles", quantiles, size=self.constraints.n_constraints)
+        q = _certifiable(as_vector("quantiles", quantiles, size=self.constraints.n_constraints),
+                         self.check)
         self._in["c"][:] = q
         self.quantiles = q
 
@@ -779,6 +788,17 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
 
 
 # --------------------------------------------------------------------------- certified
+def _certifiable(quantiles, check="certified"):
+    """``quantiles``, refused for the certified check when one is negative (a risk above 1/2,
+    where a larger spread would help and the bound of the spread from above proves nothing)."""
+    if check == "certified" and np.any(quantiles < 0):
+        j = int(np.argmin(quantiles))
+        raise ArgumentError(f"quantiles must be >= 0 (every risk at most 1/2) for the certified "
+                            f"check; got c = {quantiles[j]:.4g} for constraint {j}.",
+                            "quantiles")
+    return quantiles
+
+
 @dataclass(frozen=True)
 class CertificationFlow:
     """How a belief model's belief evolves between the grid points of one interval.
@@ -813,6 +833,41 @@ class CertificationFlow:
     J: np.ndarray
     Rs: np.ndarray
     Rc: np.ndarray
+
+    def belief(self, mean, Sigma, Lambda, u):
+        """The belief on the grid from one at the interval's start under a constant control.
+
+        Parameters
+        ----------
+        mean, Sigma, Lambda : array_like
+            Belief at the interval's start.
+        u : array_like, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        X : ndarray, shape (N, n)
+            Means.
+        Sigma : ndarray, shape (N, n, n)
+            Estimation covariances.
+        Lt : ndarray, shape (N, k, k)
+            ``Λ̃``.
+        """
+        x0, S0, L0, u = (np.asarray(v, dtype=float) for v in (mean, Sigma, Lambda, u))
+        X, S, _ = self.tables.flow(x0, S0, np.zeros_like(S0), u)
+        Lt = self.E @ (self.J @ L0 @ self.J.T) @ np.swapaxes(self.E, -1, -2)
+        return X, S, Lt
+
+    def spreads(self, Sigma, Lt):
+        """The total covariance ``Γ = Σ + R_sᵀ Λ̃ R_s`` of the state and the covariance
+        ``R_cᵀ Λ̃ R_c`` of the feedback's control, from :meth:`belief`.
+
+        Returns
+        -------
+        Gamma : ndarray, shape (N, n, n)
+        control : ndarray, shape (N, m, m)
+        """
+        return Sigma + self.Rs.T @ Lt @ self.Rs, self.Rc.T @ Lt @ self.Rc
 
     def constants(self, system):
         """``κ1 = (e^{|Ā|δt} − 1)/|Ā|``, ``κ_A = e^{2|A|δt} − 1``, ``κ_F = e^{2|F|δt} − 1``.
@@ -894,17 +949,15 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
     tab = flow.tables
     L = float(tab.taus[1] - tab.taus[0])
     k1, kA, kF = flow.constants(system)
-    c = np.asarray(quantiles, dtype=float)
-    x0, S0, L0, u = (np.asarray(v, dtype=float) for v in (mean, Sigma, Lambda, u))
-    T = lambda M: np.swapaxes(M, -1, -2)  # noqa: E731
-    X, S, _ = tab.flow(x0, S0, np.zeros_like(S0), u)
+    c = _certifiable(as_vector("quantiles", quantiles, size=constraints.n_constraints))
+    u = np.asarray(u, dtype=float)
+    X, S, Lt = flow.belief(mean, Sigma, Lambda, u)
     Xd = X @ A.T + B @ u
     Xdd = Xd @ A.T
     ynorm = np.sqrt(np.sum(X * X, axis=1) + u @ u)
     Sd = A @ S + S @ A.T + D
     Sdd = A @ Sd + Sd @ A.T
-    F, E = flow.F, flow.E
-    Lt = E @ (flow.J @ L0 @ flow.J.T) @ T(E)
+    F = flow.F
     Ltd = F @ Lt + Lt @ F.T
     Ltdd = F @ Ltd + Ltd @ F.T
     nS, nL = np.linalg.norm(Sdd, axis=(1, 2)), np.linalg.norm(Ltdd, axis=(1, 2))

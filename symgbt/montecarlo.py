@@ -29,7 +29,6 @@ same seed gives the same rollouts whatever the chunk size.
 from __future__ import annotations
 
 import numbers
-import warnings
 
 import numpy as np
 from scipy.stats import beta as beta_dist
@@ -225,7 +224,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
                                 "problem")
     if not isinstance(plan, Plan):
         raise ArgumentTypeError(f"plan must be a Plan; got {type(plan).__name__}.", "plan")
-    _check_plan_for(problem, plan)
+    plan.check_problem(problem, "the rollouts are checked against this problem")
     n_rollouts = _positive_int("n_rollouts", n_rollouts)
     chunk_size = _positive_int("chunk_size", chunk_size)
     substeps = plan.substeps
@@ -261,25 +260,6 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     return sim.report(acc, n_rollouts, seed if isinstance(seed, numbers.Integral) else None,
                       confidence)
 
-
-def _check_plan_for(problem, plan):
-    """A plan simulated on another problem: an error where the simulation would be wrong
-    (another system, another start), a warning naming what else differs."""
-    if plan.system != problem.system:
-        raise ArgumentError("plan must be a plan for problem.system; got a plan of another "
-                            "system.", "plan")
-    b0, s = plan.belief[0], problem.start
-    for name, a, b in (("mean", b0.mean, s.mean), ("Sigma", b0.Sigma, s.Sigma),
-                       ("Lambda", b0.Lambda, s.Lambda)):
-        if not np.allclose(a, b, rtol=1e-9, atol=1e-12):
-            fmt = lambda v: np.array2string(np.asarray(v).ravel(), precision=4)  # noqa: E731
-            raise ArgumentError(f"plan must start from problem.start; its belief starts with "
-                                f"another {name} ({fmt(a)} against {fmt(b)}).", "plan")
-    diff = [k for k in plan.differences(problem) if k not in ("start", "system")]
-    if diff:
-        warnings.warn(f"the plan was made for a problem whose {', '.join(diff)} differ from "
-                      "this one's; the rollouts are checked against this problem.",
-                      UserWarning, stacklevel=3)
 
 
 def _positive_int(name, v):

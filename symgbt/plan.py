@@ -12,6 +12,7 @@ from __future__ import annotations
 import enum
 import hashlib
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from . import models
 from ._validation import as_array, as_positive
 from .belief import BeliefTrajectory
-from .errors import ArgumentTypeError, DimensionError, ResultFileError, SymgbtError
+from .errors import ArgumentError, ArgumentTypeError, DimensionError, ResultFileError, SymgbtError
 from .io import problem_from_dict, problem_to_dict
 from .systems import LinearSystem
 
@@ -226,6 +227,39 @@ class Plan:
             return []
         now = problem_digest(problem)
         return [k for k in now if self.problem_digest.get(k) != now[k]]
+
+    def check_problem(self, problem, purpose):
+        """Refuse a problem the plan cannot be judged on; warn about one it was not made for.
+
+        An error where a judgement would be wrong (another system, another start), a
+        warning naming what else differs (:meth:`differences`).
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem to judge the plan on.
+        purpose : str
+            The end of the warning (``"the rollouts are checked against this problem"``).
+
+        Raises
+        ------
+        ArgumentError
+            When the plan is of another system or starts from another belief.
+        """
+        if self.system != problem.system:
+            raise ArgumentError("plan must be a plan for problem.system; got a plan of "
+                                "another system.", "plan")
+        b0, s = self.belief[0], problem.start
+        for name, a, b in (("mean", b0.mean, s.mean), ("Sigma", b0.Sigma, s.Sigma),
+                           ("Lambda", b0.Lambda, s.Lambda)):
+            if not np.allclose(a, b, rtol=1e-9, atol=1e-12):
+                fmt = lambda v: np.array2string(np.asarray(v).ravel(), precision=4)  # noqa
+                raise ArgumentError(f"plan must start from problem.start; its belief starts "
+                                    f"with another {name} ({fmt(a)} against {fmt(b)}).", "plan")
+        diff = [k for k in self.differences(problem) if k not in ("start", "system")]
+        if diff:
+            warnings.warn(f"the plan was made for a problem whose {', '.join(diff)} differ "
+                          f"from this one's; {purpose}.", UserWarning, stacklevel=3)
 
     def __repr__(self):
         return (f"Plan(mode={self.mode!r}, intervals={self.n_intervals}, "

@@ -17,6 +17,7 @@ __all__ = [
     "plot_plan",
     "plot_tree",
     "plot_barriers",
+    "plot_certificate",
     "plot_montecarlo",
     "plot_violations",
     "plot_rollouts",
@@ -235,6 +236,79 @@ def plot_barriers(problem, plan, ax=None):
                            label=f"P_safe = {problem.p_safe:g}"))
     a3.set(xlabel="time (s)", ylabel="risk", ylim=(1e-12, 1))
     a3.legend(fontsize=7)
+    return arts
+
+
+#: Colours of labelled curves: the default cycle without red, which marks limits and failures.
+_LABEL_COLORS = ("C0", "C1", "C2", "C4", "C5", "C6", "C8", "C9")
+
+
+def plot_certificate(certificate, ax=None, n_labels=4):
+    """The certified lower bounds of a :class:`~symgbt.Certificate` against time.
+
+    Each constraint's bound is drawn as a step over its sub-intervals, with the exact ``h``
+    sampled along the plan beside it (the gap between them is what the proof gives away);
+    the ``n_labels`` constraints that come closest to zero are labelled and the sub-interval
+    where the certificate fails, if any, is shaded. With ``risk="tight"`` a second axes shows
+    the bound of the total needed risk against ``P_safe``.
+
+    Parameters
+    ----------
+    certificate : Certificate
+        The certificate.
+    ax : matplotlib Axes, or a sequence of two with ``risk="tight"``, optional
+        Where to draw.
+    n_labels : int
+        Constraints labelled.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    cert = certificate
+    tight = cert.risk is not None
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(2 if tight else 1, 1, figsize=(9, 6.5 if tight else 4.5),
+                             sharex=True, squeeze=False)
+        ax = ax[:, 0]
+    a1, a2 = (ax[0], ax[1]) if tight else (ax if not isinstance(ax, list | tuple | np.ndarray)
+                                            else ax[0], None)
+    arts = []
+    k, m, M = cert.bounds.shape
+    T = cert.times
+    edges = np.repeat(T, 2)[1:-1]                              # each sub-interval twice
+    order = np.argsort(cert.lower.min(axis=0)) if k else np.arange(M)
+    for rank, j in enumerate(order):
+        close = rank < n_labels
+        style = dict(lw=1.2 if close else 0.5, alpha=1.0 if close else 0.35,
+                     color=_LABEL_COLORS[rank % len(_LABEL_COLORS)] if close else "0.5")
+        arts += a1.plot(edges, np.repeat(cert.bounds[:, :, j].ravel(), 2), **style,
+                        label=f"bound: {cert.names[j][:28]}" if close else None)
+        if close:
+            arts += a1.plot(cert.sampled_times, cert.sampled_h[:, j], ls=":", lw=1.0,
+                            color=style["color"])
+    arts.append(a1.axhline(0, color="C3", lw=1))
+    f = cert.failure
+    if f is not None:
+        arts.append(a1.axvspan(f.start, f.end, color="C3", alpha=0.25,
+                               label=f"fails ({'real' if f.real else 'bound too coarse'})"))
+    low = cert.bounds.min() if k else 0.0
+    high = np.percentile(cert.sampled_h, 30) if cert.sampled_h.size else 1.0
+    a1.set(ylabel="h (bound: solid, exact: dotted)",
+           ylim=(min(-0.5, low - 0.5), max(1.0, min(high, 15.0))),
+           title=f"{cert.mode.upper()} plan, {m} sub-intervals per interval: "
+                 f"{'certified' if cert.valid else 'not certified'}")
+    a1.legend(fontsize=7, loc="upper right", framealpha=0.9)
+    if tight:
+        arts += a2.semilogy(edges, np.maximum(np.repeat(cert.risk.ravel(), 2), 1e-300), "C0-",
+                            lw=1, label="total risk (certified bound)")
+        arts.append(a2.axhline(cert.p_safe, color="C3", ls="--", lw=1,
+                               label=f"P_safe = {cert.p_safe:g}"))
+        a2.set(ylabel="risk", ylim=(1e-12, 1))
+        a2.legend(fontsize=7)
+    (a2 if tight else a1).set(xlabel="time (s)")
     return arts
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-from ..errors import ArgumentTypeError
+from ..errors import ArgumentError, ArgumentTypeError
 from ..problem import Problem
 
 __all__ = ["BeliefModel"]
@@ -46,11 +46,17 @@ class BeliefModel(ABC):
 
     #: The name of the model (``plan.mode``).
     mode = None
+    #: Whether the model proves its intervals (:meth:`certify_interval`, ``check="certified"``).
+    certifiable = False
 
     def __init__(self, problem, backend="auto"):
         if not isinstance(problem, Problem):
             raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
                                     "problem")
+        if problem.check == "certified" and not self.certifiable:
+            raise ArgumentError(f"check must be 'barrier' or 'dense' for the {self.mode!r} "
+                                "belief model, which has no certified check; got "
+                                "'certified'.", "check")
         self.problem = problem
         self.constraints = problem.constraints
         self.backend = backend
@@ -133,6 +139,51 @@ class BeliefModel(ABC):
         -------
         float
         """
+
+    def certify_interval(self, mean, Sigma, Lambda, u):
+        """Certified lower bounds of every constraint over one interval.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        CertifiedOutput
+            Per sub-interval of the problem's grid, a lower bound of each ``h_j`` over it
+            (and with ``risk="tight"`` an upper bound of the total risk needed there).
+
+        Raises
+        ------
+        ArgumentError
+            When the model cannot prove its intervals (:attr:`certifiable` is False).
+        """
+        raise ArgumentError(f"plan must be of a belief model with a certified check; the "
+                            f"{self.mode!r} model has none.", "plan")
+
+    def end_belief(self, mean, Sigma, Lambda, u):
+        """The belief after the update at the end of one interval.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start.
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        mean, Sigma, Lambda : ndarray
+        """
+        self.check(mean, Sigma, Lambda, u)
+        return tuple(a.copy() for a in self.end)
 
     # ---------------------------------------------------------------- plans
     @abstractmethod

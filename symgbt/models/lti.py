@@ -124,6 +124,8 @@ class HeldFeedback(_Feedback):
 class _LTIModel(BeliefModel):
     """What the CT and DT models of an LTI system share."""
 
+    certifiable = True
+
     #: Name of the gain in messages.
     _gain_name = None
 
@@ -334,24 +336,16 @@ class _LTIModel(BeliefModel):
         return self._cert
 
     def certify_interval(self, mean, Sigma, Lambda, u):
-        """Certified lower bounds of every constraint over one interval (numpy).
-
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances at the interval's start (after the previous update).
-        u : ndarray, shape (m,)
-            Nominal control.
-
-        Returns
-        -------
-        CertifiedOutput
-        """
+        """Certified lower bounds of every constraint over one interval, from the numpy
+        reference (:func:`symgbt.kernels.certified_reference`) on the grid of ``substeps``
+        sub-steps, under the model's own feedback (held over the interval for ``"dt"``)."""
         p = self.problem
         return certified_reference(self.system, self.certification_flow(), p.constraints,
                                    p.quantiles, mean, Sigma, Lambda, u, risk=p.risk)
+
+    def end_belief(self, mean, Sigma, Lambda, u):
+        out = self.reference(mean, Sigma, Lambda, u)
+        return out.mean, out.Sigma, out.Lambda
 
     def prepare(self):
         if self._kernel is None:
