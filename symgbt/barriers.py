@@ -327,16 +327,17 @@ def chord_lower(fa, fb, curvature, length):
     return fmin(fa, fb) - fmax(curvature, 0.0) * (length * length / 8.0)
 
 
-def certified_bounds(ma, mb, m_curv, sa, sb, s_curv, s_var, c, length):
+def certified_bounds(ma, mb, m_curv, sa, sb, s2a, s2b, s4, s4_var, c, length):
     """Certified lower bounds of ``h = m − c sqrt(s)`` and of ``m / sqrt(s)`` over ``[0, L]``.
 
     From the margin ``m`` and the variance ``s`` at both ends, an upper bound ``m_curv`` of
-    ``m''`` and the range ``s_curv ± s_var`` of ``s''`` on the interval, by
-    :func:`chord_lower`: ``m >= lower(m)`` and ``lower(s) <= s <= upper(s)`` (the latter from
-    ``(−s)'' <= s_var − s_curv``), so ``h >= lower(m) − c sqrt(upper(s))`` for ``c >= 0``
-    (every risk at most 1/2, which a problem's allocation always is: it has at least four
-    constraints).
-    The capacity ``m / sqrt(s)`` (what the tight allocation needs) is bounded by ``lower(m)``
+    ``m''`` on the interval, ``s''`` at both ends and the range ``s4 ± s4_var`` of the fourth
+    derivative of ``s`` on the interval, by :func:`chord_lower` twice: first ``s''`` is
+    bounded on the interval (from its ends and the fourth derivative), then ``s`` (from its
+    ends and that bound of ``s''``), so ``lower(s) <= s <= upper(s)``; with
+    ``m >= lower(m)``, ``h >= lower(m) − c sqrt(upper(s))`` for ``c >= 0`` (every risk at
+    most 1/2, which a problem's allocation always is: it has at least four constraints). The
+    capacity ``m / sqrt(s)`` (what the tight allocation needs) is bounded by ``lower(m)``
     over the largest (``lower(m) >= 0``) or least (``lower(m) < 0``) variance. Works on NumPy
     arrays and CasADi symbols.
 
@@ -348,8 +349,10 @@ def certified_bounds(ma, mb, m_curv, sa, sb, s_curv, s_var, c, length):
         An upper bound of ``m''`` on the interval.
     sa, sb : array_like or casadi.SX
         ``s`` at both ends.
-    s_curv, s_var : array_like or casadi.SX
-        ``s'' ∈ [s_curv − s_var, s_curv + s_var]`` on the interval.
+    s2a, s2b : array_like or casadi.SX
+        ``s''`` at both ends.
+    s4, s4_var : array_like or casadi.SX
+        The fourth derivative of ``s`` lies in ``[s4 − s4_var, s4 + s4_var]`` on the interval.
     c : array_like or casadi.SX
         The quantile ``c(δ) >= 0``.
     length : float or casadi.SX
@@ -363,9 +366,11 @@ def certified_bounds(ma, mb, m_curv, sa, sb, s_curv, s_var, c, length):
     sel, fmax, sqrt = (ca.if_else, ca.fmax, ca.sqrt) if symbolic \
         else (np.where, np.maximum, np.sqrt)
     m_lo = chord_lower(ma, mb, m_curv, length)
-    s_hi = -chord_lower(-sa, -sb, s_var - s_curv, length)
+    s2_lo = chord_lower(s2a, s2b, s4 + s4_var, length)
+    s_hi = -chord_lower(-sa, -sb, -s2_lo, length)
     lower = m_lo - c * sqrt(fmax(s_hi, 0.0))
-    s_lo = chord_lower(sa, sb, s_curv + s_var, length)
+    s2_hi = -chord_lower(-s2a, -s2b, s4_var - s4, length)
+    s_lo = chord_lower(sa, sb, s2_hi, length)
     with np.errstate(divide="ignore", invalid="ignore"):
         cap = sel(m_lo >= 0,
                   sel(s_hi > 0, m_lo / sqrt(sel(s_hi > 0, s_hi, 1.0)), BIG),

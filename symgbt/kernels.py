@@ -393,20 +393,22 @@ def _build_certified(dyn, cons, layout, risk, name):
     xd = ca.mtimes(A, x) + ca.mtimes(B, u)
     Sd = ca.mtimes(A, S) + ca.mtimes(S, A.T) + D
     Ld = ca.mtimes(Acl, Lm) + ca.mtimes(Lm, Acl.T)
-    Sdd = ca.mtimes(A, Sd) + ca.mtimes(Sd, A.T)
-    Ldd = ca.mtimes(Acl, Ld) + ca.mtimes(Ld, Acl.T)
+    lyap = lambda F, M: ca.mtimes(F, M) + ca.mtimes(M, F.T)  # noqa: E731
+    Sdd, Ldd = lyap(A, Sd), lyap(Acl, Ld)
+    S4, L4 = lyap(A, lyap(A, Sdd)), lyap(Acl, lyap(Acl, Ldd))
+    S5, L5 = lyap(A, S4), lyap(Acl, L4)
     controls = cons.beta.shape[0] > 0
     point_in = ["x0", "S0", "L0", "u", "A", "B", "D", "K", "Phi", "Psi", "W", "Phi_cl"]
-    point_out = {"x": x, "G": S + Lm, "Gdd": Sdd + Ldd, "xdd": ca.mtimes(A, xd),
-                 "nS": ca.norm_fro(Sdd), "nL": ca.norm_fro(Ldd),
+    point_out = {"x": x, "G": S + Lm, "Gdd": Sdd + Ldd, "G4": S4 + L4,
+                 "xdd": ca.mtimes(A, xd), "nS": ca.norm_fro(S5), "nL": ca.norm_fro(L5),
                  "yn": ca.sqrt(ca.dot(x, x) + ca.dot(u, u))}
     if controls:
-        point_out.update(L=Lm, Ldd=Ldd)
+        point_out.update(L=Lm, Ldd=Ldd, L4=L4)
     points = ca.Function(f"{name}_cert_points", [sym[nm] for nm in point_in],
                          list(point_out.values()), point_in, list(point_out), {"cse": True})
 
     # the pair stage
-    ends = ["x", "G"] + (["L"] if controls else [])
+    ends = ["x", "G", "Gdd"] + (["L", "Ldd"] if controls else [])
     starts = [nm for nm in point_out]
     pa = {nm: ca.SX.sym(nm, point_out[nm].sparsity()) for nm in starts}
     pb = {nm: ca.SX.sym(nm + "_b", point_out[nm].sparsity()) for nm in ends}
@@ -417,7 +419,7 @@ def _build_certified(dyn, cons, layout, risk, name):
     xa, xb = pa["x"], pb["x"]
     lows, caps = [], []
     pos = list(cons.position)
-    p = xa[pos]
+    p = 0.5 * (xa[pos] + xb[pos])
 
     def lift(a_ws):
         return ca.vertcat(*[a_ws[pos.index(i)] if i in pos else 0 for i in range(n)])
@@ -428,7 +430,8 @@ def _build_certified(dyn, cons, layout, risk, name):
         var_m = ca.norm_2(ca.mtimes(M3, alpha)) * k1 * pa["yn"]
         var_s = (pa["nS"] * kA + pa["nL"] * kF) * ca.dot(alpha, alpha)
         return certified_bounds(ma, mb, ca.dot(alpha, pa["xdd"]) + var_m, q(pa["G"]),
-                                q(pb["G"]), q(pa["Gdd"]), var_s, c[k], step)
+                                q(pb["G"]), q(pa["Gdd"]), q(pb["Gdd"]), q(pa["G4"]), var_s,
+                                c[k], step)
 
     k = 0
     for i in range(cons.n_boxes):
@@ -459,9 +462,10 @@ def _build_certified(dyn, cons, layout, risk, name):
         k += 1
     for i in range(cons.beta.shape[0]):
         w = ca.mtimes(K.T, sym["beta"][:, i])
-        qa, qb, qdd = (ca.dot(w, ca.mtimes(M, w)) for M in (pa["L"], pb["L"], pa["Ldd"]))
+        qs = [ca.dot(w, ca.mtimes(M, w))
+              for M in (pa["L"], pb["L"], pa["Ldd"], pb["Ldd"], pa["L4"])]
         mu = ca.dot(sym["beta"][:, i], u) - sym["eta"][i]
-        low, cap = certified_bounds(mu, mu, 0, qa, qb, qdd,
+        low, cap = certified_bounds(mu, mu, 0, *qs,
                                     pa["nL"] * kF * ca.dot(w, w), c[k], step)
         lows.append(low)
         caps.append(cap)
@@ -870,10 +874,14 @@ class CertificationFlow:
         return Sigma + self.Rs.T @ Lt @ self.Rs, self.Rc.T @ Lt @ self.Rc
 
     def constants(self, system):
-        """``κ1 = (e^{|Ā|δt} − 1)/|Ā|``, ``κ_A = e^{2|A|δt} − 1``, ``κ_F = e^{2|F|δt} − 1``.
+        """The growth constants ``κ1``, ``κ_A``, ``κ_F`` of the sub-interval length ``L``.
 
-        ``Ā = [[A, B], [0, 0]]`` generates the nominal ``[x̄; u]``; ``|·|`` is the spectral
-        norm and ``δt`` the grid step.
+        ``κ1 = ∫ e^{μ(Ā)τ}``, ``κ_A = ∫ e^{2μ(A)τ}``, ``κ_F = ∫ e^{2μ(F)τ}`` over
+        ``τ ∈ [0, L]``, where ``μ(X) = λ_max((X + Xᵀ)/2)`` is the logarithmic norm
+        (``|e^{Xτ}|₂ <= e^{μ(X)τ}``) and ``Ā = [[A, B], [0, 0]]`` generates the nominal
+        ``[x̄; u]``. A matrix ``M(τ) = e^{Xτ} M₀ e^{Xᵀτ}`` then moves by at most
+        ``‖M₀'‖_F ∫₀^τ e^{2μ(X)s} ds`` from ``M₀`` (``M₀' = XM₀ + M₀Xᵀ``), and
+        ``e^{Āτ}y₀ − y₀ = Ā ∫₀^τ e^{Ās} ds y₀`` by at most ``|Ā y₀| κ1``.
 
         Parameters
         ----------
@@ -888,10 +896,18 @@ class CertificationFlow:
         Abar = np.zeros((n + m, n + m))
         Abar[:n, :n], Abar[:n, n:] = system.A, system.B
         step = float(self.tables.taus[1] - self.tables.taus[0])
-        nb = np.linalg.norm(Abar, 2)
-        k1 = step if nb == 0 else np.expm1(nb * step) / nb
-        return np.array([k1, np.expm1(2 * np.linalg.norm(system.A, 2) * step),
-                         np.expm1(2 * np.linalg.norm(self.F, 2) * step)])
+        return np.array([_growth(_log_norm(Abar), step), _growth(2 * _log_norm(system.A), step),
+                         _growth(2 * _log_norm(self.F), step)])
+
+
+def _log_norm(X):
+    """``μ₂(X) = λ_max((X + Xᵀ)/2)``."""
+    return float(np.linalg.eigvalsh(0.5 * (X + X.T))[-1])
+
+
+def _growth(rate, length):
+    """``∫₀^L e^{rate τ} dτ``."""
+    return length if abs(rate * length) < 1e-12 else float(np.expm1(rate * length) / rate)
 
 
 @dataclass
@@ -915,14 +931,16 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
                         risk="uniform"):
     """numpy version of the certified check of one interval (the proof is in docs/concepts).
 
-    On each sub-interval ``[τ_i, τ_{i+1}]`` the half-space of ``τ_i`` is held fixed and, with
-    the margin ``m = αᵀx̄ − γ`` and the variance ``s = αᵀΓα``, ``h = m − c sqrt(s)`` is
-    bounded from below by ``lower(m) − c sqrt(upper(s))``
-    (:func:`symgbt.barriers.certified_bounds`), each bound by the chord between the values at
-    the two ends and a bound of the second derivative over the sub-interval:
-    ``m̈ = α̃ᵀĀ²y`` varies by at most ``|Ā³ᵀα̃| κ1 |y(τ_i)|`` (``y = [x̄; u]``), and
-    ``s̈ = αᵀΦΣ''Φᵀα + rᵀ e^{Fτ}Λ̃''e^{Fᵀτ}r``
-    by at most ``‖Σ''‖_F κ_A |α|² + ‖Λ̃''‖_F κ_F |r|²`` (:meth:`CertificationFlow.constants`).
+    On each sub-interval ``[τ_i, τ_{i+1}]`` one half-space is held fixed (the one the
+    constraint takes at the midpoint of the two end means), and with the margin
+    ``m = αᵀx̄ − γ`` and the variance ``s = αᵀΓα``, ``h = m − c sqrt(s)`` is bounded from
+    below by ``lower(m) − c sqrt(upper(s))`` (:func:`symgbt.barriers.certified_bounds`): each
+    from the values at the two ends and a bound of a higher derivative over the sub-interval.
+    ``m̈ = α̃ᵀĀ²y`` (``α̃ = [α; 0]``, ``y = [x̄; u]``) moves from its value at ``τ_i`` by at
+    most ``|Ā³ᵀα̃| κ1 |y(τ_i)|``. ``s̈`` is known at both ends and its own second derivative,
+    ``αᵀΣ⁽⁴⁾α + rᵀΛ̃⁽⁴⁾r``, moves from its value at ``τ_i`` by at most
+    ``‖Σ⁽⁵⁾‖_F κ_A |α|² + ‖Λ̃⁽⁵⁾‖_F κ_F |r|²`` (``Σ''`` and ``Λ̃`` follow homogeneous
+    Lyapunov flows; :meth:`CertificationFlow.constants`).
 
     Parameters
     ----------
@@ -955,36 +973,37 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
     Xd = X @ A.T + B @ u
     Xdd = Xd @ A.T
     ynorm = np.sqrt(np.sum(X * X, axis=1) + u @ u)
-    Sd = A @ S + S @ A.T + D
-    Sdd = A @ Sd + Sd @ A.T
+    lyap = lambda F, M: F @ M + M @ F.T  # noqa: E731
     F = flow.F
-    Ltd = F @ Lt + Lt @ F.T
-    Ltdd = F @ Ltd + Ltd @ F.T
-    nS, nL = np.linalg.norm(Sdd, axis=(1, 2)), np.linalg.norm(Ltdd, axis=(1, 2))
+    Sdd = lyap(A, A @ S + S @ A.T + D)
+    Ltdd = lyap(F, lyap(F, Lt))
+    S4, Lt4 = lyap(A, lyap(A, Sdd)), lyap(F, lyap(F, Ltdd))
+    nS, nL = (np.linalg.norm(lyap(G, M), axis=(1, 2)) for G, M in ((A, S4), (F, Lt4)))
     A3 = A @ A @ A
     M3 = np.vstack([A3.T, (A @ A @ B).T])                        # Ā³ᵀ [α; 0] = M3 α
     # state constraints: the half-space of each sub-interval's first point
-    alpha, gamma, inside, im = constraints.state_halfspaces(X[:-1])      # (N-1, Ms, n)
+    alpha, gamma, inside, im = constraints.state_halfspaces(0.5 * (X[:-1] + X[1:]))
     r = alpha @ flow.Rs.T                                                  # (N-1, Ms, k)
 
     def quad(v, M):       # vᵀ M v for v (N-1, K, dim) and M (N-1, dim, dim)
         return np.einsum("Nkd,Nde,Nke->Nk", v, M, v)
 
-    def spread(v, w, shift):
-        """``s`` at grid points ``i + shift`` for the normals of sub-interval ``i``."""
+    def spread(v, w, Ms, Ml, shift):
+        """``vᵀ Ms v + wᵀ Ml w`` at grid points ``i + shift`` for the normals of
+        sub-interval ``i``."""
         i = slice(shift, len(X) - 1 + shift)
-        return quad(v, S[i]) + quad(w, Lt[i])
+        return quad(v, Ms[i]) + quad(w, Ml[i])
 
     ma = np.einsum("Nkn,Nn->Nk", alpha, X[:-1]) - gamma
     mb = np.einsum("Nkn,Nn->Nk", alpha, X[1:]) - gamma
     mdd = np.einsum("Nkn,Nn->Nk", alpha, Xdd[:-1])
     var_m = np.linalg.norm(alpha @ M3.T, axis=-1) * k1 * ynorm[:-1, None]
-    sa, sb = spread(alpha, r, 0), spread(alpha, r, 1)
-    sdd = quad(alpha, Sdd[:-1]) + quad(r, Ltdd[:-1])
     var_s = (nS[:-1, None] * kA * np.sum(alpha * alpha, axis=-1)
              + nL[:-1, None] * kF * np.sum(r * r, axis=-1))
-    state = certified_bounds(ma, mb, mdd + var_m, sa, sb, sdd, var_s,
-                             c[: constraints.n_state], L)
+    state = certified_bounds(ma, mb, mdd + var_m, spread(alpha, r, S, Lt, 0),
+                             spread(alpha, r, S, Lt, 1), spread(alpha, r, Sdd, Ltdd, 0),
+                             spread(alpha, r, Sdd, Ltdd, 1), spread(alpha, r, S4, Lt4, 0),
+                             var_s, c[: constraints.n_state], L)
     lo_x = np.where(inside, im, state[0])
     # control faces: a constant margin and the feedback's spread
     beta, eta = constraints.beta, constraints.eta
@@ -993,7 +1012,7 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
         rc = np.broadcast_to(beta @ flow.Rc.T, (N1, beta.shape[0], flow.F.shape[0]))
         mu = np.broadcast_to(beta @ u - eta, (N1, beta.shape[0]))
         ctrl = certified_bounds(mu, mu, 0.0, quad(rc, Lt[:-1]), quad(rc, Lt[1:]),
-                                quad(rc, Ltdd[:-1]),
+                                quad(rc, Ltdd[:-1]), quad(rc, Ltdd[1:]), quad(rc, Lt4[:-1]),
                                 nL[:-1, None] * kF * np.sum(rc * rc, axis=-1),
                                 c[constraints.n_state:], L)
         lo_u = ctrl[0]
