@@ -232,7 +232,9 @@ class Plan:
         """Refuse a problem the plan cannot be judged on; warn about one it was not made for.
 
         An error where a judgement would be wrong (another system, another start), a
-        warning naming what else differs (:meth:`differences`).
+        warning naming what else differs (:meth:`differences`; the settings of the
+        planner's check, ``check``, ``barrier_rate`` and ``substeps``, change what a planner
+        accepts, not a judgement of the plan, and are not named).
 
         Parameters
         ----------
@@ -256,7 +258,9 @@ class Plan:
                 fmt = lambda v: np.array2string(np.asarray(v).ravel(), precision=4)  # noqa
                 raise ArgumentError(f"plan must start from problem.start; its belief starts "
                                     f"with another {name} ({fmt(a)} against {fmt(b)}).", "plan")
-        diff = [k for k in self.differences(problem) if k not in ("start", "system")]
+        # the planner's check settings change what the planner accepts, not the judgement
+        diff = [k for k in self.differences(problem)
+                if k not in ("start", "system", "check", "barrier_rate", "substeps")]
         if diff:
             warnings.warn(f"the plan was made for a problem whose {', '.join(diff)} differ "
                           f"from this one's; {purpose}.", UserWarning, stacklevel=3)

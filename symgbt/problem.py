@@ -73,9 +73,11 @@ class Problem:
         constraint needs, summed and compared with ``P_safe``.
     barrier_rate : float, optional
         ``λ`` of the barrier condition ``ḣ + λh ≥ 0``; ``1/δt = m/Δt`` by default.
-    check : {"barrier", "dense"}
+    check : {"barrier", "dense", "certified"}
         ``"barrier"`` checks ``h ≥ 0`` and ``ḣ + λh ≥ 0`` at every grid point (the paper);
-        ``"dense"`` checks ``h ≥ 0`` only.
+        ``"dense"`` checks ``h ≥ 0`` only; ``"certified"`` proves ``h ≥ 0`` at every instant
+        of every sub-interval (docs/concepts, "The certified check"). The discrete-time
+        baseline always checks the measurement times.
 
     Raises
     ------

@@ -11,12 +11,16 @@ value), where the control chance constraints can hold.
 * :class:`ContinuousLTI` (``mode="ct"``): the hybrid belief of Theorem 1 with the continuous
   gain, every interval checked on the dense grid of ``m`` sub-steps by the compiled kernel:
   ``h ≥ 0`` and, with ``check="barrier"``, ``ḣ + λh ≥ 0`` at every grid point (both sides of
-  every measurement); with ``risk="tight"`` the risks each constraint needs, summed, against
+  every measurement), or with ``check="certified"`` a proven lower bound of ``h`` over every
+  sub-interval; with ``risk="tight"`` the risks each constraint needs, summed, against
   ``P_safe``. Its controller feeds back the continuously predicted estimate.
 * :class:`DiscreteLTI` (``mode="dt"``): the discrete-time GBT baseline (discrete LQR gain,
   eqs. discreteKF1–4) checked at the measurement times only: the control faces at the start
   of each interval with ``K_d Λ⁺ K_dᵀ`` (the feedback is computed there and held), the state
   constraints at its end. Its controller holds the feedback over each interval.
+
+Both models certify an interval under their own controller (:meth:`certify_interval`,
+:func:`symgbt.certify`), the DT model with the feedback held between measurements.
 """
 
 from __future__ import annotations
