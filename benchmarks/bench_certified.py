@@ -11,9 +11,10 @@
   suite's time limits: 30 s single, 60 s double integrator); and CT-SST with the certified
   check at m = 10 under the suite's stop rule, to count solved runs in every cell.
 
-Prints the tables and writes ``benchmarks/results/bench_certified.json``.
+Prints the tables and writes ``benchmarks/results/bench_certified.json`` and, as text tables,
+``bench_certified.md`` beside it (``--render`` rewrites the tables from the JSON alone).
 
-    python benchmarks/bench_certified.py [--runs 20] [--tree-seeds 5] [--rounds 7]
+    python benchmarks/bench_certified.py [--runs 20] [--tree-seeds 5] [--rounds 7] [--render]
 """
 
 from __future__ import annotations
@@ -157,6 +158,34 @@ def planning(runs):
     return rows
 
 
+def render(data):
+    """The measurements as plain-text tables (what docs/results includes)."""
+    out = ["Conservatism: barrier-accepted CT-RRT tree intervals the certified check rejects",
+           f"({data['tree_seeds']} trees per env and system)", "",
+           "| m  | intervals | rejected | share   |", "|----|-----------|----------|---------|"]
+    for m, row in data["conservatism"].items():
+        out.append(f"| {int(m):<2d} | {row['intervals']:9d} | {row['rejected']:8d} | "
+                   f"{100 * row['share']:6.2f}% |")
+    out += ["", "Cost per interval at m = 10 (µs, best of the rounds; ratio certified / barrier)",
+            "", "| system / env           | check: barrier | certified | ratio | kernel call ratio |",
+            "|------------------------|----------------|-----------|-------|-------------------|"]
+    for cell, row in data["cost"].items():
+        out.append(f"| {cell:22s} | {row['check_barrier_best_us']:14.1f} | "
+                   f"{row['check_certified_best_us']:9.1f} | {row['check_ratio_best']:5.2f} | "
+                   f"{row['kernel_ratio_best']:17.2f} |")
+    names = [f"{c}_m{m}" for c, m in CONFIGS]
+    out += ["", f"CT-RRT median time to the first solution (s), solved of {data['runs']}; "
+            "CT-SST solved runs with the certified check at m = 10", "",
+            "| system / env           | " + " | ".join(f"{n:>13s}" for n in names)
+            + " | SST cert m10 |",
+            "|------------------------|" + "|".join("-" * 15 for _ in names) + "|--------------|"]
+    for cell, row in data["planning"].items():
+        vals = [f"{row[n]['median_s']:.3f} ({row[n]['solved']})".rjust(13) for n in names]
+        out.append(f"| {cell:22s} | " + " | ".join(vals)
+                   + f" | {row['sst_certified_m10']['solved']:12d} |")
+    return "\n".join(out) + "\n"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=20)
@@ -164,18 +193,25 @@ def main():
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"
                                          / "bench_certified.json"))
+    ap.add_argument("--render", action="store_true",
+                    help="only rewrite the tables from the JSON of an earlier run")
     args = ap.parse_args()
+    md = Path(args.out).with_suffix(".md")
+    if args.render:
+        md.write_text(render(json.loads(Path(args.out).read_text())))
+        print(f"wrote {md}")
+        return
     print("== conservatism")
     cons = conservatism(args.tree_seeds)
     print("== cost per interval (m = 10)")
     cst = cost(args.rounds, args.tree_seeds)
     print("== CT-RRT first solution and CT-SST solved runs")
     plans = planning(args.runs)
-    Path(args.out).write_text(json.dumps({
-        "machine": machine(), "runs": args.runs, "tree_seeds": args.tree_seeds,
-        "rounds": args.rounds, "conservatism": cons, "cost": cst, "planning": plans},
-        indent=1))
-    print(f"wrote {args.out}")
+    data = {"machine": machine(), "runs": args.runs, "tree_seeds": args.tree_seeds,
+            "rounds": args.rounds, "conservatism": cons, "cost": cst, "planning": plans}
+    Path(args.out).write_text(json.dumps(data, indent=1))
+    md.write_text(render(data))
+    print(f"wrote {args.out} and {md}")
 
 
 if __name__ == "__main__":

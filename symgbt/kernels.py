@@ -202,7 +202,8 @@ def _build_layout(dyn, cons, tables, check="barrier"):
     lay.add("c", dense(cons.n_constraints, 1))
     lay.add("lam", dense(1, 1))
     if check == "certified":
-        lay.add("kap", dense(4, 1))
+        lay.add("kap", dense(2, 1))
+        lay.add("grow", dense(2, tables.taus.shape[0] - 1))
     return lay
 
 
@@ -367,9 +368,20 @@ def _certified_grid(dyn, cons, layout, risk, name, N, a):
     width = {nm: (n if vals[nm].shape[1] == n * N else 1) for nm in vals}
     first = [vals[nm][:, : (N - 1) * width[nm]] for nm in starts]
     second = [vals[nm][:, width[nm]:] for nm in ends]
+    # ‖Σ⁽⁴⁾‖_F, ‖Λ⁽⁴⁾‖_F once at the interval's start, grown to each sub-interval
+    A, K = a["A"], a["K"]
+    Acl = A - ca.mtimes(a["B"], K)
+    lyap = lambda F, M: ca.mtimes(F, M) + ca.mtimes(M, F.T)  # noqa: E731
+    S1 = lyap(A, 0.5 * (a["S0"] + a["S0"].T)) + a["D"]
+    L4 = 0.5 * (a["L0"] + a["L0"].T)
+    for _ in range(4):
+        L4 = lyap(Acl, L4)
+    n4 = ca.vertcat(ca.norm_fro(lyap(A, lyap(A, lyap(A, S1)))), ca.norm_fro(L4))
+    fourth = a["grow"] * ca.repmat(n4, 1, N - 1)
     shared = [nm for nm in pairs.name_in() if nm in layout.names]
-    out = pairs.map(N - 1, [False] * (len(first) + len(second)) + [True] * len(shared),
-                    [False] * pairs.n_out())(*first, *second, *(a[nm] for nm in shared))
+    out = pairs.map(N - 1, [False] * (len(first) + len(second) + 1) + [True] * len(shared),
+                    [False] * pairs.n_out())(*first, *second, fourth,
+                                             *(a[nm] for nm in shared))
     return list(out) if isinstance(out, list | tuple) else [out]
 
 
@@ -395,15 +407,12 @@ def _build_certified(dyn, cons, layout, risk, name):
     Ld = ca.mtimes(Acl, Lm) + ca.mtimes(Lm, Acl.T)
     lyap = lambda F, M: ca.mtimes(F, M) + ca.mtimes(M, F.T)  # noqa: E731
     Sdd, Ldd = lyap(A, Sd), lyap(Acl, Ld)
-    S4, L4 = lyap(A, lyap(A, Sdd)), lyap(Acl, lyap(Acl, Ldd))
-    S5, L5 = lyap(A, S4), lyap(Acl, L4)
     controls = cons.beta.shape[0] > 0
     point_in = ["x0", "S0", "L0", "u", "A", "B", "D", "K", "Phi", "Psi", "W", "Phi_cl"]
-    point_out = {"x": x, "G": S + Lm, "Gdd": Sdd + Ldd, "G4": S4 + L4,
-                 "xdd": ca.mtimes(A, xd), "nS": ca.norm_fro(S5), "nL": ca.norm_fro(L5),
+    point_out = {"x": x, "G": S + Lm, "Gdd": Sdd + Ldd, "xdd": ca.mtimes(A, xd),
                  "yn": ca.sqrt(ca.dot(x, x) + ca.dot(u, u))}
     if controls:
-        point_out.update(L=Lm, Ldd=Ldd, L4=L4)
+        point_out.update(L=Lm, Ldd=Ldd)
     points = ca.Function(f"{name}_cert_points", [sym[nm] for nm in point_in],
                          list(point_out.values()), point_in, list(point_out), {"cse": True})
 
@@ -413,7 +422,8 @@ def _build_certified(dyn, cons, layout, risk, name):
     pa = {nm: ca.SX.sym(nm, point_out[nm].sparsity()) for nm in starts}
     pb = {nm: ca.SX.sym(nm + "_b", point_out[nm].sparsity()) for nm in ends}
     c, kap = sym["c"], sym["kap"]
-    k1, kA, kF, step = kap[0], kap[1], kap[2], kap[3]     # CertificationFlow.constants, δt
+    k1, step = kap[0], kap[1]              # CertificationFlow.constants, the sub-step δt
+    fourth = ca.SX.sym("fourth", 2)        # sup ‖Σ⁽⁴⁾‖_F, sup ‖Λ⁽⁴⁾‖_F on the sub-interval
     A2 = ca.mtimes(A, A)
     M3 = ca.vertcat(ca.mtimes(A2, A).T, ca.mtimes(A2, B).T)
     xa, xb = pa["x"], pb["x"]
@@ -428,10 +438,9 @@ def _build_certified(dyn, cons, layout, risk, name):
         q = lambda M: ca.dot(alpha, ca.mtimes(M, alpha))  # noqa: E731
         ma, mb = ca.dot(alpha, xa) - gamma, ca.dot(alpha, xb) - gamma
         var_m = ca.norm_2(ca.mtimes(M3, alpha)) * k1 * pa["yn"]
-        var_s = (pa["nS"] * kA + pa["nL"] * kF) * ca.dot(alpha, alpha)
+        s4 = (fourth[0] + fourth[1]) * ca.dot(alpha, alpha)
         return certified_bounds(ma, mb, ca.dot(alpha, pa["xdd"]) + var_m, q(pa["G"]),
-                                q(pb["G"]), q(pa["Gdd"]), q(pb["Gdd"]), q(pa["G4"]), var_s,
-                                c[k], step)
+                                q(pb["G"]), q(pa["Gdd"]), q(pb["Gdd"]), 0, s4, c[k], step)
 
     k = 0
     for i in range(cons.n_boxes):
@@ -463,10 +472,9 @@ def _build_certified(dyn, cons, layout, risk, name):
     for i in range(cons.beta.shape[0]):
         w = ca.mtimes(K.T, sym["beta"][:, i])
         qs = [ca.dot(w, ca.mtimes(M, w))
-              for M in (pa["L"], pb["L"], pa["Ldd"], pb["Ldd"], pa["L4"])]
+              for M in (pa["L"], pb["L"], pa["Ldd"], pb["Ldd"])]
         mu = ca.dot(sym["beta"][:, i], u) - sym["eta"][i]
-        low, cap = certified_bounds(mu, mu, 0, *qs,
-                                    pa["nL"] * kF * ca.dot(w, w), c[k], step)
+        low, cap = certified_bounds(mu, mu, 0, *qs, 0, fourth[1] * ca.dot(w, w), c[k], step)
         lows.append(low)
         caps.append(cap)
         k += 1
@@ -475,9 +483,10 @@ def _build_certified(dyn, cons, layout, risk, name):
         r = ca.vertcat(*caps)
         outs += [r, ca.sum1(0.5 * (1 - ca.erf(r / np.sqrt(2.0))))]
         out_names += ["cap", "risk"]
-    shared = [nm for nm, sh in zip(layout.names, layout.shared) if sh]
-    args = [pa[nm] for nm in starts] + [pb[nm] for nm in ends] + [sym[nm] for nm in shared]
-    arg_names = starts + [nm + "_b" for nm in ends] + shared
+    shared = [nm for nm, sh in zip(layout.names, layout.shared) if sh and nm != "grow"]
+    args = ([pa[nm] for nm in starts] + [pb[nm] for nm in ends] + [fourth]
+            + [sym[nm] for nm in shared])
+    arg_names = starts + [nm + "_b" for nm in ends] + ["fourth"] + shared
     pairs = ca.Function(f"{name}_cert_pairs", args, outs, arg_names, out_names, {"cse": True})
     return points, pairs, ends, starts
 
@@ -635,7 +644,7 @@ class IntervalKernel:
             "c": self.quantiles.copy(), "lam": np.array([self.barrier_rate]),
         }
         if self.check == "certified":
-            values["kap"] = self._certification_constants()
+            values["kap"], values["grow"] = self._certification_constants()
         for i, (H, g) in enumerate(cons.polytopes):
             values[f"poly_H{i}"] = np.ascontiguousarray(H.ravel())  # (d, k) column-major
             values[f"poly_g{i}"] = np.ascontiguousarray(g, dtype=float)
@@ -668,7 +677,9 @@ class IntervalKernel:
         n = s.n_states
         flow = CertificationFlow(self.tables, s.A - s.B @ self.dynamics.K, self.tables.Phi_cl,
                                  np.eye(n), np.eye(n), self.dynamics.K.T)
-        return np.append(flow.constants(s), self.tables.taus[1] - self.tables.taus[0])
+        k1, growth = flow.constants(s)
+        return (np.array([k1, self.tables.taus[1] - self.tables.taus[0]]),
+                _pack(growth.T, self._layout.sparsity[self._layout.names.index("grow")]))
 
     # ---------------------------------------------------------- evaluation
     def set_quantiles(self, quantiles):
@@ -874,14 +885,15 @@ class CertificationFlow:
         return Sigma + self.Rs.T @ Lt @ self.Rs, self.Rc.T @ Lt @ self.Rc
 
     def constants(self, system):
-        """The growth constants ``κ1``, ``κ_A``, ``κ_F`` of the sub-interval length ``L``.
+        """The growth constants of the check: ``κ1`` and the growth of the fourth derivatives.
 
-        ``κ1 = ∫ e^{μ(Ā)τ}``, ``κ_A = ∫ e^{2μ(A)τ}``, ``κ_F = ∫ e^{2μ(F)τ}`` over
-        ``τ ∈ [0, L]``, where ``μ(X) = λ_max((X + Xᵀ)/2)`` is the logarithmic norm
-        (``|e^{Xτ}|₂ <= e^{μ(X)τ}``) and ``Ā = [[A, B], [0, 0]]`` generates the nominal
-        ``[x̄; u]``. A matrix ``M(τ) = e^{Xτ} M₀ e^{Xᵀτ}`` then moves by at most
-        ``‖M₀'‖_F ∫₀^τ e^{2μ(X)s} ds`` from ``M₀`` (``M₀' = XM₀ + M₀Xᵀ``), and
-        ``e^{Āτ}y₀ − y₀ = Ā ∫₀^τ e^{Ās} ds y₀`` by at most ``|Ā y₀| κ1``.
+        ``κ1 = ∫₀^L e^{μ(Ā)τ} dτ`` over the sub-interval length ``L``, where
+        ``μ(X) = λ_max((X + Xᵀ)/2)`` is the logarithmic norm (``|e^{Xτ}|₂ <= e^{μ(X)τ}``) and
+        ``Ā = [[A, B], [0, 0]]`` generates the nominal ``[x̄; u]``, so that
+        ``e^{Āτ}y₀ − y₀ = Ā ∫₀^τ e^{Ās} ds y₀`` moves by at most ``|Ā y₀| κ1``. A matrix
+        ``M(τ) = e^{Xτ} M₀ e^{Xᵀτ}`` has ``‖M(τ)‖_F <= e^{2μ(X)τ}‖M₀‖_F``; ``growth[i]`` is the
+        largest of that factor on sub-interval ``i`` for ``X = A`` (``Σ⁽⁴⁾``) and ``X = F``
+        (``Λ̃⁽⁴⁾``), both fourth derivatives following such flows from the interval's start.
 
         Parameters
         ----------
@@ -890,14 +902,26 @@ class CertificationFlow:
 
         Returns
         -------
-        ndarray, shape (3,)
+        k1 : float
+        growth : ndarray, shape (N − 1, 2)
         """
         n, m = system.n_states, system.n_controls
         Abar = np.zeros((n + m, n + m))
         Abar[:n, :n], Abar[:n, n:] = system.A, system.B
-        step = float(self.tables.taus[1] - self.tables.taus[0])
-        return np.array([_growth(_log_norm(Abar), step), _growth(2 * _log_norm(system.A), step),
-                         _growth(2 * _log_norm(self.F), step)])
+        taus = self.tables.taus
+        step = float(taus[1] - taus[0])
+        rates = 2 * np.array([_log_norm(system.A), _log_norm(self.F)])
+        ends = np.exp(np.outer(taus, rates))                       # (N, 2)
+        return _growth(_log_norm(Abar), step), np.maximum(ends[:-1], ends[1:])
+
+    def fourth_derivatives(self, system, Sigma, Lt):
+        """``‖Σ⁽⁴⁾‖_F`` and ``‖Λ̃⁽⁴⁾‖_F`` at the interval's start, from its ``Σ`` and ``Λ̃``
+        (``Σ' = AΣ + ΣAᵀ + D`` then three more homogeneous Lyapunov steps; ``Λ̃`` four)."""
+        A, F = system.A, self.F
+        lyap = lambda X, M: X @ M + M @ X.T  # noqa: E731
+        S4 = lyap(A, lyap(A, lyap(A, lyap(A, Sigma) + system.process_noise)))
+        L4 = lyap(F, lyap(F, lyap(F, lyap(F, Lt))))
+        return np.array([np.linalg.norm(S4), np.linalg.norm(L4)])
 
 
 def _log_norm(X):
@@ -938,9 +962,9 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
     from the values at the two ends and a bound of a higher derivative over the sub-interval.
     ``m̈ = α̃ᵀĀ²y`` (``α̃ = [α; 0]``, ``y = [x̄; u]``) moves from its value at ``τ_i`` by at
     most ``|Ā³ᵀα̃| κ1 |y(τ_i)|``. ``s̈`` is known at both ends and its own second derivative,
-    ``αᵀΣ⁽⁴⁾α + rᵀΛ̃⁽⁴⁾r``, moves from its value at ``τ_i`` by at most
-    ``‖Σ⁽⁵⁾‖_F κ_A |α|² + ‖Λ̃⁽⁵⁾‖_F κ_F |r|²`` (``Σ''`` and ``Λ̃`` follow homogeneous
-    Lyapunov flows; :meth:`CertificationFlow.constants`).
+    ``αᵀΣ⁽⁴⁾α + rᵀΛ̃⁽⁴⁾r``, is at most ``g_A ‖Σ⁽⁴⁾(0)‖_F |α|² + g_F ‖Λ̃⁽⁴⁾(0)‖_F |r|²`` in
+    size on the sub-interval (``Σ'`` and ``Λ̃`` follow homogeneous Lyapunov flows, ``g`` their
+    growth there; :meth:`CertificationFlow.constants`).
 
     Parameters
     ----------
@@ -966,7 +990,7 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
     A, B, D = system.A, system.B, system.process_noise
     tab = flow.tables
     L = float(tab.taus[1] - tab.taus[0])
-    k1, kA, kF = flow.constants(system)
+    k1, growth = flow.constants(system)
     c = _certifiable(as_vector("quantiles", quantiles, size=constraints.n_constraints))
     u = np.asarray(u, dtype=float)
     X, S, Lt = flow.belief(mean, Sigma, Lambda, u)
@@ -977,8 +1001,7 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
     F = flow.F
     Sdd = lyap(A, A @ S + S @ A.T + D)
     Ltdd = lyap(F, lyap(F, Lt))
-    S4, Lt4 = lyap(A, lyap(A, Sdd)), lyap(F, lyap(F, Ltdd))
-    nS, nL = (np.linalg.norm(lyap(G, M), axis=(1, 2)) for G, M in ((A, S4), (F, Lt4)))
+    fourth = growth * flow.fourth_derivatives(system, S[0], Lt[0])         # (N-1, 2)
     A3 = A @ A @ A
     M3 = np.vstack([A3.T, (A @ A @ B).T])                        # Ā³ᵀ [α; 0] = M3 α
     # state constraints: the half-space of each sub-interval's first point
@@ -998,12 +1021,12 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
     mb = np.einsum("Nkn,Nn->Nk", alpha, X[1:]) - gamma
     mdd = np.einsum("Nkn,Nn->Nk", alpha, Xdd[:-1])
     var_m = np.linalg.norm(alpha @ M3.T, axis=-1) * k1 * ynorm[:-1, None]
-    var_s = (nS[:-1, None] * kA * np.sum(alpha * alpha, axis=-1)
-             + nL[:-1, None] * kF * np.sum(r * r, axis=-1))
+    s4 = (fourth[:, :1] * np.sum(alpha * alpha, axis=-1)
+          + fourth[:, 1:] * np.sum(r * r, axis=-1))
     state = certified_bounds(ma, mb, mdd + var_m, spread(alpha, r, S, Lt, 0),
                              spread(alpha, r, S, Lt, 1), spread(alpha, r, Sdd, Ltdd, 0),
-                             spread(alpha, r, Sdd, Ltdd, 1), spread(alpha, r, S4, Lt4, 0),
-                             var_s, c[: constraints.n_state], L)
+                             spread(alpha, r, Sdd, Ltdd, 1), 0.0, s4,
+                             c[: constraints.n_state], L)
     lo_x = np.where(inside, im, state[0])
     # control faces: a constant margin and the feedback's spread
     beta, eta = constraints.beta, constraints.eta
@@ -1012,8 +1035,8 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
         rc = np.broadcast_to(beta @ flow.Rc.T, (N1, beta.shape[0], flow.F.shape[0]))
         mu = np.broadcast_to(beta @ u - eta, (N1, beta.shape[0]))
         ctrl = certified_bounds(mu, mu, 0.0, quad(rc, Lt[:-1]), quad(rc, Lt[1:]),
-                                quad(rc, Ltdd[:-1]), quad(rc, Ltdd[1:]), quad(rc, Lt4[:-1]),
-                                nL[:-1, None] * kF * np.sum(rc * rc, axis=-1),
+                                quad(rc, Ltdd[:-1]), quad(rc, Ltdd[1:]), 0.0,
+                                fourth[:, 1:] * np.sum(rc * rc, axis=-1),
                                 c[constraints.n_state:], L)
         lo_u = ctrl[0]
     else:
