@@ -3,11 +3,81 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
 
 from ..errors import ArgumentError, ArgumentTypeError
 from ..problem import Problem
 
-__all__ = ["BeliefModel"]
+__all__ = ["AffineBelief", "BeliefModel"]
+
+
+@dataclass(frozen=True)
+class AffineBelief:
+    """The expected belief of a ``k``-interval plan as an affine function of its controls.
+
+    The interval means follow ``x_{i+1} = Φ x_i + Ψ u_i`` from ``x_0``; inside interval
+    ``i`` the mean at check point ``j`` is ``Φ_j x_i + Ψ_j u_i`` (what the model's check
+    evaluates there), its rate ``A x + B u``. The covariances do not depend on the controls.
+    What :func:`symgbt.refine` poses its convex programs on.
+
+    Attributes
+    ----------
+    start : ndarray, shape (n,)
+        ``x_0``.
+    Phi, Psi : ndarray, shape (n, n), (n, m)
+        One whole interval.
+    Phi_j, Psi_j : ndarray, shape (P, n, n), (P, n, m)
+        The ``P`` check points of an interval.
+    Gamma : ndarray, shape (k, P, n, n)
+        ``Σ + Λ`` at every check point (state constraints).
+    Gamma_rate : ndarray or None, shape (k, P, n, n)
+        Its time derivative, when the check has the barrier condition.
+    control_points : ndarray of int
+        The check points where the control faces are checked.
+    control_cov : ndarray, shape (k, Pc, m, m)
+        ``K Λ Kᵀ`` there, the covariance of the feedback's control.
+    control_rate : ndarray or None, shape (k, Pc, m, m)
+        Its time derivative (barrier condition).
+    rate : float or None
+        The barrier rate ``λ``, None for a check of ``h ≥ 0`` only.
+    A, B : ndarray
+        The system (the rate of the mean).
+    dense_Phi, dense_Psi : ndarray, shape (S, n, n), (S, n, m)
+        The dense grid of one interval (the path length).
+    Gamma_end : ndarray, shape (n, n)
+        ``Σ + Λ`` at the plan's end (the goal test).
+    """
+
+    start: np.ndarray
+    Phi: np.ndarray
+    Psi: np.ndarray
+    Phi_j: np.ndarray
+    Psi_j: np.ndarray
+    Gamma: np.ndarray
+    Gamma_rate: np.ndarray | None
+    control_points: np.ndarray
+    control_cov: np.ndarray
+    control_rate: np.ndarray | None
+    rate: float | None
+    A: np.ndarray
+    B: np.ndarray
+    dense_Phi: np.ndarray
+    dense_Psi: np.ndarray
+    Gamma_end: np.ndarray
+
+    @property
+    def n_intervals(self):
+        """``k``."""
+        return self.Gamma.shape[0]
+
+    def means(self, controls):
+        """The interval means ``x_0 .. x_k`` (shape (k + 1, n)) under ``controls``."""
+        X = [self.start]
+        for u in controls:
+            X.append(self.Phi @ X[-1] + self.Psi @ u)
+        return np.array(X)
 
 
 class BeliefModel(ABC):
@@ -165,6 +235,29 @@ class BeliefModel(ABC):
         """
         raise ArgumentError(f"plan must be of a belief model with a certified check; the "
                             f"{self.mode!r} model has none.", "plan")
+
+    def affine_belief(self, n_intervals):
+        """The belief of an ``n_intervals``-interval plan from the start, affine in its
+        controls (for convex refinement).
+
+        Parameters
+        ----------
+        n_intervals : int
+            ``k``.
+
+        Returns
+        -------
+        AffineBelief
+
+        Raises
+        ------
+        ArgumentError
+            When the model's mean is not affine in the controls or its covariances depend
+            on them.
+        """
+        raise ArgumentError(f"plan must be of a belief model whose mean is affine in the "
+                            f"controls; the {self.mode!r} model is not, so it has no convex "
+                            f"refinement.", "plan")
 
     def end_belief(self, mean, Sigma, Lambda, u):
         """The belief after the update at the end of one interval.

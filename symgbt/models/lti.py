@@ -40,7 +40,7 @@ from ..errors import InfeasibleControlError, InvalidGoalError
 from ..geometry import Box
 from ..kernels import CertificationFlow, IntervalKernel, certified_reference, interval_reference
 from ..systems import check_gain, dlqr_gain
-from ._base import BeliefModel
+from ._base import AffineBelief, BeliefModel
 
 __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
 
@@ -347,6 +347,35 @@ class _LTIModel(BeliefModel):
         return certified_reference(self.system, self.certification_flow(), p.constraints,
                                    p.quantiles, mean, Sigma, Lambda, u, risk=p.risk)
 
+    def affine_belief(self, n_intervals):
+        s, tab, p = self.system, self.tables, self.problem
+        b = p.start
+        S, L = b.Sigma, b.Lambda
+        cp = self._control_points()
+        rate = self._affine_rate()
+        Gam, Gd, Cc, Cd = [], [], [], []
+        K = self.gain
+        F = s.A - s.B @ K
+        for _ in range(n_intervals):
+            _, Sg, Lg = tab.flow(None, S, L)
+            Gam.append(Sg + Lg)
+            Cc.append(K @ Lg[cp] @ K.T)
+            if rate is not None:
+                Sd = s.A @ Sg + Sg @ s.A.T + s.process_noise
+                Ld = F @ Lg + Lg @ F.T
+                Gd.append(Sd + Ld)
+                Cd.append(K @ Ld[cp] @ K.T)
+            S, L = kalman_update(s.C, s.R, Sg[-1], Lg[-1])
+        n, m = s.n_states, s.n_controls
+        dense = self._dense_tables()
+        stack = (lambda v, shape: np.array(v) if v else np.zeros((0, *shape)))  # noqa: E731
+        P = tab.Phi.shape[0]
+        return AffineBelief(
+            b.mean.copy(), tab.Phi[-1], tab.Psi[-1], tab.Phi, tab.Psi, stack(Gam, (P, n, n)),
+            stack(Gd, (P, n, n)) if rate is not None else None, cp,
+            stack(Cc, (len(cp), m, m)), stack(Cd, (len(cp), m, m)) if rate is not None
+            else None, rate, s.A, s.B, dense.Phi, dense.Psi, S + L)
+
     def end_belief(self, mean, Sigma, Lambda, u):
         out = self.reference(mean, Sigma, Lambda, u)
         return out.mean, out.Sigma, out.Lambda
@@ -409,6 +438,13 @@ class ContinuousLTI(_LTIModel):
 
     def _propagate(self, start, controls):
         return self.dynamics.propagate(start, controls, substeps=self.substeps)
+
+    def _control_points(self):
+        return np.arange(self.tables.taus.shape[0])     # every grid point
+
+    def _affine_rate(self):
+        # the barrier condition holds the certified check's h well-behaved between points too
+        return None if self.problem.check == "dense" else float(self.problem.barrier_rate)
 
     def _certification_flow(self):
         n = self.system.n_states
@@ -500,6 +536,12 @@ class DiscreteLTI(_LTIModel):
 
     def _check_settings(self):
         return dict(substeps=1, barrier_rate=None, check="dense")
+
+    def _control_points(self):
+        return np.array([0])           # the held feedback, computed after the update
+
+    def _affine_rate(self):
+        return None
 
     def _verdict(self):
         ns = self._n_state

@@ -1,0 +1,798 @@
+"""Convex refinement of plans: sequential convex programming solved by Clarabel.
+
+For a belief model whose mean is affine in the nominal controls and whose covariances do not
+depend on them (the LTI models, :meth:`symgbt.models.BeliefModel.affine_belief`), every
+chance constraint of the check is linear in the controls once its separating half-space is
+held fixed: at each check point ``αᵀx̄ − γ − c(δ)σ ≥ 0`` with ``σ = sqrt(αᵀΓα)`` fixed, the
+barrier condition ``αᵀ(ẋ̄ + λx̄) − λγ − c(δ)(σ̇ + λσ) ≥ 0`` likewise, the control faces
+``βᵀu − η − c(δ)σ_u ≥ 0`` (and their condition), and the goal test's faces. Refining a plan
+is then a convex program (a second-order cone program for the path length); :func:`refine`
+solves it in a trust region around the current controls, re-separates at the new means
+(closed form for boxes, the face of largest margin for general polytopes: the half-spaces
+the model's check takes) and repeats. Any half-space whose complement holds the obstacle
+proves the constraint, so the program's solution keeps every constraint that the program
+states; it is kept only if the model's own check accepts every interval of it and it meets
+the goal test, so a refined plan has exactly the guarantee of an unrefined one.
+
+With ``allocation="optimal"`` the risks are decision variables too, one per interval and
+constraint with ``Σ_j δ_ij ≤ P_safe`` on every interval (so at every instant). ``c(δ)`` is
+convex and decreasing on ``(0, 1/2)``: its chord interpolant ``ĉ`` on a geometric grid of
+breakpoints lies above it and is the largest of its chords, so ``C ≥ ĉ(δ)`` is linear and
+``αᵀx̄ − γ − σC ≥ 0`` is sound; where a condition needs ``c`` from below, a tangent at the
+current risk bounds it (``c`` is convex). The refined plan is then checked with
+``risk="tight"`` (each constraint's needed risk, summed against ``P_safe``), the check
+whose guarantee that allocation has.
+
+What does not change with the iterate (dynamics, objective, the control faces of a fixed
+allocation, the chords) is assembled once per plan length as sparse matrices; each program
+adds the state constraints near activity (constraint generation adds any the solution breaks)
+and goes to Clarabel in conic form. (Posed through cvxpy, the same program cost 40 ms of
+canonicalisation per solve, and 8 s to compile once as a DPP problem with the half-spaces
+as parameters, against 20–80 ms for Clarabel itself: too slow for a planner's loop.)
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import models
+from ._validation import as_choice, as_positive
+from .barriers import quantile_risk, risk_quantile
+from .errors import ArgumentError, ArgumentTypeError
+from .plan import Plan
+from .problem import Problem
+
+__all__ = ["refine", "RefineResult", "RefineStatus", "Refiner", "OBJECTIVES", "ALLOCATIONS"]
+
+#: What a refinement minimises: the nominal path length (the planners' cost) or the control
+#: energy ``Σ |ǔ_k|² Δt``.
+OBJECTIVES = ("length", "energy")
+#: The risks: the problem's allocation, or risks chosen by the program.
+ALLOCATIONS = ("fixed", "optimal")
+
+#: Relative cost decrease below which the refinement has converged.
+_TOLERANCE = 5e-3
+#: Safety margin on every linear constraint, in the units of h.
+_MARGIN = 1e-7
+#: Breakpoints of the chord interpolant of c(δ) per halving of δ.
+_PIECES_PER_OCTAVE = 1
+
+
+class RefineStatus(enum.Enum):
+    """How a refinement ended."""
+
+    #: The cost stopped improving.
+    CONVERGED = "converged"
+    #: ``max_iterations`` programs were solved.
+    MAX_ITERATIONS = "max iterations"
+    #: The time limit ran out.
+    TIME_LIMIT = "time limit"
+    #: No iterate was accepted (the trust region shrank to nothing); the plan is the input.
+    UNCHANGED = "unchanged"
+
+
+@dataclass
+class RefineResult:
+    """The result of :func:`refine`.
+
+    Attributes
+    ----------
+    plan : Plan
+        The refined plan (the input plan when no iterate was accepted).
+    cost : float
+        Its cost (the objective's).
+    history : list of float
+        The cost of every accepted iterate, the input plan's first.
+    status : RefineStatus
+        How it ended.
+    problem : Problem
+        The problem the plan is checked against: the input problem, or with
+        ``allocation="optimal"`` the same with ``risk="tight"``.
+    allocation : ndarray or None, shape (k, M)
+        The risk of every interval and constraint (``allocation="optimal"``).
+    iterations : int
+        Programs solved.
+    rejected : int
+        Iterates the model's check or the goal test refused (each shrinks the trust region).
+    elapsed : float
+        Seconds, the program's first build included.
+    build_time, solve_time : float
+        Seconds building the program and in the solver.
+    times : list of float
+        Seconds from the start at each accepted iterate (the input's at 0).
+    """
+
+    plan: Plan
+    cost: float
+    history: list
+    status: RefineStatus
+    problem: Problem
+    allocation: np.ndarray | None
+    iterations: int
+    rejected: int
+    elapsed: float
+    build_time: float
+    solve_time: float
+    times: list = field(default_factory=list)
+
+    @property
+    def improvement(self):
+        """``1 − cost / history[0]``: the share of the input's cost saved."""
+        return 1.0 - self.cost / self.history[0] if self.history[0] > 0 else 0.0
+
+
+def _chords(p_safe, n_constraints):
+    """Chords of ``c(δ)`` on a geometric grid of ``δ`` from ``P_safe/(100 M)`` to
+    ``min(P_safe, 1/2)`` that has ``P_safe/M`` (the uniform risk) as a breakpoint."""
+    top = min(p_safe, 0.5)
+    uniform = p_safe / n_constraints
+    lo = uniform / 100.0
+    below = int(math.ceil(math.log2(uniform / lo) * _PIECES_PER_OCTAVE))
+    above = max(1, int(math.ceil(math.log2(top / uniform) * _PIECES_PER_OCTAVE)))
+    pts = np.unique(np.concatenate([uniform * 2.0 ** (-np.arange(below, 0, -1)
+                                                      / _PIECES_PER_OCTAVE),
+                                    np.geomspace(uniform, top, above + 1)]))
+    c = risk_quantile(pts)
+    slope = np.diff(c) / np.diff(pts)
+    return pts, c[:-1] - slope * pts[:-1], slope
+
+
+class Refiner:
+    """Refines plans of one problem and belief model (:func:`refine` makes one per call; a
+    planner keeps one per search, so the programs of each plan length are built once).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    mode : str
+        The belief model (:data:`symgbt.models.MODES`).
+    objective : {"length", "energy"}
+        What to minimise.
+    allocation : {"fixed", "optimal"}
+        The problem's risks, or risks chosen by the program (checked with ``risk="tight"``).
+    gain : array_like, optional
+        The feedback gain of the model (its default otherwise).
+    backend : {"auto", "jit", "sx"}
+        Kernel backend of the model's check.
+    """
+
+    def __init__(self, problem, mode="ct", objective="length", allocation="fixed", gain=None,
+                 backend="auto"):
+        if not isinstance(problem, Problem):
+            raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
+                                    "problem")
+        self.objective = as_choice("objective", objective, OBJECTIVES)
+        self.allocation = as_choice("allocation", allocation, ALLOCATIONS)
+        self.problem = problem.replace(risk="tight") if allocation == "optimal" else problem
+        self.model = models.model(self.problem, mode, gain=gain, backend=backend)
+        self.model.affine_belief(0)               # refuses a model without one, early
+        self._programs = {}
+        self.build_time = 0.0
+
+    # ---------------------------------------------------------------- evaluation
+    def cost(self, controls):
+        """The objective of ``controls`` (the planners' ``"length"`` on the dense grid, as
+        :meth:`Plan.length`, or the energy)."""
+        if len(controls) == 0:
+            return 0.0
+        return self._program(len(controls)).cost(np.asarray(controls, float))
+
+    def accepts(self, controls):
+        """Whether the model's check passes every interval of ``controls`` from the start and
+        the last belief meets the goal test."""
+        b = self.problem.start
+        x, S, L = b.mean, b.Sigma, b.Lambda
+        for u in controls:
+            if self.model.check(x, S, L, u) >= 0:
+                return False
+            x, S, L = (a.copy() for a in self.model.end)
+        return bool(self.problem.goal_test(x, S, L))
+
+    def _program(self, k, optimal=False):
+        key = (k, optimal)
+        if key not in self._programs:
+            t = time.perf_counter()
+            self._programs[key] = _Program(self, self.model.affine_belief(k), optimal)
+            self.build_time += time.perf_counter() - t
+        return self._programs[key]
+
+    # ---------------------------------------------------------------- refinement
+    def refine(self, controls, max_iterations=20, time_limit=None, clock=None):
+        """Refine a plan's controls (see :func:`refine`). With ``allocation="optimal"`` the
+        problem's risks come first and the risks are set free from the result, so the
+        optimal allocation is never costlier than the fixed one.
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+            Controls that the model's check accepts and that meet the goal test.
+        max_iterations : int
+            Most programs solved (both phases together).
+        time_limit : float, optional
+            Seconds.
+        clock : float, optional
+            ``time.perf_counter()`` at the start of the budget (now by default).
+
+        Returns
+        -------
+        RefineResult
+        """
+        t0 = time.perf_counter() if clock is None else clock
+        max_iterations = as_positive("max_iterations", max_iterations, integer=True)
+        if time_limit is not None:
+            time_limit = as_positive("time_limit", time_limit)
+        U = np.array(controls, dtype=float)
+        build0 = self.build_time
+        run = _Run(self.cost(U), time.perf_counter() - t0)
+        if len(U):
+            phases = [False] + ([True] if self.allocation == "optimal" else [])
+            for optimal in phases:
+                prog = self._program(len(U), optimal)
+                alloc = prog_uniform(self.problem, len(U)) if optimal else None
+                U, alloc = self._phase(prog, U, alloc, run, max_iterations, time_limit, t0)
+                if run.status in (RefineStatus.TIME_LIMIT, RefineStatus.MAX_ITERATIONS):
+                    break
+            run.alloc = alloc
+        else:
+            run.status = RefineStatus.CONVERGED
+        if run.status is RefineStatus.CONVERGED and len(run.history) == 1 and run.rejected:
+            run.status = RefineStatus.UNCHANGED
+        return RefineResult(Plan.from_model(self.model, U), run.history[-1], run.history,
+                            run.status, self.problem,
+                            None if run.alloc is None else run.alloc.copy(), run.iterations,
+                            run.rejected, time.perf_counter() - t0, self.build_time - build0,
+                            run.solve_time, run.times)
+
+    def _phase(self, prog, U, alloc, run, max_iterations, time_limit, t0):
+        """Programs around the current iterate until the cost stops improving."""
+        radius = prog.initial_radius
+        cost = run.history[-1]
+        run.status = RefineStatus.MAX_ITERATIONS
+        while run.iterations < max_iterations:
+            if time_limit is not None and time.perf_counter() - t0 >= time_limit:
+                run.status = RefineStatus.TIME_LIMIT
+                break
+            run.iterations += 1
+            ts = time.perf_counter()
+            new = prog.solve(U, alloc, radius)
+            run.solve_time += time.perf_counter() - ts
+            if new is not None and cost - new[2] < _TOLERANCE * cost:
+                run.status = RefineStatus.CONVERGED  # the program promises nothing cheaper
+                break
+            new = None if new is None else self._line_search(U, alloc, *new[:2])
+            if new is not None:
+                c = self.cost(new[0])
+                if c < cost:
+                    gain = (cost - c) / max(cost, 1e-300)
+                    U, alloc, cost = new[0], new[1], c
+                    run.history.append(c)
+                    run.times.append(time.perf_counter() - t0)
+                    if gain < _TOLERANCE:
+                        run.status = RefineStatus.CONVERGED
+                        break
+                    radius = min(2.0 * radius, prog.max_radius)
+                    continue
+            run.rejected += 1
+            radius *= 0.5
+            if radius < 1e-3 * prog.initial_radius:
+                run.status = RefineStatus.CONVERGED
+                break
+        return U, alloc
+
+    def _line_search(self, U, alloc, newU, new_alloc, steps=5):
+        """The program's solution, or the first of the points halfway, a quarter of the way,
+        ... toward it that the model's check and the goal test accept (every such point
+        satisfies the program, whose constraints are linear; the check decides). None when
+        none is accepted."""
+        theta = 1.0
+        for _ in range(steps):
+            cand = U + theta * (newU - U)
+            if self.accepts(cand):
+                a = None if alloc is None else alloc + theta * (new_alloc - alloc)
+                return cand, a
+            theta *= 0.5
+        return None
+
+
+
+@dataclass
+class _Run:
+    """The running record of one refinement."""
+
+    cost0: float
+    time0: float
+    status: RefineStatus = RefineStatus.CONVERGED
+    iterations: int = 0
+    rejected: int = 0
+    solve_time: float = 0.0
+    alloc: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.history, self.times = [self.cost0], [self.time0]
+
+
+def prog_uniform(problem, k):
+    """The problem's uniform risks, (k, M): where variable risks start."""
+    M = problem.n_constraints
+    return np.full((k, M), problem.p_safe / M)
+
+
+class _Rows:
+    """Sparse linear rows ``a·v >= b`` over the program's variable vector (COO pieces)."""
+
+    def __init__(self):
+        self.r, self.c, self.v, self.b, self.n = [], [], [], [], 0
+
+    def add(self, cols, vals, rhs):
+        """Rows with the given column indices and values, (R, w) each, and right sides (R,)."""
+        R = len(rhs)
+        if R == 0:
+            return
+        self.r.append(np.repeat(np.arange(self.n, self.n + R), cols.shape[1]))
+        self.c.append(cols.ravel())
+        self.v.append(vals.ravel())
+        self.b.append(np.asarray(rhs, float))
+        self.n += R
+
+    def matrix(self, size):
+        from scipy.sparse import csr_matrix
+
+        if self.n == 0:
+            return None, None
+        A = csr_matrix((np.concatenate(self.v), (np.concatenate(self.r),
+                                                 np.concatenate(self.c))), shape=(self.n, size))
+        return A, np.concatenate(self.b)
+
+
+class _Program:
+    """The convex program of one plan length (sparse matrices, solved by Clarabel).
+
+    The variable vector holds the interval means ``X`` (k+1, n), the controls ``U`` (k, m) and,
+    with variable risks, for every (interval, constraint) pair in play (every control face,
+    the state constraints with a row in the program) its risk ``δ`` and an upper bound
+    ``C >= ĉ(δ)`` of its quantile; the other pairs keep their current risk. What does not
+    change with the iterate (dynamics, objective, a fixed allocation's control faces) is
+    assembled once; the state constraints enter when near activity (``h`` or ``ḣ + λh``
+    below a threshold at the current iterate), and rows that the solution breaks are added
+    and the program solved again (constraint generation), so the program stays small.
+    """
+
+    def __init__(self, refiner, ab, optimal):
+        p = refiner.problem
+        cons = p.constraints
+        self.cons, self.ab, self.problem = cons, ab, p
+        s = p.system
+        n, m, k = s.n_states, s.n_controls, ab.n_intervals
+        P = ab.Phi_j.shape[0]
+        self.k, self.P, self.n, self.m = k, P, n, m
+        self.optimal = optimal
+        self.energy = refiner.objective == "energy"
+        self.barrier = ab.rate is not None
+        self.lam = lam = ab.rate if self.barrier else 0.0
+        self.M, self.Ms = cons.n_constraints, cons.n_state
+        ulo, uhi = p.control_bounds.bounding_box()
+        self.max_radius = float(np.max(uhi - ulo))
+        self.initial_radius = 0.25 * self.max_radius
+        # rows nearer activity than the distance the mean moves in one interval at the
+        # initial trust radius enter the program; constraint generation adds the rest
+        self.threshold = self.initial_radius * s.dt
+        self.oU = (k + 1) * n
+        self.oD = self.oU + k * m
+        # maps of the check points: the mean, and x' + λx (barrier condition)
+        self.Sx, self.Su = ab.Phi_j, ab.Psi_j
+        if self.barrier:
+            Al = s.A + lam * np.eye(n)
+            self.Vx, self.Vu = Al @ ab.Phi_j, Al @ ab.Psi_j + s.B
+        self.G = np.concatenate([ab.Gamma[:, j] for j in range(P)])       # row j k + i
+        self.Gd = (np.concatenate([ab.Gamma_rate[:, j] for j in range(P)]) if self.barrier
+                   else None)
+        beta = cons.beta
+        self.sig_u = _spread(beta, ab.control_cov)                          # (k, Pc, F)
+        self.dsig_u = (_spread_rate(beta, ab.control_cov, ab.control_rate, self.sig_u)
+                       if self.barrier else None)
+        self.ucols = self.oU + np.arange(k)[:, None] * m + np.arange(m)    # (k, m)
+        if optimal:
+            self.pts, self.chord_a, self.chord_b = _chords(p.p_safe, self.M)
+        self.eq, self.fixed = self._equalities(), self._fixed_controls()
+        self._objective_data()
+        self.goal_H, self.goal_g = p.goal.unit_faces
+        self.pos = list(cons.position)
+        Gp = ab.Gamma_end[np.ix_(self.pos, self.pos)]
+        self.goal_sig = np.sqrt(np.einsum("fi,ij,fj->f", self.goal_H, Gp, self.goal_H))
+        self.solver_iterations = 0
+
+    # ---------------------------------------------------------------- fixed parts
+    def _equalities(self):
+        """``X_0 = start``, ``X_{i+1} − Φ X_i − Ψ U_i = 0``."""
+        ab, n, m, k = self.ab, self.n, self.m, self.k
+        eq = _Rows()
+        eq.add(np.arange(n)[:, None], np.ones((n, 1)), ab.start)
+        i = np.arange(k)
+        for r in range(n):
+            cols = np.concatenate([((i + 1) * n + r)[:, None], i[:, None] * n + np.arange(n),
+                                   self.oU + i[:, None] * m + np.arange(m)], axis=1)
+            vals = np.concatenate([np.ones((k, 1)), np.tile(-ab.Phi[r], (k, 1)),
+                                   np.tile(-ab.Psi[r], (k, 1))], axis=1)
+            eq.add(cols, vals, np.zeros(k))
+        return eq
+
+    def _fixed_controls(self):
+        """With the problem's risks, the control faces are bounds on each ``βᵀu_i``:
+        ``η + cσ_u`` and ``η + c(σ_u + σ̇_u/λ)`` (barrier condition) at every check point."""
+        rows = _Rows()
+        if self.optimal:
+            return rows
+        cons, p, k = self.cons, self.problem, self.k
+        c = p.quantiles[self.Ms:]
+        need = cons.eta + c * self.sig_u.max(axis=1)
+        if self.barrier:
+            need = np.maximum(need, cons.eta + c * (self.sig_u
+                                                    + self.dsig_u / self.lam).max(axis=1))
+        for f in range(cons.beta.shape[0]):
+            rows.add(self.ucols, np.tile(cons.beta[f], (k, 1)), need[:, f] + _MARGIN)
+        return rows
+
+    def _objective_data(self):
+        """The path segments on the dense grid as one sparse map of ``[X; U]``."""
+        from scipy.sparse import csr_matrix
+
+        ab, s = self.ab, self.problem.system
+        n, m, k, pos = self.n, self.m, self.k, list(self.cons.position)
+        d = len(pos)
+        if not np.any(s.A):                              # straight segments: |Ψ_pos u_i|
+            blocks = [(ab.Psi[pos], None)]
+        else:
+            Px, Pu = ab.dense_Phi[:, pos], ab.dense_Psi[:, pos]
+            blocks = [(Pu[j + 1] - Pu[j], Px[j + 1] - Px[j]) for j in range(len(Px) - 1)]
+        rows, cols, vals = [], [], []
+        r0 = 0
+        for i in range(k):
+            for Mu, Mx in blocks:
+                for a in range(d):
+                    if Mx is not None:
+                        rows.append(np.full(n, r0 + a))
+                        cols.append(i * n + np.arange(n))
+                        vals.append(Mx[a])
+                    rows.append(np.full(m, r0 + a))
+                    cols.append(self.oU + i * m + np.arange(m))
+                    vals.append(Mu[a])
+                r0 += d
+        self.seg = csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                      np.concatenate(cols))),
+                              shape=(r0, self.oD))
+        self.n_seg, self.d = r0 // d, d
+
+    # ---------------------------------------------------------------- per program
+    def cost(self, U):
+        """The objective at ``U``: the path length on the dense grid or the energy."""
+        if self.energy:
+            return float(np.sum(U ** 2) * self.problem.system.dt)
+        v = np.concatenate([self.ab.means(U).ravel(), U.ravel()])
+        seg = (self.seg @ v).reshape(self.n_seg, self.d)
+        return float(np.sum(np.sqrt(np.sum(seg * seg, axis=1))))
+
+    def _points(self, U):
+        """The means at every check point (row ``j k + i``) and at the interval starts."""
+        ab = self.ab
+        X = ab.means(U)
+        Z = np.concatenate([X[:-1] @ ab.Phi_j[j].T + U @ ab.Psi_j[j].T
+                            for j in range(self.P)])
+        return X, Z
+
+    def _linearise(self, U, alloc):
+        """Half-spaces and spreads of every (check point, state constraint) at the current
+        controls, with ``h`` and ``ḣ + λh`` there."""
+        cons, P = self.cons, self.P
+        X, Z = self._points(U)
+        alpha, gamma, inside, _ = cons.state_halfspaces(Z)
+        if np.any(inside):
+            return None
+        sig = np.sqrt(np.maximum(np.einsum("Nja,Nab,Njb->Nj", alpha, self.G, alpha), 0.0))
+        if alloc is not None:
+            c = np.tile(risk_quantile(np.clip(alloc[:, : self.Ms], 1e-300, 0.5)), (P, 1))
+        else:
+            c = np.broadcast_to(self.problem.quantiles[: self.Ms], sig.shape)
+        lin = dict(alpha=alpha, gamma=gamma, sig=sig, X=X, c=c)
+        margin = np.einsum("Nja,Na->Nj", alpha, Z) - gamma
+        lin["h"] = margin - c * sig
+        if self.barrier:
+            s = self.problem.system
+            xd = Z @ s.A.T + np.tile(U, (P, 1)) @ s.B.T
+            lin["dsig"] = _rate(np.einsum("Nja,Nab,Njb->Nj", alpha, self.Gd, alpha), sig)
+            lin["cond"] = (np.einsum("Nja,Na->Nj", alpha, xd) - c * lin["dsig"]
+                           + self.lam * lin["h"])
+        return lin
+
+    def _layout(self, sel_h, sel_c):
+        """Columns of ``δ`` and ``C`` of the pairs in play (−1 for the others) and the size
+        of the variable vector."""
+        k, M, Ms = self.k, self.M, self.Ms
+        if not self.optimal:
+            return None, None, self.oD
+        play = np.zeros((k, M), dtype=bool)
+        play[:, Ms:] = True
+        rows = (sel_h | sel_c).reshape(self.P, k, Ms).any(axis=0)
+        play[:, :Ms] = rows
+        na = int(play.sum())
+        colD = np.full((k, M), -1)
+        colC = np.full((k, M), -1)
+        colD[play] = self.oD + np.arange(na)
+        colC[play] = self.oD + na + np.arange(na)
+        return colD, colC, self.oD + 2 * na
+
+    def _state_rows(self, lin, sel_h, sel_c, alloc, colD, colC):
+        """The rows of the selected (check point, state constraint) pairs."""
+        rows = _Rows()
+        k, n, m = self.k, self.n, self.m
+        alpha, gamma, sig = lin["alpha"], lin["gamma"], lin["sig"]
+        for kind, sel in (("h", sel_h), ("cond", sel_c)):
+            N, j = np.nonzero(sel)
+            if len(N) == 0:
+                continue
+            pt, itv = N // k, N % k
+            a = alpha[N, j]
+            Mx, Mu = (self.Sx, self.Su) if kind == "h" else (self.Vx, self.Vu)
+            cols = [itv[:, None] * n + np.arange(n), self.oU + itv[:, None] * m + np.arange(m)]
+            vals = [np.einsum("Ra,Rab->Rb", a, Mx[pt]), np.einsum("Ra,Rab->Rb", a, Mu[pt])]
+            off = gamma[N, j] if kind == "h" else self.lam * gamma[N, j]
+            spread = sig[N, j] if kind == "h" else lin["dsig"][N, j] + self.lam * sig[N, j]
+            c = lin["c"][N, j]
+            if colC is None:
+                rows.add(np.concatenate(cols, 1), np.concatenate(vals, 1),
+                         off + c * spread + _MARGIN)
+                continue
+            # variable risk: −spread⁺ C (C >= c(δ)) and, for a negative spread, the tangent
+            # of c at the current risk from below: c(δ) >= c0 + c'(δ0)(δ − δ0)
+            cC, cD = colC[itv, j], colD[itv, j]
+            pos, neg = np.maximum(spread, 0.0), np.maximum(-spread, 0.0)
+            slope = _quantile_slope(c)
+            d0 = alloc[itv, j]
+            cols += [cC[:, None], cD[:, None]]
+            vals += [-pos[:, None], (neg * slope)[:, None]]
+            rows.add(np.concatenate(cols, 1), np.concatenate(vals, 1),
+                     off - neg * (c - slope * d0) + _MARGIN)
+        return rows
+
+    def _risk_rows(self, alloc, colD, colC):
+        """With variable risks: the chords ``C >= a + b δ``, the range of ``δ``, the total
+        ``Σ_j δ_ij <= P_safe`` of every interval, and the control faces with their condition."""
+        rows = _Rows()
+        k, Ms, p = self.k, self.Ms, self.problem
+        play = colD >= 0
+        D, C = colD[play], colC[play]
+        na = len(D)
+        for a_l, b_l in zip(self.chord_a, self.chord_b):
+            rows.add(np.stack([C, D], 1), np.tile([1.0, -b_l], (na, 1)), np.full(na, a_l))
+        rows.add(D[:, None], np.ones((na, 1)), np.full(na, self.pts[0]))
+        rows.add(D[:, None], -np.ones((na, 1)), np.full(na, -self.pts[-1]))
+        fixed = np.where(play, 0.0, alloc).sum(axis=1)
+        width = play.sum(axis=1).max()
+        cols = np.full((k, width), colD[play][0])
+        vals = np.zeros((k, width))
+        for i in range(k):
+            cols[i, : play[i].sum()] = colD[i, play[i]]
+            vals[i, : play[i].sum()] = -1.0
+        rows.add(cols, vals, -(p.p_safe - fixed))
+        beta, eta = self.cons.beta, self.cons.eta
+        for f in range(beta.shape[0]):
+            cC, cD = colC[:, Ms + f], colD[:, Ms + f]
+            B = np.tile(beta[f], (k, 1))
+            d0 = alloc[:, Ms + f]
+            c0 = risk_quantile(np.clip(d0, 1e-300, 0.5))
+            slope = _quantile_slope(c0)
+            for g in range(self.sig_u.shape[1]):            # βᵀu − σ_u C >= η
+                rows.add(np.concatenate([self.ucols, cC[:, None]], 1),
+                         np.concatenate([B, -self.sig_u[:, g, f, None]], 1),
+                         eta[f] + _MARGIN * np.ones(k))
+                if self.barrier:                            # λ(βᵀu − η) − spread c >= 0
+                    sp = self.dsig_u[:, g, f] + self.lam * self.sig_u[:, g, f]
+                    pos, neg = np.maximum(sp, 0.0), np.maximum(-sp, 0.0)
+                    rows.add(np.concatenate([self.ucols, cC[:, None], cD[:, None]], 1),
+                             np.concatenate([self.lam * B, -pos[:, None],
+                                             (neg * slope)[:, None]], 1),
+                             self.lam * eta[f] - neg * (c0 - slope * d0) + _MARGIN)
+        return rows
+
+    def _goal_rows(self, X):
+        """The goal faces at the end: the input's face risks, the rest of P_safe shared
+        equally (the Boole sum of the goal test stays at most P_safe)."""
+        p, n = self.problem, self.n
+        end = X[-1, self.pos]
+        with np.errstate(divide="ignore"):
+            r = quantile_risk((self.goal_g - self.goal_H @ end) / self.goal_sig)
+        slack = p.p_safe - r.sum()
+        if slack < 0:
+            return None
+        d = np.clip(r + slack / len(r), 1e-300, 1 - 1e-16)
+        rows = _Rows()
+        cols = np.tile(self.k * n + np.array(self.pos), (len(r), 1))
+        rows.add(cols, -self.goal_H, -(self.goal_g - risk_quantile(d) * self.goal_sig))
+        return rows
+
+    def solve(self, U, alloc, radius, rounds=4):
+        """One program around ``U`` (risks ``alloc`` when variable): ``(controls,
+        allocation, predicted cost)``, or None when it has no solution."""
+        lin = self._linearise(U, alloc)
+        if lin is None:
+            return None
+        goal = self._goal_rows(lin["X"])
+        if goal is None:
+            return None
+        thr = self.threshold
+        sel_h = lin["h"] <= thr
+        sel_c = (lin["cond"] <= self.lam * thr) if self.barrier else np.zeros_like(sel_h)
+        k, m = self.k, self.m
+        box = _Rows()                                      # the trust region |U − U0| <= r
+        ucol = (self.oU + np.arange(k * m))[:, None]
+        u0 = np.asarray(U, float).ravel()
+        box.add(ucol, -np.ones((k * m, 1)), -(u0 + radius))
+        box.add(ucol, np.ones((k * m, 1)), u0 - radius)
+        for _ in range(rounds):
+            colD, colC, size = self._layout(sel_h, sel_c)
+            parts = [self.fixed, goal, box,
+                     self._state_rows(lin, sel_h, sel_c, alloc, colD, colC)]
+            if self.optimal:
+                parts.append(self._risk_rows(alloc, colD, colC))
+            x = self._conic(self.eq.matrix(size),
+                            [r.matrix(size) for r in parts if r.n], size)
+            if x is None:
+                return None
+            newU = x[self.oU:self.oD].reshape(k, m)
+            C = None
+            if self.optimal:
+                C = np.where(colC >= 0, x[np.maximum(colC, 0)],
+                             risk_quantile(np.clip(alloc, 1e-300, 0.5)))
+            viol_h, viol_c = self._violations(lin, newU, C)
+            add_h, add_c = viol_h & ~sel_h, viol_c & ~sel_c
+            if not (add_h.any() or add_c.any()):
+                break
+            sel_h, sel_c = sel_h | add_h, sel_c | add_c
+        else:
+            return None
+        new_alloc = None
+        if self.optimal:
+            new_alloc = np.where(colD >= 0, np.clip(x[np.maximum(colD, 0)], self.pts[0], 0.5),
+                                 alloc)
+        return newU, new_alloc, self.cost(newU)
+
+    def _violations(self, lin, U, C):
+        """Which (check point, state constraint) rows the new controls break, the
+        half-spaces of the current iterate held (the program's own constraints)."""
+        P = self.P
+        _, Z = self._points(U)
+        alpha, gamma, sig = lin["alpha"], lin["gamma"], lin["sig"]
+        c = lin["c"] if C is None else np.tile(C[:, : self.Ms], (P, 1))
+        margin = np.einsum("Nja,Na->Nj", alpha, Z) - gamma
+        bad_h = margin - c * sig < 0
+        if not self.barrier:
+            return bad_h, np.zeros_like(bad_h)
+        s = self.problem.system
+        xd = Z @ s.A.T + np.tile(U, (P, 1)) @ s.B.T
+        cond = (np.einsum("Nja,Na->Nj", alpha, xd) + self.lam * margin
+                - c * (lin["dsig"] + self.lam * sig))
+        return bad_h, cond < 0
+
+    def _conic(self, equalities, inequalities, size):
+        """Solve ``min objective  s.t.  equalities, inequalities (a·v >= b)`` with Clarabel in
+        conic form ``A x + s = b``: the zero cone, the non-negative cone and, for the length,
+        one second-order cone ``(t_s, seg_s v)`` per path segment (``min Σ t_s``). The
+        solution ``v`` or None."""
+        import clarabel
+        from scipy.sparse import coo_matrix, csc_matrix, vstack
+
+        Aeq, beq = equalities
+        Ain = vstack([a for a, _ in inequalities])
+        b_in = np.concatenate([b for _, b in inequalities])
+        cones = [clarabel.ZeroConeT(Aeq.shape[0]), clarabel.NonnegativeConeT(Ain.shape[0])]
+        if self.energy:
+            u = np.arange(self.oU, self.oD)
+            P = csc_matrix((np.full(len(u), 2.0 * self.problem.system.dt), (u, u)),
+                           shape=(size, size))
+            q = np.zeros(size)
+            A = vstack([Aeq, -Ain])
+            b = np.concatenate([beq, -b_in])
+        else:
+            nt, d = self.n_seg, self.d
+            P = csc_matrix((size + nt, size + nt))
+            q = np.concatenate([np.zeros(size), np.ones(nt)])
+            sc = coo_matrix(self.seg)            # row s d + a -> cone row s (d + 1) + 1 + a
+            row = sc.row // d * (d + 1) + 1 + sc.row % d
+            cone_rows = coo_matrix(
+                (np.concatenate([-sc.data, -np.ones(nt)]),
+                 (np.concatenate([row, np.arange(nt) * (d + 1)]),
+                  np.concatenate([sc.col, size + np.arange(nt)]))),
+                shape=(nt * (d + 1), size + nt))
+            A = vstack([_pad(Aeq, size + nt), _pad(-Ain, size + nt), cone_rows])
+            b = np.concatenate([beq, -b_in, np.zeros(nt * (d + 1))])
+            cones += [clarabel.SecondOrderConeT(d + 1)] * nt
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        sol = clarabel.DefaultSolver(P, q, csc_matrix(A), b, cones, settings).solve()
+        self.solver_iterations += sol.iterations
+        if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+            return None
+        return np.asarray(sol.x[:size], float)
+
+
+def _pad(M, width):
+    """``M`` with zero columns appended up to ``width``."""
+    from scipy.sparse import coo_matrix
+
+    c = M.tocoo()
+    return coo_matrix((c.data, (c.row, c.col)), shape=(M.shape[0], width))
+
+
+def _quantile_slope(c):
+    """``dc/dδ = −1/φ(c)`` at ``c = c(δ)``."""
+    return -np.sqrt(2 * np.pi) * np.exp(0.5 * np.asarray(c) ** 2)
+
+
+def _spread(beta, cov):
+    """``sqrt(βᵀ M β)`` for every face and matrix: (k, P, F) from (k, P, m, m)."""
+    return np.sqrt(np.maximum(np.einsum("fa,kpab,fb->kpf", beta, cov, beta), 0.0))
+
+
+def _spread_rate(beta, cov, rate, sig):
+    """The time derivative of :func:`_spread` from the matrices' rates."""
+    return _rate(np.einsum("fa,kpab,fb->kpf", beta, rate, beta), sig)
+
+
+def _rate(var_rate, sig):
+    """``d sqrt(s)/dt = ṡ / (2 sqrt(s))``, taken as 0 where ``s = 0`` (as the kernel does)."""
+    return np.where(sig > 0, var_rate / (2.0 * np.where(sig > 0, sig, 1.0)), 0.0)
+
+
+def refine(problem, plan, objective="length", allocation="fixed", max_iterations=20,
+           time_limit=None):
+    """Refine a plan by sequential convex programming (see the module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem the plan was made for.
+    plan : Plan or PlanResult
+        A plan that the model's check accepts and that meets the goal test (a solved
+        result's plan).
+    objective : {"length", "energy"}
+        The nominal path length (the planners' cost) or the control energy.
+    allocation : {"fixed", "optimal"}
+        The problem's risks, or risks chosen by the program per interval and constraint
+        (the refined plan is checked with ``risk="tight"``).
+    max_iterations : int
+        Most convex programs solved.
+    time_limit : float, optional
+        Seconds.
+
+    Returns
+    -------
+    RefineResult
+
+    Raises
+    ------
+    ArgumentError
+        When the plan is not one of the problem, its model has no affine belief, or it does
+        not pass the model's check and the goal test.
+    """
+    from .plan import PlanResult
+
+    if isinstance(plan, PlanResult):
+        if plan.plan is None:
+            raise ArgumentError("plan must hold a plan; the result has none "
+                                f"(status {plan.status.value!r}).", "plan")
+        plan = plan.plan
+    if not isinstance(plan, Plan):
+        raise ArgumentTypeError(f"plan must be a Plan or PlanResult; got "
+                                f"{type(plan).__name__}.", "plan")
+    plan.check_problem(problem, "the plan is refined on this problem")
+    ref = Refiner(problem, plan.mode, objective, allocation, gain=plan.gain)
+    if not ref.accepts(plan.controls):
+        raise ArgumentError("plan must pass the model's check and the goal test to be "
+                            "refined; it does not" + (" with risk='tight'" if allocation
+                                                      == "optimal" else "") + ".", "plan")
+    return ref.refine(plan.controls, max_iterations, time_limit)
