@@ -3,7 +3,8 @@
 ``import symgbt as sg`` gives the names a user needs; implementation details live in
 private modules. The data flow one way: a :class:`Problem` (a declaration) is read by a
 belief model (:mod:`symgbt.models`), a planner asks the model and returns a
-:class:`PlanResult` with a :class:`Plan`, which :func:`certify` proves (or not),
+:class:`PlanResult` with a :class:`Plan`, which :func:`refine` shortens by convex
+programming and :func:`certify` proves (or not),
 :mod:`symgbt.montecarlo` simulates and :mod:`symgbt.plotting` draws.
 """
 
@@ -22,6 +23,7 @@ from . import (
     planners,
     plotting,
     problem,
+    refinement,
 )
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
@@ -32,6 +34,7 @@ from .kernels import IntervalKernel
 from .plan import Plan, PlanResult, PlanStatus
 from .planners import RRT, SST, plan
 from .problem import Problem
+from .refinement import RefineResult, RefineStatus, refine
 from .systems import LinearSystem, dlqr_gain, double_integrator, lqr_gain, single_integrator
 
 __all__ = [
@@ -59,8 +62,12 @@ __all__ = [
     "PlanStatus",
     "certify",
     "Certificate",
+    "refine",
+    "RefineResult",
+    "RefineStatus",
     "benchmarks",
     "certificate",
+    "refinement",
     "constraints",
     "experiments",
     "io",

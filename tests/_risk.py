@@ -9,6 +9,10 @@ computed without separating half-spaces, so it must stay below P_safe.
 import numpy as np
 from scipy.stats import multivariate_normal, norm
 
+import symgbt as sg
+from symgbt.barriers import quantile_risk
+from symgbt.kernels import interval_reference
+
 
 def box_probability(mean, cov, lo, hi):
     """P(x in [lo, hi]) for x ~ N(mean, cov) in 2-D (inclusion-exclusion of the CDF)."""
@@ -49,3 +53,21 @@ def exact_risks(problem, means, Sigma, Lambda, controls, substeps):
                 r += norm.cdf((U.lo[i] - u[i]) / sd) + norm.sf((U.hi[i] - u[i]) / sd)
         out[j] = r
     return out
+
+
+def assert_keeps_its_chance_constraint(p, plan):
+    """Re-propagate a CT plan (numpy, 4x finer grid); the exact Boole sum and the one of the
+    separating half-spaces stay at most P_safe at every point."""
+    U, fine_m = plan.controls, 4 * p.substeps
+    dyn = sg.BeliefDynamics(p.system, plan.gain)
+    fine = dyn.propagate(p.start, U, substeps=fine_m)
+    # 1. exact Gaussian probabilities of each constraint (box CDFs, faces), summed (Boole).
+    exact = exact_risks(p, fine.means, fine.Sigma, fine.Lambda, U, fine_m)
+    assert exact.max() <= p.p_safe
+    # 2. the separating half-spaces of the numpy reference: Σ_j Φ(−margin_j/σ_j) per point.
+    zeros = np.zeros(p.n_constraints)
+    for k, u in enumerate(U):
+        b = fine[k * fine_m]
+        out = interval_reference(dyn, p.constraints, zeros, b.mean, b.Sigma, b.Lambda,
+                                 u, substeps=fine_m, risk="tight", check="dense")
+        assert quantile_risk(out.capacity).sum(axis=1).max() <= p.p_safe

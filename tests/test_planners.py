@@ -2,7 +2,7 @@ import json
 
 import numpy as np
 import pytest
-from _risk import exact_risks
+from _risk import assert_keeps_its_chance_constraint
 
 import symgbt as sg
 from symgbt.barriers import quantile_risk
@@ -52,22 +52,6 @@ def test_ct_plans_keep_the_chance_constraint_on_a_finer_grid(problems, env, syst
     r = sg.plan(p, "rrt", "ct", seed=11, stop=RRT_BUDGET)
     assert r.solved
     assert_keeps_its_chance_constraint(p, r.plan)
-
-
-def assert_keeps_its_chance_constraint(p, plan):
-    U, fine_m = plan.controls, 4 * p.substeps
-    dyn = sg.BeliefDynamics(p.system, plan.gain)
-    fine = dyn.propagate(p.start, U, substeps=fine_m)
-    # 1. exact Gaussian probabilities of each constraint (box CDFs, faces), summed (Boole).
-    exact = exact_risks(p, fine.means, fine.Sigma, fine.Lambda, U, fine_m)
-    assert exact.max() <= p.p_safe
-    # 2. the separating half-spaces of the numpy reference: Σ_j Φ(−margin_j/σ_j) per point.
-    zeros = np.zeros(p.n_constraints)
-    for k, u in enumerate(U):
-        b = fine[k * fine_m]
-        out = interval_reference(dyn, p.constraints, zeros, b.mean, b.Sigma, b.Lambda,
-                                 u, substeps=fine_m, risk="tight", check="dense")
-        assert quantile_risk(out.capacity).sum(axis=1).max() <= p.p_safe
 
 
 def test_same_seed_same_tree_and_plan(problems):

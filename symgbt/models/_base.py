@@ -73,7 +73,17 @@ class AffineBelief:
         return self.Gamma.shape[0]
 
     def means(self, controls):
-        """The interval means ``x_0 .. x_k`` (shape (k + 1, n)) under ``controls``."""
+        """The interval means ``x_0 .. x_k`` under ``controls``.
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+            Nominal controls.
+
+        Returns
+        -------
+        ndarray, shape (k + 1, n)
+        """
         X = [self.start]
         for u in controls:
             X.append(self.Phi @ X[-1] + self.Psi @ u)

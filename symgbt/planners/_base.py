@@ -27,6 +27,7 @@ from .._validation import as_bool, as_choice, as_covariance, as_positive, as_see
 from ..errors import ArgumentError, ArgumentTypeError, InfeasibleControlError, InvalidGoalError
 from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem
+from ..refinement import ALLOCATIONS, Refiner
 from ._tree import BeliefTree
 from .termination import IterationLimit, SearchState, StopCondition, TimeLimit
 
@@ -105,9 +106,19 @@ class _Search:
         self.best, self.best_cost, self.first, self.history = None, math.inf, None, []
         self.closest = (self.goal.distance(b.mean), np.zeros((0, s.n_controls)))
         self.t0 = time.perf_counter()
+        self.deadline = None
+        # refinement of each new best solution (planner parameter ``refine``)
+        self.refiner = None
+        if planner.refine:
+            objective = {"length": "length", "effort": "energy"}[planner.cost]
+            self.refiner = Refiner(problem, model.mode, objective, planner.refine_allocation,
+                                   model=model)
+        self.refined, self.refined_cost, self.first_refined = None, math.inf, None
+        self.refinements = []
 
     def record_solution(self, i, cost, elapsed=None):
-        """A node that reached the goal at ``cost``: keep it when it is the best so far."""
+        """A node that reached the goal at ``cost``: keep it when it is the best so far (and,
+        with ``refine``, refine it; the tree and its pruning keep the unrefined cost)."""
         if cost < self.best_cost:
             elapsed = time.perf_counter() - self.t0 if elapsed is None else elapsed
             self.best_cost = cost
@@ -116,6 +127,25 @@ class _Search:
                 self.first = elapsed
             self.history.append([elapsed, self.state.iteration + 1, cost])
             self.state.best_cost = cost
+            if self.refiner is not None:
+                self._refine(self.best, cost)
+
+    def _refine(self, controls, cost):
+        limit = None
+        if self.deadline is not None:
+            limit = self.deadline - time.perf_counter()
+            if limit <= 0:
+                return
+        res = self.refiner.refine(controls, time_limit=limit)
+        now = time.perf_counter() - self.t0
+        self.refinements.append({"elapsed": now, "cost": cost, "refined_cost": res.cost,
+                                 "iterations": res.iterations, "seconds": res.elapsed,
+                                 "status": res.status.value})
+        if res.cost < self.refined_cost:
+            self.refined, self.refined_cost = res.plan.controls, res.cost
+            self.refined_allocation = res.allocation
+        if self.first_refined is None:
+            self.first_refined = now
 
     def note_closest(self, i):
         """A node that did not reach the goal: keep it when it is the closest so far."""
@@ -150,12 +180,21 @@ class TreePlanner:
         ``Σ |ǔ_k|² Δt``.
     backend : {"auto", "jit", "sx"}
         Backend of the interval kernel.
+    refine : bool
+        Refine every new best solution by convex programming (:func:`symgbt.refine`, the
+        objective of ``cost``: the length, or the energy for ``"effort"``); the time counts
+        in the budget. The tree, its pruning and the stop conditions keep the unrefined
+        costs; the result is the best refined plan.
+    refine_allocation : {"fixed", "optimal"}
+        The risks of the refinement (``"optimal"``: the result is checked, and returned,
+        with ``risk="tight"``).
     """
 
     name = None
 
     def __init__(self, goal_bias=0.05, max_steps=5, n_candidates=4, steer=True,
-                 keep_prefix=True, sample_cov=0.0, cost="length", backend="auto"):
+                 keep_prefix=True, sample_cov=0.0, cost="length", backend="auto",
+                 refine=False, refine_allocation="fixed"):
         self.goal_bias = goal_bias
         self.max_steps = max_steps
         self.n_candidates = n_candidates
@@ -164,6 +203,8 @@ class TreePlanner:
         self.sample_cov = sample_cov
         self.cost = cost
         self.backend = backend
+        self.refine = refine
+        self.refine_allocation = refine_allocation
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
@@ -236,6 +277,11 @@ class TreePlanner:
                                 "n_candidates")
         as_choice("cost", p["cost"], _COSTS)
         as_choice("backend", p["backend"], _BACKENDS)
+        if as_bool("refine", p["refine"]) and p["cost"] == "duration":
+            raise ArgumentError("refine must be False with cost='duration': a refinement "
+                                "keeps the number of intervals, so it cannot shorten a plan; "
+                                "got True.", "refine")
+        as_choice("refine_allocation", p["refine_allocation"], ALLOCATIONS)
         ns = len(problem.sample_indices)
         sc = p["sample_cov"]
         if np.isscalar(sc) and not isinstance(sc, str):
@@ -379,6 +425,8 @@ class TreePlanner:
         self._begin(search)
         stats["setup_time"] = time.perf_counter() - t_setup
         t0 = search.t0 = time.perf_counter()
+        if time_limit is not None:
+            search.deadline = t0 + time_limit
         it, interrupted = 0, False
         try:
             while not stop(state):
@@ -407,8 +455,20 @@ class TreePlanner:
             memory_bytes=tree.nbytes, seed=seed_record, interrupted=interrupted,
         )
         stats.update(self._extra_stats(search))
+        result_problem = problem
+        if search.refiner is not None:
+            stats.update(refinements=search.refinements,
+                         refine_time=sum(r["seconds"] for r in search.refinements),
+                         time_to_first_refined=search.first_refined,
+                         unrefined_cost=search.best_cost)
         if search.best is not None:
             controls, cost = search.best, search.best_cost
+            if search.refined is not None and search.refined_cost < cost:
+                controls, cost = search.refined, search.refined_cost
+                result_problem = search.refiner.problem
+                if search.refiner.allocation == "optimal":
+                    model = search.refiner.model
+                    stats["allocation"] = search.refined_allocation.tolist()
             status, msg = PlanStatus.SOLVED, "reached the goal"
         else:
             dist, controls = search.closest
@@ -425,7 +485,7 @@ class TreePlanner:
                 cost = self._plan_cost(plan)
         log.info("%s-%s: %s after %d iterations, %d nodes, %.3g s", mode, self.name, msg, it,
                  tree.n_alive, elapsed)
-        return self._result(status, plan, problem, mode, seed_record, stats, msg, cost)
+        return self._result(status, plan, result_problem, mode, seed_record, stats, msg, cost)
 
     def _plan_cost(self, plan):
         if self.cost == "length":

@@ -41,6 +41,12 @@ class RRT(TreePlanner):
         ``Σ |ǔ_k|² Δt``. Default "length".
     backend : {"auto", "jit", "sx"}
         Backend of the interval kernel. Default "auto".
+    refine : bool
+        Refine the first solution by convex programming (:func:`symgbt.refine`) before
+        returning it; the time counts in the budget. Default False.
+    refine_allocation : {"fixed", "optimal"}
+        The risks of that refinement (``"optimal"``: the plan is checked and returned with
+        ``risk="tight"``). Default "fixed".
 
     Attributes
     ----------

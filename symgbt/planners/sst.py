@@ -59,6 +59,13 @@ class SST(TreePlanner):
         Cost to minimise. Default "length".
     backend : {"auto", "jit", "sx"}
         Interval kernel backend. Default "auto".
+    refine : bool
+        Refine each new best solution while searching (:func:`symgbt.refine`); the time
+        counts in the budget; pruning and the stop conditions use the tree's own (unrefined)
+        costs, which bound what the tree can still find, and the result is the best refined
+        plan. Default False.
+    refine_allocation : {"fixed", "optimal"}
+        The risks of the refinements. Default "fixed".
     **common
         The parameters of :class:`~symgbt.planners.TreePlanner` above (by keyword).
 

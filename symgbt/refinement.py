@@ -160,32 +160,57 @@ class Refiner:
         The feedback gain of the model (its default otherwise).
     backend : {"auto", "jit", "sx"}
         Kernel backend of the model's check.
+    model : BeliefModel, optional
+        The model to check with (a planner's own; used unless the risks are variable, which
+        are checked with ``risk="tight"``).
     """
 
     def __init__(self, problem, mode="ct", objective="length", allocation="fixed", gain=None,
-                 backend="auto"):
+                 backend="auto", model=None):
         if not isinstance(problem, Problem):
             raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
                                     "problem")
         self.objective = as_choice("objective", objective, OBJECTIVES)
         self.allocation = as_choice("allocation", allocation, ALLOCATIONS)
         self.problem = problem.replace(risk="tight") if allocation == "optimal" else problem
-        self.model = models.model(self.problem, mode, gain=gain, backend=backend)
+        if model is None or allocation == "optimal":
+            model = models.model(self.problem, mode, gain=gain, backend=backend)
+        self.model = model
         self.model.affine_belief(0)               # refuses a model without one, early
         self._programs = {}
         self.build_time = 0.0
 
     # ---------------------------------------------------------------- evaluation
     def cost(self, controls):
-        """The objective of ``controls`` (the planners' ``"length"`` on the dense grid, as
-        :meth:`Plan.length`, or the energy)."""
+        """The objective of ``controls``: the planners' ``"length"`` on the dense grid (as
+        :meth:`Plan.length`) or the energy.
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+            Nominal controls.
+
+        Returns
+        -------
+        float
+        """
         if len(controls) == 0:
             return 0.0
         return self._program(len(controls)).cost(np.asarray(controls, float))
 
     def accepts(self, controls):
         """Whether the model's check passes every interval of ``controls`` from the start and
-        the last belief meets the goal test."""
+        the last belief meets the goal test.
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+            Nominal controls.
+
+        Returns
+        -------
+        bool
+        """
         b = self.problem.start
         x, S, L = b.mean, b.Sigma, b.Lambda
         for u in controls:
