@@ -14,7 +14,8 @@ from ..errors import ArgumentError
 from ._base import AffineBelief, BeliefModel
 from .lti import ContinuousLTI, DiscreteLTI
 
-__all__ = ["AffineBelief", "BeliefModel", "ContinuousLTI", "DiscreteLTI", "MODES", "model", "model_class"]
+__all__ = ["AffineBelief", "BeliefModel", "ContinuousLTI", "DiscreteLTI", "MODES", "model",
+           "model_class"]
 
 _MODELS = {cls.mode: cls for cls in (ContinuousLTI, DiscreteLTI)}
 
