@@ -35,6 +35,7 @@ __all__ = [
     "min_risk_halfspace",
     "normalized_margin",
     "lift_halfspace",
+    "shortest_path_length",
 ]
 
 
@@ -615,3 +616,128 @@ class _ProjectionProgram:
     def duals(self):
         """Dual values of the face constraints (KKT certificate)."""
         return np.asarray(self.constraint.dual_value, dtype=float)
+
+
+# --------------------------------------------------------------------------- shortest paths
+def _segment_blocked(a, b, H, g, tol):
+    """Whether the segment ``[a, b]`` passes through the interior of ``{p : H p <= g}``
+    (touching its boundary is allowed): the parameters ``t`` with ``H(a + t(b − a)) < g − tol``
+    on every face form an interval; the segment is blocked when it is not empty."""
+    lo, hi = 0.0, 1.0
+    ha, hd = H @ a, H @ (b - a)
+    for i in range(len(g)):
+        r = g[i] - tol - ha[i]
+        if abs(hd[i]) < 1e-15:
+            if r <= 0:
+                return False
+            continue
+        t = r / hd[i]
+        if hd[i] > 0:
+            hi = min(hi, t)
+        else:
+            lo = max(lo, t)
+        if lo >= hi:
+            return False
+    return hi - lo > 1e-12
+
+
+def shortest_path_length(start, goal, obstacles, bounds=None, tol=1e-9):
+    """The length of the shortest path from ``start`` to ``goal`` that avoids the interiors
+    of ``obstacles`` (convex polygons in 2-D) and stays in ``bounds``: a lower bound of any
+    plan's nominal path length.
+
+    A shortest path among convex polygons bends only at their vertices, and its last leg
+    either ends at a vertex of the (convex) goal or meets the goal's boundary at a right
+    angle, i.e. at the projection of the last bend onto the goal. So it is the shortest path
+    in the visibility graph of the start, the obstacle vertices and the goal vertices (edges
+    that cross no obstacle's interior; Dijkstra) with a last leg to the projection where that
+    leg is free.
+
+    Parameters
+    ----------
+    start : array_like, shape (2,)
+        The start point.
+    goal : Polytope
+        The goal region.
+    obstacles : sequence of Polytope
+        The obstacles.
+    bounds : Box, optional
+        The workspace; outside it counts as an obstacle (four slabs that reach ``1e-6`` into
+        it, so that an obstacle touching its edge closes the way there).
+    tol : float
+        How far inside a face a segment must pass to be blocked.
+
+    Returns
+    -------
+    float
+        ``inf`` when no path exists.
+    """
+    import heapq
+
+    a = as_vector("start", start, size=2)
+    if not isinstance(goal, Polytope) or goal.dim != 2:
+        raise ArgumentTypeError(f"goal must be a 2-D Polytope; got {goal!r}.", "goal")
+    for i, o in enumerate(obstacles):
+        if not isinstance(o, Polytope) or o.dim != 2:
+            raise ArgumentTypeError(f"obstacles[{i}] must be a 2-D Polytope; got {o!r}.",
+                                    "obstacles")
+    obstacles = list(obstacles)
+    if bounds is not None:
+        lo, hi = bounds.bounding_box()
+        big, e = 10.0 * float(np.max(hi - lo)) + 1.0, 1e-6
+        obstacles += [Box([lo[0] - big, lo[1] - big], [lo[0] + e, hi[1] + big]),
+                      Box([hi[0] - e, lo[1] - big], [hi[0] + big, hi[1] + big]),
+                      Box([lo[0] - big, lo[1] - big], [hi[0] + big, lo[1] + e]),
+                      Box([lo[0] - big, hi[1] - e], [hi[0] + big, hi[1] + big])]
+    faces = [o.unit_faces for o in obstacles]
+    free = lambda p, q: not any(_segment_blocked(p, q, H, g, tol) for H, g in faces)  # noqa
+    corners = goal.vertices()
+    nodes = [a] + [v for o in obstacles for v in o.vertices()] + list(corners)
+    # a vertex inside another obstacle is on no path
+    pts = np.array([v for v in nodes if not any(np.all(H @ v < g - tol) for H, g in faces)])
+    to_goal = np.full(len(pts), np.inf)
+    for i, v in enumerate(pts):
+        q = _polygon_projection(corners, v)
+        if free(v, q):
+            to_goal[i] = float(np.linalg.norm(v - q))
+    dist = np.full(len(pts), np.inf)
+    dist[0] = 0.0
+    best = np.inf
+    heap = [(0.0, 0)]
+    done = np.zeros(len(pts), dtype=bool)
+    while heap:
+        d, i = heapq.heappop(heap)
+        if done[i]:
+            continue
+        if d >= best:
+            break
+        done[i] = True
+        best = min(best, d + to_goal[i])
+        for j in np.flatnonzero(~done):
+            nd = d + float(np.linalg.norm(pts[j] - pts[i]))
+            if nd < dist[j] and nd < best and free(pts[i], pts[j]):
+                dist[j] = nd
+                heapq.heappush(heap, (nd, j))
+    return float(best)
+
+
+def _polygon_projection(corners, point):
+    """The point of the convex polygon with ``corners`` (in order) nearest to ``point``."""
+    if np.all([_cross(corners[i], corners[(i + 1) % len(corners)], point) >= 0
+               for i in range(len(corners))]):
+        return point.copy()                                     # inside (counter-clockwise)
+    best, best_d = None, np.inf
+    for i in range(len(corners)):
+        p, q = corners[i], corners[(i + 1) % len(corners)]
+        e = q - p
+        t = np.clip((point - p) @ e / max(e @ e, 1e-300), 0.0, 1.0)
+        c = p + t * e
+        d = float(np.linalg.norm(point - c))
+        if d < best_d:
+            best, best_d = c, d
+    return best
+
+
+def _cross(p, q, r):
+    """``(q − p) × (r − p)``: positive when ``r`` is left of ``p → q``."""
+    return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])

@@ -176,6 +176,7 @@ class Refiner:
         if model is None or allocation == "optimal":
             model = models.model(self.problem, mode, gain=gain, backend=backend)
         self.model = model
+        self.shortcuts = True
         self.model.affine_belief(0)               # refuses a model without one, early
         self._programs = {}
         self.build_time = 0.0
@@ -255,6 +256,8 @@ class Refiner:
         U = np.array(controls, dtype=float)
         build0 = self.build_time
         run = _Run(self.cost(U), time.perf_counter() - t0)
+        if len(U) and self.shortcuts and not np.any(self.problem.system.A):
+            U = self._shortcut(U, run, t0)
         if len(U):
             phases = [False] + ([True] if self.allocation == "optimal" else [])
             for optimal in phases:
@@ -309,6 +312,74 @@ class Refiner:
                 run.status = RefineStatus.CONVERGED
                 break
         return U, alloc
+
+    def _shortcut(self, U, run, t0, rounds=3):
+        """Shortcuts before the convex programs (which only move a plan within its
+        homotopy class), for systems whose nominal moves in straight lines (``A = 0``):
+        replace the controls of a window of intervals ``[a, b)`` by the least-norm controls
+        that bring the mean from ``x_a`` to the same ``x_b`` (constant: a straight line, never
+        longer), and keep them when the model's check passes the window and the cost drops.
+        (For a system with drift, such as the double integrator, the least-norm window is no
+        shorter in general, and measured on the suite it led the programs to worse plans.) The covariances do not depend on the controls and the mean
+        is unchanged from ``b`` on, so only the window is checked. Windows from the longest,
+        every start ``a``, ``rounds`` sweeps."""
+        ab = self.model.affine_belief(len(U))
+        mdl = self.model
+        k = len(U)
+        n, m = ab.Phi.shape[0], ab.Psi.shape[1]
+        starts = self._beliefs(U)                          # (Sigma, Lambda) at each t_i
+        if starts is None:
+            return U
+        # R_l = [Φ^{l−1}Ψ, ..., Ψ], Φ^l
+        powers, reach = [np.eye(n)], [np.zeros((n, 0))]
+        for _ in range(k):
+            reach.append(np.hstack([ab.Phi @ reach[-1], ab.Psi]))
+            powers.append(ab.Phi @ powers[-1])
+        pinv = {}
+        cost = run.history[-1]
+        for _ in range(rounds):
+            improved = False
+            X = ab.means(U)
+            for length in range(k, 1, -1):
+                for a in range(0, k - length + 1):
+                    b = a + length
+                    if length not in pinv:
+                        pinv[length] = np.linalg.pinv(reach[length])
+                    w = pinv[length] @ (X[b] - powers[length] @ X[a])
+                    cand = U.copy()
+                    cand[a:b] = w.reshape(length, m)
+                    if not self._window_ok(mdl, X[a], starts[a], cand[a:b]):
+                        continue
+                    c = self.cost(cand)
+                    if c < cost * (1 - 1e-9):
+                        U, cost, improved = cand, c, True
+                        X = ab.means(U)
+                        run.history.append(c)
+                        run.times.append(time.perf_counter() - t0)
+            if not improved:
+                break
+        return U
+
+    def _beliefs(self, U):
+        """``(Sigma, Lambda)`` at the start of every interval of ``U`` (None if it fails)."""
+        b = self.problem.start
+        x, S, L = b.mean, b.Sigma, b.Lambda
+        out = []
+        for u in U:
+            out.append((S, L))
+            if self.model.check(x, S, L, u) >= 0:
+                return None
+            x, S, L = (a.copy() for a in self.model.end)
+        return out
+
+    @staticmethod
+    def _window_ok(mdl, x, belief, controls):
+        S, L = belief
+        for u in controls:
+            if mdl.check(x, S, L, u) >= 0:
+                return False
+            x, S, L = mdl.end
+        return True
 
     def _line_search(self, U, alloc, newU, new_alloc, steps=5):
         """The program's solution, or the first of the points halfway, a quarter of the way,
