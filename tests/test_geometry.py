@@ -135,3 +135,25 @@ def test_lift_halfspace():
     a, g = lift_halfspace(hs, (0, 1), 4)
     np.testing.assert_allclose(a, [-1, 0, 0, 0])
     assert g == pytest.approx(-17)
+
+
+def test_shortest_path_length_around_a_block_and_through_the_workspace():
+    from symgbt.geometry import shortest_path_length
+
+    Box = sg.Box
+    goal = Box([42, 42], [48, 48])
+    # free: the straight line to the goal's nearest corner
+    assert shortest_path_length([5, 5], goal, []) == pytest.approx(37 * np.sqrt(2))
+    # one central block: around its corner (33, 17) (or (17, 33), the same by symmetry)
+    block = Box([17, 17], [33, 33])
+    want = np.hypot(28, 12) + np.hypot(9, 25)
+    assert shortest_path_length([5, 5], goal, [block]) == pytest.approx(want, rel=1e-12)
+    # a wall from the workspace's edge: the way round its left end is closed by the edge
+    wall = Box([0, 20], [48, 25])
+    ws = Box([0, 0], [50, 50])
+    want = np.hypot(43, 15) + 22                        # (5, 5) -> (48, 20) -> (48, 42)
+    assert shortest_path_length([5, 5], goal, [wall], ws) == pytest.approx(want, rel=1e-9)
+    left = np.hypot(5, 15) + 5 + np.hypot(42, 17)       # round x = 0, shorter
+    assert shortest_path_length([5, 5], goal, [wall]) == pytest.approx(left, rel=1e-9)
+    # closed: a wall across the whole workspace
+    assert shortest_path_length([5, 5], goal, [Box([0, 20], [50, 25])], ws) == np.inf
