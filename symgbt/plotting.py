@@ -18,6 +18,7 @@ __all__ = [
     "plot_tree",
     "plot_barriers",
     "plot_certificate",
+    "plot_refinement",
     "plot_montecarlo",
     "plot_violations",
     "plot_rollouts",
@@ -309,6 +310,66 @@ def plot_certificate(certificate, ax=None, n_labels=4):
         a2.set(ylabel="risk", ylim=(1e-12, 1))
         a2.legend(fontsize=7)
     (a2 if tight else a1).set(xlabel="time (s)")
+    return arts
+
+
+def plot_refinement(problem, before, result, axes=None, sigma=2.0, every=5):
+    """A refinement: the plan before and after it in the workspace with their σ-ellipses,
+    the cost per accepted iterate and, with ``allocation="optimal"``, the risk each
+    constraint gets along the plan.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    before : Plan
+        The plan that was refined.
+    result : RefineResult
+        What :func:`symgbt.refine` returned.
+    axes : sequence of matplotlib Axes, optional
+        Two (workspace, cost), or three with an allocation.
+    sigma : float
+        Ellipse size in standard deviations.
+    every : int
+        Draw every ``every``-th ellipse.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    alloc = result.allocation
+    n = 3 if alloc is not None else 2
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        _, axes = plt.subplots(1, n, figsize=(5.2 * n, 4.8),
+                               gridspec_kw={"width_ratios": [1.25] + [1] * (n - 1)})
+    arts = plot_workspace(problem, axes[0])
+    arts += plot_plan(before, axes[0], sigma=sigma, color="0.55", every=every,
+                      label=f"before: {result.history[0]:.1f}")
+    arts += plot_plan(result.plan, axes[0], sigma=sigma, color="C0", every=every,
+                      label=f"refined: {result.cost:.1f}")
+    axes[0].legend(fontsize=8, loc="upper left")
+    axes[0].set_title(f"{result.status.value}, {result.iterations} programs", fontsize=10)
+    arts += axes[1].plot(result.times, result.history, "o-", color="C0", ms=3)
+    axes[1].set(xlabel="seconds", ylabel="cost", title="cost of each accepted iterate")
+    if alloc is not None:
+        t = np.arange(alloc.shape[0]) * problem.system.dt
+        names = result.problem.constraint_names
+        top = np.argsort(-alloc.max(axis=0))[:6]
+        for r, j in enumerate(top):
+            arts += axes[2].step(t, alloc[:, j], where="post", lw=1.2,
+                                 color=_LABEL_COLORS[r % len(_LABEL_COLORS)],
+                                 label=names[j][:26])
+        rest = np.setdiff1d(np.arange(alloc.shape[1]), top)
+        if len(rest):
+            arts += axes[2].step(t, alloc[:, rest].sum(axis=1), where="post", lw=1, ls="--",
+                                 color="0.4", label=f"the other {len(rest)}, summed")
+        arts.append(axes[2].axhline(problem.p_safe / problem.n_constraints, color="0.6",
+                                    lw=0.8, ls=":", label="uniform"))
+        axes[2].set(xlabel="time (s)", ylabel="risk δ", yscale="log",
+                    title="risk per constraint (optimal allocation)")
+        axes[2].legend(fontsize=7)
     return arts
 
 

@@ -105,6 +105,8 @@ class RefineResult:
         Seconds building the program and in the solver.
     times : list of float
         Seconds from the start at each accepted iterate (the input's at 0).
+    original : Plan or None
+        The plan that was refined.
     """
 
     plan: Plan
@@ -119,6 +121,24 @@ class RefineResult:
     build_time: float
     solve_time: float
     times: list = field(default_factory=list)
+    original: Plan | None = None
+
+    def plot(self, axes=None):
+        """The plans before and after, the cost per iterate and the allocation
+        (:func:`symgbt.plotting.plot_refinement`).
+
+        Parameters
+        ----------
+        axes : sequence of matplotlib Axes, optional
+            Where to draw.
+
+        Returns
+        -------
+        list of matplotlib artists
+        """
+        from .plotting import plot_refinement
+
+        return plot_refinement(self.problem, self.original, self, axes=axes)
 
     @property
     def improvement(self):
@@ -254,6 +274,7 @@ class Refiner:
         if time_limit is not None:
             time_limit = as_positive("time_limit", time_limit)
         U = np.array(controls, dtype=float)
+        original = Plan.from_model(self.model, U)
         build0 = self.build_time
         run = _Run(self.cost(U), time.perf_counter() - t0)
         if len(U) and self.shortcuts and not np.any(self.problem.system.A):
@@ -275,7 +296,7 @@ class Refiner:
                             run.status, self.problem,
                             None if run.alloc is None else run.alloc.copy(), run.iterations,
                             run.rejected, time.perf_counter() - t0, self.build_time - build0,
-                            run.solve_time, run.times)
+                            run.solve_time, run.times, original)
 
     def _phase(self, prog, U, alloc, run, max_iterations, time_limit, t0):
         """Programs around the current iterate until the cost stops improving."""

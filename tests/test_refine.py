@@ -190,3 +190,22 @@ def test_bad_input_is_refused_clearly(solved):
         sg.plan(p, "rrt", "ct", refine=True, cost="duration")
     with pytest.raises(ArgumentError, match="refine_allocation"):
         sg.plan(p, "rrt", "ct", refine=True, refine_allocation="greedy")
+
+
+def test_the_refinement_figure(solved, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p, r = solved[("env6", "double_integrator")]
+    for allocation, panels in (("fixed", 2), ("optimal", 3)):
+        ref = refine(p, r, allocation=allocation)
+        assert ref.original is not None and ref.original.n_intervals == r.plan.n_intervals
+        arts = ref.plot()
+        fig = plt.gcf()
+        assert len(fig.axes) == panels and arts
+        path = tmp_path / f"{allocation}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
