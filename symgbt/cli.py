@@ -87,6 +87,10 @@ def build_parser():
     p.add_argument("--risk", choices=("uniform", "tight"))
     p.add_argument("--check", choices=CHECKS)
     p.add_argument("--barrier-rate", type=_POS_FLOAT)
+    p.add_argument("--refine", action="store_true",
+                   help="refine the solutions by convex programming (sg.refine)")
+    p.add_argument("--refine-allocation", choices=("fixed", "optimal"), default=None,
+                   help="the refinement's risks (implies --refine)")
     p.add_argument("--out", default="out", help="output directory")
 
     v = sub.add_parser("validate", help="Monte Carlo on a saved plan")
@@ -223,6 +227,10 @@ def _plan(args):
         if args.time_limit is None else args.time_limit
     for k in ("name", "mode", "seed", "time_limit"):
         settings.pop(k, None)
+    if args.refine or args.refine_allocation:
+        settings["refine"] = True
+    if args.refine_allocation:
+        settings["refine_allocation"] = args.refine_allocation
     algo = make_planner(planner, **settings)
     res = make_plan(problem, algo, mode, seed=seed, time_limit=limit,
                     max_iterations=args.max_iterations)
@@ -241,8 +249,12 @@ def _plan(args):
     st = res.stats
     t1 = st.get("time_to_first_solution")
     stopped = " (interrupted)" if st.get("interrupted") else ""
+    refined = ""
+    if "unrefined_cost" in st and res.solved:
+        refined = (f" (refined from {st['unrefined_cost']:.2f} in {st['refine_time']:.2f} s, "
+                   f"{len(st['refinements'])} refinements)")
     print(f"{mode.upper()}-{planner.upper()} on {name}: {res.status.value}{stopped}; cost "
-          f"{res.cost:.2f}; first solution {'—' if t1 is None else f'{t1:.3f} s'}; "
+          f"{res.cost:.2f}{refined}; first solution {'—' if t1 is None else f'{t1:.3f} s'}; "
           f"{st['elapsed']:.2f} s, {st['iterations']} iterations, {st['nodes']} nodes")
     print("wrote " + ", ".join(str(p) for p in written))
     if st.get("interrupted"):

@@ -36,6 +36,18 @@ def test_plan_validate_plot(tmp_path, capsys):
     assert (tmp_path / "again.png").read_bytes()[:8] == PNG
 
 
+def test_plan_refined_from_the_command_line(tmp_path, capsys):
+    out = tmp_path / "refined"
+    assert main(["plan", "--env", "env6", "--planner", "rrt", "--seed", "2", "--max-iterations",
+                 "20000", "--refine-allocation", "optimal", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "refined from" in text
+    res = sg.PlanResult.load(out / "plan.json")
+    assert res.solved and res.params["refine"] and res.problem.risk == "tight"
+    assert res.cost < res.stats["unrefined_cost"]
+    assert res.cost == pytest.approx(res.plan.length(), rel=1e-9)
+
+
 def test_plan_options_and_a_problem_file(tmp_path, capsys):
     out = tmp_path / "dense"
     assert main(["plan", "--env", "env4", "--system", "double_integrator", "--planner", "sst",
