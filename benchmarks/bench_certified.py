@@ -167,7 +167,8 @@ def render(data):
         out.append(f"| {int(m):<2d} | {row['intervals']:9d} | {row['rejected']:8d} | "
                    f"{100 * row['share']:6.2f}% |")
     out += ["", "Cost per interval at m = 10 (µs, best of the rounds; ratio certified / barrier)",
-            "", "| system / env           | check: barrier | certified | ratio | kernel call ratio |",
+            "", "| system / env           | check: barrier | certified | ratio "
+            "| kernel call ratio |",
             "|------------------------|----------------|-----------|-------|-------------------|"]
     for cell, row in data["cost"].items():
         out.append(f"| {cell:22s} | {row['check_barrier_best_us']:14.1f} | "

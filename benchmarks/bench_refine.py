@@ -10,6 +10,8 @@
   integrator (the issue's "40-interval plan"), median seconds.
 * **SST**: the best cost at a few instants of a CT-SST search with and without ``refine``
   (``--sst-runs`` seeds, ``--sst-time`` seconds) on env4 and env6.
+* **Monte Carlo**: one refined CT-RRT plan and one refined CT-SST plan (2 s search, refined
+  in the loop) per env and system, fixed and optimal risks, ``--rollouts`` rollouts each.
 
 Prints the tables and writes ``benchmarks/results/bench_refine.json`` and ``.md``.
 
@@ -122,6 +124,31 @@ def sst(runs, seconds):
     return rows
 
 
+def validate(rollouts):
+    rows = {}
+    for system in SYSTEMS:
+        for env in ENVS:
+            p = sg.benchmarks.problem(env, system=system)
+            cell = {}
+            for planner in ("rrt", "sst"):
+                for allocation in ("fixed", "optimal"):
+                    r = sg.plan(p, planner, "ct", seed=0, time_limit=2.0 if planner == "sst"
+                                else LIMIT[system], refine=True, refine_allocation=allocation)
+                    rep = sg.montecarlo.evaluate(r.problem, r.plan, n_rollouts=rollouts,
+                                                 seed=1)
+                    cell[f"{planner}_{allocation}"] = {
+                        "cost": r.cost, "unrefined": r.stats["unrefined_cost"],
+                        "max_p": rep.max_violation_probability,
+                        "upper": rep.max_violation_upper,
+                        "kept": bool(rep.chance_constraint_satisfied),
+                        "success": rep.success_probability}
+            rows[f"{system}/{env}"] = cell
+            print(f"{system:18s} {env} Monte Carlo max p̂: " + "  ".join(
+                f"{k} {v['max_p']:.3f}{'' if v['kept'] else ' (NOT KEPT)'}"
+                for k, v in cell.items()), flush=True)
+    return rows
+
+
 def render(data):
     out = [f"Refined CT-RRT first solutions ({data['runs']} seeds; costs are means; LB: the "
            "Euclidean shortest path among the obstacles)", "",
@@ -150,6 +177,17 @@ def render(data):
         for name in ("plain", "refine"):
             vals = " | ".join("      —" if v is None else f"{v:7.1f}" for v in r[name])
             out.append(f"| {cell + (' +refine' if name == 'refine' else ''):30s} | {vals} |")
+    if "validate" in data:
+        out += ["", f"Monte Carlo of refined plans ({data['rollouts']} rollouts; max p̂(t) over "
+                "the plan, P_safe = 0.1; * marks a plan whose chance constraint was not kept)",
+                "", "| system / env           | RRT fixed | RRT optimal | SST fixed | "
+                "SST optimal |", "|------------------------|-----------|-------------|"
+                "-----------|-------------|"]
+        for cell, r in data["validate"].items():
+            vals = [f"{r[k]['max_p']:.3f}{'' if r[k]['kept'] else '*'}" for k in
+                    ("rrt_fixed", "rrt_optimal", "sst_fixed", "sst_optimal")]
+            out.append(f"| {cell:22s} | {vals[0]:>9s} | {vals[1]:>11s} | {vals[2]:>9s} | "
+                       f"{vals[3]:>11s} |")
     return "\n".join(out) + "\n"
 
 
@@ -158,6 +196,7 @@ def main():
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--sst-runs", type=int, default=5)
     ap.add_argument("--sst-time", type=float, default=10.0)
+    ap.add_argument("--rollouts", type=int, default=1000)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "bench_refine.json"))
     ap.add_argument("--render", action="store_true",
                     help="only rewrite the tables from the JSON of an earlier run")
@@ -172,8 +211,11 @@ def main():
     f = forty(rows)
     print("== SST with and without refine")
     s = sst(args.sst_runs, args.sst_time)
+    print("== Monte Carlo of refined plans")
+    v = validate(args.rollouts)
     data = {"machine": machine(), "runs": args.runs, "sst_runs": args.sst_runs,
-            "sst_time": args.sst_time, "costs": rows, "forty": f, "sst": s}
+            "sst_time": args.sst_time, "rollouts": args.rollouts, "costs": rows, "forty": f,
+            "sst": s, "validate": v}
     Path(args.out).write_text(json.dumps(data, indent=1))
     md.write_text(render(data))
     print(f"wrote {args.out} and {md}")

@@ -58,7 +58,7 @@ ALLOCATIONS = ("fixed", "optimal")
 #: Relative cost decrease below which the refinement has converged.
 _TOLERANCE = 5e-3
 #: Safety margin on every linear constraint, in the units of h.
-_MARGIN = 1e-7
+_MARGIN = 1e-6
 #: Breakpoints of the chord interpolant of c(δ) per halving of δ.
 _PIECES_PER_OCTAVE = 1
 
@@ -341,9 +341,10 @@ class Refiner:
         that bring the mean from ``x_a`` to the same ``x_b`` (constant: a straight line, never
         longer), and keep them when the model's check passes the window and the cost drops.
         (For a system with drift, such as the double integrator, the least-norm window is no
-        shorter in general, and measured on the suite it led the programs to worse plans.) The covariances do not depend on the controls and the mean
-        is unchanged from ``b`` on, so only the window is checked. Windows from the longest,
-        every start ``a``, ``rounds`` sweeps."""
+        shorter in general, and measured on the suite it led the programs to worse plans.)
+        The covariances do not depend on the controls and the mean is unchanged from ``b``
+        on, so only the window is checked. Windows from the longest, every start ``a``,
+        ``rounds`` sweeps."""
         ab = self.model.affine_belief(len(U))
         mdl = self.model
         k = len(U)
@@ -830,6 +831,10 @@ class _Program:
             cones += [clarabel.SecondOrderConeT(d + 1)] * nt
         settings = clarabel.DefaultSettings()
         settings.verbose = False
+        # the model's check decides what is kept: the solver need not be more accurate than
+        # the margin of the rows (measured: a third less time, the same refined costs)
+        settings.tol_gap_abs = settings.tol_gap_rel = 1e-6
+        settings.tol_feas = 1e-7
         sol = clarabel.DefaultSolver(P, q, csc_matrix(A), b, cones, settings).solve()
         self.solver_iterations += sol.iterations
         if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
