@@ -94,6 +94,19 @@ def test_refined_rrt_plans_are_cheaper_and_keep_the_guarantee(solved, env, syste
     assert_keeps_its_chance_constraint(p, ref.plan)
 
 
+@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
+@pytest.mark.parametrize("env", ["env1", "env2", "env3", "env4", "env5", "env6"])
+def test_sst_refined_in_the_loop_keeps_the_guarantee(env, system):
+    p = sg.benchmarks.problem(env, system=system)
+    stop = (FirstSolution() & IterationLimit(400)) | IterationLimit(20000)
+    r = sg.plan(p, "sst", "ct", seed=1, stop=stop, time_limit=None, refine=True)
+    assert r.solved
+    assert r.cost <= r.stats["unrefined_cost"] + 1e-9
+    assert r.cost == pytest.approx(r.plan.length(), rel=1e-9)
+    assert accepted(p, r.plan)
+    assert_keeps_its_chance_constraint(p, r.plan)
+
+
 @pytest.mark.parametrize("env, system", [("env4", "double_integrator"),
                                          ("env6", "single_integrator")])
 def test_refined_plans_keep_p_safe_in_monte_carlo(solved, env, system):
@@ -162,8 +175,8 @@ def test_refine_in_the_planners(solved):
     # the same search without refine finds the same unrefined plan
     plain = sg.plan(p, "rrt", "ct", seed=3, stop=FIRST, time_limit=None)
     assert plain.cost == pytest.approx(r.stats["unrefined_cost"], rel=1e-12)
-    s = sg.plan(p, "sst", "ct", seed=3, max_iterations=600, time_limit=None, refine=True,
-                refine_allocation="optimal")
+    s = sg.plan(p, "sst", "ct", seed=3, stop=(FirstSolution() & IterationLimit(600))
+                | IterationLimit(20000), time_limit=None, refine=True, refine_allocation="optimal")
     assert s.solved and s.problem.risk == "tight"
     assert len(s.stats["refinements"]) >= 1
     assert s.cost == pytest.approx(min(x["refined_cost"] for x in s.stats["refinements"]),
