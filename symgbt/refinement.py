@@ -23,6 +23,10 @@ current risk bounds it (``c`` is convex). The refined plan is then checked with
 ``risk="tight"`` (each constraint's needed risk, summed against ``P_safe``), the check
 whose guarantee that allocation has.
 
+The programs move a plan within its homotopy class (the side of each obstacle is held with
+its half-space); for systems whose nominal moves in straight lines (``A = 0``) straight-line
+shortcuts over windows of intervals come first, under the same check.
+
 What does not change with the iterate (dynamics, objective, the control faces of a fixed
 allocation, the chords) is assembled once per plan length as sparse matrices; each program
 adds the state constraints near activity (constraint generation adds any the solution breaks)
@@ -183,10 +187,12 @@ class Refiner:
     model : BeliefModel, optional
         The model to check with (a planner's own; used unless the risks are variable, which
         are checked with ``risk="tight"``).
+    shortcuts : bool
+        Try straight-line shortcuts first (systems with ``A = 0`` only).
     """
 
     def __init__(self, problem, mode="ct", objective="length", allocation="fixed", gain=None,
-                 backend="auto", model=None):
+                 backend="auto", model=None, shortcuts=True):
         if not isinstance(problem, Problem):
             raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
                                     "problem")
@@ -196,7 +202,7 @@ class Refiner:
         if model is None or allocation == "optimal":
             model = models.model(self.problem, mode, gain=gain, backend=backend)
         self.model = model
-        self.shortcuts = True
+        self.shortcuts = bool(shortcuts)
         self.model.affine_belief(0)               # refuses a model without one, early
         self._programs = {}
         self.build_time = 0.0
@@ -283,7 +289,7 @@ class Refiner:
             phases = [False] + ([True] if self.allocation == "optimal" else [])
             for optimal in phases:
                 prog = self._program(len(U), optimal)
-                alloc = prog_uniform(self.problem, len(U)) if optimal else None
+                alloc = _uniform_risks(self.problem, len(U)) if optimal else None
                 U, alloc = self._phase(prog, U, alloc, run, max_iterations, time_limit, t0)
                 if run.status in (RefineStatus.TIME_LIMIT, RefineStatus.MAX_ITERATIONS):
                     break
@@ -435,7 +441,7 @@ class _Run:
         self.history, self.times = [self.cost0], [self.time0]
 
 
-def prog_uniform(problem, k):
+def _uniform_risks(problem, k):
     """The problem's uniform risks, (k, M): where variable risks start."""
     M = problem.n_constraints
     return np.full((k, M), problem.p_safe / M)

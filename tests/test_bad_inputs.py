@@ -426,6 +426,13 @@ def test_concurrent_writers_share_one_entry(tmp_path):
 
 
 # --------------------------------------------------------------------------- interrupts
+def _interruptible():
+    """In the child: SIGINT back to its default, whatever the test runner inherited (a
+    shell starts background jobs with SIGINT ignored, and Python then never raises
+    KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def wait_for(path, timeout=120):
     t = time.time()
     while not path.exists() and time.time() - t < timeout:
@@ -438,7 +445,8 @@ def test_an_interrupted_plan_saves_the_best_so_far(tmp_path):
     out = tmp_path / "o"
     proc = subprocess.Popen([str(exe), "plan", "--env", "env4", "--planner", "sst",
                              "--time-limit", "120", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
     time.sleep(8)  # set-up and a few seconds of search
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
@@ -456,7 +464,8 @@ def test_an_interrupted_bench_keeps_its_records_and_resumes(tmp_path):
     argv = [str(exe), "bench", "--systems", "single_integrator", "--envs", "env1", "env2",
             "--planners", "sst", "--modes", "ct", "--runs", "3", "--sst-time", "1.5",
             "--workers", "1", "--out", str(out)]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
     jsonl = out / "runs.jsonl"
     t = time.time()
     while time.time() - t < 120 and (not jsonl.exists() or not jsonl.read_text().strip()):

@@ -158,6 +158,9 @@ def test_the_budget_and_the_iterations_are_kept(solved):
     assert one.iterations == 1 and one.status in (RefineStatus.MAX_ITERATIONS,
                                                   RefineStatus.CONVERGED)
     assert accepted(p, one.plan)
+    p1, r1 = solved[("env4", "single_integrator")]
+    plain = Refiner(p1, "ct", shortcuts=False).refine(r1.plan.controls)
+    assert plain.cost <= r1.cost + 1e-9 and accepted(p1, plain.plan)
     ref = Refiner(p, "ct")
     out = ref.refine(r.plan.controls, time_limit=1e-9)
     assert out.status is RefineStatus.TIME_LIMIT and out.iterations == 0
