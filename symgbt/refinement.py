@@ -910,9 +910,9 @@ def refine(problem, plan, objective="length", allocation="fixed", max_iterations
     from .plan import PlanResult
 
     if isinstance(plan, PlanResult):
-        if plan.plan is None:
-            raise ArgumentError("plan must hold a plan; the result has none "
-                                f"(status {plan.status.value!r}).", "plan")
+        if not plan.solved:
+            raise ArgumentError("plan must be a solved result (a plan that reaches the goal); "
+                                f"got status {plan.status.value!r}.", "plan")
         plan = plan.plan
     if not isinstance(plan, Plan):
         raise ArgumentTypeError(f"plan must be a Plan or PlanResult; got "

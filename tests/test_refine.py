@@ -202,6 +202,10 @@ def test_bad_input_is_refused_clearly(solved):
     bad = sg.Plan.from_controls(p, np.tile([4.0, 4.0], (10, 1)))
     with pytest.raises(ArgumentError, match="check"):
         refine(p, bad)
+    short = sg.plan(p, "rrt", "ct", seed=1, max_iterations=2, time_limit=None)
+    assert not short.solved
+    with pytest.raises(ArgumentError, match="solved"):
+        refine(p, short)
     with pytest.raises(ArgumentError, match="refine"):
         sg.plan(p, "rrt", "ct", refine=True, cost="duration")
     with pytest.raises(ArgumentError, match="refine_allocation"):
