@@ -10,8 +10,10 @@
   integrator (the issue's "40-interval plan"), median seconds.
 * **SST**: the best cost at a few instants of a CT-SST search with and without ``refine``
   (``--sst-runs`` seeds, ``--sst-time`` seconds) on env4 and env6.
-* **Monte Carlo**: one refined CT-RRT plan and one refined CT-SST plan (2 s search, refined
-  in the loop) per env and system, fixed and optimal risks, ``--rollouts`` rollouts each.
+* **Monte Carlo**: one CT-RRT plan and one CT-SST plan (2 s search) per env and system,
+  unrefined and refined in the loop with fixed and optimal risks, ``--rollouts`` rollouts
+  each: the largest ``p̂(t)`` (what the chance constraint bounds) and the success (no
+  collision along the whole plan and the goal reached, which it does not bound).
 
 Prints the tables and writes ``benchmarks/results/bench_refine.json`` and ``.md``.
 
@@ -131,13 +133,15 @@ def validate(rollouts):
             p = sg.benchmarks.problem(env, system=system)
             cell = {}
             for planner in ("rrt", "sst"):
-                for allocation in ("fixed", "optimal"):
+                for allocation in ("none", "fixed", "optimal"):
+                    extra = {} if allocation == "none" else dict(
+                        refine=True, refine_allocation=allocation)
                     r = sg.plan(p, planner, "ct", seed=0, time_limit=2.0 if planner == "sst"
-                                else LIMIT[system], refine=True, refine_allocation=allocation)
+                                else LIMIT[system], **extra)
                     rep = sg.montecarlo.evaluate(r.problem, r.plan, n_rollouts=rollouts,
                                                  seed=1)
                     cell[f"{planner}_{allocation}"] = {
-                        "cost": r.cost, "unrefined": r.stats["unrefined_cost"],
+                        "cost": r.cost, "unrefined": r.stats.get("unrefined_cost", r.cost),
                         "max_p": rep.max_violation_probability,
                         "upper": rep.max_violation_upper,
                         "kept": bool(rep.chance_constraint_satisfied),
@@ -178,16 +182,16 @@ def render(data):
             vals = " | ".join("      —" if v is None else f"{v:7.1f}" for v in r[name])
             out.append(f"| {cell + (' +refine' if name == 'refine' else ''):30s} | {vals} |")
     if "validate" in data:
-        out += ["", f"Monte Carlo of refined plans ({data['rollouts']} rollouts; max p̂(t) over "
-                "the plan, P_safe = 0.1; * marks a plan whose chance constraint was not kept)",
-                "", "| system / env           | RRT fixed | RRT optimal | SST fixed | "
-                "SST optimal |", "|------------------------|-----------|-------------|"
-                "-----------|-------------|"]
+        keys = [f"{pl}_{a}" for pl in ("rrt", "sst") for a in ("none", "fixed", "optimal")]
+        out += ["", f"Monte Carlo ({data['rollouts']} rollouts per plan, P_safe = 0.1): max "
+                "p̂(t) / success, unrefined (none) and refined; * marks a chance constraint "
+                "not kept", "", "| system / env           | " + " | ".join(
+                    f"{k.replace('_', ' '):>13s}" for k in keys) + " |",
+                "|------------------------|" + "|".join("-" * 15 for _ in keys) + "|"]
         for cell, r in data["validate"].items():
-            vals = [f"{r[k]['max_p']:.3f}{'' if r[k]['kept'] else '*'}" for k in
-                    ("rrt_fixed", "rrt_optimal", "sst_fixed", "sst_optimal")]
-            out.append(f"| {cell:22s} | {vals[0]:>9s} | {vals[1]:>11s} | {vals[2]:>9s} | "
-                       f"{vals[3]:>11s} |")
+            vals = [f"{r[k]['max_p']:.3f}{'' if r[k]['kept'] else '*'} / {r[k]['success']:.2f}"
+                    for k in keys]
+            out.append(f"| {cell:22s} | " + " | ".join(f"{v:>13s}" for v in vals) + " |")
     return "\n".join(out) + "\n"
 
 
@@ -200,10 +204,16 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "bench_refine.json"))
     ap.add_argument("--render", action="store_true",
                     help="only rewrite the tables from the JSON of an earlier run")
+    ap.add_argument("--only-validate", action="store_true",
+                    help="only rerun the Monte-Carlo section into the JSON of an earlier run")
     args = ap.parse_args()
     md = Path(args.out).with_suffix(".md")
-    if args.render:
-        md.write_text(render(json.loads(Path(args.out).read_text())))
+    if args.render or args.only_validate:
+        data = json.loads(Path(args.out).read_text())
+        if args.only_validate:
+            data["validate"], data["rollouts"] = validate(args.rollouts), args.rollouts
+            Path(args.out).write_text(json.dumps(data, indent=1))
+        md.write_text(render(data))
         print(f"wrote {md}")
         return
     print("== refined costs")

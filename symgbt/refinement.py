@@ -906,6 +906,12 @@ def refine(problem, plan, objective="length", allocation="fixed", max_iterations
     ArgumentError
         When the plan is not one of the problem, its model has no affine belief, or it does
         not pass the model's check and the goal test.
+
+    Notes
+    -----
+    The guarantee kept is the check's, at every instant. A refined plan runs closer to its
+    constraints for longer, so the probability of a collision somewhere along the whole plan
+    rises, most with ``allocation="optimal"`` (docs/results measures it).
     """
     from .plan import PlanResult
 
