@@ -24,8 +24,9 @@ current risk bounds it (``c`` is convex). The refined plan is then checked with
 whose guarantee that allocation has.
 
 The programs move a plan within its homotopy class (the side of each obstacle is held with
-its half-space); for systems whose nominal moves in straight lines (``A = 0``) straight-line
-shortcuts over windows of intervals come first, under the same check.
+its half-space); shortcuts over windows of intervals come first (the straightest controls
+between the window's end means, a straight segment for the single integrator), kept under
+the same check.
 
 What does not change with the iterate (dynamics, objective, the control faces of a fixed
 allocation, the chords) is assembled once per plan length as sparse matrices; each program
@@ -188,7 +189,7 @@ class Refiner:
         The model to check with (a planner's own; used unless the risks are variable, which
         are checked with ``risk="tight"``).
     shortcuts : bool
-        Try straight-line shortcuts first (systems with ``A = 0`` only).
+        Try shortcuts over windows of intervals first (see :meth:`refine`).
     """
 
     def __init__(self, problem, mode="ct", objective="length", allocation="fixed", gain=None,
@@ -283,9 +284,9 @@ class Refiner:
         original = Plan.from_model(self.model, U)
         build0 = self.build_time
         run = _Run(self.cost(U), time.perf_counter() - t0)
-        if len(U) and self.shortcuts and not np.any(self.problem.system.A):
-            U = self._shortcut(U, run, t0)
-        if len(U):
+        if len(U) and self.shortcuts:
+            U = self._shortcut(U, run, t0, time_limit)
+        if len(U) and run.status is not RefineStatus.TIME_LIMIT:
             phases = [False] + ([True] if self.allocation == "optimal" else [])
             for optimal in phases:
                 prog = self._program(len(U), optimal)
@@ -294,7 +295,7 @@ class Refiner:
                 if run.status in (RefineStatus.TIME_LIMIT, RefineStatus.MAX_ITERATIONS):
                     break
             run.alloc = alloc
-        else:
+        elif len(U) == 0:
             run.status = RefineStatus.CONVERGED
         if run.status is RefineStatus.CONVERGED and len(run.history) == 1 and run.rejected:
             run.status = RefineStatus.UNCHANGED
@@ -340,50 +341,69 @@ class Refiner:
                 break
         return U, alloc
 
-    def _shortcut(self, U, run, t0, rounds=3):
+    def _shortcut(self, U, run, t0, time_limit, rounds=2):
         """Shortcuts before the convex programs (which only move a plan within its
-        homotopy class), for systems whose nominal moves in straight lines (``A = 0``):
-        replace the controls of a window of intervals ``[a, b)`` by the least-norm controls
-        that bring the mean from ``x_a`` to the same ``x_b`` (constant: a straight line, never
-        longer), and keep them when the model's check passes the window and the cost drops.
-        (For a system with drift, such as the double integrator, the least-norm window is no
-        shorter in general, and measured on the suite it led the programs to worse plans.)
-        The covariances do not depend on the controls and the mean is unchanged from ``b``
-        on, so only the window is checked. Windows from the longest, every start ``a``,
-        ``rounds`` sweeps."""
+        homotopy class): replace the controls of a window of intervals ``[a, b)`` by the
+        controls that bring the mean from ``x_a`` to the same ``x_b`` with the least sum of
+        squared steps of the nominal position on the dense grid (for equal steps, the least
+        such sum is a straight line at constant speed: the single integrator's window is a
+        straight segment), and keep them when they lower the cost and the model's check
+        passes the window. The covariances do not depend on the controls and the mean is
+        unchanged from ``b`` on, so only the window is priced and checked. Windows from the
+        longest, every start ``a``, ``rounds`` sweeps."""
         ab = self.model.affine_belief(len(U))
         mdl = self.model
-        k = len(U)
-        n, m = ab.Phi.shape[0], ab.Psi.shape[1]
+        k, m = len(U), ab.Psi.shape[1]
         starts = self._beliefs(U)                          # (Sigma, Lambda) at each t_i
         if starts is None:
             return U
-        # R_l = [Φ^{l−1}Ψ, ..., Ψ], Φ^l
-        powers, reach = [np.eye(n)], [np.zeros((n, 0))]
-        for _ in range(k):
-            reach.append(np.hstack([ab.Phi @ reach[-1], ab.Psi]))
-            powers.append(ab.Phi @ powers[-1])
-        pinv = {}
-        cost = run.history[-1]
+        maps = _WindowMaps(ab, list(self.problem.constraints.position), k)
+        energy = self.objective == "energy"
+        dt = self.problem.system.dt
+        d, S = maps.d, maps.S
+        cons = self.problem.constraints
+        faces = [(cons.box_lo[i], cons.box_hi[i]) for i in range(cons.n_boxes)]
+
+        def inside(P):
+            """Whether a dense position lies in an obstacle (the window surely fails)."""
+            for lo, hi in faces:
+                if np.any(np.all((P > lo) & (P < hi), axis=1)):
+                    return True
+            return any(np.any(np.all(P @ H.T < g, axis=1)) for H, g in cons.polytopes)
+
+        def interval_costs(U, X):
+            if energy:
+                return np.sum(U * U, axis=1) * dt
+            Tx, Tw = maps.positions(k)
+            P = (Tx @ X[0] + Tw @ U.ravel()).reshape(k, S, d)
+            return np.sum(np.sqrt(np.sum(np.diff(P, axis=1) ** 2, axis=2)), axis=1)
+
         for _ in range(rounds):
             improved = False
             X = ab.means(U)
+            per = interval_costs(U, X)
             for length in range(k, 1, -1):
+                if time_limit is not None and time.perf_counter() - t0 >= time_limit:
+                    run.status = RefineStatus.TIME_LIMIT
+                    return U
+                Ma, Mb, Tx, Tw = maps(length)
                 for a in range(0, k - length + 1):
                     b = a + length
-                    if length not in pinv:
-                        pinv[length] = np.linalg.pinv(reach[length])
-                    w = pinv[length] @ (X[b] - powers[length] @ X[a])
+                    w = Ma @ X[a] + Mb @ X[b]
+                    P = (Tx @ X[a] + Tw @ w).reshape(-1, d)
+                    new = (float(w @ w) * dt if energy else
+                           float(np.sum(np.sqrt(np.sum(np.diff(P, axis=0) ** 2, axis=1)))))
+                    if new >= per[a:b].sum() * (1 - 1e-9) or inside(P):
+                        continue
                     cand = U.copy()
                     cand[a:b] = w.reshape(length, m)
                     if not self._window_ok(mdl, X[a], starts[a], cand[a:b]):
                         continue
-                    c = self.cost(cand)
-                    if c < cost * (1 - 1e-9):
-                        U, cost, improved = cand, c, True
-                        X = ab.means(U)
-                        run.history.append(c)
-                        run.times.append(time.perf_counter() - t0)
+                    U, improved = cand, True
+                    X = ab.means(U)
+                    per = interval_costs(U, X)
+                    run.history.append(self.cost(U))
+                    run.times.append(time.perf_counter() - t0)
             if not improved:
                 break
         return U
@@ -445,6 +465,56 @@ def _uniform_risks(problem, k):
     """The problem's uniform risks, (k, M): where variable risks start."""
     M = problem.n_constraints
     return np.full((k, M), problem.p_safe / M)
+
+
+class _WindowMaps:
+    """The controls of a window of ``l`` intervals that take the mean from ``x_a`` to
+    ``x_b`` with the least ``Σ |p_{s+1} − p_s|²`` over its dense positions: ``w = M_a x_a +
+    M_b x_b``, from the KKT system of that equality-constrained least-squares problem, and
+    the window's dense positions ``P = T_x x_a + T_w w`` (to price a window without
+    re-propagating the plan). The position maps are built once for the longest window;
+    a shorter one is its leading block."""
+
+    def __init__(self, ab, pos, longest):
+        n, m = ab.Psi.shape
+        Px, Pu = ab.dense_Phi[:, pos], ab.dense_Psi[:, pos]          # (S, d, n), (S, d, m)
+        S, d = Px.shape[0], len(pos)
+        F, E = np.eye(n), np.zeros((n, longest * m))
+        Tx = np.empty((longest, S, d, n))
+        Tw = np.zeros((longest, S, d, longest * m))
+        self.F, self.E = [F], [E[:, :0]]
+        for i in range(longest):
+            Tx[i] = Px @ F
+            Tw[i] = Px @ E
+            Tw[i][:, :, i * m:(i + 1) * m] += Pu
+            F = ab.Phi @ F
+            E = ab.Phi @ E
+            E[:, i * m:(i + 1) * m] += ab.Psi
+            self.F.append(F)
+            self.E.append(E[:, :(i + 1) * m].copy())
+        self.Tx, self.Tw, self.S, self.d, self.n, self.m = Tx, Tw, S, d, n, m
+        self._maps = {}
+
+    def positions(self, length):
+        """``T_x``, ``T_w`` of a window: (l S d, n) and (l S d, l m)."""
+        rows = length * self.S * self.d
+        return (self.Tx[:length].reshape(rows, self.n),
+                self.Tw[:length, :, :, :length * self.m].reshape(rows, length * self.m))
+
+    def __call__(self, length):
+        if length not in self._maps:
+            Tx, Tw = self.positions(length)
+            d, n, q = self.d, self.n, length * self.m
+            Gx, Gw = Tx[d:] - Tx[:-d], Tw[d:] - Tw[:-d]             # the steps
+            E, F = self.E[length], self.F[length]
+            K = np.zeros((q + n, q + n))
+            K[:q, :q] = 2.0 * Gw.T @ Gw
+            K[:q, q:], K[q:, :q] = E.T, E
+            rhs = np.hstack([np.vstack([-2.0 * Gw.T @ Gx, -F]),
+                             np.vstack([np.zeros((q, n)), np.eye(n)])])
+            sol = np.linalg.lstsq(K, rhs, rcond=None)[0][:q]
+            self._maps[length] = (sol[:, :n], sol[:, n:], Tx, Tw)
+        return self._maps[length]
 
 
 class _Rows:
