@@ -444,7 +444,6 @@ class Refiner:
         return None
 
 
-
 @dataclass
 class _Run:
     """The running record of one refinement."""
