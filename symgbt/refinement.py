@@ -341,7 +341,7 @@ class Refiner:
                 break
         return U, alloc
 
-    def _shortcut(self, U, run, t0, time_limit, rounds=2):
+    def _shortcut(self, U, run, t0, time_limit, rounds=1, min_gain=1e-3):
         """Shortcuts before the convex programs (which only move a plan within its
         homotopy class): replace the controls of a window of intervals ``[a, b)`` by the
         controls that bring the mean from ``x_a`` to the same ``x_b`` with the least sum of
@@ -350,7 +350,9 @@ class Refiner:
         straight segment), and keep them when they lower the cost and the model's check
         passes the window. The covariances do not depend on the controls and the mean is
         unchanged from ``b`` on, so only the window is priced and checked. Windows from the
-        longest, every start ``a``, ``rounds`` sweeps."""
+        longest, every start ``a``, ``rounds`` sweeps; a window must save ``min_gain`` of the
+        cost to be checked (measured on the suite: one sweep and 0.1 % keep nearly all of
+        the gain of more and cost a fraction of their time)."""
         ab = self.model.affine_belief(len(U))
         mdl = self.model
         k, m = len(U), ab.Psi.shape[1]
@@ -382,6 +384,7 @@ class Refiner:
             improved = False
             X = ab.means(U)
             per = interval_costs(U, X)
+            total = per.sum()
             for length in range(k, 1, -1):
                 if time_limit is not None and time.perf_counter() - t0 >= time_limit:
                     run.status = RefineStatus.TIME_LIMIT
@@ -393,7 +396,7 @@ class Refiner:
                     P = (Tx @ X[a] + Tw @ w).reshape(-1, d)
                     new = (float(w @ w) * dt if energy else
                            float(np.sum(np.sqrt(np.sum(np.diff(P, axis=0) ** 2, axis=1)))))
-                    if new >= per[a:b].sum() * (1 - 1e-9) or inside(P):
+                    if new >= per[a:b].sum() - min_gain * total or inside(P):
                         continue
                     cand = U.copy()
                     cand[a:b] = w.reshape(length, m)
