@@ -364,14 +364,17 @@ class Refiner:
         dt = self.problem.system.dt
         d, S = maps.d, maps.S
         cons = self.problem.constraints
-        faces = [(cons.box_lo[i], cons.box_hi[i]) for i in range(cons.n_boxes)]
 
         def inside(P):
-            """Whether a dense position lies in an obstacle (the window surely fails)."""
-            for lo, hi in faces:
-                if np.any(np.all((P > lo) & (P < hi), axis=1)):
-                    return True
-            return any(np.any(np.all(P @ H.T < g, axis=1)) for H, g in cons.polytopes)
+            """Per window (last axis), whether a dense position lies in an obstacle (the
+            window surely fails); ``P`` has shape (points, d, windows)."""
+            hit = np.zeros(P.shape[2], dtype=bool)
+            for lo, hi in zip(cons.box_lo, cons.box_hi):
+                hit |= np.any(np.all((P > lo[:, None]) & (P < hi[:, None]), axis=1), axis=0)
+            for H, g in cons.polytopes:
+                hit |= np.any(np.all(np.einsum("fd,pdw->pfw", H, P) < g[:, None], axis=1),
+                              axis=0)
+            return hit
 
         def interval_costs(U, X):
             if energy:
@@ -390,23 +393,34 @@ class Refiner:
                     run.status = RefineStatus.TIME_LIMIT
                     return U
                 Ma, Mb, Tx, Tw = maps(length)
-                for a in range(0, k - length + 1):
-                    b = a + length
-                    w = Ma @ X[a] + Mb @ X[b]
-                    P = (Tx @ X[a] + Tw @ w).reshape(-1, d)
-                    new = (float(w @ w) * dt if energy else
-                           float(np.sum(np.sqrt(np.sum(np.diff(P, axis=0) ** 2, axis=1)))))
-                    if new >= per[a:b].sum() - min_gain * total or inside(P):
-                        continue
-                    cand = U.copy()
-                    cand[a:b] = w.reshape(length, m)
-                    if not self._window_ok(mdl, X[a], starts[a], cand[a:b]):
-                        continue
-                    U, improved = cand, True
-                    X = ab.means(U)
-                    per = interval_costs(U, X)
-                    run.history.append(self.cost(U))
-                    run.times.append(time.perf_counter() - t0)
+                a0 = 0
+                while a0 <= k - length:
+                    # every window of this length from a0 at once: controls, positions, cost
+                    A_ = np.arange(a0, k - length + 1)
+                    W = Ma @ X[A_].T + Mb @ X[A_ + length].T                # (l m, windows)
+                    P = (Tx @ X[A_].T + Tw @ W).reshape(length * S, d, len(A_))
+                    if energy:
+                        new = np.sum(W * W, axis=0) * dt
+                    else:
+                        new = np.sum(np.sqrt(np.sum(np.diff(P, axis=0) ** 2, axis=1)), axis=0)
+                    cs = np.concatenate([[0.0], np.cumsum(per)])
+                    old = cs[A_ + length] - cs[A_]
+                    good = np.flatnonzero(new < old - min_gain * total)
+                    if len(good):
+                        good = good[~inside(P[:, :, good])]
+                    a0 = k - length + 1
+                    for i in good:
+                        a = int(A_[i])
+                        cand = U.copy()
+                        cand[a:a + length] = W[:, i].reshape(length, m)
+                        if self._window_ok(mdl, X[a], starts[a], cand[a:a + length]):
+                            U, improved = cand, True
+                            X = ab.means(U)
+                            per = interval_costs(U, X)
+                            run.history.append(self.cost(U))
+                            run.times.append(time.perf_counter() - t0)
+                            a0 = a + 1                 # the rest of this length, afresh
+                            break
             if not improved:
                 break
         return U
@@ -504,19 +518,41 @@ class _WindowMaps:
                 self.Tw[:length, :, :, :length * self.m].reshape(rows, length * self.m))
 
     def __call__(self, length):
-        if length not in self._maps:
-            Tx, Tw = self.positions(length)
-            d, n, q = self.d, self.n, length * self.m
-            Gx, Gw = Tx[d:] - Tx[:-d], Tw[d:] - Tw[:-d]             # the steps
-            E, F = self.E[length], self.F[length]
-            K = np.zeros((q + n, q + n))
-            K[:q, :q] = 2.0 * Gw.T @ Gw
-            K[:q, q:], K[q:, :q] = E.T, E
-            rhs = np.hstack([np.vstack([-2.0 * Gw.T @ Gx, -F]),
-                             np.vstack([np.zeros((q, n)), np.eye(n)])])
-            sol = np.linalg.lstsq(K, rhs, rcond=None)[0][:q]
-            self._maps[length] = (sol[:, :n], sol[:, n:], Tx, Tw)
+        if not self._maps:
+            self._build()
         return self._maps[length]
+
+    def _build(self):
+        """Every window length at once: the normal equations of the steps accumulate over
+        the rows of the longest window (a shorter window's rows are its leading ones)."""
+        longest = self.Tx.shape[0]
+        Tx, Tw = self.positions(longest)
+        d, n, m, S = self.d, self.n, self.m, self.S
+        Gx, Gw = Tx[d:] - Tx[:-d], Tw[d:] - Tw[:-d]                 # the steps
+        q = longest * m
+        H, Hx = np.zeros((q, q)), np.zeros((q, n))
+        done = 0
+        for length in range(1, longest + 1):
+            rows = (length * S - 1) * d                             # its steps
+            g, gx = Gw[done:rows], Gx[done:rows]
+            H += g.T @ g
+            Hx += g.T @ gx
+            done = rows
+            if length < 2:
+                continue
+            ql = length * m
+            E, F = self.E[length], self.F[length]
+            K = np.zeros((ql + n, ql + n))
+            K[:ql, :ql] = 2.0 * H[:ql, :ql]
+            K[:ql, ql:], K[ql:, :ql] = E.T, E
+            rhs = np.hstack([np.vstack([-2.0 * Hx[:ql], -F]),
+                             np.vstack([np.zeros((ql, n)), np.eye(n)])])
+            try:
+                sol = np.linalg.solve(K, rhs)[:ql]
+            except np.linalg.LinAlgError:
+                sol = np.linalg.lstsq(K, rhs, rcond=None)[0][:ql]
+            Txl, Twl = self.positions(length)
+            self._maps[length] = (sol[:, :n], sol[:, n:], Txl, Twl)
 
 
 class _Rows:
