@@ -360,6 +360,7 @@ class Refiner:
         if starts is None:
             return U
         maps = _WindowMaps(ab, list(self.problem.constraints.position), k)
+        prog = self._program(k)                         # its interval costs
         energy = self.objective == "energy"
         dt = self.problem.system.dt
         d, S = maps.d, maps.S
@@ -376,17 +377,10 @@ class Refiner:
                               axis=0)
             return hit
 
-        def interval_costs(U, X):
-            if energy:
-                return np.sum(U * U, axis=1) * dt
-            Tx, Tw = maps.positions(k)
-            P = (Tx @ X[0] + Tw @ U.ravel()).reshape(k, S, d)
-            return np.sum(np.sqrt(np.sum(np.diff(P, axis=1) ** 2, axis=2)), axis=1)
-
         for _ in range(rounds):
             improved = False
             X = ab.means(U)
-            per = interval_costs(U, X)
+            per = prog.interval_costs(U)
             total = per.sum()
             for length in range(k, 1, -1):
                 if time_limit is not None and time.perf_counter() - t0 >= time_limit:
@@ -416,7 +410,7 @@ class Refiner:
                         if self._window_ok(mdl, X[a], starts[a], cand[a:a + length]):
                             U, improved = cand, True
                             X = ab.means(U)
-                            per = interval_costs(U, X)
+                            per = prog.interval_costs(U)
                             run.history.append(self.cost(U))
                             run.times.append(time.perf_counter() - t0)
                             a0 = a + 1                 # the rest of this length, afresh
@@ -637,7 +631,6 @@ class _Program:
         self.pos = list(cons.position)
         Gp = ab.Gamma_end[np.ix_(self.pos, self.pos)]
         self.goal_sig = np.sqrt(np.einsum("fi,ij,fj->f", self.goal_H, Gp, self.goal_H))
-        self.solver_iterations = 0
 
     # ---------------------------------------------------------------- fixed parts
     def _equalities(self):
@@ -701,13 +694,18 @@ class _Program:
         self.n_seg, self.d = r0 // d, d
 
     # ---------------------------------------------------------------- per program
+    def interval_costs(self, U):
+        """The objective of each interval at ``U`` (k,): its path length on the dense grid
+        (the segments of :attr:`seg` are in interval order) or its energy."""
+        if self.energy:
+            return np.sum(U * U, axis=1) * self.problem.system.dt
+        v = np.concatenate([self.ab.means(U).ravel(), U.ravel()])
+        seg = (self.seg @ v).reshape(self.k, -1, self.d)
+        return np.sum(np.sqrt(np.sum(seg * seg, axis=2)), axis=1)
+
     def cost(self, U):
         """The objective at ``U``: the path length on the dense grid or the energy."""
-        if self.energy:
-            return float(np.sum(U ** 2) * self.problem.system.dt)
-        v = np.concatenate([self.ab.means(U).ravel(), U.ravel()])
-        seg = (self.seg @ v).reshape(self.n_seg, self.d)
-        return float(np.sum(np.sqrt(np.sum(seg * seg, axis=1))))
+        return float(np.sum(self.interval_costs(U)))
 
     def _points(self, U):
         """The means at every check point (row ``j k + i``) and at the interval starts."""
@@ -950,7 +948,6 @@ class _Program:
         settings.tol_gap_abs = settings.tol_gap_rel = 1e-6
         settings.tol_feas = 1e-7
         sol = clarabel.DefaultSolver(P, q, csc_matrix(A), b, cones, settings).solve()
-        self.solver_iterations += sol.iterations
         if sol.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
             return None
         return np.asarray(sol.x[:size], float)
