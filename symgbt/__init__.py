@@ -24,6 +24,7 @@ from . import (
     plotting,
     problem,
     refinement,
+    sensing,
 )
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
@@ -35,6 +36,7 @@ from .plan import Plan, PlanResult, PlanStatus
 from .planners import RRT, SST, plan
 from .problem import Problem
 from .refinement import RefineResult, RefineStatus, refine
+from .sensing import Schedule, Sensing, SensingRegion
 from .systems import LinearSystem, dlqr_gain, double_integrator, lqr_gain, single_integrator
 
 __all__ = [
@@ -65,9 +67,13 @@ __all__ = [
     "refine",
     "RefineResult",
     "RefineStatus",
+    "Sensing",
+    "SensingRegion",
+    "Schedule",
     "benchmarks",
     "certificate",
     "refinement",
+    "sensing",
     "constraints",
     "experiments",
     "io",

@@ -9,6 +9,21 @@ check with the default ``λ``; goal box ``[42, 48]²``. Single integrator: ``G =
 The suite is fixed: it is what the figures of the paper reproduction and the planner
 benchmarks refer to.
 
+A second suite, the scenes of the authors' GaussianBeliefTrees code (:data:`SCENES`:
+``gbt-empty``, ``gbt-block``, ``gbt-narrow``, ``gbt-underwater``), is where the belief depends
+on the path: a measurement region with ``R = 0.1² I`` and ``R = 5² I`` outside it. Their
+settings, the same for all four unless stated: single integrator in 2-D, ``Δt = 0.1``,
+process noise ``0.2²`` per step (intensity ``0.4 I``), start ``Σ₀ = 2 I``, goal a disc of
+radius 10 around ``(90, 90)`` (underwater: ``(10, 90)``) as the inscribed regular 16-gon,
+workspace ``[0, 100]²``, controls ``[−10, 10]²`` (block and underwater ``[−20, 20]²``), edges
+of 1 to 20 intervals (:func:`planner_settings`), ``P_safe = 0.05``. One deviation: the
+anchor starts at ``(1, 1)`` (block ``(90, 1)``), where ``N(x̄, 2 I)`` leaves the workspace
+with probability 0.24 — its workspace is not a chance constraint, symgbt's is — so the
+scenes start at ``(5, 5)`` (block ``(90, 5)``), the nearest point to the anchor's with the
+keep-in constraints met at the start. The anchor's controller is a fixed gain 0.7 of its
+own discrete form (``d_{k+1} = (1 − 0.7) d_k`` per step); symgbt uses its LQR gains, and
+:func:`anchor_gain` gives the equivalent fixed gain of each belief model.
+
 The harness that runs planners over the suite is :mod:`symgbt.experiments`.
 """
 
@@ -19,11 +34,13 @@ import numpy as np
 from . import models
 from .belief import GaussianBelief
 from .errors import ArgumentError
-from .geometry import Box
+from .geometry import Box, Polytope
 from .problem import Problem
+from .sensing import Sensing, SensingRegion
 from .systems import double_integrator, single_integrator
 
-__all__ = ["problem", "names", "describe", "ENVIRONMENTS", "SYSTEMS"]
+__all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
+           "ENVIRONMENTS", "SCENES", "SYSTEMS"]
 
 #: Obstacles of each environment, boxes as ``((x_lo, x_hi), (y_lo, y_hi))``.
 ENVIRONMENTS = {
@@ -36,6 +53,28 @@ ENVIRONMENTS = {
     "env5": [((0, 38), (14, 17)), ((12, 50), (31, 34))],
     "env6": [((0, 23.5), (22, 28)), ((26.5, 50), (22, 28))],
 }
+
+#: The GaussianBeliefTrees scenes: obstacles and the measurement region, boxes as
+#: ``((x_lo, x_hi), (y_lo, y_hi))``; start, goal centre and control limit.
+SCENES = {
+    "gbt-empty": dict(obstacles=[], region=((-20, -10), (-20, -10)), start=(5, 5),
+                      goal=(90, 90), limit=10.0,
+                      description="no obstacle; the measurement region lies outside the "
+                                  "workspace (bad sensing everywhere)"),
+    "gbt-block": dict(obstacles=[((30, 90), (50, 80))], region=((0, 50), (0, 30)),
+                      start=(90, 5), goal=(90, 90), limit=20.0,
+                      description="a block between start and goal; good sensing at the "
+                                  "lower left"),
+    "gbt-narrow": dict(obstacles=[((0, 43), (50, 80)), ((50, 100), (50, 80))],
+                       region=((50, 100), (0, 30)), start=(5, 5), goal=(90, 90), limit=10.0,
+                       description="a 7-wide passage; good sensing at the lower right"),
+    "gbt-underwater": dict(obstacles=[((0, 85), (50, 70))], region=None, start=(5, 5),
+                           goal=(10, 90), limit=20.0,
+                           description="a long wall; no good sensing in the workspace"),
+}
+
+#: Sensor noise of the scenes: standard deviation inside the region and outside it.
+_SCENE_NOISE = (0.1, 5.0)
 
 #: The two systems of the suite.
 SYSTEMS = ("single_integrator", "double_integrator")
@@ -55,6 +94,61 @@ def names():
     return list(ENVIRONMENTS)
 
 
+def scene_names():
+    """The GaussianBeliefTrees scene names (:data:`SCENES`)."""
+    return list(SCENES)
+
+
+def planner_settings(name):
+    """The planner parameters a problem of the suites is meant to be solved with.
+
+    Parameters
+    ----------
+    name : str
+        An environment or scene name.
+
+    Returns
+    -------
+    dict
+        Empty for the environments (the planners' defaults); ``max_steps=20`` for the
+        scenes (edges of 1 to 20 measurement intervals, the anchor's setting).
+    """
+    _check_name(name)
+    return {"max_steps": 20} if name in SCENES else {}
+
+
+def anchor_gain(mode, dt=0.1, gain=0.7):
+    """The fixed gain of a belief model equivalent to the anchor's discrete gain.
+
+    The anchor's single integrator takes, per step of ``Δt``, ``d_{k+1} = (1 − g) d_k`` for
+    the deviation of the estimate from the nominal. symgbt's DT model holds
+    ``u = −K_d d_k`` over the step, ``d_{k+1} = (I − Δt K_d) d_k``, so ``K_d = (g / Δt) I``;
+    its CT model feeds back continuously, ``d(t_k + Δt) = e^{−KΔt} d_k``, so
+    ``K = (−ln(1 − g) / Δt) I``. Pass it as ``sg.plan(..., gain=...)`` is not offered; use
+    ``Problem.replace(gain=anchor_gain("ct"))`` for the CT model and
+    ``sg.models.model(problem, "dt", gain=anchor_gain("dt"))`` for the DT model.
+
+    Parameters
+    ----------
+    mode : {"ct", "dt"}
+        The belief model.
+    dt : float
+        The scenes' measurement interval.
+    gain : float
+        The anchor's gain ``g`` in (0, 1).
+
+    Returns
+    -------
+    ndarray, shape (2, 2)
+    """
+    if mode not in ("ct", "dt"):
+        raise ArgumentError(f"mode must be 'ct' or 'dt'; got {mode!r}.", "mode")
+    if not (isinstance(gain, float | int) and 0 < gain < 1):
+        raise ArgumentError(f"gain must lie in (0, 1); got {gain!r}.", "gain")
+    k = gain / dt if mode == "dt" else -np.log1p(-gain) / dt
+    return k * np.eye(2)
+
+
 def describe(name):
     """A one-line description of an environment.
 
@@ -68,12 +162,60 @@ def describe(name):
     str
     """
     _check_name(name)
-    return _DESCRIPTIONS[name]
+    return SCENES[name]["description"] if name in SCENES else _DESCRIPTIONS[name]
 
 
 def _check_name(name):
-    if name not in ENVIRONMENTS:
-        raise ArgumentError(f"name must be one of {names()}; got {name!r}.", "name")
+    if name not in ENVIRONMENTS and name not in SCENES:
+        raise ArgumentError(f"name must be one of {names() + scene_names()}; got {name!r}.",
+                            "name")
+
+
+def _box(spec):
+    (x0, x1), (y0, y1) = spec
+    return Box([x0, y0], [x1, y1])
+
+
+def _scene(name):
+    sc = SCENES[name]
+    good, bad = _SCENE_NOISE
+    sys_ = single_integrator(dt=0.1, process_noise=0.4, measurement_noise=bad ** 2)
+    regions = [] if sc["region"] is None else [SensingRegion(_box(sc["region"]),
+                                                             good ** 2 * np.eye(2))]
+    sensing = Sensing(regions, outside=bad ** 2 * np.eye(2))
+    L = sc["limit"]
+    prob = Problem(
+        sys_, GaussianBelief(list(map(float, sc["start"])), 2.0 * np.eye(2)),
+        [_box(o) for o in sc["obstacles"]],
+        goal=regular_polygon(sc["goal"], 10.0, 16),
+        bounds=Box([0.0, 0.0], [100.0, 100.0]),
+        control_bounds=Box([-L, -L], [L, L]),
+        p_safe=0.05, substeps=10, risk="uniform", check="barrier", sensing=sensing,
+    )
+    models.model(prob, "ct").check_feasible()
+    return prob
+
+
+def regular_polygon(center, radius, sides):
+    """The regular polygon with ``sides`` faces inscribed in a disc.
+
+    Parameters
+    ----------
+    center : array_like, shape (2,)
+        The disc's centre.
+    radius : float
+        Its radius (the polygon's vertices lie on the circle).
+    sides : int
+        Number of faces (>= 3).
+
+    Returns
+    -------
+    Polytope
+    """
+    th = 2 * np.pi * (np.arange(sides) + 0.5) / sides
+    H = np.stack([np.cos(th), np.sin(th)], axis=1)
+    c = np.asarray(center, dtype=float)
+    return Polytope(H, H @ c + radius * np.cos(np.pi / sides))
 
 
 def problem(name, system="single_integrator", control_limit=10.0):
@@ -82,7 +224,9 @@ def problem(name, system="single_integrator", control_limit=10.0):
     Parameters
     ----------
     name : str
-        ``"env1"`` … ``"env6"``.
+        ``"env1"`` … ``"env6"``, or a scene ``"gbt-empty"``, ``"gbt-block"``,
+        ``"gbt-narrow"``, ``"gbt-underwater"`` (its own system and settings; ``system`` and
+        ``control_limit`` then do not apply).
     system : {"single_integrator", "double_integrator"}
         The robot.
     control_limit : float
@@ -100,6 +244,8 @@ def problem(name, system="single_integrator", control_limit=10.0):
         integrator with ``control_limit = 1``).
     """
     _check_name(name)
+    if name in SCENES:
+        return _scene(name)
     if system not in SYSTEMS:
         raise ArgumentError(f"system must be one of {SYSTEMS}; got {system!r}.", "system")
     try:

@@ -6,7 +6,8 @@ Between measurements (``τ ∈ [0, Δt]`` after ``t_k``) the expected belief flo
 
 whose exact solution for LTI systems is tabulated on the sub-step grid (:class:`FlowTables`).
 At a measurement ``S = C Σ⁻ Cᵀ + R``, ``L = Σ⁻ Cᵀ S⁻¹``, ``Σ⁺ = (I − LC) Σ⁻ (I − LC)ᵀ + L R Lᵀ``
-and ``Λ⁺ = Λ⁻ + L S Lᵀ``, so ``Γ = Σ + Λ`` is continuous across the jump.
+and ``Λ⁺ = Λ⁻ + L S Lᵀ``, so ``Γ = Σ + Λ`` is continuous across the jump. Where a sensing
+schedule (:mod:`symgbt.sensing`) has no measurement, there is no jump.
 
 The right-hand side and the jump are also built symbolically in CasADi
 (:func:`belief_rhs`, :func:`kalman_jump`): those expressions are what the barrier
@@ -36,7 +37,11 @@ __all__ = [
     "belief_rhs",
     "kalman_jump",
     "kalman_update",
+    "SYSTEM_NOISE",
 ]
+
+#: The default measurement covariance of an update: the system's own ``R``.
+SYSTEM_NOISE = "system"
 
 
 # --------------------------------------------------------------------------- symbolic
@@ -107,8 +112,9 @@ def kalman_update(C, R, Sigma, Lambda):
     ----------
     C : ndarray, shape (p, n)
         Measurement matrix.
-    R : ndarray, shape (p, p)
-        Measurement covariance.
+    R : ndarray, shape (p, p), or None
+        Measurement covariance; None for no measurement (no jump: the covariances are
+        returned, symmetrised).
     Sigma, Lambda : ndarray, shape (..., n, n)
         Covariances just before the measurement.
 
@@ -116,6 +122,8 @@ def kalman_update(C, R, Sigma, Lambda):
     -------
     Sigma_plus, Lambda_plus : ndarray
     """
+    if R is None:
+        return symmetrize(Sigma), symmetrize(Lambda)
     S = C @ Sigma @ C.T + R
     L = np.swapaxes(np.linalg.solve(S, C @ Sigma), -1, -2)
     IL = np.eye(Sigma.shape[-1]) - L @ C
@@ -214,6 +222,16 @@ def _controls(u, steps, m):
     return u
 
 
+def _noises(schedule, k):
+    """The measurement covariance of each of ``k`` intervals' ends from a schedule."""
+    if schedule is None:
+        return [SYSTEM_NOISE] * k
+    if len(schedule) != k:
+        raise DimensionError(f"schedule must hold one measurement per interval ({k}); got "
+                             f"{len(schedule)}.", "schedule")
+    return list(schedule.noises)
+
+
 def _check_belief(belief, n):
     if not isinstance(belief, GaussianBelief):
         raise TypeError(f"b0 must be a GaussianBelief; got {type(belief).__name__}.")
@@ -300,19 +318,22 @@ class BeliefDynamics:
         Ld = self.A_cl @ belief.Lambda + belief.Lambda @ self.A_cl.T
         return xd, Sd, Ld
 
-    def update(self, Sigma, Lambda):
+    def update(self, Sigma, Lambda, R=SYSTEM_NOISE):
         """Kalman jump of the expected belief (numpy; batched over leading axes).
 
         Parameters
         ----------
         Sigma, Lambda : ndarray, shape (..., n, n)
             Covariances just before the measurement.
+        R : ndarray or None, optional
+            The measurement covariance (None: no measurement); the system's by default.
 
         Returns
         -------
         Sigma_plus, Lambda_plus : ndarray
         """
-        return kalman_update(self.system.C, self.system.R, Sigma, Lambda)
+        return kalman_update(self.system.C, self.system.R if R is SYSTEM_NOISE else R,
+                             Sigma, Lambda)
 
     def flow(self, belief, u, tau):
         """Exact flow of ``belief`` under nominal control ``u`` for a time ``tau`` (no jump).
@@ -360,7 +381,7 @@ class BeliefDynamics:
             self._tables[substeps] = tab
         return tab
 
-    def interval(self, belief, u, substeps=10):
+    def interval(self, belief, u, substeps=10, R=SYSTEM_NOISE):
         """One measurement interval on the grid.
 
         Returns the grid beliefs from the start (after the previous update) to the end
@@ -374,6 +395,8 @@ class BeliefDynamics:
             Nominal control of the interval.
         substeps : int
             Grid sub-steps ``m``.
+        R : ndarray or None, optional
+            Measurement covariance at the end (None: no measurement); the system's by default.
 
         Returns
         -------
@@ -384,10 +407,10 @@ class BeliefDynamics:
         u = as_array("u", u, shape=(self.system.n_controls,))
         X, S, L = tab.flow(belief.mean, belief.Sigma, belief.Lambda, u)
         S, L = symmetrize(S), symmetrize(L)
-        Sp, Lp = self.update(S[-1], L[-1])
+        Sp, Lp = self.update(S[-1], L[-1], R)
         return X, S, L, GaussianBelief(X[-1], Sp, Lp)
 
-    def propagate(self, b0, u, steps=None, substeps=10, t0=0.0):
+    def propagate(self, b0, u, steps=None, substeps=10, t0=0.0, schedule=None):
         """Propagate the expected belief over whole measurement intervals.
 
         Parameters
@@ -402,6 +425,9 @@ class BeliefDynamics:
             Grid sub-steps ``m`` per interval.
         t0 : float
             Start time.
+        schedule : Schedule, optional
+            The measurement covariance at each of ``t_1 .. t_k`` (None entries: no
+            measurement); the system's ``R`` at every one by default.
 
         Returns
         -------
@@ -420,8 +446,9 @@ class BeliefDynamics:
         Sig = np.empty((N, n, n))
         Lam = np.empty((N, n, n))
         b = b0
+        noises = _noises(schedule, k)
         for i in range(k):
-            X, S, L, b = self.interval(b, U[i], m)
+            X, S, L, b = self.interval(b, U[i], m, noises[i])
             sl = slice(i * m, (i + 1) * m)
             means[sl], Sig[sl], Lam[sl] = X[:-1], S[:-1], L[:-1]
         means[-1], Sig[-1], Lam[-1] = b.mean, b.Sigma, b.Lambda
@@ -483,7 +510,7 @@ class DiscreteBeliefDynamics:
             np.stack([eye, self.F_cl]),
         )
 
-    def step(self, belief, u):
+    def step(self, belief, u, R=SYSTEM_NOISE):
         """One interval: returns ``(Sigma_prior, posterior belief)``.
 
         Parameters
@@ -492,6 +519,9 @@ class DiscreteBeliefDynamics:
             Belief at ``t_k`` (after the update there).
         u : array_like, shape (m,)
             Nominal control of the interval.
+        R : ndarray or None, optional
+            Measurement covariance at ``t_{k+1}`` (None: no measurement); the system's by
+            default.
 
         Returns
         -------
@@ -502,10 +532,11 @@ class DiscreteBeliefDynamics:
         Sm = self.F @ belief.Sigma @ self.F.T + self.Qd                    # discreteKF1
         Lm = self.F_cl @ belief.Lambda @ self.F_cl.T
         # discreteKF2-4: the Kalman gain, the posterior Σ, and Λ⁺ = Λ⁻ + L S Lᵀ
-        Sp, Lp = kalman_update(self.system.C, self.system.R, Sm, Lm)
+        Sp, Lp = kalman_update(self.system.C, self.system.R if R is SYSTEM_NOISE else R,
+                               Sm, Lm)
         return symmetrize(Sm), GaussianBelief(x, Sp, Lp)
 
-    def propagate(self, b0, u, steps=None, t0=0.0):
+    def propagate(self, b0, u, steps=None, t0=0.0, schedule=None):
         """Propagate at measurement times only.
 
         Parameters
@@ -518,6 +549,9 @@ class DiscreteBeliefDynamics:
             Number of intervals; required when ``u`` is a single control.
         t0 : float
             Start time.
+        schedule : Schedule, optional
+            The measurement covariance at each of ``t_1 .. t_k`` (None entries: no
+            measurement); the system's ``R`` at every one by default.
 
         Returns
         -------
@@ -529,8 +563,9 @@ class DiscreteBeliefDynamics:
         U = _controls(u, steps, s.n_controls)
         k = U.shape[0]
         bs = [b0]
+        noises = _noises(schedule, k)
         for i in range(k):
-            bs.append(self.step(bs[-1], U[i])[1])
+            bs.append(self.step(bs[-1], U[i], noises[i])[1])
         times = t0 + np.arange(k + 1) * s.dt
         return BeliefTrajectory(
             times,

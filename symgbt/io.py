@@ -17,6 +17,7 @@ from .belief import GaussianBelief
 from .errors import ProblemFileError, SymgbtError
 from .geometry import Box, Polytope
 from .problem import Problem
+from .sensing import Sensing, SensingRegion
 from .systems import LinearSystem, double_integrator, single_integrator
 
 __all__ = ["problem_to_dict", "problem_from_dict", "load_toml"]
@@ -35,7 +36,7 @@ def problem_to_dict(problem):
     dict
     """
     a = problem.arguments()
-    return {
+    out = {
         "system": a["system"].to_dict(),
         "start": a["start"].to_dict(),
         "obstacles": [o.to_dict() for o in a["obstacles"]],
@@ -51,6 +52,9 @@ def problem_to_dict(problem):
         "barrier_rate": a["barrier_rate"],
         "check": a["check"],
     }
+    if a["sensing"] is not None:      # absent, not null, so older digests stay the same
+        out["sensing"] = a["sensing"].to_dict()
+    return out
 
 
 def problem_from_dict(data):
@@ -80,12 +84,13 @@ def problem_from_dict(data):
         risk=data.get("risk", "uniform"),
         barrier_rate=data.get("barrier_rate"),
         check=data.get("check", "barrier"),
+        sensing=None if data.get("sensing") is None else Sensing.from_dict(data["sensing"]),
     )
 
 
 # --------------------------------------------------------------------------- TOML
 _TOP_KEYS = {"system", "start", "obstacles", "goal", "bounds", "control_bounds",
-             "velocity_bounds", "p_safe", "settings", "planner"}
+             "velocity_bounds", "p_safe", "settings", "planner", "sensing"}
 _SETTINGS = {"substeps", "risk", "check", "barrier_rate", "gain"}
 _BUILT_IN = {"single_integrator": single_integrator, "double_integrator": double_integrator}
 
@@ -110,6 +115,13 @@ def load_toml(path):
         [bounds]                     # lo/hi (the workspace)
         [control_bounds]             # lo/hi or H/g
         [velocity_bounds]            # optional, lo/hi
+        [sensing]                    # optional: where the sensor measures
+        outside = 25.0               # R outside every region (variance or matrix);
+                                     # omit it for no measurement there
+        [[sensing.regions]]          # lo/hi or H/g, and R (variance or matrix)
+        lo = [0.0, 0.0]
+        hi = [50.0, 30.0]
+        R = 0.01
         [settings]                   # optional: substeps, risk, check, barrier_rate, gain
         [planner]                    # optional: name, mode, time_limit, seed, parameters
 
@@ -222,6 +234,37 @@ class _Reader:
             Lam = float(Lam) * np.eye(n)
         return self.build("start", GaussianBelief, mean, Sig, Lam)
 
+    def noise(self, key, value, p):
+        if np.isscalar(value) and not isinstance(value, str | bool):
+            value = float(value) * np.eye(p)
+        return value
+
+    def sensing(self, table, system):
+        self.table("sensing", table, "regions and outside")
+        extra = set(table) - {"regions", "outside"}
+        if extra:
+            self.fail(f"sensing.{sorted(extra)[0]}", "unknown key; expected regions, outside.")
+        regions = table.get("regions", [])
+        if not isinstance(regions, list):
+            self.fail("sensing.regions", "must be an array of tables ([[sensing.regions]]).")
+        p = system.n_outputs
+        out = []
+        for i, r in enumerate(regions):
+            key = f"sensing.regions[{i}]"
+            self.table(key, r, "lo/hi or H/g and R")
+            R = self.noise(f"{key}.R", self.need(r, "R", key), p)
+            poly = self.polytope(key, {k: v for k, v in r.items() if k != "R"})
+            out.append(self.build(f"{key}.R", SensingRegion, poly, R))
+        outside = table.get("outside")
+        if outside is not None:
+            outside = self.noise("sensing.outside", outside, p)
+        sensing = self.build("sensing.outside", Sensing, out, outside)
+        try:
+            sensing.validate(system)
+        except SymgbtError as exc:
+            self.fail(exc.parameter, str(exc))
+        return sensing
+
     def key_of(self, parameter):
         """The file key of a :class:`Problem` argument."""
         if parameter in _SETTINGS:
@@ -250,11 +293,13 @@ class _Reader:
             self.fail(f"settings.{sorted(extra)[0]}",
                       f"unknown key; expected some of {sorted(_SETTINGS)}.")
         p_safe = self.need(data, "p_safe", "")
+        sensing = (None if data.get("sensing") is None
+                   else self.sensing(data["sensing"], system))
         planner = self.table("planner", data.get("planner", {}), "name, mode, time_limit, "
                              "seed and planner parameters")
         try:
             problem = Problem(system, start, obstacles, goal, bounds, ubox, p_safe,
-                              velocity_bounds=vel, **settings)
+                              velocity_bounds=vel, sensing=sensing, **settings)
             mode = planner.get("mode", "ct")
             try:
                 model = models.model(problem, mode)

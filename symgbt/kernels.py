@@ -58,6 +58,7 @@ from .barriers import (
 )
 from .constraints import Constraints
 from .dynamics import (
+    SYSTEM_NOISE,
     BeliefDynamics,
     DiscreteBeliefDynamics,
     FlowTables,
@@ -183,7 +184,8 @@ def _build_layout(dyn, cons, tables, check="barrier"):
     lay.add("D", _pattern(s.process_noise))
     lay.add("K", _pattern(dyn.K))
     lay.add("C", _pattern(s.C))
-    lay.add("R", _pattern(s.R) | np.eye(p, dtype=bool))
+    lay.add("R", dense(p, p))          # dense: a sensing region's R may fill it
+    lay.add("meas", dense(1, 1))       # 1: the Kalman update at the end, 0: none
     eye = np.eye(n, dtype=bool)
     lay.add("Phi", _pattern(tables.Phi) | eye, shared=False)
     lay.add("Psi", _pattern(tables.Psi), shared=False)
@@ -322,10 +324,12 @@ def _build_functions(dyn, cons, layout, risk, check, name):
     point = ca.Function(f"{name}_point", args, outs, layout.names, out_names,
                         {"cse": True})
     Sp, Lp = kalman_jump(sym["C"], sym["R"], S, L)
-    jump_args = [x0, S0, L0, u, Phi, Psi, W, Pcl, sym["C"], sym["R"]]
+    measured = sym["meas"] > 0.5
+    Sp, Lp = ca.if_else(measured, Sp, S), ca.if_else(measured, Lp, L)
+    jump_args = [x0, S0, L0, u, Phi, Psi, W, Pcl, sym["C"], sym["R"], sym["meas"]]
     jump = ca.Function(
         f"{name}_jump", jump_args, [x, 0.5 * (Sp + Sp.T), 0.5 * (Lp + Lp.T)],
-        ["x0", "S0", "L0", "u", "Phi", "Psi", "W", "Phi_cl", "C", "R"],
+        ["x0", "S0", "L0", "u", "Phi", "Psi", "W", "Phi_cl", "C", "R", "meas"],
         ["x", "Sigma", "Lambda"], {"cse": True},
     )
     return point, jump
@@ -347,7 +351,7 @@ def _build_interval(dyn, cons, layout, risk, check, name, N):
     last = {nm: a[nm][:, (N - 1) * w:N * w] for nm, w in
             (("Phi", n), ("Psi", m), ("W", n), ("Phi_cl", n))}
     end = jump(a["x0"], a["S0"], a["L0"], a["u"], last["Phi"], last["Psi"], last["W"],
-               last["Phi_cl"], a["C"], a["R"])
+               last["Phi_cl"], a["C"], a["R"], a["meas"])
     if check == "certified":
         names = ["lower"] + (["cap", "risk"] if risk == "tight" else [])
     else:
@@ -634,7 +638,7 @@ class IntervalKernel:
             "x0": np.zeros(n), "S0": np.zeros(n * n), "L0": np.zeros(n * n), "u": np.zeros(m),
             "A": _pack(s.A, sp["A"]), "B": _pack(s.B, sp["B"]),
             "D": _pack(s.process_noise, sp["D"]), "K": _pack(self.dynamics.K, sp["K"]),
-            "C": _pack(s.C, sp["C"]), "R": _pack(s.R, sp["R"]),
+            "C": _pack(s.C, sp["C"]), "R": _pack(s.R, sp["R"]), "meas": np.ones(1),
             "Phi": stacked("Phi", tab.Phi), "Psi": stacked("Psi", tab.Psi),
             "W": stacked("W", tab.W), "Phi_cl": stacked("Phi_cl", tab.Phi_cl),
             "box_lo": np.ascontiguousarray(cons.box_lo.ravel()),
@@ -650,6 +654,7 @@ class IntervalKernel:
             values[f"poly_g{i}"] = np.ascontiguousarray(g, dtype=float)
         self._in = {k: np.ascontiguousarray(v, dtype=float) for k, v in values.items()}
         self._x0, self._S0, self._L0, self._u = (self._in[k] for k in ("x0", "S0", "L0", "u"))
+        self._R, self._meas = self._in["R"], self._in["meas"]
         self._S0v, self._L0v = self._S0.reshape(n, n), self._L0.reshape(n, n)
         # Mapped outputs: (M, N) column-major == (N, M) row-major.
         tight = self.risk == "tight"
@@ -682,6 +687,20 @@ class IntervalKernel:
                 _pack(growth.T, self._layout.sparsity[self._layout.names.index("grow")]))
 
     # ---------------------------------------------------------- evaluation
+    def set_measurement(self, R):
+        """The measurement at the interval's end, for the next calls.
+
+        Parameters
+        ----------
+        R : ndarray, shape (p, p), or None
+            Its covariance; None for no measurement (no jump).
+        """
+        if R is None:
+            self._meas[0] = 0.0
+        else:
+            self._meas[0] = 1.0
+            self._R[:] = R.ravel(order="F")
+
     def set_quantiles(self, quantiles):
         """Replace the quantiles ``c(δ_j)`` without rebuilding anything.
 
@@ -741,7 +760,8 @@ class IntervalKernel:
 
 # --------------------------------------------------------------------------- reference
 def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u, substeps=10,
-                       barrier_rate=None, risk="uniform", check="barrier", tables=None):
+                       barrier_rate=None, risk="uniform", check="barrier", tables=None,
+                       R=SYSTEM_NOISE):
     """numpy reference of :class:`IntervalKernel` (closed-form derivatives, no CasADi).
 
     Vectorised over the grid and over the constraints of each kind; ``ḣ`` is written out by
@@ -771,6 +791,9 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
         ``"certified"`` as for ``"dense"`` (its bounds: :func:`certified_reference`).
     tables : FlowTables, optional
         As in :class:`IntervalKernel`.
+    R : ndarray or None, optional
+        The measurement covariance at the interval's end (None: no measurement); the
+        system's by default (:meth:`IntervalKernel.set_measurement`).
 
     Returns
     -------
@@ -798,7 +821,7 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
     if risk == "tight":
         cap = capacity(marg, sig, dmarg, dsig, lam, check)
         rsk = required_risk(marg, sig, dmarg, dsig, lam, check).sum(axis=1)
-    Sp, Lp = kalman_update(s.C, s.R, S[-1], L[-1])
+    Sp, Lp = kalman_update(s.C, s.R if R is SYSTEM_NOISE else R, S[-1], L[-1])
     return IntervalOutput(h, cond, cap, rsk, X[-1].copy(), Sp, Lp)
 
 

@@ -22,6 +22,7 @@ from ._validation import as_array, as_positive
 from .belief import BeliefTrajectory
 from .errors import ArgumentError, ArgumentTypeError, DimensionError, ResultFileError, SymgbtError
 from .io import problem_from_dict, problem_to_dict
+from .sensing import Schedule
 from .systems import LinearSystem
 
 __all__ = ["Plan", "PlanResult", "PlanStatus", "problem_digest"]
@@ -66,6 +67,16 @@ class Plan:
     problem_digest : dict, optional
         Short digests of the parts of the problem the plan was made for (see
         :func:`problem_digest`); :func:`symgbt.montecarlo.evaluate` compares them.
+    schedule : Schedule, optional
+        The measurement at each of ``t_1 .. t_k`` (its ``R``, or none) when the problem has
+        sensing regions; None: the system's ``R`` at every one.
+
+    Attributes
+    ----------
+    measured : ndarray of bool, shape (k,)
+        Whether the plan's belief has a measurement at each of ``t_1 .. t_k``.
+    measurement_noise : ndarray, shape (k, p, p)
+        The ``R`` of each (zeros where nothing is measured).
 
     Raises
     ------
@@ -74,7 +85,8 @@ class Plan:
         last time).
     """
 
-    def __init__(self, mode, system, gain, controls, belief, substeps=10, problem_digest=None):
+    def __init__(self, mode, system, gain, controls, belief, substeps=10, problem_digest=None,
+                 schedule=None):
         self._model = models.model_class(mode)
         if not isinstance(system, LinearSystem):
             raise ArgumentTypeError(
@@ -99,6 +111,29 @@ class Plan:
             raise DimensionError(f"belief must end at t = {end:g} ({k} intervals of "
                                  f"{system.dt:g}); got {belief.times[-1]:g}.", "belief")
         self.problem_digest = None if problem_digest is None else dict(problem_digest)
+        if schedule is not None:
+            if not isinstance(schedule, Schedule):
+                raise ArgumentTypeError(f"schedule must be a Schedule or None; got "
+                                        f"{type(schedule).__name__}.", "schedule")
+            if len(schedule) != k:
+                raise DimensionError(f"schedule must hold {k} measurements (one per "
+                                     f"interval); got {len(schedule)}.", "schedule")
+        self.schedule = schedule
+
+    @property
+    def measured(self):
+        """Whether each of ``t_1 .. t_k`` has a measurement (bool array, shape (k,))."""
+        if self.schedule is None:
+            return np.ones(self.n_intervals, dtype=bool)
+        return self.schedule.measured
+
+    @property
+    def measurement_noise(self):
+        """The ``R`` at each of ``t_1 .. t_k``, shape (k, p, p), zeros where none."""
+        p = self.system.n_outputs
+        if self.schedule is None:
+            return np.repeat(self.system.R[None], self.n_intervals, axis=0)
+        return self.schedule.matrices(p)
 
     @classmethod
     def from_model(cls, model, controls):
@@ -119,7 +154,7 @@ class Plan:
         controls = np.zeros((0, m)) if np.size(controls) == 0 else \
             as_array("controls", controls, shape=(None, m))
         return cls(model.mode, model.system, model.gain, controls, model.trajectory(controls),
-                   model.substeps, problem_digest(model.problem))
+                   model.substeps, problem_digest(model.problem), model.schedule(controls))
 
     @classmethod
     def from_controls(cls, problem, controls, mode="ct", gain=None):
@@ -184,6 +219,8 @@ class Plan:
                 "t0": b.t0,
             },
             "problem_digest": self.problem_digest,
+            "schedule": None if self.schedule is None else [
+                None if R is None else np.asarray(R).tolist() for R in self.schedule.noises],
         }
 
     @classmethod
@@ -206,8 +243,11 @@ class Plan:
         controls = np.array(data["controls"], dtype=float).reshape(-1, system.n_controls)
         traj = BeliefTrajectory(b["times"], b["means"], b["Sigma"], b["Lambda"],
                                 controls=controls, dynamics=dynamics, t0=b["t0"])
+        sched = data.get("schedule")
+        if sched is not None:
+            sched = Schedule([None if R is None else np.array(R, dtype=float) for R in sched])
         return cls(data["mode"], system, gain, controls, traj, data.get("substeps", 10),
-                   data.get("problem_digest"))
+                   data.get("problem_digest"), sched)
 
     def differences(self, problem):
         """The parts of ``problem`` that differ from the problem the plan was made for.

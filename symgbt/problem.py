@@ -36,6 +36,7 @@ from .errors import (
     PolytopeError,
 )
 from .geometry import Box, Polytope
+from .sensing import Sensing
 from .systems import LinearSystem, check_gain, lqr_gain
 
 __all__ = ["Problem"]
@@ -78,6 +79,9 @@ class Problem:
         ``"dense"`` checks ``h ≥ 0`` only; ``"certified"`` proves ``h ≥ 0`` at every instant
         of every sub-interval (docs/concepts, "The certified check"). The discrete-time
         baseline always checks the measurement times.
+    sensing : Sensing, optional
+        Where the sensor measures, and with which ``R`` (:class:`symgbt.Sensing`); the
+        system's ``R`` at every measurement time by default.
 
     Raises
     ------
@@ -98,7 +102,7 @@ class Problem:
 
     def __init__(self, system, start, obstacles, goal, bounds, control_bounds, p_safe,
                  gain=None, velocity_bounds=None, substeps=10, risk="uniform",
-                 barrier_rate=None, check="barrier"):
+                 barrier_rate=None, check="barrier", sensing=None):
         if not isinstance(system, LinearSystem):
             raise ArgumentTypeError(
                 f"system must be a LinearSystem; got {type(system).__name__}.", "system")
@@ -146,6 +150,12 @@ class Problem:
         self.check = as_choice("check", check, CHECKS)
         self.barrier_rate = (self.substeps / system.dt if barrier_rate is None
                              else as_positive("barrier_rate", barrier_rate))
+        if sensing is not None:
+            if not isinstance(sensing, Sensing):
+                raise ArgumentTypeError(f"sensing must be a Sensing or None; got "
+                                        f"{type(sensing).__name__}.", "sensing")
+            sensing.validate(system)
+        self.sensing = sensing
         self.constraints = Constraints.build(
             system, self.obstacles, control_bounds=control_bounds, workspace=bounds,
             velocity_bounds=velocity_bounds,
@@ -219,7 +229,7 @@ class Problem:
                     goal=self.goal, bounds=self.bounds, control_bounds=self.control_bounds,
                     p_safe=self.p_safe, gain=self.gain, velocity_bounds=self.velocity_bounds,
                     substeps=self.substeps, risk=self.risk, barrier_rate=self.barrier_rate,
-                    check=self.check)
+                    check=self.check, sensing=self.sensing)
 
     @property
     def _default_rate(self):
@@ -228,7 +238,8 @@ class Problem:
     def __repr__(self):
         return (f"Problem(n={self.system.n_states}, obstacles={len(self.obstacles)}, "
                 f"M={self.n_constraints}, p_safe={self.p_safe}, risk={self.risk!r}, "
-                f"check={self.check!r}, barrier_rate={self.barrier_rate:g})")
+                f"check={self.check!r}, barrier_rate={self.barrier_rate:g}"
+                + ("" if self.sensing is None else f", sensing={self.sensing!r}") + ")")
 
     # ---------------------------------------------------------------- checks
     def _check_goal(self):

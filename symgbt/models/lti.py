@@ -36,7 +36,7 @@ from ..barriers import quantile_risk, risk_quantile
 from ..belief import BeliefTrajectory
 from ..constraints import goal_risk
 from ..dynamics import BeliefDynamics, DiscreteBeliefDynamics, kalman_update
-from ..errors import InfeasibleControlError, InvalidGoalError
+from ..errors import ArgumentError, InfeasibleControlError, InvalidGoalError
 from ..geometry import Box
 from ..kernels import CertificationFlow, IntervalKernel, certified_reference, interval_reference
 from ..systems import check_gain, dlqr_gain
@@ -146,6 +146,9 @@ class _LTIModel(BeliefModel):
         self.gain = self.dynamics.K
         self.substeps = problem.substeps
         self.tables = self._grid_tables()
+        self.sensing = problem.sensing
+        # the nominal mean at the interval's end decides its measurement (sensing regions)
+        self._end_Phi, self._end_Psi = self.tables.Phi[-1], self.tables.Psi[-1]
         self._kernel = None
         self._cert = None
         self.end = None
@@ -181,10 +184,62 @@ class _LTIModel(BeliefModel):
             return BeliefTrajectory([0.0], start.mean[None], start.Sigma[None],
                                     start.Lambda[None], controls=controls,
                                     dynamics=self.dynamics)
-        return self._propagate(start, controls)
+        return self._propagate(start, controls, self.schedule(controls))
+
+    # ---------------------------------------------------------------- sensing
+    def schedule(self, controls):
+        """The measurements of a plan at ``t_1 .. t_k``, decided by its nominal.
+
+        Parameters
+        ----------
+        controls : array_like, shape (k, m)
+            Nominal controls from the problem's start.
+
+        Returns
+        -------
+        Schedule or None
+            None when the problem has no sensing regions (the system's ``R`` everywhere).
+        """
+        if self.sensing is None:
+            return None
+        controls = np.asarray(controls, dtype=float).reshape(-1, self.system.n_controls)
+        x, ends = self.problem.start.mean, []
+        for u in controls:
+            x = self._end_Phi @ x + self._end_Psi @ u
+            ends.append(x)
+        pos = list(self.system.position)
+        ends = np.array(ends).reshape(-1, self.system.n_states)
+        return self.sensing.schedule(ends[:, pos])
+
+    def end_noise(self, mean, u):
+        """The measurement covariance at the end of an interval (None: no measurement).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        ndarray or None
+        """
+        if self.sensing is None:
+            return self.system.R
+        end = self._end_Phi @ mean + self._end_Psi @ u
+        return self.sensing.noise(self.sensing.sensor(end[list(self.system.position)]))
+
+    def _sensors(self):
+        """The measurement covariances the robot can have somewhere (the system's R alone
+        without sensing regions)."""
+        if self.sensing is None:
+            return [self.system.R]
+        out = [r.R for r in self.sensing.regions]
+        return out + ([self.sensing.outside] if self.sensing.outside is not None else [])
 
     # ---------------------------------------------------------------- steady state
-    def steady_state(self, start=None, max_intervals=1000, tol=1e-12):
+    def steady_state(self, start=None, max_intervals=1000, tol=1e-12, R=None):
         """The periodic steady state of the covariances under repeated intervals.
 
         Parameters
@@ -192,6 +247,8 @@ class _LTIModel(BeliefModel):
         start : GaussianBelief, optional
             Where to start the iteration (zero covariances by default); the transient from
             it is returned too.
+        R : ndarray, optional
+            The measurement covariance of every interval; the system's by default.
         max_intervals : int
             Iteration cap.
         tol : float
@@ -204,7 +261,8 @@ class _LTIModel(BeliefModel):
             (total covariance at a measurement time, after the update) and
             ``Lambda_transient`` (every grid point of every interval until convergence).
         """
-        tab, C, R = self.tables, self.system.C, self.system.R
+        tab, C = self.tables, self.system.C
+        R = self.system.R if R is None else R
         n = self.system.n_states
         S, L = np.zeros((n, n)), np.zeros((n, n))
         if start is not None:
@@ -239,10 +297,15 @@ class _LTIModel(BeliefModel):
             When the tightened control set is empty.
         """
         p = self.problem
-        steady = self.steady_state()
+        sensors = self._sensors()
+        if not sensors:     # nothing is measured anywhere: no steady state to test
+            return
+        # With sensing regions these are necessary conditions: the best sensor must pass.
+        steadies = [self.steady_state(R=R) for R in sensors]
         pos = list(self.system.position)
         inside = p.goal.intersect(p.bounds)
-        risk = goal_risk(p.goal, inside.chebyshev_center, steady["Gamma_meas"][np.ix_(pos, pos)])
+        risk = min(goal_risk(p.goal, inside.chebyshev_center, st["Gamma_meas"][np.ix_(pos, pos)])
+                   for st in steadies)
         if risk > p.p_safe:
             raise InvalidGoalError(
                 f"goal must be large enough for the goal test P(x in goal) >= 1 - p_safe; even "
@@ -250,7 +313,7 @@ class _LTIModel(BeliefModel):
                 f"{risk:.3g} > p_safe = {p.p_safe:g} outside it.", "goal")
         U = p.control_bounds
         Hn, gn = U.unit_faces
-        sig = control_spread(U, self.gain, steady["Lambda"])
+        sig = np.min([control_spread(U, self.gain, st["Lambda"]) for st in steadies], axis=0)
         ctrl = ~p.state_columns
         if p.risk == "uniform":
             c = p.quantiles[ctrl]
@@ -310,7 +373,8 @@ class _LTIModel(BeliefModel):
         p = self.problem
         return interval_reference(self.dynamics, p.constraints, p.quantiles, mean, Sigma,
                                   Lambda, u, risk=p.risk if risk is None else risk,
-                                  tables=self.tables, **self._check_settings())
+                                  tables=self.tables, R=self.end_noise(mean, u),
+                                  **self._check_settings())
 
     def _build_kernel(self):
         p = self.problem
@@ -348,6 +412,11 @@ class _LTIModel(BeliefModel):
                                    p.quantiles, mean, Sigma, Lambda, u, risk=p.risk)
 
     def affine_belief(self, n_intervals):
+        if self.sensing is not None:
+            raise ArgumentError("plan must be of a problem without sensing regions for a "
+                                "convex refinement: where the robot measures depends on the "
+                                "controls, so the covariances are not fixed; got a problem "
+                                "with sensing.", "plan")
         s, tab, p = self.system, self.tables, self.problem
         b = p.start
         S, L = b.Sigma, b.Lambda
@@ -391,6 +460,8 @@ class _LTIModel(BeliefModel):
         self._Sv[...] = Sigma
         self._Lv[...] = Lambda
         self._u[:] = u
+        if self.sensing is not None:
+            self._kernel.set_measurement(self.end_noise(mean, u))
         self._kernel.evaluate_loaded()
         return self._verdict()
 
@@ -436,8 +507,9 @@ class ContinuousLTI(_LTIModel):
 
     _dense_tables = _grid_tables
 
-    def _propagate(self, start, controls):
-        return self.dynamics.propagate(start, controls, substeps=self.substeps)
+    def _propagate(self, start, controls, schedule):
+        return self.dynamics.propagate(start, controls, substeps=self.substeps,
+                                       schedule=schedule)
 
     def _control_points(self):
         return np.arange(self.tables.taus.shape[0])     # every grid point
@@ -517,8 +589,8 @@ class DiscreteLTI(_LTIModel):
     def _dense_tables(self):
         return BeliefDynamics(self.system, self.gain).flow_tables(self.substeps)
 
-    def _propagate(self, start, controls):
-        return self.dynamics.propagate(start, controls)
+    def _propagate(self, start, controls, schedule):
+        return self.dynamics.propagate(start, controls, schedule=schedule)
 
     def _certification_flow(self):
         # The held feedback: d(t_k + τ) = (Φ(τ) − Ψ(τ)K_d) d_k, so [d; v] with v = −K_d d_k
@@ -597,8 +669,10 @@ class LeastSquaresSteering:
         # from the start included.
         U = p.control_bounds
         Hn, gn = U.unit_faces
-        steady = model.steady_state(start=p.start)
-        sig = control_spread(U, model.gain, steady["Lambda_transient"])
+        sensors = model._sensors()
+        sig = np.zeros(len(gn)) if not sensors else np.min(
+            [control_spread(U, model.gain, model.steady_state(start=p.start, R=R)
+                            ["Lambda_transient"]) for R in sensors], axis=0)
         c = p.quantiles[~p.state_columns]
         self._U_H, self._U_g_tight, self._U_g = Hn, gn - c * sig, gn
         self._box = isinstance(U, Box)
