@@ -40,6 +40,7 @@ from .sensing import Sensing, SensingRegion
 from .systems import double_integrator, single_integrator
 
 __all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
+           "detour", "regular_polygon",
            "ENVIRONMENTS", "SCENES", "SYSTEMS"]
 
 #: Obstacles of each environment, boxes as ``((x_lo, x_hi), (y_lo, y_hi))``.
@@ -277,3 +278,37 @@ def problem(name, system="single_integrator", control_limit=10.0):
     )
     models.model(prob, "ct").check_feasible()
     return prob
+
+
+def detour(sensing=True):
+    """A problem that needs the belief: the direct route crosses the dark, a detour is lit.
+
+    A single integrator (``Δt = 0.2``, ``Q = 0.5 I``, ``R = 0.01 I``) goes from ``(5, 20)``
+    to the goal ``[52, 58] × [17, 23]`` through a wall at ``x ∈ [25, 35]`` with two gaps 4
+    wide: the direct one at ``y ∈ [18, 22]`` and one at ``y ∈ [32, 36]``. The sensor works
+    left of ``x = 20``, right of ``x = 40`` and above ``y = 28``; nowhere else (the middle
+    of the map below ``y = 28``, the direct gap in it). Without measurements the spread
+    grows by ``Q`` per second: crossing the 20 dark units takes at least 2 s, and the spread
+    it builds leaves no room in a 4-wide gap at ``P_safe = 0.1``; the upper gap is lit.
+
+    Parameters
+    ----------
+    sensing : bool
+        False gives the same problem measured everywhere (the direct route is then fine).
+
+    Returns
+    -------
+    Problem
+    """
+    s = single_integrator(dt=0.2, process_noise=0.5, measurement_noise=0.01)
+    good = 0.01 * np.eye(2)
+    sens = Sensing([SensingRegion(Box([0.0, 28.0], [60.0, 40.0]), good),
+                    SensingRegion(Box([0.0, 0.0], [20.0, 40.0]), good),
+                    SensingRegion(Box([40.0, 0.0], [60.0, 40.0]), good)], outside=None)
+    return Problem(
+        s, GaussianBelief([5.0, 20.0], 0.05 * np.eye(2)),
+        [Box([25.0, 0.0], [35.0, 18.0]), Box([25.0, 22.0], [35.0, 32.0]),
+         Box([25.0, 36.0], [35.0, 40.0])],
+        goal=Box([52.0, 17.0], [58.0, 23.0]), bounds=Box([0.0, 0.0], [60.0, 40.0]),
+        control_bounds=Box([-10.0, -10.0], [10.0, 10.0]), p_safe=0.1,
+        sensing=sens if sensing else None)

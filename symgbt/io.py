@@ -254,15 +254,16 @@ class _Reader:
             self.table(key, r, "lo/hi or H/g and R")
             R = self.noise(f"{key}.R", self.need(r, "R", key), p)
             poly = self.polytope(key, {k: v for k, v in r.items() if k != "R"})
-            out.append(self.build(f"{key}.R", SensingRegion, poly, R))
+            out.append(self.build(f"{key}.R", SensingRegion, poly, R))  # R checked below
         outside = table.get("outside")
         if outside is not None:
             outside = self.noise("sensing.outside", outside, p)
-        sensing = self.build("sensing.outside", Sensing, out, outside)
         try:
+            sensing = Sensing(out, outside)
             sensing.validate(system)
         except SymgbtError as exc:
-            self.fail(exc.parameter, str(exc))
+            key = exc.parameter or "sensing"
+            self.fail(key if key.startswith("sensing") else f"sensing.{key}", str(exc))
         return sensing
 
     def key_of(self, parameter):

@@ -107,6 +107,8 @@ class MonteCarloReport:
         Empirical covariance of the estimate around the nominal (to compare with ``Λ``).
     samples : ndarray, shape (n_samples, K M + 1, d)
         Positions of the first rollouts, for plotting.
+    schedule : str
+        Whose schedule the robot's filter measured by: ``"plan"`` or ``"true"``.
     """
 
     _FIELDS = frozenset({
@@ -115,7 +117,7 @@ class MonteCarloReport:
         "control_ok_probability", "times", "violation_probability", "violation_by_kind",
         "max_violation_probability", "max_violation_time", "max_violation_upper",
         "chance_constraint_satisfied", "grid_times", "mean", "cov", "Sigma_hat",
-        "Lambda_hat", "samples", "_state_counts", "_control_counts"})
+        "Lambda_hat", "samples", "schedule", "_state_counts", "_control_counts"})
 
     def __init__(self, **fields):
         check_names("MonteCarloReport got unknown fields", fields, self._FIELDS)
@@ -132,7 +134,7 @@ class MonteCarloReport:
         """Plain-data summary (scalars and the per-instant probabilities)."""
         return {
             "n_rollouts": self.n_rollouts, "seed": self.seed, "fine_steps": self.fine_steps,
-            "mode": self.mode, "p_safe": self.p_safe,
+            "mode": self.mode, "p_safe": self.p_safe, "schedule": self.schedule,
             "success_probability": self.success_probability,
             "collision_free_probability": self.collision_free_probability,
             "goal_probability": self.goal_probability,
@@ -189,7 +191,7 @@ class MonteCarloReport:
 
 
 def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size=2000,
-             n_samples=20, confidence=0.95):
+             n_samples=20, confidence=0.95, schedule="plan"):
     """Simulate the true closed loop of ``plan`` and report what it measured.
 
     Parameters
@@ -214,6 +216,11 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
         Rollouts whose positions are kept for plotting.
     confidence : float
         Level of the Clopper–Pearson bounds.
+    schedule : {"plan", "true"}
+        With sensing regions (:class:`symgbt.Sensing`): the robot's filter measures when the
+        plan's schedule says so (``"plan"``, decided by the nominal, what the belief
+        assumed), or where its true position at ``t_k`` is (``"true"``, each rollout its own
+        schedule and Kalman gains), to show how far the nominal rule is from it.
 
     Returns
     -------
@@ -240,6 +247,11 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
             or not 0 < confidence < 1:
         raise ArgumentError(f"confidence must lie in (0, 1); got {confidence!r}.",
                             "confidence")
+    if schedule not in ("plan", "true"):
+        raise ArgumentError(f"schedule must be 'plan' or 'true'; got {schedule!r}.", "schedule")
+    if schedule == "true" and problem.sensing is None:
+        raise ArgumentError("schedule must be 'plan' for a problem without sensing regions "
+                            "(every t_k is measured); got 'true'.", "schedule")
     seed = as_seed("seed", seed)
     blocks = -(-n_rollouts // SEED_BLOCK)
     if isinstance(seed, np.random.Generator):
@@ -248,7 +260,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         streams = [np.random.default_rng(c) for c in ss.spawn(blocks)]
     per_chunk = max(1, -(-chunk_size // SEED_BLOCK))
-    sim = _Simulator(problem, plan, fine_steps)
+    sim = _Simulator(problem, plan, fine_steps, true_schedule=schedule == "true")
     acc = sim.accumulators(n_samples)
     done = 0
     for b0 in range(0, blocks, per_chunk):
@@ -294,7 +306,7 @@ class _BlockStreams:
 class _Simulator:
     """The true closed loop of one plan, in error coordinates (see the module docstring)."""
 
-    def __init__(self, problem, plan, fine_steps):
+    def __init__(self, problem, plan, fine_steps, true_schedule=False):
         s = problem.system
         self.problem, self.plan, self.fine_steps = problem, plan, fine_steps
         self.dt = s.dt
@@ -316,20 +328,33 @@ class _Simulator:
                 i = k * fine_steps + j
                 xn[i + 1] = Phi @ xn[i] + Psi @ self.controls[k]
         self.nominal = xn
-        # The filter's own covariance recursion and gains (independent of the belief model).
+        # The filter's own covariance recursion and gains (independent of the belief model),
+        # with the measurements of the plan's schedule (the R of each t_k, or none).
         PhiD, _, WD = exact_flow(s.A, s.B, s.process_noise, s.dt)
+        self.PhiD, self.WD = PhiD, WD
         P = problem.start.Sigma.copy()
-        self.kalman_T = []
-        C, R = s.C, s.R
-        for _ in range(self.n_intervals):
+        self.kalman_T, self.R_root_T = [], []
+        C = s.C
+        noises = plan.measurement_noise
+        for k in range(self.n_intervals):
             P = symmetrize(PhiD @ P @ PhiD.T + WD)
+            if not plan.measured[k]:
+                self.kalman_T.append(None)
+                self.R_root_T.append(None)
+                continue
+            R = noises[k]
             S = C @ P @ C.T + R
             L = np.linalg.solve(S, C @ P).T
             IL = np.eye(n) - L @ C
             P = symmetrize(IL @ P @ IL.T + L @ R @ L.T)
             self.kalman_T.append(L.T.copy())
+            self.R_root_T.append(sqrt_psd(R).T.copy())
         self.C_T = C.T.copy()
-        self.R_root_T = sqrt_psd(R).T.copy()
+        # or, with true_schedule, each rollout's own: the sensor of its true position
+        self.sensing = problem.sensing if true_schedule else None
+        if self.sensing is not None:
+            sensors = [r.R for r in self.sensing.regions] + [self.sensing.outside]
+            self.sensor_roots = [None if R is None else sqrt_psd(R).T.copy() for R in sensors]
         self.constraints = problem.constraints
         self.kinds = [k for k in dict.fromkeys(self.constraints.kinds)]
         self.goal_H, self.goal_g = problem.goal.unit_faces
@@ -391,6 +416,7 @@ class _Simulator:
         record(0, x, cons.control_violations(ctrl.control(0, d)))
         moments(x, e, d)
         p = self.C_T.shape[1]
+        P = None if self.sensing is None else np.repeat(b0.Sigma[None], c, axis=0)
         for k in range(self.n_intervals):
             ctrl.begin(k, d)
             held_bad = None
@@ -406,10 +432,16 @@ class _Simulator:
                     ctrl_bad = cons.control_violations(u)
                 x = xn[i] + d + e
                 if j == fine:
-                    y = e @ self.C_T + noise.normal(p) @ self.R_root_T
-                    Ly = y @ self.kalman_T[k]
-                    e = e - Ly
-                    d = d + Ly
+                    z = noise.normal(p)            # drawn measured or not: same streams
+                    if P is not None:
+                        P, Ly = self._own_update(P, x, e, z)
+                        e = e - Ly
+                        d = d + Ly
+                    elif self.kalman_T[k] is not None:
+                        y = e @ self.C_T + z @ self.R_root_T[k]
+                        Ly = y @ self.kalman_T[k]
+                        e = e - Ly
+                        d = d + Ly
                     if k + 1 < self.n_intervals:  # the control after the update applies from t_k
                         ctrl_bad = ctrl_bad | cons.control_violations(ctrl.control(k + 1, d))
                 record(i, x, ctrl_bad)
@@ -421,6 +453,29 @@ class _Simulator:
         acc["goal"] += int(np.count_nonzero(in_goal))
         acc["ctrl_ok"] += int(np.count_nonzero(~bad_ctrl))
         acc["kept"] += keep
+
+    def _own_update(self, P, x, e, z):
+        """Each rollout's filter at a measurement time, with the sensor of its true position:
+        returns its covariance after the update and the correction ``L y`` (zero rows where
+        nothing is measured)."""
+        P = symmetrize(self.PhiD @ P @ self.PhiD.T + self.WD)
+        sensor = np.atleast_1d(self.sensing.sensor(x[:, self.position]))
+        Ly = np.zeros_like(e)
+        C, n = self.C_T.T, e.shape[1]
+        roots = self.sensor_roots
+        for i, root in enumerate(roots):
+            rows = np.flatnonzero(sensor == (i if i < len(roots) - 1 else -1))
+            if rows.size == 0 or root is None:
+                continue
+            R = root.T @ root
+            Pi = P[rows]
+            S = C @ Pi @ C.T + R
+            L = np.swapaxes(np.linalg.solve(S, C @ Pi), 1, 2)
+            IL = np.eye(n) - L @ C
+            P[rows] = symmetrize(IL @ Pi @ np.swapaxes(IL, 1, 2) + L @ R @ np.swapaxes(L, 1, 2))
+            y = e[rows] @ self.C_T + z[rows] @ root
+            Ly[rows] = np.einsum("cij,cj->ci", L, y)
+        return P, Ly
 
     def report(self, acc, N, seed, confidence):
         fine = self.fine_steps
@@ -455,5 +510,6 @@ class _Simulator:
             chance_constraint_satisfied=bool(p[i] <= self.problem.p_safe),
             grid_times=times[self.grid], mean=mean, cov=C, Sigma_hat=Se, Lambda_hat=Sd,
             samples=acc["samples"][: acc["kept"]],
+            schedule="plan" if self.sensing is None else "true",
             _state_counts=acc["state"], _control_counts=acc["control"],
         )

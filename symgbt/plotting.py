@@ -66,6 +66,7 @@ def plot_workspace(problem, ax=None):
         ax.set(xlim=(lo[0] - pad, hi[0] + pad), xlabel="x", ylabel="time (s)")
         return arts
     arts = [ax.add_patch(Rectangle(lo[:2], *(hi - lo)[:2], fill=False, color="k", lw=1))]
+    arts += _sensing(problem, ax)
     for o in problem.obstacles:
         arts.append(ax.add_patch(Polygon(o.projection(), color="0.35", zorder=1)))
     arts.append(ax.add_patch(Polygon(problem.goal.projection(), color="C2", alpha=0.35,
@@ -75,6 +76,38 @@ def plot_workspace(problem, ax=None):
     projected = " (projection)" if problem.bounds.dim > 2 else ""
     ax.set(xlim=(lo[0] - pad[0], hi[0] + pad[0]), ylim=(lo[1] - pad[1], hi[1] + pad[1]),
            aspect="equal", xlabel="x" + projected, ylabel="y" + projected)
+    return arts
+
+
+def _sensing(problem, ax):
+    """The sensing regions (lit, with their noise) and, without measurements outside them,
+    the dark rest of the workspace."""
+    from matplotlib.patches import Polygon, Rectangle
+
+    from .errors import PolytopeError
+
+    sensing = problem.sensing
+    if sensing is None:
+        return []
+    lo, hi = problem.bounds.lo, problem.bounds.hi
+    arts = []
+    sd = lambda R: float(np.sqrt(np.max(np.diag(R))))  # noqa: E731
+    if sensing.outside is None:
+        arts.append(ax.add_patch(Rectangle(lo[:2], *(hi - lo)[:2], color="0.82", lw=0,
+                                           zorder=0, label="no measurement")))
+    else:
+        arts.append(ax.add_patch(Rectangle(lo[:2], *(hi - lo)[:2], color="0.9", lw=0,
+                                           zorder=0, label=f"sensor σ = {sd(sensing.outside):g}")))
+    labelled = set()
+    for r in sensing.regions:
+        try:
+            part = r.region.intersect(problem.bounds)
+        except PolytopeError:       # a region outside the workspace
+            continue
+        label = f"sensor σ = {sd(r.R):g}"
+        arts.append(ax.add_patch(Polygon(part.projection(), color="#ffe9a8", lw=0, zorder=0.5,
+                                         label=None if label in labelled else label)))
+        labelled.add(label)
     return arts
 
 

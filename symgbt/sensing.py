@@ -31,8 +31,9 @@ class SensingRegion:
     region : Polytope
         Where, in workspace coordinates.
     R : array_like, shape (p, p)
-        The measurement covariance there (symmetric positive definite, the system's
-        measurement size; checked by :class:`~symgbt.Problem`).
+        The measurement covariance there: symmetric positive definite (checked by
+        :class:`Sensing`, which names the region's index), of the system's measurement size
+        (checked by :class:`~symgbt.Problem`).
     """
 
     __slots__ = ("region", "R")
@@ -42,7 +43,11 @@ class SensingRegion:
             raise ArgumentTypeError(f"region must be a Polytope; got {type(region).__name__}.",
                                     "region")
         self.region = region
-        self.R = as_covariance("R", R, definite=True)
+        try:
+            self.R = np.array(R, dtype=float)
+        except (TypeError, ValueError):
+            raise ArgumentTypeError(f"R must be a numeric matrix; got {type(R).__name__}.",
+                                    "R") from None
 
     def to_dict(self):
         """Plain-data form for saving."""
@@ -84,6 +89,7 @@ class Sensing:
             if not isinstance(r, SensingRegion):
                 raise ArgumentTypeError(f"regions[{i}] must be a SensingRegion; got "
                                         f"{type(r).__name__}.", f"regions[{i}]")
+            r.R = as_covariance(f"regions[{i}].R", r.R, definite=True)
         self.outside = None if outside is None else as_covariance("outside", outside,
                                                                   definite=True)
         faces = [r.region.unit_faces for r in self.regions]

@@ -60,7 +60,7 @@ def assert_keeps_its_chance_constraint(p, plan):
     separating half-spaces stay at most P_safe at every point."""
     U, fine_m = plan.controls, 4 * p.substeps
     dyn = sg.BeliefDynamics(p.system, plan.gain)
-    fine = dyn.propagate(p.start, U, substeps=fine_m)
+    fine = dyn.propagate(p.start, U, substeps=fine_m, schedule=plan.schedule)
     # 1. exact Gaussian probabilities of each constraint (box CDFs, faces), summed (Boole).
     exact = exact_risks(p, fine.means, fine.Sigma, fine.Lambda, U, fine_m)
     assert exact.max() <= p.p_safe
@@ -69,5 +69,11 @@ def assert_keeps_its_chance_constraint(p, plan):
     for k, u in enumerate(U):
         b = fine[k * fine_m]
         out = interval_reference(dyn, p.constraints, zeros, b.mean, b.Sigma, b.Lambda,
-                                 u, substeps=fine_m, risk="tight", check="dense")
+                                 u, substeps=fine_m, risk="tight", check="dense",
+                                 R=_end_noise(plan, k))
         assert quantile_risk(out.capacity).sum(axis=1).max() <= p.p_safe
+
+
+def _end_noise(plan, k):
+    """The measurement covariance at the end of interval ``k`` of a plan (None: none)."""
+    return plan.system.R if plan.schedule is None else plan.schedule[k]

@@ -281,6 +281,10 @@ class TreePlanner:
             raise ArgumentError("refine must be False with cost='duration': a refinement "
                                 "keeps the number of intervals, so it cannot shorten a plan; "
                                 "got True.", "refine")
+        if p["refine"] and problem.sensing is not None:
+            raise ArgumentError("refine must be False for a problem with sensing regions: "
+                                "where the robot measures depends on the controls, so the "
+                                "convex refinement does not apply; got True.", "refine")
         as_choice("refine_allocation", p["refine_allocation"], ALLOCATIONS)
         ns = len(problem.sample_indices)
         sc = p["sample_cov"]

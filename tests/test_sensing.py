@@ -1,0 +1,273 @@
+"""Sensing regions: the schedule decided by the nominal, beliefs that depend on the path."""
+
+import numpy as np
+import pytest
+from _exact import one_step
+from _risk import assert_keeps_its_chance_constraint
+from scipy.linalg import expm
+
+import symgbt as sg
+from symgbt.errors import CovarianceError, DimensionError, ProblemFileError
+from symgbt.kernels import interval_reference
+from symgbt.planners.termination import FirstSolution, TimeLimit
+
+DIRECT_GAP = ((25.0, 35.0), (18.0, 22.0))
+
+
+@pytest.fixture(scope="module")
+def detour():
+    return sg.benchmarks.detour()
+
+
+@pytest.fixture(scope="module")
+def detour_plan(detour):
+    res = sg.plan(detour, "rrt", "ct", seed=0, time_limit=30)
+    assert res.solved
+    return res.plan
+
+
+def _lit(sensing, p):
+    """The R of the first region containing ``p`` (written apart from the library)."""
+    for r in sensing.regions:
+        lo, hi = r.region.bounding_box()
+        if np.all(p >= lo) and np.all(p <= hi):
+            return r.R
+    return sensing.outside
+
+
+def _repropagate(problem, plan, substeps):
+    """The CT belief of a plan on its grid: exact flows, the schedule from the nominal."""
+    s, K = problem.system, plan.gain
+    h = s.dt / substeps
+    Phi, Psi, W = one_step(s, h)
+    Pcl = expm((s.A - s.B @ K) * h)
+    b = problem.start
+    x, S, L = b.mean.copy(), b.Sigma.copy(), b.Lambda.copy()
+    X, Ss, Ls = [x], [S], [L]
+    for u in plan.controls:
+        for j in range(substeps):
+            x, S, L = Phi @ x + Psi @ u, Phi @ S @ Phi.T + W, Pcl @ L @ Pcl.T
+            if j == substeps - 1:
+                R = _lit(problem.sensing, x[list(s.position)])
+                if R is not None:
+                    C = s.C
+                    G = S @ C.T @ np.linalg.inv(C @ S @ C.T + R)
+                    L = L + G @ (C @ S @ C.T + R) @ G.T
+                    S = (np.eye(len(x)) - G @ C) @ S
+            X.append(x)
+            Ss.append(S)
+            Ls.append(L)
+    return np.array(X), np.array(Ss), np.array(Ls)
+
+
+def _crosses(plan, box):
+    (x0, x1), (y0, y1) = box
+    P = sg.models.model_class(plan.mode).dense_means(plan)
+    return bool(np.any((P[:, 0] > x0) & (P[:, 0] < x1) & (P[:, 1] > y0) & (P[:, 1] < y1)))
+
+
+# --------------------------------------------------------------------------- the belief
+def test_plan_through_a_region_boundary_matches_an_independent_propagation(detour,
+                                                                           detour_plan):
+    plan = detour_plan
+    assert (~plan.measured).any() and plan.measured.any()      # it crosses a boundary
+    X, S, L = _repropagate(detour, plan, detour.substeps)
+    b = plan.belief
+    np.testing.assert_allclose(b.means, X, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.Sigma, S, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b.Lambda, L, rtol=0, atol=1e-9)
+
+
+def test_no_measurement_means_no_jump(detour, detour_plan):
+    plan, m = detour_plan, detour.substeps
+    dark = np.flatnonzero(~plan.measured)
+    lit = np.flatnonzero(plan.measured)
+    flow = sg.BeliefDynamics(detour.system, plan.gain)
+    for k in dark[:3]:
+        before = flow.flow(plan.belief[k * m], plan.controls[k], detour.system.dt)
+        after = plan.belief[(k + 1) * m]
+        np.testing.assert_allclose(after.Sigma, before.Sigma, atol=1e-12)
+        np.testing.assert_allclose(after.Lambda, before.Lambda, atol=1e-12)
+    k = lit[0]
+    before = flow.flow(plan.belief[k * m], plan.controls[k], detour.system.dt)
+    after = plan.belief[(k + 1) * m]
+    assert np.trace(after.Sigma) < np.trace(before.Sigma)          # a jump
+    np.testing.assert_allclose(after.Sigma + after.Lambda, before.Sigma + before.Lambda,
+                               atol=1e-9)                           # Γ continuous
+
+
+def test_exact_risk_on_a_finer_grid_stays_below_p_safe(detour, detour_plan):
+    assert_keeps_its_chance_constraint(detour, detour_plan)
+
+
+def test_monte_carlo_keeps_the_chance_constraint(detour, detour_plan):
+    rep = sg.montecarlo.evaluate(detour, detour_plan, n_rollouts=1000, seed=3)
+    assert rep.max_violation_probability <= detour.p_safe
+    # the filter's own covariances (by the plan's schedule) agree with the belief's Σ
+    n = 1000
+    tol = 4 * np.sqrt(2.0 / (n - 1)) * np.abs(detour_plan.belief.Sigma).max()
+    assert np.abs(rep.Sigma_hat - detour_plan.belief.Sigma).max() < tol
+    true = sg.montecarlo.evaluate(detour, detour_plan, n_rollouts=1000, seed=3,
+                                  schedule="true")
+    assert true.schedule == "true" and rep.schedule == "plan"
+    assert true.max_violation_upper <= detour.p_safe
+
+
+def test_kernel_and_reference_agree_with_and_without_a_measurement(detour, detour_plan):
+    for mode in ("ct", "dt"):
+        model = sg.models.model(detour, mode)
+        plan = detour_plan
+        m = detour.substeps
+        for k in (0, int(np.flatnonzero(~plan.measured)[0])):
+            b = plan.belief[k * m]
+            u = plan.controls[k]
+            model.check(b.mean, b.Sigma, b.Lambda, u)
+            ref = model.reference(b.mean, b.Sigma, b.Lambda, u)
+            for got, want in zip(model.end, (ref.mean, ref.Sigma, ref.Lambda)):
+                np.testing.assert_allclose(got, want, atol=1e-10)
+            np.testing.assert_allclose(model._h, ref.h, atol=1e-9)
+
+
+def test_the_dt_model_follows_the_schedule(detour, detour_plan):
+    plan = sg.Plan.from_controls(detour, detour_plan.controls, mode="dt")
+    np.testing.assert_array_equal(plan.measured, detour_plan.measured)
+    dyn = sg.DiscreteBeliefDynamics(detour.system, plan.gain)
+    b = detour.start
+    for k, u in enumerate(plan.controls):
+        R = plan.schedule[k]
+        _, b = dyn.step(b, u, R)
+        np.testing.assert_allclose(plan.belief.Sigma[k + 1], b.Sigma, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- the detour
+def test_the_direct_route_is_rejected_only_in_the_dark():
+    direct = np.tile([8.0, 0.0], (32, 1))                 # (5, 20) straight through the gap
+    for sensing, rejected in ((False, False), (True, True)):
+        p = sg.benchmarks.detour(sensing=sensing)
+        model = sg.models.model(p, "ct")
+        x, S, L = p.start.mean, p.start.Sigma, p.start.Lambda
+        verdict = -1
+        for u in direct:
+            verdict = model.check(x, S, L, u)
+            if verdict >= 0:
+                break
+            x, S, L = (a.copy() for a in model.end)
+        assert (verdict >= 0) == rejected
+        if rejected:
+            assert model.kinds[verdict] == "obstacle"
+        else:
+            assert p.goal_test(x, S, L)
+
+
+@pytest.mark.parametrize("planner", ["rrt", "sst"])
+def test_ct_planners_take_the_lit_detour_in_every_seed(detour, planner):
+    for seed in range(20):
+        res = sg.plan(detour, planner, "ct", seed=seed,
+                      stop=FirstSolution() | TimeLimit(30.0))
+        assert res.solved, (planner, seed)
+        assert not _crosses(res.plan, DIRECT_GAP), (planner, seed)
+
+
+# --------------------------------------------------------------------------- the data
+def test_plan_and_problem_round_trips_keep_the_schedule(detour, detour_plan, tmp_path):
+    back = sg.Plan.from_dict(detour_plan.to_dict())
+    np.testing.assert_array_equal(back.measured, detour_plan.measured)
+    np.testing.assert_array_equal(back.measurement_noise, detour_plan.measurement_noise)
+    p2 = sg.io.problem_from_dict(sg.io.problem_to_dict(detour))
+    assert sg.io.problem_to_dict(p2) == sg.io.problem_to_dict(detour)
+    again = sg.Plan.from_controls(p2, detour_plan.controls)
+    np.testing.assert_array_equal(again.belief.Sigma, detour_plan.belief.Sigma)
+
+
+def test_toml_sensing(tmp_path):
+    text = """
+p_safe = 0.1
+[system]
+kind = "single_integrator"
+dt = 0.2
+[start]
+mean = [5.0, 20.0]
+Sigma = 0.05
+[goal]
+lo = [52.0, 17.0]
+hi = [58.0, 23.0]
+[bounds]
+lo = [0.0, 0.0]
+hi = [60.0, 40.0]
+[control_bounds]
+lo = [-10.0, -10.0]
+hi = [10.0, 10.0]
+[sensing]
+outside = 4.0
+[[sensing.regions]]
+lo = [0.0, 28.0]
+hi = [60.0, 40.0]
+R = 0.01
+[[sensing.regions]]
+H = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]
+g = [20.0, 0.0, 40.0, 0.0]
+R = [[0.02, 0.0], [0.0, 0.03]]
+"""
+    f = tmp_path / "p.toml"
+    f.write_text(text)
+    p, _ = sg.io.load_toml(f)
+    s = p.sensing
+    assert len(s.regions) == 2
+    np.testing.assert_array_equal(s.outside, 4.0 * np.eye(2))
+    np.testing.assert_array_equal(s.regions[1].R, np.diag([0.02, 0.03]))
+    assert s.sensor(np.array([30.0, 30.0])) == 0 and s.sensor(np.array([10.0, 5.0])) == 1
+    assert s.sensor(np.array([30.0, 5.0])) == -1
+    bad = text.replace("R = [[0.02, 0.0], [0.0, 0.03]]", "R = [[0.02, 0.0], [0.0, -0.03]]")
+    f.write_text(bad)
+    with pytest.raises(ProblemFileError, match=r"sensing\.regions\[1\]"):
+        sg.io.load_toml(f)
+    f.write_text(text.replace("R = 0.01", "R = [1.0, 2.0, 3.0]"))
+    with pytest.raises(ProblemFileError, match=r"sensing\.regions\[0\]"):
+        sg.io.load_toml(f)
+
+
+def test_bad_sensing_names_the_region():
+    good = sg.SensingRegion(sg.Box([0, 0], [1, 1]), 0.1 * np.eye(2))
+    with pytest.raises(CovarianceError, match=r"regions\[1\]\.R must be symmetric positive "
+                                              r"definite") as exc:
+        sg.Sensing([good, sg.SensingRegion(sg.Box([0, 0], [1, 1]), np.diag([1.0, 0.0]))])
+    assert exc.value.parameter == "regions[1].R"
+    with pytest.raises(DimensionError, match=r"regions\[0\]\.R"):
+        sg.Sensing([sg.SensingRegion(sg.Box([0, 0], [1, 1]), np.ones((2, 3)))])
+    p = sg.benchmarks.detour()
+    with pytest.raises(DimensionError, match=r"sensing\.regions\[1\] must be a 2-D region"):
+        p.replace(sensing=sg.Sensing([good, sg.SensingRegion(sg.Box([0, 0, 0], [1, 1, 1]),
+                                                             0.1 * np.eye(2))]))
+    with pytest.raises(DimensionError, match=r"sensing\.regions\[0\]\.R must have shape "
+                                             r"\(2, 2\)"):
+        p.replace(sensing=sg.Sensing([sg.SensingRegion(sg.Box([0, 0], [1, 1]), np.eye(3))]))
+    with pytest.raises(DimensionError, match=r"sensing\.outside"):
+        p.replace(sensing=sg.Sensing([good], outside=np.eye(3)))
+    with pytest.raises(sg.errors.ArgumentTypeError, match="sensing must be a Sensing"):
+        p.replace(sensing=[good])
+    with pytest.raises(sg.errors.ArgumentTypeError, match=r"regions\[0\] must be a "
+                                                          r"SensingRegion"):
+        sg.Sensing([sg.Box([0, 0], [1, 1])])
+    with pytest.raises(sg.errors.PolytopeError):       # an empty region cannot be made
+        sg.SensingRegion(sg.Box([1, 1], [0, 0]), np.eye(2))
+
+
+def test_refinement_and_monte_carlo_options_refuse_clearly(detour, detour_plan):
+    with pytest.raises(sg.errors.ArgumentError, match="sensing"):
+        sg.refine(detour, detour_plan)
+    with pytest.raises(sg.errors.ArgumentError, match="schedule must be 'plan' or 'true'"):
+        sg.montecarlo.evaluate(detour, detour_plan, n_rollouts=10, schedule="both")
+    lit = sg.benchmarks.detour(sensing=False)
+    plan = sg.Plan.from_controls(lit, detour_plan.controls)
+    with pytest.raises(sg.errors.ArgumentError, match="without sensing regions"):
+        sg.montecarlo.evaluate(lit, plan, n_rollouts=10, schedule="true")
+
+
+def test_the_certificate_follows_the_schedule(detour, detour_plan):
+    cert = sg.certify(detour, detour_plan)
+    assert cert.valid
+
+
+def test_planners_refuse_refinement_with_sensing(detour):
+    with pytest.raises(sg.errors.ArgumentError, match="refine must be False"):
+        sg.plan(detour, sg.RRT(refine=True), "ct", seed=0, time_limit=1)
