@@ -149,7 +149,17 @@ class Sensing:
         return int(out[0]) if np.ndim(position) == 1 else out
 
     def noise(self, index):
-        """The ``R`` of sensor ``index`` (``-1``: outside), or None for no measurement."""
+        """The ``R`` of a sensor, or None for no measurement.
+
+        Parameters
+        ----------
+        index : int
+            A region's index, ``-1`` for ``outside`` (as :meth:`sensor` returns).
+
+        Returns
+        -------
+        ndarray or None
+        """
         return self.outside if index < 0 else self.regions[index].R
 
     def schedule(self, positions):
@@ -203,7 +213,17 @@ class Schedule:
         return np.array([R is not None for R in self.noises], dtype=bool)
 
     def matrices(self, p):
-        """The ``R`` of each time as an array (k, p, p), zeros where nothing is measured."""
+        """The ``R`` of each time as an array, zeros where nothing is measured.
+
+        Parameters
+        ----------
+        p : int
+            The measurement size.
+
+        Returns
+        -------
+        ndarray, shape (k, p, p)
+        """
         return np.array([np.zeros((p, p)) if R is None else R for R in self.noises]).reshape(
             -1, p, p)
 

@@ -271,3 +271,58 @@ def test_the_certificate_follows_the_schedule(detour, detour_plan):
 def test_planners_refuse_refinement_with_sensing(detour):
     with pytest.raises(sg.errors.ArgumentError, match="refine must be False"):
         sg.plan(detour, sg.RRT(refine=True), "ct", seed=0, time_limit=1)
+
+
+# --------------------------------------------------------------------------- the search
+def test_dominance_rule():
+    from symgbt.planners.sst import dominates
+
+    G = np.array([[2.0, 0.3], [0.3, 1.0]])
+    small = G - 0.2 * np.eye(2)
+    assert dominates(1.0, G, 1.0, G) and dominates(1.0, G, 2.0, G)  # equal: by cost
+    assert not dominates(2.0, G, 1.0, G)
+    assert dominates(1.0, small, 2.0, G)              # cheaper and tighter
+    assert not dominates(2.0, small, 1.0, G)          # tighter but costlier: keep both
+    assert not dominates(1.0, G, 2.0, small)          # cheaper but looser: keep both
+    skew = G + np.array([[0.3, 0.0], [0.0, -0.3]])    # neither order
+    assert not dominates(1.0, skew, 2.0, G) and not dominates(1.0, G, 2.0, skew)
+    near = G * (1 + 1e-12)                            # rounding counts as equal
+    assert dominates(1.0, near, 2.0, G) and dominates(1.0, G, 2.0, near)
+    assert not dominates(1.0, G + 0.01 * np.eye(2), 2.0, G, tol=1e-9)
+
+
+def test_sst_keeps_the_better_belief_beside_the_cheaper_one(detour):
+    from symgbt.planners.sst import dominates
+
+    planner = sg.SST()
+    res = planner.solve(detour, "ct", seed=1, max_iterations=3000)
+    assert res.solved and res.stats["kept_beside"] > 0
+    t, wit = planner.tree_, planner.witnesses_
+    G = (t.Sigma + t.Lambda)[:, detour.sample_indices][:, :, detour.sample_indices]
+    several = 0
+    for reps in wit.reps[: wit.count]:
+        reps = [r for r in reps if t.alive[r]]
+        several += len(reps) > 1
+        for a in reps:                  # a Pareto set: none dominates another
+            for b in reps:
+                if a != b:
+                    assert not dominates(t.cost[a], G[a], t.cost[b], G[b],
+                                         tol=planner.dominance_tol)
+        if len(reps) > 1:               # so a costlier one is tighter somewhere
+            c = t.cost[reps]
+            assert np.ptp(c) > 0
+    assert several > 0
+
+
+def test_the_w2_distance_is_never_nan_for_equal_and_near_equal_covariances(rng):
+    from symgbt.belief import bures2
+
+    for _ in range(200):
+        A = rng.normal(size=(2, 2))
+        G = A @ A.T + 1e-6 * np.eye(2)
+        for other in (G, G * (1 + 1e-15), G + 1e-13 * np.eye(2), G.copy()):
+            d2 = bures2(G, other)
+            assert np.isfinite(d2) and d2 >= 0.0
+            assert np.isfinite(sg.wasserstein2(np.zeros(2), G, np.zeros(2), other))
+    G = np.diag([1e8, 1e-8])
+    assert bures2(G, G) >= 0.0 and np.isfinite(np.sqrt(bures2(G, G)))

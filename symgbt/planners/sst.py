@@ -2,10 +2,18 @@
 
 Each iteration selects, among the active nodes within ``selection_radius`` (δ_BN) of a
 random sample, the one of least cost (the nearest when none is that close), propagates an
-edge as GBT-RRT does and keeps the new node only if it is the best node near its witness:
-witnesses are beliefs at least ``pruning_radius`` (δ_s) apart, each represented by the
-cheapest node seen within δ_s of it. A new representative makes the old one inactive; an
-inactive leaf is removed from the tree, and so, recursively, is its parent when that is
+edge as GBT-RRT does and keeps the new node only if no representative of its witness
+dominates it: witnesses are beliefs at least ``pruning_radius`` (δ_s) apart, each
+represented by the nodes seen within δ_s of it that no other dominates. A node *dominates*
+another (:func:`dominates`) when its cost is not higher and its total covariance on the
+sampled coordinates is not larger in the Loewner order (``Γ_b − Γ_a ⪰ 0``, to a relative
+tolerance, ``dominance_tol``): it is then at least as good for every continuation (up to
+that tolerance), so pruning the
+other loses nothing. A node with a higher cost but a smaller covariance (it has seen a
+sensor the cheaper one missed) is kept beside it. When every belief at a place has the same
+covariance (an LTI system measured everywhere, past its transient) this is SST's rule:
+one representative per witness, the cheapest. A dominated representative is made inactive;
+an inactive leaf is removed from the tree, and so, recursively, is its parent when that is
 inactive and left without children. Distances are Wasserstein-2 between the beliefs'
 marginals on the sampled coordinates. With ``bound=True`` a node whose cost plus a lower
 bound of the remaining cost (the distance of its mean to the goal, for the length cost)
@@ -26,7 +34,54 @@ from ..belief import bures2
 from ..errors import ArgumentError
 from ._base import TreePlanner
 
-__all__ = ["SST"]
+__all__ = ["SST", "dominates"]
+
+#: Relative tolerance of the covariance order in :func:`dominates` (and SST's default).
+DOMINANCE_TOLERANCE = 1e-3
+
+
+def _orders(covs, cov, tol):
+    """For each of ``covs`` (r, ns, ns): whether it is ⪰ ``cov`` and whether it is ⪯ ``cov``
+    in the Loewner order, to the relative tolerance ``tol`` (as :func:`dominates`)."""
+    D = covs - cov
+    big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)), max(1.0, float(np.abs(cov).max())))
+    # |eigenvalues| <= ns max|D_ij|: equal within the tolerance without an eigen-solve (the
+    # common case: beliefs at one place that share their covariance)
+    over = cov.shape[0] * np.abs(D).max(axis=(1, 2)) <= big
+    under = over.copy()
+    rest = np.flatnonzero(~over)
+    if rest.size:
+        Dr = D[rest]
+        ev = np.linalg.eigvalsh(0.5 * (Dr + np.swapaxes(Dr, 1, 2)))
+        over[rest] = ev[:, 0] >= -big[rest]
+        under[rest] = ev[:, -1] <= big[rest]
+    return over, under
+
+
+def dominates(cost_a, cov_a, cost_b, cov_b, tol=DOMINANCE_TOLERANCE):
+    """Whether belief node ``a`` dominates node ``b``: no costlier and no more uncertain.
+
+    ``cost_a <= cost_b`` and ``cov_b − cov_a`` positive semi-definite, its smallest
+    eigenvalue at least ``−tol · max(1, ‖cov_a‖, ‖cov_b‖)`` (max-abs entries; so that
+    equal covariances, up to rounding or a transient's last traces, compare by cost alone).
+
+    Parameters
+    ----------
+    cost_a, cost_b : float
+        Costs from the root.
+    cov_a, cov_b : ndarray, shape (ns, ns)
+        Total covariances on the sampled coordinates.
+    tol : float
+        Relative tolerance of the covariance order.
+
+    Returns
+    -------
+    bool
+    """
+    if cost_a > cost_b:
+        return False
+    under = _orders(np.asarray(cov_a, float)[None], np.asarray(cov_b, float), tol)[1]
+    return bool(under[0])
 
 
 class SST(TreePlanner):
@@ -43,6 +98,10 @@ class SST(TreePlanner):
         small).
     bound : bool
         Discard nodes that cannot improve on the best solution. Default True.
+    dominance_tol : float
+        Relative tolerance (>= 0) of the covariance order of the dominance rule
+        (:func:`dominates`): covariances closer than this count as equal, and the cheaper
+        node alone represents its witness. Default 1e-3.
     goal_bias : float
         Probability of sampling in the goal, in [0, 1). Default 0.05.
     max_steps : int
@@ -73,15 +132,20 @@ class SST(TreePlanner):
     ----------
     tree_ : BeliefTree
         The tree of the last :meth:`solve`.
+    witnesses_ : object
+        Its witnesses (``count``, ``key``, ``cov`` and ``reps``, the representatives of
+        each).
     """
 
     name = "sst"
 
-    def __init__(self, selection_radius=None, pruning_radius=None, bound=True, **common):
+    def __init__(self, selection_radius=None, pruning_radius=None, bound=True,
+                 dominance_tol=DOMINANCE_TOLERANCE, **common):
         super().__init__(**common)
         self.selection_radius = selection_radius
         self.pruning_radius = pruning_radius
         self.bound = bound
+        self.dominance_tol = dominance_tol
 
     def _validate_extra(self, problem):
         for name in ("selection_radius", "pruning_radius"):
@@ -91,6 +155,11 @@ class SST(TreePlanner):
                 raise ArgumentError(f"{name} must be a positive number; got {v!r}.", name)
         if not isinstance(self.bound, bool | np.bool_):
             raise ArgumentError(f"bound must be True or False; got {self.bound!r}.", "bound")
+        v = self.dominance_tol
+        if isinstance(v, bool) or not (isinstance(v, numbers.Real) and np.isfinite(v)
+                                       and v >= 0):
+            raise ArgumentError(f"dominance_tol must be a number >= 0; got {v!r}.",
+                                "dominance_tol")
 
     def _radii(self, search):
         """δ_BN and δ_s: as given, else scaled to the workspace and to one edge's reach.
@@ -114,12 +183,17 @@ class SST(TreePlanner):
         search.selection_radius, search.pruning_radius = self._radii(search)
         search.witnesses = _Witnesses(len(search.key_index), search.pruning_radius)
         search.kx = np.ix_(search.key_index, search.key_index)
-        search.counts = {"pruned": 0, "discarded": 0, "bounded": 0}
+        search.counts = {"pruned": 0, "discarded": 0, "bounded": 0, "kept_beside": 0}
         self._new_witness(search, search.root)
 
     def _new_witness(self, search, i):
         tree = search.tree
         search.witnesses.add(tree.key[i], (tree.Sigma[i] + tree.Lambda[i])[search.kx], i)
+
+    def _covs(self, search, nodes):
+        tree = search.tree
+        G = tree.Sigma[nodes] + tree.Lambda[nodes]
+        return G[:, search.key_index][:, :, search.key_index]
 
     def _prune(self, search, i):
         """Deactivate node ``i``; remove it and its inactive ancestors while they are leaves."""
@@ -154,20 +228,26 @@ class SST(TreePlanner):
         if self.bound and cost + self._lower_bound(search, x) >= search.state.best_cost:
             search.counts["bounded"] += 1
             return
-        w = wit.nearest(x[search.key_index], (S + L)[search.kx])
+        cov = (S + L)[search.kx]
+        w = wit.nearest(x[search.key_index], cov)
         if w >= 0:
-            rep = int(wit.rep[w])
-            if rep >= 0 and tree.alive[rep] and tree.cost[rep] <= cost:
+            reps = np.array([r for r in wit.reps[w] if tree.alive[r]], dtype=np.int64)
+            # the representatives against the new node, both ways, in one batch
+            over, under = _orders(self._covs(search, reps), cov, self.dominance_tol)
+            rc = tree.cost[reps]
+            if np.any((rc <= cost) & under):          # one is no costlier, no more uncertain
                 search.counts["discarded"] += 1
                 return
+            beaten = (cost <= rc) & over
         j = tree.add(i, x, S, L, cost, controls)
         if w < 0:
             self._new_witness(search, j)
         else:
-            rep = int(wit.rep[w])
-            wit.rep[w] = j
-            if rep >= 0 and tree.alive[rep]:
-                self._prune(search, rep)
+            for r in reps[beaten]:
+                self._prune(search, int(r))
+            keep = reps[~beaten].tolist()
+            search.counts["kept_beside"] += len(keep)
+            wit.reps[w] = keep + [j]
         if reached:
             tree.mark_goal(j)
             search.record_solution(j, cost)
@@ -175,6 +255,7 @@ class SST(TreePlanner):
             search.note_closest(j)
 
     def _extra_stats(self, search):
+        self.witnesses_ = search.witnesses
         return {"witnesses": search.witnesses.count, **search.counts,
                 "selection_radius": search.selection_radius,
                 "pruning_radius": search.pruning_radius}
@@ -182,24 +263,26 @@ class SST(TreePlanner):
 
 class _Witnesses:
     """SST's witnesses: beliefs at least δ_s apart (W2 on the sampled coordinates), each with
-    its representative node; arrays grown by doubling."""
+    its representatives, the nodes near it that no other dominates; arrays grown by
+    doubling."""
 
     def __init__(self, ns, radius, capacity=256):
         self.key = np.zeros((capacity, ns))
         self.cov = np.zeros((capacity, ns, ns))
-        self.rep = np.full(capacity, -1, dtype=np.int64)
+        self.reps = []
         self.count = 0
         self.r2 = radius ** 2
 
     def add(self, key, cov, rep):
         if self.count == self.key.shape[0]:
-            for name in ("key", "cov", "rep"):
+            for name in ("key", "cov"):
                 a = getattr(self, name)
                 b = np.zeros((2 * a.shape[0], *a.shape[1:]), dtype=a.dtype)
                 b[: a.shape[0]] = a
                 setattr(self, name, b)
         w = self.count
-        self.key[w], self.cov[w], self.rep[w] = key, cov, rep
+        self.key[w], self.cov[w] = key, cov
+        self.reps.append([rep])
         self.count += 1
         return w
 
