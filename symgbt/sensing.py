@@ -92,9 +92,20 @@ class Sensing:
             r.R = as_covariance(f"regions[{i}].R", r.R, definite=True)
         self.outside = None if outside is None else as_covariance("outside", outside,
                                                                   definite=True)
+        for i, r in enumerate(self.regions[1:], 1):
+            d0 = self.regions[0].region.dim
+            if r.region.dim != d0:
+                raise DimensionError(f"regions[{i}] must be a {d0}-D region like regions[0]; "
+                                     f"got a {r.region.dim}-D polytope.", f"regions[{i}]")
         faces = [r.region.unit_faces for r in self.regions]
         self._H = [H for H, _ in faces]
         self._g = [g for _, g in faces]
+        # every face at once, for the one-position query of a search's every interval
+        d = self.regions[0].region.dim if self.regions else 0
+        self._H_all = np.vstack(self._H) if faces else np.zeros((0, d))
+        self._g_all = np.concatenate(self._g) if faces else np.zeros(0)
+        ends = np.cumsum([0] + [len(g) for g in self._g])
+        self._slices = list(zip(ends[:-1].tolist(), ends[1:].tolist()))
 
     def validate(self, system, name="sensing"):
         """Check the regions and covariances against a system.
@@ -139,6 +150,12 @@ class Sensing:
         -------
         int or ndarray of int
         """
+        if np.ndim(position) == 1:
+            ok = self._H_all @ position <= self._g_all
+            for i, (a, b) in enumerate(self._slices):
+                if ok[a:b].all():
+                    return i
+            return -1
         P = np.atleast_2d(position)
         out = np.full(P.shape[0], -1, dtype=np.int64)
         free = np.ones(P.shape[0], dtype=bool)
@@ -146,7 +163,7 @@ class Sensing:
             hit = free & (P @ H.T <= g).all(axis=1)
             out[hit] = i
             free &= ~hit
-        return int(out[0]) if np.ndim(position) == 1 else out
+        return out
 
     def noise(self, index):
         """The ``R`` of a sensor, or None for no measurement.

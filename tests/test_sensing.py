@@ -235,9 +235,11 @@ def test_bad_sensing_names_the_region():
     with pytest.raises(DimensionError, match=r"regions\[0\]\.R"):
         sg.Sensing([sg.SensingRegion(sg.Box([0, 0], [1, 1]), np.ones((2, 3)))])
     p = sg.benchmarks.detour()
-    with pytest.raises(DimensionError, match=r"sensing\.regions\[1\] must be a 2-D region"):
-        p.replace(sensing=sg.Sensing([good, sg.SensingRegion(sg.Box([0, 0, 0], [1, 1, 1]),
-                                                             0.1 * np.eye(2))]))
+    with pytest.raises(DimensionError, match=r"regions\[1\] must be a 2-D region"):
+        sg.Sensing([good, sg.SensingRegion(sg.Box([0, 0, 0], [1, 1, 1]), 0.1 * np.eye(2))])
+    with pytest.raises(DimensionError, match=r"sensing\.regions\[0\] must be a 2-D region"):
+        p.replace(sensing=sg.Sensing([sg.SensingRegion(sg.Box([0, 0, 0], [1, 1, 1]),
+                                                       0.1 * np.eye(2))]))
     with pytest.raises(DimensionError, match=r"sensing\.regions\[0\]\.R must have shape "
                                              r"\(2, 2\)"):
         p.replace(sensing=sg.Sensing([sg.SensingRegion(sg.Box([0, 0], [1, 1]), np.eye(3))]))

@@ -147,6 +147,8 @@ class _LTIModel(BeliefModel):
         self.substeps = problem.substeps
         self.tables = self._grid_tables()
         self.sensing = problem.sensing
+        self._pos = list(problem.system.position)
+        self._sensor = None             # the sensor the kernel's buffers hold
         # the nominal mean at the interval's end decides its measurement (sensing regions)
         self._end_Phi, self._end_Psi = self.tables.Phi[-1], self.tables.Psi[-1]
         self._kernel = None
@@ -227,8 +229,11 @@ class _LTIModel(BeliefModel):
         """
         if self.sensing is None:
             return self.system.R
+        return self.sensing.noise(self._end_sensor(mean, u))
+
+    def _end_sensor(self, mean, u):
         end = self._end_Phi @ mean + self._end_Psi @ u
-        return self.sensing.noise(self.sensing.sensor(end[list(self.system.position)]))
+        return self.sensing.sensor(end[self._pos])
 
     def _sensors(self):
         """The measurement covariances the robot can have somewhere (the system's R alone
@@ -381,6 +386,7 @@ class _LTIModel(BeliefModel):
         k = IntervalKernel(self.dynamics, p.constraints, p.quantiles, risk=p.risk,
                            backend=self.backend, tables=self.tables, **self._check_settings())
         self._kernel = k
+        self._sensor = None
         out = k._result
         self._h, self._cond = out.h, out.condition
         self._cap, self._risk = out.capacity, out.risk
@@ -461,7 +467,10 @@ class _LTIModel(BeliefModel):
         self._Lv[...] = Lambda
         self._u[:] = u
         if self.sensing is not None:
-            self._kernel.set_measurement(self.end_noise(mean, u))
+            i = self._end_sensor(mean, u)
+            if i != self._sensor:
+                self._kernel.set_measurement(self.sensing.noise(i))
+                self._sensor = i
         self._kernel.evaluate_loaded()
         return self._verdict()
 
