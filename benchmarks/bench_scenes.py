@@ -11,7 +11,9 @@
 * **Nearest neighbour**: a belief tree of 10⁴ and 10⁵ nodes with differing covariances
   (the W2 distance with its covariance term), the time per query, and SST's witness query.
 
-Prints the tables and writes ``benchmarks/results/bench_scenes.json`` and ``.md``.
+Prints the tables and writes ``benchmarks/results/bench_scenes.json`` and ``.md``; every run
+is appended to ``bench_scenes_runs.jsonl`` as it ends, and a new start keeps those (delete
+the file to start over).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_scenes.py [--runs 20] [--sst-time 60]
 """
@@ -53,23 +55,37 @@ def one_run(scene, planner, mode, seed, sst_time, rrt_limit, rollouts):
     return out
 
 
-def scenes(runs, sst_time, rrt_limit, rollouts, workers):
+def scenes(runs, sst_time, rrt_limit, rollouts, workers, log):
+    """Every run, each appended to ``log`` (JSON lines) as it ends; runs already there are
+    kept (a resumed benchmark does not redo them)."""
+    done = {}
+    if log.exists():
+        for line in log.read_text().splitlines():
+            r = json.loads(line)
+            done[(r["scene"], r["planner"], r["mode"], r["seed"])] = r
     jobs = [(s, pl, mo, seed) for s in SCENES for pl, mo in CELLS for seed in range(runs)]
-    records = []
-    for s, pl, mo, seed in jobs:       # RRT alone: its timing is the speed figure
+    todo = [j for j in jobs if j not in done]
+
+    def keep(r):
+        done[(r["scene"], r["planner"], r["mode"], r["seed"])] = r
+        with log.open("a") as f:
+            f.write(json.dumps(r) + "\n")
+
+    for s, pl, mo, seed in todo:       # RRT alone: its timing is the speed figure
         if pl == "rrt":
-            records.append(one_run(s, pl, mo, seed, sst_time, rrt_limit, rollouts))
-            print(f"  {s} {mo}-{pl} seed {seed}: first {records[-1]['first']}", flush=True)
-    sst = [j for j in jobs if j[1] == "sst"]
+            keep(one_run(s, pl, mo, seed, sst_time, rrt_limit, rollouts))
+            print(f"  {s} {mo}-{pl} seed {seed}: first {done[(s, pl, mo, seed)]['first']}",
+                  flush=True)
+    sst = [j for j in todo if j[1] == "sst"]
     with ProcessPoolExecutor(workers) as ex:
         futs = [ex.submit(one_run, s, pl, mo, seed, sst_time, rrt_limit, rollouts)
                 for s, pl, mo, seed in sst]
         for f in futs:
-            records.append(f.result())
-            r = records[-1]
+            r = f.result()
+            keep(r)
             print(f"  {r['scene']} {r['mode']}-sst seed {r['seed']}: cost {r['cost']}",
                   flush=True)
-    return records
+    return [done[j] for j in jobs]
 
 
 def summarise(records):
@@ -141,13 +157,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     print("nearest neighbour:")
     nn = nearest_neighbour()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     records = [] if args.only_nn else scenes(args.runs, args.sst_time, args.rrt_limit,
-                                             args.rollouts, args.workers)
+                                             args.rollouts, args.workers,
+                                             out / "bench_scenes_runs.jsonl")
     rows = summarise(records)
     md = markdown(rows, nn, args)
     print(md)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "bench_scenes.json").write_text(json.dumps(
         {"machine": machine(), "args": vars(args), "rows": rows, "nearest_neighbour": nn,
          "records": records}, indent=1))

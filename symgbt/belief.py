@@ -158,8 +158,9 @@ class BeliefTrajectory:
         Estimation-error and estimate covariances.
     controls : array_like, shape (k, m), optional
         The nominal control of each measurement interval.
-    dynamics : BeliefDynamics or DiscreteBeliefDynamics, optional
-        The model that produced the trajectory; needed by :meth:`sample`.
+    dynamics : BeliefDynamics or DiscreteBeliefDynamics, or a list of them, optional
+        The model that produced the trajectory (one per interval when the gain changes
+        between intervals); needed by :meth:`sample`.
     t0 : float, optional
         Start time (default ``times[0]``).
     """
@@ -227,10 +228,11 @@ class BeliefTrajectory:
             return self[i]
         if self.dynamics is None or self.controls is None:
             raise ValueError("sample() needs the trajectory's dynamics and controls.")
-        dt = self.dynamics.system.dt
+        dyn = self.dynamics
+        dt = (dyn[0] if isinstance(dyn, list) else dyn).system.dt
         k = int(np.floor((self.times[i] - self.t0) / dt + 1e-9))
         k = min(k, self.controls.shape[0] - 1)
-        return self.dynamics.flow(self[i], self.controls[k], tau)
+        return (dyn[k] if isinstance(dyn, list) else dyn).flow(self[i], self.controls[k], tau)
 
     def __repr__(self):
         return f"BeliefTrajectory(N={len(self)}, t=[{self.times[0]:g}, {self.times[-1]:g}])"

@@ -236,10 +236,13 @@ def certify(problem, plan, substeps=None):
         raise ArgumentError(f"plan must be of a belief model with a certified check; the "
                             f"{plan.mode!r} model has none.", "plan")
     check = "certified" if plan.mode == "ct" else problem.check
-    coarse = models.model(problem.replace(substeps=m, check=check), plan.mode,
-                          gain=plan.gain)
-    fine = models.model(problem.replace(substeps=4 * m, check=check), plan.mode,
-                        gain=plan.gain)
+    # one model per gain of the plan (the certified check takes one gain)
+    gains, index = plan.gain_choices()
+    coarse_p = problem.replace(substeps=m, check=check, gains=None)
+    fine_p = problem.replace(substeps=4 * m, check=check, gains=None)
+    coarse_g = [models.model(coarse_p, plan.mode, gain=K) for K in gains]
+    fine_g = [models.model(fine_p, plan.mode, gain=K) for K in gains]
+    fine = fine_g[0]
     tight = problem.risk == "tight"
     cons, c = problem.constraints, problem.quantiles
     dt, k, M = plan.system.dt, plan.n_intervals, cons.n_constraints
@@ -247,11 +250,12 @@ def certify(problem, plan, substeps=None):
     b = problem.start
     x, S, L = b.mean, b.Sigma, b.Lambda
     bounds, risk, sampled, starts = [], [], [], []
-    for u in plan.controls:
+    for u, g in zip(plan.controls, index):
+        coarse = coarse_g[g]
         out = coarse.certify_interval(x, S, L, u)
         bounds.append(out.lower)
         risk.append(out.risk)
-        sampled.append(_exact_h(fine, cons, c, x, S, L, u))
+        sampled.append(_exact_h(fine_g[g], cons, c, x, S, L, u))
         starts.append((x, S, L))
         x, S, L = coarse.end_belief(x, S, L, u)
     bounds = np.array(bounds).reshape(k, m, M)
@@ -278,7 +282,8 @@ def certify(problem, plan, substeps=None):
             j = int(np.argmin(lower[i]))
             s = int(np.argmin(bounds[i, :, j]))
         x, S, L = starts[i]
-        failure = _failure(coarse, cons, c, problem, i, s, j, m, dt, x, S, L, plan.controls[i],
+        failure = _failure(coarse_g[index[i]], cons, c, problem, i, s, j, m, dt, x, S, L,
+                           plan.controls[i],
                            bounds, risk, tight)
     return Certificate(lower, bounds, risk, times, sampled_times, sampled_h, failure,
                        tuple(problem.constraint_names), tuple(cons.kinds), plan.mode, m,

@@ -54,6 +54,8 @@ def problem_to_dict(problem):
     }
     if a["sensing"] is not None:      # absent, not null, so older digests stay the same
         out["sensing"] = a["sensing"].to_dict()
+    if a["gains"] is not None:
+        out["gains"] = [g if isinstance(g, float) else g.tolist() for g in a["gains"]]
     return out
 
 
@@ -85,13 +87,14 @@ def problem_from_dict(data):
         barrier_rate=data.get("barrier_rate"),
         check=data.get("check", "barrier"),
         sensing=None if data.get("sensing") is None else Sensing.from_dict(data["sensing"]),
+        gains=data.get("gains"),
     )
 
 
 # --------------------------------------------------------------------------- TOML
 _TOP_KEYS = {"system", "start", "obstacles", "goal", "bounds", "control_bounds",
              "velocity_bounds", "p_safe", "settings", "planner", "sensing"}
-_SETTINGS = {"substeps", "risk", "check", "barrier_rate", "gain"}
+_SETTINGS = {"substeps", "risk", "check", "barrier_rate", "gain", "gains"}
 _BUILT_IN = {"single_integrator": single_integrator, "double_integrator": double_integrator}
 
 
@@ -122,7 +125,8 @@ def load_toml(path):
         lo = [0.0, 0.0]
         hi = [50.0, 30.0]
         R = 0.01
-        [settings]                   # optional: substeps, risk, check, barrier_rate, gain
+        [settings]                   # optional: substeps, risk, check, barrier_rate, gain,
+                                     # gains (LQR weights or matrices, one chosen per edge)
         [planner]                    # optional: name, mode, time_limit, seed, parameters
 
     The problem is also checked against the belief model of the ``[planner]`` table's mode

@@ -153,6 +153,15 @@ def _sparsity(mask):
     return ca.Sparsity.triplet(mask.shape[0], mask.shape[1], rows.tolist(), cols.tolist())
 
 
+def _unpack_check(M, sp, N, shared):
+    """The entries of ``M`` (one matrix, or a stack of ``N``) outside the pattern ``sp``."""
+    mask = np.zeros((sp.size1(), sp.size2()), dtype=bool)
+    r, c = sp.get_triplet()
+    mask[r, c] = True
+    M = np.asarray(M, float)
+    return (M if shared else M.reshape(N, *mask.shape))[..., ~mask]
+
+
 def _pack(M, sp):
     """Non-zeros of ``M`` in CasADi's (column-major) order for sparsity ``sp``."""
     return np.ascontiguousarray(np.asarray(M, float).ravel(order="F")[sp.find()])
@@ -170,7 +179,7 @@ class _Layout:
         self.shared.append(shared)
 
 
-def _build_layout(dyn, cons, tables, check="barrier"):
+def _build_layout(dyn, cons, tables, check="barrier", dense_gain=False):
     s = dyn.system
     n, m, p = s.n_states, s.n_controls, s.n_outputs
     lay = _Layout()
@@ -182,7 +191,7 @@ def _build_layout(dyn, cons, tables, check="barrier"):
     lay.add("A", _pattern(s.A))
     lay.add("B", _pattern(s.B))
     lay.add("D", _pattern(s.process_noise))
-    lay.add("K", _pattern(dyn.K))
+    lay.add("K", dense(m, n) if dense_gain else _pattern(dyn.K))
     lay.add("C", _pattern(s.C))
     lay.add("R", dense(p, p))          # dense: a sensing region's R may fill it
     lay.add("meas", dense(1, 1))       # 1: the Kalman update at the end, 0: none
@@ -190,7 +199,8 @@ def _build_layout(dyn, cons, tables, check="barrier"):
     lay.add("Phi", _pattern(tables.Phi) | eye, shared=False)
     lay.add("Psi", _pattern(tables.Psi), shared=False)
     lay.add("W", _pattern(tables.W), shared=False)
-    lay.add("Phi_cl", _pattern(tables.Phi_cl) | eye, shared=False)
+    lay.add("Phi_cl", dense(n, n) if dense_gain else _pattern(tables.Phi_cl) | eye,
+            shared=False)
     d = len(cons.position)
     lay.add("box_lo", dense(d, cons.n_boxes))
     lay.add("box_hi", dense(d, cons.n_boxes))
@@ -550,6 +560,9 @@ class IntervalKernel:
         Grid tables to use instead of ``dynamics.flow_tables(substeps)``; the grid then has
         ``len(tables.taus)`` points. The discrete-time model passes its two-point grid
         ``(I, F)`` here (required for a :class:`~symgbt.DiscreteBeliefDynamics`).
+    dense_gain : bool
+        Compile ``K`` and the closed-loop table ``Φ_cl`` dense, so that any gain can be
+        loaded (:meth:`gain_buffers`, :meth:`load`) without a recompile.
 
     Raises
     ------
@@ -558,7 +571,8 @@ class IntervalKernel:
     """
 
     def __init__(self, dynamics, constraints, quantiles, substeps=10, barrier_rate=None,
-                 risk="uniform", check="barrier", backend="auto", tables=None):
+                 risk="uniform", check="barrier", backend="auto", tables=None,
+                 dense_gain=False):
         if not isinstance(dynamics, BeliefDynamics | DiscreteBeliefDynamics):
             raise ArgumentTypeError(
                 "dynamics must be a BeliefDynamics or DiscreteBeliefDynamics; got "
@@ -586,7 +600,8 @@ class IntervalKernel:
                              else as_positive("barrier_rate", barrier_rate))
         M = constraints.n_constraints
         self.quantiles = _certifiable(as_vector("quantiles", quantiles, size=M), self.check)
-        self._layout = _build_layout(dynamics, constraints, self.tables, self.check)
+        self._layout = _build_layout(dynamics, constraints, self.tables, self.check,
+                                     dense_gain)
         N = self.tables.taus.shape[0]
         key = _signature(dynamics, constraints, self._layout, risk, check, N)
         self.name = f"symgbt_{key}"
@@ -687,6 +702,37 @@ class IntervalKernel:
                 _pack(growth.T, self._layout.sparsity[self._layout.names.index("grow")]))
 
     # ---------------------------------------------------------- evaluation
+    def gain_buffers(self, K, Phi_cl):
+        """The kernel's inputs for another feedback gain, packed once for :meth:`load`.
+
+        Parameters
+        ----------
+        K : ndarray, shape (m, n)
+            The gain.
+        Phi_cl : ndarray, shape (N, n, n)
+            The closed-loop flow ``e^{(A − BK)τ_j}`` on the grid (the gain's tables).
+
+        Returns
+        -------
+        dict
+        """
+        sp = dict(zip(self._layout.names, self._layout.sparsity))
+        N = self.tables.taus.shape[0]
+        out = {"K": _pack(K, sp["K"]),
+               "Phi_cl": np.concatenate([_pack(Phi_cl[j], sp["Phi_cl"]) for j in range(N)])}
+        for name, v in out.items():
+            if v.shape != self._in[name].shape or not np.allclose(
+                    _unpack_check(K if name == "K" else Phi_cl, sp[name], N, name == "K"), 0):
+                raise ArgumentError(f"{name} must fit the kernel's sparsity pattern; build "
+                                    "the kernel with dense_gain=True to load other gains.",
+                                    name)
+        return out
+
+    def load(self, buffers):
+        """Copy input buffers (from :meth:`gain_buffers`) into the kernel's inputs."""
+        for name, v in buffers.items():
+            self._in[name][:] = v
+
     def set_measurement(self, R):
         """The measurement at the interval's end, for the next calls.
 

@@ -314,8 +314,9 @@ class _Simulator:
         n = s.n_states
         self.controls = plan.controls
         self.n_intervals = self.controls.shape[0]
-        model = models.model(problem, plan.mode, gain=plan.gain)
-        self.controller = model.feedback(self.controls, fine_steps)
+        gains, index = plan.gain_choices()
+        model = models.model(problem, plan.mode, gain=gains)
+        self.controller = model.feedback(self.controls, fine_steps, gains=index)
         Phi, Psi, W = exact_flow(s.A, s.B, s.process_noise, h)
         self.Phi_T = Phi.T.copy()
         self.noise_T = sqrt_psd(W).T.copy()               # W = R Rᵀ, R symmetric

@@ -70,6 +70,9 @@ class Plan:
     schedule : Schedule, optional
         The measurement at each of ``t_1 .. t_k`` (its ``R``, or none) when the problem has
         sensing regions; None: the system's ``R`` at every one.
+    gains : array_like, shape (k, m, n), optional
+        The feedback gain of each interval, when the planner chose one per edge
+        (``Problem(gains=...)``); None: ``gain`` for every interval.
 
     Attributes
     ----------
@@ -77,6 +80,8 @@ class Plan:
         Whether the plan's belief has a measurement at each of ``t_1 .. t_k``.
     measurement_noise : ndarray, shape (k, p, p)
         The ``R`` of each (zeros where nothing is measured).
+    gains : ndarray, shape (k, m, n)
+        The feedback gain of each interval (``gain`` repeated for a fixed gain).
 
     Raises
     ------
@@ -86,7 +91,7 @@ class Plan:
     """
 
     def __init__(self, mode, system, gain, controls, belief, substeps=10, problem_digest=None,
-                 schedule=None):
+                 schedule=None, gains=None):
         self._model = models.model_class(mode)
         if not isinstance(system, LinearSystem):
             raise ArgumentTypeError(
@@ -119,6 +124,30 @@ class Plan:
                 raise DimensionError(f"schedule must hold {k} measurements (one per "
                                      f"interval); got {len(schedule)}.", "schedule")
         self.schedule = schedule
+        self._gains = None if gains is None else as_array(
+            "gains", gains, shape=(k, system.n_controls, system.n_states))
+
+    @property
+    def gains(self):
+        """The feedback gain of each interval, shape (k, m, n)."""
+        if self._gains is None:
+            return np.repeat(self.gain[None], self.n_intervals, axis=0)
+        return self._gains
+
+    def gain_choices(self):
+        """The distinct gains of the plan and which one each interval uses.
+
+        Returns
+        -------
+        gains : ndarray, shape (G, m, n)
+        index : ndarray of int, shape (k,)
+        """
+        if self._gains is None:
+            return self.gain[None], np.zeros(self.n_intervals, dtype=np.int64)
+        if self.n_intervals == 0:
+            return self.gain[None], np.zeros(0, dtype=np.int64)
+        G, index = np.unique(self._gains, axis=0, return_inverse=True)
+        return G, index.reshape(-1)
 
     @property
     def measured(self):
@@ -136,7 +165,7 @@ class Plan:
         return self.schedule.matrices(p)
 
     @classmethod
-    def from_model(cls, model, controls):
+    def from_model(cls, model, controls, gains=None):
         """The plan of ``controls`` under a belief model, from its problem's start.
 
         Parameters
@@ -145,6 +174,8 @@ class Plan:
             The model (:func:`symgbt.models.model`).
         controls : array_like, shape (k, m)
             Nominal controls.
+        gains : array_like of int, shape (k,), optional
+            The index of each interval's gain in ``model.gains`` (0 by default).
 
         Returns
         -------
@@ -153,8 +184,15 @@ class Plan:
         m = model.system.n_controls
         controls = np.zeros((0, m)) if np.size(controls) == 0 else \
             as_array("controls", controls, shape=(None, m))
-        return cls(model.mode, model.system, model.gain, controls, model.trajectory(controls),
-                   model.substeps, problem_digest(model.problem), model.schedule(controls))
+        per = None
+        gain = model.gain
+        if model.n_gains > 1:
+            index = model._gain_indices(gains, len(controls))
+            per = model.gains[index]
+            gain = per[0] if len(per) else gain
+        return cls(model.mode, model.system, gain, controls,
+                   model.trajectory(controls, gains), model.substeps,
+                   problem_digest(model.problem), model.schedule(controls), per)
 
     @classmethod
     def from_controls(cls, problem, controls, mode="ct", gain=None):
@@ -221,6 +259,7 @@ class Plan:
             "problem_digest": self.problem_digest,
             "schedule": None if self.schedule is None else [
                 None if R is None else np.asarray(R).tolist() for R in self.schedule.noises],
+            "gains": None if self._gains is None else self._gains.tolist(),
         }
 
     @classmethod
@@ -238,16 +277,24 @@ class Plan:
         """
         system = LinearSystem.from_dict(data["system"])
         gain = np.array(data["gain"], dtype=float)
-        dynamics = models.model_class(data["mode"]).belief_dynamics(system, gain)
+        cls_ = models.model_class(data["mode"])
         b = data["belief"]
         controls = np.array(data["controls"], dtype=float).reshape(-1, system.n_controls)
+        gains = data.get("gains")
+        if gains is None:
+            dynamics = cls_.belief_dynamics(system, gain)
+        else:
+            gains = np.array(gains, dtype=float).reshape(-1, *gain.shape)
+            made = {}
+            dynamics = [made.setdefault(K.tobytes(), cls_.belief_dynamics(system, K))
+                        for K in gains]
         traj = BeliefTrajectory(b["times"], b["means"], b["Sigma"], b["Lambda"],
                                 controls=controls, dynamics=dynamics, t0=b["t0"])
         sched = data.get("schedule")
         if sched is not None:
             sched = Schedule([None if R is None else np.array(R, dtype=float) for R in sched])
         return cls(data["mode"], system, gain, controls, traj, data.get("substeps", 10),
-                   data.get("problem_digest"), sched)
+                   data.get("problem_digest"), sched, gains)
 
     def differences(self, problem):
         """The parts of ``problem`` that differ from the problem the plan was made for.

@@ -239,12 +239,13 @@ def plot_barriers(problem, plan, ax=None):
 
         _, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     a1, a2, a3 = ax
-    model = models.model(problem, plan.mode, gain=plan.gain)
+    gains, index = plan.gain_choices()
+    model = models.model(problem, plan.mode, gain=gains)
     stride = plan.belief.stride
     H, D, R, T = [], [], [], []
     for k, u in enumerate(plan.controls):
         b = plan.belief[k * stride]
-        out = model.reference(b.mean, b.Sigma, b.Lambda, u, risk="tight")
+        out = model.reference(b.mean, b.Sigma, b.Lambda, u, risk="tight", gain=index[k])
         H.append(out.h)
         D.append(out.condition)
         R.append(quantile_risk(out.capacity).sum(axis=1))

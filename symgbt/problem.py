@@ -29,6 +29,7 @@ from .barriers import CHECKS, RISKS, capacity, quantile_risk, risk_quantile, uni
 from .belief import GaussianBelief
 from .constraints import Constraints, GoalTest
 from .errors import (
+    ArgumentError,
     ArgumentTypeError,
     DimensionError,
     InfeasibleStartError,
@@ -82,6 +83,12 @@ class Problem:
     sensing : Sensing, optional
         Where the sensor measures, and with which ``R`` (:class:`symgbt.Sensing`); the
         system's ``R`` at every measurement time by default.
+    gains : sequence, optional
+        Feedback gains the planners choose from, one per edge (sampled like a control).
+        Each is a positive number ``ρ``, the LQR gain with weights ``Q = I``, ``R = ρ I``
+        (continuous LQR for the continuous-time model, discrete LQR for the discrete-time
+        baseline), or an ``(m, n)`` matrix, a gain of the continuous-time controller (which
+        the discrete-time model refuses). None (default): one gain, ``gain``.
 
     Raises
     ------
@@ -102,7 +109,7 @@ class Problem:
 
     def __init__(self, system, start, obstacles, goal, bounds, control_bounds, p_safe,
                  gain=None, velocity_bounds=None, substeps=10, risk="uniform",
-                 barrier_rate=None, check="barrier", sensing=None):
+                 barrier_rate=None, check="barrier", sensing=None, gains=None):
         if not isinstance(system, LinearSystem):
             raise ArgumentTypeError(
                 f"system must be a LinearSystem; got {type(system).__name__}.", "system")
@@ -156,6 +163,7 @@ class Problem:
                                         f"{type(sensing).__name__}.", "sensing")
             sensing.validate(system)
         self.sensing = sensing
+        self.gains = None if gains is None else _check_gains(system, gains)
         self.constraints = Constraints.build(
             system, self.obstacles, control_bounds=control_bounds, workspace=bounds,
             velocity_bounds=velocity_bounds,
@@ -229,7 +237,7 @@ class Problem:
                     goal=self.goal, bounds=self.bounds, control_bounds=self.control_bounds,
                     p_safe=self.p_safe, gain=self.gain, velocity_bounds=self.velocity_bounds,
                     substeps=self.substeps, risk=self.risk, barrier_rate=self.barrier_rate,
-                    check=self.check, sensing=self.sensing)
+                    check=self.check, sensing=self.sensing, gains=self.gains)
 
     @property
     def _default_rate(self):
@@ -284,6 +292,28 @@ class Problem:
                     f"{risks.sum():.4g}, most of it from {names[j]} "
                     f"(risk {risks[j]:.4g}, margin {margin[j]:.4g}, σ = {sigma[j]:.4g}).",
                     "start")
+
+
+def _check_gains(system, gains):
+    """The gain choices as a tuple of floats (LQR weights) and (m, n) arrays."""
+    if isinstance(gains, str | np.ndarray) and np.ndim(gains) != 3:
+        raise ArgumentTypeError(f"gains must be a sequence of LQR weights or gain matrices; "
+                                f"got {type(gains).__name__}.", "gains")
+    try:
+        items = list(gains)
+    except TypeError:
+        raise ArgumentTypeError(f"gains must be a sequence of LQR weights or gain matrices; "
+                                f"got {type(gains).__name__}.", "gains") from None
+    if not items:
+        raise ArgumentError("gains must hold at least one gain; got an empty sequence.",
+                            "gains")
+    out = []
+    for i, g in enumerate(items):
+        if np.ndim(g) == 0:
+            out.append(as_positive(f"gains[{i}]", g))
+        else:
+            out.append(check_gain(system, g, f"gains[{i}]"))
+    return tuple(out)
 
 
 def _check_polytope(name, value, dim):

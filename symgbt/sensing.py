@@ -151,6 +151,8 @@ class Sensing:
         int or ndarray of int
         """
         if np.ndim(position) == 1:
+            if not self._slices:
+                return -1
             ok = self._H_all @ position <= self._g_all
             for i, (a, b) in enumerate(self._slices):
                 if ok[a:b].all():

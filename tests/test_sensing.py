@@ -8,7 +8,6 @@ from scipy.linalg import expm
 
 import symgbt as sg
 from symgbt.errors import CovarianceError, DimensionError, ProblemFileError
-from symgbt.kernels import interval_reference
 from symgbt.planners.termination import FirstSolution, TimeLimit
 
 DIRECT_GAP = ((25.0, 35.0), (18.0, 22.0))
@@ -328,3 +327,25 @@ def test_the_w2_distance_is_never_nan_for_equal_and_near_equal_covariances(rng):
             assert np.isfinite(sg.wasserstein2(np.zeros(2), G, np.zeros(2), other))
     G = np.diag([1e8, 1e-8])
     assert bures2(G, G) >= 0.0 and np.isfinite(np.sqrt(bures2(G, G)))
+
+
+@pytest.mark.parametrize("scene", sg.benchmarks.scene_names())
+def test_every_gbt_scene_is_solved_and_keeps_its_chance_constraint(scene):
+    p = sg.benchmarks.problem(scene)
+    res = sg.plan(p, sg.RRT(**sg.benchmarks.planner_settings(scene)), "ct", seed=0,
+                  time_limit=60)
+    assert res.solved
+    assert len(res.plan.measured) == res.plan.n_intervals
+    rep = sg.montecarlo.evaluate(p, res.plan, n_rollouts=300, seed=0)
+    assert rep.max_violation_probability <= p.p_safe
+    s = p.sensing
+    assert s.sensor(np.array([95.0, 95.0])) in (-1, 0)
+    assert np.all(s.sensor(np.array([[1.0, 1.0], [60.0, 10.0]])) >= -1)
+
+
+def test_anchor_gain_conversion():
+    dt, g = 0.1, 0.7
+    Kd = sg.benchmarks.anchor_gain("dt", dt, g)
+    Kc = sg.benchmarks.anchor_gain("ct", dt, g)
+    np.testing.assert_allclose(np.eye(2) - dt * Kd, (1 - g) * np.eye(2))  # held over Δt
+    np.testing.assert_allclose(expm(-Kc * dt), (1 - g) * np.eye(2))      # continuous

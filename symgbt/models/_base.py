@@ -118,7 +118,9 @@ class BeliefModel(ABC):
     constraints : Constraints
         Its constraints (order, names and kinds).
     gain : ndarray, shape (m, n)
-        The feedback gain of the controller the model assumes.
+        The feedback gain of the controller the model assumes (the first of :attr:`gains`).
+    gains : ndarray, shape (G, m, n)
+        The gains a planner chooses from per edge (``G = 1`` for a fixed gain).
     end : tuple of ndarray
         The belief ``(mean, Sigma, Lambda)`` after the update at the end of the interval
         last checked (views that the next check overwrites).
@@ -184,8 +186,11 @@ class BeliefModel(ABC):
             distance the mean can move in one edge of ``max_steps`` intervals.
         """
 
+    #: How many feedback gains the planner chooses from per edge (:attr:`gains`).
+    n_gains = 1
+
     @abstractmethod
-    def check(self, mean, Sigma, Lambda, u):
+    def check(self, mean, Sigma, Lambda, u, gain=0):
         """Check one measurement interval from a belief under a nominal control.
 
         Parameters
@@ -196,6 +201,8 @@ class BeliefModel(ABC):
             Covariances at the interval's start (after the previous update).
         u : ndarray, shape (m,)
             Nominal control.
+        gain : int
+            Which of the model's gains feeds back over the interval (``0 .. n_gains − 1``).
 
         Returns
         -------
@@ -269,7 +276,7 @@ class BeliefModel(ABC):
                             f"controls; the {self.mode!r} model is not, so it has no convex "
                             f"refinement.", "plan")
 
-    def end_belief(self, mean, Sigma, Lambda, u):
+    def end_belief(self, mean, Sigma, Lambda, u, gain=0):
         """The belief after the update at the end of one interval.
 
         Parameters
@@ -280,23 +287,27 @@ class BeliefModel(ABC):
             Covariances at the interval's start.
         u : ndarray, shape (m,)
             Nominal control.
+        gain : int
+            Which of the model's gains.
 
         Returns
         -------
         mean, Sigma, Lambda : ndarray
         """
-        self.check(mean, Sigma, Lambda, u)
+        self.check(mean, Sigma, Lambda, u, gain)
         return tuple(a.copy() for a in self.end)
 
     # ---------------------------------------------------------------- plans
     @abstractmethod
-    def trajectory(self, controls):
+    def trajectory(self, controls, gains=None):
         """The expected belief from the problem's start under ``controls``.
 
         Parameters
         ----------
         controls : array_like, shape (k, m)
             One nominal control per measurement interval.
+        gains : array_like of int, shape (k,), optional
+            The gain index of each interval; 0 (the first gain) by default.
 
         Returns
         -------
@@ -358,7 +369,7 @@ class BeliefModel(ABC):
 
     # ---------------------------------------------------------------- closed loop
     @abstractmethod
-    def feedback(self, controls, fine_steps):
+    def feedback(self, controls, fine_steps, gains=None):
         """The controller the plan assumes, for the Monte-Carlo simulation.
 
         Parameters
@@ -367,6 +378,8 @@ class BeliefModel(ABC):
             The plan's nominal controls.
         fine_steps : int
             Fine steps per measurement interval.
+        gains : array_like of int, shape (k,), optional
+            The gain index of each interval; 0 by default.
 
         Returns
         -------

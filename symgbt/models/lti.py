@@ -39,7 +39,8 @@ from ..dynamics import BeliefDynamics, DiscreteBeliefDynamics, kalman_update
 from ..errors import ArgumentError, InfeasibleControlError, InvalidGoalError
 from ..geometry import Box
 from ..kernels import CertificationFlow, IntervalKernel, certified_reference, interval_reference
-from ..systems import check_gain, dlqr_gain
+from ..sensing import Schedule
+from ..systems import check_gain, dlqr_gain, lqr_gain
 from ._base import AffineBelief, BeliefModel
 
 __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
@@ -56,8 +57,10 @@ class _Feedback:
     ----------
     system : LinearSystem
         The system.
-    gain : ndarray, shape (m, n)
-        The feedback gain.
+    gains : ndarray, shape (G, m, n)
+        The feedback gains.
+    index : ndarray of int, shape (k,)
+        The gain of each interval.
     controls : ndarray, shape (k, m)
         The nominal controls.
     step : float
@@ -68,13 +71,14 @@ class _Feedback:
 
     held = False
 
-    def __init__(self, system, gain, controls, step, fine_steps):
+    def __init__(self, system, gains, index, controls, step, fine_steps):
         self.controls = controls
-        self.gain_T = gain.T.copy()
+        self.index = index
+        self.gains_T = np.swapaxes(gains, 1, 2).copy()
 
     def control(self, k, d):
         """The control at ``t_k`` for deviations ``d`` (shape (c, n)); shape (c, m)."""
-        return self.controls[k] - d @ self.gain_T
+        return self.controls[k] - d @ self.gains_T[self.index[k]]
 
     def begin(self, k, d):
         """Start interval ``k`` with the deviations ``d`` at ``t_k`` (after its update)."""
@@ -89,16 +93,18 @@ class _Feedback:
 class ContinuousFeedback(_Feedback):
     """``u(t) = ǔ_k − K d(t)`` on the continuously predicted estimate, ``ḋ = (A − BK) d``."""
 
-    def __init__(self, system, gain, controls, step, fine_steps):
-        super().__init__(system, gain, controls, step, fine_steps)
-        self.closed_T = expm((system.A - system.B @ gain) * step).T.copy()
+    def __init__(self, system, gains, index, controls, step, fine_steps):
+        super().__init__(system, gains, index, controls, step, fine_steps)
+        self.closed_T = [expm((system.A - system.B @ K) * step).T.copy() for K in gains]
 
     def begin(self, k, d):
         self._uk = self.controls[k]
+        g = self.index[k]
+        self._closed_T, self._gain_T = self.closed_T[g], self.gains_T[g]
 
     def step(self, j, d):
-        d = d @ self.closed_T
-        return d, self._uk - d @ self.gain_T
+        d = d @ self._closed_T
+        return d, self._uk - d @ self._gain_T
 
 
 class HeldFeedback(_Feedback):
@@ -108,21 +114,22 @@ class HeldFeedback(_Feedback):
 
     held = True
 
-    def __init__(self, system, gain, controls, step, fine_steps):
-        super().__init__(system, gain, controls, step, fine_steps)
+    def __init__(self, system, gains, index, controls, step, fine_steps):
+        super().__init__(system, gains, index, controls, step, fine_steps)
         n = system.n_states
-        D = np.empty((fine_steps + 1, n, n))               # Φ(τ_j) − Ψ(τ_j) K_d
+        D = np.empty((len(gains), fine_steps + 1, n, n))     # Φ(τ_j) − Ψ(τ_j) K_d
         for j in range(fine_steps + 1):
             P, Q, _ = exact_flow(system.A, system.B, np.zeros((n, n)), j * step)
-            D[j] = P - Q @ gain
-        self.held_T = np.swapaxes(D, 1, 2).copy()
+            D[:, j] = P - Q @ gains
+        self.held_T = np.swapaxes(D, 2, 3).copy()
 
     def begin(self, k, d):
         self._dk = d
         self._u = self.control(k, d)
+        self._held_T = self.held_T[self.index[k]]
 
     def step(self, j, d):
-        return self._dk @ self.held_T[j], self._u
+        return self._dk @ self._held_T[j], self._u
 
 
 class _LTIModel(BeliefModel):
@@ -136,16 +143,31 @@ class _LTIModel(BeliefModel):
     def __init__(self, problem, gain=None, backend="auto"):
         super().__init__(problem, backend)
         self.system = problem.system
-        if gain is None:
-            K = self._default_gain(problem)
+        if gain is None and problem.gains is not None:
+            Ks = [self._choice_gain(problem, g, i) for i, g in enumerate(problem.gains)]
+            self._gain_label = "every gain of problem.gains"
+        elif gain is None:
+            Ks = [self._default_gain(problem)]
             self._gain_label = self._gain_name
+        elif np.ndim(gain) == 3:
+            Ks = [check_gain(problem.system, g, f"gain[{i}]", discrete=self._discrete)
+                  for i, g in enumerate(gain)]
+            self._gain_label = "the given gains"
         else:
-            K = check_gain(problem.system, gain, "gain", discrete=self._discrete)
+            Ks = [check_gain(problem.system, gain, "gain", discrete=self._discrete)]
             self._gain_label = "the given gain"
-        self.dynamics = self.belief_dynamics(self.system, K)
-        self.gain = self.dynamics.K
+        if len(Ks) > 1 and problem.check == "certified":
+            raise ArgumentError("check must be 'barrier' or 'dense' with several gains (the "
+                                "certified check takes one); got 'certified'.", "check")
+        #: The belief dynamics of each gain the planner may choose (one for a fixed gain).
+        self.gain_dynamics = [self.belief_dynamics(self.system, K) for K in Ks]
+        self.dynamics = self.gain_dynamics[0]
+        self.gains = np.array([d.K for d in self.gain_dynamics])
+        self.gain = self.gains[0]
         self.substeps = problem.substeps
-        self.tables = self._grid_tables()
+        self.gain_tables = [self._grid_tables(d) for d in self.gain_dynamics]
+        self.tables = self.gain_tables[0]
+        self._gain_loaded = 0
         self.sensing = problem.sensing
         self._pos = list(problem.system.position)
         self._sensor = None             # the sensor the kernel's buffers hold
@@ -172,21 +194,55 @@ class _LTIModel(BeliefModel):
     def _default_gain(cls, problem):
         raise NotImplementedError
 
-    def _grid_tables(self):
+    def _grid_tables(self, dynamics=None):
         raise NotImplementedError
+
+    def _choice_gain(self, problem, choice, i):
+        raise NotImplementedError
+
+    @property
+    def n_gains(self):
+        """How many gains the planner chooses from (1 for a fixed gain)."""
+        return len(self.gain_dynamics)
 
     def _dense_tables(self):
         """The exact flow on the dense grid of one interval (what the nominal path uses)."""
         raise NotImplementedError
 
-    def trajectory(self, controls):
+    def trajectory(self, controls, gains=None):
         start = self.problem.start
         controls = np.asarray(controls, dtype=float).reshape(-1, self.system.n_controls)
         if len(controls) == 0:  # the start already meets the goal test
             return BeliefTrajectory([0.0], start.mean[None], start.Sigma[None],
                                     start.Lambda[None], controls=controls,
                                     dynamics=self.dynamics)
-        return self._propagate(start, controls, self.schedule(controls))
+        schedule = self.schedule(controls)
+        gains = self._gain_indices(gains, len(controls))
+        if not gains.any():
+            return self._propagate(self.dynamics, start, controls, schedule)
+        # runs of one gain, each propagated by its dynamics, joined at their measurements
+        cuts = [0] + (np.flatnonzero(np.diff(gains)) + 1).tolist() + [len(gains)]
+        parts, b, dyn = [], start, []
+        for a, z in zip(cuts[:-1], cuts[1:]):
+            sub = None if schedule is None else Schedule(schedule.noises[a:z])
+            d = self.gain_dynamics[gains[a]]
+            part = self._propagate(d, b, controls[a:z], sub, t0=a * self.system.dt)
+            parts.append(part if not parts else _tail(part))
+            b = part.final
+            dyn += [d] * (z - a)
+        cat = lambda name: np.concatenate([getattr(q, name) for q in parts])  # noqa: E731
+        return BeliefTrajectory(cat("times"), cat("means"), cat("Sigma"), cat("Lambda"),
+                                controls=controls, dynamics=dyn, t0=0.0)
+
+    def _gain_indices(self, gains, k):
+        """The gain index of each of ``k`` intervals (zeros for a fixed gain)."""
+        if gains is None:
+            return np.zeros(k, dtype=np.int64)
+        g = np.asarray(gains, dtype=np.int64).reshape(-1)
+        if g.shape != (k,) or g.min(initial=0) < 0 or g.max(initial=0) >= self.n_gains:
+            raise ArgumentError(f"gains must hold one index in 0 .. {self.n_gains - 1} per "
+                                f"interval ({k}); got {np.asarray(gains).tolist()!r}.", "gains")
+        return g
 
     # ---------------------------------------------------------------- sensing
     def schedule(self, controls):
@@ -244,7 +300,7 @@ class _LTIModel(BeliefModel):
         return out + ([self.sensing.outside] if self.sensing.outside is not None else [])
 
     # ---------------------------------------------------------------- steady state
-    def steady_state(self, start=None, max_intervals=1000, tol=1e-12, R=None):
+    def steady_state(self, start=None, max_intervals=1000, tol=1e-12, R=None, gain=0):
         """The periodic steady state of the covariances under repeated intervals.
 
         Parameters
@@ -254,6 +310,8 @@ class _LTIModel(BeliefModel):
             it is returned too.
         R : ndarray, optional
             The measurement covariance of every interval; the system's by default.
+        gain : int
+            Which of the model's gains (:attr:`gains`).
         max_intervals : int
             Iteration cap.
         tol : float
@@ -266,7 +324,7 @@ class _LTIModel(BeliefModel):
             (total covariance at a measurement time, after the update) and
             ``Lambda_transient`` (every grid point of every interval until convergence).
         """
-        tab, C = self.tables, self.system.C
+        tab, C = self.gain_tables[gain], self.system.C
         R = self.system.R if R is None else R
         n = self.system.n_states
         S, L = np.zeros((n, n)), np.zeros((n, n))
@@ -306,11 +364,13 @@ class _LTIModel(BeliefModel):
         if not sensors:     # nothing is measured anywhere: no steady state to test
             return
         # With sensing regions these are necessary conditions: the best sensor must pass.
-        steadies = [self.steady_state(R=R) for R in sensors]
+        # and so must the best gain
+        steadies = [(g, self.steady_state(R=R, gain=g)) for R in sensors
+                    for g in range(self.n_gains)]
         pos = list(self.system.position)
         inside = p.goal.intersect(p.bounds)
         risk = min(goal_risk(p.goal, inside.chebyshev_center, st["Gamma_meas"][np.ix_(pos, pos)])
-                   for st in steadies)
+                   for _, st in steadies)
         if risk > p.p_safe:
             raise InvalidGoalError(
                 f"goal must be large enough for the goal test P(x in goal) >= 1 - p_safe; even "
@@ -318,7 +378,8 @@ class _LTIModel(BeliefModel):
                 f"{risk:.3g} > p_safe = {p.p_safe:g} outside it.", "goal")
         U = p.control_bounds
         Hn, gn = U.unit_faces
-        sig = np.min([control_spread(U, self.gain, st["Lambda"]) for st in steadies], axis=0)
+        sig = np.min([control_spread(U, self.gains[g], st["Lambda"]) for g, st in steadies],
+                     axis=0)
         ctrl = ~p.state_columns
         if p.risk == "uniform":
             c = p.quantiles[ctrl]
@@ -355,7 +416,7 @@ class _LTIModel(BeliefModel):
             self._build_kernel()
         return self._kernel
 
-    def reference(self, mean, Sigma, Lambda, u, risk=None):
+    def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
         """The interval of :meth:`check` evaluated by the numpy reference (no kernel).
 
         Parameters
@@ -369,6 +430,8 @@ class _LTIModel(BeliefModel):
         risk : {"uniform", "tight"}, optional
             The problem's allocation by default; ``"tight"`` adds each constraint's
             capacity and the risk needed per grid point.
+        gain : int
+            Which of the model's gains.
 
         Returns
         -------
@@ -376,16 +439,20 @@ class _LTIModel(BeliefModel):
             On the model's grid (:attr:`tables`).
         """
         p = self.problem
-        return interval_reference(self.dynamics, p.constraints, p.quantiles, mean, Sigma,
-                                  Lambda, u, risk=p.risk if risk is None else risk,
-                                  tables=self.tables, R=self.end_noise(mean, u),
+        return interval_reference(self.gain_dynamics[gain], p.constraints, p.quantiles, mean,
+                                  Sigma, Lambda, u, risk=p.risk if risk is None else risk,
+                                  tables=self.gain_tables[gain], R=self.end_noise(mean, u),
                                   **self._check_settings())
 
     def _build_kernel(self):
         p = self.problem
         k = IntervalKernel(self.dynamics, p.constraints, p.quantiles, risk=p.risk,
-                           backend=self.backend, tables=self.tables, **self._check_settings())
+                           backend=self.backend, tables=self.tables,
+                           dense_gain=self.n_gains > 1, **self._check_settings())
         self._kernel = k
+        self._gain_buffers = [k.gain_buffers(K, tab.Phi_cl)
+                              for K, tab in zip(self.gains, self.gain_tables)]
+        self._gain_loaded = 0
         self._sensor = None
         out = k._result
         self._h, self._cond = out.h, out.condition
@@ -418,6 +485,9 @@ class _LTIModel(BeliefModel):
                                    p.quantiles, mean, Sigma, Lambda, u, risk=p.risk)
 
     def affine_belief(self, n_intervals):
+        if self.n_gains > 1:
+            raise ArgumentError("plan must be of a problem with one gain for a convex "
+                                "refinement; got a problem with several gains.", "plan")
         if self.sensing is not None:
             raise ArgumentError("plan must be of a problem without sensing regions for a "
                                 "convex refinement: where the robot measures depends on the "
@@ -451,17 +521,20 @@ class _LTIModel(BeliefModel):
             stack(Cc, (len(cp), m, m)), stack(Cd, (len(cp), m, m)) if rate is not None
             else None, rate, s.A, s.B, dense.Phi, dense.Psi, S + L)
 
-    def end_belief(self, mean, Sigma, Lambda, u):
-        out = self.reference(mean, Sigma, Lambda, u)
+    def end_belief(self, mean, Sigma, Lambda, u, gain=0):
+        out = self.reference(mean, Sigma, Lambda, u, gain=gain)
         return out.mean, out.Sigma, out.Lambda
 
     def prepare(self):
         if self._kernel is None:
             self._build_kernel()
 
-    def check(self, mean, Sigma, Lambda, u):
+    def check(self, mean, Sigma, Lambda, u, gain=0):
         if self._kernel is None:
             self._build_kernel()
+        if gain != self._gain_loaded:
+            self._kernel.load(self._gain_buffers[gain])
+            self._gain_loaded = gain
         self._x[:] = mean
         self._Sv[...] = Sigma
         self._Lv[...] = Lambda
@@ -475,8 +548,10 @@ class _LTIModel(BeliefModel):
         return self._verdict()
 
     # ---------------------------------------------------------------- closed loop
-    def feedback(self, controls, fine_steps):
-        return self._feedback_type(self.system, self.gain, np.asarray(controls, float),
+    def feedback(self, controls, fine_steps, gains=None):
+        controls = np.asarray(controls, float)
+        gains = self._gain_indices(gains, len(controls))
+        return self._feedback_type(self.system, self.gains, gains, controls,
                                    self.system.dt / fine_steps, fine_steps)
 
 
@@ -501,6 +576,11 @@ class ContinuousLTI(_LTIModel):
     def _default_gain(cls, problem):
         return problem.gain
 
+    def _choice_gain(self, problem, choice, i):
+        if isinstance(choice, float):   # the LQR weights Q = I, R = ρ I
+            return lqr_gain(problem.system, Ru=choice * np.eye(problem.system.n_controls))
+        return choice
+
     _dynamics_type = BeliefDynamics
 
     @classmethod
@@ -511,14 +591,15 @@ class ContinuousLTI(_LTIModel):
     def dense_means(cls, plan):
         return plan.belief.means                 # the belief's own grid is the dense one
 
-    def _grid_tables(self):
-        return self.dynamics.flow_tables(self.substeps)
+    def _grid_tables(self, dynamics=None):
+        return (dynamics or self.dynamics).flow_tables(self.substeps)
 
-    _dense_tables = _grid_tables
+    def _dense_tables(self):
+        return self._grid_tables()
 
-    def _propagate(self, start, controls, schedule):
-        return self.dynamics.propagate(start, controls, substeps=self.substeps,
-                                       schedule=schedule)
+    def _propagate(self, dynamics, start, controls, schedule, t0=0.0):
+        return dynamics.propagate(start, controls, substeps=self.substeps, schedule=schedule,
+                                  t0=t0)
 
     def _control_points(self):
         return np.arange(self.tables.taus.shape[0])     # every grid point
@@ -579,6 +660,13 @@ class DiscreteLTI(_LTIModel):
     def _default_gain(cls, problem):
         return dlqr_gain(problem.system)
 
+    def _choice_gain(self, problem, choice, i):
+        if isinstance(choice, float):   # the discrete LQR weights Q = I, R = ρ I
+            return dlqr_gain(problem.system, Ru=choice * np.eye(problem.system.n_controls))
+        raise ArgumentError(f"gains[{i}] must be an LQR weight (a positive number) for the "
+                            f"'dt' model, whose held feedback needs its own discrete gain; got "
+                            f"a matrix, a gain of the continuous-time controller.", "gains")
+
     _dynamics_type = DiscreteBeliefDynamics
 
     @classmethod
@@ -592,14 +680,14 @@ class DiscreteLTI(_LTIModel):
         dyn = BeliefDynamics(plan.system, plan.gain)
         return dyn.propagate(plan.belief[0], plan.controls, substeps=plan.substeps).means
 
-    def _grid_tables(self):
-        return self.dynamics.grid_tables()
+    def _grid_tables(self, dynamics=None):
+        return (dynamics or self.dynamics).grid_tables()
 
     def _dense_tables(self):
         return BeliefDynamics(self.system, self.gain).flow_tables(self.substeps)
 
-    def _propagate(self, start, controls, schedule):
-        return self.dynamics.propagate(start, controls, schedule=schedule)
+    def _propagate(self, dynamics, start, controls, schedule, t0=0.0):
+        return dynamics.propagate(start, controls, schedule=schedule, t0=t0)
 
     def _certification_flow(self):
         # The held feedback: d(t_k + τ) = (Φ(τ) − Ψ(τ)K_d) d_k, so [d; v] with v = −K_d d_k
@@ -680,8 +768,9 @@ class LeastSquaresSteering:
         Hn, gn = U.unit_faces
         sensors = model._sensors()
         sig = np.zeros(len(gn)) if not sensors else np.min(
-            [control_spread(U, model.gain, model.steady_state(start=p.start, R=R)
-                            ["Lambda_transient"]) for R in sensors], axis=0)
+            [control_spread(U, model.gains[g], model.steady_state(start=p.start, R=R, gain=g)
+                            ["Lambda_transient"])
+             for R in sensors for g in range(model.n_gains)], axis=0)
         c = p.quantiles[~p.state_columns]
         self._U_H, self._U_g_tight, self._U_g = Hn, gn - c * sig, gn
         self._box = isinstance(U, Box)
@@ -740,6 +829,11 @@ class LeastSquaresSteering:
             return cands[0]
         diff = cands @ self._PsiKT[k] - r
         return cands[int(np.argmin((diff * diff).sum(axis=1)))]
+
+
+def _tail(traj):
+    """A trajectory without its first point (joined onto the one before it)."""
+    return BeliefTrajectory(traj.times[1:], traj.means[1:], traj.Sigma[1:], traj.Lambda[1:])
 
 
 def _axis_supports(polytope):

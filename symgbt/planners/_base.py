@@ -47,9 +47,11 @@ class _Stream:
     into the bounding box of ``U``, plus one spare row for the steering control.
     """
 
-    def __init__(self, rng, ns, nc, max_steps, ulo, uhi):
+    def __init__(self, rng, ns, nc, max_steps, ulo, uhi, n_gains=1):
         self.rng, self.ns, self.nc, self.max_steps = rng, ns, nc, max_steps
         self.ulo, self.uspan = ulo, uhi - ulo
+        self.n_gains = n_gains
+        self.gains = np.zeros(_BLOCK, dtype=np.int64)
         self.i = _BLOCK
 
     def refill(self):
@@ -60,6 +62,8 @@ class _Stream:
         m = self.ulo.shape[0]
         self.controls = np.empty((_BLOCK, self.nc + 1, m))
         self.controls[:, : self.nc] = self.ulo + r.random((_BLOCK, self.nc, m)) * self.uspan
+        if self.n_gains > 1:     # drawn only when there is a choice: fixed-gain streams unchanged
+            self.gains = r.integers(0, self.n_gains, _BLOCK)
         self.i = 0
 
 
@@ -91,7 +95,7 @@ class _Search:
                                   np.zeros((0, s.n_controls)))
         ulo, uhi = problem.control_bounds.bounding_box()
         self.stream = _Stream(rng, len(self.key_index), planner.n_candidates,
-                              planner.max_steps, ulo, uhi)
+                              planner.max_steps, ulo, uhi, model.n_gains)
         # Sampling: uniform over the sampled coordinates, or in the goal's part of the
         # workspace (its bounding box, rejected into the goal polytope) with goal_bias.
         lo, hi = problem.sample_bounds
@@ -104,7 +108,9 @@ class _Search:
         self.state = SearchState(0, 1, math.inf, 0.0)
         self.stats = {"rejected": {kind: 0 for kind in dict.fromkeys(model.kinds)}}
         self.best, self.best_cost, self.first, self.history = None, math.inf, None, []
-        self.closest = (self.goal.distance(b.mean), np.zeros((0, s.n_controls)))
+        self.best_gains = None
+        self.closest = (self.goal.distance(b.mean), np.zeros((0, s.n_controls)),
+                        np.zeros(0, dtype=np.int64))
         self.t0 = time.perf_counter()
         self.deadline = None
         # refinement of each new best solution (planner parameter ``refine``)
@@ -123,6 +129,7 @@ class _Search:
             elapsed = time.perf_counter() - self.t0 if elapsed is None else elapsed
             self.best_cost = cost
             self.best = self.tree.controls_to(i)
+            self.best_gains = self.tree.gains_to(i)
             if self.first is None:
                 self.first = elapsed
             self.history.append([elapsed, self.state.iteration + 1, cost])
@@ -151,7 +158,7 @@ class _Search:
         """A node that did not reach the goal: keep it when it is the closest so far."""
         d = self.goal.distance(self.tree.mean[i])
         if d < self.closest[0]:
-            self.closest = (d, self.tree.controls_to(i))
+            self.closest = (d, self.tree.controls_to(i), self.tree.gains_to(i))
 
 
 class TreePlanner:
@@ -281,6 +288,9 @@ class TreePlanner:
             raise ArgumentError("refine must be False with cost='duration': a refinement "
                                 "keeps the number of intervals, so it cannot shorten a plan; "
                                 "got True.", "refine")
+        if p["refine"] and problem.gains is not None:
+            raise ArgumentError("refine must be False for a problem with several gains: the "
+                                "convex refinement holds one gain; got True.", "refine")
         if p["refine"] and problem.sensing is not None:
             raise ArgumentError("refine must be False for a problem with sensing regions: "
                                 "where the robot measures depends on the controls, so the "
@@ -322,11 +332,14 @@ class TreePlanner:
     def _extend(self, search, i, key):
         """Propagate one edge from node ``i`` toward ``key``.
 
-        Returns ``(mean, Sigma, Lambda, cost, controls, reached)`` of the new node, or None
-        when no interval is valid; the caller decides whether to add it.
+        Returns ``(mean, Sigma, Lambda, cost, controls, reached, gain)`` of the new node
+        (``gain``: the index of the edge's feedback gain, drawn per iteration when the
+        problem has several), or None when no interval is valid; the caller decides
+        whether to add it.
         """
         st, tree, model = search.stream, search.tree, search.model
         k = int(st.steps[st.i])
+        g = int(st.gains[st.i])
         x = tree.mean[i]
         u = search.steer(x, key, k, st.controls[st.i], self.n_candidates, self.steer)
         if u is None:
@@ -337,7 +350,7 @@ class TreePlanner:
         rejected = search.stats["rejected"]
         for _ in range(k):
             c = self._interval_cost(search, x, u)
-            r = model.check(x, S, L, u)
+            r = model.check(x, S, L, u, g)
             if r >= 0:
                 rejected[model.kinds[r]] += 1
                 break
@@ -350,7 +363,7 @@ class TreePlanner:
                 break
         if done == 0 or (done < k and not reached and not self.keep_prefix):
             return None
-        return x, S, L, cost, np.repeat(u[None], done, axis=0), reached
+        return x, S, L, cost, np.repeat(u[None], done, axis=0), reached, g
 
     # ---------------------------------------------------------------- driver
     def solve(self, problem, mode="ct", seed=None, stop=None, time_limit=None,
@@ -465,8 +478,9 @@ class TreePlanner:
                          refine_time=sum(r["seconds"] for r in search.refinements),
                          time_to_first_refined=search.first_refined,
                          unrefined_cost=search.best_cost)
+        gains = None
         if search.best is not None:
-            controls, cost = search.best, search.best_cost
+            controls, cost, gains = search.best, search.best_cost, search.best_gains
             if search.refined is not None and search.refined_cost < cost:
                 controls, cost = search.refined, search.refined_cost
                 result_problem = search.refiner.problem
@@ -475,7 +489,7 @@ class TreePlanner:
                     stats["allocation"] = search.refined_allocation.tolist()
             status, msg = PlanStatus.SOLVED, "reached the goal"
         else:
-            dist, controls = search.closest
+            dist, controls, gains = search.closest
             cost = math.inf
             if len(controls) == 0:
                 status, msg = PlanStatus.TIMEOUT, "stopped before any edge left the start"
@@ -484,7 +498,7 @@ class TreePlanner:
                 msg = f"stopped without reaching the goal; the plan ends {dist:.3g} from it"
         plan = None
         if len(controls) or status is PlanStatus.SOLVED:
-            plan = Plan.from_model(model, controls)
+            plan = Plan.from_model(model, controls, gains if model.n_gains > 1 else None)
             if status is not PlanStatus.SOLVED:
                 cost = self._plan_cost(plan)
         log.info("%s-%s: %s after %d iterations, %d nodes, %.3g s", mode, self.name, msg, it,

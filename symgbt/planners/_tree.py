@@ -43,7 +43,7 @@ class BeliefTree:
     """
 
     _FIELDS = ("mean", "Sigma", "Lambda", "key", "base", "parent", "cost", "depth",
-               "edge_u", "edge_k", "children", "alive", "active", "goal")
+               "edge_u", "edge_k", "edge_g", "children", "alive", "active", "goal")
 
     def __init__(self, n, m, max_steps, key_index, sample_cov, capacity=256):
         self.n, self.m, self.max_steps = n, m, max_steps
@@ -73,6 +73,7 @@ class BeliefTree:
             "depth": np.zeros(cap, dtype=np.int64),
             "edge_u": np.zeros((cap, k, m)),
             "edge_k": np.zeros(cap, dtype=np.int64),
+            "edge_g": np.zeros(cap, dtype=np.int64),
             "children": np.zeros(cap, dtype=np.int64),
             "alive": np.zeros(cap, dtype=bool),
             "active": np.zeros(cap, dtype=bool),
@@ -102,7 +103,7 @@ class BeliefTree:
             return float(np.trace(G))
         return float(bures2(G, self.sample_cov, root2=self._sample_root))
 
-    def add(self, parent, mean, Sigma, Lambda, cost, controls):
+    def add(self, parent, mean, Sigma, Lambda, cost, controls, gain=0):
         """Add a node; returns its index.
 
         Parameters
@@ -117,6 +118,8 @@ class BeliefTree:
             Cost from the root.
         controls : ndarray, shape (k, m)
             Nominal controls of the edge from the parent (``k = 0`` for the root).
+        gain : int
+            The index of the edge's feedback gain.
 
         Returns
         -------
@@ -140,6 +143,7 @@ class BeliefTree:
         k = len(controls)
         self.edge_k[i] = k
         self.edge_u[i, :k] = controls
+        self.edge_g[i] = gain
         self.children[i] = 0
         self.alive[i] = self.active[i] = True
         self.goal[i] = False
@@ -257,6 +261,23 @@ class BeliefTree:
         if not nodes:
             return np.zeros((0, self.m))
         return np.concatenate([self.edge_u[j, : self.edge_k[j]] for j in nodes])
+
+    def gains_to(self, i):
+        """The gain index of every interval from the root to node ``i``, shape (k,).
+
+        Parameters
+        ----------
+        i : int
+            Node index.
+
+        Returns
+        -------
+        ndarray of int
+        """
+        nodes = self.path(i)[1:]
+        if not nodes:
+            return np.zeros(0, dtype=np.int64)
+        return np.concatenate([np.full(self.edge_k[j], self.edge_g[j]) for j in nodes])
 
     @property
     def nbytes(self):

@@ -224,7 +224,7 @@ class SST(TreePlanner):
         edge = self._extend(search, i, key)
         if edge is None:
             return
-        x, S, L, cost, controls, reached = edge
+        x, S, L, cost, controls, reached, g = edge
         if self.bound and cost + self._lower_bound(search, x) >= search.state.best_cost:
             search.counts["bounded"] += 1
             return
@@ -239,7 +239,7 @@ class SST(TreePlanner):
                 search.counts["discarded"] += 1
                 return
             beaten = (cost <= rc) & over
-        j = tree.add(i, x, S, L, cost, controls)
+        j = tree.add(i, x, S, L, cost, controls, g)
         if w < 0:
             self._new_witness(search, j)
         else:
