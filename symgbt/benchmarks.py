@@ -40,7 +40,7 @@ from .sensing import Sensing, SensingRegion
 from .systems import double_integrator, single_integrator
 
 __all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
-           "detour", "regular_polygon",
+           "detour", "two_gains", "regular_polygon",
            "ENVIRONMENTS", "SCENES", "SYSTEMS"]
 
 #: Obstacles of each environment, boxes as ``((x_lo, x_hi), (y_lo, y_hi))``.
@@ -312,3 +312,31 @@ def detour(sensing=True):
         goal=Box([52.0, 17.0], [58.0, 23.0]), bounds=Box([0.0, 0.0], [60.0, 40.0]),
         control_bounds=Box([-10.0, -10.0], [10.0, 10.0]), p_safe=0.1,
         sensing=sens if sensing else None)
+
+
+def two_gains(gains=(4.0, 0.04)):
+    """A problem that needs a gain per edge: a gentle one to start, a firm one to pass.
+
+    A single integrator (``Δt = 0.1``, ``Q = 0.4 I``, ``R = 0.01 I``) starts at ``(5, 10)``
+    with ``Σ₀ = 2 I`` and must pass a gap 2 wide in a wall at ``x ∈ [18, 22]`` to the goal
+    ``[33, 37] × [8, 12]``, with controls ``[−10, 10]²`` and ``P_safe = 0.05``. The gains
+    are LQR weights ``ρ`` (``K = ρ^{−1/2} I`` here): the first update leaves ``Λ ≈ 2 I``, so
+    the firm gain (``ρ = 0.04``, ``K = 5 I``) spreads the control past its bounds at the
+    start, while the gentle one (``ρ = 4``, ``K = 0.5 I``) settles at ``Λ ≈ Q / 2K`` and
+    leaves a state spread too wide for the gap. A plan starts gently and switches.
+
+    Parameters
+    ----------
+    gains : sequence
+        ``Problem(gains=...)``; one entry gives a fixed gain.
+
+    Returns
+    -------
+    Problem
+    """
+    s = single_integrator(dt=0.1, process_noise=0.4, measurement_noise=0.01)
+    return Problem(
+        s, GaussianBelief([5.0, 10.0], 2.0 * np.eye(2)),
+        [Box([18.0, 0.0], [22.0, 9.0]), Box([18.0, 11.0], [22.0, 20.0])],
+        goal=Box([33.0, 8.0], [37.0, 12.0]), bounds=Box([0.0, 0.0], [40.0, 20.0]),
+        control_bounds=Box([-10.0, -10.0], [10.0, 10.0]), p_safe=0.05, gains=list(gains))

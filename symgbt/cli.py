@@ -73,7 +73,8 @@ def build_parser():
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("plan", help="plan on a built-in or TOML problem; write plan and PNG")
-    p.add_argument("--env", default="env6", choices=benchmarks.names())
+    p.add_argument("--env", default="env6", choices=benchmarks.names() + benchmarks.scene_names(),
+                   help="a suite environment, or a GaussianBeliefTrees scene (gbt-...)")
     p.add_argument("--system", default="single_integrator", choices=benchmarks.SYSTEMS)
     p.add_argument("--control-limit", type=_POS_FLOAT, default=10.0)
     p.add_argument("--problem", metavar="FILE", help="a TOML problem (overrides --env)")
@@ -214,7 +215,8 @@ def _plan(args):
         name = Path(args.problem).stem
     else:
         problem = benchmarks.problem(args.env, args.system, args.control_limit)
-        name = f"{args.env} {args.system}"
+        name = args.env if args.env in benchmarks.SCENES else f"{args.env} {args.system}"
+        settings = benchmarks.planner_settings(args.env)
     changes = {k: v for k, v in (("risk", args.risk), ("check", args.check),
                                  ("barrier_rate", args.barrier_rate)) if v is not None}
     if changes:
@@ -451,13 +453,27 @@ def _bench_tables(args, out, records, n_specs, wall):
 def _envs(args):
     from . import benchmarks
 
+    def boxes(p):
+        return "; ".join(f"[{o.lo[0]:g}, {o.hi[0]:g}]×[{o.lo[1]:g}, {o.hi[1]:g}]"
+                         for o in p.obstacles) or "none"
+
     for name in benchmarks.names():
         p = benchmarks.problem(name)
-        boxes = "; ".join(f"[{o.lo[0]:g}, {o.hi[0]:g}]×[{o.lo[1]:g}, {o.hi[1]:g}]"
-                          for o in p.obstacles)
-        print(f"{name}: {benchmarks.describe(name)} — {len(p.obstacles)} obstacles: {boxes}")
+        print(f"{name}: {benchmarks.describe(name)} — {len(p.obstacles)} obstacles: "
+              f"{boxes(p)}")
     print("systems: " + ", ".join(benchmarks.SYSTEMS) + " (workspace [0, 50]², goal "
           "[42, 48]², P_safe 0.1, Δt 0.5, m 10)")
+    print()
+    for name in benchmarks.scene_names():
+        p = benchmarks.problem(name)
+        lit = "; ".join(f"[{r.region.bounding_box()[0][0]:g}, {r.region.bounding_box()[1][0]:g}]"
+                        f"×[{r.region.bounding_box()[0][1]:g}, "
+                        f"{r.region.bounding_box()[1][1]:g}]" for r in p.sensing.regions)
+        print(f"{name}: {benchmarks.describe(name)} — obstacles: {boxes(p)}; sensing "
+              f"R = 0.1² I in {lit or 'no region'}, 5² I elsewhere; start "
+              f"({p.start.mean[0]:g}, {p.start.mean[1]:g})")
+    print("scenes: single integrator, workspace [0, 100]², goal a disc of radius 10, "
+          "P_safe 0.05, Δt 0.1, edges of 1-20 intervals")
     return 0
 
 
