@@ -1,5 +1,7 @@
 """Sensing regions: the schedule decided by the nominal, beliefs that depend on the path."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from _exact import one_step
@@ -349,3 +351,9 @@ def test_anchor_gain_conversion():
     Kc = sg.benchmarks.anchor_gain("ct", dt, g)
     np.testing.assert_allclose(np.eye(2) - dt * Kd, (1 - g) * np.eye(2))  # held over Δt
     np.testing.assert_allclose(expm(-Kc * dt), (1 - g) * np.eye(2))      # continuous
+
+
+def test_the_detour_problem_file_is_the_built_in_scene():
+    p, _ = sg.io.load_toml(Path(__file__).resolve().parent.parent / "examples" / "problems"
+                           / "detour.toml")
+    assert sg.io.problem_to_dict(p) == sg.io.problem_to_dict(sg.benchmarks.detour())
