@@ -179,7 +179,7 @@ class _Layout:
         self.shared.append(shared)
 
 
-def _build_layout(dyn, cons, tables, check="barrier", dense_gain=False):
+def _build_layout(dyn, cons, tables, check="barrier", gain_set=None):
     s = dyn.system
     n, m, p = s.n_states, s.n_controls, s.n_outputs
     lay = _Layout()
@@ -191,7 +191,10 @@ def _build_layout(dyn, cons, tables, check="barrier", dense_gain=False):
     lay.add("A", _pattern(s.A))
     lay.add("B", _pattern(s.B))
     lay.add("D", _pattern(s.process_noise))
-    lay.add("K", dense(m, n) if dense_gain else _pattern(dyn.K))
+    # with a gain set, the union of the gains' patterns (and of their closed-loop tables)
+    Ks = [dyn.K] + [K for K, _ in gain_set or ()]
+    Pcls = [tables.Phi_cl] + [T for _, T in gain_set or ()]
+    lay.add("K", _pattern(np.array(Ks)))
     lay.add("C", _pattern(s.C))
     lay.add("R", dense(p, p))          # dense: a sensing region's R may fill it
     lay.add("meas", dense(1, 1))       # 1: the Kalman update at the end, 0: none
@@ -199,8 +202,7 @@ def _build_layout(dyn, cons, tables, check="barrier", dense_gain=False):
     lay.add("Phi", _pattern(tables.Phi) | eye, shared=False)
     lay.add("Psi", _pattern(tables.Psi), shared=False)
     lay.add("W", _pattern(tables.W), shared=False)
-    lay.add("Phi_cl", dense(n, n) if dense_gain else _pattern(tables.Phi_cl) | eye,
-            shared=False)
+    lay.add("Phi_cl", _pattern(np.concatenate(Pcls)) | eye, shared=False)
     d = len(cons.position)
     lay.add("box_lo", dense(d, cons.n_boxes))
     lay.add("box_hi", dense(d, cons.n_boxes))
@@ -560,9 +562,10 @@ class IntervalKernel:
         Grid tables to use instead of ``dynamics.flow_tables(substeps)``; the grid then has
         ``len(tables.taus)`` points. The discrete-time model passes its two-point grid
         ``(I, F)`` here (required for a :class:`~symgbt.DiscreteBeliefDynamics`).
-    dense_gain : bool
-        Compile ``K`` and the closed-loop table ``Φ_cl`` dense, so that any gain can be
-        loaded (:meth:`gain_buffers`, :meth:`load`) without a recompile.
+    gain_set : sequence of (K, Phi_cl), optional
+        Other gains (each with its closed-loop table ``Φ_cl`` on the grid) to be loaded
+        later (:meth:`gain_buffers`, :meth:`load`) without a recompile: ``K`` and ``Φ_cl``
+        are compiled with the union of their sparsity patterns.
 
     Raises
     ------
@@ -572,7 +575,7 @@ class IntervalKernel:
 
     def __init__(self, dynamics, constraints, quantiles, substeps=10, barrier_rate=None,
                  risk="uniform", check="barrier", backend="auto", tables=None,
-                 dense_gain=False):
+                 gain_set=None):
         if not isinstance(dynamics, BeliefDynamics | DiscreteBeliefDynamics):
             raise ArgumentTypeError(
                 "dynamics must be a BeliefDynamics or DiscreteBeliefDynamics; got "
@@ -601,7 +604,7 @@ class IntervalKernel:
         M = constraints.n_constraints
         self.quantiles = _certifiable(as_vector("quantiles", quantiles, size=M), self.check)
         self._layout = _build_layout(dynamics, constraints, self.tables, self.check,
-                                     dense_gain)
+                                     gain_set)
         N = self.tables.taus.shape[0]
         key = _signature(dynamics, constraints, self._layout, risk, check, N)
         self.name = f"symgbt_{key}"
@@ -724,8 +727,7 @@ class IntervalKernel:
             if v.shape != self._in[name].shape or not np.allclose(
                     _unpack_check(K if name == "K" else Phi_cl, sp[name], N, name == "K"), 0):
                 raise ArgumentError(f"{name} must fit the kernel's sparsity pattern; build "
-                                    "the kernel with dense_gain=True to load other gains.",
-                                    name)
+                                    "the kernel with the gain in its gain_set.", name)
         return out
 
     def load(self, buffers):

@@ -448,7 +448,9 @@ class _LTIModel(BeliefModel):
         p = self.problem
         k = IntervalKernel(self.dynamics, p.constraints, p.quantiles, risk=p.risk,
                            backend=self.backend, tables=self.tables,
-                           dense_gain=self.n_gains > 1, **self._check_settings())
+                           gain_set=[(K, tab.Phi_cl) for K, tab in
+                                     zip(self.gains[1:], self.gain_tables[1:])] or None,
+                           **self._check_settings())
         self._kernel = k
         self._gain_buffers = [k.gain_buffers(K, tab.Phi_cl)
                               for K, tab in zip(self.gains, self.gain_tables)]
