@@ -69,6 +69,23 @@ def test_envs_lists_the_suite(capsys):
     for name in benchmarks.names():
         assert f"{name}: " in text
     assert "[26.5, 50]×[22, 28]" in text
+    for name in benchmarks.scene_names():
+        assert f"{name}: " in text
+    assert "R = 0.1² I in [50, 100]×[0, 30]" in text
+
+
+def test_plan_a_gbt_scene_and_a_sensing_file(tmp_path, capsys):
+    out = tmp_path / "scene"
+    assert main(["plan", "--env", "gbt-block", "--seed", "0", "--out", str(out)]) == 0
+    assert "CT-RRT on gbt-block: solved" in capsys.readouterr().out
+    res = sg.PlanResult.load(out / "plan.json")
+    assert res.params["max_steps"] == 20 and res.problem.sensing is not None
+    assert len(res.plan.measured) == res.plan.n_intervals
+    assert main(["validate", str(out / "plan.json"), "--rollouts", "200"]) == 0
+    ex = benchmarks.__file__.replace("symgbt/benchmarks.py", "examples/problems/detour.toml")
+    assert main(["plan", "--problem", ex, "--out", str(tmp_path / "detour")]) == 0
+    res = sg.PlanResult.load(tmp_path / "detour" / "plan.json")
+    assert res.solved and not res.plan.measured.all()
 
 
 def test_malformed_problem_files_name_the_key(tmp_path, capsys):
