@@ -125,9 +125,13 @@ def anchor_gain(mode, dt=0.1, gain=0.7):
     the deviation of the estimate from the nominal. symgbt's DT model holds
     ``u = −K_d d_k`` over the step, ``d_{k+1} = (I − Δt K_d) d_k``, so ``K_d = (g / Δt) I``;
     its CT model feeds back continuously, ``d(t_k + Δt) = e^{−KΔt} d_k``, so
-    ``K = (−ln(1 − g) / Δt) I``. Pass it as ``sg.plan(..., gain=...)`` is not offered; use
-    ``Problem.replace(gain=anchor_gain("ct"))`` for the CT model and
-    ``sg.models.model(problem, "dt", gain=anchor_gain("dt"))`` for the DT model.
+    ``K = (−ln(1 − g) / Δt) I``. For ``g = 0.7``, ``Δt = 0.1``: ``K_d = 7 I``, ``K = 12.04 I``
+    (symgbt's LQR gains are ``K = I`` and ``K_d ≈ 0.95 I``). The CT gain goes into a scene
+    by ``problem.replace(gain=anchor_gain("ct"))``; the DT one into a model,
+    ``sg.models.model(problem, "dt", gain=anchor_gain("dt"))`` (the planners build the DT
+    model with its default gain). The anchor has no control chance constraint: with its
+    gain the control spread after the first update, ``c K sqrt(Λ)`` ≈ 12 on the CT model,
+    exceeds the scenes' control bound 10, and no plan leaves the start.
 
     Parameters
     ----------
