@@ -8,7 +8,8 @@ Runs as a script (``python examples/figures.py --out out``) or cell by cell as a
 * ``barriers.png``: ``h(t)`` and ``ḣ + λh`` per constraint along that plan, and the risk it
   needs at every grid point against ``P_safe``;
 * ``montecarlo.png``: rollouts of a DT plan on env5 and its ``p̂(t)``, which crosses ``P_safe``
-  between measurements.
+  between measurements;
+* ``scenes.png``: a CT-RRT plan on each GaussianBeliefTrees scene, with the sensing regions.
 
 Set ``SYMGBT_QUICK=1`` (or pass ``--quick``) for fewer rollouts.
 """
@@ -67,3 +68,16 @@ plotting.plot_montecarlo(report, zig, ax=axes)
 fig.tight_layout()
 fig.savefig(out / "montecarlo.png", dpi=100)
 print(f"wrote the figures to {out}")
+
+# %% the GaussianBeliefTrees scenes: a CT-RRT plan on each, the sensing regions drawn
+fig, axes = plt.subplots(1, 4, figsize=(18, 4.8))
+for ax, name in zip(axes, sg.benchmarks.scene_names()):
+    p = sg.benchmarks.problem(name)
+    r = sg.plan(p, sg.RRT(**sg.benchmarks.planner_settings(name)), "ct", seed=0)
+    plotting.plot_workspace(p, ax=ax)
+    plotting.plot_plan(r.plan, ax=ax, every=4, label=f"CT-RRT ({r.cost:.0f})")
+    ax.set_title(f"{name}: {r.stats['time_to_first_solution']:.2f} s")
+    ax.legend(loc="lower right", fontsize=6)
+fig.tight_layout()
+fig.savefig(out / "scenes.png", dpi=100)
+print(f"wrote {out / 'scenes.png'}")
