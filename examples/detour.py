@@ -44,6 +44,10 @@ report = sg.montecarlo.evaluate(problem, plan, n_rollouts=rollouts, seed=1, n_sa
 print(f"Monte Carlo ({rollouts} rollouts): max p̂ = {report.max_violation_probability:.4f} "
       f"(upper {report.max_violation_upper:.4f}, P_safe = {problem.p_safe}), success "
       f"{report.success_probability:.3f}")
+# the robot's filter by its true position instead of the plan's nominal schedule
+true = sg.montecarlo.evaluate(problem, plan, n_rollouts=rollouts, seed=1, schedule="true")
+print(f"  measuring by the true position: max p̂ = {true.max_violation_probability:.4f}, "
+      f"success {true.success_probability:.3f}")
 
 fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
 sg.plotting.plot_workspace(lit, ax=ax[0])

@@ -272,7 +272,7 @@ class _Reader:
 
     def key_of(self, parameter):
         """The file key of a :class:`Problem` argument."""
-        if parameter in _SETTINGS:
+        if parameter is not None and parameter.split("[")[0] in _SETTINGS:
             return f"settings.{parameter}"
         return parameter if parameter is not None else "settings"
 

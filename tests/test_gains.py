@@ -1,5 +1,7 @@
 """Gains chosen per edge: one kernel, the belief and the closed loop of each interval's gain."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from _exact import one_step
@@ -144,3 +146,16 @@ def test_bad_gains():
     model = sg.models.model(q, "ct")
     with pytest.raises(sg.errors.ArgumentError, match="gains must hold one index"):
         model.trajectory(np.zeros((2, 2)), gains=[0, 5])
+
+
+def test_gains_in_a_problem_file(tmp_path):
+    text = (Path(__file__).resolve().parent.parent / "examples" / "problems"
+            / "detour.toml").read_text()
+    f = tmp_path / "g.toml"
+    f.write_text(text.replace("[sensing]", "[settings]\ngains = [4.0, [[2.0, 0.0], [0.0, "
+                                            "2.0]]]\n\n[sensing]"))
+    p, _ = sg.io.load_toml(f)
+    assert p.gains[0] == 4.0 and np.array_equal(p.gains[1], 2.0 * np.eye(2))
+    f.write_text(text.replace("[sensing]", "[settings]\ngains = [4.0, -1.0]\n\n[sensing]"))
+    with pytest.raises(sg.errors.ProblemFileError, match=r"key .settings\.gains\[1\]."):
+        sg.io.load_toml(f)
