@@ -135,8 +135,9 @@ def anchor_gain(mode, dt=0.1, gain=0.7):
 
     Parameters
     ----------
-    mode : {"ct", "dt"}
-        The belief model.
+    mode : str
+        The belief model (:data:`symgbt.models.MODES`): its feedback held over each
+        interval (``"dt"``) or continuous (``"ct"``).
     dt : float
         The scenes' measurement interval.
     gain : float
@@ -146,11 +147,10 @@ def anchor_gain(mode, dt=0.1, gain=0.7):
     -------
     ndarray, shape (2, 2)
     """
-    if mode not in ("ct", "dt"):
-        raise ArgumentError(f"mode must be 'ct' or 'dt'; got {mode!r}.", "mode")
-    if not (isinstance(gain, float | int) and 0 < gain < 1):
+    held = models.model_class(mode).held_feedback
+    if isinstance(gain, bool) or not (isinstance(gain, float | int) and 0 < gain < 1):
         raise ArgumentError(f"gain must lie in (0, 1); got {gain!r}.", "gain")
-    k = gain / dt if mode == "dt" else -np.log1p(-gain) / dt
+    k = gain / dt if held else -np.log1p(-gain) / dt
     return k * np.eye(2)
 
 

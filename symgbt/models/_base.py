@@ -130,6 +130,9 @@ class BeliefModel(ABC):
     mode = None
     #: Whether the model proves its intervals (:meth:`certify_interval`, ``check="certified"``).
     certifiable = False
+    #: Whether its feedback is computed at each measurement and held until the next one
+    #: (else it acts continuously on the predicted estimate).
+    held_feedback = False
 
     def __init__(self, problem, backend="auto"):
         if not isinstance(problem, Problem):

@@ -655,6 +655,7 @@ class DiscreteLTI(_LTIModel):
     """
 
     mode = "dt"
+    held_feedback = True
     _gain_name = "the discrete LQR gain"
     _discrete = True
 

@@ -128,8 +128,7 @@ class _Search:
         if cost < self.best_cost:
             elapsed = time.perf_counter() - self.t0 if elapsed is None else elapsed
             self.best_cost = cost
-            self.best = self.tree.controls_to(i)
-            self.best_gains = self.tree.gains_to(i)
+            self.best, self.best_gains = self.tree.edges_to(i)
             if self.first is None:
                 self.first = elapsed
             self.history.append([elapsed, self.state.iteration + 1, cost])
@@ -158,7 +157,7 @@ class _Search:
         """A node that did not reach the goal: keep it when it is the closest so far."""
         d = self.goal.distance(self.tree.mean[i])
         if d < self.closest[0]:
-            self.closest = (d, self.tree.controls_to(i), self.tree.gains_to(i))
+            self.closest = (d, *self.tree.edges_to(i))
 
 
 class TreePlanner:

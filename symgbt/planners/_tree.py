@@ -257,13 +257,10 @@ class BeliefTree:
         -------
         ndarray
         """
-        nodes = self.path(i)[1:]
-        if not nodes:
-            return np.zeros((0, self.m))
-        return np.concatenate([self.edge_u[j, : self.edge_k[j]] for j in nodes])
+        return self.edges_to(i)[0]
 
-    def gains_to(self, i):
-        """The gain index of every interval from the root to node ``i``, shape (k,).
+    def edges_to(self, i):
+        """The nominal control and the gain index of every interval from the root to ``i``.
 
         Parameters
         ----------
@@ -272,12 +269,15 @@ class BeliefTree:
 
         Returns
         -------
-        ndarray of int
+        controls : ndarray, shape (k, m)
+        gains : ndarray of int, shape (k,)
         """
         nodes = self.path(i)[1:]
         if not nodes:
-            return np.zeros(0, dtype=np.int64)
-        return np.concatenate([np.full(self.edge_k[j], self.edge_g[j]) for j in nodes])
+            return np.zeros((0, self.m)), np.zeros(0, dtype=np.int64)
+        k = self.edge_k[nodes]
+        return (np.concatenate([self.edge_u[j, : self.edge_k[j]] for j in nodes]),
+                np.repeat(self.edge_g[nodes], k))
 
     @property
     def nbytes(self):
