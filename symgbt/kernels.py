@@ -731,7 +731,13 @@ class IntervalKernel:
         return out
 
     def load(self, buffers):
-        """Copy input buffers (from :meth:`gain_buffers`) into the kernel's inputs."""
+        """Copy input buffers into the kernel's inputs.
+
+        Parameters
+        ----------
+        buffers : dict
+            From :meth:`gain_buffers`.
+        """
         for name, v in buffers.items():
             self._in[name][:] = v
 
