@@ -280,6 +280,15 @@ def _positive_int(name, v):
     return int(v)
 
 
+def _filter_update(C, R, P):
+    """The filter's own Kalman update of its covariance (Joseph form; batched over leading
+    axes): ``(P⁺, L)``."""
+    T = lambda M: np.swapaxes(M, -1, -2)  # noqa: E731
+    L = T(np.linalg.solve(C @ P @ C.T + R, C @ P))
+    IL = np.eye(P.shape[-1]) - L @ C
+    return symmetrize(IL @ P @ T(IL) + L @ R @ T(L)), L
+
+
 class _BlockStreams:
     """Standard normals for a chunk of rollouts, each block of rows from its own stream."""
 
@@ -344,10 +353,7 @@ class _Simulator:
                 self.R_root_T.append(None)
                 continue
             R = noises[k]
-            S = C @ P @ C.T + R
-            L = np.linalg.solve(S, C @ P).T
-            IL = np.eye(n) - L @ C
-            P = symmetrize(IL @ P @ IL.T + L @ R @ L.T)
+            P, L = _filter_update(C, R, P)
             self.kalman_T.append(L.T.copy())
             self.R_root_T.append(sqrt_psd(R).T.copy())
         self.C_T = C.T.copy()
@@ -462,18 +468,13 @@ class _Simulator:
         P = symmetrize(self.PhiD @ P @ self.PhiD.T + self.WD)
         sensor = np.atleast_1d(self.sensing.sensor(x[:, self.position]))
         Ly = np.zeros_like(e)
-        C, n = self.C_T.T, e.shape[1]
+        C = self.C_T.T
         roots = self.sensor_roots
         for i, root in enumerate(roots):
             rows = np.flatnonzero(sensor == (i if i < len(roots) - 1 else -1))
             if rows.size == 0 or root is None:
                 continue
-            R = root.T @ root
-            Pi = P[rows]
-            S = C @ Pi @ C.T + R
-            L = np.swapaxes(np.linalg.solve(S, C @ Pi), 1, 2)
-            IL = np.eye(n) - L @ C
-            P[rows] = symmetrize(IL @ Pi @ np.swapaxes(IL, 1, 2) + L @ R @ np.swapaxes(L, 1, 2))
+            P[rows], L = _filter_update(C, root.T @ root, P[rows])
             y = e[rows] @ self.C_T + z[rows] @ root
             Ly[rows] = np.einsum("cij,cj->ci", L, y)
         return P, Ly

@@ -497,7 +497,7 @@ class TreePlanner:
                 msg = f"stopped without reaching the goal; the plan ends {dist:.3g} from it"
         plan = None
         if len(controls) or status is PlanStatus.SOLVED:
-            plan = Plan.from_model(model, controls, gains if model.n_gains > 1 else None)
+            plan = Plan.from_model(model, controls, gains)
             if status is not PlanStatus.SOLVED:
                 cost = self._plan_cost(plan)
         log.info("%s-%s: %s after %d iterations, %d nodes, %.3g s", mode, self.name, msg, it,
