@@ -481,7 +481,8 @@ class TreePlanner:
         if search.best is not None:
             controls, cost, gains = search.best, search.best_cost, search.best_gains
             if search.refined is not None and search.refined_cost < cost:
-                controls, cost = search.refined, search.refined_cost
+                # (refinement holds one gain, so the refined plan has no gain choices)
+                controls, cost, gains = search.refined, search.refined_cost, None
                 result_problem = search.refiner.problem
                 if search.refiner.allocation == "optimal":
                     model = search.refiner.model
