@@ -153,9 +153,9 @@ class Sensing:
         if np.ndim(position) == 1:
             if not self._slices:
                 return -1
-            ok = self._H_all @ position <= self._g_all
+            ok = (self._H_all @ position <= self._g_all).tolist()   # (lists: faster here)
             for i, (a, b) in enumerate(self._slices):
-                if ok[a:b].all():
+                if all(ok[a:b]):
                     return i
             return -1
         P = np.atleast_2d(position)

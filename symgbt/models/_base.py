@@ -186,7 +186,9 @@ class BeliefModel(ABC):
         object
             Called as ``steer(mean, key, k, candidates, n_candidates, steer)``; returns the
             chosen control or None (see the LTI models); ``steer.reach`` is the largest
-            distance the mean can move in one edge of ``max_steps`` intervals.
+            distance the mean can move in one edge of ``max_steps`` intervals. A steering
+            that can join two means exactly also has ``steer.connect(mean, target)``,
+            returning one control per interval, shape ``(k, m)``, or None; RRBT needs it.
         """
 
     #: How many feedback gains the planner chooses from per edge (:attr:`gains`).

@@ -173,6 +173,8 @@ class _LTIModel(BeliefModel):
         self._sensor = None             # the sensor the kernel's buffers hold
         # the nominal mean at the interval's end decides its measurement (sensing regions)
         self._end_Phi, self._end_Psi = self.tables.Phi[-1], self.tables.Psi[-1]
+        self._end_pos = (np.ascontiguousarray(self._end_Phi[self._pos]),
+                         np.ascontiguousarray(self._end_Psi[self._pos]))
         self._kernel = None
         self._cert = None
         self.end = None
@@ -288,8 +290,8 @@ class _LTIModel(BeliefModel):
         return self.sensing.noise(self._end_sensor(mean, u))
 
     def _end_sensor(self, mean, u):
-        end = self._end_Phi @ mean + self._end_Psi @ u
-        return self.sensing.sensor(end[self._pos])
+        P, Q = self._end_pos
+        return self.sensing.sensor(P @ mean + Q @ u)
 
     def _sensors(self):
         """The measurement covariances the robot can have somewhere (the system's R alone
@@ -785,6 +787,51 @@ class LeastSquaresSteering:
         else:  # vertices for small control sets, else support points along the axes (LPs)
             corners = U.vertices() if U.dim <= 3 else _axis_supports(U)
         self.reach = float(np.max(np.linalg.norm(corners @ self._PsiKT[max_steps], axis=1)))
+        # Exact connections (:meth:`connect`): the full state after k intervals of one
+        # control each is F^k x + M_k [u_0; ...; u_{k-1}], M_k = [F^{k-1} H, ..., F H, H].
+        self._Fk = PhiK
+        self._Mk, self._Mk_pinv = [None], [None]
+        for k in range(1, max_steps + 1):
+            M = np.hstack([PhiK[k - 1 - i] @ H for i in range(k)])
+            self._Mk.append(M)
+            self._Mk_pinv.append(np.linalg.pinv(M))
+        self.m = s.n_controls
+        self.max_steps = max_steps
+
+    def connect(self, mean, target):
+        """The controls that bring the mean exactly to ``target`` in the fewest intervals.
+
+        For ``k = 1 .. max_steps``, the least-norm sequence of one control per interval that
+        ends at ``target`` (all states, not only the sampled ones), taken at the first ``k``
+        where it reaches ``target`` (to 1e-9 of the distance) and every control lies in the
+        tightened ``U`` (where the control chance constraints can hold). The edges of
+        RRBT's graph (:class:`~symgbt.planners.RRBT`) are made by it.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the edge's start.
+        target : ndarray, shape (n,)
+            Mean to reach.
+
+        Returns
+        -------
+        ndarray, shape (k, m) or None
+            None when no ``k <= max_steps`` reaches ``target`` inside the tightened ``U``.
+        """
+        tol = 1e-9 * max(1.0, float(np.abs(target - mean).max()))
+        for k in range(1, self.max_steps + 1):
+            r = target - self._Fk[k] @ mean
+            u = self._Mk_pinv[k] @ r
+            if np.abs(self._Mk[k] @ u - r).max() > tol:
+                continue
+            U = u.reshape(k, self.m)
+            if self._box:
+                if np.all(U >= self._lo) and np.all(U <= self._hi):
+                    return U
+            elif np.all(U @ self._U_H.T <= self._U_g_tight):
+                return U
+        return None
 
     def __call__(self, mean, key, k, candidates, n_candidates, steer):
         """The nominal control of an edge: the candidate whose mean ends nearest the sample.

@@ -1,8 +1,9 @@
-"""Belief-tree planners: GBT-RRT and GBT-SST, their tree storage and stop conditions."""
+"""Belief-space planners: GBT-RRT, GBT-SST and RRBT, their tree storage and stop conditions."""
 
 from ..errors import ArgumentError, ArgumentTypeError
 from ._base import TreePlanner
 from ._tree import BeliefTree
+from .rrbt import RRBT
 from .rrt import RRT
 from .sst import SST
 from .termination import (
@@ -19,6 +20,7 @@ from .termination import (
 __all__ = [
     "RRT",
     "SST",
+    "RRBT",
     "TreePlanner",
     "BeliefTree",
     "StopCondition",
@@ -34,7 +36,7 @@ __all__ = [
     "PLANNERS",
 ]
 
-_PLANNERS = {"rrt": RRT, "sst": SST}
+_PLANNERS = {"rrt": RRT, "sst": SST, "rrbt": RRBT}
 
 #: The planners by name.
 PLANNERS = tuple(_PLANNERS)
@@ -45,7 +47,7 @@ def planner(name, **params):
 
     Parameters
     ----------
-    name : {"rrt", "sst"}
+    name : {"rrt", "sst", "rrbt"}
         Planner name.
     **params
         Its parameters.
@@ -65,7 +67,7 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
     ----------
     problem : Problem
         The problem.
-    planner : {"rrt", "sst"} or TreePlanner
+    planner : {"rrt", "sst", "rrbt"} or TreePlanner
         The planner, by name (then ``params`` are its parameters) or as an instance.
     mode : str
         The belief model (:data:`symgbt.models.MODES`): ``"ct"`` (continuous-time checks on
@@ -74,7 +76,7 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
         Randomness of the search.
     time_limit : float, optional
         Wall-clock budget in seconds (default 30). RRT stops earlier at the first solution;
-        SST uses the whole budget.
+        SST and RRBT use the whole budget.
     max_iterations : int, optional
         Iteration budget.
     stop : StopCondition, optional

@@ -328,6 +328,13 @@ class TreePlanner:
             return search.dt
         return float(u @ u) * search.dt
 
+    def _lower_bound(self, search, x):
+        """A lower bound of the cost from mean ``x`` to the goal (0 unless the cost is the
+        length: then the largest face violation, a lower bound of the distance)."""
+        if self.cost != "length":
+            return 0.0
+        return max(search.goal.distance(x), 0.0)
+
     def _extend(self, search, i, key):
         """Propagate one edge from node ``i`` toward ``key``.
 

@@ -34,7 +34,7 @@ from ..belief import bures2
 from ..errors import ArgumentError
 from ._base import TreePlanner
 
-__all__ = ["SST", "dominates"]
+__all__ = ["SST", "dominates", "check_dominance_tol"]
 
 #: Relative tolerance of the covariance order in :func:`dominates` (and SST's default).
 DOMINANCE_TOLERANCE = 1e-3
@@ -56,6 +56,20 @@ def _orders(covs, cov, tol):
         over[rest] = ev[:, 0] >= -big[rest]
         under[rest] = ev[:, -1] <= big[rest]
     return over, under
+
+
+def check_dominance_tol(value):
+    """Raise unless ``value`` is a valid ``dominance_tol`` (a finite number >= 0).
+
+    Parameters
+    ----------
+    value : object
+        The parameter.
+    """
+    if isinstance(value, bool) or not (isinstance(value, numbers.Real) and np.isfinite(value)
+                                       and value >= 0):
+        raise ArgumentError(f"dominance_tol must be a number >= 0; got {value!r}.",
+                            "dominance_tol")
 
 
 def dominates(cost_a, cov_a, cost_b, cov_b, tol=DOMINANCE_TOLERANCE):
@@ -155,11 +169,7 @@ class SST(TreePlanner):
                 raise ArgumentError(f"{name} must be a positive number; got {v!r}.", name)
         if not isinstance(self.bound, bool | np.bool_):
             raise ArgumentError(f"bound must be True or False; got {self.bound!r}.", "bound")
-        v = self.dominance_tol
-        if isinstance(v, bool) or not (isinstance(v, numbers.Real) and np.isfinite(v)
-                                       and v >= 0):
-            raise ArgumentError(f"dominance_tol must be a number >= 0; got {v!r}.",
-                                "dominance_tol")
+        check_dominance_tol(self.dominance_tol)
 
     def _radii(self, search):
         """δ_BN and δ_s: as given, else scaled to the workspace and to one edge's reach.
@@ -204,12 +214,6 @@ class SST(TreePlanner):
             tree.remove(i)
             search.counts["pruned"] += 1
             i = p
-
-    def _lower_bound(self, search, x):
-        if self.cost != "length":
-            return 0.0
-        # the largest face violation is a lower bound of the Euclidean distance to the goal
-        return max(search.goal.distance(x), 0.0)
 
     # ---------------------------------------------------------------- iteration
     def _iterate(self, search):

@@ -1,0 +1,346 @@
+"""RRBT: the rapidly-exploring random belief tree (Bry and Roy, ICRA 2011) on a belief model.
+
+A graph of nominal means (*vertices*) joined by nominal edges, and at each vertex the
+beliefs that reach it along different paths (*belief nodes*; each has the node it was
+propagated from as its parent, so they form a tree, stored in a
+:class:`~symgbt.planners.BeliefTree`). Each iteration:
+
+1. samples a mean and takes the belief node nearest to it (Wasserstein-2, as GBT-RRT);
+2. propagates an edge from that node toward the sample as GBT-RRT does (``1 .. max_steps``
+   intervals under one control, the valid prefix kept, stopped at the goal); its end is a
+   new vertex, with the propagated belief as its first node;
+3. joins the new vertex to its neighbours — the vertices within the connection radius (at
+   most ``max_neighbors``, nearest first) and the vertex it grew from — both ways, by the
+   model's exact connection (``steer.connect``: one control per interval, the fewest
+   intervals that reach the other mean inside the tightened control set);
+4. propagates breadth first: every belief node at a vertex with a new out-edge is pushed
+   along it, and every new belief node along all the out-edges of its vertex, until no new
+   node survives. Each push checks every interval with the model's check (CT: the dense
+   grid with the barrier condition; DT: the measurement times), exactly as a tree edge is.
+
+A belief arriving at a vertex is kept when no node there dominates it, and it removes the
+nodes it dominates (with their descendants, which its own propagation replaces). The
+partial order is Bry and Roy's: node ``a`` dominates ``b`` when ``c_a ≤ c_b``,
+``Σ_a ⪯ Σ_b`` and ``Λ_a ⪯ Λ_b`` (Loewner order of the full covariances, to the relative
+tolerance ``dominance_tol`` of :func:`~symgbt.planners.sst.dominates`). The order of ``Σ``
+survives every continuation (the Riccati flow and the Kalman update are monotone); that of
+``Λ`` does when the covariances commute (isotropic beliefs, as in the GaussianBeliefTrees
+scenes) and is otherwise the heuristic Bry and Roy use. Pruning by it can only cost
+completeness or optimality, never safety: every plan returned was checked along every one
+of its intervals from the start belief. With ``bound=True`` a node whose cost plus the
+distance from its mean to the goal cannot beat the best solution is not added.
+
+A node whose belief passes the goal test at its vertex is a solution; the search is anytime
+(it runs until its budget) and returns the best. Where the belief does not depend on the
+path (an LTI system measured everywhere, past its transient), every vertex keeps one node,
+the cheapest, and RRBT is an RRG with the chance-constrained check.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections import deque
+
+import numpy as np
+
+from ..errors import ArgumentError
+from ._base import TreePlanner
+from .sst import _orders, check_dominance_tol
+
+__all__ = ["RRBT"]
+
+#: RRBT's default relative tolerance of the covariance order (coarser than SST's: on the
+#: GaussianBeliefTrees scenes, at 1e-3 the transient from the start covariance leaves several
+#: incomparable beliefs at most vertices, each propagated on, and the search is several times
+#: slower for the same iterations).
+DOMINANCE_TOLERANCE = 0.1
+
+
+class RRBT(TreePlanner):
+    """RRBT (see the module docstring).
+
+    Parameters
+    ----------
+    connect_radius : float, optional
+        Radius (> 0, sampled coordinates) of the neighbours a new vertex is joined to.
+        Default: RRG's shrinking radius ``γ (log n / n)^{1/d}`` (``n`` vertices, ``d``
+        sampled coordinates, ``γ = 2 (1 + 1/d)^{1/d} (μ / ζ_d)^{1/d}`` with ``μ`` the volume
+        of the sampling box and ``ζ_d`` that of the unit ball), at most the reach of one edge.
+    max_neighbors : int
+        Most neighbours joined to a new vertex (>= 0; 0: only the vertex it grew from).
+        Default 4.
+    bound : bool
+        Do not add nodes that cannot improve on the best solution. Default True.
+    dominance_tol : float
+        Relative tolerance (>= 0) of the covariance order: covariances closer than this
+        (relative to ``max(1, largest entry)``) count as equal. Default 0.1
+        (:data:`DOMINANCE_TOLERANCE`).
+    goal_bias : float
+        Probability of sampling in the goal, in [0, 1). Default 0.05.
+    max_steps : int
+        Most measurement intervals of one edge (>= 1). Default 5.
+    n_candidates : int
+        Random controls per iteration (>= 0). Default 4.
+    steer : bool
+        Add the model's steering control to the candidates. Default True.
+    keep_prefix : bool
+        Keep the valid prefix of an extension that fails. Default True.
+    sample_cov : float or array_like
+        Covariance of the sampled belief (see :class:`~symgbt.planners.RRT`). Default 0.
+    cost : {"length", "duration", "effort"}
+        Cost to minimise. Default "length".
+    backend : {"auto", "jit", "sx"}
+        Interval kernel backend. Default "auto".
+    refine : bool
+        Refine each new best solution while searching (:func:`symgbt.refine`). Default False.
+    refine_allocation : {"fixed", "optimal"}
+        The risks of the refinements. Default "fixed".
+    **common
+        The parameters of :class:`~symgbt.planners.TreePlanner` above (by keyword).
+
+    Attributes
+    ----------
+    tree_ : BeliefTree
+        The belief nodes of the last :meth:`solve` (their parents are the nodes they were
+        propagated from).
+    graph_ : object
+        Its graph: ``n_vertices``, ``means`` (vertices' means), ``nodes`` (the belief nodes
+        at each vertex), ``edges`` (``(source, target, controls, gain)``), ``out`` (the
+        out-edges of each vertex) and ``vertex`` (the vertex of each belief node).
+    """
+
+    name = "rrbt"
+
+    def __init__(self, connect_radius=None, max_neighbors=4, bound=True,
+                 dominance_tol=DOMINANCE_TOLERANCE, **common):
+        super().__init__(**common)
+        self.connect_radius = connect_radius
+        self.max_neighbors = max_neighbors
+        self.bound = bound
+        self.dominance_tol = dominance_tol
+
+    def _validate_extra(self, problem):
+        v = self.connect_radius
+        if v is not None and (isinstance(v, bool) or not (
+                isinstance(v, numbers.Real) and np.isfinite(v) and v > 0)):
+            raise ArgumentError(f"connect_radius must be a positive number; got {v!r}.",
+                                "connect_radius")
+        v = self.max_neighbors
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
+            raise ArgumentError(f"max_neighbors must be an integer >= 0; got {v!r}.",
+                                "max_neighbors")
+        if not isinstance(self.bound, bool | np.bool_):
+            raise ArgumentError(f"bound must be True or False; got {self.bound!r}.", "bound")
+        check_dominance_tol(self.dominance_tol)
+
+    # ---------------------------------------------------------------- set-up
+    def _begin(self, search):
+        if not hasattr(search.steer, "connect"):
+            raise ArgumentError(f"planner 'rrbt' needs a belief model that joins two means "
+                                f"exactly (steering with connect); the {search.model.mode!r} "
+                                f"model's steering has none.", "planner")
+        p = search.problem
+        graph = search.graph = _Graph(p.system.n_states, search.key_index)
+        graph.add_vertex(p.start.mean)
+        graph.attach(search.root, 0)
+        d = len(search.key_index)
+        lo, hi = p.sample_bounds
+        volume = float(np.prod(hi - lo))
+        ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1)
+        search.gamma = 2 * (1 + 1 / d) ** (1 / d) * (volume / ball) ** (1 / d)
+        search.counts = {"propagations": 0, "dominated": 0, "discarded": 0, "bounded": 0}
+        search.radius = self._radius(search)
+
+    def _radius(self, search):
+        if self.connect_radius is not None:
+            return float(self.connect_radius)
+        n, d = search.graph.n_vertices, len(search.key_index)
+        if n < 2:
+            return search.steer.reach
+        return min(search.steer.reach, search.gamma * (math.log(n) / n) ** (1 / d))
+
+    # ---------------------------------------------------------------- iteration
+    def _iterate(self, search):
+        tree, graph = search.tree, search.graph
+        key = self._sample(search)
+        i = tree.nearest(key)
+        if not np.isfinite(tree.base[i]):      # no node left to extend
+            return
+        edge = self._extend(search, i, key)
+        if edge is None:
+            return
+        x, S, L, cost, controls, reached, g = edge
+        v = graph.vertex[i]
+        w = graph.add_vertex(x)
+        e = graph.add_edge(v, w, controls, g)
+        graph.edge_cost[e] = cost - tree.cost[i]
+        queue = deque()
+        self._arrive(search, i, e, S, L, cost, reached, queue)
+        for n in list(graph.nodes[v]):
+            if n != i:
+                self._push(search, n, e, queue)
+        search.radius = self._radius(search)
+        connect = search.steer.connect
+        for u in graph.near(w, search.radius, self.max_neighbors, v):
+            c = connect(graph.means[w], graph.means[u])
+            if c is not None:
+                graph.add_edge(w, u, c, g)       # w's nodes take it when they are popped
+            if u == v:
+                continue
+            c = connect(graph.means[u], graph.means[w])
+            if c is not None:
+                e2 = graph.add_edge(u, w, c, g)
+                for n in list(graph.nodes[u]):
+                    self._push(search, n, e2, queue)
+        self._spread(search, queue)
+
+    def _spread(self, search, queue):
+        """Breadth-first propagation of the queued nodes along every out-edge."""
+        tree, graph = search.tree, search.graph
+        while queue:
+            n, serial = queue.popleft()
+            if graph.serial.get(n) != serial:
+                continue                         # out of its set (or its slot reused) since
+            for e in list(graph.out[graph.vertex[n]]):
+                if n not in graph.vertex:
+                    break
+                self._push(search, n, e, queue)
+
+    def _push(self, search, n, e, queue):
+        """Propagate belief node ``n`` along edge ``e``; keep the result when it survives."""
+        tree, graph, model = search.tree, search.graph, search.model
+        src, dst, controls, g = graph.edges[e]
+        best = search.state.best_cost
+        known = graph.edge_cost[e]          # the nominal's cost, once an edge was traversed
+        if self.bound and tree.cost[n] + max(known, self._lower_bound(
+                search, graph.means[src])) >= best:
+            search.counts["bounded"] += 1
+            return
+        search.counts["propagations"] += 1
+        x, S, L = graph.means[src], tree.Sigma[n], tree.Lambda[n]
+        rejected = search.stats["rejected"]
+        ec = 0.0
+        for u in controls:
+            if not known:
+                ec += self._interval_cost(search, x, u)
+            r = model.check(x, S, L, u, g)
+            if r >= 0:
+                rejected[model.kinds[r]] += 1
+                return
+            x, S, L = model.end
+        if not known:
+            graph.edge_cost[e] = known = ec
+        cost = tree.cost[n] + known
+        if self.bound and cost + self._lower_bound(search, graph.means[dst]) >= best:
+            search.counts["bounded"] += 1
+            return
+        S, L = S.copy(), L.copy()
+        self._arrive(search, n, e, S, L, cost, search.goal(graph.means[dst], S, L), queue)
+
+    def _arrive(self, search, parent, e, S, L, cost, reached, queue):
+        """A belief reaching the end of edge ``e`` from node ``parent``: keep it unless a node
+        there dominates it; remove the nodes it dominates."""
+        tree, graph = search.tree, search.graph
+        _, dst, controls, g = graph.edges[e]
+        here = np.array(graph.nodes[dst], dtype=np.int64)
+        beaten = np.zeros(0, dtype=np.int64)
+        if here.size:
+            tol = self.dominance_tol
+            overS, underS = _orders(tree.Sigma[here], S, tol)
+            overL, underL = _orders(tree.Lambda[here], L, tol)
+            c = tree.cost[here]
+            if np.any((c <= cost) & underS & underL):
+                search.counts["discarded"] += 1
+                return
+            beaten = here[(cost <= c) & overS & overL]
+        j = tree.add(parent, graph.means[dst], S, L, cost, controls, g)
+        graph.attach(j, dst)
+        if beaten.size:
+            ancestors = set(tree.path(j))
+            for b in beaten:
+                if int(b) not in ancestors:
+                    self._remove(search, int(b))
+        if reached:
+            tree.mark_goal(j)
+            search.record_solution(j, cost)
+        else:
+            queue.append((j, graph.serial[j]))
+            search.note_closest(j)
+
+    def _remove(self, search, b):
+        """Take a dominated node out of its vertex's set: it is neither extended, propagated
+        nor compared again. Its descendants stay (their paths were checked; nodes from the
+        one that dominates it replace them where they can); a node left without children
+        is freed, and so, recursively, are its parents that are out of their sets."""
+        tree, graph = search.tree, search.graph
+        graph.detach(b)
+        tree.deactivate(b)
+        search.counts["dominated"] += 1
+        while b > 0 and tree.children[b] == 0 and b not in graph.vertex:
+            p = int(tree.parent[b])
+            tree.remove(b)
+            b = p
+
+    def _extra_stats(self, search):
+        self.graph_ = search.graph
+        g = search.graph
+        return {"vertices": g.n_vertices, "edges": len(g.edges),
+                "belief_nodes": search.tree.n_alive,
+                "belief_nodes_added": search.tree.n_added,
+                "connect_radius": search.radius, **search.counts}
+
+
+class _Graph:
+    """RRBT's graph: vertices (means, grown by doubling), directed edges, and the belief nodes
+    (tree slots) at each vertex with their children."""
+
+    def __init__(self, n, key_index, capacity=256):
+        self.key_index = np.asarray(key_index)
+        self.means = np.zeros((capacity, n))
+        self.keys = np.zeros((capacity, len(key_index)))
+        self.n_vertices = 0
+        self.nodes, self.out, self.edges, self.edge_cost = [], [], [], []
+        self.vertex, self.serial = {}, {}
+        self._serial = 0
+
+    def add_vertex(self, mean):
+        if self.n_vertices == self.means.shape[0]:
+            for name in ("means", "keys"):
+                a = getattr(self, name)
+                b = np.zeros((2 * a.shape[0], a.shape[1]))
+                b[: a.shape[0]] = a
+                setattr(self, name, b)
+        w = self.n_vertices
+        self.means[w] = mean
+        self.keys[w] = mean[self.key_index]
+        self.nodes.append([])
+        self.out.append([])
+        self.n_vertices += 1
+        return w
+
+    def add_edge(self, src, dst, controls, gain):
+        self.edges.append((src, dst, np.asarray(controls, float), int(gain)))
+        self.edge_cost.append(0.0)
+        self.out[src].append(len(self.edges) - 1)
+        return len(self.edges) - 1
+
+    def attach(self, node, v):
+        self.vertex[node] = v
+        self.nodes[v].append(node)
+        self._serial += 1
+        self.serial[node] = self._serial
+
+    def detach(self, node):
+        self.nodes[self.vertex.pop(node)].remove(node)
+        del self.serial[node]
+
+    def near(self, w, radius, most, always):
+        """The vertices within ``radius`` of ``w`` (nearest first, at most ``most``), and
+        ``always``."""
+        d2 = ((self.keys[: self.n_vertices] - self.keys[w]) ** 2).sum(axis=1)
+        d2[w] = np.inf
+        d2[always] = np.inf
+        idx = np.flatnonzero(d2 <= radius * radius)
+        idx = idx[np.argsort(d2[idx])][:most]
+        return [always, *idx.tolist()]
