@@ -4,17 +4,21 @@
     symgbt validate DIR/plan.json --rollouts 5000
     symgbt certify DIR/plan.json [--substeps M]
     symgbt bench --runs 20 --workers 2 --out DIR [--validate 1000] [--scheduler ADDRESS]
+                 [--planners rrt sst rrbt] [--envs env1 gbt-narrow] [--format ompl]
     symgbt envs
     symgbt plot DIR/plan.json
 
 Every failure ends the command with a one-line message on standard error and exit status 2
 (``SYMGBT_DEBUG=1`` prints the traceback as well); ``plan`` exits with 1 when the search
-ended without reaching the goal, ``certify`` when the plan is not certified.
+ended without reaching the goal, ``certify`` when the plan is not certified. Long work
+(``bench``, ``validate``, a plan with a time limit) shows a progress bar (tqdm) on standard
+error.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
 import sys
@@ -110,8 +114,9 @@ def build_parser():
     b = sub.add_parser("bench", help="Table I (and II-III) over the suite")
     b.add_argument("--systems", nargs="+", default=list(benchmarks.SYSTEMS),
                    choices=benchmarks.SYSTEMS)
-    b.add_argument("--envs", nargs="+", default=benchmarks.names(), choices=benchmarks.names())
-    b.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=PLANNERS)
+    b.add_argument("--envs", nargs="+", default=benchmarks.names(),
+                   choices=benchmarks.names() + benchmarks.scene_names())
+    b.add_argument("--planners", nargs="+", default=["rrt", "sst"], choices=PLANNERS)
     b.add_argument("--modes", nargs="+", default=list(models.MODES), choices=models.MODES)
     b.add_argument("--runs", type=_POS_INT, default=20)
     b.add_argument("--seed", type=_NONNEG_INT, default=0)
@@ -124,6 +129,9 @@ def build_parser():
     group.add_argument("--workers", type=_POS_INT, default=None)
     group.add_argument("--scheduler", default=None, help="address of a Dask scheduler")
     b.add_argument("--out", default="bench")
+    b.add_argument("--format", nargs="+", default=["tables"], choices=("tables", "ompl"),
+                   help="ompl: also write OMPL benchmark logs (OUT/ompl/*.log) for "
+                        "ompl_benchmark_statistics.py and Planner Arena")
     again = b.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true",
                        help="skip the runs already in OUT/runs.jsonl and complete the tables")
@@ -234,8 +242,19 @@ def _plan(args):
     if args.refine_allocation:
         settings["refine_allocation"] = args.refine_allocation
     algo = make_planner(planner, **settings)
-    res = make_plan(problem, algo, mode, seed=seed, time_limit=limit,
-                    max_iterations=args.max_iterations)
+    bar = _Progress(limit, unit="s") if limit else None
+
+    def progress(iteration, nodes, best, elapsed):
+        bar.update_to(round(min(elapsed, limit), 1),
+                      f"{iteration} iterations, {nodes} nodes, best {best:.1f}")
+
+    try:
+        res = make_plan(problem, algo, mode, seed=seed, time_limit=limit,
+                        max_iterations=args.max_iterations,
+                        callback=progress if bar is not None else None, callback_every=20)
+    finally:
+        if bar is not None:
+            bar.close()
     res.save(out / "plan.json")
     if res.plan is not None:
         b = res.plan.belief
@@ -307,8 +326,13 @@ def _validate(args):
 
     res = _load(args.plan)
     out = _output_dir("--out", args.out if args.out else Path(args.plan).parent)
-    rep = evaluate(res.problem, res.plan, n_rollouts=args.rollouts, seed=args.seed,
-                   fine_steps=args.fine_steps)
+    bar = _Progress(args.rollouts, unit="rollouts")
+    try:
+        rep = evaluate(res.problem, res.plan, n_rollouts=args.rollouts, seed=args.seed,
+                       fine_steps=args.fine_steps, chunk_size=500,
+                       progress=lambda done, total: bar.update_to(done))
+    finally:
+        bar.close()
     fig, axes = plt.subplots(1, 2, figsize=(12, 5), width_ratios=[1, 1.3])
     plot_montecarlo(rep, res.problem, ax=axes)
     fig.tight_layout()
@@ -355,21 +379,39 @@ def _certify(args):
 
 
 class _Progress:
-    """A progress bar on standard error."""
+    """A tqdm progress bar on standard error.
 
-    def __init__(self, total, width=30, stream=None):
-        self.total, self.width, self.t0 = total, width, time.time()
-        self.stream = sys.stderr if stream is None else stream
+    Parameters
+    ----------
+    total : float
+        What complete is (runs, rollouts or seconds).
+    unit : str
+        Its unit.
+    stream : file, optional
+        Where to draw (standard error by default).
+    disable : bool or None
+        True: no bar; None: a bar only when ``stream`` is a terminal.
+    """
 
-    def __call__(self, done, total, record):
-        n = int(self.width * done / total)
-        el = time.time() - self.t0
-        eta = el / done * (total - done)
-        self.stream.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {done}/{total} runs, "
-                          f"{el:.0f} s, ~{eta:.0f} s left ")
-        if done == total:
-            self.stream.write("\n")
-        self.stream.flush()
+    def __init__(self, total, unit="runs", stream=None, disable=False):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit=unit, file=sys.stderr if stream is None else stream,
+                        disable=disable, dynamic_ncols=True, leave=True)
+
+    def update_to(self, done, note=None):
+        """Move the bar to ``done`` (with an optional note after it)."""
+        self.bar.update(done - self.bar.n)
+        if note is not None:
+            self.bar.set_postfix_str(note, refresh=False)
+
+    def __call__(self, done, total, record=None):
+        # experiments.sweep's progress(done, total, record)
+        self.update_to(done)
+
+    def close(self):
+        """End the bar."""
+        self.bar.close()
 
 
 def _bench(args):
@@ -398,17 +440,27 @@ def _bench(args):
         jsonl.unlink()
     t0 = time.time()
     interrupted = False
+    started = datetime.datetime.now()
+    bar = _Progress(len(todo))
     try:
         if todo:
             experiments.sweep(todo, out=jsonl, workers=args.workers, scheduler=args.scheduler,
-                              progress=_Progress(len(todo)))
+                              progress=bar)
     except KeyboardInterrupt:
         interrupted = True
+    finally:
+        bar.close()
     wall = time.time() - t0
     wanted = {experiments.run_key(sp) for sp in specs}
     records = [r for r in (experiments.read_records(jsonl)[0] if jsonl.exists() else [])
                if experiments.run_key(r) in wanted]
     _bench_tables(args, out, records, len(specs), wall)
+    if "ompl" in args.format:
+        logs = experiments.write_ompl_logs(records, out / "ompl", seed=args.seed,
+                                           started=started)
+        print("wrote " + ", ".join(str(p) for p in logs) + " (OMPL benchmark logs: "
+              "ompl_benchmark_statistics.py LOG ... -d benchmark.db, then open the database "
+              "in Planner Arena)")
     if interrupted:
         print(f"symgbt bench: interrupted after {len(records)} of {len(specs)} runs; the "
               f"tables cover those; `--resume` completes the sweep", file=sys.stderr)

@@ -1,18 +1,26 @@
 """The experiment harness: planning runs over the benchmark suite, sweeps on a process pool
-or a Dask cluster, the paper's Table I and Tables II–III.
+or a Dask cluster, the paper's Table I and Tables II–III, and benchmark logs in OMPL's format.
 
 Typed per-run records (:class:`RunSpec` in, :class:`RunRecord` out), seeds spawned from one
 ``SeedSequence`` (run ``i`` of every cell uses child ``i``, so cells are paired), runs
 submitted to a ``concurrent.futures.Executor`` (a local process pool by default, a Dask
 cluster's executor when a scheduler address is given), and records appended to a JSON Lines
 file as they finish, so an interrupted sweep keeps what it did.
+
+:func:`write_ompl_logs` writes the records in the text format of OMPL's benchmark logs, which
+OMPL's ``ompl_benchmark_statistics.py`` reads into the SQLite database that Planner Arena
+(plannerarena.org) plots: one log per problem (an OMPL *experiment*), one planner block per
+planner and mode, OMPL's run properties and symgbt's, and the best cost over time of the
+anytime planners as progress data.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import datetime
 import json
+import math
 import os
 import platform
 import socket
@@ -25,12 +33,20 @@ from . import benchmarks, models
 from ._version import __version__
 from .errors import ArgumentError
 from .montecarlo import evaluate
+from .plan import PlanStatus
 from .planners import PLANNERS, FirstSolution, TimeLimit
 from .planners import plan as make_plan
+from .planners import planner as make_planner
 
 __all__ = ["RunSpec", "RunRecord", "run_specs", "run", "sweep", "table1", "table_markdown",
            "write_csv", "machine", "run_key", "read_records", "RUN_KEY", "paper_tables",
-           "PaperTables", "PAPER_TABLE2", "PAPER_TABLE3"]
+           "PaperTables", "PAPER_TABLE2", "PAPER_TABLE3", "write_ompl_logs", "ANYTIME",
+           "SUITE_PLANNERS"]
+
+#: The planners that improve their plan until the budget (their runs carry a cost history).
+ANYTIME = ("sst", "rrbt")
+#: The planners of the paper's Table I (the sweep's default).
+SUITE_PLANNERS = ("rrt", "sst")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,10 +62,10 @@ class RunSpec:
     seed : int
         Seed of the run (spawned from the sweep's root seed).
     time_limit : float
-        Budget in seconds (RRT stops at its first solution; SST at the later of
-        ``sst_time`` and its first solution).
+        Budget in seconds (RRT stops at its first solution; SST and RRBT at the later of
+        ``sst_time`` and their first solution).
     sst_time : float
-        SST's anytime budget in seconds.
+        The anytime budget of SST and RRBT in seconds.
     control_limit : float
         Half-width of ``U``.
     validate : int
@@ -112,6 +128,10 @@ class RunRecord:
         symgbt version and host name.
     variant : str
         The run's variant ("" for the suite itself).
+    time_limit : float or None
+        The run's budget in seconds.
+    cost_history : list or None
+        The anytime planners' ``[elapsed, iteration, best cost]`` at each improvement.
     """
 
     env: str
@@ -137,6 +157,8 @@ class RunRecord:
     version: str = ""
     host: str = ""
     variant: str = ""
+    time_limit: float | None = None
+    cost_history: list | None = None
 
     @property
     def iterations_per_second(self):
@@ -144,7 +166,7 @@ class RunRecord:
         return self.iterations / self.elapsed if self.elapsed > 0 else 0.0
 
 
-def run_specs(systems=benchmarks.SYSTEMS, envs=None, planners=PLANNERS, modes=models.MODES,
+def run_specs(systems=benchmarks.SYSTEMS, envs=None, planners=SUITE_PLANNERS, modes=models.MODES,
               runs=20, seed=0, time_limit=None, sst_time=None, control_limit=10.0, validate=0,
               fine_steps=None, variant="", changes=()):
     """The runs of a sweep, one per cell and run index.
@@ -152,7 +174,9 @@ def run_specs(systems=benchmarks.SYSTEMS, envs=None, planners=PLANNERS, modes=mo
     Parameters
     ----------
     systems, envs, planners, modes : sequence of str
-        The cells (``envs`` defaults to all six).
+        The cells (``envs`` defaults to all six; the GaussianBeliefTrees scenes may be named
+        too, with their own system and planner settings; ``planners`` to RRT and SST, any
+        of :data:`symgbt.planners.PLANNERS`).
     runs : int
         Runs per cell.
     seed : int
@@ -218,18 +242,23 @@ def run(spec):
     prob = benchmarks.problem(spec.env, system=spec.system, control_limit=spec.control_limit)
     if spec.changes:
         prob = prob.replace(**dict(spec.changes))
-    if spec.planner == "sst":
+    settings = benchmarks.planner_settings(spec.env)
+    if spec.planner in ANYTIME:
         stop = TimeLimit(spec.time_limit) | (FirstSolution() & TimeLimit(spec.sst_time))
-        res = make_plan(prob, "sst", spec.mode, seed=spec.seed, time_limit=None, stop=stop)
+        res = make_plan(prob, spec.planner, spec.mode, seed=spec.seed, time_limit=None,
+                        stop=stop, **settings)
     else:
-        res = make_plan(prob, "rrt", spec.mode, seed=spec.seed, time_limit=spec.time_limit)
+        res = make_plan(prob, spec.planner, spec.mode, seed=spec.seed,
+                        time_limit=spec.time_limit, **settings)
     st = res.stats
     rec = RunRecord(spec.env, spec.system, spec.planner, spec.mode, spec.run, spec.seed,
                     spec.control_limit, res.status.value, res.solved,
                     st.get("time_to_first_solution"), res.cost if res.solved else None,
                     int(st.get("iterations", 0)), int(st.get("nodes", 0)),
                     float(st.get("elapsed", 0.0)), version=__version__,
-                    host=socket.gethostname(), variant=spec.variant)
+                    host=socket.gethostname(), variant=spec.variant,
+                    time_limit=spec.time_limit,
+                    cost_history=st.get("cost_history") if spec.planner in ANYTIME else None)
     if spec.validate and res.solved:
         rep = evaluate(prob, res.plan, n_rollouts=spec.validate, seed=spec.seed,
                        fine_steps=spec.fine_steps, n_samples=0)
@@ -456,6 +485,143 @@ def write_csv(records, path):
         for r in records:
             w.writerow(dataclasses.asdict(r) if dataclasses.is_dataclass(r) else r)
     return path
+
+
+#: The run properties of an OMPL log, in order: (name, type, value of a record dict).
+_OMPL_RUN = (
+    ("time", "REAL", lambda r: r["elapsed"]),
+    ("solved", "BOOLEAN", lambda r: r["status"] in ("solved", "approximate")),
+    ("approximate solution", "BOOLEAN", lambda r: r["status"] == "approximate"),
+    ("status", "ENUM", lambda r: _STATUS.index(PlanStatus(r["status"]))),
+    ("best cost", "REAL", lambda r: r["cost"]),
+    ("solution length", "REAL", lambda r: r["cost"]),
+    ("time to first solution", "REAL", lambda r: r["time_to_first_solution"]),
+    ("iterations", "INTEGER", lambda r: r["iterations"]),
+    ("graph states", "INTEGER", lambda r: r["nodes"]),
+    ("seed", "INTEGER", lambda r: r["seed"]),
+    ("mc success", "REAL", lambda r: r.get("success")),
+    ("mc collision free", "REAL", lambda r: r.get("collision_free")),
+    ("mc goal", "REAL", lambda r: r.get("goal")),
+    ("max violation probability", "REAL", lambda r: r.get("max_violation")),
+    ("max violation upper bound", "REAL", lambda r: r.get("max_violation_upper")),
+    ("chance constraint held", "BOOLEAN", lambda r: r.get("satisfied")),
+)
+_STATUS = list(PlanStatus)
+#: Progress samples per anytime run (a regular grid over the block's longest run).
+_OMPL_PROGRESS_SAMPLES = 100
+
+
+def _ompl_value(v):
+    if v is None:
+        return ""
+    if isinstance(v, bool | np.bool_):
+        return str(int(v))
+    if isinstance(v, float) and not math.isfinite(v):
+        return "inf" if v > 0 else "nan"
+    return repr(v) if isinstance(v, float) else str(v)
+
+
+def write_ompl_logs(records, directory, seed=0, started=None):
+    """Write run records as OMPL benchmark logs, one file per problem.
+
+    Each problem (environment, system, control limit and variant) is one OMPL experiment,
+    ``<env>_<system>[_u<limit>][_<variant>].log``: the preamble (symgbt's version, the
+    problem's settings as experiment properties, host, date, a description of the problem,
+    the machine, the sweep's seed, the longest budget, runs per planner, the seconds spent,
+    the status enum of :class:`~symgbt.PlanStatus`), then one planner block per planner and
+    mode (``CT-RRT``, ``DT-SST``, ``CT-RRBT``, ...) with the planner's parameters, one line of
+    run properties per run and, for the anytime planners, the best cost on a regular time grid
+    as progress data. The run properties are OMPL's (``time``, ``solved`` — a solution, exact
+    or approximate, as in OMPL —, ``approximate solution``, ``status``, ``best cost``,
+    ``solution length``, ``iterations``, ``graph states``) and symgbt's (``time to first
+    solution``, ``seed``, the Monte-Carlo success, collision-free and goal probabilities, the
+    largest ``p̂`` and its upper bound, whether the chance constraint held; empty when the run
+    was not validated). ``ompl_benchmark_statistics.py LOG ... -d benchmark.db`` turns them into
+    the database that Planner Arena plots.
+
+    Parameters
+    ----------
+    records : sequence of RunRecord or dict
+        Run records (as :func:`sweep` makes or :func:`read_records` reads).
+    directory : str or Path
+        Where the logs go (created).
+    seed : int
+        The sweep's root seed.
+    started : datetime.datetime, optional
+        When the sweep started (default: now).
+
+    Returns
+    -------
+    list of Path
+        The logs written.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    started = datetime.datetime.now() if started is None else started
+    experiments = {}
+    for r in records:
+        r = dataclasses.asdict(r) if dataclasses.is_dataclass(r) else dict(r)
+        key = (r["env"], r["system"], r["control_limit"], r.get("variant", ""))
+        experiments.setdefault(key, []).append(r)
+    host = socket.gethostname()
+    info = machine()
+    written = []
+    for (env, system, limit, variant), rows in sorted(experiments.items()):
+        name = "_".join([env, system] + ([f"u{limit:g}"] if limit != 10.0 else [])
+                        + ([variant] if variant else []))
+        prob = benchmarks.problem(env, system=system, control_limit=limit)
+        blocks = {}
+        for r in rows:
+            blocks.setdefault((r["mode"], r["planner"]), []).append(r)
+        runs = max(len(b) for b in blocks.values())
+        budget = max((r.get("time_limit") or 0.0) for r in rows)
+        lines = [f"symgbt version {__version__}", f"Experiment {name}",
+                 "4 experiment properties",
+                 f"p_safe REAL = {prob.p_safe!r}", f"dt REAL = {prob.system.dt!r}",
+                 f"substeps INTEGER = {prob.substeps}", f"control_limit REAL = {limit!r}",
+                 f"Running on {host}", f"Starting at {started:%Y-%m-%d %H:%M:%S}",
+                 "<<<|", f"{env}: {benchmarks.describe(env)}; system {system}; "
+                 f"{len(prob.obstacles)} obstacles; P_safe {prob.p_safe:g}; risk {prob.risk}; "
+                 f"check {prob.check}" + (f"; variant {variant}" if variant else ""), "|>>>",
+                 "<<<|", f"{info['platform']}; {info['cpus']} CPUs; Python {info['python']}",
+                 "|>>>",
+                 f"{int(seed)} is the random seed", f"{budget!r} seconds per run",
+                 "0.0 MB per run", f"{runs} runs per planner",
+                 f"{sum(r['elapsed'] for r in rows)!r} seconds spent to collect the data",
+                 "1 enum type",
+                 "status|" + "|".join(s.value for s in _STATUS),
+                 f"{len(blocks)} planners"]
+        for (mode, planner), block in sorted(blocks.items()):
+            lines += _ompl_block(env, mode, planner, sorted(block, key=lambda r: r["run"]))
+        path = directory / f"{name}.log"
+        path.write_text("\n".join(lines) + "\n")
+        written.append(path)
+    return written
+
+
+def _ompl_block(env, mode, planner, rows):
+    params = make_planner(planner, **benchmarks.planner_settings(env)).get_params()
+    lines = [f"{mode.upper()}-{planner.upper()}", f"{len(params) + 1} common properties",
+             f"mode = {mode}"]
+    lines += [f"{k} = {v}" for k, v in params.items()]
+    lines.append(f"{len(_OMPL_RUN)} properties for each run")
+    lines += [f"{n} {t}" for n, t, _ in _OMPL_RUN]
+    lines.append(f"{len(rows)} runs")
+    lines += ["".join(_ompl_value(get(r)) + "; " for _, _, get in _OMPL_RUN) for r in rows]
+    if planner in ANYTIME:
+        end = max(r["elapsed"] for r in rows)
+        grid = end * np.arange(1, _OMPL_PROGRESS_SAMPLES + 1) / _OMPL_PROGRESS_SAMPLES
+        lines += ["2 progress properties for each run", "time REAL", "best cost REAL",
+                  f"{len(rows)} runs"]
+        for r in rows:
+            hist = r.get("cost_history") or []
+            samples = []
+            for t in grid[grid <= r["elapsed"] + 1e-12]:
+                best = min((c for e, _, c in hist if e <= t), default=math.inf)
+                samples.append(f"{_ompl_value(float(t))},{_ompl_value(float(best))},;")
+            lines.append("".join(samples))
+    lines.append(".")
+    return lines
 
 
 def machine():

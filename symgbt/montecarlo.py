@@ -191,7 +191,7 @@ class MonteCarloReport:
 
 
 def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size=2000,
-             n_samples=20, confidence=0.95, schedule="plan"):
+             n_samples=20, confidence=0.95, schedule="plan", progress=None):
     """Simulate the true closed loop of ``plan`` and report what it measured.
 
     Parameters
@@ -221,6 +221,8 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
         plan's schedule says so (``"plan"``, decided by the nominal, what the belief
         assumed), or where its true position at ``t_k`` is (``"true"``, each rollout its own
         schedule and Kalman gains), to show how far the nominal rule is from it.
+    progress : callable, optional
+        ``progress(done, n_rollouts)`` after each chunk.
 
     Returns
     -------
@@ -252,6 +254,9 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     if schedule == "true" and problem.sensing is None:
         raise ArgumentError("schedule must be 'plan' for a problem without sensing regions "
                             "(every t_k is measured); got 'true'.", "schedule")
+    if progress is not None and not callable(progress):
+        raise ArgumentTypeError(f"progress must be callable; got {type(progress).__name__}.",
+                                "progress")
     seed = as_seed("seed", seed)
     blocks = -(-n_rollouts // SEED_BLOCK)
     if isinstance(seed, np.random.Generator):
@@ -269,6 +274,8 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
         c = sum(sizes)
         sim.run(_BlockStreams(chunk, sizes), acc, keep=max(0, min(n_samples - done, c)))
         done += c
+        if progress is not None:
+            progress(done, n_rollouts)
     return sim.report(acc, n_rollouts, seed if isinstance(seed, numbers.Integral) else None,
                       confidence)
 

@@ -120,7 +120,7 @@ def test_bench_on_a_process_pool(tmp_path, capsys):
                  "rrt", "sst", "--modes", "ct", "--runs", "2", "--workers", "2",
                  "--sst-time", "0.2", "--validate", "100", "--out", str(out)]) == 0
     captured = capsys.readouterr()
-    assert "4/4 runs" in captured.err  # the progress bar
+    assert "4/4" in captured.err and "runs/s" in captured.err  # tqdm's progress bar
     lines = (out / "runs.jsonl").read_text().splitlines()
     assert len(lines) == 4
     recs = [json.loads(x) for x in lines]
@@ -206,3 +206,53 @@ def test_a_goal_too_small_for_the_spread_is_reported_by_key(tmp_path, capsys):
     assert exc.value.parameter == "goal"
     assert main(["plan", "--problem", str(src), "--out", str(tmp_path / "x")]) == 2
     assert "'goal'" in capsys.readouterr().err
+
+
+def test_bench_writes_ompl_logs_that_parse_into_the_database(tmp_path, capsys):
+    from _ompl import read_logs
+
+    out = tmp_path / "bench"
+    assert main(["bench", "--systems", "single_integrator", "--envs", "env1", "--planners",
+                 "rrt", "sst", "rrbt", "--modes", "ct", "--runs", "2", "--workers", "2",
+                 "--sst-time", "0.3", "--validate", "50", "--format", "tables", "ompl",
+                 "--out", str(out)]) == 0
+    assert "Planner Arena" in capsys.readouterr().out
+    log = out / "ompl" / "env1_single_integrator.log"
+    recs = [json.loads(x) for x in (out / "runs.jsonl").read_text().splitlines()]
+    conn = read_logs(str(tmp_path / "benchmark.db"), [log])
+    c = conn.cursor()
+    (name, runcount, version, timelimit), = c.execute(
+        "SELECT name, runcount, version, timelimit FROM experiments").fetchall()
+    assert name == "env1_single_integrator" and runcount == 2
+    assert version == f"symgbt {sg.__version__}" and timelimit == 30.0
+    assert c.execute("SELECT p_safe FROM experiments").fetchone()[0] == pytest.approx(0.1)
+    configs = dict(c.execute("SELECT name, id FROM plannerConfigs").fetchall())
+    assert set(configs) == {"CT-RRT", "CT-SST", "CT-RRBT"}
+    settings = c.execute("SELECT settings FROM plannerConfigs WHERE name='CT-RRBT'").fetchone()
+    assert "max_neighbors = 4" in settings[0] and "mode = ct" in settings[0]
+    # one row per run, with OMPL's properties and symgbt's
+    rows = c.execute("SELECT plannerid, seed, time, solved, status, best_cost, iterations, "
+                     "graph_states, time_to_first_solution, mc_success, "
+                     "max_violation_probability, chance_constraint_held FROM runs").fetchall()
+    assert len(rows) == len(recs) == 6
+    names = {v: k for k, v in configs.items()}
+    by_run = {(r["mode"].upper() + "-" + r["planner"].upper(), r["seed"]): r for r in recs}
+    statuses = dict(c.execute("SELECT value, description FROM enums WHERE name='status'"))
+    assert statuses[0] == "solved" and len(statuses) == len(sg.PlanStatus)
+    for pid, seed, t, solved, status, cost, it, states, first, mc, maxp, held in rows:
+        r = by_run[(names[pid], seed)]
+        assert t == pytest.approx(r["elapsed"]) and solved == 1 and statuses[status] == "solved"
+        assert cost == pytest.approx(r["cost"]) and it == r["iterations"]
+        assert states == r["nodes"] and first == pytest.approx(r["time_to_first_solution"])
+        assert mc == pytest.approx(r["success"]) and maxp == pytest.approx(r["max_violation"])
+        assert held == int(r["satisfied"])
+    # progress (best cost against time) for the anytime planners only
+    prog = c.execute("SELECT runs.plannerid, progress.runid, progress.time, progress.best_cost "
+                     "FROM progress JOIN runs ON runs.id = progress.runid").fetchall()
+    assert {names[p] for p, *_ in prog} == {"CT-SST", "CT-RRBT"}
+    for run_id in {r for _, r, _, _ in prog}:
+        series = sorted((t, b) for _, r, t, b in prog if r == run_id)
+        costs = [b for _, b in series if b is not None]
+        assert costs == sorted(costs, reverse=True)    # the best cost never rises
+        final = c.execute("SELECT best_cost FROM runs WHERE id=?", (run_id,)).fetchone()[0]
+        assert costs[-1] == pytest.approx(final)

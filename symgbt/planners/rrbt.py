@@ -48,13 +48,39 @@ from ..errors import ArgumentError
 from ._base import TreePlanner
 from .sst import _orders, check_dominance_tol
 
-__all__ = ["RRBT"]
+__all__ = ["RRBT", "dominates", "DOMINANCE_TOLERANCE"]
 
 #: RRBT's default relative tolerance of the covariance order (coarser than SST's: on the
 #: GaussianBeliefTrees scenes, at 1e-3 the transient from the start covariance leaves several
 #: incomparable beliefs at most vertices, each propagated on, and the search is several times
 #: slower for the same iterations).
 DOMINANCE_TOLERANCE = 0.1
+
+
+def dominates(cost_a, Sigma_a, Lambda_a, cost_b, Sigma_b, Lambda_b, tol=DOMINANCE_TOLERANCE):
+    """RRBT's partial order: whether belief node ``a`` dominates node ``b`` at one vertex.
+
+    ``c_a ≤ c_b``, ``Σ_b − Σ_a ⪰ 0`` and ``Λ_b − Λ_a ⪰ 0``, each covariance order to the
+    relative tolerance ``tol`` (as :func:`symgbt.planners.sst.dominates`).
+
+    Parameters
+    ----------
+    cost_a, cost_b : float
+        Costs from the root.
+    Sigma_a, Lambda_a, Sigma_b, Lambda_b : ndarray, shape (n, n)
+        The nodes' estimation and estimate covariances.
+    tol : float
+        Relative tolerance of the covariance order.
+
+    Returns
+    -------
+    bool
+    """
+    if cost_a > cost_b:
+        return False
+    under_S = _orders(np.asarray(Sigma_a, float)[None], np.asarray(Sigma_b, float), tol)[1]
+    under_L = _orders(np.asarray(Lambda_a, float)[None], np.asarray(Lambda_b, float), tol)[1]
+    return bool(under_S[0] and under_L[0])
 
 
 class RRBT(TreePlanner):

@@ -1,0 +1,152 @@
+"""RRBT: the partial order, beliefs kept side by side at a vertex, its plans' chance
+constraints, exact connections, parameters and statistics."""
+
+import numpy as np
+import pytest
+from _risk import assert_keeps_its_chance_constraint
+
+import symgbt as sg
+from symgbt import Box
+from symgbt.errors import ArgumentError
+from symgbt.planners.rrbt import dominates
+
+
+def _lit_detour():
+    """A wall with a 5-wide gap, dark but for a patch above the straight route and the goal's
+    side: straight to the gap the spread grows too wide; through the patch it passes."""
+    s = sg.single_integrator(dt=0.2, process_noise=0.5, measurement_noise=0.01)
+    good = 0.01 * np.eye(2)
+    sensing = sg.Sensing([sg.SensingRegion(Box([30.0, 14.0], [38.0, 24.0]), good),
+                          sg.SensingRegion(Box([46.0, 0.0], [60.0, 20.0]), good)])
+    return sg.Problem(s, sg.GaussianBelief([5.0, 10.0], 0.05 * np.eye(2)),
+                      [Box([40.0, 0.0], [44.0, 7.5]), Box([40.0, 12.5], [44.0, 40.0])],
+                      goal=Box([52.0, 7.0], [58.0, 13.0]), bounds=Box([0.0, 0.0], [60.0, 40.0]),
+                      control_bounds=Box([-10.0, -10.0], [10.0, 10.0]), p_safe=0.1,
+                      sensing=sensing)
+
+
+@pytest.fixture(scope="module")
+def detour_run():
+    p = _lit_detour()
+    algo = sg.planners.RRBT(max_steps=10)
+    r = sg.plan(p, algo, "ct", seed=0, max_iterations=300, time_limit=None)
+    return p, algo, r
+
+
+def test_the_partial_order():
+    I = np.eye(2)
+    assert dominates(1.0, I, I, 2.0, 2 * I, 2 * I)            # cheaper, both smaller
+    assert dominates(1.0, I, I, 1.0, I, I)                    # equal: either way
+    assert not dominates(2.0, I, I, 1.0, 2 * I, 2 * I)        # smaller but costlier
+    assert not dominates(1.0, I, 3 * I, 2.0, 2 * I, 2 * I)    # Σ smaller, Λ larger
+    assert not dominates(1.0, 3 * I, I, 2.0, 2 * I, 2 * I)    # Λ smaller, Σ larger
+    # not comparable in the Loewner order although the traces compare
+    assert not dominates(1.0, np.diag([0.5, 1.5]), I, 2.0, I, I)
+    # within the relative tolerance the covariances count as equal
+    assert dominates(1.0, 1.05 * I, I, 2.0, I, I, tol=0.1)
+    assert not dominates(1.0, 1.05 * I, I, 2.0, I, I, tol=0.01)
+
+
+def test_two_beliefs_at_a_vertex_and_the_more_certain_one_wins(detour_run):
+    p, algo, r = detour_run
+    assert r.solved
+    tree, graph = algo.tree_, algo.graph_
+    model = sg.models.model(p, "ct")
+    goal = [i for i in range(tree.size) if tree.alive[i] and tree.goal[i]
+            and abs(tree.cost[i] - r.cost) < 1e-9]
+    path = tree.path(goal[0])
+    found = 0
+    for at, n in enumerate(path):
+        v = graph.vertex.get(n)
+        if v is None:
+            continue
+        for o in graph.nodes[v]:
+            if o == n or tree.cost[o] >= tree.cost[n]:
+                continue
+            # a cheaper belief kept beside the plan's: more uncertain (not dominated) ...
+            assert not dominates(tree.cost[n], tree.Sigma[n], tree.Lambda[n], tree.cost[o],
+                                 tree.Sigma[o], tree.Lambda[o], tol=algo.dominance_tol)
+            assert np.trace(tree.Sigma[o] + tree.Lambda[o]) > np.trace(
+                tree.Sigma[n] + tree.Lambda[n])
+            # ... that cannot follow the plan's rest to the goal
+            x, S, L = graph.means[v], tree.Sigma[o], tree.Lambda[o]
+            ok = True
+            for m in path[at + 1:]:
+                for u in tree.edge_u[m, : tree.edge_k[m]]:
+                    if model.check(x, S, L, u) >= 0:
+                        ok = False
+                        break
+                    x, S, L = (a.copy() for a in model.end)
+                if not ok:
+                    break
+            assert not (ok and p.goal_test(x, S, L))
+            found += 1
+    assert found >= 1
+    # the plan took the lit patch: measured before the wall
+    k_wall = np.argmax(r.plan.belief.means[:: p.substeps, 0] > 40.0)
+    assert r.plan.measured[: k_wall].any()
+
+
+def test_its_ct_plan_keeps_the_chance_constraint(detour_run):
+    p, _, r = detour_run
+    assert_keeps_its_chance_constraint(p, r.plan)
+
+
+def test_statistics_and_graph(detour_run):
+    _, algo, r = detour_run
+    st, graph = r.stats, algo.graph_
+    assert st["vertices"] == graph.n_vertices
+    assert st["edges"] == len(graph.edges)
+    assert st["belief_nodes"] == algo.tree_.n_alive >= st["vertices"] - 1
+    assert st["belief_nodes"] > st["vertices"]        # some vertex holds two beliefs
+    assert st["propagations"] >= st["belief_nodes_added"] - st["vertices"]
+    for kind in ("dominated", "discarded", "bounded", "rejected"):
+        assert kind in st
+    # every node in a vertex's set sits at that vertex's mean
+    for v in range(graph.n_vertices):
+        for n in graph.nodes[v]:
+            np.testing.assert_allclose(algo.tree_.mean[n], graph.means[v])
+    # exact connections: each edge's controls bring its source's mean to its target's
+    s = _lit_detour().system
+    F, H = s.discretize()[:2]
+    for src, dst, U, _ in graph.edges[:200]:
+        x = graph.means[src]
+        for u in U:
+            x = F @ x + H @ u
+        np.testing.assert_allclose(x, graph.means[dst], atol=1e-8)
+
+
+@pytest.mark.parametrize("mode", ["ct", "dt"])
+def test_solves_a_scene(mode):
+    p = sg.benchmarks.problem("gbt-block")
+    r = sg.plan(p, "rrbt", mode, seed=0, stop=sg.planners.FirstSolution(), time_limit=60,
+                **sg.benchmarks.planner_settings("gbt-block"))
+    assert r.solved and r.plan.mode == mode
+    assert p.goal_test(r.plan.belief.means[-1], r.plan.belief.Sigma[-1],
+                       r.plan.belief.Lambda[-1])
+
+
+def test_connect_is_exact_and_respects_the_control_set():
+    p = sg.benchmarks.problem("env1", system="double_integrator")
+    model = sg.models.model(p, "ct")
+    steer = model.steering(5)
+    x0, x1 = np.array([5.0, 5.0, 0.0, 0.0]), np.array([9.0, 6.0, 1.0, 0.0])
+    U = steer.connect(x0, x1)
+    assert U is not None and U.shape[1] == 2 and 2 <= len(U) <= 5
+    F, H = p.system.discretize()[:2]
+    x = x0
+    for u in U:
+        x = F @ x + H @ u
+    np.testing.assert_allclose(x, x1, atol=1e-9)
+    lo, hi = p.control_bounds.lo, p.control_bounds.hi
+    assert np.all(U >= lo) and np.all(U <= hi)
+    assert steer.connect(x0, np.array([45.0, 45.0, 0.0, 0.0])) is None   # beyond 5 intervals
+
+
+@pytest.mark.parametrize("param, value", [("connect_radius", -1.0), ("connect_radius", "a"),
+                                          ("max_neighbors", -1), ("max_neighbors", 1.5),
+                                          ("bound", 1), ("dominance_tol", -0.1)])
+def test_bad_parameters(param, value):
+    p = sg.benchmarks.problem("env1")
+    with pytest.raises(ArgumentError, match=param):
+        sg.plan(p, "rrbt", seed=0, max_iterations=5, **{param: value})
