@@ -33,7 +33,7 @@ from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables
 from .geometry import Box, Polytope
 from .kernels import IntervalKernel
 from .plan import Plan, PlanResult, PlanStatus
-from .planners import RRT, SST, plan
+from .planners import RRBT, RRT, SST, plan
 from .problem import Problem
 from .refinement import RefineResult, RefineStatus, refine
 from .sensing import Schedule, Sensing, SensingRegion
@@ -59,6 +59,7 @@ __all__ = [
     "plan",
     "RRT",
     "SST",
+    "RRBT",
     "Plan",
     "PlanResult",
     "PlanStatus",
