@@ -49,6 +49,21 @@ def _data(x):
     return None if not x or x in ("nan", "inf") else x
 
 
+def _columns(c, f, table, names, n):
+    """Read ``n`` typed property lines, add the missing columns to ``table``; returns the
+    column names and the INSERT statement."""
+    cols = [r[1] for r in c.execute(f"PRAGMA table_info({table})")]
+    names = list(names)
+    for _ in range(n):
+        field = f.next().split()
+        name = "_".join(field[:-1])
+        if name not in cols:
+            c.execute(f"ALTER TABLE {table} ADD {name} {field[-1]}")
+        names.append(name)
+    return names, (f"INSERT INTO {table} ({','.join(names)}) VALUES "
+                   f"({','.join('?' * len(names))})")
+
+
 def read_logs(db, paths):
     """Parse OMPL benchmark logs into the SQLite database ``db``; returns the connection."""
     conn = sqlite3.connect(db)
@@ -121,17 +136,8 @@ def read_logs(db, paths):
                 planner_id = c.lastrowid
             else:
                 planner_id = row[0]
-            cols = [r[1] for r in c.execute("PRAGMA table_info(runs)")]
-            n_props = int(f.next().split()[0])
-            prop_names = ["experimentid", "plannerid"]
-            for _ in range(n_props):
-                field = f.next().split()
-                pname = "_".join(field[:-1])
-                if pname not in cols:
-                    c.execute(f"ALTER TABLE runs ADD {pname} {field[-1]}")
-                prop_names.append(pname)
-            insert = (f"INSERT INTO runs ({','.join(prop_names)}) VALUES "
-                      f"({','.join('?' * len(prop_names))})")
+            prop_names, insert = _columns(c, f, "runs", ["experimentid", "plannerid"],
+                                          int(f.next().split()[0]))
             run_ids = []
             for _ in range(int(f.next().split()[0])):
                 vals = [exp_id, planner_id] + [_data(x) for x in f.next().split("; ")[:-1]]
@@ -140,16 +146,7 @@ def read_logs(db, paths):
                 run_ids.append(c.lastrowid)
             line = f.next().strip()
             if line != ".":
-                cols = [r[1] for r in c.execute("PRAGMA table_info(progress)")]
-                names = ["runid"]
-                for _ in range(int(line.split()[0])):
-                    field = f.next().split()
-                    pname = "_".join(field[:-1])
-                    if pname not in cols:
-                        c.execute(f"ALTER TABLE progress ADD {pname} {field[-1]}")
-                    names.append(pname)
-                insert = (f"INSERT INTO progress ({','.join(names)}) VALUES "
-                          f"({','.join('?' * len(names))})")
+                names, insert = _columns(c, f, "progress", ["runid"], int(line.split()[0]))
                 for j in range(int(f.next().split()[0])):
                     for sample in f.next().split(";")[:-1]:
                         vals = [run_ids[j]] + [_data(x) for x in sample.split(",")[:-1]]

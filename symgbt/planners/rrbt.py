@@ -223,7 +223,7 @@ class RRBT(TreePlanner):
 
     def _spread(self, search, queue):
         """Breadth-first propagation of the queued nodes along every out-edge."""
-        tree, graph = search.tree, search.graph
+        graph = search.graph
         while queue:
             n, serial = queue.popleft()
             if graph.serial.get(n) != serial:
