@@ -116,6 +116,17 @@ def test_statistics_and_graph(detour_run):
         np.testing.assert_allclose(x, graph.means[dst], atol=1e-8)
 
 
+def test_measured_everywhere_one_belief_per_vertex():
+    """Without sensing regions the belief does not depend on the path (past the transient):
+    RRBT keeps about one node per vertex, an RRG with the chance-constrained check."""
+    p = sg.benchmarks.problem("env1")
+    r = sg.plan(p, "rrbt", "ct", seed=0, max_iterations=150, time_limit=None)
+    assert r.solved
+    st = r.stats
+    assert st["belief_nodes"] <= 1.2 * st["vertices"]
+    assert_keeps_its_chance_constraint(p, r.plan)
+
+
 @pytest.mark.parametrize("mode", ["ct", "dt"])
 def test_solves_a_scene(mode):
     p = sg.benchmarks.problem("gbt-block")
@@ -124,6 +135,8 @@ def test_solves_a_scene(mode):
     assert r.solved and r.plan.mode == mode
     assert p.goal_test(r.plan.belief.means[-1], r.plan.belief.Sigma[-1],
                        r.plan.belief.Lambda[-1])
+    if mode == "ct":
+        assert_keeps_its_chance_constraint(p, r.plan)
 
 
 def test_connect_is_exact_and_respects_the_control_set():
