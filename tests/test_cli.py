@@ -26,14 +26,25 @@ def test_plan_validate_plot(tmp_path, capsys):
     assert res.solved
     assert problem_to_dict(res.problem) == problem_to_dict(benchmarks.problem("env1"))
     # the saved plan re-validated
-    assert main(["validate", str(out / "plan.json"), "--rollouts", "300", "--seed", "2"]) == 0
-    text = capsys.readouterr().out
-    assert "300 rollouts of the CT plan" in text and "chance constraint held" in text
+    assert main(["validate", str(out / "plan.json"), "--rollouts", "1200", "--seed", "2"]) == 0
+    captured = capsys.readouterr()
+    text = captured.out
+    assert "1200 rollouts of the CT plan" in text and "chance constraint held" in text
+    assert "1200/1200" in captured.err and "rollouts/s" in captured.err  # the tqdm bar
     rep = json.loads((out / "validation.json").read_text())
-    assert rep["n_rollouts"] == 300 and rep["chance_constraint_satisfied"]
+    assert rep["n_rollouts"] == 1200 and rep["chance_constraint_satisfied"]
     assert (out / "validation.png").read_bytes()[:8] == PNG
     assert main(["plot", str(out / "plan.json"), "--out", str(tmp_path / "again.png")]) == 0
     assert (tmp_path / "again.png").read_bytes()[:8] == PNG
+
+
+def test_an_anytime_plan_shows_its_progress(tmp_path, capsys):
+    assert main(["plan", "--env", "env1", "--planner", "rrbt", "--seed", "0", "--time-limit",
+                 "1.5", "--out", str(tmp_path / "rrbt")]) == 0
+    captured = capsys.readouterr()
+    assert "CT-RRBT on env1 single_integrator: solved" in captured.out
+    assert "/1.5 [" in captured.err and "iterations" in captured.err and "best" in captured.err
+    assert (tmp_path / "rrbt" / "plan.png").read_bytes()[:8] == PNG
 
 
 def test_plan_refined_from_the_command_line(tmp_path, capsys):
