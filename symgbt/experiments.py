@@ -175,8 +175,9 @@ def run_specs(systems=benchmarks.SYSTEMS, envs=None, planners=SUITE_PLANNERS, mo
     ----------
     systems, envs, planners, modes : sequence of str
         The cells (``envs`` defaults to all six; the GaussianBeliefTrees scenes may be named
-        too, with their own system and planner settings; ``planners`` to RRT and SST, any
-        of :data:`symgbt.planners.PLANNERS`).
+        too, each run once with its own system, the single integrator, and its planner
+        settings; ``planners`` defaults to RRT and SST, any of
+        :data:`symgbt.planners.PLANNERS`).
     runs : int
         Runs per cell.
     seed : int
@@ -213,18 +214,22 @@ def run_specs(systems=benchmarks.SYSTEMS, envs=None, planners=SUITE_PLANNERS, mo
         raise ArgumentError(f"runs must be a positive integer; got {runs!r}.", "runs")
     changes = tuple(sorted(dict(changes).items()))
     seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(seed).spawn(int(runs))]
-    out = []
+    out = {}
     for system in systems:
-        tl = (30.0 if system == "single_integrator" else 60.0) if time_limit is None else time_limit
-        st = (1.0 if system == "single_integrator" else 2.0) if sst_time is None else sst_time
         for env in envs:
+            # a scene has its own system (the single integrator): its runs once, so named
+            sys_ = "single_integrator" if env in benchmarks.SCENES else system
+            tl = (30.0 if sys_ == "single_integrator" else 60.0) if time_limit is None \
+                else time_limit
+            st = (1.0 if sys_ == "single_integrator" else 2.0) if sst_time is None else sst_time
             for mode in modes:
                 for planner in planners:
                     for i, sd in enumerate(seeds):
-                        out.append(RunSpec(env, system, planner, mode, i, sd, float(tl),
-                                           float(st), float(control_limit), int(validate),
-                                           fine_steps, variant, changes))
-    return out
+                        spec = RunSpec(env, sys_, planner, mode, i, sd, float(tl), float(st),
+                                       float(control_limit), int(validate), fine_steps,
+                                       variant, changes)
+                        out.setdefault(run_key(spec), spec)
+    return list(out.values())
 
 
 def run(spec):

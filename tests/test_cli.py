@@ -267,3 +267,12 @@ def test_bench_writes_ompl_logs_that_parse_into_the_database(tmp_path, capsys):
         assert costs == sorted(costs, reverse=True)    # the best cost never rises
         final = c.execute("SELECT best_cost FROM runs WHERE id=?", (run_id,)).fetchone()[0]
         assert costs[-1] == pytest.approx(final)
+
+
+def test_a_scene_runs_once_with_its_own_system():
+    specs = experiments.run_specs(envs=["env1", "gbt-narrow"], planners=["rrbt"],
+                                  modes=["ct"], runs=2)
+    cells = [(s.env, s.system) for s in specs]
+    assert cells.count(("gbt-narrow", "single_integrator")) == 2
+    assert ("gbt-narrow", "double_integrator") not in cells
+    assert cells.count(("env1", "double_integrator")) == 2
