@@ -34,12 +34,20 @@ A node whose belief passes the goal test at its vertex is a solution; the search
 (it runs until its budget) and returns the best. Where the belief does not depend on the
 path (an LTI system measured everywhere, past its transient), every vertex keeps one node,
 the cheapest, and RRBT is an RRG with the chance-constrained check.
+
+Statistics (``result.stats``, besides the common ones): ``vertices``, ``edges``,
+``belief_nodes`` (alive) and ``belief_nodes_added``, ``propagations`` (pushes of a node
+along an edge), ``dominated`` (nodes taken out of their vertex's set), ``discarded``
+(arrivals dominated there), ``bounded`` (cut by the cost bound), ``cut_by_time`` (queued
+nodes left when the budget ran out in the middle of a propagation), ``connect_radius`` (the
+last radius) and ``rejected`` per constraint kind.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+import time
 from collections import deque
 
 import numpy as np
@@ -175,7 +183,8 @@ class RRBT(TreePlanner):
         volume = float(np.prod(hi - lo))
         ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1)
         search.gamma = 2 * (1 + 1 / d) ** (1 / d) * (volume / ball) ** (1 / d)
-        search.counts = {"propagations": 0, "dominated": 0, "discarded": 0, "bounded": 0}
+        search.counts = {"propagations": 0, "dominated": 0, "discarded": 0, "bounded": 0,
+                         "cut_by_time": 0}
         search.radius = self._radius(search)
 
     def _radius(self, search):
@@ -222,9 +231,14 @@ class RRBT(TreePlanner):
         self._spread(search, queue)
 
     def _spread(self, search, queue):
-        """Breadth-first propagation of the queued nodes along every out-edge."""
+        """Breadth-first propagation of the queued nodes along every out-edge (until the
+        queue is empty or the time budget is spent: the nodes added so far stay)."""
         graph = search.graph
+        deadline = search.deadline
         while queue:
+            if deadline is not None and time.perf_counter() > deadline:
+                search.counts["cut_by_time"] += len(queue)
+                return
             n, serial = queue.popleft()
             if graph.serial.get(n) != serial:
                 continue                         # out of its set (or its slot reused) since
