@@ -100,7 +100,7 @@ def test_statistics_and_graph(detour_run):
     assert st["belief_nodes"] == algo.tree_.n_alive >= st["vertices"] - 1
     assert st["belief_nodes"] > st["vertices"]        # some vertex holds two beliefs
     assert st["propagations"] >= st["belief_nodes_added"] - st["vertices"]
-    for kind in ("dominated", "discarded", "bounded", "rejected"):
+    for kind in ("dominated", "discarded", "bounded", "rejected", "cut_by_time"):
         assert kind in st
     # every node in a vertex's set sits at that vertex's mean
     for v in range(graph.n_vertices):
