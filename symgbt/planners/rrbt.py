@@ -58,10 +58,11 @@ from .sst import _orders, check_dominance_tol
 
 __all__ = ["RRBT", "dominates", "DOMINANCE_TOLERANCE"]
 
-#: RRBT's default relative tolerance of the covariance order (coarser than SST's: on the
-#: GaussianBeliefTrees scenes, at 1e-3 the transient from the start covariance leaves several
-#: incomparable beliefs at most vertices, each propagated on, and the search is several times
-#: slower for the same iterations).
+#: RRBT's default relative tolerance of the covariance order, coarser than SST's: on the
+#: GaussianBeliefTrees scenes the transient from the start covariance (Σ falling, Λ rising
+#: with time) leaves incomparable beliefs at most vertices, each propagated on. Measured
+#: (first solution, 5 s budget, seeds 0 and 1): at 1e-3 neither gbt-block nor gbt-narrow was
+#: solved, with 3-20 beliefs per vertex; at 0.03 gbt-block in 2.7-4.8 s; at 0.1 in 1.8-2.6 s.
 DOMINANCE_TOLERANCE = 0.1
 
 
