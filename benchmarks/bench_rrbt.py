@@ -11,11 +11,13 @@ planner settings (edges of 1 to 20 intervals):
   ``p̂(t)``.
 * **DT-RRBT**, to its first solution (within ``--time``): solved, time, cost, nodes.
 
-The CT-RRT and CT-SST rows beside them are read from ``bench_scenes.json`` (the same scenes
-and seeds, measured by ``bench_scenes.py`` on this kind of machine). Runs go on ``--workers``
-processes (one per core); each is appended to ``bench_rrbt_runs.jsonl`` as it ends and kept
-by a new start (delete the file to start over). Prints the table and writes
-``benchmarks/results/bench_rrbt.json`` and ``.md``.
+Beside them, measured by the same script after the RRBT runs: **CT-RRT** to its first
+solution (the same seeds, one run at a time) and **CT-SST** for ``--time`` seconds
+(``--sst-runs`` seeds), with their tree sizes (belief nodes), and the Monte-Carlo columns of
+``bench_scenes.json`` (the same plans' seeds, measured by ``bench_scenes.py``). Runs go on
+``--workers`` processes (one per core; CT-RRT alone); each is appended to
+``bench_rrbt_runs.jsonl`` as it ends and kept by a new start (delete the file to start
+over). Prints the table and writes ``benchmarks/results/bench_rrbt.json`` and ``.md``.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_rrbt.py [--runs 20] [--time 60]
 """
@@ -49,17 +51,20 @@ def fine_grid_ok(problem, plan, factor=4):
     return True
 
 
-def one_run(scene, mode, seed, limit, rollouts):
+def one_run(scene, mode, seed, limit, rollouts, planner="rrbt"):
     p = sg.benchmarks.problem(scene)
-    algo = sg.planners.planner("rrbt", **sg.benchmarks.planner_settings(scene))
-    stop = None if mode == "ct" else sg.planners.FirstSolution()
+    algo = sg.planners.planner(planner, **sg.benchmarks.planner_settings(scene))
+    stop = sg.planners.FirstSolution() if mode == "dt" or planner == "rrt" else None
     r = sg.plan(p, algo, mode, seed=seed, time_limit=limit, stop=stop)
     st = r.stats
-    out = {"scene": scene, "mode": mode, "seed": seed, "solved": r.solved,
+    out = {"scene": scene, "planner": planner, "mode": mode, "seed": seed, "solved": r.solved,
            "first": st.get("time_to_first_solution"), "cost": r.cost if r.solved else None,
-           "iterations": st["iterations"], "vertices": st["vertices"],
-           "belief_nodes": st["belief_nodes"], "belief_nodes_added": st["belief_nodes_added"],
-           "propagations": st["propagations"]}
+           "iterations": st["iterations"], "vertices": st.get("vertices"),
+           "belief_nodes": st.get("belief_nodes", st["nodes"]),
+           "belief_nodes_added": st.get("belief_nodes_added", st["nodes_added"]),
+           "propagations": st.get("propagations")}
+    if planner != "rrbt":
+        return out
     if r.solved and mode == "ct":
         out["fine_ok"] = fine_grid_ok(p, r.plan)
         if rollouts:
@@ -69,23 +74,42 @@ def one_run(scene, mode, seed, limit, rollouts):
     return out
 
 
-def runs(n, limit, rollouts, workers, log):
+def _key(r):
+    return r["scene"], r.get("planner", "rrbt"), r["mode"], r["seed"]
+
+
+def runs(n, limit, rollouts, workers, log, sst_runs):
     done = {}
     if log.exists():
         for line in log.read_text().splitlines():
             r = json.loads(line)
-            done[(r["scene"], r["mode"], r["seed"])] = r
-    jobs = [(s, mo, seed) for s in SCENES for mo in ("ct", "dt") for seed in range(n)]
+            done[_key(r)] = r
+
+    def keep(r):
+        done[_key(r)] = r
+        with log.open("a") as fh:
+            fh.write(json.dumps(r) + "\n")
+        print(f"  {r['scene']} {r['mode']}-{r['planner']} seed {r['seed']}: first "
+              f"{r['first']}, cost {r['cost']}, belief nodes {r['belief_nodes']}", flush=True)
+
+    jobs = ([(s, "rrbt", mo, seed) for s in SCENES for mo in ("ct", "dt") for seed in range(n)]
+            + [(s, "rrt", "ct", seed) for s in SCENES for seed in range(n)]
+            + [(s, "sst", "ct", seed) for s in SCENES for seed in range(sst_runs)])
     todo = [j for j in jobs if j not in done]
+    pooled = [j for j in todo if j[1] != "rrt"]
     with ProcessPoolExecutor(workers) as ex:
-        futs = [ex.submit(one_run, s, mo, seed, limit, rollouts) for s, mo, seed in todo]
+        futs = [ex.submit(one_run, s, mo, seed, limit, rollouts, pl) for s, pl, mo, seed in pooled
+                if pl == "rrbt"]
         for f in futs:
-            r = f.result()
-            done[(r["scene"], r["mode"], r["seed"])] = r
-            with log.open("a") as fh:
-                fh.write(json.dumps(r) + "\n")
-            print(f"  {r['scene']} {r['mode']}-rrbt seed {r['seed']}: first {r['first']}, "
-                  f"cost {r['cost']}, belief nodes {r['belief_nodes']}", flush=True)
+            keep(f.result())
+    for s, pl, mo, seed in todo:       # CT-RRT alone: its timing is the speed figure
+        if pl == "rrt":
+            keep(one_run(s, mo, seed, limit, 0, pl))
+    with ProcessPoolExecutor(workers) as ex:
+        futs = [ex.submit(one_run, s, mo, seed, limit, rollouts, pl) for s, pl, mo, seed in pooled
+                if pl == "sst"]
+        for f in futs:
+            keep(f.result())
     return [done[j] for j in jobs]
 
 
@@ -97,49 +121,54 @@ def trees(path):
     return {(r["scene"], r["cell"]): r for r in rows if r["cell"] in ("CT-RRT", "CT-SST")}
 
 
-def summarise(records, limit):
+CELLS = [("rrbt", "ct"), ("rrbt", "dt"), ("rrt", "ct"), ("sst", "ct")]
+
+
+def summarise(records, limit, beside):
     rows = []
     for s in SCENES:
-        for mo in ("ct", "dt"):
-            rs = [r for r in records if (r["scene"], r["mode"]) == (s, mo)]
+        for pl, mo in CELLS:
+            rs = [r for r in records if (r["scene"], r.get("planner", "rrbt"), r["mode"])
+                  == (s, pl, mo)]
             ok = [r for r in rs if r["solved"]]
             med = (lambda k: float(np.median([r[k] for r in ok])) if ok else None)  # noqa
-            rows.append({
-                "scene": s, "cell": f"{mo.upper()}-RRBT", "solved": len(ok), "runs": len(rs),
+            cell = f"{mo.upper()}-{pl.upper()}"
+            row = {
+                "scene": s, "cell": cell, "solved": len(ok), "runs": len(rs),
                 "first_median": med("first"),
                 "first_max": max((r["first"] for r in ok), default=None),
-                "cost_median": med("cost"), "cost_at": limit if mo == "ct" else "first",
-                "belief_nodes_median": med("belief_nodes"), "vertices_median": med("vertices"),
-                "fine_ok": all(r.get("fine_ok", True) for r in ok),
-                "success_median": med("success") if mo == "ct" and ok else None,
+                "cost_median": med("cost"),
+                "cost_at": "first" if pl == "rrt" or mo == "dt" else limit,
+                "belief_nodes_median": med("belief_nodes"),
+                "fine_ok": all(r.get("fine_ok", True) for r in ok) if pl == "rrbt" else None,
+                "success_median": med("success") if pl == "rrbt" and mo == "ct" else None,
                 "max_p": max((r["max_p"] for r in ok if "max_p" in r), default=None),
-            })
+            }
+            if pl != "rrbt" and (s, cell) in beside:     # Monte Carlo from bench_scenes
+                b = beside[(s, cell)]
+                row.update(success_median=b["success_median"], max_p=b["max_p"])
+            rows.append(row)
     return rows
 
 
-def markdown(rows, beside, args):
+def markdown(rows, args):
     f = lambda v, d=3: "—" if v is None else f"{v:.{d}f}"  # noqa: E731
-    lines = [f"{args.runs} seeds per scene; CT-RRBT anytime for {args.time:g} s (cost at the "
-             f"end), DT-RRBT to its first solution; CT plans re-checked on a 4x finer grid and "
-             f"by Monte Carlo ({args.rollouts} rollouts, P_safe = 0.05). CT-RRT (first "
-             f"solution) and CT-SST (cost at 60 s) from bench_scenes.", "",
+    lines = [f"{args.runs} seeds per scene ({args.sst_runs} for CT-SST); CT-RRBT and CT-SST "
+             f"anytime for {args.time:g} s (cost at the end), DT-RRBT and CT-RRT to their first "
+             f"solution; RRBT's CT plans re-checked on a 4x finer grid and by Monte Carlo "
+             f"({args.rollouts} rollouts, P_safe = 0.05; the trees' Monte Carlo from "
+             f"bench_scenes).", "",
              "| scene | planner | solved | first solution (median / max s) | cost (median) | "
              "belief nodes (median) | 4x grid | MC success (median) | max p̂ |",
              "|---|---|---|---|---|---|---|---|---|"]
-    for s in SCENES:
-        for r in [r for r in rows if r["scene"] == s]:
-            lines.append(
-                f"| {s} | {r['cell']} | {r['solved']}/{r['runs']} | {f(r['first_median'])} / "
-                f"{f(r['first_max'])} | {f(r['cost_median'], 1)} | "
-                f"{f(r['belief_nodes_median'], 0)} | "
-                f"{'ok' if r['cell'].startswith('CT') and r['fine_ok'] else '—'} | "
-                f"{f(r['success_median'])} | {f(r['max_p'], 4)} |")
-        for cell in ("CT-RRT", "CT-SST"):
-            b = beside.get((s, cell))
-            if b:
-                lines.append(f"| {s} | {cell} | {b['solved']}/{b['runs']} | "
-                             f"{f(b['first_median'])} / — | {f(b['cost_median'], 1)} | — | — | "
-                             f"{f(b['success_median'])} | {f(b['max_p'], 4)} |")
+    for r in rows:
+        grid = "—" if r["fine_ok"] is None or r["cell"] != "CT-RRBT" else \
+            ("ok" if r["fine_ok"] else "FAILED")
+        lines.append(
+            f"| {r['scene']} | {r['cell']} | {r['solved']}/{r['runs']} | "
+            f"{f(r['first_median'])} / {f(r['first_max'])} | {f(r['cost_median'], 1)} | "
+            f"{f(r['belief_nodes_median'], 0)} | {grid} | {f(r['success_median'])} | "
+            f"{f(r['max_p'], 4)} |")
     return "\n".join(lines)
 
 
@@ -149,14 +178,15 @@ def main(argv=None):
     ap.add_argument("--time", type=float, default=60.0)
     ap.add_argument("--rollouts", type=int, default=1000)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--sst-runs", type=int, default=5)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     records = runs(args.runs, args.time, args.rollouts, args.workers,
-                   out / "bench_rrbt_runs.jsonl")
-    rows = summarise(records, args.time)
-    md = markdown(rows, trees(out / "bench_scenes.json"), args)
+                   out / "bench_rrbt_runs.jsonl", args.sst_runs)
+    rows = summarise(records, args.time, trees(out / "bench_scenes.json"))
+    md = markdown(rows, args)
     print(md)
     (out / "bench_rrbt.json").write_text(json.dumps(
         {"machine": machine(), "args": vars(args), "rows": rows, "records": records},
