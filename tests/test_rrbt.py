@@ -93,7 +93,7 @@ def test_its_ct_plan_keeps_the_chance_constraint(detour_run):
 
 
 def test_statistics_and_graph(detour_run):
-    _, algo, r = detour_run
+    p, algo, r = detour_run
     st, graph = r.stats, algo.graph_
     assert st["vertices"] == graph.n_vertices
     assert st["edges"] == len(graph.edges)
@@ -107,7 +107,7 @@ def test_statistics_and_graph(detour_run):
         for n in graph.nodes[v]:
             np.testing.assert_allclose(algo.tree_.mean[n], graph.means[v])
     # exact connections: each edge's controls bring its source's mean to its target's
-    s = _lit_detour().system
+    s = p.system
     F, H = s.discretize()[:2]
     for src, dst, U, _ in graph.edges[:200]:
         x = graph.means[src]
