@@ -29,7 +29,7 @@ from . import (
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
 from .certificate import Certificate, certify
-from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables
+from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables, NonlinearBeliefDynamics
 from .geometry import Box, Polytope
 from .kernels import IntervalKernel
 from .plan import Plan, PlanResult, PlanStatus
@@ -37,13 +37,28 @@ from .planners import RRBT, RRT, SST, plan
 from .problem import Problem
 from .refinement import RefineResult, RefineStatus, refine
 from .sensing import Schedule, Sensing, SensingRegion
-from .systems import LinearSystem, dlqr_gain, double_integrator, lqr_gain, single_integrator
+from .systems import (
+    LinearSystem,
+    NonlinearSystem,
+    dlqr_gain,
+    double_integrator,
+    fixed_wing,
+    kinematic_car,
+    lqr_gain,
+    single_integrator,
+    unicycle,
+)
 
 __all__ = [
     "__version__",
     "LinearSystem",
     "single_integrator",
     "double_integrator",
+    "NonlinearSystem",
+    "unicycle",
+    "kinematic_car",
+    "fixed_wing",
+    "NonlinearBeliefDynamics",
     "lqr_gain",
     "dlqr_gain",
     "GaussianBelief",

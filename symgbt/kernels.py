@@ -65,12 +65,14 @@ from .dynamics import (
     belief_rhs,
     kalman_jump,
     kalman_update,
+    linearised_step,
 )
 from .errors import ArgumentError, ArgumentTypeError, KernelCompileError
 
 __all__ = [
     "IntervalKernel",
     "IntervalOutput",
+    "LinearisedKernel",
     "interval_reference",
     "cache_dir",
 ]
@@ -263,26 +265,12 @@ def _terms_outputs(margin, sigma, dmargin, dsigma, c, lam, risk, check):
     return h, g, r
 
 
-def _build_functions(dyn, cons, layout, risk, check, name):
-    s = dyn.system
-    n = s.n_states
-    sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
-    x0, S0, L0, u = sym["x0"], sym["S0"], sym["L0"], sym["u"]
-    A, B, D, K = sym["A"], sym["B"], sym["D"], sym["K"]
-    Phi, Psi, W, Pcl = sym["Phi"], sym["Psi"], sym["W"], sym["Phi_cl"]
-    c, lam = sym["c"], sym["lam"]
-    S0s = 0.5 * (S0 + S0.T)
-    L0s = 0.5 * (L0 + L0.T)
-
-    # Belief at the grid point and its time derivative (Theorem 1).
-    x = ca.mtimes(Phi, x0) + ca.mtimes(Psi, u)
-    S = ca.mtimes(ca.mtimes(Phi, S0s), Phi.T) + W
-    L = ca.mtimes(ca.mtimes(Pcl, L0s), Pcl.T)
-    xd, Sd, Ld = belief_rhs(A, B, D, K, x, S, L, u)
-    # The barrier terms and their rates along ḃ (one symbolic derivative, barriers.py).
-    state_fn, ctrl_fn = barrier_functions(n, s.n_controls)
-    bd = ca.vertcat(xd, ca.vec(Sd), ca.vec(Ld))
-
+def _constraint_outputs(sym, cons, x, S, L, bd, u, K, c, lam, risk, check):
+    """``h``, ``ḣ + λh`` (and the tight capacities) of every constraint at one grid point,
+    from the belief ``(x, Σ, Λ)``, its rate ``ḃ = (ẋ, vec Σ̇, vec Λ̇)`` and the kernel's
+    constraint inputs ``sym`` (the same for every belief model)."""
+    n, m = x.shape[0], u.shape[0]
+    state_fn, ctrl_fn = barrier_functions(n, m)
     pos = list(cons.position)
     p = x[pos]
 
@@ -325,6 +313,28 @@ def _build_functions(dyn, cons, layout, risk, check, name):
     # 4. control faces.
     for i in range(cons.beta.shape[0]):
         emit(ctrl_fn(x, S, L, bd, u, K, sym["beta"][:, i], sym["eta"][i]))
+    return hs, gs, rs
+
+
+def _build_functions(dyn, cons, layout, risk, check, name):
+    s = dyn.system
+    n = s.n_states
+    sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
+    x0, S0, L0, u = sym["x0"], sym["S0"], sym["L0"], sym["u"]
+    A, B, D, K = sym["A"], sym["B"], sym["D"], sym["K"]
+    Phi, Psi, W, Pcl = sym["Phi"], sym["Psi"], sym["W"], sym["Phi_cl"]
+    c, lam = sym["c"], sym["lam"]
+    S0s = 0.5 * (S0 + S0.T)
+    L0s = 0.5 * (L0 + L0.T)
+
+    # Belief at the grid point and its time derivative (Theorem 1).
+    x = ca.mtimes(Phi, x0) + ca.mtimes(Psi, u)
+    S = ca.mtimes(ca.mtimes(Phi, S0s), Phi.T) + W
+    L = ca.mtimes(ca.mtimes(Pcl, L0s), Pcl.T)
+    xd, Sd, Ld = belief_rhs(A, B, D, K, x, S, L, u)
+    # The barrier terms and their rates along ḃ (one symbolic derivative, barriers.py).
+    bd = ca.vertcat(xd, ca.vec(Sd), ca.vec(Ld))
+    hs, gs, rs = _constraint_outputs(sym, cons, x, S, L, bd, u, K, c, lam, risk, check)
 
     outs = [ca.vertcat(*hs), ca.vertcat(*gs)]
     out_names = ["h", "cond"]
@@ -810,6 +820,252 @@ class IntervalKernel:
         c = self.constraints
         return (f"IntervalKernel(backend={self.backend!r}, M={c.n_constraints}, "
                 f"substeps={self.substeps}, risk={self.risk!r}, check={self.check!r})")
+
+
+# --------------------------------------------------------------------------- linearised
+def _linearised_layout(system, cons):
+    n, m, p = system.n_states, system.n_controls, system.n_outputs
+    lay = _Layout()
+    dense = lambda r, c: np.ones((r, c), dtype=bool)  # noqa: E731
+    for name, shape in (("x0", (n, 1)), ("S0", (n, n)), ("L0", (n, n)), ("u", (m, 1)),
+                        ("K", (m, n)), ("D", (n, n)), ("R", (p, p)), ("meas", (1, 1)),
+                        ("length", (1, 1))):
+        lay.add(name, dense(*shape))
+    d = len(cons.position)
+    lay.add("box_lo", dense(d, cons.n_boxes))
+    lay.add("box_hi", dense(d, cons.n_boxes))
+    for i, (H, _) in enumerate(cons.polytopes):
+        lay.add(f"poly_H{i}", dense(d, H.shape[0]))
+        lay.add(f"poly_g{i}", dense(H.shape[0], 1))
+    lay.add("alpha", _pattern(cons.alpha.T) if cons.alpha.size else np.zeros((n, 0), bool))
+    lay.add("gamma", dense(cons.alpha.shape[0], 1))
+    lay.add("beta", _pattern(cons.beta.T) if cons.beta.size else np.zeros((m, 0), bool))
+    lay.add("eta", dense(cons.beta.shape[0], 1))
+    lay.add("c", dense(cons.n_constraints, 1))
+    lay.add("lam", dense(1, 1))
+    return lay
+
+
+def _build_linearised(system, cons, layout, risk, check, name, N, internal_steps):
+    """The interval of the linearised belief: ``N − 1`` grid steps accumulated (a loop in
+    the generated C), the barriers at the ``N`` grid points (a mapped point function) and
+    the Kalman update at the end with ``C = ∂h/∂x`` at the nominal."""
+    n = system.n_states
+    step, rhs = linearised_step(system, internal_steps)
+    sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
+    y = ca.SX.sym("y", n * (2 * n + 1))
+    u, K, D = sym["u"], sym["K"], sym["D"]
+    x = y[:n]
+    S = ca.reshape(y[n:n + n * n], n, n)
+    L = ca.reshape(y[n + n * n:], n, n)
+    bd = rhs(y, u, K, D)
+    hs, gs, rs = _constraint_outputs(sym, cons, x, S, L, bd, u, K, sym["c"], sym["lam"],
+                                     risk, check)
+    outs, out_names = [ca.vertcat(*hs), ca.vertcat(*gs)], ["h", "cond"]
+    if risk == "tight":
+        r = ca.vertcat(*rs)
+        outs += [r, ca.sum1(0.5 * (1 - ca.erf(r / np.sqrt(2.0))))]
+        out_names += ["cap", "risk"]
+    point_in = ["y"] + [nm for nm in layout.names if nm not in
+                        ("x0", "S0", "L0", "R", "meas", "length")]
+    point = ca.Function(f"{name}_point", [y] + [sym[nm] for nm in point_in[1:]], outs,
+                        point_in, out_names, {"cse": True})
+    Cx = system.measurement(x)[1]
+    Sp, Lp = kalman_jump(Cx, sym["R"], S, L)
+    measured = sym["meas"] > 0.5
+    Sp, Lp = ca.if_else(measured, Sp, S), ca.if_else(measured, Lp, L)
+    jump = ca.Function(f"{name}_jump", [y, sym["R"], sym["meas"]],
+                       [x, 0.5 * (Sp + Sp.T), 0.5 * (Lp + Lp.T)], ["y", "R", "meas"],
+                       ["x", "Sigma", "Lambda"], {"cse": True})
+    # the interval in MX: accumulate the grid, map the point function over it
+    args = [ca.MX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)]
+    a = dict(zip(layout.names, args))
+    sym0 = lambda M: 0.5 * (M + M.T)  # noqa: E731
+    y0 = ca.vertcat(a["x0"], ca.vec(sym0(a["S0"])), ca.vec(sym0(a["L0"])))
+    acc = step.mapaccum(f"{name}_grid", N - 1)
+    Y = acc(y0, a["u"], a["K"], a["D"], a["length"] / (N - 1))
+    grid = ca.horzcat(y0, Y)
+    shared = [a[nm] for nm in point_in[1:]]
+    mapped = point.map(N, [False] + [True] * len(shared), [False] * point.n_out())
+    res = mapped(grid, *shared)
+    res = list(res) if isinstance(res, list | tuple) else [res]
+    end = jump(grid[:, N - 1], a["R"], a["meas"])
+    return ca.Function(name, args, [*res, *end], layout.names,
+                       out_names + ["x", "Sigma", "Lambda"])
+
+
+class LinearisedKernel:
+    """The compiled interval kernel of the belief linearised along the nominal of a
+    :class:`~symgbt.NonlinearSystem` (:class:`symgbt.models.ContinuousNonlinear`).
+
+    From the belief at the interval's start, the nominal control and the interval's gain,
+    it integrates mean, ``Σ`` and ``Λ`` over the grid of ``m`` sub-steps
+    (:func:`linearised_step`: ``internal_steps`` RK4 steps per sub-step), evaluates ``h``
+    and ``ḣ + λh`` of every constraint at every grid point with ``ḣ`` by AD along the
+    right-hand side, as the LTI kernel does, and the Kalman update at the end. Inputs
+    that change without a recompile: the belief, control, gain, diffusion, ``R``, the
+    interval's length and the constraint data; compiled in: ``f``'s expression (its
+    structure keys the disk cache), dimensions, ``m`` and ``internal_steps``.
+
+    Parameters
+    ----------
+    system : NonlinearSystem
+        The system.
+    constraints : Constraints
+        The constraints.
+    quantiles : array_like, shape (M,)
+        ``c(δ_j)``.
+    substeps : int
+        Grid sub-steps ``m``.
+    internal_steps : int
+        RK4 steps per sub-step.
+    barrier_rate : float, optional
+        ``λ``; ``m / Δt`` by default.
+    risk : {"uniform", "tight"}
+        As for :class:`IntervalKernel`.
+    check : {"barrier", "dense"}
+        As for :class:`IntervalKernel` (no certified check).
+    backend : {"auto", "jit", "sx"}
+        As for :class:`IntervalKernel`.
+    """
+
+    def __init__(self, system, constraints, quantiles, substeps=10, internal_steps=4,
+                 barrier_rate=None, risk="uniform", check="barrier", backend="auto"):
+        if not isinstance(constraints, Constraints):
+            raise ArgumentTypeError(
+                f"constraints must be Constraints; got {type(constraints).__name__}.",
+                "constraints")
+        self.risk = as_choice("risk", risk, RISKS)
+        self.check = as_choice("check", check, ("barrier", "dense"))
+        as_choice("backend", backend, ("auto", "jit", "sx"))
+        self.system, self.constraints = system, constraints
+        self.substeps = as_positive("substeps", substeps, integer=True)
+        self.internal_steps = as_positive("internal_steps", internal_steps, integer=True)
+        self.barrier_rate = (self.substeps / system.dt if barrier_rate is None
+                             else as_positive("barrier_rate", barrier_rate))
+        M = constraints.n_constraints
+        self.quantiles = as_vector("quantiles", quantiles, size=M)
+        self._layout = _linearised_layout(system, constraints)
+        N = self.substeps + 1
+        spec = json.dumps({
+            "version": __version__, "sources": _KERNEL_SOURCES, "casadi": ca.__version__,
+            "system": system.signature, "position": list(constraints.position),
+            "polys": [int(H.shape[0]) for H, _ in constraints.polytopes], "risk": self.risk,
+            "check": self.check, "grid": N, "internal": self.internal_steps,
+            "cflags": _cflags(), "inputs": [[nm, sp.size1(), sp.size2()] for nm, sp in
+                                            zip(self._layout.names, self._layout.sparsity)]},
+            sort_keys=True)
+        self.name = "symgbt_nl_" + hashlib.sha256(spec.encode()).hexdigest()[:16]
+        self._function = self._load(backend, N)
+        self._setup_buffers(N, M)
+
+    def _load(self, backend, N):
+        global _WARNED_NO_CC
+        if backend != "sx":
+            so = _cache.lookup(self.name)
+            if so is not None:
+                self.backend, self.library = "jit", so
+                return ca.external(self.name, str(so))
+        fn = _build_linearised(self.system, self.constraints, self._layout, self.risk,
+                               self.check, self.name, N, self.internal_steps)
+        if backend != "sx":
+            cc = _find_compiler()
+            if cc is None and backend == "jit":
+                raise ArgumentError("backend='jit' needs a C compiler (set CC); none was found.",
+                                    "backend")
+            so = None if cc is None else _cache.store(
+                self.name, lambda out: _compile([fn], self.name, cc, out))
+            if so is not None:
+                log.info("compiled linearised kernel %s", so)
+                self.backend, self.library = "jit", so
+                return ca.external(self.name, str(so))
+            if backend == "auto" and not _WARNED_NO_CC:
+                warnings.warn("no C compiler or cache directory: the linearised kernel runs on "
+                              "CasADi's SX virtual machine (slower); set CC and "
+                              "SYMGBT_CACHE_DIR to compile it.", RuntimeWarning, stacklevel=3)
+                _WARNED_NO_CC = True
+        self.backend, self.library = "sx", None
+        return fn
+
+    def _setup_buffers(self, N, M):
+        s, cons, lay = self.system, self.constraints, self._layout
+        n, m, p = s.n_states, s.n_controls, s.n_outputs
+        sp = dict(zip(lay.names, lay.sparsity))
+        values = {
+            "x0": np.zeros(n), "S0": np.zeros(n * n), "L0": np.zeros(n * n), "u": np.zeros(m),
+            "K": np.zeros(m * n), "D": _pack(s.process_noise, sp["D"]),
+            "R": _pack(s.R, sp["R"]), "meas": np.ones(1), "length": np.array([s.dt]),
+            "box_lo": np.ascontiguousarray(cons.box_lo.ravel()),
+            "box_hi": np.ascontiguousarray(cons.box_hi.ravel()),
+            "alpha": _pack(cons.alpha.T, sp["alpha"]), "gamma": cons.gamma.copy(),
+            "beta": _pack(cons.beta.T, sp["beta"]), "eta": cons.eta.copy(),
+            "c": self.quantiles.copy(), "lam": np.array([self.barrier_rate]),
+        }
+        for i, (H, g) in enumerate(cons.polytopes):
+            values[f"poly_H{i}"] = np.ascontiguousarray(H.ravel())
+            values[f"poly_g{i}"] = np.ascontiguousarray(g, dtype=float)
+        self._in = {k: np.ascontiguousarray(v, dtype=float) for k, v in values.items()}
+        self._x0, self._S0, self._L0, self._u, self._K = (
+            self._in[k] for k in ("x0", "S0", "L0", "u", "K"))
+        self._R, self._meas = self._in["R"], self._in["meas"]
+        self._S0v, self._L0v = self._S0.reshape(n, n), self._L0.reshape(n, n)
+        self._Kv = self._K.reshape(n, m).T          # column-major (m, n)
+        tight = self.risk == "tight"
+        shapes = [(N, M), (N, M)] + ([(N, M), (N,)] if tight else [])
+        o = self._out = [np.zeros(sh) for sh in shapes]
+        self._xe, self._Se, self._Le = np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
+        self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
+                                      o[3] if tight else None, self._xe, self._Se, self._Le)
+        self._buf, self._eval = self._function.buffer()
+        for i, nm in enumerate(lay.names):
+            self._buf.set_arg(i, memoryview(self._in[nm]))
+        for i, arr in enumerate([*o, self._xe, self._Se, self._Le]):
+            self._buf.set_res(i, memoryview(arr.reshape(-1)))
+
+    def set_measurement(self, R):
+        """The measurement at the interval's end (None: no update), as
+        :meth:`IntervalKernel.set_measurement`.
+
+        Parameters
+        ----------
+        R : ndarray, shape (p, p), or None
+            Its covariance.
+        """
+        IntervalKernel.set_measurement(self, R)
+
+    def __call__(self, mean, Sigma, Lambda, u, K):
+        """Evaluate one interval.
+
+        Parameters
+        ----------
+        mean : array_like, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : array_like, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : array_like, shape (m,)
+            Nominal control.
+        K : array_like, shape (m, n)
+            The interval's feedback gain.
+
+        Returns
+        -------
+        IntervalOutput
+            Views of internal buffers, overwritten by the next call.
+        """
+        self._x0[:] = mean
+        self._S0v[...] = Sigma
+        self._L0v[...] = Lambda
+        self._u[:] = u
+        self._Kv[...] = K
+        self._eval()
+        return self._result
+
+    def __getstate__(self):
+        raise TypeError("LinearisedKernel holds compiled code and cannot be pickled.")
+
+    def __repr__(self):
+        return (f"LinearisedKernel(backend={self.backend!r}, M={self.constraints.n_constraints}, "
+                f"substeps={self.substeps}, internal_steps={self.internal_steps})")
 
 
 # --------------------------------------------------------------------------- reference

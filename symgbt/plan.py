@@ -23,7 +23,7 @@ from .belief import BeliefTrajectory
 from .errors import ArgumentError, ArgumentTypeError, DimensionError, ResultFileError, SymgbtError
 from .io import problem_from_dict, problem_to_dict
 from .sensing import Schedule
-from .systems import LinearSystem
+from .systems import LinearSystem, NonlinearSystem, system_from_dict
 
 __all__ = ["Plan", "PlanResult", "PlanStatus", "problem_digest"]
 
@@ -53,7 +53,7 @@ class Plan:
     ----------
     mode : str
         The name of the belief model the plan was checked with (:data:`symgbt.models.MODES`).
-    system : LinearSystem
+    system : LinearSystem or NonlinearSystem
         The system.
     gain : array_like, shape (m, n)
         Feedback gain of the controller the plan assumes (continuous LQR for ``"ct"``,
@@ -92,10 +92,11 @@ class Plan:
 
     def __init__(self, mode, system, gain, controls, belief, substeps=10, problem_digest=None,
                  schedule=None, gains=None):
-        self._model = models.model_class(mode)
-        if not isinstance(system, LinearSystem):
+        if not isinstance(system, LinearSystem | NonlinearSystem):
             raise ArgumentTypeError(
-                f"system must be a LinearSystem; got {type(system).__name__}.", "system")
+                f"system must be a LinearSystem or NonlinearSystem; got "
+                f"{type(system).__name__}.", "system")
+        self._model = models.model_class(mode, system)
         self.mode = mode
         self.system = system
         self.gain = as_array("gain", gain, shape=(system.n_controls, system.n_states))
@@ -184,14 +185,10 @@ class Plan:
         m = model.system.n_controls
         controls = np.zeros((0, m)) if np.size(controls) == 0 else \
             as_array("controls", controls, shape=(None, m))
-        per = None
-        gain = model.gain
-        if model.n_gains > 1:
-            index = model._gain_indices(gains, len(controls))
-            per = model.gains[index]
-            gain = per[0] if len(per) else gain
-        return cls(model.mode, model.system, gain, controls,
-                   model.trajectory(controls, gains), model.substeps,
+        traj = model.trajectory(controls, gains)
+        per = model.plan_gains(traj, gains)
+        gain = per[0] if per is not None and len(per) else model.gain
+        return cls(model.mode, model.system, gain, controls, traj, model.substeps,
                    problem_digest(model.problem), model.schedule(controls), per)
 
     @classmethod
@@ -275,9 +272,9 @@ class Plan:
         -------
         Plan
         """
-        system = LinearSystem.from_dict(data["system"])
+        system = system_from_dict(data["system"])
         gain = np.array(data["gain"], dtype=float)
-        cls_ = models.model_class(data["mode"])
+        cls_ = models.model_class(data["mode"], system)
         b = data["belief"]
         controls = np.array(data["controls"], dtype=float).reshape(-1, system.n_controls)
         gains = data.get("gains")

@@ -38,7 +38,7 @@ from .errors import (
 )
 from .geometry import Box, Polytope
 from .sensing import Sensing
-from .systems import LinearSystem, check_gain, lqr_gain
+from .systems import LinearSystem, NonlinearSystem, check_gain, lqr_gain
 
 __all__ = ["Problem"]
 
@@ -48,8 +48,10 @@ class Problem:
 
     Parameters
     ----------
-    system : LinearSystem
-        The linear SDE and its sensor.
+    system : LinearSystem or NonlinearSystem
+        The SDE and its sensor. For a nonlinear system the start's linearisation (at
+        ``system.u_ref``) must be stabilisable and detectable, and the gains are designed per
+        interval (``gain`` is then the LQR gain there, ``gains`` must be None).
     start : GaussianBelief
         Belief at ``t0 = 0`` (``Lambda`` zero unless given).
     obstacles : sequence of Polytope
@@ -110,9 +112,10 @@ class Problem:
     def __init__(self, system, start, obstacles, goal, bounds, control_bounds, p_safe,
                  gain=None, velocity_bounds=None, substeps=10, risk="uniform",
                  barrier_rate=None, check="barrier", sensing=None, gains=None):
-        if not isinstance(system, LinearSystem):
+        if not isinstance(system, LinearSystem | NonlinearSystem):
             raise ArgumentTypeError(
-                f"system must be a LinearSystem; got {type(system).__name__}.", "system")
+                f"system must be a LinearSystem or NonlinearSystem; got "
+                f"{type(system).__name__}.", "system")
         self.system = system
         n, d = system.n_states, len(system.position)
         if not isinstance(start, GaussianBelief):
@@ -151,7 +154,19 @@ class Problem:
             _check_polytope("velocity_bounds", velocity_bounds, nv)
         self.velocity_bounds = velocity_bounds
         self.p_safe = as_probability("p_safe", p_safe)
-        self.gain = lqr_gain(system) if gain is None else check_gain(system, gain, "gain")
+        if isinstance(system, NonlinearSystem):
+            reference = system.check_linearization(start.mean, "start")
+            if gains is not None:
+                raise ArgumentError("gains must be None for a nonlinear system (its gain is "
+                                    "designed on every interval); got a choice of gains.",
+                                    "gains")
+            if gain is not None and not np.allclose(gain, reference, rtol=1e-6, atol=1e-9):
+                raise ArgumentError("gain must be None for a nonlinear system (its gain is the "
+                                    "LQR gain of the linearisation on every interval; tune "
+                                    "it by NonlinearSystem(Qx=, Ru=)); got a gain.", "gain")
+            self.gain = reference
+        else:
+            self.gain = lqr_gain(system) if gain is None else check_gain(system, gain, "gain")
         self.substeps = as_positive("substeps", substeps, integer=True)
         self.risk = as_choice("risk", risk, RISKS)
         self.check = as_choice("check", check, CHECKS)

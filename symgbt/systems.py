@@ -1,22 +1,33 @@
-"""Linear stochastic systems with sampled measurements, and their feedback gains.
+"""Stochastic systems with sampled measurements, and their feedback gains.
 
 A :class:`LinearSystem` is the SDE ``dx = (A x + B u) dt + G dw`` (``E[dw dw^T] = Q dt``)
 with measurements ``z_k = C x(t_k) + v_k``, ``v_k ~ N(0, R)``, every ``dt``.
+A :class:`NonlinearSystem` is ``dx = f(x, u) dt + G dw`` with ``f`` written in CasADi
+operations and ``z_k = C x(t_k) + v_k`` (or ``h(x(t_k)) + v_k``); its belief model is
+linearised along the nominal (:mod:`symgbt.models.nonlinear`). The built-in robots are
+:func:`unicycle`, :func:`kinematic_car` and :func:`fixed_wing`.
 """
 
 from __future__ import annotations
 
 import numbers
 
+import casadi as ca
 import control
 import numpy as np
 
-from ._linalg import exact_flow
-from ._validation import as_covariance, as_matrix, as_positive
+from ._linalg import care_gain, exact_flow, wrap_angle
+from ._validation import as_array, as_covariance, as_matrix, as_positive
 from .errors import ArgumentError, ControllabilityError, DimensionError, ObservabilityError
 
 __all__ = [
     "LinearSystem",
+    "NonlinearSystem",
+    "unicycle",
+    "kinematic_car",
+    "fixed_wing",
+    "ROBOTS",
+    "system_from_dict",
     "single_integrator",
     "double_integrator",
     "lqr_gain",
@@ -101,6 +112,23 @@ class LinearSystem:
     def process_noise(self):
         """The diffusion ``G Q G^T`` of the state, shape (n, n)."""
         return self.G @ self.Q @ self.G.T
+
+    #: State indices that are angles (none for a linear system).
+    angles = ()
+
+    def wrap(self, d):
+        """Differences of states with their angle components wrapped (none here: ``d``).
+
+        Parameters
+        ----------
+        d : ndarray, shape (..., n)
+            Differences of two states.
+
+        Returns
+        -------
+        ndarray
+        """
+        return d
 
     def discretize(self, dt=None):
         """Exact zero-order-hold discretisation.
@@ -330,3 +358,458 @@ def check_gain(system, K, name="K", discrete=False, stable=True):
             raise ArgumentError(f"{name} must stabilise the closed loop; A − B·{name} has an "
                                 f"eigenvalue with real part {worst.real:.4g} >= 0.", name)
     return K
+
+
+# --------------------------------------------------------------------------- nonlinear
+class NonlinearSystem:
+    """A nonlinear SDE ``dx = f(x, u) dt + G dw`` with noisy measurements every ``dt``.
+
+    ``f`` is a Python function written with CasADi operations (``casadi.sin``, ``*``,
+    ``casadi.vertcat``, ...), or a :class:`casadi.Function` of ``(x, u)``. symgbt calls it
+    once on symbols and keeps the expression as :attr:`f`; the Jacobians ``∂f/∂x``,
+    ``∂f/∂u`` along a nominal are taken from it by algorithmic differentiation. The
+    measurement is ``z = C x + v`` or, with ``h``, ``z = h(x) + v`` (then ``C(x) = ∂h/∂x``
+    at the nominal). The belief model of such a system is linearised along the nominal
+    (:class:`symgbt.models.ContinuousNonlinear`); its feedback gain is the LQR gain of the
+    linearisation at the start of every interval, with the weights ``Qx``, ``Ru``.
+
+    Parameters
+    ----------
+    f : callable or casadi.Function
+        The drift ``f(x, u)`` returning ``ẋ``, shape (n,).
+    n_states, n_controls : int
+        ``n`` and ``m``.
+    G : array_like, shape (n, r)
+        Noise input matrix.
+    Q : array_like, shape (r, r)
+        Intensity of the Wiener process.
+    C : array_like, shape (p, n), optional
+        Measurement matrix; None when ``h`` is given.
+    R : array_like, shape (p, p)
+        Measurement noise covariance.
+    dt : float
+        Time between measurements.
+    position : sequence of int
+        Indices of the workspace coordinates.
+    angles : sequence of int
+        Indices of the states that are angles (headings): differences of them are wrapped
+        into ``[−π, π)`` (estimate minus nominal, Monte-Carlo errors, innovations).
+    h : callable or casadi.Function, optional
+        A nonlinear measurement ``h(x)``, shape (p,), instead of ``C``.
+    u_ref : array_like, shape (m,), optional
+        The control at which the linearisation is checked and :attr:`reference_gain`
+        designed (zeros by default; a unicycle needs a forward speed there).
+    Qx, Ru : array_like, optional
+        LQR weights of the per-interval gains (identities by default).
+    name : str, optional
+        A label (the built-in robots set it).
+
+    Raises
+    ------
+    ArgumentError
+        When ``f`` (or ``h``) cannot be evaluated on CasADi symbols (numpy inside, say),
+        returns the wrong shape, or is not finite or not differentiable at ``(0, u_ref)``.
+    DimensionError, NonFiniteError, CovarianceError
+        For malformed matrices.
+
+    Attributes
+    ----------
+    f : casadi.Function
+        ``f(x, u) -> ẋ``.
+    linearization : casadi.Function
+        ``(x, u) -> (f, ∂f/∂x, ∂f/∂u)``.
+    measurement : casadi.Function
+        ``x -> (h(x), ∂h/∂x)`` (``C x`` and ``C`` without ``h``).
+    """
+
+    def __init__(self, f, n_states, n_controls, G, Q, C=None, R=None, dt=0.5,
+                 position=(0, 1), angles=(), h=None, u_ref=None, Qx=None, Ru=None, name=None):
+        n = as_positive("n_states", n_states, integer=True)
+        m = as_positive("n_controls", n_controls, integer=True)
+        self._n, self._m = n, m
+        self.G = as_matrix("G", G, rows=n)
+        self.Q = as_covariance("Q", Q, n=self.G.shape[1])
+        self.dt = as_positive("dt", dt)
+        self.position = _as_indices("position", position, n)
+        self.angles = () if len(tuple(angles)) == 0 else _as_indices("angles", angles, n)
+        self.u_ref = np.zeros(m) if u_ref is None else as_array("u_ref", u_ref, shape=(m,))
+        self.name = name
+        x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+        xdot = _symbolic("f", f, (x, u), n, "f(x, u)")
+        self.f = ca.Function("f", [x, u], [xdot], ["x", "u"], ["xdot"])
+        self.linearization = ca.Function(
+            "linearization", [x, u], [ca.densify(xdot), ca.densify(ca.jacobian(xdot, x)),
+                                      ca.densify(ca.jacobian(xdot, u))],
+            ["x", "u"], ["f", "A", "B"])
+        if (h is None) == (C is None):
+            raise ArgumentError("C or h must be given (one of them): the measurement "
+                                "z = C x + v or z = h(x) + v; got "
+                                f"{'both' if h is not None else 'neither'}.", "C")
+        if h is None:
+            self.C = as_matrix("C", C, cols=n)
+            if self.C.shape[0] == 0:
+                raise DimensionError(f"C must have at least one output row; got shape "
+                                     f"{self.C.shape}.", "C")
+            z = ca.mtimes(ca.DM(self.C), x)
+            p = self.C.shape[0]
+        else:
+            self.C = None
+            hx = _symbolic("h", h, (x,), None, "h(x)")
+            z, p = hx, hx.shape[0]
+        self.measurement = ca.Function("measurement", [x], [z, ca.jacobian(z, x)], ["x"],
+                                       ["z", "C"])
+        self.R = as_covariance("R", R, n=p, definite=True)
+        self.Qx, self.Ru = _weights(self, Qx, Ru)
+        self._p = p
+        self._signature = str(xdot) + "|" + str(z)
+        # the output components that are angles (an output equal to one angle state)
+        Cm = np.array(self.measurement(np.zeros(n))[1])
+        self.output_angles = tuple(
+            i for i in range(p) if np.count_nonzero(Cm[i]) == 1
+            and int(np.flatnonzero(Cm[i])[0]) in self.angles and Cm[i].max() == 1.0)
+        self.linearize(np.zeros(n), self.u_ref, "f")
+
+    # ----------------------------------------------------------------- sizes
+    @property
+    def n_states(self):
+        """Number of states ``n``."""
+        return self._n
+
+    @property
+    def n_controls(self):
+        """Number of controls ``m``."""
+        return self._m
+
+    @property
+    def n_outputs(self):
+        """Number of measured outputs ``p``."""
+        return self._p
+
+    @property
+    def velocity(self):
+        """The state indices that are not position components, in order."""
+        return tuple(i for i in range(self.n_states) if i not in self.position)
+
+    @property
+    def process_noise(self):
+        """The diffusion ``G Q G^T`` of the state, shape (n, n)."""
+        return self.G @ self.Q @ self.G.T
+
+    @property
+    def signature(self):
+        """The structure of ``f`` and of the measurement as text (kernels are cached by it)."""
+        return self._signature
+
+    # ----------------------------------------------------------------- maths
+    def wrap(self, d):
+        """Differences of states with their angle components wrapped into ``[−π, π)``.
+
+        Parameters
+        ----------
+        d : ndarray, shape (..., n)
+            Differences of two states.
+
+        Returns
+        -------
+        ndarray
+        """
+        if not self.angles:
+            return d
+        d = np.array(d, dtype=float)
+        a = list(self.angles)
+        d[..., a] = wrap_angle(d[..., a])
+        return d
+
+    def linearize(self, x, u, name="x"):
+        """``(A, B) = (∂f/∂x, ∂f/∂u)`` at ``(x, u)``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            State.
+        u : array_like, shape (m,)
+            Control.
+        name : str
+            The argument named in the error.
+
+        Returns
+        -------
+        A, B : ndarray
+
+        Raises
+        ------
+        ArgumentError
+            When ``f`` or its Jacobians are not finite there (not differentiable).
+        """
+        fx, A, B = (np.array(v, dtype=float) for v in self.linearization(x, u))
+        if not (np.all(np.isfinite(fx)) and np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            what = "finite" if not np.all(np.isfinite(fx)) else "differentiable"
+            raise ArgumentError(f"f must be {what} at x = {np.round(x, 6).tolist()}, u = "
+                                f"{np.round(u, 6).tolist()}; got a non-finite "
+                                f"{'value' if what == 'finite' else 'Jacobian'} there.", name)
+        return A, B
+
+    def gain_at(self, x, u):
+        """The LQR gain of the linearisation at ``(x, u)`` (weights ``Qx``, ``Ru``), or None
+        where it is not stabilisable.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            State.
+        u : array_like, shape (m,)
+            Control.
+
+        Returns
+        -------
+        ndarray, shape (m, n), or None
+        """
+        A, B = self.linearize(x, u)
+        return care_gain(A, B, self.Qx, self.Ru)
+
+    def check_linearization(self, x, name="start"):
+        """Raise unless the linearisation at ``(x, u_ref)`` is stabilisable and detectable.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            The state (a start mean).
+        name : str
+            The argument named in the errors.
+
+        Returns
+        -------
+        ndarray, shape (m, n)
+            The LQR gain there (python-control's ``lqr``).
+
+        Raises
+        ------
+        ControllabilityError, ObservabilityError
+        """
+        A, B = self.linearize(x, self.u_ref, "f")
+        C = np.array(self.measurement(x)[1], dtype=float)
+        at = f"at x = {np.round(x, 4).tolist()}, u_ref = {np.round(self.u_ref, 4).tolist()}"
+        if not _stabilisable(A, B):
+            raise ControllabilityError(
+                f"{name} must be where the linearisation of f is stabilisable; (∂f/∂x, ∂f/∂u) "
+                f"{at} has an uncontrollable mode that is not stable. Give u_ref, a control "
+                "where the robot can steer (a forward speed for a wheeled robot).", name)
+        if not _stabilisable(A.T, C.T):
+            raise ObservabilityError(
+                f"{name} must be where the linearisation is detectable; (∂f/∂x, C) {at} has an "
+                "unobservable mode that is not stable: measure more of the state.", name)
+        K, _, _ = control.lqr(A, B, self.Qx, self.Ru)
+        return np.asarray(K, dtype=float)
+
+    # ----------------------------------------------------------------- data
+    def __repr__(self):
+        label = f"{self.name!r}, " if self.name else ""
+        return (f"NonlinearSystem({label}n={self.n_states}, m={self.n_controls}, "
+                f"p={self.n_outputs}, dt={self.dt}, position={self.position}, "
+                f"angles={self.angles})")
+
+    def __eq__(self, other):
+        if not isinstance(other, NonlinearSystem):
+            return NotImplemented
+        return (self.signature == other.signature and self.dt == other.dt
+                and self.position == other.position and self.angles == other.angles
+                and all(np.array_equal(getattr(self, k), getattr(other, k))
+                        for k in ("G", "Q", "R", "Qx", "Ru", "u_ref")))
+
+    __hash__ = None
+
+    def to_dict(self):
+        """Plain-data form for saving: the matrices and ``f`` (and ``h``) serialised by
+        CasADi."""
+        d = {k: getattr(self, k).tolist() for k in ("G", "Q", "R", "Qx", "Ru", "u_ref")}
+        d.update(kind="nonlinear", n_states=self.n_states, n_controls=self.n_controls,
+                 dt=self.dt, position=list(self.position), angles=list(self.angles),
+                 f=self.f.serialize(), name=self.name)
+        if self.C is not None:
+            d["C"] = self.C.tolist()
+        else:
+            x = ca.SX.sym("x", self.n_states)
+            d["h"] = ca.Function("h", [x], [self.measurement(x)[0]]).serialize()
+        return d
+
+    @classmethod
+    def from_dict(cls, data):
+        """Inverse of :meth:`to_dict`."""
+        d = {k: v for k, v in data.items() if k != "kind"}
+        d["f"] = ca.Function.deserialize(d["f"])
+        if "h" in d:
+            d["h"] = ca.Function.deserialize(d["h"])
+        return cls(**d)
+
+
+def _symbolic(name, fn, args, rows, call):
+    """``fn(*args)`` as one SX column, with the errors the issue of a bad function needs."""
+    try:
+        out = fn(*args)
+    except Exception as exc:  # noqa: BLE001 - any failure of user code on symbols
+        raise ArgumentError(f"{name} must be written with CasADi operations (casadi.sin, "
+                            f"casadi.vertcat, ...) so that symgbt can differentiate it; "
+                            f"calling {call} on CasADi symbols raised {type(exc).__name__}: "
+                            f"{exc}", name) from None
+    if isinstance(out, list | tuple) or (isinstance(out, np.ndarray) and out.dtype == object):
+        try:
+            out = ca.vertcat(*[o for o in np.asarray(out, dtype=object).ravel()])
+        except Exception as exc:  # noqa: BLE001
+            raise ArgumentError(f"{name} must return a CasADi vector; got a sequence that "
+                                f"does not stack ({exc}).", name) from None
+    if isinstance(out, ca.MX):
+        raise ArgumentError(f"{name} must be written with SX-compatible CasADi operations; "
+                            "got an MX expression.", name)
+    if not isinstance(out, ca.SX):
+        try:
+            out = ca.SX(ca.DM(np.asarray(out, dtype=float)))
+        except Exception:  # noqa: BLE001
+            raise ArgumentError(f"{name} must return a CasADi expression of its arguments; "
+                                f"got {type(out).__name__}.", name) from None
+    if out.is_constant() and not np.all(np.isfinite(np.array(ca.DM(out)))):
+        raise ArgumentError(f"{name} must be written with CasADi operations (casadi.sin, "
+                            f"casadi.vertcat, ...); {call} on CasADi symbols gave the constant "
+                            f"{np.array(ca.DM(out)).ravel().tolist()}: a numpy or math function "
+                            "inside turns symbols into numbers.", name)
+    if out.shape[1] != 1 and out.shape[0] == 1:
+        out = out.T
+    if out.shape[1] != 1 or (rows is not None and out.shape[0] != rows):
+        want = f"({rows},)" if rows is not None else "(p,)"
+        raise DimensionError(f"{name} must return a vector of shape {want}; {call} returned "
+                             f"shape {out.shape}.", name)
+    return out
+
+
+def _stabilisable(A, B):
+    """PBH test: every eigenvalue with real part >= 0 is controllable."""
+    n = A.shape[0]
+    for lam in np.linalg.eigvals(A):
+        if lam.real < -1e-9:
+            continue
+        M = np.hstack([lam * np.eye(n) - A, B])
+        if np.linalg.matrix_rank(M, tol=1e-9) < n:
+            return False
+    return True
+
+
+def _diag(name, value, default):
+    value = default if value is None else value
+    if np.ndim(value) == 1:
+        value = np.diag(np.asarray(value, dtype=float))
+    return value
+
+
+def unicycle(dt=0.5, process_noise=None, measurement_noise=None):
+    """The unicycle: state ``(x, y, θ)``, control ``(v, ω)``, ``ẋ = v cos θ``,
+    ``ẏ = v sin θ``, ``θ̇ = ω``.
+
+    Suite defaults: ``Δt = 0.5``, ``G = I₃``, ``Q = diag(0.1, 0.1, 0.01)``, full-state
+    measurement ``C = I₃`` with ``R = diag(0.1, 0.1, 0.01)``; the linearisation is checked
+    at ``u_ref = (1, 0)`` (a unicycle at rest cannot move sideways).
+
+    Parameters
+    ----------
+    dt : float
+        Measurement interval.
+    process_noise : array_like, optional
+        ``Q``, a (3, 3) matrix or its diagonal.
+    measurement_noise : array_like, optional
+        ``R``, a (3, 3) matrix or its diagonal.
+
+    Returns
+    -------
+    NonlinearSystem
+    """
+    def f(x, u):
+        return ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[1])
+
+    return NonlinearSystem(f, 3, 2, np.eye(3), _diag("process_noise", process_noise,
+                                                      [0.1, 0.1, 0.01]),
+                           C=np.eye(3), R=_diag("measurement_noise", measurement_noise,
+                                                [0.1, 0.1, 0.01]),
+                           dt=dt, position=(0, 1), angles=(2,), u_ref=(1.0, 0.0),
+                           name="unicycle")
+
+
+def kinematic_car(wheelbase=2.0, dt=0.5, process_noise=None, measurement_noise=None):
+    """The kinematic car (bicycle model): state ``(x, y, θ)``, control ``(v, φ)`` (speed,
+    steering angle), ``θ̇ = v tan φ / L`` with wheelbase ``L``.
+
+    Defaults as for :func:`unicycle` (``Q``, ``R``, ``C = I₃``, ``u_ref = (1, 0)``), wheelbase
+    2; its suite control set is ``v ∈ [0, 5]``, ``φ ∈ [−0.6, 0.6]``.
+
+    Parameters
+    ----------
+    wheelbase : float
+        ``L > 0``.
+    dt : float
+        Measurement interval.
+    process_noise, measurement_noise : array_like, optional
+        ``Q`` and ``R`` (matrices or diagonals).
+
+    Returns
+    -------
+    NonlinearSystem
+    """
+    L = as_positive("wheelbase", wheelbase)
+
+    def f(x, u):
+        return ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[0] * ca.tan(u[1]) / L)
+
+    return NonlinearSystem(f, 3, 2, np.eye(3), _diag("process_noise", process_noise,
+                                                      [0.1, 0.1, 0.01]),
+                           C=np.eye(3), R=_diag("measurement_noise", measurement_noise,
+                                                [0.1, 0.1, 0.01]),
+                           dt=dt, position=(0, 1), angles=(2,), u_ref=(1.0, 0.0),
+                           name="kinematic_car")
+
+
+def fixed_wing(dt=0.5, process_noise=None, measurement_noise=None):
+    """A fixed-wing aircraft at the kinematic level: state ``(x, y, z, ψ)``, control
+    ``(v, ω, c)`` (airspeed, turn rate, climb rate), ``ẋ = v cos ψ``, ``ẏ = v sin ψ``,
+    ``ż = c``, ``ψ̇ = ω``; it cannot stop (its suite control set has ``v ∈ [2, 6]``).
+
+    Defaults: ``G = I₄``, ``Q = diag(0.1, 0.1, 0.05, 0.01)``, ``C = I₄``,
+    ``R = diag(0.1, 0.1, 0.1, 0.01)``, ``u_ref = (3, 0, 0)``; the workspace is 3-D.
+
+    Parameters
+    ----------
+    dt : float
+        Measurement interval.
+    process_noise, measurement_noise : array_like, optional
+        ``Q`` and ``R`` (matrices or diagonals).
+
+    Returns
+    -------
+    NonlinearSystem
+    """
+    def f(x, u):
+        return ca.vertcat(u[0] * ca.cos(x[3]), u[0] * ca.sin(x[3]), u[2], u[1])
+
+    return NonlinearSystem(f, 4, 3, np.eye(4), _diag("process_noise", process_noise,
+                                                      [0.1, 0.1, 0.05, 0.01]),
+                           C=np.eye(4), R=_diag("measurement_noise", measurement_noise,
+                                                [0.1, 0.1, 0.1, 0.01]),
+                           dt=dt, position=(0, 1, 2), angles=(3,), u_ref=(3.0, 0.0, 0.0),
+                           name="fixed_wing")
+
+
+#: The built-in robots by name.
+ROBOTS = {"unicycle": unicycle, "kinematic_car": kinematic_car, "fixed_wing": fixed_wing}
+
+
+def system_from_dict(data):
+    """A system from :meth:`LinearSystem.to_dict` or :meth:`NonlinearSystem.to_dict`.
+
+    Parameters
+    ----------
+    data : dict
+        The saved system.
+
+    Returns
+    -------
+    LinearSystem or NonlinearSystem
+    """
+    if data.get("kind") == "nonlinear":
+        return NonlinearSystem.from_dict(data)
+    return LinearSystem.from_dict(data)

@@ -6,38 +6,54 @@
 * ``"ct"``: :class:`ContinuousLTI`, the continuous-time hybrid belief of an LTI system,
   checked at every grid point (the paper's CT-GBT);
 * ``"dt"``: :class:`DiscreteLTI`, the discrete-time baseline, checked at measurement times.
+
+For a :class:`~symgbt.NonlinearSystem`, ``"ct"`` is :class:`ContinuousNonlinear`, the belief
+linearised along the nominal (:mod:`symgbt.models.nonlinear`).
 """
 
 from __future__ import annotations
 
 from ..errors import ArgumentError
+from ..systems import NonlinearSystem
 from ._base import AffineBelief, BeliefModel
 from .lti import ContinuousLTI, DiscreteLTI
+from .nonlinear import ContinuousNonlinear
 
-__all__ = ["AffineBelief", "BeliefModel", "ContinuousLTI", "DiscreteLTI", "MODES", "model",
-           "model_class"]
+__all__ = ["AffineBelief", "BeliefModel", "ContinuousLTI", "ContinuousNonlinear", "DiscreteLTI",
+           "MODES", "model", "model_class"]
 
 _MODELS = {cls.mode: cls for cls in (ContinuousLTI, DiscreteLTI)}
+_NONLINEAR = {cls.mode: cls for cls in (ContinuousNonlinear,)}
 
 #: The names of the belief models.
 MODES = tuple(_MODELS)
 
 
-def model_class(mode):
-    """The belief-model class of a mode name.
+def model_class(mode, system=None):
+    """The belief-model class of a mode name (for a system).
 
     Parameters
     ----------
     mode : str
         One of :data:`MODES`.
+    system : LinearSystem or NonlinearSystem, optional
+        The system; a linear one by default.
 
     Returns
     -------
     type
         A subclass of :class:`BeliefModel`.
     """
+    if isinstance(system, NonlinearSystem):
+        if mode in _MODELS and mode not in _NONLINEAR:
+            raise ArgumentError(f"mode must be one of {tuple(_NONLINEAR)} for a nonlinear "
+                                f"system (the belief linearised along the nominal has no "
+                                f"{mode!r} model); got {mode!r}.", "mode")
+        table = _NONLINEAR
+    else:
+        table = _MODELS
     try:
-        return _MODELS[mode]
+        return table[mode]
     except (KeyError, TypeError):
         raise ArgumentError(f"mode must be one of {MODES}; got {mode!r}.", "mode") from None
 
@@ -64,4 +80,4 @@ def model(problem, mode="ct", gain=None, backend="auto"):
     -------
     BeliefModel
     """
-    return model_class(mode)(problem, gain=gain, backend=backend)
+    return model_class(mode, problem.system)(problem, gain=gain, backend=backend)

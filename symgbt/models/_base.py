@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import ArgumentError, ArgumentTypeError
 from ..problem import Problem
 
-__all__ = ["AffineBelief", "BeliefModel"]
+__all__ = ["AffineBelief", "BeliefModel", "grid_verdict"]
 
 
 @dataclass(frozen=True)
@@ -303,6 +303,25 @@ class BeliefModel(ABC):
         return tuple(a.copy() for a in self.end)
 
     # ---------------------------------------------------------------- plans
+    def plan_gains(self, trajectory, gains=None):
+        """The gain of each interval of a plan, or None when one gain (:attr:`gain`) serves
+        every interval.
+
+        Parameters
+        ----------
+        trajectory : BeliefTrajectory
+            The plan's belief (:meth:`trajectory`).
+        gains : array_like of int, shape (k,), optional
+            The gain index of each interval.
+
+        Returns
+        -------
+        ndarray, shape (k, m, n), or None
+        """
+        if self.n_gains == 1:
+            return None
+        return self.gains[self._gain_indices(gains, len(trajectory.controls))]
+
     @abstractmethod
     def trajectory(self, controls, gains=None):
         """The expected belief from the problem's start under ``controls``.
@@ -396,3 +415,41 @@ class BeliefModel(ABC):
 
     def __repr__(self):
         return f"{type(self).__name__}({self.problem!r})"
+
+
+def grid_verdict(h, cond, cap, risk, barrier, p_safe):
+    """The verdict of a check on a dense grid: ``-1`` when every grid point holds, else the
+    index of the violated constraint at the first grid point that fails.
+
+    Parameters
+    ----------
+    h, cond : ndarray, shape (N, M)
+        Barrier values and barrier conditions at the grid points.
+    cap : ndarray or None, shape (N, M)
+        Capacities (tight risk), else None.
+    risk : ndarray or None, shape (N,)
+        Risk needed per grid point (tight risk), else None.
+    barrier : bool
+        Whether the barrier condition is checked.
+    p_safe : float
+        The risk bound.
+
+    Returns
+    -------
+    int
+    """
+    if risk is not None:
+        if risk.max() <= p_safe:
+            return -1
+        i = int(np.argmax(risk > p_safe))
+        return int(np.argmin(cap[i]))
+    if barrier:
+        if h.min() >= 0.0 and cond.min() >= 0.0:
+            return -1
+        bad = (h < 0.0) | (cond < 0.0)
+    else:
+        if h.min() >= 0.0:
+            return -1
+        bad = h < 0.0
+    i = int(np.argmax(bad.any(axis=1)))
+    return int(np.argmax(bad[i]))

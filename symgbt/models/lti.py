@@ -41,7 +41,7 @@ from ..geometry import Box
 from ..kernels import CertificationFlow, IntervalKernel, certified_reference, interval_reference
 from ..sensing import Schedule
 from ..systems import check_gain, dlqr_gain, lqr_gain
-from ._base import AffineBelief, BeliefModel
+from ._base import AffineBelief, BeliefModel, grid_verdict
 
 __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
 
@@ -622,23 +622,8 @@ class ContinuousLTI(_LTIModel):
         return dict(substeps=p.substeps, barrier_rate=p.barrier_rate, check=p.check)
 
     def _verdict(self):
-        if self._risk is not None:
-            r = self._risk
-            if r.max() <= self._p_safe:
-                return -1
-            i = int(np.argmax(r > self._p_safe))
-            return int(np.argmin(self._cap[i]))
-        h = self._h
-        if self._barrier:
-            if h.min() >= 0.0 and self._cond.min() >= 0.0:
-                return -1
-            bad = (h < 0.0) | (self._cond < 0.0)
-        else:
-            if h.min() >= 0.0:
-                return -1
-            bad = h < 0.0
-        i = int(np.argmax(bad.any(axis=1)))
-        return int(np.argmax(bad[i]))
+        return grid_verdict(self._h, self._cond, self._cap, self._risk, self._barrier,
+                            self._p_safe)
 
     _feedback_type = ContinuousFeedback
 

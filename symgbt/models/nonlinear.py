@@ -1,0 +1,519 @@
+"""The belief model of a nonlinear system, linearised along the nominal.
+
+For ``dx = f(x, u) dt + G dw`` (:class:`~symgbt.NonlinearSystem`) the nominal ``x̌`` solves
+``ẋ = f(x, ǔ)``; ``A(t) = ∂f/∂x`` and ``B(t) = ∂f/∂u`` along it. On each interval the
+feedback gain ``K_k`` is the LQR gain of the linearisation at the interval's start (weights
+``system.Qx``, ``system.Ru``), held over the interval; ``Σ`` and ``Λ`` obey Theorem 1's ODEs
+with ``A(t), B(t), K_k``, and the Kalman update at ``t_k`` uses ``C = ∂h/∂x`` at the nominal.
+This is the expected belief of an extended Kalman filter whose linearisation is exact to
+first order around the nominal; the chance constraints are checked on it, at every grid
+point with the barrier condition, exactly as for an LTI system. What it guarantees is
+therefore a statement about the linearised belief: the Monte-Carlo simulation of the true
+nonlinear SDE with the robot's own EKF (:func:`symgbt.montecarlo.evaluate`) measures how far
+the true spread is from it.
+
+* :class:`ContinuousNonlinear` (``mode="ct"``): the compiled interval kernel
+  (:class:`~symgbt.kernels.LinearisedKernel`: RK4 on the grid, ``h`` and ``ḣ + λh`` by AD
+  along the right-hand side), the gain designed per interval on the hot path by the ordered
+  Schur form of the Hamiltonian (tested against python-control's ``lqr``).
+* :class:`LinearisedSteering`: candidates drawn in ``U`` plus one Gauss–Newton step on the
+  linearised reach of the sample.
+
+Not offered for nonlinear systems: the discrete-time baseline, the certified check, convex
+refinement (the mean is not affine in the controls), RRBT's exact connections and a choice of
+gains per edge.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .._linalg import care_gain
+from ..belief import BeliefTrajectory
+from ..dynamics import NonlinearBeliefDynamics
+from ..errors import ArgumentError
+from ..geometry import Box
+from ..kernels import LinearisedKernel
+from ..sensing import Schedule
+from ._base import BeliefModel, grid_verdict
+from .lti import control_spread
+
+__all__ = ["ContinuousNonlinear", "LinearisedSteering"]
+
+
+class LinearisedFeedback:
+    """``u = ǔ_k − K_k (x̂ − x̌)`` with the plan's gain on each interval (``d = x̂ − x̌``,
+    angles wrapped by the caller).
+
+    Parameters
+    ----------
+    controls : ndarray, shape (k, m)
+        Nominal controls.
+    gains : ndarray, shape (k, m, n)
+        The gain of each interval.
+    """
+
+    held = False
+
+    def __init__(self, controls, gains):
+        self.controls = np.asarray(controls, float)
+        self.gains = np.asarray(gains, float)
+        self.gains_T = np.swapaxes(self.gains, 1, 2).copy()
+
+    def control(self, k, d):
+        """The control of interval ``k`` for deviations ``d`` (shape (c, n)); shape (c, m)."""
+        return self.controls[k] - d @ self.gains_T[k]
+
+
+class ContinuousNonlinear(BeliefModel):
+    """The continuous-time belief of a nonlinear system, linearised along the nominal (see
+    the module docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        A problem with a :class:`~symgbt.NonlinearSystem`.
+    gain : None
+        Refused when given: the gains are designed per interval.
+    backend : {"auto", "jit", "sx"}
+        Kernel backend.
+    """
+
+    mode = "ct"
+
+    def __init__(self, problem, gain=None, backend="auto"):
+        super().__init__(problem, backend)
+        if gain is not None:
+            raise ArgumentError("gain must be None for a nonlinear system: its gain is the LQR "
+                                "gain of the linearisation at each interval's start (set the "
+                                "weights with NonlinearSystem(Qx=, Ru=)); got a gain.", "gain")
+        self.system = s = problem.system
+        self.gain = problem.gain
+        self.gains = self.gain[None]
+        self.substeps = problem.substeps
+        self.sensing = problem.sensing
+        self.dynamics = NonlinearBeliefDynamics(s)
+        self._kernel = None
+        self.end = None
+        self._p_safe = problem.p_safe
+        self._barrier = problem.check == "barrier"
+        cons = problem.constraints
+        # where no gain stabilises the linearisation the interval fails on its first
+        # control face (no controller exists there)
+        ctrl = np.flatnonzero(~cons.state_mask)
+        self._no_gain = int(ctrl[0]) if ctrl.size else 0
+        # the linearisation, evaluated through preallocated buffers (the hot path)
+        n, m = s.n_states, s.n_controls
+        self._lin_x, self._lin_u = np.zeros(n), np.zeros(m)
+        self._lin_f, self._lin_A, self._lin_B = np.zeros(n), np.zeros(n * n), np.zeros(n * m)
+        self._lin_buf, self._lin_eval = s.linearization.buffer()
+        for i, a in enumerate((self._lin_x, self._lin_u)):
+            self._lin_buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self._lin_f, self._lin_A, self._lin_B)):
+            self._lin_buf.set_res(i, memoryview(a))
+        self._length = None
+        self._sensor = None
+
+    # ---------------------------------------------------------------- pieces
+    @classmethod
+    def belief_dynamics(cls, system, gain):
+        return NonlinearBeliefDynamics(system, gain)
+
+    @classmethod
+    def grid_points(cls, n_intervals, substeps):
+        return n_intervals * substeps + 1
+
+    @classmethod
+    def dense_means(cls, plan):
+        return plan.belief.means
+
+    def interval_gain(self, mean, u):
+        """The LQR gain of the linearisation at ``(mean, u)`` (the interval's gain), or None
+        where it is not stabilisable.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            The interval's start.
+        u : ndarray, shape (m,)
+            Its nominal control.
+
+        Returns
+        -------
+        ndarray, shape (m, n), or None
+        """
+        n, m = self.system.n_states, self.system.n_controls
+        self._lin_x[:] = mean
+        self._lin_u[:] = u
+        self._lin_eval()
+        A = self._lin_A.reshape(n, n, order="F")
+        B = self._lin_B.reshape(m, n).T
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            return None
+        return care_gain(A, B, self.system.Qx, self.system.Ru)
+
+    def check_feasible(self):
+        """Nothing to rule out in advance: a nonlinear belief has no steady state to test
+        (the start's linearisation was checked by the problem); intervals whose
+        linearisation cannot be stabilised fail their check."""
+        return None
+
+    def steering(self, max_steps):
+        return LinearisedSteering(self, max_steps)
+
+    def interval_length(self, mean, u):
+        if self._length is None:
+            self._length = _length_function(self.system, self.substeps)
+        return float(self._length(mean, u))
+
+    # ---------------------------------------------------------------- checking
+    @property
+    def kernel(self):
+        """The compiled interval kernel (built on first use)."""
+        if self._kernel is None:
+            self.prepare()
+        return self._kernel
+
+    def prepare(self):
+        if self._kernel is None:
+            p = self.problem
+            self._kernel = k = LinearisedKernel(
+                self.system, p.constraints, p.quantiles, substeps=p.substeps,
+                barrier_rate=p.barrier_rate, risk=p.risk, check=p.check, backend=self.backend)
+            out = k._result
+            self._h, self._cond, self._cap, self._risk = (out.h, out.condition, out.capacity,
+                                                          out.risk)
+            self.end = (out.mean, out.Sigma, out.Lambda)
+            self._sensor = None
+
+    def check(self, mean, Sigma, Lambda, u, gain=0):
+        if self._kernel is None:
+            self.prepare()
+        K = self.interval_gain(mean, u)
+        if K is None:
+            return self._no_gain
+        k = self._kernel
+        out = k(mean, Sigma, Lambda, u, K)
+        if self.sensing is not None:
+            # the nominal's end decides the measurement; the mean does not depend on it
+            i = self.sensing.sensor(out.mean[list(self.system.position)])
+            if i != self._sensor:
+                k.set_measurement(self.sensing.noise(i))
+                self._sensor = i
+                k(mean, Sigma, Lambda, u, K)
+        return grid_verdict(self._h, self._cond, self._cap, self._risk, self._barrier,
+                            self._p_safe)
+
+    def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
+        """The interval of :meth:`check` with its outputs copied (the kernel of the tight
+        allocation when ``risk="tight"``, for the capacities).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances there.
+        u : ndarray, shape (m,)
+            Nominal control.
+        risk : {"uniform", "tight"}, optional
+            The problem's allocation by default.
+        gain : int
+            Unused (one gain per interval, designed at its start).
+
+        Returns
+        -------
+        IntervalOutput
+        """
+        p = self.problem
+        risk = p.risk if risk is None else risk
+        K = self.interval_gain(mean, u)
+        if K is None:
+            raise ArgumentError("u must keep the linearisation stabilisable at the interval's "
+                                "start; no LQR gain stabilises it there.", "u")
+        k = LinearisedKernel(self.system, p.constraints, p.quantiles, substeps=p.substeps,
+                             barrier_rate=p.barrier_rate, risk=risk, check=p.check,
+                             backend=self.backend)
+        k.set_measurement(self.end_noise(mean, u, K))
+        return k(mean, Sigma, Lambda, u, K).copy()
+
+    @property
+    def taus(self):
+        """The grid times of one interval."""
+        return np.linspace(0.0, self.system.dt, self.substeps + 1)
+
+    def end_noise(self, mean, u, K=None):
+        """The measurement covariance at the end of an interval (None: no measurement).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        u : ndarray, shape (m,)
+            Nominal control.
+        K : ndarray, optional
+            Unused by the mean (which the measurement is decided by).
+
+        Returns
+        -------
+        ndarray or None
+        """
+        if self.sensing is None:
+            return self.system.R
+        from ..belief import GaussianBelief
+
+        n = self.system.n_states
+        b = GaussianBelief(mean, np.eye(n))
+        X, _, _, _ = self.dynamics.interval(b, u, np.zeros((self.system.n_controls, n)),
+                                            self.substeps, None)
+        return self.sensing.noise(self.sensing.sensor(X[-1][list(self.system.position)]))
+
+    # ---------------------------------------------------------------- plans
+    def schedule(self, controls):
+        """The measurements of a plan at ``t_1 .. t_k``, decided by its nominal.
+
+        Parameters
+        ----------
+        controls : array_like, shape (k, m)
+            Nominal controls from the problem's start.
+
+        Returns
+        -------
+        Schedule or None
+        """
+        if self.sensing is None:
+            return None
+        controls = np.asarray(controls, float).reshape(-1, self.system.n_controls)
+        if len(controls) == 0:
+            return Schedule([])
+        traj = self.dynamics.propagate(self.problem.start, controls, substeps=self.substeps,
+                                       schedule=Schedule([None] * len(controls)))
+        ends = traj.means[self.substeps::self.substeps][:, list(self.system.position)]
+        return self.sensing.schedule(ends)
+
+    def trajectory(self, controls, gains=None):
+        start = self.problem.start
+        controls = np.asarray(controls, dtype=float).reshape(-1, self.system.n_controls)
+        if len(controls) == 0:
+            return BeliefTrajectory([0.0], start.mean[None], start.Sigma[None],
+                                    start.Lambda[None], controls=controls,
+                                    dynamics=self.dynamics)
+        return self.dynamics.propagate(start, controls, substeps=self.substeps,
+                                       schedule=self.schedule(controls))
+
+    def plan_gains(self, trajectory, gains=None):
+        """The gain of each interval of a plan: those its trajectory designed.
+
+        Parameters
+        ----------
+        trajectory : BeliefTrajectory
+            From :meth:`trajectory`.
+        gains : array_like of int, optional
+            Unused.
+
+        Returns
+        -------
+        ndarray, shape (k, m, n)
+        """
+        dyn = trajectory.dynamics
+        if not isinstance(dyn, list):
+            return np.zeros((0, self.system.n_controls, self.system.n_states))
+        return np.array([d.K for d in dyn])
+
+    def feedback(self, controls, fine_steps, gains=None):
+        """The controller of the plan: ``u = ǔ_k − K_k (x̂ − x̌)``.
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+            Nominal controls.
+        fine_steps : int
+            Fine steps per interval (unused: the feedback acts on the estimate at each).
+        gains : ndarray, shape (k, m, n)
+            The plan's gains (:attr:`symgbt.Plan.gains`).
+
+        Returns
+        -------
+        LinearisedFeedback
+        """
+        if gains is None or np.ndim(gains) != 3:
+            raise ArgumentError("gains must be the plan's gains, shape (k, m, n), for a "
+                                "nonlinear model.", "gains")
+        return LinearisedFeedback(controls, gains)
+
+
+def _rk4(f, x, u, h, steps):
+    for _ in range(steps):
+        k1 = f(x, u)
+        k2 = f(x + 0.5 * h * k1, u)
+        k3 = f(x + 0.5 * h * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def _control_spread_along(model, intervals):
+    """The largest spread ``sqrt(βⱼᵀKΛKᵀβⱼ)`` of the feedback's control along each face of
+    ``U`` over ``intervals`` intervals from the start under ``u_ref`` and under the centre of
+    ``U``'s bounding box (the system's ``R`` at every measurement). The spread grows with
+    the speed for a wheeled robot; at the corners of ``U`` it would leave no room to turn,
+    so the steering box is a compromise and the check has the last word."""
+    s, p = model.system, model.problem
+    dyn = model.dynamics
+    U = p.control_bounds
+    lo, hi = U.bounding_box()
+    sig = np.zeros(len(U.unit_faces[1]))
+    for u in (s.u_ref, 0.5 * (lo + hi)):
+        b = p.start
+        for _ in range(intervals):
+            K = s.gain_at(b.mean, u)
+            if K is None:
+                break
+            _, _, L, b = dyn.interval(b, u, K, model.substeps)
+            sig = np.maximum(sig, control_spread(U, K, L))
+    return sig
+
+
+def _length_function(system, substeps):
+    """``(x, u) -> ∫ ‖ṗ‖ dt`` over one interval (the path length of the nominal)."""
+    n = system.n_states
+    pos = list(system.position)
+    z, u = ca.SX.sym("z", n + 1), ca.SX.sym("u", system.n_controls)
+
+    def rhs(zz, uu):
+        xd = system.f(zz[:n], uu)
+        return ca.vertcat(xd, ca.norm_2(xd[pos]))
+
+    zT = _rk4(rhs, z, u, system.dt / (2 * substeps), 2 * substeps)
+    x = ca.SX.sym("x", n)
+    return ca.Function("length", [x, u], [ca.substitute(zT[n], z, ca.vertcat(x, 0))])
+
+
+class LinearisedSteering:
+    """The steering of one search for a nonlinear model.
+
+    The controls drawn in the bounding box of ``U`` (those inside ``U``), clipped into ``U``
+    tightened by the feedback's control spread (estimated once over 20 intervals from the
+    start under a few held controls, as the LTI steering does with its transient), are
+    rolled out over
+    the edge's ``k`` intervals (RK4, two steps per sub-step of the grid: the steering only
+    proposes, the check integrates the belief exactly); the one ending nearest the sample is
+    then improved by one Gauss–Newton step on the linearised reach,
+    ``Δu = J⁺ (s − p(u))`` with ``J = ∂p/∂u`` by AD, clipped into the bounding box and kept
+    when its end is nearer. The sampled coordinates are the problem's
+    (:attr:`~symgbt.Problem.sample_indices`).
+
+    Parameters
+    ----------
+    model : ContinuousNonlinear
+        The model.
+    max_steps : int
+        Most intervals of one edge.
+
+    Attributes
+    ----------
+    reach : float
+        The largest distance the sampled coordinates move from the start in one edge of
+        ``max_steps`` intervals, over the corners of ``U``'s bounding box.
+    """
+
+    def __init__(self, model, max_steps):
+        p, s = model.problem, model.system
+        self.system, self.max_steps = s, max_steps
+        self.idx = list(p.sample_indices)
+        self.U = p.control_bounds
+        self._box = isinstance(self.U, Box)
+        self.lo, self.hi = self.U.bounding_box()
+        self._H, self._g = self.U.unit_faces
+        if self._box:   # U tightened by the spread of the feedback's control
+            sig = _control_spread_along(model, 20)
+            c = p.quantiles[~p.state_columns] * sig
+            d = self.U.dim
+            lo, hi = self.U.lo + c[d:], self.U.hi - c[:d]
+            ok = lo < hi
+            self.lo, self.hi = np.where(ok, lo, self.lo), np.where(ok, hi, self.hi)
+        n, m = s.n_states, s.n_controls
+        x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+        xe = _rk4(lambda a, b: s.f(a, b), x, u, s.dt / (2 * model.substeps),
+                  2 * model.substeps)
+        self._one = ca.Function("steer_interval", [x, u], [xe])
+        self._rolls = {}
+        self._sizes = {}
+        self.m = m
+        corners = np.array(np.meshgrid(*zip(self.lo, self.hi))).reshape(m, -1).T
+        x0 = p.start.mean
+        ends = [self._roll(max_steps)(x0, c)[0] for c in corners]
+        self.reach = float(max(np.linalg.norm(np.array(e).ravel() - x0[self.idx])
+                               for e in ends))
+
+    def _roll(self, k):
+        """``(x, u) -> (p, ∂p/∂u)`` after ``k`` intervals under ``u``."""
+        f = self._rolls.get(k)
+        if f is None:
+            n = self.system.n_states
+            x, u = ca.SX.sym("x", n), ca.SX.sym("u", self.m)
+            z = x
+            for _ in range(k):
+                z = self._one(z, u)
+            pk = z[self.idx]
+            f = self._rolls[k] = ca.Function(f"roll{k}", [x, u], [pk, ca.jacobian(pk, u)])
+        return f
+
+    def _mapped(self, k, c):
+        key = (k, c)
+        f = self._sizes.get(key)
+        if f is None:
+            f = self._sizes[key] = self._roll(k).map(c)
+        return f
+
+    def __call__(self, mean, key, k, candidates, n_candidates, steer):
+        """The nominal control of an edge (see the class docstring and
+        :meth:`symgbt.models.lti.LeastSquaresSteering.__call__` for the arguments).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the edge's start.
+        key : ndarray, shape (ns,)
+            The sample.
+        k : int
+            Intervals of the edge.
+        candidates : ndarray, shape (n_candidates + 1, m)
+            Drawn controls; the last row is scratch space.
+        n_candidates : int
+            How many rows are drawn.
+        steer : bool
+            Whether to add the Gauss–Newton control.
+
+        Returns
+        -------
+        ndarray, shape (m,) or None
+        """
+        nc = n_candidates
+        cands = candidates[:nc] if nc else candidates[nc:nc + 1]
+        if not nc:  # no drawn candidate: start from the middle of U's bounding box
+            cands[0] = 0.5 * (self.lo + self.hi)
+        if self._box:
+            cands = np.clip(cands, self.lo, self.hi)
+        else:
+            cands = cands[(cands @ self._H.T <= self._g).all(axis=1)]
+            if len(cands) == 0:
+                return None
+        P, J = self._mapped(k, len(cands))(np.repeat(mean[:, None], len(cands), axis=1),
+                                          cands.T)
+        P = np.array(P)
+        d2 = ((P - key[:, None]) ** 2).sum(axis=0)
+        i = int(np.argmin(d2))
+        best = cands[i].copy()
+        if not steer:
+            return best
+        Ji = np.array(J)[:, i * self.m:(i + 1) * self.m]
+        r = key - P[:, i]
+        step = np.linalg.lstsq(Ji, r, rcond=1e-9)[0]
+        u = candidates[nc]
+        np.minimum(np.maximum(best + step, self.lo, out=u), self.hi, out=u)
+        if not self._box and not np.all(self._H @ u <= self._g):
+            return best
+        p2 = np.array(self._roll(k)(mean, u)[0]).ravel()
+        return u if ((p2 - key) ** 2).sum() < d2[i] else best
