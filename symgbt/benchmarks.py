@@ -37,11 +37,11 @@ from .errors import ArgumentError
 from .geometry import Box, Polytope
 from .problem import Problem
 from .sensing import Sensing, SensingRegion
-from .systems import double_integrator, single_integrator
+from .systems import ROBOTS, double_integrator, single_integrator
 
 __all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
            "detour", "two_gains", "regular_polygon",
-           "ENVIRONMENTS", "SCENES", "SYSTEMS"]
+           "ENVIRONMENTS", "SCENES", "SYSTEMS", "ROBOT_SETTINGS", "BUILDING_HEIGHTS"]
 
 #: Obstacles of each environment, boxes as ``((x_lo, x_hi), (y_lo, y_hi))``.
 ENVIRONMENTS = {
@@ -79,6 +79,24 @@ _SCENE_NOISE = (0.1, 5.0)
 
 #: The two systems of the suite.
 SYSTEMS = ("single_integrator", "double_integrator")
+
+#: The built-in nonlinear robots the environments are also posed for: start, start
+#: covariance, control set ``(lo, hi)``; the fixed-wing flies the environment's blocks as
+#: buildings in a 3-D workspace (:data:`BUILDING_HEIGHTS`).
+ROBOT_SETTINGS = {
+    "unicycle": dict(start=(5.0, 5.0, np.pi / 4), cov=(0.1, 0.1, 0.01),
+                     controls=((0.0, -1.5), (5.0, 1.5))),
+    "kinematic_car": dict(start=(5.0, 5.0, np.pi / 4), cov=(0.1, 0.1, 0.01),
+                          controls=((0.0, -0.6), (5.0, 0.6))),
+    "fixed_wing": dict(start=(5.0, 5.0, 5.0, np.pi / 4), cov=(0.1, 0.1, 0.1, 0.01),
+                       controls=((2.0, -1.0, -2.0), (6.0, 1.0, 2.0))),
+}
+
+#: Heights of the buildings of the 3-D environments, in the order of each environment's
+#: blocks (cycled); the workspace is ``[0, 50]² × [0, 20]`` and the goal
+#: ``[42, 48]² × [2, 12]``, so the tall ones must be flown around and the low ones may be
+#: flown over.
+BUILDING_HEIGHTS = (20.0, 9.0, 20.0, 6.0, 14.0, 20.0, 11.0)
 
 _DESCRIPTIONS = {
     "env1": "one central block",
@@ -232,11 +250,13 @@ def problem(name, system="single_integrator", control_limit=10.0):
         ``"env1"`` … ``"env6"``, or a scene ``"gbt-empty"``, ``"gbt-block"``,
         ``"gbt-narrow"``, ``"gbt-underwater"`` (its own system and settings; ``system`` and
         ``control_limit`` then do not apply).
-    system : {"single_integrator", "double_integrator"}
-        The robot.
+    system : {"single_integrator", "double_integrator", "unicycle", "kinematic_car", "fixed_wing"}
+        The robot: one of the suite's integrators or a built-in nonlinear robot
+        (:data:`ROBOT_SETTINGS`: same workspace, obstacles, goal and ``P_safe``, the robot's
+        own start and controls; the fixed-wing in 3-D among buildings).
     control_limit : float
-        Half-width ``L`` of the control box ``U = [−L, L]²`` (10 in the suite; 1 is the
-        paper's Figure 3 variant, for the single integrator only).
+        Half-width ``L`` of the control box ``U = [−L, L]²`` of the integrators (10 in the
+        suite; 1 is the paper's Figure 3 variant, for the single integrator only).
 
     Returns
     -------
@@ -251,8 +271,11 @@ def problem(name, system="single_integrator", control_limit=10.0):
     _check_name(name)
     if name in SCENES:
         return _scene(name)
+    if system in ROBOT_SETTINGS:
+        return _robot_problem(name, system)
     if system not in SYSTEMS:
-        raise ArgumentError(f"system must be one of {SYSTEMS}; got {system!r}.", "system")
+        raise ArgumentError(f"system must be one of {SYSTEMS + tuple(ROBOT_SETTINGS)}; got "
+                            f"{system!r}.", "system")
     try:
         L = float(control_limit)
     except (TypeError, ValueError):
@@ -282,6 +305,25 @@ def problem(name, system="single_integrator", control_limit=10.0):
     )
     models.model(prob, "ct").check_feasible()
     return prob
+
+
+def _robot_problem(name, robot):
+    cfg = ROBOT_SETTINGS[robot]
+    sys_ = ROBOTS[robot]()
+    start = GaussianBelief(list(cfg["start"]), np.diag(cfg["cov"]))
+    blocks = ENVIRONMENTS[name]
+    if len(sys_.position) == 3:
+        obstacles = [Box([x[0], y[0], 0.0], [x[1], y[1], BUILDING_HEIGHTS[i % 7]])
+                     for i, (x, y) in enumerate(blocks)]
+        goal, bounds = Box([42.0, 42.0, 2.0], [48.0, 48.0, 12.0]), Box([0.0] * 3,
+                                                                       [50.0, 50.0, 20.0])
+    else:
+        obstacles = [Box([x[0], y[0]], [x[1], y[1]]) for x, y in blocks]
+        goal, bounds = Box([42.0, 42.0], [48.0, 48.0]), Box([0.0, 0.0], [50.0, 50.0])
+    lo, hi = cfg["controls"]
+    return Problem(sys_, start, obstacles, goal=goal, bounds=bounds,
+                   control_bounds=Box(list(lo), list(hi)), p_safe=0.1, substeps=10,
+                   risk="uniform", check="barrier")
 
 
 def detour(sensing=True):

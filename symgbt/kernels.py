@@ -73,6 +73,7 @@ __all__ = [
     "IntervalKernel",
     "IntervalOutput",
     "LinearisedKernel",
+    "compiled_function",
     "interval_reference",
     "cache_dir",
 ]
@@ -317,8 +318,6 @@ def _constraint_outputs(sym, cons, x, S, L, bd, u, K, c, lam, risk, check):
 
 
 def _build_functions(dyn, cons, layout, risk, check, name):
-    s = dyn.system
-    n = s.n_states
     sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
     x0, S0, L0, u = sym["x0"], sym["S0"], sym["L0"], sym["u"]
     A, B, D, K = sym["A"], sym["B"], sym["D"], sym["K"]
@@ -894,6 +893,69 @@ def _build_linearised(system, cons, layout, risk, check, name, N, internal_steps
                        out_names + ["x", "Sigma", "Lambda"])
 
 
+def compiled_function(name, build, backend="auto"):
+    """A CasADi function compiled to C and loaded from the disk cache (or built by
+    ``build()`` and compiled now), else, without a compiler, ``build()`` itself on the SX
+    virtual machine (one warning).
+
+    Parameters
+    ----------
+    name : str
+        The cache entry (a signature of everything compiled in).
+    build : callable
+        ``build() -> casadi.Function`` named ``name``.
+    backend : {"auto", "jit", "sx"}
+        As for :class:`IntervalKernel`.
+
+    Returns
+    -------
+    function : casadi.Function
+    backend : str
+        ``"jit"`` or ``"sx"``.
+    library : Path or None
+    """
+    global _WARNED_NO_CC
+    if backend != "sx":
+        so = _cache.lookup(name)
+        if so is not None:
+            return ca.external(name, str(so)), "jit", so
+    fn = build()
+    if backend != "sx":
+        cc = _find_compiler()
+        if cc is None and backend == "jit":
+            raise ArgumentError("backend='jit' needs a C compiler (set CC); none was found.",
+                                "backend")
+        so = None if cc is None else _cache.store(name, lambda out: _compile([fn], name, cc,
+                                                                              out))
+        if so is not None:
+            log.info("compiled %s", so)
+            return ca.external(name, str(so)), "jit", so
+        if backend == "auto" and not _WARNED_NO_CC:
+            warnings.warn("no C compiler or writable cache directory: compiled functions run "
+                          "on CasADi's SX virtual machine (slower); set CC and "
+                          "SYMGBT_CACHE_DIR to compile them.", RuntimeWarning, stacklevel=3)
+            _WARNED_NO_CC = True
+    return fn, "sx", None
+
+
+def signature(spec):
+    """A short hash of a JSON-able specification with the kernel sources and versions (the
+    cache key of a compiled function).
+
+    Parameters
+    ----------
+    spec : dict
+        What is compiled in.
+
+    Returns
+    -------
+    str
+    """
+    full = dict(spec, version=__version__, sources=_KERNEL_SOURCES, casadi=ca.__version__,
+                cflags=_cflags())
+    return hashlib.sha256(json.dumps(full, sort_keys=True).encode()).hexdigest()[:16]
+
+
 class LinearisedKernel:
     """The compiled interval kernel of the belief linearised along the nominal of a
     :class:`~symgbt.NonlinearSystem` (:class:`symgbt.models.ContinuousNonlinear`).
@@ -947,49 +1009,25 @@ class LinearisedKernel:
         self.quantiles = as_vector("quantiles", quantiles, size=M)
         self._layout = _linearised_layout(system, constraints)
         N = self.substeps + 1
-        spec = json.dumps({
-            "version": __version__, "sources": _KERNEL_SOURCES, "casadi": ca.__version__,
+        self.name = "symgbt_nl_" + signature({
             "system": system.signature, "position": list(constraints.position),
             "polys": [int(H.shape[0]) for H, _ in constraints.polytopes], "risk": self.risk,
             "check": self.check, "grid": N, "internal": self.internal_steps,
-            "cflags": _cflags(), "inputs": [[nm, sp.size1(), sp.size2()] for nm, sp in
-                                            zip(self._layout.names, self._layout.sparsity)]},
-            sort_keys=True)
-        self.name = "symgbt_nl_" + hashlib.sha256(spec.encode()).hexdigest()[:16]
+            "inputs": [[nm, sp.size1(), sp.size2()] for nm, sp in
+                       zip(self._layout.names, self._layout.sparsity)]})
         self._function = self._load(backend, N)
         self._setup_buffers(N, M)
 
     def _load(self, backend, N):
-        global _WARNED_NO_CC
-        if backend != "sx":
-            so = _cache.lookup(self.name)
-            if so is not None:
-                self.backend, self.library = "jit", so
-                return ca.external(self.name, str(so))
-        fn = _build_linearised(self.system, self.constraints, self._layout, self.risk,
-                               self.check, self.name, N, self.internal_steps)
-        if backend != "sx":
-            cc = _find_compiler()
-            if cc is None and backend == "jit":
-                raise ArgumentError("backend='jit' needs a C compiler (set CC); none was found.",
-                                    "backend")
-            so = None if cc is None else _cache.store(
-                self.name, lambda out: _compile([fn], self.name, cc, out))
-            if so is not None:
-                log.info("compiled linearised kernel %s", so)
-                self.backend, self.library = "jit", so
-                return ca.external(self.name, str(so))
-            if backend == "auto" and not _WARNED_NO_CC:
-                warnings.warn("no C compiler or cache directory: the linearised kernel runs on "
-                              "CasADi's SX virtual machine (slower); set CC and "
-                              "SYMGBT_CACHE_DIR to compile it.", RuntimeWarning, stacklevel=3)
-                _WARNED_NO_CC = True
-        self.backend, self.library = "sx", None
+        fn, self.backend, self.library = compiled_function(
+            self.name, lambda: _build_linearised(self.system, self.constraints, self._layout,
+                                                 self.risk, self.check, self.name, N,
+                                                 self.internal_steps), backend)
         return fn
 
     def _setup_buffers(self, N, M):
         s, cons, lay = self.system, self.constraints, self._layout
-        n, m, p = s.n_states, s.n_controls, s.n_outputs
+        n, m = s.n_states, s.n_controls
         sp = dict(zip(lay.names, lay.sparsity))
         values = {
             "x0": np.zeros(n), "S0": np.zeros(n * n), "L0": np.zeros(n * n), "u": np.zeros(m),

@@ -18,6 +18,15 @@ nominal follows the controller (``ḋ = (A − BK)d`` for ``"ct"``,
 here on purpose apart from the belief model's Kalman update, so that the simulation checks
 the model rather than repeating it.
 
+For a :class:`~symgbt.NonlinearSystem` the simulation runs on the state itself
+(:class:`_NonlinearSimulator`): the true SDE ``dx = f(x, u) dt + G dw`` by the stochastic
+Heun scheme on the fine steps (strong order 1 for additive noise, order 2 on the drift),
+the robot's extended Kalman filter predicting its estimate by ``ẋ̂ = f(x̂, u)`` (RK4) and
+its covariance by ``Ṗ = A(x̂)P + PA(x̂)ᵀ + GQGᵀ`` (Heun), updated at each ``t_k`` with
+``C = ∂h/∂x`` at its own estimate and the innovation's angles wrapped, and the controller
+``u = ǔ_k − K_k wrap(x̂ − x̌)`` with the plan's gains. The report's :attr:`predicted_cov`
+beside its empirical :attr:`cov` shows where the linearised belief stops holding.
+
 At every fine step the simulator records collisions (inside an obstacle, outside the
 workspace or the velocity bounds) and controls outside ``U`` (at a measurement time both the
 control before and after the update). Rollouts are vectorised and processed in chunks, so
@@ -30,6 +39,7 @@ from __future__ import annotations
 
 import numbers
 
+import casadi as ca
 import numpy as np
 from scipy.stats import beta as beta_dist
 
@@ -37,8 +47,10 @@ from . import models
 from ._linalg import exact_flow, sqrt_psd, symmetrize
 from ._validation import as_seed, check_names
 from .errors import ArgumentError, ArgumentTypeError
+from .kernels import compiled_function, signature
 from .plan import Plan
 from .problem import Problem
+from .systems import NonlinearSystem
 
 __all__ = ["evaluate", "MonteCarloReport", "clopper_pearson_upper", "SEED_BLOCK"]
 
@@ -105,6 +117,8 @@ class MonteCarloReport:
         measurement times; to compare with ``Σ``).
     Lambda_hat : ndarray
         Empirical covariance of the estimate around the nominal (to compare with ``Λ``).
+    predicted_cov : ndarray
+        The plan's predicted total covariance ``Γ = Σ + Λ`` at ``grid_times``.
     samples : ndarray, shape (n_samples, K M + 1, d)
         Positions of the first rollouts, for plotting.
     schedule : str
@@ -117,11 +131,30 @@ class MonteCarloReport:
         "control_ok_probability", "times", "violation_probability", "violation_by_kind",
         "max_violation_probability", "max_violation_time", "max_violation_upper",
         "chance_constraint_satisfied", "grid_times", "mean", "cov", "Sigma_hat",
-        "Lambda_hat", "samples", "schedule", "_state_counts", "_control_counts"})
+        "Lambda_hat", "samples", "schedule", "_state_counts", "_control_counts",
+        "predicted_cov", "position"})
 
     def __init__(self, **fields):
         check_names("MonteCarloReport got unknown fields", fields, self._FIELDS)
         self.__dict__.update(fields)
+
+    def covariance_error(self, components=None):
+        """Relative error of the empirical covariance against the predicted one along the
+        plan: ``‖Ĉ(t) − Γ(t)‖_F / ‖Γ(t)‖_F`` on the chosen state components.
+
+        Parameters
+        ----------
+        components : sequence of int, optional
+            State indices; the positions by default.
+
+        Returns
+        -------
+        ndarray, shape (len(grid_times),)
+        """
+        idx = list(self.position if components is None else components)
+        C = self.cov[:, idx][:, :, idx]
+        G = self.predicted_cov[:, idx][:, :, idx]
+        return np.linalg.norm(C - G, axis=(1, 2)) / np.linalg.norm(G, axis=(1, 2))
 
     @property
     def violation_upper(self):
@@ -265,7 +298,13 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
         ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         streams = [np.random.default_rng(c) for c in ss.spawn(blocks)]
     per_chunk = max(1, -(-chunk_size // SEED_BLOCK))
-    sim = _Simulator(problem, plan, fine_steps, true_schedule=schedule == "true")
+    if isinstance(problem.system, NonlinearSystem):
+        if schedule == "true":
+            raise ArgumentError("schedule must be 'plan' for a nonlinear system; got 'true'.",
+                                "schedule")
+        sim = _NonlinearSimulator(problem, plan, fine_steps)
+    else:
+        sim = _Simulator(problem, plan, fine_steps, true_schedule=schedule == "true")
     acc = sim.accumulators(n_samples)
     done = 0
     for b0 in range(0, blocks, per_chunk):
@@ -376,6 +415,7 @@ class _Simulator:
         self.stride = fine_steps // plan.belief.stride   # fine steps between belief points
         self.grid = np.arange(0, steps + 1, self.stride)
         self.steps = steps
+        self.moment_offset = 0.0         # the state's moments are of x itself
 
     def accumulators(self, n_samples):
         n, steps, G = self.problem.system.n_states, self.steps, len(self.grid)
@@ -503,6 +543,7 @@ class _Simulator:
             return mu, (acc[s2] - N * np.einsum("gi,gj->gij", mu, mu)) / (N - 1)
 
         mean, C = cov("sx", "sxx")
+        mean = mean + self.moment_offset
         _, Se = cov("se", "see")
         _, Sd = cov("sd", "sdd")
         return MonteCarloReport(
@@ -520,5 +561,252 @@ class _Simulator:
             grid_times=times[self.grid], mean=mean, cov=C, Sigma_hat=Se, Lambda_hat=Sd,
             samples=acc["samples"][: acc["kept"]],
             schedule="plan" if self.sensing is None else "true",
+            predicted_cov=self.plan.belief.total_cov, position=tuple(self.position),
             _state_counts=acc["state"], _control_counts=acc["control"],
         )
+
+
+class _NonlinearSimulator(_Simulator):
+    """The true closed loop of a plan of a nonlinear system, on the state itself (see the
+    module docstring). Moments are of ``wrap(x − x̌)`` (the report adds ``x̌`` back)."""
+
+    def __init__(self, problem, plan, fine_steps):
+        s = problem.system
+        self.problem, self.plan, self.fine_steps = problem, plan, fine_steps
+        self.system = s
+        self.dt = s.dt
+        self.step = h = s.dt / fine_steps
+        self.controls = plan.controls
+        self.n_intervals = k = self.controls.shape[0]
+        self.gains_T = np.swapaxes(plan.gains, 1, 2).copy()
+        steps = k * fine_steps
+        # the nominal on the half steps of the fine grid (RK4 stages need the midpoints)
+        f = lambda x, u: np.array(s.f(x, u)).ravel()  # noqa: E731
+        half = np.empty((2 * steps + 1, s.n_states))
+        half[0] = problem.start.mean
+        for i in range(2 * steps):
+            u = self.controls[i // (2 * fine_steps)]
+            x, hh = half[i], h / 2
+            k1 = f(x, u)
+            k2 = f(x + 0.5 * hh * k1, u)
+            k3 = f(x + 0.5 * hh * k2, u)
+            k4 = f(x + hh * k3, u)
+            half[i + 1] = x + hh / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.half = half
+        self.nominal = half[::2]
+        self.noise_T = sqrt_psd(s.process_noise * h).T.copy()
+        self.D = s.process_noise
+        self.measured = plan.measured
+        self.R_roots = [sqrt_psd(R).T.copy() if m else None
+                        for R, m in zip(plan.measurement_noise, self.measured)]
+        self.R = plan.measurement_noise
+        self.sensing = None
+        self.constraints = problem.constraints
+        self.kinds = [kk for kk in dict.fromkeys(self.constraints.kinds)]
+        self.goal_H, self.goal_g = problem.goal.unit_faces
+        self.position = list(s.position)
+        self.stride = fine_steps // plan.belief.stride
+        self.grid = np.arange(0, steps + 1, self.stride)
+        self.steps = steps
+        self.moment_offset = self.nominal[self.grid]
+        self._maps = {}
+        self._out_angles = list(s.output_angles)
+
+    def _functions(self, c):
+        fns = self._maps.get(c)
+        if fns is None:
+            fns = self._maps[c] = self.system.measurement.map(c)
+        return fns
+
+    def run(self, noise, acc, keep):
+        s, c = self.system, noise.rows
+        n = s.n_states
+        MEAS = self._functions(c)
+        cons, fine, h = self.constraints, self.fine_steps, self.step
+        wrap = s.wrap
+        b0 = self.problem.start
+        e = noise.normal(n) @ sqrt_psd(b0.Sigma)
+        d = noise.normal(n) @ sqrt_psd(b0.Lambda)
+        loop = _ClosedLoop(s, c, h)
+        loop.xh[:c] = self.nominal[0] + d          # the robot's estimate
+        loop.x[:c] = loop.xh[:c] + e               # the true state
+        loop.P[:c] = b0.Sigma.ravel()              # its filter's covariance
+        bad_state = np.zeros(c, dtype=bool)
+        bad_ctrl = np.zeros(c, dtype=bool)
+        pos = self.position
+        g = 0
+
+        def control(k, xh, i2):
+            return self.controls[k] - wrap(xh - self.half[i2]) @ self.gains_T[k]
+
+        def record(i, x, ctrl_bad):
+            st = np.zeros(c, dtype=bool)
+            for kind, hit in cons.state_violations(x).items():
+                acc[kind][i] += np.count_nonzero(hit)
+                st |= hit
+            acc["state"][i] += np.count_nonzero(st)
+            acc["control"][i] += np.count_nonzero(ctrl_bad)
+            np.logical_or(bad_state, st, out=bad_state)
+            np.logical_or(bad_ctrl, ctrl_bad, out=bad_ctrl)
+            if keep:
+                acc["samples"][acc["kept"]:acc["kept"] + keep, i] = x[:keep, pos]
+
+        def moments(i, x, xh):
+            nonlocal g
+            dev, ee, dd = wrap(x - self.nominal[i]), wrap(x - xh), wrap(xh - self.nominal[i])
+            for key, v in (("x", dev), ("e", ee), ("d", dd)):
+                acc["s" + key][g] += v.sum(axis=0)
+                acc["s" + key + key][g] += v.T @ v
+            g += 1
+
+        x, xh = loop.x[:c], loop.xh[:c]
+        record(0, x, cons.control_violations(control(0, xh, 0)))
+        moments(0, x, xh)
+        for k in range(self.n_intervals):
+            loop.set_interval(self.controls[k], self.gains_T[k])
+            for j in range(1, fine + 1):
+                i = k * fine + j
+                i2 = 2 * i
+                loop.dW[:c] = noise.normal(n) @ self.noise_T
+                u = loop.step(self.half[i2 - 2], self.half[i2 - 1], self.half[i2])[:c]
+                x, xh = loop.x[:c], loop.xh[:c]
+                ctrl_bad = cons.control_violations(u)
+                if j == fine:
+                    z = noise.normal(s.n_outputs)      # drawn measured or not: same streams
+                    if self.measured[k]:
+                        P = loop.P[:c].reshape(c, n, n)
+                        xh[:], P[:] = self._update(x, xh, P, z @ self.R_roots[k], self.R[k],
+                                                   MEAS)
+                    if k + 1 < self.n_intervals:      # the control after the update
+                        ctrl_bad = ctrl_bad | cons.control_violations(
+                            control(k + 1, xh, i2))
+                record(i, x, ctrl_bad)
+                if i % self.stride == 0:
+                    moments(i, x, xh)
+        in_goal = (x[:, pos] @ self.goal_H.T <= self.goal_g).all(axis=1)
+        acc["success"] += int(np.count_nonzero(~bad_state & ~bad_ctrl & in_goal))
+        acc["free"] += int(np.count_nonzero(~bad_state))
+        acc["goal"] += int(np.count_nonzero(in_goal))
+        acc["ctrl_ok"] += int(np.count_nonzero(~bad_ctrl))
+        acc["kept"] += keep
+
+    def _update(self, x, xh, P, v, R, MEAS):
+        """The robot's EKF update: ``C`` at its estimate, the innovation's angles wrapped."""
+        n, c = x.shape[1], x.shape[0]
+        z_true, _ = MEAS(x.T)
+        z = np.array(z_true).T + v
+        z_hat, C = MEAS(xh.T)
+        C = np.array(C).reshape(-1, c, n).transpose(1, 0, 2)
+        y = z - np.array(z_hat).T
+        if self._out_angles:
+            y[:, self._out_angles] = (y[:, self._out_angles] + np.pi) % (2 * np.pi) - np.pi
+        CT = np.swapaxes(C, 1, 2)
+        S = C @ P @ CT + R
+        L = np.swapaxes(np.linalg.solve(S, C @ P), 1, 2)
+        xh = xh + np.einsum("cij,cj->ci", L, y)
+        IL = np.eye(n) - L @ C
+        P = symmetrize(IL @ P @ np.swapaxes(IL, 1, 2) + L @ R @ np.swapaxes(L, 1, 2))
+        return xh, P
+
+
+#: Rollouts per call of the compiled closed-loop step.
+_LOOP_BLOCK = 500
+
+
+def _closed_loop_function(system, block):
+    """One fine step of ``block`` rollouts of the true closed loop, compiled: the estimate by
+    RK4 under ``u = ǔ − K wrap(x̂ − x̌)`` (the control at each stage), the true state by the
+    stochastic Heun scheme with the control at both ends, the filter's covariance by Heun on
+    ``Ṗ = A(x̂)P + PA(x̂)ᵀ + D``."""
+    n, m = system.n_states, system.n_controls
+    sx = ca.SX.sym
+    x, xh, P, dW = sx("x", n), sx("xh", n), sx("P", n * n), sx("dW", n)
+    xn0, xnm, xn1 = sx("xn0", n), sx("xnm", n), sx("xn1", n)
+    un, K, D, h = sx("un", m), sx("K", m, n), sx("D", n, n), sx("h")
+    ang = list(system.angles)
+
+    def wrap(v):
+        return ca.vertcat(*[v[i] - 2 * np.pi * ca.floor((v[i] + np.pi) / (2 * np.pi))
+                            if i in ang else v[i] for i in range(n)])
+
+    def ctl(y, xn):
+        return un - ca.mtimes(K, wrap(y - xn))
+
+    f = system.f
+    lin = system.linearization
+    u0 = ctl(xh, xn0)
+    k1 = f(xh, u0)
+    y = xh + 0.5 * h * k1
+    k2 = f(y, ctl(y, xnm))
+    y = xh + 0.5 * h * k2
+    k3 = f(y, ctl(y, xnm))
+    y = xh + h * k3
+    k4 = f(y, ctl(y, xn1))
+    xh1 = xh + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    u1 = ctl(xh1, xn1)
+    f0 = f(x, u0)
+    xp = x + h * f0 + dW
+    x1 = x + 0.5 * h * (f0 + f(xp, u1)) + dW
+    Pm = ca.reshape(P, n, n)
+    A0, A1 = lin(xh, u0)[1], lin(xh1, u1)[1]
+    dP0 = ca.mtimes(A0, Pm) + ca.mtimes(Pm, A0.T) + D
+    Pp = Pm + h * dP0
+    P1 = Pm + 0.5 * h * (dP0 + ca.mtimes(A1, Pp) + ca.mtimes(Pp, A1.T) + D)
+    one = ca.Function("loop_step", [x, xh, P, dW, xn0, xnm, xn1, un, K, D, h],
+                      [x1, xh1, ca.vec(P1), u1], {"cse": True})
+    name = "symgbt_loop_" + signature({"system": system.signature, "angles": ang,
+                                       "block": block})
+
+    def build():
+        mapped = one.map(block, [False] * 4 + [True] * 7, [False] * 4)
+        args = [ca.MX.sym(f"a{i}", mapped.sparsity_in(i)) for i in range(mapped.n_in())]
+        return ca.Function(name, args, mapped(*args))
+
+    return compiled_function(name, build)[0]
+
+
+class _ClosedLoop:
+    """The compiled closed-loop step on preallocated arrays (rows are rollouts, padded to
+    whole blocks of :data:`_LOOP_BLOCK`)."""
+
+    def __init__(self, system, rows, h):
+        n, m = system.n_states, system.n_controls
+        blocks = -(-rows // _LOOP_BLOCK)
+        R = blocks * _LOOP_BLOCK
+        self.x, self.xh = np.zeros((R, n)), np.zeros((R, n))
+        self.P = np.tile(np.eye(n).ravel(), (R, 1))
+        self.dW = np.zeros((R, n))
+        out = [np.zeros((R, n)), np.zeros((R, n)), np.zeros((R, n * n)), np.zeros((R, m))]
+        self._out = out
+        self.u = out[3]
+        self._nom = [np.zeros(n) for _ in range(3)]
+        self._un, self._K = np.zeros(m), np.zeros((n, m))      # K column-major
+        self._D = np.ascontiguousarray(system.process_noise)
+        self._h = np.array([h])
+        fn = _closed_loop_function(system, _LOOP_BLOCK)
+        self._calls = []
+        for b in range(blocks):
+            sl = slice(b * _LOOP_BLOCK, (b + 1) * _LOOP_BLOCK)
+            buf, ev = fn.buffer()
+            ins = [self.x[sl], self.xh[sl], self.P[sl], self.dW[sl], *self._nom, self._un,
+                   self._K, self._D, self._h]
+            for i, a in enumerate(ins):
+                buf.set_arg(i, memoryview(a.reshape(-1)))
+            for i, a in enumerate(out):
+                buf.set_res(i, memoryview(a[sl].reshape(-1)))
+            self._calls.append((buf, ev))
+
+    def set_interval(self, u, K_T):
+        """The nominal control and gain (transposed) of the interval."""
+        self._un[:] = u
+        self._K[:] = K_T
+
+    def step(self, xn0, xnm, xn1):
+        """Advance every rollout one fine step (nominal at its start, middle and end); returns
+        the control at its end."""
+        for a, v in zip(self._nom, (xn0, xnm, xn1)):
+            a[:] = v
+        for _, ev in self._calls:
+            ev()
+        self.x[:], self.xh[:], self.P[:] = self._out[0], self._out[1], self._out[2]
+        return self.u
