@@ -79,7 +79,9 @@ def build_parser():
     p = sub.add_parser("plan", help="plan on a built-in or TOML problem; write plan and PNG")
     p.add_argument("--env", default="env6", choices=benchmarks.names() + benchmarks.scene_names(),
                    help="a suite environment, or a GaussianBeliefTrees scene (gbt-...)")
-    p.add_argument("--system", default="single_integrator", choices=benchmarks.SYSTEMS)
+    p.add_argument("--system", default="single_integrator",
+                   choices=benchmarks.SYSTEMS + tuple(benchmarks.ROBOT_SETTINGS),
+                   help="an integrator of the suite or a built-in nonlinear robot")
     p.add_argument("--control-limit", type=_POS_FLOAT, default=10.0)
     p.add_argument("--problem", metavar="FILE", help="a TOML problem (overrides --env)")
     p.add_argument("--planner", choices=PLANNERS, default=None)

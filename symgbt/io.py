@@ -7,6 +7,8 @@ lists, floats and strings and back (exactly: floats survive a JSON round trip);
 
 from __future__ import annotations
 
+import importlib
+import inspect
 import tomllib
 from pathlib import Path
 
@@ -18,7 +20,14 @@ from .errors import ProblemFileError, SymgbtError
 from .geometry import Box, Polytope
 from .problem import Problem
 from .sensing import Sensing, SensingRegion
-from .systems import LinearSystem, double_integrator, single_integrator
+from .systems import (
+    ROBOTS,
+    LinearSystem,
+    NonlinearSystem,
+    double_integrator,
+    single_integrator,
+    system_from_dict,
+)
 
 __all__ = ["problem_to_dict", "problem_from_dict", "load_toml"]
 
@@ -73,7 +82,7 @@ def problem_from_dict(data):
     """
     vb = data.get("velocity_bounds")
     return Problem(
-        LinearSystem.from_dict(data["system"]),
+        system_from_dict(data["system"]),
         GaussianBelief.from_dict(data["start"]),
         [Polytope.from_dict(o) for o in data["obstacles"]],
         Polytope.from_dict(data["goal"]),
@@ -95,7 +104,8 @@ def problem_from_dict(data):
 _TOP_KEYS = {"system", "start", "obstacles", "goal", "bounds", "control_bounds",
              "velocity_bounds", "p_safe", "settings", "planner", "sensing"}
 _SETTINGS = {"substeps", "risk", "check", "barrier_rate", "gain", "gains"}
-_BUILT_IN = {"single_integrator": single_integrator, "double_integrator": double_integrator}
+_BUILT_IN = {"single_integrator": single_integrator, "double_integrator": double_integrator,
+             **ROBOTS}
 
 
 def load_toml(path):
@@ -105,8 +115,12 @@ def load_toml(path):
 
         p_safe = 0.1
         [system]            # either a built-in robot ...
-        kind = "double_integrator"   # or "single_integrator"; dim, dt, process_noise,
-        dt = 0.5                     # measurement_noise are optional
+        kind = "double_integrator"   # or "single_integrator", "unicycle", "kinematic_car",
+        dt = 0.5                     # "fixed_wing"; their parameters (dt, process_noise,
+                                     # measurement_noise, dim, wheelbase) are optional
+        # ... or a Python entry point returning a system (its keyword arguments in args):
+        # entry = "mypackage.robots:boat"
+        # [system.args]
         # ... or the matrices: A, B, G, Q, C, R, dt, position
         [start]
         mean = [5.0, 5.0, 0.0, 0.0]
@@ -204,14 +218,18 @@ class _Reader:
         self.fail(key, "must give lo and hi (a box) or H and g (a polytope).")
 
     def system(self, sysd):
-        self.table("system", sysd, "kind or the matrices A, B, G, Q, C, R, dt")
+        self.table("system", sysd, "kind, entry, or the matrices A, B, G, Q, C, R, dt")
         kind = sysd.get("kind")
+        if "entry" in sysd:
+            return self.entry_point(sysd)
         if kind is not None:
             if kind not in _BUILT_IN:
                 self.fail("system.kind", f"must be one of {sorted(_BUILT_IN)}; got {kind!r}.")
-            extra = set(sysd) - {"kind", "dim", "dt", "process_noise", "measurement_noise", "C"}
+            allowed = set(inspect.signature(_BUILT_IN[kind]).parameters)
+            extra = set(sysd) - {"kind"} - allowed
             if extra:
-                self.fail(f"system.{sorted(extra)[0]}", "unknown key for a built-in system.")
+                self.fail(f"system.{sorted(extra)[0]}", f"unknown key for the built-in system "
+                          f"{kind!r}; expected {', '.join(sorted(allowed))}.")
             args = {k: v for k, v in sysd.items() if k != "kind"}
             return self.build("system", _BUILT_IN[kind], **args)
         extra = set(sysd) - {"A", "B", "G", "Q", "C", "R", "dt", "position"}
@@ -220,6 +238,33 @@ class _Reader:
                       "unknown key; expected kind, or A, B, G, Q, C, R, dt, position.")
         mats = {k: self.need(sysd, k, "system") for k in ("A", "B", "G", "Q", "C", "R", "dt")}
         return self.build("system", LinearSystem, **mats, position=sysd.get("position", (0, 1)))
+
+    def entry_point(self, sysd):
+        """A system from ``entry = "module:function"`` called with ``[system.args]``."""
+        extra = set(sysd) - {"entry", "args"}
+        if extra:
+            self.fail(f"system.{sorted(extra)[0]}", "unknown key with entry; expected args.")
+        entry = sysd["entry"]
+        if not isinstance(entry, str) or entry.count(":") != 1 or not all(entry.split(":")):
+            self.fail("system.entry", f"must be 'module:function'; got {entry!r}.")
+        module, func = entry.split(":")
+        try:
+            fn = getattr(importlib.import_module(module), func)
+        except (ImportError, AttributeError) as exc:
+            self.fail("system.entry", f"must name an importable function; {entry!r} gave "
+                      f"{type(exc).__name__}: {exc}.")
+        args = sysd.get("args", {})
+        self.table("system.args", args, "keyword arguments of the entry point")
+        try:
+            system = fn(**args)
+        except SymgbtError as exc:
+            self.fail(f"system.{exc.parameter}" if exc.parameter else "system.entry", str(exc))
+        except Exception as exc:  # noqa: BLE001 - the user's code
+            self.fail("system.entry", f"{entry} raised {type(exc).__name__}: {exc}")
+        if not isinstance(system, LinearSystem | NonlinearSystem):
+            self.fail("system.entry", f"must return a LinearSystem or NonlinearSystem; {entry} "
+                      f"returned {type(system).__name__}.")
+        return system
 
     def start(self, st, n):
         self.table("start", st, "mean and Sigma")

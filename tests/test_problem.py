@@ -66,7 +66,7 @@ def test_suite_rejects_unknown_names():
     with pytest.raises(ValueError, match="name must be one of"):
         sg.benchmarks.problem("env7")
     with pytest.raises(ValueError, match="system must be one of"):
-        sg.benchmarks.problem("env1", system="unicycle")
+        sg.benchmarks.problem("env1", system="bicycle")
 
 
 def test_figure3_variant_and_its_double_integrator_counterpart():
