@@ -41,34 +41,59 @@ def sqrt_psd(M):
 
 
 def care_gain(A, B, Qx, Ru):
-    """The LQR gain ``K = Ru⁻¹ Bᵀ P`` of the continuous algebraic Riccati equation, by the
-    ordered real Schur form of the Hamiltonian (Laub's method).
+    """The LQR gain ``K = Ru⁻¹ Bᵀ P`` of the continuous algebraic Riccati equation
+    ``AᵀP + PA − PBRu⁻¹BᵀP + Qx = 0``, from the stable invariant subspace of the
+    Hamiltonian.
 
-    The hot path of a model that designs one gain per interval (python-control's
-    ``lqr`` solves the same equation in about ten times the time; the tests compare them).
+    The hot path of a model that designs one gain per interval (python-control's ``lqr``
+    takes about ten times as long; the tests compare them). The subspace is taken from the
+    eigenvectors of the Hamiltonian and the solution accepted when the Riccati residual is
+    below ``1e-9`` of its terms; otherwise from the ordered real Schur form (Laub's method,
+    robust where eigenvectors are ill-conditioned).
 
     Returns
     -------
     ndarray, shape (m, n), or None
         None when ``(A, B)`` is not stabilisable or ``(A, Qx)`` not detectable (no
-        stabilising solution: the closed loop keeps an eigenvalue with real part >= -1e-9).
+        stabilising solution: an eigenvalue of the Hamiltonian on the imaginary axis, or
+        within ``1e-6 |H|`` of it).
     """
     n = A.shape[0]
-    Ri = np.linalg.inv(Ru)
-    H = np.block([[A, -B @ Ri @ B.T], [-Qx, -A.T]])
-    try:
-        _, Z, sdim = schur(H, output="real", sort="lhp")
-    except np.linalg.LinAlgError:     # eigenvalues on the imaginary axis: no solution
-        return None
-    if sdim != n:
-        return None
-    U1, U2 = Z[:n, :n], Z[n:, :n]
-    try:
-        P = np.linalg.solve(U1.T, U2.T).T
-    except np.linalg.LinAlgError:
-        return None
-    K = Ri @ B.T @ symmetrize(P)
-    if not np.all(np.isfinite(K)) or np.linalg.eigvals(A - B @ K).real.max() >= -1e-9:
+    RiBT = np.linalg.solve(Ru, B.T)
+    H = np.empty((2 * n, 2 * n))
+    H[:n, :n], H[:n, n:] = A, -B @ RiBT
+    H[n:, :n], H[n:, n:] = -Qx, -A.T
+    scale = max(1.0, float(np.abs(H).max()))
+    w, V = np.linalg.eig(H)
+    # an uncontrollable mode at the origin is a defective eigenvalue 0 of H, which
+    # rounding splits by about sqrt(eps)·|H|: stable means clear of that
+    stable = w.real < -1e-6 * scale
+    P = None
+    if np.count_nonzero(stable) == n and np.all(np.isfinite(V)):
+        X = V[:, stable]
+        try:
+            P = np.real(np.linalg.solve(X[:n].T, X[n:].T).T)
+        except np.linalg.LinAlgError:
+            P = None
+    if P is not None:
+        P = symmetrize(P)
+        res = A.T @ P + P @ A - P @ B @ RiBT @ P + Qx
+        if np.abs(res).max() > 1e-9 * scale * max(1.0, float(np.abs(P).max())):
+            P = None
+    if P is None:
+        try:
+            tol = -1e-6 * scale
+            _, Z, sdim = schur(H, output="real", sort=lambda re, im: re < tol)
+        except np.linalg.LinAlgError:     # eigenvalues on the imaginary axis: no solution
+            return None
+        if sdim != n:
+            return None
+        try:
+            P = symmetrize(np.linalg.solve(Z[:n, :n].T, Z[n:, :n].T).T)
+        except np.linalg.LinAlgError:
+            return None
+    K = RiBT @ P
+    if not np.all(np.isfinite(K)):
         return None
     return K
 

@@ -699,7 +699,7 @@ def _diag(name, value, default):
     return value
 
 
-def unicycle(dt=0.5, process_noise=None, measurement_noise=None):
+def unicycle(dt=0.5, process_noise=None, measurement_noise=None, Qx=None, Ru=None):
     """The unicycle: state ``(x, y, θ)``, control ``(v, ω)``, ``ẋ = v cos θ``,
     ``ẏ = v sin θ``, ``θ̇ = ω``.
 
@@ -715,6 +715,8 @@ def unicycle(dt=0.5, process_noise=None, measurement_noise=None):
         ``Q``, a (3, 3) matrix or its diagonal.
     measurement_noise : array_like, optional
         ``R``, a (3, 3) matrix or its diagonal.
+    Qx, Ru : array_like, optional
+        LQR weights of the per-interval gains (matrices or diagonals); identities by default.
 
     Returns
     -------
@@ -728,15 +730,19 @@ def unicycle(dt=0.5, process_noise=None, measurement_noise=None):
                            C=np.eye(3), R=_diag("measurement_noise", measurement_noise,
                                                 [0.1, 0.1, 0.01]),
                            dt=dt, position=(0, 1), angles=(2,), u_ref=(1.0, 0.0),
-                           name="unicycle")
+                           Qx=_diag("Qx", Qx, None), Ru=_diag("Ru", Ru, None), name="unicycle")
 
 
-def kinematic_car(wheelbase=2.0, dt=0.5, process_noise=None, measurement_noise=None):
+def kinematic_car(wheelbase=2.0, dt=0.5, process_noise=None, measurement_noise=None, Qx=None,
+                  Ru=None):
     """The kinematic car (bicycle model): state ``(x, y, θ)``, control ``(v, φ)`` (speed,
     steering angle), ``θ̇ = v tan φ / L`` with wheelbase ``L``.
 
     Defaults as for :func:`unicycle` (``Q``, ``R``, ``C = I₃``, ``u_ref = (1, 0)``), wheelbase
-    2; its suite control set is ``v ∈ [0, 5]``, ``φ ∈ [−0.6, 0.6]``.
+    2; its suite control set is ``v ∈ [0, 5]``, ``φ ∈ [−0.6, 0.6]``. The steering is weighted
+    30 times the speed in the LQR (``Ru = diag(1, 30)``): with ``Ru = I`` the feedback's
+    steering spread right after the first measurement, ``c(δ)σ_φ`` ≈ 0.67, exceeds the 0.6
+    bound, and no plan gets past its second interval.
 
     Parameters
     ----------
@@ -746,6 +752,8 @@ def kinematic_car(wheelbase=2.0, dt=0.5, process_noise=None, measurement_noise=N
         Measurement interval.
     process_noise, measurement_noise : array_like, optional
         ``Q`` and ``R`` (matrices or diagonals).
+    Qx, Ru : array_like, optional
+        LQR weights (matrices or diagonals); ``I`` and ``diag(1, 30)`` by default.
 
     Returns
     -------
@@ -761,16 +769,19 @@ def kinematic_car(wheelbase=2.0, dt=0.5, process_noise=None, measurement_noise=N
                            C=np.eye(3), R=_diag("measurement_noise", measurement_noise,
                                                 [0.1, 0.1, 0.01]),
                            dt=dt, position=(0, 1), angles=(2,), u_ref=(1.0, 0.0),
+                           Qx=_diag("Qx", Qx, None), Ru=_diag("Ru", Ru, [1.0, 30.0]),
                            name="kinematic_car")
 
 
-def fixed_wing(dt=0.5, process_noise=None, measurement_noise=None):
+def fixed_wing(dt=0.5, process_noise=None, measurement_noise=None, Qx=None, Ru=None):
     """A fixed-wing aircraft at the kinematic level: state ``(x, y, z, ψ)``, control
     ``(v, ω, c)`` (airspeed, turn rate, climb rate), ``ẋ = v cos ψ``, ``ẏ = v sin ψ``,
     ``ż = c``, ``ψ̇ = ω``; it cannot stop (its suite control set has ``v ∈ [2, 6]``).
 
     Defaults: ``G = I₄``, ``Q = diag(0.1, 0.1, 0.05, 0.01)``, ``C = I₄``,
-    ``R = diag(0.1, 0.1, 0.1, 0.01)``, ``u_ref = (3, 0, 0)``; the workspace is 3-D.
+    ``R = diag(0.1, 0.1, 0.1, 0.01)``, ``u_ref = (3, 0, 0)``; the workspace is 3-D. The turn
+    rate is weighted 10 in the LQR (``Ru = diag(1, 10, 1)``): with ``Ru = I`` the turn-rate
+    spread after the first measurement exceeds its bound ``|ω| ≤ 1``.
 
     Parameters
     ----------
@@ -778,6 +789,8 @@ def fixed_wing(dt=0.5, process_noise=None, measurement_noise=None):
         Measurement interval.
     process_noise, measurement_noise : array_like, optional
         ``Q`` and ``R`` (matrices or diagonals).
+    Qx, Ru : array_like, optional
+        LQR weights (matrices or diagonals); ``I`` and ``diag(1, 10, 1)`` by default.
 
     Returns
     -------
@@ -791,6 +804,7 @@ def fixed_wing(dt=0.5, process_noise=None, measurement_noise=None):
                            C=np.eye(4), R=_diag("measurement_noise", measurement_noise,
                                                 [0.1, 0.1, 0.1, 0.01]),
                            dt=dt, position=(0, 1, 2), angles=(3,), u_ref=(3.0, 0.0, 0.0),
+                           Qx=_diag("Qx", Qx, None), Ru=_diag("Ru", Ru, [1.0, 10.0, 1.0]),
                            name="fixed_wing")
 
 

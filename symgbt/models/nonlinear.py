@@ -164,8 +164,8 @@ class ContinuousNonlinear(BeliefModel):
 
     def interval_length(self, mean, u):
         if self._length is None:
-            self._length = _length_function(self.system, self.substeps)
-        return float(self._length(mean, u))
+            self._length = _Buffered(_length_function(self.system))
+        return float(self._length(mean, u)[0][0, 0])
 
     # ---------------------------------------------------------------- checking
     @property
@@ -375,7 +375,34 @@ def _control_spread_along(model, intervals):
     return sig
 
 
-def _length_function(system, substeps):
+class _Buffered:
+    """A CasADi function called through preallocated buffers (no argument conversion):
+    ``f(*arrays)`` copies the inputs in and returns views of the (dense, column-major)
+    outputs, overwritten by the next call."""
+
+    def __init__(self, fn):
+        self._ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._shapes = [fn.size_out(i) for i in range(fn.n_out())]
+        self._buf, self._eval = fn.buffer()
+        for i, a in enumerate(self._ins):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._outs):
+            self._buf.set_res(i, memoryview(a))
+
+    def __call__(self, *args):
+        for a, v in zip(self._ins, args):
+            a[:] = np.ravel(v, order="F")
+        self._eval()
+        return [o.reshape(sh, order="F") for o, sh in zip(self._outs, self._shapes)]
+
+
+#: RK4 steps per interval of the steering's rollouts and of the path length (proposals and
+#: costs, not the belief: the check integrates it on its own grid).
+_COARSE_STEPS = 4
+
+
+def _length_function(system):
     """``(x, u) -> ∫ ‖ṗ‖ dt`` over one interval (the path length of the nominal)."""
     n = system.n_states
     pos = list(system.position)
@@ -385,7 +412,7 @@ def _length_function(system, substeps):
         xd = system.f(zz[:n], uu)
         return ca.vertcat(xd, ca.norm_2(xd[pos]))
 
-    zT = _rk4(rhs, z, u, system.dt / (2 * substeps), 2 * substeps)
+    zT = _rk4(rhs, z, u, system.dt / _COARSE_STEPS, _COARSE_STEPS)
     x = ca.SX.sym("x", n)
     return ca.Function("length", [x, u], [ca.substitute(zT[n], z, ca.vertcat(x, 0))])
 
@@ -396,10 +423,9 @@ class LinearisedSteering:
     The controls drawn in the bounding box of ``U`` (those inside ``U``), clipped into ``U``
     tightened by the feedback's control spread (estimated once over 20 intervals from the
     start under a few held controls, as the LTI steering does with its transient), are
-    rolled out over
-    the edge's ``k`` intervals (RK4, two steps per sub-step of the grid: the steering only
-    proposes, the check integrates the belief exactly); the one ending nearest the sample is
-    then improved by one Gauss–Newton step on the linearised reach,
+    rolled out over the edge's ``k`` intervals (RK4, :data:`_COARSE_STEPS` steps per interval:
+    the steering only proposes, the check integrates the belief on its grid); the one ending
+    nearest the sample is then improved by one Gauss–Newton step on the linearised reach,
     ``Δu = J⁺ (s − p(u))`` with ``J = ∂p/∂u`` by AD, clipped into the bounding box and kept
     when its end is nearer. The sampled coordinates are the problem's
     (:attr:`~symgbt.Problem.sample_indices`).
@@ -435,8 +461,7 @@ class LinearisedSteering:
             self.lo, self.hi = np.where(ok, lo, self.lo), np.where(ok, hi, self.hi)
         n, m = s.n_states, s.n_controls
         x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
-        xe = _rk4(lambda a, b: s.f(a, b), x, u, s.dt / (2 * model.substeps),
-                  2 * model.substeps)
+        xe = _rk4(lambda a, b: s.f(a, b), x, u, s.dt / _COARSE_STEPS, _COARSE_STEPS)
         self._one = ca.Function("steer_interval", [x, u], [xe])
         self._rolls = {}
         self._sizes = {}
@@ -457,14 +482,15 @@ class LinearisedSteering:
             for _ in range(k):
                 z = self._one(z, u)
             pk = z[self.idx]
-            f = self._rolls[k] = ca.Function(f"roll{k}", [x, u], [pk, ca.jacobian(pk, u)])
+            f = self._rolls[k] = ca.Function(f"roll{k}", [x, u],
+                                             [pk, ca.densify(ca.jacobian(pk, u))])
         return f
 
     def _mapped(self, k, c):
         key = (k, c)
         f = self._sizes.get(key)
         if f is None:
-            f = self._sizes[key] = self._roll(k).map(c)
+            f = self._sizes[key] = _Buffered(self._roll(k).map(c))
         return f
 
     def __call__(self, mean, key, k, candidates, n_candidates, steer):
@@ -500,20 +526,22 @@ class LinearisedSteering:
             cands = cands[(cands @ self._H.T <= self._g).all(axis=1)]
             if len(cands) == 0:
                 return None
-        P, J = self._mapped(k, len(cands))(np.repeat(mean[:, None], len(cands), axis=1),
-                                          cands.T)
-        P = np.array(P)
+        c = len(cands)
+        P, J = self._mapped(k, c)(np.repeat(mean[:, None], c, axis=1), cands.T)
         d2 = ((P - key[:, None]) ** 2).sum(axis=0)
         i = int(np.argmin(d2))
         best = cands[i].copy()
         if not steer:
             return best
-        Ji = np.array(J)[:, i * self.m:(i + 1) * self.m]
+        Ji = J[:, i * self.m:(i + 1) * self.m]
         r = key - P[:, i]
-        step = np.linalg.lstsq(Ji, r, rcond=1e-9)[0]
+        # the least-norm Gauss–Newton step Jᵀ(JJᵀ + εI)⁻¹ r
+        JJ = Ji @ Ji.T
+        JJ[np.diag_indices_from(JJ)] += 1e-9 * (1.0 + np.trace(JJ))
         u = candidates[nc]
-        np.minimum(np.maximum(best + step, self.lo, out=u), self.hi, out=u)
+        np.minimum(np.maximum(best + Ji.T @ np.linalg.solve(JJ, r), self.lo, out=u), self.hi,
+                   out=u)
         if not self._box and not np.all(self._H @ u <= self._g):
             return best
-        p2 = np.array(self._roll(k)(mean, u)[0]).ravel()
+        p2 = self._mapped(k, 1)(mean, u)[0][:, 0]
         return u if ((p2 - key) ** 2).sum() < d2[i] else best
