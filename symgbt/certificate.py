@@ -232,7 +232,7 @@ def certify(problem, plan, substeps=None):
         raise ArgumentTypeError(f"plan must be a Plan; got {type(plan).__name__}.", "plan")
     plan.check_problem(problem, "the certificate is for this problem")
     m = plan.substeps if substeps is None else as_positive("substeps", substeps, integer=True)
-    if not models.model_class(plan.mode).certifiable:
+    if not models.model_class(plan.mode, plan.system).certifiable:
         raise ArgumentError(f"plan must be of a belief model with a certified check; the "
                             f"{plan.mode!r} model has none.", "plan")
     check = "certified" if plan.mode == "ct" else problem.check

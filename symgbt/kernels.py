@@ -58,6 +58,7 @@ from .barriers import (
 )
 from .constraints import Constraints
 from .dynamics import (
+    INTERNAL_STEPS,
     SYSTEM_NOISE,
     BeliefDynamics,
     DiscreteBeliefDynamics,
@@ -979,8 +980,9 @@ class LinearisedKernel:
         ``c(δ_j)``.
     substeps : int
         Grid sub-steps ``m``.
-    internal_steps : int
-        RK4 steps per sub-step.
+    internal_steps : int, optional
+        RK4 steps per sub-step; :data:`symgbt.dynamics.INTERNAL_STEPS` (the model's
+        trajectories) by default.
     barrier_rate : float, optional
         ``λ``; ``m / Δt`` by default.
     risk : {"uniform", "tight"}
@@ -991,7 +993,7 @@ class LinearisedKernel:
         As for :class:`IntervalKernel`.
     """
 
-    def __init__(self, system, constraints, quantiles, substeps=10, internal_steps=4,
+    def __init__(self, system, constraints, quantiles, substeps=10, internal_steps=None,
                  barrier_rate=None, risk="uniform", check="barrier", backend="auto"):
         if not isinstance(constraints, Constraints):
             raise ArgumentTypeError(
@@ -1002,7 +1004,8 @@ class LinearisedKernel:
         as_choice("backend", backend, ("auto", "jit", "sx"))
         self.system, self.constraints = system, constraints
         self.substeps = as_positive("substeps", substeps, integer=True)
-        self.internal_steps = as_positive("internal_steps", internal_steps, integer=True)
+        self.internal_steps = (INTERNAL_STEPS if internal_steps is None else
+                               as_positive("internal_steps", internal_steps, integer=True))
         self.barrier_rate = (self.substeps / system.dt if barrier_rate is None
                              else as_positive("barrier_rate", barrier_rate))
         M = constraints.n_constraints

@@ -369,8 +369,7 @@ class _Simulator:
         n = s.n_states
         self.controls = plan.controls
         self.n_intervals = self.controls.shape[0]
-        gains, index = plan.gain_choices()
-        model = models.model(problem, plan.mode, gain=gains)
+        model, index = models.plan_model(problem, plan)
         self.controller = model.feedback(self.controls, fine_steps, gains=index)
         Phi, Psi, W = exact_flow(s.A, s.B, s.process_noise, h)
         self.Phi_T = Phi.T.copy()

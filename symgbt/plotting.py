@@ -239,8 +239,7 @@ def plot_barriers(problem, plan, ax=None):
 
         _, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     a1, a2, a3 = ax
-    gains, index = plan.gain_choices()
-    model = models.model(problem, plan.mode, gain=gains)
+    model, index = models.plan_model(problem, plan)
     stride = plan.belief.stride
     H, D, R, T = [], [], [], []
     for k, u in enumerate(plan.controls):
@@ -249,7 +248,7 @@ def plot_barriers(problem, plan, ax=None):
         H.append(out.h)
         D.append(out.condition)
         R.append(quantile_risk(out.capacity).sum(axis=1))
-        T.append(k * plan.system.dt + model.tables.taus)
+        T.append(k * plan.system.dt + model.taus)
     H, D, R, T = (np.concatenate(v) for v in (H, D, R, T))
     arts = []
     names = problem.constraint_names

@@ -1029,7 +1029,9 @@ def refine(problem, plan, objective="length", allocation="fixed", max_iterations
         raise ArgumentTypeError(f"plan must be a Plan or PlanResult; got "
                                 f"{type(plan).__name__}.", "plan")
     plan.check_problem(problem, "the plan is refined on this problem")
-    ref = Refiner(problem, plan.mode, objective, allocation, gain=plan.gain)
+    designs = models.model_class(plan.mode, plan.system).designs_gains
+    ref = Refiner(problem, plan.mode, objective, allocation,
+                  gain=None if designs else plan.gain)
     if not ref.accepts(plan.controls):
         raise ArgumentError("plan must pass the model's check and the goal test to be "
                             "refined; it does not" + (" with risk='tight'" if allocation

@@ -13,6 +13,8 @@ linearised along the nominal (:mod:`symgbt.models.nonlinear`).
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..errors import ArgumentError
 from ..systems import NonlinearSystem
 from ._base import AffineBelief, BeliefModel
@@ -20,7 +22,7 @@ from .lti import ContinuousLTI, DiscreteLTI
 from .nonlinear import ContinuousNonlinear
 
 __all__ = ["AffineBelief", "BeliefModel", "ContinuousLTI", "ContinuousNonlinear", "DiscreteLTI",
-           "MODES", "model", "model_class"]
+           "MODES", "model", "model_class", "plan_model"]
 
 _MODELS = {cls.mode: cls for cls in (ContinuousLTI, DiscreteLTI)}
 _NONLINEAR = {cls.mode: cls for cls in (ContinuousNonlinear,)}
@@ -56,6 +58,33 @@ def model_class(mode, system=None):
         return table[mode]
     except (KeyError, TypeError):
         raise ArgumentError(f"mode must be one of {MODES}; got {mode!r}.", "mode") from None
+
+
+def plan_model(problem, plan, backend="auto"):
+    """The belief model a plan was made with: its mode, its gains (those it chose from, for
+    a model with a fixed gain or a choice of them; a model that designs its gain on every
+    interval designs them again, the same).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    plan : Plan
+        A plan of it.
+    backend : {"auto", "jit", "sx"}
+        Kernel backend.
+
+    Returns
+    -------
+    model : BeliefModel
+    index : ndarray of int, shape (k,)
+        The gain index of each interval in ``model.gains``.
+    """
+    cls = model_class(plan.mode, problem.system)
+    if cls.designs_gains:
+        return cls(problem, backend=backend), np.zeros(plan.n_intervals, dtype=np.int64)
+    gains, index = plan.gain_choices()
+    return cls(problem, gain=gains, backend=backend), index
 
 
 def model(problem, mode="ct", gain=None, backend="auto"):

@@ -133,6 +133,8 @@ class BeliefModel(ABC):
     #: Whether its feedback is computed at each measurement and held until the next one
     #: (else it acts continuously on the predicted estimate).
     held_feedback = False
+    #: Whether it designs its own gain on every interval (then it takes no ``gain``).
+    designs_gains = False
 
     def __init__(self, problem, backend="auto"):
         if not isinstance(problem, Problem):

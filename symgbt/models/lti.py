@@ -207,6 +207,11 @@ class _LTIModel(BeliefModel):
         """How many gains the planner chooses from (1 for a fixed gain)."""
         return len(self.gain_dynamics)
 
+    @property
+    def taus(self):
+        """The times of the check's grid in one interval."""
+        return self.tables.taus
+
     def _dense_tables(self):
         """The exact flow on the dense grid of one interval (what the nominal path uses)."""
         raise NotImplementedError

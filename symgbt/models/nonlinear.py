@@ -81,6 +81,7 @@ class ContinuousNonlinear(BeliefModel):
     """
 
     mode = "ct"
+    designs_gains = True
 
     def __init__(self, problem, gain=None, backend="auto"):
         super().__init__(problem, backend)

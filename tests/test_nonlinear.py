@@ -1,0 +1,326 @@
+"""Nonlinear robots: the system, the belief linearised along the nominal, its kernel, the
+planners on it and the Monte Carlo of the true nonlinear SDE.
+
+The independent references here are written out by hand for the unicycle (its Jacobians,
+scipy's adaptive DOP853 for every ODE, python-control's ``lqr`` for the gains, a Joseph-form
+Kalman update) and share no code with the model.
+"""
+
+import casadi as ca
+import control
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import symgbt as sg
+from symgbt._linalg import care_gain
+from symgbt.errors import (
+    ArgumentError,
+    ControllabilityError,
+    DimensionError,
+)
+from symgbt.montecarlo import clopper_pearson_upper
+
+
+# --------------------------------------------------------------------------- references
+def _unicycle_jacobians(x, u):
+    th, v = x[2], u[0]
+    A = np.array([[0, 0, -v * np.sin(th)], [0, 0, v * np.cos(th)], [0, 0, 0.0]])
+    B = np.array([[np.cos(th), 0], [np.sin(th), 0], [0, 1.0]])
+    return A, B
+
+
+def _reference_belief(system, start, controls, substeps):
+    """The linearised Kalman filter's expected belief on the plan's grid, by DOP853 at
+    rtol 1e-12 on the nominal and covariance ODEs, with the LQR gain of each interval from
+    python-control and the Joseph-form update."""
+    D = system.process_noise
+    R = system.R
+    x, S, L = start.mean.copy(), start.Sigma.copy(), start.Lambda.copy()
+    means, Sig, Lam = [], [], []
+    for k, u in enumerate(controls):
+        A0, B0 = _unicycle_jacobians(x, u)
+        K = np.asarray(control.lqr(A0, B0, np.eye(3), np.eye(2))[0])
+
+        def rhs(t, y, u=u, K=K):
+            xx = y[:3]
+            Sm, Lm = y[3:12].reshape(3, 3), y[12:].reshape(3, 3)
+            A, B = _unicycle_jacobians(xx, u)
+            F = A - B @ K
+            return np.concatenate([[u[0] * np.cos(xx[2]), u[0] * np.sin(xx[2]), u[1]],
+                                   (A @ Sm + Sm @ A.T + D).ravel(), (F @ Lm + Lm @ F.T).ravel()])
+
+        ts = np.linspace(0, system.dt, substeps + 1)
+        sol = solve_ivp(rhs, (0, system.dt), np.concatenate([x, S.ravel(), L.ravel()]),
+                        t_eval=ts, rtol=1e-12, atol=1e-14, method="DOP853")
+        Y = sol.y.T
+        for j in range(substeps):
+            means.append(Y[j, :3])
+            Sig.append(Y[j, 3:12].reshape(3, 3))
+            Lam.append(Y[j, 12:].reshape(3, 3))
+        x, Sm, Lm = Y[-1, :3], Y[-1, 3:12].reshape(3, 3), Y[-1, 12:].reshape(3, 3)
+        C = np.eye(3)
+        Sinn = C @ Sm @ C.T + R
+        Lk = Sm @ C.T @ np.linalg.inv(Sinn)
+        IL = np.eye(3) - Lk @ C
+        S = IL @ Sm @ IL.T + Lk @ R @ Lk.T
+        L = Lm + Lk @ Sinn @ Lk.T
+        if k == len(controls) - 1:
+            means.append(x)
+            Sig.append(S)
+            Lam.append(L)
+    return np.array(means), np.array(Sig), np.array(Lam)
+
+
+@pytest.fixture(scope="module")
+def unicycle_plan():
+    problem = sg.benchmarks.problem("env1", system="unicycle")
+    result = sg.plan(problem, planner="rrt", mode="ct", seed=2, max_iterations=3000)
+    assert result.solved
+    return problem, result
+
+
+# --------------------------------------------------------------------------- the model
+def test_plan_matches_an_independent_linearised_kalman_filter(unicycle_plan):
+    problem, result = unicycle_plan
+    plan = result.plan
+    X, S, L = _reference_belief(problem.system, problem.start, plan.controls, plan.substeps)
+    b = plan.belief
+    assert np.abs(b.means - X).max() < 1e-6
+    assert np.abs(b.Sigma - S).max() < 1e-6
+    assert np.abs(b.Lambda - L).max() < 1e-6
+    # the plan's gains: python-control's LQR gain of the linearisation at each start
+    for k in (0, plan.n_intervals // 2, plan.n_intervals - 1):
+        A, B = _unicycle_jacobians(b.means[k * plan.substeps], plan.controls[k])
+        np.testing.assert_allclose(plan.gains[k], control.lqr(A, B, np.eye(3), np.eye(2))[0],
+                                   atol=1e-9)
+
+
+def test_kernel_matches_the_trajectory_and_a_numpy_barrier(unicycle_plan):
+    problem, result = unicycle_plan
+    plan = result.plan
+    model = sg.models.model(problem, "ct")
+    cons, c = problem.constraints, problem.quantiles
+    lam = problem.barrier_rate
+    m = plan.substeps
+    for k in (0, 3, plan.n_intervals - 1):
+        b = plan.belief[k * m]
+        u = plan.controls[k]
+        assert model.check(b.mean, b.Sigma, b.Lambda, u) == -1
+        # the end belief after the update equals the trajectory's (compiled against SX VM)
+        for got, want in zip(model.end, (plan.belief.means[(k + 1) * m],
+                                         plan.belief.Sigma[(k + 1) * m],
+                                         plan.belief.Lambda[(k + 1) * m])):
+            np.testing.assert_allclose(got, want, atol=1e-11)
+        # h and ḣ + λh against the closed-form barrier of the constraints module on the
+        # trajectory's belief, with the rates written out by hand
+        sl = slice(k * m, (k + 1) * m + 1)
+        X, Sg, Lg = plan.belief.means[sl].copy(), plan.belief.Sigma[sl].copy(), \
+            plan.belief.Lambda[sl].copy()
+        # the kernel's last grid point is the belief before the update; the plan stores the
+        # one after it
+        X[-1], Sg[-1], Lg[-1] = _before_update(problem, plan, k)
+        K = plan.gains[k]
+        Xd, Gd, Ld = [], [], []
+        for x, Sm, Lm in zip(X, Sg, Lg):
+            A, B = _unicycle_jacobians(x, u)
+            F = A - B @ K
+            Xd.append([u[0] * np.cos(x[2]), u[0] * np.sin(x[2]), u[1]])
+            Lm_d = F @ Lm + Lm @ F.T
+            Gd.append(A @ Sm + Sm @ A.T + problem.system.process_noise + Lm_d)
+            Ld.append(Lm_d)
+        parts = [cons.state_terms(X, np.array(Xd), Sg + Lg, np.array(Gd)),
+                 cons.control_terms(u, K, Lg, np.array(Ld))]
+        marg, sig, dmarg, dsig = (np.concatenate([p[i] for p in parts], axis=1)
+                                  for i in range(4))
+        h = marg - c * sig
+        np.testing.assert_allclose(model._h, h, atol=1e-8)
+        np.testing.assert_allclose(model._cond, dmarg - c * dsig + lam * h, atol=1e-6)
+
+
+def _before_update(problem, plan, k):
+    dyn = sg.NonlinearBeliefDynamics(problem.system)
+    b = plan.belief[k * plan.substeps]
+    X, S, L, _ = dyn.interval(b, plan.controls[k], plan.gains[k], plan.substeps, None)
+    return X[-1], S[-1], L[-1]
+
+
+def test_constant_control_follows_the_unicycle_arc():
+    s = sg.unicycle()
+    problem = sg.benchmarks.problem("env1", system="unicycle")
+    model = sg.models.model(problem, "ct")
+    b = problem.start
+    th0 = b.mean[2]
+    for v, w in ((5.0, 1.5), (2.0, -0.7), (3.0, 0.0)):
+        model.check(b.mean, b.Sigma, b.Lambda, np.array([v, w]))
+        t = s.dt
+        if w:
+            arc = [v / w * (np.sin(th0 + w * t) - np.sin(th0)),
+                   -v / w * (np.cos(th0 + w * t) - np.cos(th0))]
+        else:
+            arc = [v * t * np.cos(th0), v * t * np.sin(th0)]
+        want = b.mean + np.array([*arc, w * t])
+        np.testing.assert_allclose(model.end[0], want, atol=1e-9)
+
+
+def test_riccati_gain_of_the_hot_path_equals_python_control():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        x = np.array([0.0, 0.0, rng.uniform(-4, 4)])
+        u = np.array([rng.uniform(0.05, 5), rng.uniform(-1.5, 1.5)])
+        A, B = _unicycle_jacobians(x, u)
+        Qx, Ru = np.diag(rng.uniform(0.5, 2, 3)), np.diag(rng.uniform(0.5, 2, 2))
+        np.testing.assert_allclose(care_gain(A, B, Qx, Ru), control.lqr(A, B, Qx, Ru)[0],
+                                   rtol=1e-8, atol=1e-10)
+    A, B = _unicycle_jacobians(np.zeros(3), np.zeros(2))   # at rest: sideways is stuck
+    assert care_gain(A, B, np.eye(3), np.eye(2)) is None
+
+
+def test_nonlinear_measurement_linearised_at_the_nominal():
+    def f(x, u):
+        return ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[1])
+
+    def h(x):   # range and bearing to a beacon at the origin, and the heading
+        return ca.vertcat(ca.sqrt(x[0] ** 2 + x[1] ** 2), ca.atan2(x[1], x[0]), x[2])
+
+    R = np.diag([0.05, 0.002, 0.01])
+    s = sg.NonlinearSystem(f, 3, 2, np.eye(3), np.diag([0.1, 0.1, 0.01]), R=R, h=h,
+                           angles=(2,), u_ref=(1.0, 0.0))
+    base = sg.benchmarks.problem("env1", system="unicycle")
+    problem = base.replace(system=s, gain=None)
+    model = sg.models.model(problem, "ct")
+    b = problem.start
+    u = np.array([2.0, 0.3])
+    model.check(b.mean, b.Sigma, b.Lambda, u)
+    X, Sg, Lg, _ = sg.NonlinearBeliefDynamics(s).interval(b, u, model.interval_gain(b.mean, u),
+                                                            problem.substeps, None)
+    p = X[-1]
+    r2 = p[0] ** 2 + p[1] ** 2
+    C = np.array([[p[0] / np.sqrt(r2), p[1] / np.sqrt(r2), 0],
+                  [-p[1] / r2, p[0] / r2, 0], [0, 0, 1.0]])
+    Sinn = C @ Sg[-1] @ C.T + R
+    Lk = Sg[-1] @ C.T @ np.linalg.inv(Sinn)
+    IL = np.eye(3) - Lk @ C
+    np.testing.assert_allclose(model.end[1], IL @ Sg[-1] @ IL.T + Lk @ R @ Lk.T, atol=1e-10)
+    np.testing.assert_allclose(model.end[2], Lg[-1] + Lk @ Sinn @ Lk.T, atol=1e-10)
+    assert s.output_angles == (2,)
+
+
+# --------------------------------------------------------------------------- validation
+def test_bad_dynamics_are_named():
+    G, Q = np.eye(2), np.eye(2)
+    with pytest.raises(ArgumentError, match="f must be written with CasADi operations") as e:
+        sg.NonlinearSystem(lambda x, u: np.array([np.sin(float(x[0])), 0.0]), 2, 1, G, Q,
+                           C=np.eye(2), R=np.eye(2))
+    assert e.value.parameter == "f"
+    with pytest.raises(DimensionError, match=r"f must return a vector of shape \(2,\)"):
+        sg.NonlinearSystem(lambda x, u: x[0] * u, 2, 1, G, Q, C=np.eye(2), R=np.eye(2))
+    with pytest.raises(ArgumentError, match="f must be differentiable"):
+        sg.NonlinearSystem(lambda x, u: ca.vertcat(ca.sqrt(x[0]), u), 2, 1, G, Q,
+                           C=np.eye(2), R=np.eye(2))
+    with pytest.raises(ArgumentError, match="raised"):
+        sg.NonlinearSystem(lambda x: x, 2, 1, G, Q, C=np.eye(2), R=np.eye(2))
+    with pytest.raises(ArgumentError, match="C or h must be given"):
+        sg.NonlinearSystem(lambda x, u: ca.vertcat(x[1], u), 2, 1, G, Q, R=np.eye(2))
+
+
+def test_a_start_the_robot_cannot_steer_from_is_refused():
+    s = sg.unicycle()
+    at_rest = sg.NonlinearSystem(s.f, 3, 2, s.G, s.Q, C=s.C, R=s.R, angles=(2,))  # u_ref 0
+    base = sg.benchmarks.problem("env1", system="unicycle")
+    with pytest.raises(ControllabilityError, match="start must be where the linearisation"):
+        base.replace(system=at_rest, gain=None)
+    with pytest.raises(ArgumentError, match="gains must be None for a nonlinear system"):
+        base.replace(gains=[1.0, 2.0])
+
+
+def test_models_a_nonlinear_system_does_not_have_say_so(unicycle_plan):
+    problem, result = unicycle_plan
+    with pytest.raises(ArgumentError, match="mode must be one of .'ct',. for a nonlinear"):
+        sg.plan(problem, planner="rrt", mode="dt", max_iterations=5)
+    with pytest.raises(ArgumentError, match="affine in the controls"):
+        sg.refine(problem, result.plan)
+    with pytest.raises(ArgumentError, match="certified check"):
+        sg.certify(problem, result.plan)
+    with pytest.raises(ArgumentError, match="connect"):
+        sg.plan(problem, planner="rrbt", max_iterations=20, seed=0)
+
+
+def test_wrap_keeps_angle_differences_in_range():
+    s = sg.unicycle()
+    d = s.wrap(np.array([[1.0, 2.0, 3 * np.pi], [0.0, 0.0, -3.5]]))
+    np.testing.assert_allclose(d[:, :2], [[1, 2], [0, 0]])
+    np.testing.assert_allclose(d[:, 2], [-np.pi, -3.5 + 2 * np.pi])
+
+
+# --------------------------------------------------------------------------- plans
+def test_saved_plan_round_trips_and_samples_between_grid_points(unicycle_plan, tmp_path):
+    problem, result = unicycle_plan
+    result.save(tmp_path / "plan.json")
+    back = sg.PlanResult.load(tmp_path / "plan.json")
+    assert back.plan.system == problem.system
+    np.testing.assert_array_equal(back.plan.gains, result.plan.gains)
+    b = back.plan.belief
+    m = back.plan.substeps
+    # a sample half-way to the next grid point, against the reference integration
+    t = b.times[5 * m + 3] + 0.5 * (b.times[1] - b.times[0])
+    got = b.sample(t)
+    ref = sg.NonlinearBeliefDynamics(problem.system, back.plan.gains[5]).flow(
+        b[5 * m + 3], back.plan.controls[5], 0.5 * (b.times[1] - b.times[0]))
+    np.testing.assert_allclose(got.mean, ref.mean, atol=1e-12)
+    np.testing.assert_allclose(got.Lambda, ref.Lambda, atol=1e-12)
+    assert b.times[5 * m + 3] < t < b.times[5 * m + 4]
+    # and a saved problem too
+    data = sg.io.problem_to_dict(problem)
+    assert sg.io.problem_from_dict(data).system == problem.system
+
+
+# --------------------------------------------------------------------------- Monte Carlo
+def test_monte_carlo_of_a_turning_plan_matches_the_predicted_spread():
+    """A plan that turns through ±π: the rollouts' position and heading spread agree with the
+    linearised belief (angles wrapped), within a tolerance from the sample size."""
+    problem = sg.benchmarks.problem("env1", system="unicycle").replace(obstacles=[])
+    controls = np.array([[2.0, 0.6]] * 10)                # θ from π/4 to π/4 + 3 rad
+    plan = sg.Plan.from_controls(problem, controls)
+    assert plan.belief.means[-1, 2] > np.pi
+    N = 4000
+    rep = sg.montecarlo.evaluate(problem, plan, n_rollouts=N, seed=1)
+    # a variance estimated from N samples has relative standard error sqrt(2/N) = 2.2 %;
+    # 5 of them (11 %) bounds the noise, the rest is what linearisation leaves
+    for i in (len(rep.grid_times) // 2, len(rep.grid_times) - 1):
+        for comp in ([0, 1], [2]):
+            C = rep.cov[i][np.ix_(comp, comp)]
+            G = rep.predicted_cov[i][np.ix_(comp, comp)]
+            assert np.linalg.norm(C - G) / np.linalg.norm(G) < 5 * np.sqrt(2 / N) + 0.03
+    # the estimator is the robot's own EKF: its error covariance is the belief's Σ
+    i = len(rep.grid_times) - 1
+    S = rep.Sigma_hat[i]
+    assert np.linalg.norm(S - plan.belief.Sigma[i]) / np.linalg.norm(plan.belief.Sigma[i]) \
+        < 5 * np.sqrt(2 / N) + 0.03
+    # the mean: within 5 standard errors of the nominal plus what curvature biases
+    se = np.sqrt(np.diagonal(rep.cov[-1]) / N)
+    assert np.all(np.abs(rep.mean[-1] - plan.belief.means[-1]) < 5 * se + 0.05)
+
+
+def test_monte_carlo_keeps_the_chance_constraint_of_a_ct_plan(unicycle_plan):
+    problem, result = unicycle_plan
+    N = 1000
+    rep = sg.montecarlo.evaluate(problem, result.plan, n_rollouts=N, seed=0)
+    lower = rep.max_violation_probability - (
+        clopper_pearson_upper(rep._state_counts.max(), N) - rep._state_counts.max() / N)
+    assert rep.chance_constraint_satisfied or lower <= problem.p_safe
+    assert rep.covariance_error()[-1] < 0.15
+    assert rep.goal_probability > 0.85
+
+
+# --------------------------------------------------------------------------- robots
+@pytest.mark.parametrize("robot, planner, seed", [("kinematic_car", "rrt", 1),
+                                                  ("fixed_wing", "rrt", 0)])
+def test_the_car_and_the_fixed_wing_reach_the_goal(robot, planner, seed):
+    problem = sg.benchmarks.problem("env1", system=robot)
+    result = sg.plan(problem, planner=planner, seed=seed, max_iterations=4000)
+    assert result.solved
+    b = result.plan.belief
+    assert problem.goal_test(b.means[-1], b.Sigma[-1], b.Lambda[-1])
+    if robot == "fixed_wing":
+        assert problem.bounds.dim == 3 and len(problem.obstacles[0].lo) == 3
