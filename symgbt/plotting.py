@@ -2,8 +2,9 @@
 and returns the artists it drew; matplotlib is imported only when a figure is made.
 
 A workspace of more than two dimensions is drawn as its projection on the first two
-position coordinates; a one-dimensional one as space against time (position on the
-horizontal axis, time upward, obstacles as vertical bands).
+position coordinates (:func:`plot_scene_3d` draws a 3-D one in 3-D); a one-dimensional one
+as space against time (position on the horizontal axis, time upward, obstacles as vertical
+bands).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ __all__ = [
     "plot_rollouts",
     "plot_environments",
     "plot_bench",
+    "plot_scene_3d",
 ]
 
 
@@ -548,4 +550,81 @@ def plot_bench(table, metric="time", ax=None):
     ax.set_xticks(x, envs)
     ax.set(ylabel="time to first solution (s)" if metric == "time" else "cost (path length)")
     ax.legend(fontsize=7, ncol=2)
+    return arts
+
+
+def _cuboid_faces(lo, hi):
+    x0, y0, z0 = lo
+    x1, y1, z1 = hi
+    v = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0],
+                  [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]])
+    idx = [[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [2, 3, 7, 6], [1, 2, 6, 5], [0, 3, 7, 4]]
+    return [v[i] for i in idx]
+
+
+def plot_scene_3d(problem, plan=None, report=None, ax=None, sigma=2.0, every=5):
+    """A 3-D workspace: obstacles (their bounding boxes) as buildings, the goal, the start,
+    and optionally a plan's path with its ``σ`` spread and a report's rollouts.
+
+    Parameters
+    ----------
+    problem : Problem
+        A problem with a 3-D workspace.
+    plan : Plan, optional
+        Drawn as its nominal path; at every ``every``-th measurement time a vertical bar of
+        ``±σ`` standard deviations of the altitude and a horizontal ``σ``-ellipse of ``Γ``.
+    report : MonteCarloReport, optional
+        Its sampled rollouts.
+    ax : mpl_toolkits.mplot3d.Axes3D, optional
+        Where to draw (a new 3-D figure when None).
+    sigma : float
+        Spread in standard deviations.
+    every : int
+        Measurement times between spreads.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    if problem.bounds.dim != 3:
+        raise ValueError(f"problem must have a 3-D workspace; got {problem.bounds.dim}-D.")
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        ax = plt.figure(figsize=(7.5, 6.5)).add_subplot(projection="3d")
+    arts = []
+    for o in problem.obstacles:
+        lo, hi = o.bounding_box()
+        arts.append(ax.add_collection3d(Poly3DCollection(
+            _cuboid_faces(lo, hi), facecolor="0.55", edgecolor="0.25", lw=0.4, alpha=0.55)))
+    glo, ghi = problem.goal.bounding_box()
+    arts.append(ax.add_collection3d(Poly3DCollection(
+        _cuboid_faces(glo, ghi), facecolor="C2", edgecolor="C2", lw=0.4, alpha=0.25)))
+    pos = list(problem.system.position)
+    arts.append(ax.scatter(*problem.start.mean[pos], color="k", marker="*", s=80,
+                           label="start"))
+    if report is not None:
+        for smp in report.samples:
+            arts += ax.plot(smp[:, 0], smp[:, 1], smp[:, 2], lw=0.4, alpha=0.5)
+    if plan is not None:
+        b = plan.belief
+        P = b.means[:, pos]
+        arts += ax.plot(P[:, 0], P[:, 1], P[:, 2], color="C0", lw=1.8, label="plan")
+        G = b.total_cov
+        t = np.linspace(0, 2 * np.pi, 40)
+        for i in range(0, len(b), b.stride * max(1, int(every))):
+            Gi = G[i][np.ix_(pos, pos)]
+            w, V = np.linalg.eigh(Gi[:2, :2])
+            ring = (V * (sigma * np.sqrt(np.maximum(w, 0)))) @ np.array([np.cos(t), np.sin(t)])
+            arts += ax.plot(P[i, 0] + ring[0], P[i, 1] + ring[1], np.full_like(t, P[i, 2]),
+                            color="C0", lw=0.6, alpha=0.8)
+            sz = sigma * np.sqrt(max(Gi[2, 2], 0.0))
+            arts += ax.plot([P[i, 0]] * 2, [P[i, 1]] * 2, [P[i, 2] - sz, P[i, 2] + sz],
+                            color="C0", lw=0.6, alpha=0.8)
+    lo, hi = problem.bounds.lo, problem.bounds.hi
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]), xlabel="x",
+           ylabel="y", zlabel="z")
+    ax.set_box_aspect((hi - lo) / (hi - lo).max())
     return arts

@@ -692,8 +692,14 @@ def _stabilisable(A, B):
     return True
 
 
-def _diag(name, value, default):
+def _diag(name, value, default, n):
+    """An ``(n, n)`` matrix given as itself, its diagonal or a scalar ``q`` (``q I``); None is
+    the default (None for no default)."""
     value = default if value is None else value
+    if value is None:
+        return None
+    if np.ndim(value) == 0:
+        return as_positive(name, value) * np.eye(n)
     if np.ndim(value) == 1:
         value = np.diag(np.asarray(value, dtype=float))
     return value
@@ -726,11 +732,12 @@ def unicycle(dt=0.5, process_noise=None, measurement_noise=None, Qx=None, Ru=Non
         return ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[1])
 
     return NonlinearSystem(f, 3, 2, np.eye(3), _diag("process_noise", process_noise,
-                                                      [0.1, 0.1, 0.01]),
+                                                      [0.1, 0.1, 0.01], 3),
                            C=np.eye(3), R=_diag("measurement_noise", measurement_noise,
-                                                [0.1, 0.1, 0.01]),
+                                                [0.1, 0.1, 0.01], 3),
                            dt=dt, position=(0, 1), angles=(2,), u_ref=(1.0, 0.0),
-                           Qx=_diag("Qx", Qx, None), Ru=_diag("Ru", Ru, None), name="unicycle")
+                           Qx=_diag("Qx", Qx, None, 3), Ru=_diag("Ru", Ru, None, 2),
+                           name="unicycle")
 
 
 def kinematic_car(wheelbase=2.0, dt=0.5, process_noise=None, measurement_noise=None, Qx=None,
@@ -765,11 +772,11 @@ def kinematic_car(wheelbase=2.0, dt=0.5, process_noise=None, measurement_noise=N
         return ca.vertcat(u[0] * ca.cos(x[2]), u[0] * ca.sin(x[2]), u[0] * ca.tan(u[1]) / L)
 
     return NonlinearSystem(f, 3, 2, np.eye(3), _diag("process_noise", process_noise,
-                                                      [0.1, 0.1, 0.01]),
+                                                      [0.1, 0.1, 0.01], 3),
                            C=np.eye(3), R=_diag("measurement_noise", measurement_noise,
-                                                [0.1, 0.1, 0.01]),
+                                                [0.1, 0.1, 0.01], 3),
                            dt=dt, position=(0, 1), angles=(2,), u_ref=(1.0, 0.0),
-                           Qx=_diag("Qx", Qx, None), Ru=_diag("Ru", Ru, [1.0, 30.0]),
+                           Qx=_diag("Qx", Qx, None, 3), Ru=_diag("Ru", Ru, [1.0, 30.0], 2),
                            name="kinematic_car")
 
 
@@ -800,11 +807,11 @@ def fixed_wing(dt=0.5, process_noise=None, measurement_noise=None, Qx=None, Ru=N
         return ca.vertcat(u[0] * ca.cos(x[3]), u[0] * ca.sin(x[3]), u[2], u[1])
 
     return NonlinearSystem(f, 4, 3, np.eye(4), _diag("process_noise", process_noise,
-                                                      [0.1, 0.1, 0.05, 0.01]),
+                                                      [0.1, 0.1, 0.05, 0.01], 4),
                            C=np.eye(4), R=_diag("measurement_noise", measurement_noise,
-                                                [0.1, 0.1, 0.1, 0.01]),
+                                                [0.1, 0.1, 0.1, 0.01], 4),
                            dt=dt, position=(0, 1, 2), angles=(3,), u_ref=(3.0, 0.0, 0.0),
-                           Qx=_diag("Qx", Qx, None), Ru=_diag("Ru", Ru, [1.0, 10.0, 1.0]),
+                           Qx=_diag("Qx", Qx, None, 4), Ru=_diag("Ru", Ru, [1.0, 10.0, 1.0], 3),
                            name="fixed_wing")
 
 

@@ -105,7 +105,7 @@ def test_malformed_problem_files_name_the_key(tmp_path, capsys):
     text = open(good).read()
     cases = {
         "hi = [50.0, 33.0]\n": ("", "'obstacles[1].hi': missing"),
-        'kind = "double_integrator"': ('kind = "unicycle"', "'system.kind'"),
+        'kind = "double_integrator"': ('kind = "bicycle"', "'system.kind'"),
         "p_safe = 0.1": ("p_safe = 1.5", "'p_safe'"),
         "mean = [5.0, 5.0, 0.0, 0.0]": ("mean = [20.0, 16.0, 0.0, 0.0]", "'start'"),
         'risk = "uniform"': ('risk = "greedy"', "'settings.risk'"),
