@@ -276,3 +276,42 @@ def test_a_scene_runs_once_with_its_own_system():
     assert cells.count(("gbt-narrow", "single_integrator")) == 2
     assert ("gbt-narrow", "double_integrator") not in cells
     assert cells.count(("env1", "double_integrator")) == 2
+
+
+def test_plan_a_nonlinear_robot_from_the_command_line_and_a_file(tmp_path, capsys,
+                                                                 monkeypatch):
+    assert main(["plan", "--env", "env1", "--system", "unicycle", "--planner", "rrt",
+                 "--seed", "2", "--out", str(tmp_path / "a")]) == 0
+    res = sg.PlanResult.load(tmp_path / "a" / "plan.json")
+    assert res.solved and res.problem.system.name == "unicycle"
+    assert res.plan.gains.shape == (res.plan.n_intervals, 2, 3)
+    assert (tmp_path / "a" / "plan.png").stat().st_size > 1000
+    assert main(["validate", str(tmp_path / "a" / "plan.json"), "--rollouts", "300"]) == 0
+    # a TOML file: a built-in robot by kind ...
+    good = benchmarks.__file__.replace("symgbt/benchmarks.py",
+                                       "examples/problems/unicycle_walls.toml")
+    problem, settings = load_toml(good)
+    assert problem.system == sg.unicycle()
+    assert settings["name"] == "rrt"
+    # ... and any system by an entry point, its arguments in [system.args]
+    (tmp_path / "myrobots.py").write_text(
+        "import symgbt as sg\n\ndef slow_car(wheelbase):\n"
+        "    return sg.kinematic_car(wheelbase=wheelbase)\n\ndef not_a_system():\n"
+        "    return 3\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    text = open(good).read()
+    entry = text.replace('kind = "unicycle"\ndt = 0.5\nprocess_noise = [0.1, 0.1, 0.01]\n'
+                         'measurement_noise = [0.1, 0.1, 0.01]\n',
+                         'entry = "myrobots:slow_car"\n[system.args]\nwheelbase = 3.0\n')
+    (tmp_path / "entry.toml").write_text(entry)
+    problem, _ = load_toml(tmp_path / "entry.toml")
+    assert problem.system == sg.kinematic_car(wheelbase=3.0)
+    for new, key in (('entry = "myrobots:not_a_system"', "'system.entry'"),
+                     ('entry = "myrobots:missing"', "'system.entry'"),
+                     ('entry = "nomodule"', "'system.entry'")):
+        (tmp_path / "bad.toml").write_text(entry.replace('entry = "myrobots:slow_car"', new))
+        with pytest.raises(ProblemFileError, match=re.escape(key)):
+            load_toml(tmp_path / "bad.toml")
+    (tmp_path / "bad.toml").write_text(text.replace('dt = 0.5\n', 'dt = 0.5\nwheels = 4\n'))
+    with pytest.raises(ProblemFileError, match=re.escape("'system.wheels'")):
+        load_toml(tmp_path / "bad.toml")
