@@ -4,7 +4,7 @@ Riccati gain of the hot path and angle wrapping."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm, schur
+from scipy.linalg import expm, schur, solve_discrete_are
 
 
 def exact_flow(A, B, D, tau):
@@ -94,6 +94,50 @@ def care_gain(A, B, Qx, Ru):
             return None
     K = RiBT @ P
     if not np.all(np.isfinite(K)):
+        return None
+    return K
+
+
+def dare_gain(F, H, Qx, Ru):
+    """The discrete LQR gain ``K = (Ru + HᵀPH)⁻¹ HᵀPF`` of the discrete algebraic Riccati
+    equation, from the stable eigenvectors of the symplectic matrix (``F`` invertible, as a
+    flow's Jacobian is), accepted when the Riccati residual is below ``1e-9`` of its terms;
+    otherwise scipy's ``solve_discrete_are``. The hot path of the discrete-time model of a
+    nonlinear system (python-control's ``dlqr`` solves the same equation; the tests compare).
+
+    Returns
+    -------
+    ndarray, shape (m, n), or None
+        None when no stabilising solution exists.
+    """
+    n = F.shape[0]
+    P = None
+    try:
+        FiT = np.linalg.inv(F).T
+        Gm = H @ np.linalg.solve(Ru, H.T)
+        Z = np.empty((2 * n, 2 * n))
+        Z[:n, :n], Z[:n, n:] = F + Gm @ FiT @ Qx, -Gm @ FiT
+        Z[n:, :n], Z[n:, n:] = -FiT @ Qx, FiT
+        w, V = np.linalg.eig(Z)
+        inside = np.abs(w) < 1.0 - 1e-9
+        if np.count_nonzero(inside) == n:
+            X = V[:, inside]
+            P = symmetrize(np.real(np.linalg.solve(X[:n].T, X[n:].T).T))
+    except np.linalg.LinAlgError:
+        P = None
+
+    def residual(P):
+        S = Ru + H.T @ P @ H
+        return P - (F.T @ P @ F - F.T @ P @ H @ np.linalg.solve(S, H.T @ P @ F) + Qx)
+
+    scale = max(1.0, float(np.abs(F).max()) ** 2, float(np.abs(Qx).max()))
+    if P is None or np.abs(residual(P)).max() > 1e-9 * scale * max(1.0, np.abs(P).max()):
+        try:
+            P = solve_discrete_are(F, H, Qx, Ru)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+    K = np.linalg.solve(Ru + H.T @ P @ H, H.T @ P @ F)
+    if not np.all(np.isfinite(K)) or np.abs(np.linalg.eigvals(F - H @ K)).max() >= 1.0:
         return None
     return K
 

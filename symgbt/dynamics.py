@@ -35,6 +35,8 @@ __all__ = [
     "DiscreteBeliefDynamics",
     "FlowTables",
     "NonlinearBeliefDynamics",
+    "DiscreteNonlinearDynamics",
+    "discrete_step",
     "linearised_step",
     "belief_rhs",
     "kalman_jump",
@@ -853,3 +855,207 @@ class NonlinearBeliefDynamics:
 
     def __repr__(self):
         return f"NonlinearBeliefDynamics({self.system!r})"
+
+
+def discrete_step(system, steps):
+    """The flow of a nonlinear system over a time ``length`` and its sensitivities, as a
+    CasADi SX function ``(x0, u, length) -> (x, F, H, W)``: ``F = ∂x/∂x0``, ``H = ∂x/∂u``
+    (the variational equations ``Φ̇ = AΦ``, ``Ψ̇ = AΨ + B``) and
+    ``W = ∫ Φ(t, s) GQGᵀ Φ(t, s)ᵀ ds`` (``Ẇ = AW + WAᵀ + GQGᵀ`` from 0), by ``steps`` RK4
+    steps. The discrete-time model of a nonlinear system (the discrete EKF belief:
+    ``Σ⁻ = FΣFᵀ + W``, ``Λ⁻ = (F − HK_d)Λ(F − HK_d)ᵀ``) is built on it.
+
+    Parameters
+    ----------
+    system : NonlinearSystem
+        The system.
+    steps : int
+        RK4 steps over ``length``.
+
+    Returns
+    -------
+    casadi.Function
+    """
+    n, m = system.n_states, system.n_controls
+    x0, u, T = ca.SX.sym("x0", n), ca.SX.sym("u", m), ca.SX.sym("length")
+    D = ca.DM(system.process_noise)
+
+    def rhs(z):
+        x = z[:n]
+        Ph = ca.reshape(z[n:n + n * n], n, n)
+        Ps = ca.reshape(z[n + n * n:n + n * n + n * m], n, m)
+        W = ca.reshape(z[n + n * n + n * m:], n, n)
+        fx, A, B = system.linearization(x, u)
+        return ca.vertcat(fx, ca.vec(ca.mtimes(A, Ph)), ca.vec(ca.mtimes(A, Ps) + B),
+                          ca.vec(ca.mtimes(A, W) + ca.mtimes(W, A.T) + D))
+
+    z = ca.vertcat(x0, ca.vec(ca.DM.eye(n)), ca.DM.zeros(n * m), ca.DM.zeros(n * n))
+    h = T / steps
+    for _ in range(steps):
+        k1 = rhs(z)
+        k2 = rhs(z + 0.5 * h * k1)
+        k3 = rhs(z + 0.5 * h * k2)
+        k4 = rhs(z + h * k3)
+        z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    W = ca.reshape(z[n + n * n + n * m:], n, n)
+    return ca.Function("discrete_step", [x0, u, T],
+                       [z[:n], ca.reshape(z[n:n + n * n], n, n),
+                        ca.reshape(z[n + n * n:n + n * n + n * m], n, m), 0.5 * (W + W.T)],
+                       ["x0", "u", "length"], ["x", "F", "H", "W"], {"cse": True})
+
+
+_DISCRETE = {}
+
+
+def _discrete_function(system, substeps):
+    key = (system.signature, system.n_states, system.n_controls, substeps)
+    if key not in _DISCRETE:
+        _DISCRETE[key] = discrete_step(system, substeps * INTERNAL_STEPS)
+    return _DISCRETE[key]
+
+
+class DiscreteNonlinearDynamics:
+    """The discrete-time baseline's belief of a :class:`~symgbt.NonlinearSystem`: the
+    discrete EKF at the measurement times, with the feedback computed at each ``t_k`` and
+    held (:func:`discrete_step`; the gain of each interval is the discrete LQR gain of the
+    flow's Jacobians ``(F, H)`` at its start).
+
+    Parameters
+    ----------
+    system : NonlinearSystem
+        The system.
+    K : array_like, shape (m, n), optional
+        The held gain of :meth:`flow` (an interval's gain).
+    substeps : int
+        RK4 steps per interval, over :data:`INTERNAL_STEPS` (the grid of the
+        continuous-time model's integration).
+    """
+
+    def __init__(self, system, K=None, substeps=10):
+        if not isinstance(system, NonlinearSystem):
+            raise TypeError(f"system must be a NonlinearSystem; got {type(system).__name__}.")
+        self.system = system
+        self.K = None if K is None else as_array("K", K, shape=(system.n_controls,
+                                                                 system.n_states))
+        self.substeps = as_positive("substeps", substeps, integer=True)
+        self._step = _discrete_function(system, self.substeps)
+
+    def sensitivities(self, mean, u, length=None):
+        """``(x, F, H, W)`` over ``length`` (the interval ``dt`` by default)."""
+        x, F, H, W = (v.full() for v in self._step(mean, u,
+                                                   self.system.dt if length is None else length))
+        return x.ravel(), F, H, W
+
+    def gain(self, F, H, k=0):
+        """The discrete LQR gain of ``(F, H)`` with the system's weights.
+
+        Raises
+        ------
+        ArgumentError
+            When no gain stabilises it.
+        """
+        from ._linalg import dare_gain
+
+        K = dare_gain(F, H, self.system.Qx, self.system.Ru)
+        if K is None:
+            raise ArgumentError(f"u must keep the discretised linearisation stabilisable; at "
+                                f"interval {k} no discrete LQR gain stabilises it.", "u")
+        return K
+
+    def step(self, belief, u, K=None, R=SYSTEM_NOISE, k=0):
+        """One interval: the belief after the update at its end, and the gain used.
+
+        Parameters
+        ----------
+        belief : GaussianBelief
+            Belief after the update at the interval's start.
+        u : array_like, shape (m,)
+            Nominal control.
+        K : ndarray, optional
+            The held gain; designed from ``(F, H)`` by default.
+        R : ndarray or None, optional
+            Measurement covariance at the end (None: none); the system's by default.
+        k : int
+            The interval (named in errors).
+
+        Returns
+        -------
+        posterior : GaussianBelief
+        K : ndarray, shape (m, n)
+        """
+        x, F, H, W = self.sensitivities(belief.mean, u)
+        K = self.gain(F, H, k) if K is None else K
+        Fc = F - H @ K
+        S = symmetrize(F @ belief.Sigma @ F.T + W)
+        L = symmetrize(Fc @ belief.Lambda @ Fc.T)
+        R = self.system.R if R is SYSTEM_NOISE else R
+        if R is not None:
+            C = np.array(self.system.measurement(x)[1], dtype=float)
+            S, L = kalman_update(C, R, S, L)
+        return GaussianBelief(x, S, L), K
+
+    def propagate(self, b0, u, steps=None, t0=0.0, schedule=None, gains=None):
+        """The belief at ``t_0 .. t_k`` (after each update).
+
+        Parameters
+        ----------
+        b0 : GaussianBelief
+            Belief at ``t0``.
+        u : array_like, shape (m,) or (k, m)
+            Nominal controls.
+        steps : int, optional
+            ``k`` when ``u`` is one control.
+        t0 : float
+            Start time.
+        schedule : Schedule, optional
+            Measurement covariances at ``t_1 .. t_k``.
+        gains : array_like, shape (k, m, n), optional
+            The held gains; designed per interval by default.
+
+        Returns
+        -------
+        BeliefTrajectory
+            ``k + 1`` points; its ``dynamics`` one object per interval with its gain.
+        """
+        s = self.system
+        _check_belief(b0, s.n_states)
+        U = _controls(u, steps, s.n_controls)
+        noises = _noises(schedule, len(U))
+        b, out, per = b0, [b0], []
+        for i, ui in enumerate(U):
+            b, K = self.step(b, ui, None if gains is None else np.asarray(gains[i], float),
+                             noises[i], i)
+            out.append(b)
+            per.append(DiscreteNonlinearDynamics(s, K, self.substeps))
+        times = t0 + np.arange(len(U) + 1) * s.dt
+        return BeliefTrajectory(times, [o.mean for o in out], [o.Sigma for o in out],
+                                [o.Lambda for o in out], controls=U, dynamics=per or self,
+                                t0=t0)
+
+    def flow(self, belief, u, tau):
+        """The belief a time ``tau`` after a measurement under the held feedback:
+        ``Σ(τ) = Φ(τ)ΣΦ(τ)ᵀ + W(τ)``, ``Λ(τ) = (Φ(τ) − Ψ(τ)K)Λ(…)ᵀ``.
+
+        Parameters
+        ----------
+        belief : GaussianBelief
+            The belief at the interval's start (after its update).
+        u : array_like, shape (m,)
+            The nominal control.
+        tau : float
+            Elapsed time.
+
+        Returns
+        -------
+        GaussianBelief
+        """
+        if self.K is None:
+            raise ArgumentError("K must be given to flow a belief (the interval's gain); got "
+                                "None.", "K")
+        x, F, H, W = self.sensitivities(belief.mean, u, tau)
+        Fc = F - H @ self.K
+        return GaussianBelief(x, symmetrize(F @ belief.Sigma @ F.T + W),
+                              symmetrize(Fc @ belief.Lambda @ Fc.T))
+
+    def __repr__(self):
+        return f"DiscreteNonlinearDynamics({self.system!r})"

@@ -24,7 +24,8 @@ Heun scheme on the fine steps (strong order 1 for additive noise, order 2 on the
 the robot's extended Kalman filter predicting its estimate by ``ẋ̂ = f(x̂, u)`` (RK4) and
 its covariance by ``Ṗ = A(x̂)P + PA(x̂)ᵀ + GQGᵀ`` (Heun), updated at each ``t_k`` with
 ``C = ∂h/∂x`` at its own estimate and the innovation's angles wrapped, and the controller
-``u = ǔ_k − K_k wrap(x̂ − x̌)`` with the plan's gains. The report's :attr:`predicted_cov`
+``u = ǔ_k − K_k wrap(x̂ − x̌)`` with the plan's gains (for ``"dt"`` computed at ``t_k`` and
+held). The report's :attr:`predicted_cov`
 beside its empirical :attr:`cov` shows where the linearised belief stops holding.
 
 At every fine step the simulator records collisions (inside an obstacle, outside the
@@ -608,6 +609,7 @@ class _NonlinearSimulator(_Simulator):
         self.grid = np.arange(0, steps + 1, self.stride)
         self.steps = steps
         self.moment_offset = self.nominal[self.grid]
+        self.held = models.model_class(plan.mode, s).held_feedback
         self._maps = {}
         self._out_angles = list(s.output_angles)
 
@@ -662,7 +664,9 @@ class _NonlinearSimulator(_Simulator):
         record(0, x, cons.control_violations(control(0, xh, 0)))
         moments(0, x, xh)
         for k in range(self.n_intervals):
-            loop.set_interval(self.controls[k], self.gains_T[k])
+            # the held feedback is computed at t_k after the update
+            held = control(k, xh, 2 * k * fine) if self.held else None
+            loop.set_interval(self.controls[k], self.gains_T[k], held)
             for j in range(1, fine + 1):
                 i = k * fine + j
                 i2 = 2 * i
@@ -714,22 +718,22 @@ _LOOP_BLOCK = 500
 
 def _closed_loop_function(system, block):
     """One fine step of ``block`` rollouts of the true closed loop, compiled: the estimate by
-    RK4 under ``u = ǔ − K wrap(x̂ − x̌)`` (the control at each stage), the true state by the
-    stochastic Heun scheme with the control at both ends, the filter's covariance by Heun on
-    ``Ṗ = A(x̂)P + PA(x̂)ᵀ + D``."""
+    RK4 under ``u = ǔ − K wrap(x̂ − x̌)`` (the control at each stage) or, with ``hold``, under
+    each rollout's held control ``uh``; the true state by the stochastic Heun scheme with the
+    control at both ends; the filter's covariance by Heun on ``Ṗ = A(x̂)P + PA(x̂)ᵀ + D``."""
     n, m = system.n_states, system.n_controls
     sx = ca.SX.sym
-    x, xh, P, dW = sx("x", n), sx("xh", n), sx("P", n * n), sx("dW", n)
+    x, xh, P, dW, uh = sx("x", n), sx("xh", n), sx("P", n * n), sx("dW", n), sx("uh", m)
     xn0, xnm, xn1 = sx("xn0", n), sx("xnm", n), sx("xn1", n)
-    un, K, D, h = sx("un", m), sx("K", m, n), sx("D", n, n), sx("h")
+    un, K, D, h, hold = sx("un", m), sx("K", m, n), sx("D", n, n), sx("h"), sx("hold")
     ang = list(system.angles)
 
     def wrap(v):
         return ca.vertcat(*[v[i] - 2 * np.pi * ca.floor((v[i] + np.pi) / (2 * np.pi))
                             if i in ang else v[i] for i in range(n)])
 
-    def ctl(y, xn):
-        return un - ca.mtimes(K, wrap(y - xn))
+    def ctl(y, xn):   # continuous feedback on the estimate, or the held control
+        return ca.if_else(hold > 0.5, uh, un - ca.mtimes(K, wrap(y - xn)))
 
     f = system.f
     lin = system.linearization
@@ -751,13 +755,16 @@ def _closed_loop_function(system, block):
     dP0 = ca.mtimes(A0, Pm) + ca.mtimes(Pm, A0.T) + D
     Pp = Pm + h * dP0
     P1 = Pm + 0.5 * h * (dP0 + ca.mtimes(A1, Pp) + ca.mtimes(Pp, A1.T) + D)
-    one = ca.Function("loop_step", [x, xh, P, dW, xn0, xnm, xn1, un, K, D, h],
+    one = ca.Function("loop_step", [x, xh, P, dW, uh, xn0, xnm, xn1, un, K, D, h, hold],
                       [x1, xh1, ca.vec(P1), u1], {"cse": True})
+    # montecarlo.py is not among the kernel sources: the expression itself keys the cache
     name = "symgbt_loop_" + signature({"system": system.signature, "angles": ang,
-                                       "block": block})
+                                       "block": block, "expression": str(one)
+                                       + str(one.call([ca.SX.sym(f"a{i}", one.sparsity_in(i))
+                                                       for i in range(one.n_in())]))})
 
     def build():
-        mapped = one.map(block, [False] * 4 + [True] * 7, [False] * 4)
+        mapped = one.map(block, [False] * 5 + [True] * 8, [False] * 4)
         args = [ca.MX.sym(f"a{i}", mapped.sparsity_in(i)) for i in range(mapped.n_in())]
         return ca.Function(name, args, mapped(*args))
 
@@ -775,6 +782,7 @@ class _ClosedLoop:
         self.x, self.xh = np.zeros((R, n)), np.zeros((R, n))
         self.P = np.tile(np.eye(n).ravel(), (R, 1))
         self.dW = np.zeros((R, n))
+        self.uh = np.zeros((R, m))
         out = [np.zeros((R, n)), np.zeros((R, n)), np.zeros((R, n * n)), np.zeros((R, m))]
         self._out = out
         self.u = out[3]
@@ -782,23 +790,28 @@ class _ClosedLoop:
         self._un, self._K = np.zeros(m), np.zeros((n, m))      # K column-major
         self._D = np.ascontiguousarray(system.process_noise)
         self._h = np.array([h])
+        self._hold = np.zeros(1)
         fn = _closed_loop_function(system, _LOOP_BLOCK)
         self._calls = []
         for b in range(blocks):
             sl = slice(b * _LOOP_BLOCK, (b + 1) * _LOOP_BLOCK)
             buf, ev = fn.buffer()
-            ins = [self.x[sl], self.xh[sl], self.P[sl], self.dW[sl], *self._nom, self._un,
-                   self._K, self._D, self._h]
+            ins = [self.x[sl], self.xh[sl], self.P[sl], self.dW[sl], self.uh[sl], *self._nom,
+                   self._un, self._K, self._D, self._h, self._hold]
             for i, a in enumerate(ins):
                 buf.set_arg(i, memoryview(a.reshape(-1)))
             for i, a in enumerate(out):
                 buf.set_res(i, memoryview(a[sl].reshape(-1)))
             self._calls.append((buf, ev))
 
-    def set_interval(self, u, K_T):
-        """The nominal control and gain (transposed) of the interval."""
+    def set_interval(self, u, K_T, held=None):
+        """The nominal control and gain (transposed) of the interval, or the held control of
+        each rollout (``held``, shape (rows, m))."""
         self._un[:] = u
         self._K[:] = K_T
+        self._hold[0] = 0.0 if held is None else 1.0
+        if held is not None:
+            self.uh[:len(held)] = held
 
     def step(self, xn0, xnm, xn1):
         """Advance every rollout one fine step (nominal at its start, middle and end); returns

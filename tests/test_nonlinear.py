@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import symgbt as sg
-from symgbt._linalg import care_gain
+from symgbt._linalg import care_gain, dare_gain
 from symgbt.errors import (
     ArgumentError,
     ControllabilityError,
@@ -236,8 +236,8 @@ def test_a_start_the_robot_cannot_steer_from_is_refused():
 
 def test_models_a_nonlinear_system_does_not_have_say_so(unicycle_plan):
     problem, result = unicycle_plan
-    with pytest.raises(ArgumentError, match="mode must be one of .'ct',. for a nonlinear"):
-        sg.plan(problem, planner="rrt", mode="dt", max_iterations=5)
+    with pytest.raises(ArgumentError, match="mode must be one of"):
+        sg.plan(problem, planner="rrt", mode="exact", max_iterations=5)
     with pytest.raises(ArgumentError, match="affine in the controls"):
         sg.refine(problem, result.plan)
     with pytest.raises(ArgumentError, match="certified check"):
@@ -324,3 +324,64 @@ def test_the_car_and_the_fixed_wing_reach_the_goal(robot, planner, seed):
     assert problem.goal_test(b.means[-1], b.Sigma[-1], b.Lambda[-1])
     if robot == "fixed_wing":
         assert problem.bounds.dim == 3 and len(problem.obstacles[0].lo) == 3
+
+
+# --------------------------------------------------------------------------- DT baseline
+def test_discrete_riccati_gain_equals_python_control():
+    from scipy.linalg import expm
+
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        x = np.array([0.0, 0.0, rng.uniform(-4, 4)])
+        u = np.array([rng.uniform(0.05, 5), rng.uniform(-1.5, 1.5)])
+        A, B = _unicycle_jacobians(x, u)
+        M = np.zeros((5, 5))
+        M[:3, :3], M[:3, 3:] = A, B
+        E = expm(0.5 * M)
+        F, H = E[:3, :3], E[:3, 3:]
+        np.testing.assert_allclose(dare_gain(F, H, np.eye(3), np.eye(2)),
+                                   control.dlqr(F, H, np.eye(3), np.eye(2))[0], rtol=1e-8,
+                                   atol=1e-10)
+
+
+def test_dt_plan_is_the_discrete_ekf_of_an_independent_reference():
+    problem = sg.benchmarks.problem("env1", system="unicycle")
+    result = sg.plan(problem, planner="rrt", mode="dt", seed=1, max_iterations=3000)
+    assert result.solved and result.plan.mode == "dt"
+    plan = result.plan
+    s = problem.system
+    D, R = s.process_noise, s.R
+    b = plan.belief
+    assert len(b) == plan.n_intervals + 1
+    x, S, L = problem.start.mean, problem.start.Sigma, problem.start.Lambda
+    for k, u in enumerate(plan.controls):
+        def rhs(t, y, u=u):   # the nominal, its sensitivities and the process noise
+            xx = y[:3]
+            Ph, Ps, W = y[3:12].reshape(3, 3), y[12:18].reshape(3, 2), y[18:].reshape(3, 3)
+            A, B = _unicycle_jacobians(xx, u)
+            return np.concatenate([[u[0] * np.cos(xx[2]), u[0] * np.sin(xx[2]), u[1]],
+                                   (A @ Ph).ravel(), (A @ Ps + B).ravel(),
+                                   (A @ W + W @ A.T + D).ravel()])
+
+        y0 = np.concatenate([x, np.eye(3).ravel(), np.zeros(6), np.zeros(9)])
+        y = solve_ivp(rhs, (0, s.dt), y0, rtol=1e-12, atol=1e-14, method="DOP853").y[:, -1]
+        F, H, W = y[3:12].reshape(3, 3), y[12:18].reshape(3, 2), y[18:].reshape(3, 3)
+        K = np.asarray(control.dlqr(F, H, np.eye(3), np.eye(2))[0])
+        np.testing.assert_allclose(plan.gains[k], K, atol=1e-8)
+        x = y[:3]
+        Sm = F @ S @ F.T + W
+        Lm = (F - H @ K) @ L @ (F - H @ K).T
+        Sinn = Sm + R
+        Lk = Sm @ np.linalg.inv(Sinn)
+        S = (np.eye(3) - Lk) @ Sm @ (np.eye(3) - Lk).T + Lk @ R @ Lk.T
+        L = Lm + Lk @ Sinn @ Lk.T
+        assert np.abs(b.means[k + 1] - x).max() < 1e-6
+        assert np.abs(b.Sigma[k + 1] - S).max() < 1e-6
+        assert np.abs(b.Lambda[k + 1] - L).max() < 1e-6
+    # its Monte Carlo holds the feedback between measurements; the spread at the
+    # measurement times is the discrete EKF's
+    N = 2000
+    rep = sg.montecarlo.evaluate(problem, plan, n_rollouts=N, seed=3)
+    assert rep.mode == "dt" and len(rep.grid_times) == plan.n_intervals + 1
+    assert rep.covariance_error().max() < 5 * np.sqrt(2 / N) + 0.05
+    assert plan.length() > 0

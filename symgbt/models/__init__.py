@@ -8,7 +8,8 @@
 * ``"dt"``: :class:`DiscreteLTI`, the discrete-time baseline, checked at measurement times.
 
 For a :class:`~symgbt.NonlinearSystem`, ``"ct"`` is :class:`ContinuousNonlinear`, the belief
-linearised along the nominal (:mod:`symgbt.models.nonlinear`).
+linearised along the nominal, and ``"dt"`` :class:`DiscreteNonlinear`, the discrete EKF
+baseline (:mod:`symgbt.models.nonlinear`).
 """
 
 from __future__ import annotations
@@ -19,13 +20,14 @@ from ..errors import ArgumentError
 from ..systems import NonlinearSystem
 from ._base import AffineBelief, BeliefModel
 from .lti import ContinuousLTI, DiscreteLTI
-from .nonlinear import ContinuousNonlinear
+from .nonlinear import ContinuousNonlinear, DiscreteNonlinear
 
 __all__ = ["AffineBelief", "BeliefModel", "ContinuousLTI", "ContinuousNonlinear", "DiscreteLTI",
+           "DiscreteNonlinear",
            "MODES", "model", "model_class", "plan_model"]
 
 _MODELS = {cls.mode: cls for cls in (ContinuousLTI, DiscreteLTI)}
-_NONLINEAR = {cls.mode: cls for cls in (ContinuousNonlinear,)}
+_NONLINEAR = {cls.mode: cls for cls in (ContinuousNonlinear, DiscreteNonlinear)}
 
 #: The names of the belief models.
 MODES = tuple(_MODELS)

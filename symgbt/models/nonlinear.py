@@ -19,9 +19,12 @@ the true spread is from it.
 * :class:`LinearisedSteering`: candidates drawn in ``U`` plus one Gauss–Newton step on the
   linearised reach of the sample.
 
-Not offered for nonlinear systems: the discrete-time baseline, the certified check, convex
-refinement (the mean is not affine in the controls), RRBT's exact connections and a choice of
-gains per edge.
+* :class:`DiscreteNonlinear` (``mode="dt"``): the discrete-time baseline, the discrete EKF
+  belief at the measurement times with a discrete LQR gain per interval, held, checked at
+  the measurement times only.
+
+Not offered for nonlinear systems: the certified check, convex refinement (the mean is not
+affine in the controls), RRBT's exact connections and a choice of gains per edge.
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .._linalg import care_gain
+from .._linalg import care_gain, dare_gain
+from ..barriers import capacity, quantile_risk
 from ..belief import BeliefTrajectory
-from ..dynamics import NonlinearBeliefDynamics
+from ..dynamics import DiscreteNonlinearDynamics, NonlinearBeliefDynamics, kalman_update
 from ..errors import ArgumentError
 from ..geometry import Box
 from ..kernels import LinearisedKernel
@@ -39,12 +43,13 @@ from ..sensing import Schedule
 from ._base import BeliefModel, grid_verdict
 from .lti import control_spread
 
-__all__ = ["ContinuousNonlinear", "LinearisedSteering"]
+__all__ = ["ContinuousNonlinear", "DiscreteNonlinear", "LinearisedSteering"]
 
 
 class LinearisedFeedback:
     """``u = ǔ_k − K_k (x̂ − x̌)`` with the plan's gain on each interval (``d = x̂ − x̌``,
-    angles wrapped by the caller).
+    angles wrapped by the caller), on the continuously predicted estimate or, ``held``,
+    computed at ``t_k`` after the update and held.
 
     Parameters
     ----------
@@ -52,11 +57,12 @@ class LinearisedFeedback:
         Nominal controls.
     gains : ndarray, shape (k, m, n)
         The gain of each interval.
+    held : bool
+        Whether the feedback is held over each interval.
     """
 
-    held = False
-
-    def __init__(self, controls, gains):
+    def __init__(self, controls, gains, held=False):
+        self.held = bool(held)
         self.controls = np.asarray(controls, float)
         self.gains = np.asarray(gains, float)
         self.gains_T = np.swapaxes(self.gains, 1, 2).copy()
@@ -288,10 +294,16 @@ class ContinuousNonlinear(BeliefModel):
         controls = np.asarray(controls, float).reshape(-1, self.system.n_controls)
         if len(controls) == 0:
             return Schedule([])
-        traj = self.dynamics.propagate(self.problem.start, controls, substeps=self.substeps,
-                                       schedule=Schedule([None] * len(controls)))
-        ends = traj.means[self.substeps::self.substeps][:, list(self.system.position)]
-        return self.sensing.schedule(ends)
+        ends = self._nominal(controls)[self.substeps::self.substeps]
+        return self.sensing.schedule(ends[:, list(self.system.position)])
+
+    def _nominal(self, controls):
+        """The nominal means on the dense grid under ``controls`` (no gain needed)."""
+        s = self.system
+        zero = np.zeros((len(controls), s.n_controls, s.n_states))
+        return self.dynamics.propagate(self.problem.start, controls, substeps=self.substeps,
+                                       schedule=Schedule([None] * len(controls)),
+                                       gains=zero).means
 
     def trajectory(self, controls, gains=None):
         start = self.problem.start
@@ -341,7 +353,126 @@ class ContinuousNonlinear(BeliefModel):
         if gains is None or np.ndim(gains) != 3:
             raise ArgumentError("gains must be the plan's gains, shape (k, m, n), for a "
                                 "nonlinear model.", "gains")
-        return LinearisedFeedback(controls, gains)
+        return LinearisedFeedback(controls, gains, held=self.held_feedback)
+
+
+class DiscreteNonlinear(ContinuousNonlinear):
+    """The discrete-time baseline for a nonlinear system (``mode="dt"``): the discrete EKF
+    belief at the measurement times (:class:`~symgbt.dynamics.DiscreteNonlinearDynamics`:
+    ``x_{k+1}`` by the flow, ``Σ⁻ = FΣ⁺Fᵀ + W``, ``Λ⁻ = (F − HK_d)Λ⁺(F − HK_d)ᵀ`` with the
+    flow's Jacobians ``F, H`` and the discrete LQR gain ``K_d`` of ``(F, H)`` at each
+    interval's start, held), checked at the measurement times only: the states and the held
+    control at ``t_k``, the states at ``t_{k+1}``. The nominal, its lengths, the steering and
+    the sensing are the continuous-time model's.
+
+    Parameters
+    ----------
+    problem : Problem
+        A problem with a :class:`~symgbt.NonlinearSystem`.
+    gain : None
+        Refused when given: the gains are designed per interval.
+    backend : {"auto", "jit", "sx"}
+        Unused (the check has no compiled kernel: two points, in numpy).
+    """
+
+    mode = "dt"
+    held_feedback = True
+
+    def __init__(self, problem, gain=None, backend="auto"):
+        super().__init__(problem, gain, backend)
+        self.discrete = DiscreteNonlinearDynamics(self.system, substeps=self.substeps)
+        self._dstep = None
+        p = problem
+        self._ns = p.constraints.n_state
+        self._c = p.quantiles
+        self._tight = p.risk == "tight"
+
+    @classmethod
+    def belief_dynamics(cls, system, gain):
+        return DiscreteNonlinearDynamics(system, gain)
+
+    @classmethod
+    def grid_points(cls, n_intervals, substeps):
+        return n_intervals + 1
+
+    @classmethod
+    def dense_means(cls, plan):
+        s = plan.system
+        zero = np.zeros((plan.n_intervals, s.n_controls, s.n_states))
+        return NonlinearBeliefDynamics(s).propagate(plan.belief[0], plan.controls,
+                                                    substeps=plan.substeps, gains=zero).means
+
+    @property
+    def kernel(self):
+        """None: the discrete-time check evaluates two points in numpy."""
+        return None
+
+    def prepare(self):
+        if self._dstep is None:
+            from ..dynamics import _discrete_function
+
+            self._dstep = _Buffered(_discrete_function(self.system, self.substeps))
+
+    def _terms(self, x, G, u=None, K=None, L=None):
+        cons = self.constraints
+        z = np.zeros((1, x.shape[0]))
+        zz = np.zeros((1,) + G.shape)
+        parts = [cons.state_terms(x[None], z, G[None], zz)]
+        if u is not None and cons.beta.shape[0]:
+            parts.append(cons.control_terms(u, K, L[None], zz))
+        return [np.concatenate([q[i] for q in parts], axis=1)[0] for i in (0, 1)]
+
+    def check(self, mean, Sigma, Lambda, u, gain=0):
+        self.prepare()
+        x, F, H, W = self._dstep(mean, u, self.system.dt)
+        x = x[:, 0].copy()
+        K = dare_gain(F, H, self.system.Qx, self.system.Ru)
+        if K is None:
+            return self._no_gain
+        Fc = F - H @ K
+        Sm = F @ Sigma @ F.T + W
+        Lm = Fc @ Lambda @ Fc.T
+        m0, s0 = self._terms(mean, Sigma + Lambda, u, K, Lambda)      # t_k: states, control
+        m1, s1 = self._terms(x, Sm + Lm)                              # t_{k+1}: states
+        ns = self._ns
+        if self._tight:
+            r0 = quantile_risk(capacity(m0, s0, 0.0, 0.0, 1.0, check="dense"))
+            r1 = quantile_risk(capacity(m1, s1, 0.0, 0.0, 1.0, check="dense"))
+            if r0.sum() > self._p_safe:
+                return int(np.argmax(r0))
+            if r1.sum() > self._p_safe:
+                return int(np.argmax(r1))
+        else:
+            h0, h1 = m0 - self._c * s0, m1 - self._c[:ns] * s1
+            if h0.min() < 0.0:
+                return int(np.argmax(h0 < 0.0))
+            if h1.min() < 0.0:
+                return int(np.argmax(h1 < 0.0))
+        R = self.system.R if self.sensing is None else self.sensing.noise(
+            self.sensing.sensor(x[list(self.system.position)]))
+        if R is not None:
+            C = np.array(self.system.measurement(x)[1], dtype=float)
+            Sm, Lm = kalman_update(C, R, Sm, Lm)
+        self.end = (x, 0.5 * (Sm + Sm.T), 0.5 * (Lm + Lm.T))
+        return -1
+
+    def end_belief(self, mean, Sigma, Lambda, u, gain=0):
+        self.check(mean, Sigma, Lambda, u, gain)
+        return tuple(np.array(a) for a in self.end)
+
+    def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
+        raise ArgumentError("plan must be of a model with a dense grid for its barrier figure; "
+                            "the discrete-time model of a nonlinear system checks the "
+                            "measurement times only.", "plan")
+
+    def trajectory(self, controls, gains=None):
+        start = self.problem.start
+        controls = np.asarray(controls, dtype=float).reshape(-1, self.system.n_controls)
+        if len(controls) == 0:
+            return BeliefTrajectory([0.0], start.mean[None], start.Sigma[None],
+                                    start.Lambda[None], controls=controls,
+                                    dynamics=self.discrete)
+        return self.discrete.propagate(start, controls, schedule=self.schedule(controls))
 
 
 def _rk4(f, x, u, h, steps):
