@@ -232,9 +232,10 @@ def certify(problem, plan, substeps=None):
         raise ArgumentTypeError(f"plan must be a Plan; got {type(plan).__name__}.", "plan")
     plan.check_problem(problem, "the certificate is for this problem")
     m = plan.substeps if substeps is None else as_positive("substeps", substeps, integer=True)
-    if not models.model_class(plan.mode, plan.system).certifiable:
+    cls = models.model_class(plan.mode, plan.system)
+    if not cls.certifiable:
         raise ArgumentError(f"plan must be of a belief model with a certified check; the "
-                            f"{plan.mode!r} model has none.", "plan")
+                            f"{plan.mode!r} model {cls.__name__} has none.", "plan")
     check = "certified" if plan.mode == "ct" else problem.check
     # one model per gain of the plan (the certified check takes one gain)
     gains, index = plan.gain_choices()

@@ -941,13 +941,39 @@ class DiscreteNonlinearDynamics:
         self._step = _discrete_function(system, self.substeps)
 
     def sensitivities(self, mean, u, length=None):
-        """``(x, F, H, W)`` over ``length`` (the interval ``dt`` by default)."""
+        """``(x, F, H, W)`` over ``length`` (:func:`discrete_step`).
+
+        Parameters
+        ----------
+        mean : array_like, shape (n,)
+            The start.
+        u : array_like, shape (m,)
+            The nominal control.
+        length : float, optional
+            The time; the interval ``dt`` by default.
+
+        Returns
+        -------
+        x : ndarray, shape (n,)
+        F, H, W : ndarray
+        """
         x, F, H, W = (v.full() for v in self._step(mean, u,
                                                    self.system.dt if length is None else length))
         return x.ravel(), F, H, W
 
     def gain(self, F, H, k=0):
         """The discrete LQR gain of ``(F, H)`` with the system's weights.
+
+        Parameters
+        ----------
+        F, H : ndarray, shape (n, n), (n, m)
+            The flow's Jacobians over the interval.
+        k : int
+            The interval (named in the error).
+
+        Returns
+        -------
+        ndarray, shape (m, n)
 
         Raises
         ------

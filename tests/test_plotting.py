@@ -59,3 +59,22 @@ def test_barriers_of_a_dt_plan_are_drawn_at_its_measurement_times(solved):
     # two points per interval: t_k and t_{k+1}
     assert len(arts[0].get_xdata()) == 2 * dt.n_intervals
     plt.close(fig)
+
+
+def test_the_3d_scene_draws_buildings_plan_and_rollouts(tmp_path):
+    import numpy as np
+
+    p = benchmarks.problem("env1", system="fixed_wing")
+    plan = sg.Plan.from_controls(p, np.array([[3.0, 0.0, 0.5]] * 6))
+    rep = sg.montecarlo.evaluate(p, plan, n_rollouts=20, n_samples=5, seed=0)
+    fig = plt.figure()
+    ax = fig.add_subplot(projection="3d")
+    arts = plotting.plot_scene_3d(p, plan, rep, ax=ax, every=2)
+    # buildings, goal, start; 5 rollouts; the path; a ring and a bar at t_0, t_2, t_4, t_6
+    assert len(arts) == len(p.obstacles) + 2 + 5 + 1 + 2 * 4
+    assert ax.get_zlim() == (0.0, 20.0)
+    fig.savefig(tmp_path / "scene.png")
+    assert (tmp_path / "scene.png").stat().st_size > 1000
+    plt.close(fig)
+    with pytest.raises(ValueError, match="3-D workspace"):
+        plotting.plot_scene_3d(benchmarks.problem("env1"))
