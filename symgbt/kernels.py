@@ -183,6 +183,23 @@ class _Layout:
         self.shared.append(shared)
 
 
+def _constraint_layout(lay, cons, n, m):
+    """The constraint inputs of a kernel (the same for every belief model)."""
+    dense = lambda r, c: np.ones((r, c), dtype=bool)  # noqa: E731
+    d = len(cons.position)
+    lay.add("box_lo", dense(d, cons.n_boxes))
+    lay.add("box_hi", dense(d, cons.n_boxes))
+    for i, (H, _) in enumerate(cons.polytopes):
+        lay.add(f"poly_H{i}", dense(d, H.shape[0]))
+        lay.add(f"poly_g{i}", dense(H.shape[0], 1))
+    lay.add("alpha", _pattern(cons.alpha.T) if cons.alpha.size else np.zeros((n, 0), bool))
+    lay.add("gamma", dense(cons.alpha.shape[0], 1))
+    lay.add("beta", _pattern(cons.beta.T) if cons.beta.size else np.zeros((m, 0), bool))
+    lay.add("eta", dense(cons.beta.shape[0], 1))
+    lay.add("c", dense(cons.n_constraints, 1))
+    lay.add("lam", dense(1, 1))
+
+
 def _build_layout(dyn, cons, tables, check="barrier", gain_set=None):
     s = dyn.system
     n, m, p = s.n_states, s.n_controls, s.n_outputs
@@ -207,18 +224,7 @@ def _build_layout(dyn, cons, tables, check="barrier", gain_set=None):
     lay.add("Psi", _pattern(tables.Psi), shared=False)
     lay.add("W", _pattern(tables.W), shared=False)
     lay.add("Phi_cl", _pattern(np.concatenate(Pcls)) | eye, shared=False)
-    d = len(cons.position)
-    lay.add("box_lo", dense(d, cons.n_boxes))
-    lay.add("box_hi", dense(d, cons.n_boxes))
-    for i, (H, _) in enumerate(cons.polytopes):
-        lay.add(f"poly_H{i}", dense(d, H.shape[0]))
-        lay.add(f"poly_g{i}", dense(H.shape[0], 1))
-    lay.add("alpha", _pattern(cons.alpha.T) if cons.alpha.size else np.zeros((n, 0), bool))
-    lay.add("gamma", dense(cons.alpha.shape[0], 1))
-    lay.add("beta", _pattern(cons.beta.T) if cons.beta.size else np.zeros((m, 0), bool))
-    lay.add("eta", dense(cons.beta.shape[0], 1))
-    lay.add("c", dense(cons.n_constraints, 1))
-    lay.add("lam", dense(1, 1))
+    _constraint_layout(lay, cons, n, m)
     if check == "certified":
         lay.add("kap", dense(2, 1))
         lay.add("grow", dense(2, tables.taus.shape[0] - 1))
@@ -831,18 +837,7 @@ def _linearised_layout(system, cons):
                         ("K", (m, n)), ("D", (n, n)), ("R", (p, p)), ("meas", (1, 1)),
                         ("length", (1, 1))):
         lay.add(name, dense(*shape))
-    d = len(cons.position)
-    lay.add("box_lo", dense(d, cons.n_boxes))
-    lay.add("box_hi", dense(d, cons.n_boxes))
-    for i, (H, _) in enumerate(cons.polytopes):
-        lay.add(f"poly_H{i}", dense(d, H.shape[0]))
-        lay.add(f"poly_g{i}", dense(H.shape[0], 1))
-    lay.add("alpha", _pattern(cons.alpha.T) if cons.alpha.size else np.zeros((n, 0), bool))
-    lay.add("gamma", dense(cons.alpha.shape[0], 1))
-    lay.add("beta", _pattern(cons.beta.T) if cons.beta.size else np.zeros((m, 0), bool))
-    lay.add("eta", dense(cons.beta.shape[0], 1))
-    lay.add("c", dense(cons.n_constraints, 1))
-    lay.add("lam", dense(1, 1))
+    _constraint_layout(lay, cons, n, m)
     return lay
 
 

@@ -440,21 +440,10 @@ class _Simulator:
         d = noise.normal(n) @ sqrt_psd(b0.Lambda)
         bad_state = np.zeros(c, dtype=bool)
         bad_ctrl = np.zeros(c, dtype=bool)
-        pos = self.position
         g = 0
 
         def record(i, x, ctrl_bad):
-            st = None
-            for kind, hit in cons.state_violations(x).items():
-                acc[kind][i] += np.count_nonzero(hit)
-                st = hit if st is None else st | hit
-            st = np.zeros(c, dtype=bool) if st is None else st
-            acc["state"][i] += np.count_nonzero(st)
-            acc["control"][i] += np.count_nonzero(ctrl_bad)
-            np.logical_or(bad_state, st, out=bad_state)
-            np.logical_or(bad_ctrl, ctrl_bad, out=bad_ctrl)
-            if keep:
-                acc["samples"][acc["kept"]:acc["kept"] + keep, i] = x[:keep, pos]
+            self._record(acc, i, x, ctrl_bad, bad_state, bad_ctrl, keep)
 
         def moments(x, e, d):
             nonlocal g
@@ -501,7 +490,25 @@ class _Simulator:
                 record(i, x, ctrl_bad)
                 if i % self.stride == 0:
                     moments(x, e, d)
-        in_goal = (x[:, pos] @ self.goal_H.T <= self.goal_g).all(axis=1)
+        self._finish(acc, x, bad_state, bad_ctrl, keep)
+
+    def _record(self, acc, i, x, ctrl_bad, bad_state, bad_ctrl, keep):
+        """Count the violations of the rollouts' states ``x`` and controls at fine step ``i``
+        and mark the rollouts that violated (``bad_state``, ``bad_ctrl``, in place)."""
+        st = np.zeros(len(x), dtype=bool)
+        for kind, hit in self.constraints.state_violations(x).items():
+            acc[kind][i] += np.count_nonzero(hit)
+            st |= hit
+        acc["state"][i] += np.count_nonzero(st)
+        acc["control"][i] += np.count_nonzero(ctrl_bad)
+        np.logical_or(bad_state, st, out=bad_state)
+        np.logical_or(bad_ctrl, ctrl_bad, out=bad_ctrl)
+        if keep:
+            acc["samples"][acc["kept"]:acc["kept"] + keep, i] = x[:keep, self.position]
+
+    def _finish(self, acc, x, bad_state, bad_ctrl, keep):
+        """The outcome of the rollouts with final states ``x``."""
+        in_goal = (x[:, self.position] @ self.goal_H.T <= self.goal_g).all(axis=1)
         acc["success"] += int(np.count_nonzero(~bad_state & ~bad_ctrl & in_goal))
         acc["free"] += int(np.count_nonzero(~bad_state))
         acc["goal"] += int(np.count_nonzero(in_goal))
@@ -634,23 +641,13 @@ class _NonlinearSimulator(_Simulator):
         loop.P[:c] = b0.Sigma.ravel()              # its filter's covariance
         bad_state = np.zeros(c, dtype=bool)
         bad_ctrl = np.zeros(c, dtype=bool)
-        pos = self.position
         g = 0
 
         def control(k, xh, i2):
             return self.controls[k] - wrap(xh - self.half[i2]) @ self.gains_T[k]
 
         def record(i, x, ctrl_bad):
-            st = np.zeros(c, dtype=bool)
-            for kind, hit in cons.state_violations(x).items():
-                acc[kind][i] += np.count_nonzero(hit)
-                st |= hit
-            acc["state"][i] += np.count_nonzero(st)
-            acc["control"][i] += np.count_nonzero(ctrl_bad)
-            np.logical_or(bad_state, st, out=bad_state)
-            np.logical_or(bad_ctrl, ctrl_bad, out=bad_ctrl)
-            if keep:
-                acc["samples"][acc["kept"]:acc["kept"] + keep, i] = x[:keep, pos]
+            self._record(acc, i, x, ctrl_bad, bad_state, bad_ctrl, keep)
 
         def moments(i, x, xh):
             nonlocal g
@@ -686,12 +683,7 @@ class _NonlinearSimulator(_Simulator):
                 record(i, x, ctrl_bad)
                 if i % self.stride == 0:
                     moments(i, x, xh)
-        in_goal = (x[:, pos] @ self.goal_H.T <= self.goal_g).all(axis=1)
-        acc["success"] += int(np.count_nonzero(~bad_state & ~bad_ctrl & in_goal))
-        acc["free"] += int(np.count_nonzero(~bad_state))
-        acc["goal"] += int(np.count_nonzero(in_goal))
-        acc["ctrl_ok"] += int(np.count_nonzero(~bad_ctrl))
-        acc["kept"] += keep
+        self._finish(acc, x, bad_state, bad_ctrl, keep)
 
     def _update(self, x, xh, P, v, R, MEAS):
         """The robot's EKF update: ``C`` at its estimate, the innovation's angles wrapped."""

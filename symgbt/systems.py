@@ -35,7 +35,21 @@ __all__ = [
 ]
 
 
-class LinearSystem:
+class _Sampled:
+    """What every system with sampled measurements has: positions, velocities, diffusion."""
+
+    @property
+    def velocity(self):
+        """The state indices that are not position components, in order."""
+        return tuple(i for i in range(self.n_states) if i not in self.position)
+
+    @property
+    def process_noise(self):
+        """The diffusion ``G Q G^T`` of the state, shape (n, n)."""
+        return self.G @ self.Q @ self.G.T
+
+
+class LinearSystem(_Sampled):
     """A linear SDE with noisy measurements sampled every ``dt``.
 
     Parameters
@@ -103,15 +117,6 @@ class LinearSystem:
         """Number of measured outputs ``p``."""
         return self.C.shape[0]
 
-    @property
-    def velocity(self):
-        """The state indices that are not position components, in order."""
-        return tuple(i for i in range(self.n_states) if i not in self.position)
-
-    @property
-    def process_noise(self):
-        """The diffusion ``G Q G^T`` of the state, shape (n, n)."""
-        return self.G @ self.Q @ self.G.T
 
     #: State indices that are angles (none for a linear system).
     angles = ()
@@ -361,7 +366,7 @@ def check_gain(system, K, name="K", discrete=False, stable=True):
 
 
 # --------------------------------------------------------------------------- nonlinear
-class NonlinearSystem:
+class NonlinearSystem(_Sampled):
     """A nonlinear SDE ``dx = f(x, u) dt + G dw`` with noisy measurements every ``dt``.
 
     ``f`` is a Python function written with CasADi operations (``casadi.sin``, ``*``,
@@ -485,15 +490,6 @@ class NonlinearSystem:
         """Number of measured outputs ``p``."""
         return self._p
 
-    @property
-    def velocity(self):
-        """The state indices that are not position components, in order."""
-        return tuple(i for i in range(self.n_states) if i not in self.position)
-
-    @property
-    def process_noise(self):
-        """The diffusion ``G Q G^T`` of the state, shape (n, n)."""
-        return self.G @ self.Q @ self.G.T
 
     @property
     def signature(self):
