@@ -385,3 +385,28 @@ def test_dt_plan_is_the_discrete_ekf_of_an_independent_reference():
     assert rep.mode == "dt" and len(rep.grid_times) == plan.n_intervals + 1
     assert rep.covariance_error().max() < 5 * np.sqrt(2 / N) + 0.05
     assert plan.length() > 0
+
+
+def test_the_compiled_newton_gain_is_the_riccati_gain_or_declines():
+    problem = sg.benchmarks.problem("env4", system="unicycle")
+    model = sg.models.model(problem, "ct")
+    rng = np.random.default_rng(11)
+    x0, u0 = np.array([5.0, 5.0, 0.7]), np.array([2.0, 0.3])
+    K0 = model.interval_gain(x0, u0)            # from the Hamiltonian: the warm start
+    for _ in range(20):
+        x = x0 + [0, 0, rng.uniform(-0.3, 0.3)]
+        u = u0 + rng.uniform(-0.5, 0.5, 2)
+        K, res, minor = model._newton(x, u, K0)
+        A, B = _unicycle_jacobians(x, u)
+        assert res[0, 0] <= 1e-11 and minor[0, 0] > 0
+        np.testing.assert_allclose(K, control.lqr(A, B, np.eye(3), np.eye(2))[0], atol=1e-10)
+    # from a gain that does not stabilise, Newton–Kleinman does not certify a solution and
+    # the model falls back to the Hamiltonian
+    bad = -K0
+    _, res, minor = model._newton(x0, u0, bad)
+    assert not (res[0, 0] <= 1e-11 and minor[0, 0] > 0)
+    model._warm.clear()
+    model._K_last = bad
+    A, B = _unicycle_jacobians(x0, u0)
+    np.testing.assert_allclose(model.interval_gain(x0, u0),
+                               control.lqr(A, B, np.eye(3), np.eye(2))[0], atol=1e-10)

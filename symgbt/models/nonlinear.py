@@ -121,6 +121,13 @@ class ContinuousNonlinear(BeliefModel):
             self._lin_buf.set_res(i, memoryview(a))
         self._length = None
         self._sensor = None
+        # the compiled Newton–Kleinman gain (positive definite state weights only: then a
+        # positive definite Lyapunov solution proves the closed loop stable)
+        self._K_last = None
+        self._warm = {}
+        self._newton = None
+        if np.linalg.eigvalsh(s.Qx)[0] > 0.0:
+            self._newton = _NewtonGain(s, backend)
 
     # ---------------------------------------------------------------- pieces
     @classmethod
@@ -139,6 +146,12 @@ class ContinuousNonlinear(BeliefModel):
         """The LQR gain of the linearisation at ``(mean, u)`` (the interval's gain), or None
         where it is not stabilisable.
 
+        The hot path: Newton–Kleinman iterations from the last gain, compiled
+        (:func:`_newton_gain`), accepted when the Riccati residual is below ``1e-11`` of its
+        terms and the solution positive definite (then by Lyapunov's theorem the closed
+        loop is stable and the solution the stabilising one); otherwise from the Hamiltonian
+        (:func:`symgbt._linalg.care_gain`).
+
         Parameters
         ----------
         mean : ndarray, shape (n,)
@@ -151,6 +164,15 @@ class ContinuousNonlinear(BeliefModel):
         ndarray, shape (m, n), or None
         """
         n, m = self.system.n_states, self.system.n_controls
+        if self._newton is not None:
+            # warm start: the gain last designed from this mean (an edge from the same node)
+            # or at the interval before it (the same edge), else the last one
+            key = mean.tobytes()
+            K0 = self._warm.get(key, self._K_last)
+            if K0 is not None:
+                K, res, minor = self._newton(mean, u, K0)
+                if res[0, 0] <= 1e-11 and minor[0, 0] > 0.0:
+                    return self._remember(key, K.copy())
         self._lin_x[:] = mean
         self._lin_u[:] = u
         self._lin_eval()
@@ -158,7 +180,16 @@ class ContinuousNonlinear(BeliefModel):
         B = self._lin_B.reshape(m, n).T
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
             return None
-        return care_gain(A, B, self.system.Qx, self.system.Ru)
+        K = care_gain(A, B, self.system.Qx, self.system.Ru)
+        if K is not None and self._newton is not None:
+            self._remember(mean.tobytes(), K)
+        return K
+
+    def _remember(self, key, K):
+        if len(self._warm) > 200000:
+            self._warm.clear()
+        self._warm[key] = self._K_last = K
+        return K
 
     def check_feasible(self):
         """Nothing to rule out in advance: a nonlinear belief has no steady state to test
@@ -209,6 +240,8 @@ class ContinuousNonlinear(BeliefModel):
                 k.set_measurement(self.sensing.noise(i))
                 self._sensor = i
                 k(mean, Sigma, Lambda, u, K)
+        if self._newton is not None:   # the next interval of the edge starts from there
+            self._warm[out.mean.tobytes()] = K
         return grid_verdict(self._h, self._cond, self._cap, self._risk, self._barrier,
                             self._p_safe)
 
@@ -507,26 +540,88 @@ def _control_spread_along(model, intervals):
     return sig
 
 
+#: Newton–Kleinman iterations of the compiled gain (quadratic convergence from the last
+#: interval's gain; the residual test decides).
+_NEWTON_ITERATIONS = 4
+
+
+def _newton_gain(system, iterations):
+    """``(x, u, K0, Qx, Ru) -> (K, residual, minor)``: Newton–Kleinman on the Riccati equation
+    of the linearisation at ``(x, u)`` from ``K0``: solve ``A_clᵀP + PA_cl + Qx + KᵀRuK = 0``
+    (``A_cl = A − BK``, as a linear system in ``vec P``), then ``K = Ru⁻¹BᵀP``. ``residual``
+    is the largest Riccati residual over ``1 + max|P|``, ``minor`` the smallest leading
+    principal minor of ``P`` (all positive: ``P ≻ 0``)."""
+    n, m = system.n_states, system.n_controls
+    x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+    K0, Qx, Ru = ca.SX.sym("K0", m, n), ca.SX.sym("Qx", n, n), ca.SX.sym("Ru", m, m)
+    _, A, B = system.linearization(x, u)
+    Ri = ca.inv(Ru)
+    eye = ca.DM.eye(n)
+    K = K0
+    P = None
+    for _ in range(iterations):
+        Acl = A - ca.mtimes(B, K)
+        M = Qx + ca.mtimes(ca.mtimes(K.T, Ru), K)
+        lyap = ca.kron(eye, Acl.T) + ca.kron(Acl.T, eye)
+        P = ca.reshape(ca.solve(lyap, -ca.vec(M)), n, n)
+        P = 0.5 * (P + P.T)
+        K = ca.mtimes(ca.mtimes(Ri, B.T), P)
+    res = (ca.mtimes(A.T, P) + ca.mtimes(P, A)
+           - ca.mtimes(ca.mtimes(ca.mtimes(P, B), Ri), ca.mtimes(B.T, P)) + Qx)
+    scale = 1 + ca.mmax(ca.fabs(P))
+    minors = [ca.det(P[:i, :i]) for i in range(1, n + 1)]
+    return ca.Function("newton_gain", [x, u, K0, Qx, Ru],
+                       [K, ca.mmax(ca.fabs(res)) / scale, ca.mmin(ca.vertcat(*minors))],
+                       ["x", "u", "K0", "Qx", "Ru"], ["K", "residual", "minor"], {"cse": True})
+
+
+class _NewtonGain:
+    """The compiled :func:`_newton_gain` of a system, called through buffers."""
+
+    def __init__(self, system, backend="auto"):
+        from ..kernels import compiled_function, signature
+
+        name = "symgbt_gain_" + signature({"system": system.signature,
+                                           "iterations": _NEWTON_ITERATIONS,
+                                           "n": system.n_states, "m": system.n_controls})
+        fn, _, _ = compiled_function(name, lambda: _rename(
+            _newton_gain(system, _NEWTON_ITERATIONS), name), backend)
+        self._call = _Buffered(fn)
+        self._Qx, self._Ru = system.Qx, system.Ru
+
+    def __call__(self, x, u, K0):
+        return self._call(x, u, K0, self._Qx, self._Ru)
+
+
+def _rename(fn, name):
+    """``fn`` under another name (the compiled library's)."""
+    args = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+    return ca.Function(name, args, fn(*args), fn.name_in(), fn.name_out())
+
+
 class _Buffered:
     """A CasADi function called through preallocated buffers (no argument conversion):
-    ``f(*arrays)`` copies the inputs in and returns views of the (dense, column-major)
-    outputs, overwritten by the next call."""
+    ``f(*arrays)`` copies the inputs in (vectors as they are, matrices column-major) and
+    returns views of the outputs (column-major, their shapes), overwritten by the next call."""
 
     def __init__(self, fn):
         self._ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self._outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        self._shapes = [fn.size_out(i) for i in range(fn.n_out())]
+        outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._views = [o.reshape(fn.size_out(i), order="F") for i, o in enumerate(outs)]
         self._buf, self._eval = fn.buffer()
         for i, a in enumerate(self._ins):
             self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(self._outs):
+        for i, a in enumerate(outs):
             self._buf.set_res(i, memoryview(a))
 
     def __call__(self, *args):
         for a, v in zip(self._ins, args):
-            a[:] = np.ravel(v, order="F")
+            if np.ndim(v) == 2:
+                a.reshape(v.shape[::-1])[...] = v.T
+            else:
+                a[:] = v
         self._eval()
-        return [o.reshape(sh, order="F") for o, sh in zip(self._outs, self._shapes)]
+        return self._views
 
 
 #: RK4 steps per interval of the steering's rollouts and of the path length (proposals and
@@ -560,7 +655,8 @@ class LinearisedSteering:
     nearest the sample is then improved by one Gauss–Newton step on the linearised reach,
     ``Δu = J⁺ (s − p(u))`` with ``J = ∂p/∂u`` by AD, clipped into the bounding box and kept
     when its end is nearer. The sampled coordinates are the problem's
-    (:attr:`~symgbt.Problem.sample_indices`).
+    (:attr:`~symgbt.Problem.sample_indices`). The rollouts of every candidate over every edge
+    length up to ``max_steps`` are one compiled function (:func:`_rollouts`).
 
     Parameters
     ----------
@@ -591,38 +687,22 @@ class LinearisedSteering:
             lo, hi = self.U.lo + c[d:], self.U.hi - c[:d]
             ok = lo < hi
             self.lo, self.hi = np.where(ok, lo, self.lo), np.where(ok, hi, self.hi)
-        n, m = s.n_states, s.n_controls
-        x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
-        xe = _rk4(lambda a, b: s.f(a, b), x, u, s.dt / _COARSE_STEPS, _COARSE_STEPS)
-        self._one = ca.Function("steer_interval", [x, u], [xe])
-        self._rolls = {}
-        self._sizes = {}
-        self.m = m
-        corners = np.array(np.meshgrid(*zip(self.lo, self.hi))).reshape(m, -1).T
+        self.m = s.n_controls
+        self.d = len(self.idx)
+        self._backend = model.backend
+        self._fns = {}
+        corners = np.array(np.meshgrid(*zip(self.lo, self.hi))).reshape(self.m, -1).T
         x0 = p.start.mean
-        ends = [self._roll(max_steps)(x0, c)[0] for c in corners]
-        self.reach = float(max(np.linalg.norm(np.array(e).ravel() - x0[self.idx])
-                               for e in ends))
+        P, _ = self._rollouts(len(corners))(x0, corners.T)
+        ends = P[:, (max_steps - 1)::max_steps]
+        self.reach = float(np.max(np.linalg.norm(ends.T - x0[self.idx], axis=1)))
 
-    def _roll(self, k):
-        """``(x, u) -> (p, ∂p/∂u)`` after ``k`` intervals under ``u``."""
-        f = self._rolls.get(k)
+    def _rollouts(self, c):
+        """The compiled rollouts of ``c`` candidates (:func:`_rollouts`), built once."""
+        f = self._fns.get(c)
         if f is None:
-            n = self.system.n_states
-            x, u = ca.SX.sym("x", n), ca.SX.sym("u", self.m)
-            z = x
-            for _ in range(k):
-                z = self._one(z, u)
-            pk = z[self.idx]
-            f = self._rolls[k] = ca.Function(f"roll{k}", [x, u],
-                                             [pk, ca.densify(ca.jacobian(pk, u))])
-        return f
-
-    def _mapped(self, k, c):
-        key = (k, c)
-        f = self._sizes.get(key)
-        if f is None:
-            f = self._sizes[key] = _Buffered(self._roll(k).map(c))
+            f = self._fns[c] = _Buffered(_rollouts(self.system, self.idx, self.max_steps, c,
+                                                   self._backend))
         return f
 
     def __call__(self, mean, key, k, candidates, n_candidates, steer):
@@ -658,15 +738,17 @@ class LinearisedSteering:
             cands = cands[(cands @ self._H.T <= self._g).all(axis=1)]
             if len(cands) == 0:
                 return None
-        c = len(cands)
-        P, J = self._mapped(k, c)(np.repeat(mean[:, None], c, axis=1), cands.T)
-        d2 = ((P - key[:, None]) ** 2).sum(axis=0)
+        c, K, m = len(cands), self.max_steps, self.m
+        P, J = self._rollouts(c)(mean, cands.T)
+        Pk = P[:, k - 1::K]                                  # (d, c): the ends after k
+        d2 = ((Pk - key[:, None]) ** 2).sum(axis=0)
         i = int(np.argmin(d2))
         best = cands[i].copy()
         if not steer:
             return best
-        Ji = J[:, i * self.m:(i + 1) * self.m]
-        r = key - P[:, i]
+        j = i * K + k - 1
+        Ji = J[:, j * m:(j + 1) * m]
+        r = key - Pk[:, i]
         # the least-norm Gauss–Newton step Jᵀ(JJᵀ + εI)⁻¹ r
         JJ = Ji @ Ji.T
         JJ[np.diag_indices_from(JJ)] += 1e-9 * (1.0 + np.trace(JJ))
@@ -675,5 +757,35 @@ class LinearisedSteering:
                    out=u)
         if not self._box and not np.all(self._H @ u <= self._g):
             return best
-        p2 = self._mapped(k, 1)(mean, u)[0][:, 0]
+        p2 = self._rollouts(1)(mean, u)[0][:, k - 1]
         return u if ((p2 - key) ** 2).sum() < d2[i] else best
+
+
+def _rollouts(system, idx, max_steps, c, backend="auto"):
+    """``(x, U) -> (P, J)`` for ``c`` controls (the columns of ``U``) held from ``x``: the
+    sampled coordinates after ``1 .. max_steps`` intervals (column ``i K + k − 1`` of ``P``,
+    ``K = max_steps``) and their Jacobians in the control (columns ``(i K + k − 1) m ...``
+    of ``J``), by RK4 with :data:`_COARSE_STEPS` steps per interval, compiled."""
+    from ..kernels import compiled_function, signature
+
+    n, m = system.n_states, system.n_controls
+    name = "symgbt_steer_" + signature({"system": system.signature, "dt": system.dt,
+                                        "idx": list(map(int, idx)), "steps": max_steps,
+                                        "c": c, "coarse": _COARSE_STEPS})
+
+    def build():
+        x, U = ca.SX.sym("x", n), ca.SX.sym("U", m, c)
+        Ps, Js = [], []
+        for i in range(c):
+            u = U[:, i]
+            z = x
+            for _ in range(max_steps):
+                z = _rk4(lambda a, b: system.f(a, b), z, u, system.dt / _COARSE_STEPS,
+                         _COARSE_STEPS)
+                pk = z[idx]
+                Ps.append(pk)
+                Js.append(ca.jacobian(pk, u))
+        return ca.Function(name, [x, U], [ca.densify(ca.horzcat(*Ps)),
+                                          ca.densify(ca.horzcat(*Js))], {"cse": True})
+
+    return compiled_function(name, build, backend)[0]
