@@ -517,6 +517,11 @@ def _envs(args):
               f"{boxes(p)}")
     print("systems: " + ", ".join(benchmarks.SYSTEMS) + " (workspace [0, 50]², goal "
           "[42, 48]², P_safe 0.1, Δt 0.5, m 10)")
+    for robot, cfg in benchmarks.ROBOT_SETTINGS.items():
+        lo, hi = cfg["controls"]
+        where = " among buildings in [0, 50]²×[0, 20]" if len(cfg["start"]) == 4 else ""
+        print(f"robot {robot}: start {tuple(round(v, 3) for v in cfg['start'])}, controls "
+              f"{list(lo)} .. {list(hi)}{where} (--system {robot})")
     print()
     for name in benchmarks.scene_names():
         p = benchmarks.problem(name)

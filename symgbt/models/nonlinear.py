@@ -14,8 +14,9 @@ the true spread is from it.
 
 * :class:`ContinuousNonlinear` (``mode="ct"``): the compiled interval kernel
   (:class:`~symgbt.kernels.LinearisedKernel`: RK4 on the grid, ``h`` and ``ḣ + λh`` by AD
-  along the right-hand side), the gain designed per interval on the hot path by the ordered
-  Schur form of the Hamiltonian (tested against python-control's ``lqr``).
+  along the right-hand side), the gain designed per interval on the hot path by compiled
+  Newton–Kleinman iterations from a warm start, certified, with the Hamiltonian as the
+  fallback (both tested against python-control's ``lqr``).
 * :class:`LinearisedSteering`: candidates drawn in ``U`` plus one Gauss–Newton step on the
   linearised reach of the sample.
 
