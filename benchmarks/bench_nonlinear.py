@@ -4,7 +4,9 @@ and the Monte Carlo of the true nonlinear SDE, with the LTI numbers beside.
 1. **Kernel** (one process, side by side): one interval of the unicycle on env4 (7 boxes,
    ``m = 10``) by the compiled :class:`~symgbt.kernels.LinearisedKernel`, beside the LTI
    kernel of the single integrator on env4; the per-interval Riccati gain of the hot path
-   beside python-control's ``lqr``; the whole ``model.check`` of each.
+   (compiled Newton–Kleinman from a nearby gain, and the Hamiltonian fallback) beside
+   python-control's ``lqr``; the whole ``model.check`` of each (the unicycle's with its
+   gain from the warm start).
 2. **Accuracy**: one interval's mean, ``Σ`` and ``Λ`` by the kernel's RK4 with 1–6 internal
    steps per sub-step against DOP853 at rtol 1e-12, at the suite's fastest control
    ``(v, ω) = (5, 1.5)``.
@@ -58,6 +60,7 @@ def kernel_speed():
     S, L = np.diag([0.05, 0.05, 0.005]), np.diag([0.05, 0.05, 0.004])
     u = np.array([2.0, 0.3])
     K = mn.interval_gain(x, u)
+    K0 = nl.system.gain_at(x + [0.0, 0.0, 0.05], u)      # the previous interval's, say
     A, B = nl.system.linearize(x, u)
     k, kl = mn.kernel, ml.kernel
     bl = li.start
@@ -68,7 +71,9 @@ def kernel_speed():
         "unicycle kernel (us)": _median_us(lambda: k(x, S, L, u, K)),
         "single-integrator kernel (us)": _median_us(
             lambda: kl(bl.mean, bl.Sigma, bl.Lambda, ul)),
-        "unicycle Riccati gain, hot path (us)": _median_us(
+        "unicycle gain, compiled Newton-Kleinman from a near gain (us)": _median_us(
+            lambda: mn._newton(x, u, K0)),
+        "unicycle gain, Hamiltonian fallback (us)": _median_us(
             lambda: care_gain(A, B, nl.system.Qx, nl.system.Ru), number=500),
         "unicycle gain, python-control lqr (us)": _median_us(
             lambda: control.lqr(A, B, nl.system.Qx, nl.system.Ru), number=100),
