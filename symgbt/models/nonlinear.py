@@ -490,10 +490,6 @@ class DiscreteNonlinear(ContinuousNonlinear):
         self.end = (x, 0.5 * (Sm + Sm.T), 0.5 * (Lm + Lm.T))
         return -1
 
-    def end_belief(self, mean, Sigma, Lambda, u, gain=0):
-        self.check(mean, Sigma, Lambda, u, gain)
-        return tuple(np.array(a) for a in self.end)
-
     def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
         raise ArgumentError("plan must be of a model with a dense grid for its barrier figure; "
                             "the discrete-time model of a nonlinear system checks the "
