@@ -75,6 +75,7 @@ __all__ = [
     "IntervalOutput",
     "LinearisedKernel",
     "compiled_function",
+    "bind_buffers",
     "interval_reference",
     "cache_dir",
 ]
@@ -705,11 +706,8 @@ class IntervalKernel:
         else:
             self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
                                           o[3] if tight else None, self._xe, self._Se, self._Le)
-        self._buf, self._eval = self._function.buffer()
-        for i, nm in enumerate(lay.names):
-            self._buf.set_arg(i, memoryview(self._in[nm]))
-        for i, arr in enumerate([*o, self._xe, self._Se, self._Le]):
-            self._buf.set_res(i, memoryview(arr.reshape(-1)))
+        self._buf, self._eval = bind_buffers(self._function, [self._in[nm] for nm in lay.names],
+                                             [*o, self._xe, self._Se, self._Le])
 
     def _certification_constants(self):
         s = self.dynamics.system
@@ -889,6 +887,34 @@ def _build_linearised(system, cons, layout, risk, check, name, N, internal_steps
                        out_names + ["x", "Sigma", "Lambda"])
 
 
+def bind_buffers(function, inputs, outputs):
+    """Bind preallocated arrays to a CasADi function's inputs and outputs (in order).
+
+    Parameters
+    ----------
+    function : casadi.Function
+        The function.
+    inputs, outputs : sequence of ndarray
+        Contiguous arrays holding each argument's and result's non-zeros (column-major).
+
+    Returns
+    -------
+    buffer : casadi.FunctionBuffer
+        Keep it alive while calling.
+    evaluate : callable
+        Evaluates the function on the bound arrays, in place.
+    """
+    for a in (*inputs, *outputs):
+        if not a.flags.c_contiguous:    # a reshaped copy would be bound, not the array
+            raise ValueError("buffers must be contiguous arrays; got a strided view.")
+    buf, evaluate = function.buffer()
+    for i, a in enumerate(inputs):
+        buf.set_arg(i, memoryview(a.reshape(-1)))
+    for i, a in enumerate(outputs):
+        buf.set_res(i, memoryview(a.reshape(-1)))
+    return buf, evaluate
+
+
 def compiled_function(name, build, backend="auto"):
     """A CasADi function compiled to C and loaded from the disk cache (or built by
     ``build()`` and compiled now), else, without a compiler, ``build()`` itself on the SX
@@ -1052,11 +1078,8 @@ class LinearisedKernel:
         self._xe, self._Se, self._Le = np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
         self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
                                       o[3] if tight else None, self._xe, self._Se, self._Le)
-        self._buf, self._eval = self._function.buffer()
-        for i, nm in enumerate(lay.names):
-            self._buf.set_arg(i, memoryview(self._in[nm]))
-        for i, arr in enumerate([*o, self._xe, self._Se, self._Le]):
-            self._buf.set_res(i, memoryview(arr.reshape(-1)))
+        self._buf, self._eval = bind_buffers(self._function, [self._in[nm] for nm in lay.names],
+                                             [*o, self._xe, self._Se, self._Le])
 
     def set_measurement(self, R):
         """The measurement at the interval's end (None: no update), as

@@ -48,7 +48,7 @@ from . import models
 from ._linalg import exact_flow, sqrt_psd, symmetrize
 from ._validation import as_seed, check_names
 from .errors import ArgumentError, ArgumentTypeError
-from .kernels import compiled_function, signature
+from .kernels import bind_buffers, compiled_function, signature
 from .plan import Plan
 from .problem import Problem
 from .systems import NonlinearSystem
@@ -787,14 +787,9 @@ class _ClosedLoop:
         self._calls = []
         for b in range(blocks):
             sl = slice(b * _LOOP_BLOCK, (b + 1) * _LOOP_BLOCK)
-            buf, ev = fn.buffer()
-            ins = [self.x[sl], self.xh[sl], self.P[sl], self.dW[sl], self.uh[sl], *self._nom,
-                   self._un, self._K, self._D, self._h, self._hold]
-            for i, a in enumerate(ins):
-                buf.set_arg(i, memoryview(a.reshape(-1)))
-            for i, a in enumerate(out):
-                buf.set_res(i, memoryview(a[sl].reshape(-1)))
-            self._calls.append((buf, ev))
+            self._calls.append(bind_buffers(
+                fn, [self.x[sl], self.xh[sl], self.P[sl], self.dW[sl], self.uh[sl], *self._nom,
+                     self._un, self._K, self._D, self._h, self._hold], [a[sl] for a in out]))
 
     def set_interval(self, u, K_T, held=None):
         """The nominal control and gain (transposed) of the interval, or the held control of

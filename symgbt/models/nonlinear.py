@@ -39,7 +39,7 @@ from ..belief import BeliefTrajectory
 from ..dynamics import DiscreteNonlinearDynamics, NonlinearBeliefDynamics, kalman_update
 from ..errors import ArgumentError
 from ..geometry import Box
-from ..kernels import LinearisedKernel
+from ..kernels import LinearisedKernel, bind_buffers
 from ..sensing import Schedule
 from ._base import BeliefModel, grid_verdict
 from .lti import control_spread
@@ -115,20 +115,16 @@ class ContinuousNonlinear(BeliefModel):
         n, m = s.n_states, s.n_controls
         self._lin_x, self._lin_u = np.zeros(n), np.zeros(m)
         self._lin_f, self._lin_A, self._lin_B = np.zeros(n), np.zeros(n * n), np.zeros(n * m)
-        self._lin_buf, self._lin_eval = s.linearization.buffer()
-        for i, a in enumerate((self._lin_x, self._lin_u)):
-            self._lin_buf.set_arg(i, memoryview(a))
-        for i, a in enumerate((self._lin_f, self._lin_A, self._lin_B)):
-            self._lin_buf.set_res(i, memoryview(a))
+        self._lin_buf, self._lin_eval = bind_buffers(
+            s.linearization, (self._lin_x, self._lin_u), (self._lin_f, self._lin_A, self._lin_B))
         self._length = None
         self._sensor = None
         # the compiled Newton–Kleinman gain (positive definite state weights only: then a
         # positive definite Lyapunov solution proves the closed loop stable)
         self._K_last = None
         self._warm = {}
-        self._newton = None
-        if np.linalg.eigvalsh(s.Qx)[0] > 0.0:
-            self._newton = _NewtonGain(s, backend)
+        self._newton = None          # built by prepare() or on the first gain
+        self._newton_ok = bool(np.linalg.eigvalsh(s.Qx)[0] > 0.0)
 
     # ---------------------------------------------------------------- pieces
     @classmethod
@@ -165,7 +161,9 @@ class ContinuousNonlinear(BeliefModel):
         ndarray, shape (m, n), or None
         """
         n, m = self.system.n_states, self.system.n_controls
-        if self._newton is not None:
+        if self._newton_ok:
+            if self._newton is None:
+                self._newton = _NewtonGain(self.system, self.backend)
             # warm start: the gain last designed from this mean (an edge from the same node)
             # or at the interval before it (the same edge), else the last one
             key = mean.tobytes()
@@ -182,7 +180,7 @@ class ContinuousNonlinear(BeliefModel):
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
             return None
         K = care_gain(A, B, self.system.Qx, self.system.Ru)
-        if K is not None and self._newton is not None:
+        if K is not None and self._newton_ok:
             self._remember(mean.tobytes(), K)
         return K
 
@@ -215,6 +213,8 @@ class ContinuousNonlinear(BeliefModel):
         return self._kernel
 
     def prepare(self):
+        if self._newton_ok and self._newton is None:
+            self._newton = _NewtonGain(self.system, self.backend)
         if self._kernel is None:
             p = self.problem
             self._kernel = k = LinearisedKernel(
@@ -241,7 +241,7 @@ class ContinuousNonlinear(BeliefModel):
                 k.set_measurement(self.sensing.noise(i))
                 self._sensor = i
                 k(mean, Sigma, Lambda, u, K)
-        if self._newton is not None:   # the next interval of the edge starts from there
+        if self._newton_ok:   # the next interval of the edge starts from there
             self._warm[out.mean.tobytes()] = K
         return grid_verdict(self._h, self._cond, self._cap, self._risk, self._barrier,
                             self._p_safe)
@@ -605,11 +605,7 @@ class _Buffered:
         self._ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
         outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
         self._views = [o.reshape(fn.size_out(i), order="F") for i, o in enumerate(outs)]
-        self._buf, self._eval = fn.buffer()
-        for i, a in enumerate(self._ins):
-            self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(outs):
-            self._buf.set_res(i, memoryview(a))
+        self._buf, self._eval = bind_buffers(fn, self._ins, outs)
 
     def __call__(self, *args):
         for a, v in zip(self._ins, args):
