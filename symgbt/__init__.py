@@ -25,6 +25,8 @@ from . import (
     problem,
     refinement,
     sensing,
+    settings,
+    tasks,
 )
 from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
@@ -37,6 +39,7 @@ from .planners import RRBT, RRT, SST, plan
 from .problem import Problem
 from .refinement import RefineResult, RefineStatus, refine
 from .sensing import Schedule, Sensing, SensingRegion
+from .settings import CheckSettings
 from .systems import (
     LinearSystem,
     NonlinearSystem,
@@ -48,6 +51,7 @@ from .systems import (
     single_integrator,
     unicycle,
 )
+from .tasks import ReachGoal, Task
 
 __all__ = [
     "__version__",
@@ -71,6 +75,9 @@ __all__ = [
     "Box",
     "IntervalKernel",
     "Problem",
+    "CheckSettings",
+    "Task",
+    "ReachGoal",
     "plan",
     "RRT",
     "SST",
@@ -90,6 +97,8 @@ __all__ = [
     "certificate",
     "refinement",
     "sensing",
+    "settings",
+    "tasks",
     "constraints",
     "experiments",
     "io",

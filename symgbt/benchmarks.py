@@ -37,6 +37,7 @@ from .errors import ArgumentError
 from .geometry import Box, Polytope
 from .problem import Problem
 from .sensing import Sensing, SensingRegion
+from .settings import CheckSettings
 from .systems import ROBOTS, double_integrator, single_integrator
 
 __all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
@@ -165,7 +166,7 @@ def anchor_gain(mode, dt=0.1, gain=0.7):
     -------
     ndarray, shape (2, 2)
     """
-    held = models.model_class(mode).held_feedback
+    held = models.model_class(mode).can("held_feedback")
     if isinstance(gain, bool) or not (isinstance(gain, float | int) and 0 < gain < 1):
         raise ArgumentError(f"gain must lie in (0, 1); got {gain!r}.", "gain")
     k = gain / dt if held else -np.log1p(-gain) / dt
@@ -213,7 +214,7 @@ def _scene(name):
         goal=regular_polygon(sc["goal"], 10.0, 16),
         bounds=Box([0.0, 0.0], [100.0, 100.0]),
         control_bounds=Box([-L, -L], [L, L]),
-        p_safe=0.05, substeps=10, risk="uniform", check="barrier", sensing=sensing,
+        p_safe=0.05, settings=CheckSettings(), sensing=sensing,
     )
     models.model(prob, "ct").check_feasible()
     return prob
@@ -299,9 +300,7 @@ def problem(name, system="single_integrator", control_limit=10.0):
         control_bounds=Box([-L, -L], [L, L]),
         p_safe=0.1,
         velocity_bounds=velocity,
-        substeps=10,
-        risk="uniform",
-        check="barrier",
+        settings=CheckSettings(),
     )
     models.model(prob, "ct").check_feasible()
     return prob
@@ -322,8 +321,8 @@ def _robot_problem(name, robot):
         goal, bounds = Box([42.0, 42.0], [48.0, 48.0]), Box([0.0, 0.0], [50.0, 50.0])
     lo, hi = cfg["controls"]
     return Problem(sys_, start, obstacles, goal=goal, bounds=bounds,
-                   control_bounds=Box(list(lo), list(hi)), p_safe=0.1, substeps=10,
-                   risk="uniform", check="barrier")
+                   control_bounds=Box(list(lo), list(hi)), p_safe=0.1,
+                   settings=CheckSettings())
 
 
 def detour(sensing=True):
@@ -374,7 +373,7 @@ def two_gains(gains=(4.0, 0.04)):
     Parameters
     ----------
     gains : sequence
-        ``Problem(gains=...)``; one entry gives a fixed gain.
+        ``CheckSettings(gains=...)``; one entry gives a fixed gain.
 
     Returns
     -------
@@ -385,4 +384,5 @@ def two_gains(gains=(4.0, 0.04)):
         s, GaussianBelief([5.0, 10.0], 2.0 * np.eye(2)),
         [Box([18.0, 0.0], [22.0, 9.0]), Box([18.0, 11.0], [22.0, 20.0])],
         goal=Box([33.0, 8.0], [37.0, 12.0]), bounds=Box([0.0, 0.0], [40.0, 20.0]),
-        control_bounds=Box([-10.0, -10.0], [10.0, 10.0]), p_safe=0.05, gains=list(gains))
+        control_bounds=Box([-10.0, -10.0], [10.0, 10.0]), p_safe=0.05,
+        settings=CheckSettings(gains=list(gains)))

@@ -27,7 +27,7 @@ import numpy as np
 from . import models
 from ._validation import as_positive
 from .barriers import capacity, quantile_risk
-from .errors import ArgumentError, ArgumentTypeError
+from .errors import ArgumentTypeError
 from .plan import Plan
 from .problem import Problem
 
@@ -233,18 +233,16 @@ def certify(problem, plan, substeps=None):
     plan.check_problem(problem, "the certificate is for this problem")
     m = plan.substeps if substeps is None else as_positive("substeps", substeps, integer=True)
     cls = models.model_class(plan.mode, plan.system)
-    if not cls.certifiable:
-        raise ArgumentError(f"plan must be of a belief model with a certified check; the "
-                            f"{plan.mode!r} model {cls.__name__} has none.", "plan")
-    check = "certified" if plan.mode == "ct" else problem.check
+    cls.require("certify", "plan", "a certificate")
+    settings = cls.certificate_settings(plan.settings_for(problem))
     # one model per gain of the plan (the certified check takes one gain)
     gains, index = plan.gain_choices()
-    coarse_p = problem.replace(substeps=m, check=check, gains=None)
-    fine_p = problem.replace(substeps=4 * m, check=check, gains=None)
-    coarse_g = [models.model(coarse_p, plan.mode, gain=K) for K in gains]
-    fine_g = [models.model(fine_p, plan.mode, gain=K) for K in gains]
+    coarse_s = settings.replace(substeps=m, gains=None)
+    fine_s = settings.replace(substeps=4 * m, gains=None)
+    coarse_g = [models.model(problem, plan.mode, gain=K, settings=coarse_s) for K in gains]
+    fine_g = [models.model(problem, plan.mode, gain=K, settings=fine_s) for K in gains]
     fine = fine_g[0]
-    tight = problem.risk == "tight"
+    tight = settings.risk == "tight"
     cons, c = problem.constraints, problem.quantiles
     dt, k, M = plan.system.dt, plan.n_intervals, cons.n_constraints
 
@@ -288,7 +286,7 @@ def certify(problem, plan, substeps=None):
                            bounds, risk, tight)
     return Certificate(lower, bounds, risk, times, sampled_times, sampled_h, failure,
                        tuple(problem.constraint_names), tuple(cons.kinds), plan.mode, m,
-                       problem.risk, float(problem.p_safe))
+                       settings.risk, float(problem.p_safe))
 
 
 def _exact_terms(model, cons, mean, Sigma, Lambda, u):
@@ -312,8 +310,8 @@ def _failure(model, cons, c, problem, i, s, j, m, dt, mean, Sigma, Lambda, u, bo
              tight):
     """The :class:`Failure` of sub-interval ``s`` of interval ``i``, constraint ``j``, with
     the exact values sampled on the sub-interval."""
-    sub = models.model(problem.replace(substeps=m * FAILURE_SAMPLES, check=model.problem.check),
-                       model.mode, gain=model.gain)
+    sub = models.model(problem, model.mode, gain=model.gain,
+                       settings=model.settings.replace(substeps=m * FAILURE_SAMPLES))
     margin, sigma = _exact_terms(sub, cons, mean, Sigma, Lambda, u)
     seg = slice(s * FAILURE_SAMPLES, (s + 1) * FAILURE_SAMPLES + 1)
     taus = sub.certification_flow().tables.taus[seg]

@@ -907,7 +907,7 @@ def discrete_step(system, steps):
 _DISCRETE = {}
 
 
-def _discrete_function(system, substeps):
+def discrete_function(system, substeps):
     key = (system.signature, system.n_states, system.n_controls, substeps)
     if key not in _DISCRETE:
         _DISCRETE[key] = discrete_step(system, substeps * INTERNAL_STEPS)
@@ -938,7 +938,7 @@ class DiscreteNonlinearDynamics:
         self.K = None if K is None else as_array("K", K, shape=(system.n_controls,
                                                                  system.n_states))
         self.substeps = as_positive("substeps", substeps, integer=True)
-        self._step = _discrete_function(system, self.substeps)
+        self._step = discrete_function(system, self.substeps)
 
     def sensitivities(self, mean, u, length=None):
         """``(x, F, H, W)`` over ``length`` (:func:`discrete_step`).

@@ -20,6 +20,7 @@ from .errors import ProblemFileError, SymgbtError
 from .geometry import Box, Polytope
 from .problem import Problem
 from .sensing import Sensing, SensingRegion
+from .settings import CheckSettings
 from .systems import (
     ROBOTS,
     LinearSystem,
@@ -28,6 +29,7 @@ from .systems import (
     single_integrator,
     system_from_dict,
 )
+from .tasks import task_from_dict
 
 __all__ = ["problem_to_dict", "problem_from_dict", "load_toml"]
 
@@ -45,6 +47,8 @@ def problem_to_dict(problem):
     dict
     """
     a = problem.arguments()
+    a.update(substeps=problem.substeps, risk=problem.risk, barrier_rate=problem.barrier_rate,
+             check=problem.check, gains=problem.gains)
     out = {
         "system": a["system"].to_dict(),
         "start": a["start"].to_dict(),
@@ -65,6 +69,8 @@ def problem_to_dict(problem):
         out["sensing"] = a["sensing"].to_dict()
     if a["gains"] is not None:
         out["gains"] = [g if isinstance(g, float) else g.tolist() for g in a["gains"]]
+    if a["task"] is not None:         # the default task (reach the goal) is not written
+        out["task"] = a["task"].to_dict()
     return out
 
 
@@ -81,22 +87,30 @@ def problem_from_dict(data):
     Problem
     """
     vb = data.get("velocity_bounds")
+    system = system_from_dict(data["system"])
+    substeps = data.get("substeps", 10)
+    rate = data.get("barrier_rate")
+    if rate is not None and rate == substeps / system.dt:
+        rate = None                   # the default rate, which follows substeps
+    settings = CheckSettings(substeps=substeps, risk=data.get("risk", "uniform"),
+                             check=data.get("check", "barrier"), barrier_rate=rate,
+                             gains=data.get("gains"))
+    goal = Polytope.from_dict(data["goal"])
+    task = data.get("task")
     return Problem(
-        system_from_dict(data["system"]),
+        system,
         GaussianBelief.from_dict(data["start"]),
         [Polytope.from_dict(o) for o in data["obstacles"]],
-        Polytope.from_dict(data["goal"]),
+        goal,
         Polytope.from_dict(data["bounds"]),
         Polytope.from_dict(data["control_bounds"]),
         data["p_safe"],
         gain=data.get("gain"),
         velocity_bounds=None if vb is None else Polytope.from_dict(vb),
-        substeps=data.get("substeps", 10),
-        risk=data.get("risk", "uniform"),
-        barrier_rate=data.get("barrier_rate"),
-        check=data.get("check", "barrier"),
         sensing=None if data.get("sensing") is None else Sensing.from_dict(data["sensing"]),
-        gains=data.get("gains"),
+        settings=settings,
+        task=None if task is None else task_from_dict(task, goal, system.position,
+                                                      data["p_safe"]),
     )
 
 
@@ -348,8 +362,10 @@ class _Reader:
         planner = self.table("planner", data.get("planner", {}), "name, mode, time_limit, "
                              "seed and planner parameters")
         try:
+            gain = settings.pop("gain", None)
+            check = CheckSettings(**settings)
             problem = Problem(system, start, obstacles, goal, bounds, ubox, p_safe,
-                              velocity_bounds=vel, sensing=sensing, **settings)
+                              gain=gain, velocity_bounds=vel, sensing=sensing, settings=check)
             mode = planner.get("mode", "ct")
             try:
                 model = models.model(problem, mode)

@@ -23,6 +23,7 @@ from .belief import BeliefTrajectory
 from .errors import ArgumentError, ArgumentTypeError, DimensionError, ResultFileError, SymgbtError
 from .io import problem_from_dict, problem_to_dict
 from .sensing import Schedule
+from .settings import CheckSettings
 from .systems import LinearSystem, NonlinearSystem, system_from_dict
 
 __all__ = ["Plan", "PlanResult", "PlanStatus", "problem_digest"]
@@ -72,7 +73,10 @@ class Plan:
         sensing regions; None: the system's ``R`` at every one.
     gains : array_like, shape (k, m, n), optional
         The feedback gain of each interval, when the planner chose one per edge
-        (``Problem(gains=...)``); None: ``gain`` for every interval.
+        (``CheckSettings(gains=...)``); None: ``gain`` for every interval.
+    settings : CheckSettings, optional
+        How the plan was checked (its model's settings; ``substeps`` must agree); None for a
+        plan that does not say (then the problem's serve, with ``substeps``).
 
     Attributes
     ----------
@@ -91,7 +95,7 @@ class Plan:
     """
 
     def __init__(self, mode, system, gain, controls, belief, substeps=10, problem_digest=None,
-                 schedule=None, gains=None):
+                 schedule=None, gains=None, settings=None):
         if not isinstance(system, LinearSystem | NonlinearSystem):
             raise ArgumentTypeError(
                 f"system must be a LinearSystem or NonlinearSystem; got "
@@ -127,6 +131,39 @@ class Plan:
         self.schedule = schedule
         self._gains = None if gains is None else as_array(
             "gains", gains, shape=(k, system.n_controls, system.n_states))
+        if settings is not None:
+            if not isinstance(settings, CheckSettings):
+                raise ArgumentTypeError(f"settings must be a CheckSettings or None; got "
+                                        f"{type(settings).__name__}.", "settings")
+            if settings.substeps != self.substeps:
+                raise ArgumentError(f"settings must have the plan's substeps "
+                                    f"({self.substeps}); got {settings.substeps}.", "settings")
+        self._settings = settings
+
+    @property
+    def settings(self):
+        """How the plan was checked (:class:`~symgbt.CheckSettings`; the defaults with its
+        ``substeps`` when it does not say)."""
+        if self._settings is None:
+            return CheckSettings(substeps=self.substeps)
+        return self._settings
+
+    def settings_for(self, problem):
+        """The settings to judge the plan by on ``problem``: its own when it has them, else
+        the problem's with the plan's ``substeps``.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem.
+
+        Returns
+        -------
+        CheckSettings
+        """
+        if self._settings is not None:
+            return self._settings
+        return problem.settings.replace(substeps=self.substeps, gains=None)
 
     @property
     def gains(self):
@@ -189,7 +226,8 @@ class Plan:
         per = model.plan_gains(traj, gains)
         gain = per[0] if per is not None and len(per) else model.gain
         return cls(model.mode, model.system, gain, controls, traj, model.substeps,
-                   problem_digest(model.problem), model.schedule(controls), per)
+                   problem_digest(model.problem), model.schedule(controls), per,
+                   model.settings.replace(gains=None))
 
     @classmethod
     def from_controls(cls, problem, controls, mode="ct", gain=None):
@@ -257,6 +295,7 @@ class Plan:
             "schedule": None if self.schedule is None else [
                 None if R is None else np.asarray(R).tolist() for R in self.schedule.noises],
             "gains": None if self._gains is None else self._gains.tolist(),
+            "settings": None if self._settings is None else self._settings.to_dict(),
         }
 
     @classmethod
@@ -290,8 +329,10 @@ class Plan:
         sched = data.get("schedule")
         if sched is not None:
             sched = Schedule([None if R is None else np.array(R, dtype=float) for R in sched])
+        settings = data.get("settings")
+        settings = None if settings is None else CheckSettings.from_dict(settings)
         return cls(data["mode"], system, gain, controls, traj, data.get("substeps", 10),
-                   data.get("problem_digest"), sched, gains)
+                   data.get("problem_digest"), sched, gains, settings)
 
     def differences(self, problem):
         """The parts of ``problem`` that differ from the problem the plan was made for.

@@ -22,12 +22,14 @@ its result.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-from ._validation import as_choice, as_positive, as_probability, check_names
-from .barriers import CHECKS, RISKS, capacity, quantile_risk, risk_quantile, uniform_risk
+from ._validation import as_probability, check_names
+from .barriers import capacity, quantile_risk, risk_quantile, uniform_risk
 from .belief import GaussianBelief
-from .constraints import Constraints, GoalTest
+from .constraints import Constraints
 from .errors import (
     ArgumentError,
     ArgumentTypeError,
@@ -38,7 +40,9 @@ from .errors import (
 )
 from .geometry import Box, Polytope
 from .sensing import Sensing
+from .settings import SETTING_NAMES, CheckSettings
 from .systems import LinearSystem, NonlinearSystem, check_gain, lqr_gain
+from .tasks import ReachGoal, Task
 
 __all__ = ["Problem"]
 
@@ -70,27 +74,30 @@ class Problem:
         gain; see :class:`symgbt.models.DiscreteLTI`).
     velocity_bounds : Box, optional
         Keep-in bounds of the velocity components (the non-position states, in order).
-    substeps : int
-        Grid sub-steps ``m`` per measurement interval for the continuous-time check.
-    risk : {"uniform", "tight"}
-        Risk allocation: ``P_safe / M`` per constraint (the paper) or exactly the risk each
-        constraint needs, summed and compared with ``P_safe``.
+    substeps : int, optional
+        Deprecated (``settings=CheckSettings(substeps=...)``, :class:`symgbt.CheckSettings`);
+        accepted with a ``DeprecationWarning``, as are the four below.
+    risk : {"uniform", "tight"}, optional
+        Deprecated: ``CheckSettings(risk=...)``.
     barrier_rate : float, optional
-        ``λ`` of the barrier condition ``ḣ + λh ≥ 0``; ``1/δt = m/Δt`` by default.
-    check : {"barrier", "dense", "certified"}
-        ``"barrier"`` checks ``h ≥ 0`` and ``ḣ + λh ≥ 0`` at every grid point (the paper);
-        ``"dense"`` checks ``h ≥ 0`` only; ``"certified"`` proves ``h ≥ 0`` at every instant
-        of every sub-interval (docs/concepts, "The certified check"). The discrete-time
-        baseline always checks the measurement times.
+        Deprecated: ``CheckSettings(barrier_rate=...)``.
+    check : {"barrier", "dense", "certified"}, optional
+        Deprecated: ``CheckSettings(check=...)``.
+    gains : sequence, optional
+        Deprecated: ``CheckSettings(gains=...)``.
     sensing : Sensing, optional
         Where the sensor measures, and with which ``R`` (:class:`symgbt.Sensing`); the
         system's ``R`` at every measurement time by default.
-    gains : sequence, optional
-        Feedback gains the planners choose from, one per edge (sampled like a control).
-        Each is a positive number ``ρ``, the LQR gain with weights ``Q = I``, ``R = ρ I``
-        (continuous LQR for the continuous-time model, discrete LQR for the discrete-time
-        baseline), or an ``(m, n)`` matrix, a gain of the continuous-time controller (which
-        the discrete-time model refuses). None (default): one gain, ``gain``.
+    settings : CheckSettings, optional
+        How intervals are checked (sub-steps, risk allocation, check kind, barrier rate,
+        gain choices); the defaults of :class:`~symgbt.CheckSettings` by default. Gain
+        choices (``gains``) are positive numbers ``ρ``, the LQR gain with weights
+        ``Q = I``, ``R = ρ I`` (continuous LQR for the continuous-time model, discrete LQR
+        for the discrete-time baseline), or ``(m, n)`` matrices, gains of the
+        continuous-time controller (which the discrete-time model refuses).
+    task : Task, optional
+        What the robot must do (:mod:`symgbt.tasks`); reach ``goal`` keeping every
+        constraint (:class:`~symgbt.tasks.ReachGoal`) by default.
 
     Raises
     ------
@@ -107,11 +114,16 @@ class Problem:
         ``c(P_safe / M)`` for every constraint (uniform allocation).
     goal_test : GoalTest
         The goal condition at a measurement time.
+    settings : CheckSettings
+        How intervals are checked.
+    task : Task
+        What the robot must do.
     """
 
     def __init__(self, system, start, obstacles, goal, bounds, control_bounds, p_safe,
-                 gain=None, velocity_bounds=None, substeps=10, risk="uniform",
-                 barrier_rate=None, check="barrier", sensing=None, gains=None):
+                 gain=None, velocity_bounds=None, substeps=None, risk=None,
+                 barrier_rate=None, check=None, sensing=None, gains=None, settings=None,
+                 task=None):
         if not isinstance(system, LinearSystem | NonlinearSystem):
             raise ArgumentTypeError(
                 f"system must be a LinearSystem or NonlinearSystem; got "
@@ -154,6 +166,16 @@ class Problem:
             _check_polytope("velocity_bounds", velocity_bounds, nv)
         self.velocity_bounds = velocity_bounds
         self.p_safe = as_probability("p_safe", p_safe)
+        old = {k: v for k, v in (("substeps", substeps), ("risk", risk),
+                                 ("barrier_rate", barrier_rate), ("check", check),
+                                 ("gains", gains)) if v is not None}
+        if old:
+            warnings.warn(f"Problem({', '.join(f'{k}=' for k in old)}...) is deprecated: "
+                          f"the check settings live in settings=sg.CheckSettings("
+                          f"{', '.join(f'{k}=...' for k in old)}).", DeprecationWarning,
+                          stacklevel=2)
+        settings = _settings(settings, old)
+        gains = settings.gains
         if isinstance(system, NonlinearSystem):
             reference = system.check_linearization(start.mean, "start")
             if gains is not None:
@@ -167,27 +189,56 @@ class Problem:
             self.gain = reference
         else:
             self.gain = lqr_gain(system) if gain is None else check_gain(system, gain, "gain")
-        self.substeps = as_positive("substeps", substeps, integer=True)
-        self.risk = as_choice("risk", risk, RISKS)
-        self.check = as_choice("check", check, CHECKS)
-        self.barrier_rate = (self.substeps / system.dt if barrier_rate is None
-                             else as_positive("barrier_rate", barrier_rate))
+        if gains is not None:
+            settings = settings.replace(gains=_check_gains(system, gains))
+        self.settings = settings
         if sensing is not None:
             if not isinstance(sensing, Sensing):
                 raise ArgumentTypeError(f"sensing must be a Sensing or None; got "
                                         f"{type(sensing).__name__}.", "sensing")
             sensing.validate(system)
         self.sensing = sensing
-        self.gains = None if gains is None else _check_gains(system, gains)
         self.constraints = Constraints.build(
             system, self.obstacles, control_bounds=control_bounds, workspace=bounds,
             velocity_bounds=velocity_bounds,
         )
         M = self.constraints.n_constraints
         self.quantiles = np.full(M, risk_quantile(uniform_risk(self.p_safe, M)))
-        self.goal_test = GoalTest(goal, system.position, self.p_safe)
+        if task is None:
+            task = ReachGoal(goal, system.position, self.p_safe)
+        elif not isinstance(task, Task):
+            raise ArgumentTypeError(f"task must be a Task or None; got {type(task).__name__}.",
+                                    "task")
+        self.task = task
+        self.goal_test = ReachGoal(goal, system.position, self.p_safe).test
         self._check_goal()
         self._check_start()
+
+    # ---------------------------------------------------------------- settings
+    @property
+    def substeps(self):
+        """Grid sub-steps ``m`` per interval (:attr:`settings`)."""
+        return self.settings.substeps
+
+    @property
+    def risk(self):
+        """The risk allocation (:attr:`settings`)."""
+        return self.settings.risk
+
+    @property
+    def check(self):
+        """The kind of check (:attr:`settings`)."""
+        return self.settings.check
+
+    @property
+    def barrier_rate(self):
+        """``λ`` of the barrier condition, ``m/Δt`` unless set (:attr:`settings`)."""
+        return self.settings.rate(self.system.dt)
+
+    @property
+    def gains(self):
+        """The gain choices (:attr:`settings`), or None for one gain."""
+        return self.settings.gains
 
     # ---------------------------------------------------------------- derived
     @property
@@ -223,22 +274,25 @@ class Problem:
         return np.concatenate(lo), np.concatenate(hi)
 
     def replace(self, **changes):
-        """A copy of the problem with some constructor arguments changed.
+        """A copy of the problem with some constructor arguments or check settings changed.
 
         Parameters
         ----------
         **changes
-            Constructor arguments to change (``p_safe=0.05``, ``check="dense"``, ...).
+            Constructor arguments (``p_safe=0.05``, ``sensing=...``) or settings of
+            :class:`~symgbt.CheckSettings` (``check="dense"``, ``substeps=40``) to change. A
+            barrier rate left at its default follows ``substeps``.
 
         Returns
         -------
         Problem
         """
         args = self.arguments()
-        check_names("replace() got unknown arguments", changes, args)
+        check_names("replace() got unknown arguments", changes, list(args) + list(SETTING_NAMES))
+        new = {k: changes.pop(k) for k in SETTING_NAMES if k in changes}
         args.update(changes)
-        if "substeps" in changes and "barrier_rate" not in changes and self._default_rate:
-            args["barrier_rate"] = None
+        if new:
+            args["settings"] = args["settings"].replace(**new)
         return Problem(**args)
 
     def arguments(self):
@@ -251,12 +305,11 @@ class Problem:
         return dict(system=self.system, start=self.start, obstacles=self.obstacles,
                     goal=self.goal, bounds=self.bounds, control_bounds=self.control_bounds,
                     p_safe=self.p_safe, gain=self.gain, velocity_bounds=self.velocity_bounds,
-                    substeps=self.substeps, risk=self.risk, barrier_rate=self.barrier_rate,
-                    check=self.check, sensing=self.sensing, gains=self.gains)
+                    sensing=self.sensing, settings=self.settings, task=self._own_task())
 
-    @property
-    def _default_rate(self):
-        return self.barrier_rate == self.substeps / self.system.dt
+    def _own_task(self):
+        """The task if it is not the default one of the goal (which follows the goal)."""
+        return None if isinstance(self.task, ReachGoal) else self.task
 
     def __repr__(self):
         return (f"Problem(n={self.system.n_states}, obstacles={len(self.obstacles)}, "
@@ -309,26 +362,21 @@ class Problem:
                     "start")
 
 
+def _settings(settings, old):
+    """The problem's check settings: ``settings`` (defaults when None) with the deprecated
+    keyword arguments ``old`` applied."""
+    if settings is None:
+        settings = CheckSettings()
+    elif not isinstance(settings, CheckSettings):
+        raise ArgumentTypeError(f"settings must be a CheckSettings or None; got "
+                                f"{type(settings).__name__}.", "settings")
+    return settings.replace(**old) if old else settings
+
+
 def _check_gains(system, gains):
-    """The gain choices as a tuple of floats (LQR weights) and (m, n) arrays."""
-    if isinstance(gains, str | np.ndarray) and np.ndim(gains) != 3:
-        raise ArgumentTypeError(f"gains must be a sequence of LQR weights or gain matrices; "
-                                f"got {type(gains).__name__}.", "gains")
-    try:
-        items = list(gains)
-    except TypeError:
-        raise ArgumentTypeError(f"gains must be a sequence of LQR weights or gain matrices; "
-                                f"got {type(gains).__name__}.", "gains") from None
-    if not items:
-        raise ArgumentError("gains must hold at least one gain; got an empty sequence.",
-                            "gains")
-    out = []
-    for i, g in enumerate(items):
-        if np.ndim(g) == 0:
-            out.append(as_positive(f"gains[{i}]", g))
-        else:
-            out.append(check_gain(system, g, f"gains[{i}]"))
-    return tuple(out)
+    """The gain choices with their matrices checked against the system."""
+    return tuple(g if np.ndim(g) == 0 else check_gain(system, g, f"gains[{i}]")
+                 for i, g in enumerate(gains))
 
 
 def _check_polytope(name, value, dim):

@@ -96,8 +96,8 @@ class RefineResult:
     status : RefineStatus
         How it ended.
     problem : Problem
-        The problem the plan is checked against: the input problem, or with
-        ``allocation="optimal"`` the same with ``risk="tight"``.
+        The input problem (the plan's :attr:`~symgbt.Plan.settings` say how it was
+        checked: with ``allocation="optimal"``, ``risk="tight"``).
     allocation : ndarray or None, shape (k, M)
         The risk of every interval and constraint (``allocation="optimal"``).
     iterations : int
@@ -190,19 +190,27 @@ class Refiner:
         are checked with ``risk="tight"``).
     shortcuts : bool
         Try shortcuts over windows of intervals first (see :meth:`refine`).
+    settings : CheckSettings, optional
+        How the plans are checked (the model's, else the problem's); with
+        ``allocation="optimal"`` the same with ``risk="tight"``.
     """
 
     def __init__(self, problem, mode="ct", objective="length", allocation="fixed", gain=None,
-                 backend="auto", model=None, shortcuts=True):
+                 backend="auto", model=None, shortcuts=True, settings=None):
         if not isinstance(problem, Problem):
             raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
                                     "problem")
         self.objective = as_choice("objective", objective, OBJECTIVES)
         self.allocation = as_choice("allocation", allocation, ALLOCATIONS)
-        self.problem = problem.replace(risk="tight") if allocation == "optimal" else problem
+        self.problem = problem
+        if settings is None:
+            settings = problem.settings if model is None else model.settings
+        self.settings = settings.replace(risk="tight") if allocation == "optimal" else settings
         if model is None or allocation == "optimal":
-            model = models.model(self.problem, mode, gain=gain, backend=backend)
+            model = models.model(problem, mode, gain=gain, backend=backend,
+                                 settings=self.settings)
         self.model = model
+        model.require("refine", "plan", "a convex refinement")
         self.shortcuts = bool(shortcuts)
         self.model.affine_belief(0)               # refuses a model without one, early
         self._programs = {}
@@ -239,13 +247,11 @@ class Refiner:
         -------
         bool
         """
-        b = self.problem.start
-        x, S, L = b.mean, b.Sigma, b.Lambda
-        for u in controls:
-            if self.model.check(x, S, L, u) >= 0:
-                return False
-            x, S, L = (a.copy() for a in self.model.end)
-        return bool(self.problem.goal_test(x, S, L))
+        b, task = self.problem.start, self.problem.task
+        run = self.model.follow(b.mean, b.Sigma, b.Lambda, controls)
+        if run.failure is not None:
+            return False
+        return bool(task.accepting(task.along(run.beliefs, self.problem.system.dt)))
 
     def _program(self, k, optimal=False):
         key = (k, optimal)
@@ -422,23 +428,15 @@ class Refiner:
     def _beliefs(self, U):
         """``(Sigma, Lambda)`` at the start of every interval of ``U`` (None if it fails)."""
         b = self.problem.start
-        x, S, L = b.mean, b.Sigma, b.Lambda
-        out = []
-        for u in U:
-            out.append((S, L))
-            if self.model.check(x, S, L, u) >= 0:
-                return None
-            x, S, L = (a.copy() for a in self.model.end)
-        return out
+        run = self.model.follow(b.mean, b.Sigma, b.Lambda, U)
+        if run.failure is not None:
+            return None
+        return [(S, L) for _, S, L in run.beliefs[:-1]]
 
     @staticmethod
     def _window_ok(mdl, x, belief, controls):
         S, L = belief
-        for u in controls:
-            if mdl.check(x, S, L, u) >= 0:
-                return False
-            x, S, L = mdl.end
-        return True
+        return mdl.follow(x, S, L, controls).failure is None
 
     def _line_search(self, U, alloc, newU, new_alloc, steps=5):
         """The program's solution, or the first of the points halfway, a quarter of the way,
@@ -1029,9 +1027,9 @@ def refine(problem, plan, objective="length", allocation="fixed", max_iterations
         raise ArgumentTypeError(f"plan must be a Plan or PlanResult; got "
                                 f"{type(plan).__name__}.", "plan")
     plan.check_problem(problem, "the plan is refined on this problem")
-    designs = models.model_class(plan.mode, plan.system).designs_gains
+    designs = models.model_class(plan.mode, plan.system).can("designs_gains")
     ref = Refiner(problem, plan.mode, objective, allocation,
-                  gain=None if designs else plan.gain)
+                  gain=None if designs else plan.gain, settings=plan.settings_for(problem))
     if not ref.accepts(plan.controls):
         raise ArgumentError("plan must pass the model's check and the goal test to be "
                             "refined; it does not" + (" with risk='tight'" if allocation

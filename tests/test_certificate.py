@@ -213,7 +213,7 @@ def test_certified_check_refuses_negative_quantiles():
 
 def test_models_without_a_certificate_refuse_the_certified_check():
     class Uncertified(ContinuousLTI):
-        certifiable = False
+        capabilities = ContinuousLTI.capabilities - {"certify"}
         mode = "uncertified"
 
     p = sg.benchmarks.problem("env1")
@@ -237,12 +237,12 @@ def test_dense_check_misses_a_corner_that_the_certificate_catches():
     x0, S0, L0 = np.array([0.0, 0.0]), 0.01 * np.eye(2), 0.005 * np.eye(2)
     u = np.array([20.0, 0.0])                          # 10 units in one interval of 0.5 s
     dense = model(p.replace(check="dense"), "ct")
-    assert dense.check(x0, S0, L0, u) == -1            # the grid points are clear
+    assert dense.check(x0, S0, L0, u).valid            # the grid points are clear
     X, G, _, _ = _exact.interval(p.system, dense.gain, False, x0, S0, L0, u, 1000)
     inside = (X[:, 0] > 4) & (X[:, 0] < 6) & (X[:, 1] < 0.3) & (X[:, 1] > -3)
     assert inside.any()                                # ... but the mean crosses the box
     cert = model(p.replace(check="certified"), "ct")
-    assert cert.check(x0, S0, L0, u) == 0              # rejected, for the box
+    assert cert.check(x0, S0, L0, u).index == 0        # rejected, for the box
     assert cert.certify_interval(x0, S0, L0, u).lower[0, 0] < 0
 
 
@@ -305,8 +305,10 @@ def test_a_plan_of_the_certified_check_is_certified(env4_plans):
     b = p.start
     x, S, L = b.mean, b.Sigma, b.Lambda
     for u in plans["ct"].controls:
-        assert m.check(x, S, L, u) == -1
-        x, S, L = m.end_belief(x, S, L, u)
+        r = m.check(x, S, L, u)
+        assert r.valid
+        np.testing.assert_allclose(r.mean, m.end_belief(x, S, L, u)[0], atol=1e-10)
+        x, S, L = r.end
     assert "CERTIFIED" in cert.summary()
 
 

@@ -54,7 +54,9 @@ def test_plan_refined_from_the_command_line(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "refined from" in text
     res = sg.PlanResult.load(out / "plan.json")
-    assert res.solved and res.params["refine"] and res.problem.risk == "tight"
+    # the problem is the one asked; the plan says how it was checked
+    assert res.solved and res.params["refine"] and res.plan.settings.risk == "tight"
+    assert res.problem.risk == "uniform"
     assert res.cost < res.stats["unrefined_cost"]
     assert res.cost == pytest.approx(res.plan.length(), rel=1e-9)
 

@@ -78,11 +78,11 @@ def test_one_kernel_serves_every_gain(problem, result):
         b = plan.belief[k * m]
         g = int(np.flatnonzero(np.all(G == plan.gains[k], axis=(1, 2)))[0])
         for gain in (g, 1 - g):
-            model.check(b.mean, b.Sigma, b.Lambda, plan.controls[k], gain)
+            r = model.check(b.mean, b.Sigma, b.Lambda, plan.controls[k], gain, keep_end=True)
             ref = model.reference(b.mean, b.Sigma, b.Lambda, plan.controls[k], gain=gain)
             np.testing.assert_allclose(model._h, ref.h, atol=1e-9)
             np.testing.assert_allclose(model._cond, ref.condition, atol=1e-8)
-            np.testing.assert_allclose(model.end[2], ref.Lambda, atol=1e-10)
+            np.testing.assert_allclose(r.Lambda, ref.Lambda, atol=1e-10)
     assert model.kernel.name == name
 
 

@@ -47,10 +47,13 @@ def test_ct_checker_agrees_with_the_numpy_reference(system, check, rng):
     for mean, S, L, u in near_obstacle_intervals(p, 150, rng):
         ref = interval_reference(dyn, p.constraints, p.quantiles, mean, S, L, u,
                                  substeps=p.substeps, barrier_rate=p.barrier_rate, check=check)
-        v = chk.check(mean, S, L, u)
+        r = chk.check(mean, S, L, u, keep_end=True)
+        v = r.index
         assert v == reference_verdict(p, ref, check)
-        np.testing.assert_allclose(chk.end[0], ref.mean, atol=1e-10)
-        np.testing.assert_allclose(chk.end[1], ref.Sigma, atol=1e-10)
+        assert r.valid == (v == -1) and (r.name is None if r.valid else
+                                         r.name == p.constraint_names[v])
+        np.testing.assert_allclose(r.mean, ref.mean, atol=1e-10)
+        np.testing.assert_allclose(r.Sigma, ref.Sigma, atol=1e-10)
         verdicts.append(v)
     kinds = {chk.kinds[v] for v in verdicts if v >= 0}
     assert -1 in verdicts and "obstacle" in kinds  # both outcomes were exercised
@@ -61,7 +64,7 @@ def test_barrier_check_is_stricter_than_dense(rng):
     barrier, dense = model(p, "ct"), model(p.replace(check="dense"), "ct")
     n_strict = 0
     for mean, S, L, u in near_obstacle_intervals(p, 200, rng):
-        vb, vd = barrier.check(mean, S, L, u), dense.check(mean, S, L, u)
+        vb, vd = barrier.check(mean, S, L, u).index, dense.check(mean, S, L, u).index
         if vb == -1:
             assert vd == -1
         n_strict += vb >= 0 and vd == -1
@@ -72,8 +75,8 @@ def test_tight_risk_accepts_what_uniform_accepts(rng):
     p = sg.benchmarks.problem("env4")
     uni, tight = model(p, "ct"), model(p.replace(risk="tight"), "ct")
     for mean, S, L, u in near_obstacle_intervals(p, 200, rng):
-        if uni.check(mean, S, L, u) == -1:
-            assert tight.check(mean, S, L, u) == -1
+        if uni.check(mean, S, L, u).valid:
+            assert tight.check(mean, S, L, u).valid
             assert tight.kernel._result.risk.max() <= p.p_safe
 
 
@@ -90,10 +93,11 @@ def test_dt_checker_is_the_dt_model_at_measurement_times(system, rng):
     for mean, S, L, u in near_obstacle_intervals(p, 120, rng):
         b = sg.GaussianBelief(mean, S, L)
         S_prior, post = dtm.step(b, u)
-        v = chk.check(mean, S, L, u)
-        np.testing.assert_allclose(chk.end[0], post.mean, atol=1e-10)
-        np.testing.assert_allclose(chk.end[1], post.Sigma, atol=1e-10)
-        np.testing.assert_allclose(chk.end[2], post.Lambda, atol=1e-10)
+        r = chk.check(mean, S, L, u, keep_end=True)
+        v = r.index
+        np.testing.assert_allclose(r.mean, post.mean, atol=1e-10)
+        np.testing.assert_allclose(r.Sigma, post.Sigma, atol=1e-10)
+        np.testing.assert_allclose(r.Lambda, post.Lambda, atol=1e-10)
         # Independent evaluation: obstacles and keep-ins at t_k and t_{k+1} (Γ continuous),
         # control faces with K_d Λ⁺ K_dᵀ at t_k.
         hs = []
@@ -120,9 +124,9 @@ def test_dt_misses_a_wall_crossed_between_measurements():
                    sg.Box([0, 0], [50, 50]), sg.Box([-10, -10], [10, 10]), 0.1)
     b, u = p.start, np.array([10.0, 0.0])
     ct, dt = model(p, "ct"), model(p, "dt")
-    assert dt.check(b.mean, b.Sigma, b.Lambda, u) == -1
-    v = ct.check(b.mean, b.Sigma, b.Lambda, u)
-    assert v >= 0 and ct.kinds[v] == "obstacle"
+    assert dt.check(b.mean, b.Sigma, b.Lambda, u).valid
+    r = ct.check(b.mean, b.Sigma, b.Lambda, u)
+    assert r.reason == "constraint" and r.kind == "obstacle" == ct.kinds[r.index]
 
 
 def test_goal_test_bounds_the_exact_probability(rng):
@@ -198,10 +202,12 @@ def test_the_models_closed_loop_is_the_one_it_checks():
     U = np.array([[1.0, 2.0]])
     for mode in ("ct", "dt"):
         m = model(p, mode)
-        fb = m.feedback(U, 8)
+        loop = m.closed_loop(sg.Plan.from_model(m, U), 20)
+        fb = loop.controller
+        assert fb.held == m.can("held_feedback")
         fb.begin(0, d0)
         d, us = d0, []
-        for j in range(1, 9):
+        for j in range(1, 21):
             d, u = fb.step(j, d)
             us.append(u)
         s = p.system

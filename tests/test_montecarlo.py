@@ -59,10 +59,10 @@ def test_a_corner_cut_between_measurements():
                    sg.Box([0, 0], [50, 50]), sg.Box([-10, -10], [10, 10]), 0.1)
     u = np.array([[10.0, 0.0]])
     b = p.start
-    assert model(p, "dt").check(b.mean, b.Sigma, b.Lambda, u[0]) == -1
+    assert model(p, "dt").check(b.mean, b.Sigma, b.Lambda, u[0]).valid
     ct = model(p, "ct")
-    v = ct.check(b.mean, b.Sigma, b.Lambda, u[0])
-    assert v >= 0 and ct.kinds[v] == "obstacle"
+    r = ct.check(b.mean, b.Sigma, b.Lambda, u[0])
+    assert r.reason == "constraint" and ct.kinds[r.index] == "obstacle"
     for mode in ("dt", "ct"):
         plan = sg.Plan.from_controls(p, u, mode)
         rep = evaluate(p, plan, n_rollouts=3000, seed=1)

@@ -106,9 +106,10 @@ def test_kernel_matches_the_trajectory_and_a_numpy_barrier(unicycle_plan):
     for k in (0, 3, plan.n_intervals - 1):
         b = plan.belief[k * m]
         u = plan.controls[k]
-        assert model.check(b.mean, b.Sigma, b.Lambda, u) == -1
+        r = model.check(b.mean, b.Sigma, b.Lambda, u)
+        assert r.valid
         # the end belief after the update equals the trajectory's (compiled against SX VM)
-        for got, want in zip(model.end, (plan.belief.means[(k + 1) * m],
+        for got, want in zip(r.end, (plan.belief.means[(k + 1) * m],
                                          plan.belief.Sigma[(k + 1) * m],
                                          plan.belief.Lambda[(k + 1) * m])):
             np.testing.assert_allclose(got, want, atol=1e-11)
@@ -152,7 +153,7 @@ def test_constant_control_follows_the_unicycle_arc():
     b = problem.start
     th0 = b.mean[2]
     for v, w in ((5.0, 1.5), (2.0, -0.7), (3.0, 0.0)):
-        model.check(b.mean, b.Sigma, b.Lambda, np.array([v, w]))
+        r = model.check(b.mean, b.Sigma, b.Lambda, np.array([v, w]), keep_end=True)
         t = s.dt
         if w:
             arc = [v / w * (np.sin(th0 + w * t) - np.sin(th0)),
@@ -160,7 +161,7 @@ def test_constant_control_follows_the_unicycle_arc():
         else:
             arc = [v * t * np.cos(th0), v * t * np.sin(th0)]
         want = b.mean + np.array([*arc, w * t])
-        np.testing.assert_allclose(model.end[0], want, atol=1e-9)
+        np.testing.assert_allclose(r.mean, want, atol=1e-9)
 
 
 def test_riccati_gain_of_the_hot_path_equals_python_control():
@@ -191,7 +192,7 @@ def test_nonlinear_measurement_linearised_at_the_nominal():
     model = sg.models.model(problem, "ct")
     b = problem.start
     u = np.array([2.0, 0.3])
-    model.check(b.mean, b.Sigma, b.Lambda, u)
+    r = model.check(b.mean, b.Sigma, b.Lambda, u, keep_end=True)
     X, Sg, Lg, _ = sg.NonlinearBeliefDynamics(s).interval(b, u, model.interval_gain(b.mean, u),
                                                             problem.substeps, None)
     p = X[-1]
@@ -201,8 +202,8 @@ def test_nonlinear_measurement_linearised_at_the_nominal():
     Sinn = C @ Sg[-1] @ C.T + R
     Lk = Sg[-1] @ C.T @ np.linalg.inv(Sinn)
     IL = np.eye(3) - Lk @ C
-    np.testing.assert_allclose(model.end[1], IL @ Sg[-1] @ IL.T + Lk @ R @ Lk.T, atol=1e-10)
-    np.testing.assert_allclose(model.end[2], Lg[-1] + Lk @ Sinn @ Lk.T, atol=1e-10)
+    np.testing.assert_allclose(r.Sigma, IL @ Sg[-1] @ IL.T + Lk @ R @ Lk.T, atol=1e-10)
+    np.testing.assert_allclose(r.Lambda, Lg[-1] + Lk @ Sinn @ Lk.T, atol=1e-10)
     assert s.output_angles == (2,)
 
 

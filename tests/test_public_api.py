@@ -98,6 +98,7 @@ def test_no_keyword_argument_is_silently_ignored():
     assert takes == {
         "symgbt.Problem.replace", "symgbt.plan", "symgbt.planners.TreePlanner.set_params",
         "symgbt.planners.planner", "symgbt.montecarlo.MonteCarloReport",
+        "symgbt.CheckSettings.replace",
     }
     problem = sg.benchmarks.problem("env1")
     with pytest.raises(TypeError, match="unknown"):
@@ -119,6 +120,8 @@ def test_no_keyword_argument_is_silently_ignored():
         problem.replace(bogus=1)
     with pytest.raises(TypeError, match="unknown fields"):
         sg.montecarlo.MonteCarloReport(bogus=1)
+    with pytest.raises(TypeError, match="unknown settings"):
+        sg.CheckSettings().replace(bogus=1)
 
 
 def test_the_declared_python_has_what_the_package_imports():

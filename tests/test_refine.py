@@ -27,14 +27,16 @@ def solved():
 
 
 def accepted(p, plan):
-    """The model's own check on every interval and the goal test at the end."""
-    mdl = model(p, plan.mode)
+    """The model's own check (with the plan's settings) on every interval and the goal test
+    at the end."""
+    mdl = model(p, plan.mode, settings=plan.settings)
     b = p.start
     x, S, L = b.mean, b.Sigma, b.Lambda
     for u in plan.controls:
-        if mdl.check(x, S, L, u) >= 0:
+        r = mdl.check(x, S, L, u)
+        if not r.valid:
             return False
-        x, S, L = (a.copy() for a in mdl.end)
+        x, S, L = r.end
     return bool(p.goal_test(x, S, L))
 
 
@@ -127,11 +129,11 @@ def test_optimal_allocation_is_no_costlier_and_keeps_the_tight_check(solved, env
     fixed = refine(p, r)
     opt = refine(p, r, allocation="optimal")
     assert opt.cost <= fixed.cost + 1e-9
-    assert opt.problem.risk == "tight"
+    assert opt.plan.settings.risk == "tight" and opt.problem is p
     a = opt.allocation
     assert a.shape == (r.plan.n_intervals, p.n_constraints)
     assert np.all(a > 0) and np.all(a.sum(axis=1) <= p.p_safe * (1 + 1e-9))
-    assert accepted(opt.problem, opt.plan)
+    assert accepted(p, opt.plan)
     assert_keeps_its_chance_constraint(p, opt.plan)
 
 
@@ -180,11 +182,11 @@ def test_refine_in_the_planners(solved):
     assert plain.cost == pytest.approx(r.stats["unrefined_cost"], rel=1e-12)
     s = sg.plan(p, "sst", "ct", seed=3, stop=(FirstSolution() & IterationLimit(600))
                 | IterationLimit(20000), time_limit=None, refine=True, refine_allocation="optimal")
-    assert s.solved and s.problem.risk == "tight"
+    assert s.solved and s.plan.settings.risk == "tight" and s.problem is p
     assert len(s.stats["refinements"]) >= 1
     assert s.cost == pytest.approx(min(x["refined_cost"] for x in s.stats["refinements"]),
                                    rel=1e-12)
-    assert accepted(s.problem, s.plan)
+    assert accepted(p, s.plan)
 
 
 def test_bad_input_is_refused_clearly(solved):

@@ -73,10 +73,11 @@ def test_two_beliefs_at_a_vertex_and_the_more_certain_one_wins(detour_run):
             ok = True
             for m in path[at + 1:]:
                 for u in tree.edge_u[m, : tree.edge_k[m]]:
-                    if model.check(x, S, L, u) >= 0:
+                    res = model.check(x, S, L, u)
+                    if not res.valid:
                         ok = False
                         break
-                    x, S, L = (a.copy() for a in model.end)
+                    x, S, L = res.end
                 if not ok:
                     break
             assert not (ok and p.goal_test(x, S, L))

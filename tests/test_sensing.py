@@ -122,9 +122,9 @@ def test_kernel_and_reference_agree_with_and_without_a_measurement(detour, detou
         for k in (0, int(np.flatnonzero(~plan.measured)[0])):
             b = plan.belief[k * m]
             u = plan.controls[k]
-            model.check(b.mean, b.Sigma, b.Lambda, u)
+            r = model.check(b.mean, b.Sigma, b.Lambda, u, keep_end=True)
             ref = model.reference(b.mean, b.Sigma, b.Lambda, u)
-            for got, want in zip(model.end, (ref.mean, ref.Sigma, ref.Lambda)):
+            for got, want in zip(r.end, (ref.mean, ref.Sigma, ref.Lambda)):
                 np.testing.assert_allclose(got, want, atol=1e-10)
             np.testing.assert_allclose(model._h, ref.h, atol=1e-9)
 
@@ -147,15 +147,15 @@ def test_the_direct_route_is_rejected_only_in_the_dark():
         p = sg.benchmarks.detour(sensing=sensing)
         model = sg.models.model(p, "ct")
         x, S, L = p.start.mean, p.start.Sigma, p.start.Lambda
-        verdict = -1
+        r = None
         for u in direct:
-            verdict = model.check(x, S, L, u)
-            if verdict >= 0:
+            r = model.check(x, S, L, u)
+            if not r.valid:
                 break
-            x, S, L = (a.copy() for a in model.end)
-        assert (verdict >= 0) == rejected
+            x, S, L = r.end
+        assert (not r.valid) == rejected
         if rejected:
-            assert model.kinds[verdict] == "obstacle"
+            assert r.kind == "obstacle" == model.kinds[r.index]
         else:
             assert p.goal_test(x, S, L)
 

@@ -18,13 +18,24 @@ import numpy as np
 
 from ..errors import ArgumentError
 from ..systems import NonlinearSystem
-from ._base import AffineBelief, BeliefModel
+from ._base import (
+    CAPABILITIES,
+    AffineBelief,
+    BeliefMetric,
+    BeliefModel,
+    CheckResult,
+    Passage,
+    loewner_orders,
+)
+from ._loop import ClosedLoop, LTIClosedLoop
+from ._loop_nonlinear import NonlinearClosedLoop
 from .lti import ContinuousLTI, DiscreteLTI
 from .nonlinear import ContinuousNonlinear, DiscreteNonlinear
 
-__all__ = ["AffineBelief", "BeliefModel", "ContinuousLTI", "ContinuousNonlinear", "DiscreteLTI",
-           "DiscreteNonlinear",
-           "MODES", "model", "model_class", "plan_model"]
+__all__ = ["AffineBelief", "BeliefMetric", "BeliefModel", "CAPABILITIES", "CheckResult",
+           "ClosedLoop", "ContinuousLTI", "ContinuousNonlinear", "DiscreteLTI",
+           "DiscreteNonlinear", "LTIClosedLoop", "NonlinearClosedLoop", "Passage",
+           "MODES", "loewner_orders", "model", "model_class", "plan_model"]
 
 _MODELS = {cls.mode: cls for cls in (ContinuousLTI, DiscreteLTI)}
 _NONLINEAR = {cls.mode: cls for cls in (ContinuousNonlinear, DiscreteNonlinear)}
@@ -62,7 +73,7 @@ def model_class(mode, system=None):
         raise ArgumentError(f"mode must be one of {MODES}; got {mode!r}.", "mode") from None
 
 
-def plan_model(problem, plan, backend="auto"):
+def plan_model(problem, plan, backend="auto", settings=None):
     """The belief model a plan was made with: its mode, its gains (those it chose from, for
     a model with a fixed gain or a choice of them; a model that designs its gain on every
     interval designs them again, the same).
@@ -75,6 +86,9 @@ def plan_model(problem, plan, backend="auto"):
         A plan of it.
     backend : {"auto", "jit", "sx"}
         Kernel backend.
+    settings : CheckSettings, optional
+        How it checks; the plan's own, else the problem's with the plan's sub-steps
+        (:meth:`symgbt.Plan.settings_for`) by default.
 
     Returns
     -------
@@ -83,13 +97,15 @@ def plan_model(problem, plan, backend="auto"):
         The gain index of each interval in ``model.gains``.
     """
     cls = model_class(plan.mode, problem.system)
-    if cls.designs_gains:
-        return cls(problem, backend=backend), np.zeros(plan.n_intervals, dtype=np.int64)
+    settings = plan.settings_for(problem) if settings is None else settings
+    if cls.can("designs_gains"):
+        return (cls(problem, backend=backend, settings=settings),
+                np.zeros(plan.n_intervals, dtype=np.int64))
     gains, index = plan.gain_choices()
-    return cls(problem, gain=gains, backend=backend), index
+    return cls(problem, gain=gains, backend=backend, settings=settings.replace(gains=None)), index
 
 
-def model(problem, mode="ct", gain=None, backend="auto"):
+def model(problem, mode="ct", gain=None, backend="auto", settings=None):
     """The belief model of ``problem`` named by ``mode``.
 
     Building it is cheap: the compiled kernel is loaded on the first check. Call
@@ -106,9 +122,13 @@ def model(problem, mode="ct", gain=None, backend="auto"):
         LQR gain for ``"dt"``).
     backend : {"auto", "jit", "sx"}
         Backend of the compiled interval kernel.
+    settings : CheckSettings, optional
+        How it checks (sub-steps, risk, check kind, barrier rate, gain choices); the
+        problem's by default.
 
     Returns
     -------
     BeliefModel
     """
-    return model_class(mode, problem.system)(problem, gain=gain, backend=backend)
+    return model_class(mode, problem.system)(problem, gain=gain, backend=backend,
+                                             settings=settings)

@@ -7,10 +7,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._linalg import sqrt_psd
+from ..belief import bures2
 from ..errors import ArgumentError, ArgumentTypeError
 from ..problem import Problem
+from ..settings import CheckSettings
 
-__all__ = ["AffineBelief", "BeliefModel", "grid_verdict"]
+__all__ = ["AffineBelief", "BeliefMetric", "BeliefModel", "CAPABILITIES", "CheckResult",
+           "NO_GAIN", "Passage", "VALID", "grid_verdict", "loewner_orders"]
+
+#: :meth:`BeliefModel._check`'s verdict for a valid interval (else a constraint's index).
+VALID = -1
+#: Its verdict where no stabilising feedback gain exists on the interval.
+NO_GAIN = -2
 
 
 @dataclass(frozen=True)
@@ -90,19 +99,117 @@ class AffineBelief:
         return np.array(X)
 
 
+#: What a belief model can do (:attr:`BeliefModel.capabilities`), declared as data: callers
+#: ask :meth:`BeliefModel.can` and never probe for methods or compare mode names. Each maps
+#: to what it is, as error messages name it.
+CAPABILITIES = {
+    "certify": "a certified check (certify_interval, certification_flow: sg.certify)",
+    "refine": "a mean affine in the controls and covariances that do not depend on them "
+              "(affine_belief: sg.refine)",
+    "connect": "exact connections between two means (steering(...).connect: RRBT)",
+    "gain_choice": "a choice of feedback gains per edge (CheckSettings(gains=...))",
+    "designs_gains": "a gain designed on every interval (it takes no gain)",
+    "held_feedback": "a feedback computed at each measurement and held until the next",
+    "true_schedule": "a closed loop that measures where each rollout truly is "
+                     "(montecarlo schedule='true')",
+    "reference": "a numpy reference of its check on its grid (reference, taus)",
+}
+
+
+class CheckResult:
+    """The verdict of one interval check (:meth:`BeliefModel.check`).
+
+    Parameters
+    ----------
+    reason : {"valid", "constraint", "no_gain"}
+        Valid; a constraint violated; no stabilising feedback gain exists on the interval.
+    index : int
+        The violated constraint's index (``reason="constraint"``), else -1.
+    name, kind : str or None
+        The violated constraint's name and kind; ``kind="no_gain"`` for that reason.
+    mean, Sigma, Lambda : ndarray or None
+        The belief after the update at the interval's end, owned by the result (copies),
+        when the interval is valid (or when asked with ``keep_end``); None otherwise.
+    """
+
+    __slots__ = ("reason", "index", "name", "kind", "mean", "Sigma", "Lambda")
+
+    def __init__(self, reason, index=-1, name=None, kind=None, mean=None, Sigma=None,
+                 Lambda=None):
+        self.reason, self.index, self.name, self.kind = reason, index, name, kind
+        self.mean, self.Sigma, self.Lambda = mean, Sigma, Lambda
+
+    @property
+    def valid(self):
+        """Whether every constraint holds over the interval."""
+        return self.reason == "valid"
+
+    @property
+    def end(self):
+        """``(mean, Sigma, Lambda)`` after the update (None when invalid)."""
+        return None if self.mean is None else (self.mean, self.Sigma, self.Lambda)
+
+    def __repr__(self):
+        if self.valid:
+            return "CheckResult(valid)"
+        if self.reason == "constraint":
+            return f"CheckResult(violates {self.index}: {self.name})"
+        return f"CheckResult({self.reason})"
+
+
+class Passage:
+    """What :meth:`BeliefModel.follow` found along a sequence of intervals.
+
+    Parameters
+    ----------
+    beliefs : list of tuple
+        ``(mean, Sigma, Lambda)`` at the start of the first interval and after every valid
+        one (``done + 1`` entries for ``done`` valid intervals).
+    failure : CheckResult or None
+        The check of the first invalid interval.
+    progress : object
+        The task's progress after the last valid interval (None without a task).
+    reached : bool
+        Whether the task accepted at the end of the last valid interval (the passage stops
+        there).
+    """
+
+    __slots__ = ("beliefs", "failure", "progress", "reached")
+
+    def __init__(self, beliefs, failure, progress, reached):
+        self.beliefs, self.failure = beliefs, failure
+        self.progress, self.reached = progress, reached
+
+    @property
+    def done(self):
+        """Valid intervals followed."""
+        return len(self.beliefs) - 1
+
+    @property
+    def end(self):
+        """The belief after the last valid interval (the start when none is)."""
+        return self.beliefs[-1]
+
+
 class BeliefModel(ABC):
-    """A belief model of a problem: how beliefs evolve, are checked and are steered.
+    """A belief model of a problem: how beliefs evolve, are checked, steered, compared and
+    executed.
 
     A model owns everything that differs between models (continuous-time or discrete-time
-    checks, LTI or not, one gain or several): the feedback gain(s), the nominal over one or
-    several intervals, the steering control toward a sampled point, the interval check
-    (kernel call, verdict, belief after the update), the steady state and the feasibility
-    checks with their error messages, the belief along a plan, the interval's cost pieces,
-    and the controller the plan assumes in closed loop. The planners, :class:`~symgbt.Plan`,
-    :mod:`symgbt.montecarlo` and :mod:`symgbt.plotting` talk to a model and never ask which
+    checks, LTI or linearised, one gain or several, measured everywhere or in regions): the
+    feedback gain(s), the nominal over one or several intervals, the steering control toward
+    a sampled point, the interval check (:meth:`check`, a :class:`CheckResult`) and the loop
+    over intervals that planners and refinement share (:meth:`follow`), the steady state and
+    the feasibility checks with their error messages, the belief along a plan, the
+    interval's cost pieces, the distance and order between beliefs that the planners use,
+    and the closed loop the plan assumes (:meth:`closed_loop`, which Monte Carlo runs).
+    :attr:`capabilities` says what else it offers (certificates, refinement, exact
+    connections, ...). The planners, :class:`~symgbt.Plan`, :mod:`symgbt.montecarlo`,
+    refinement, certificates and :mod:`symgbt.plotting` talk to a model and never ask which
     one it is.
 
-    Subclasses set :attr:`mode`, the name that picks them in ``sg.plan(..., mode=...)``.
+    Subclasses set :attr:`mode`, the name that picks them in ``sg.plan(..., mode=...)``,
+    and :attr:`capabilities`.
 
     Parameters
     ----------
@@ -110,48 +217,98 @@ class BeliefModel(ABC):
         The problem.
     backend : {"auto", "jit", "sx"}
         Backend of the compiled interval kernel.
+    settings : CheckSettings, optional
+        How intervals are checked; the problem's (:attr:`Problem.settings`) by default.
 
     Attributes
     ----------
     problem : Problem
         The problem.
+    settings : CheckSettings
+        How the model checks (sub-steps, risk allocation, check kind, barrier rate).
     constraints : Constraints
         Its constraints (order, names and kinds).
     gain : ndarray, shape (m, n)
         The feedback gain of the controller the model assumes (the first of :attr:`gains`).
     gains : ndarray, shape (G, m, n)
         The gains a planner chooses from per edge (``G = 1`` for a fixed gain).
-    end : tuple of ndarray
-        The belief ``(mean, Sigma, Lambda)`` after the update at the end of the interval
-        last checked (views that the next check overwrites).
     """
 
     #: The name of the model (``plan.mode``).
     mode = None
-    #: Whether the model proves its intervals (:meth:`certify_interval`, ``check="certified"``).
-    certifiable = False
-    #: Whether its feedback is computed at each measurement and held until the next one
-    #: (else it acts continuously on the predicted estimate).
-    held_feedback = False
-    #: Whether it designs its own gain on every interval (then it takes no ``gain``).
-    designs_gains = False
+    #: What the model can do: keys of :data:`CAPABILITIES`.
+    capabilities = frozenset()
 
-    def __init__(self, problem, backend="auto"):
+    def __init__(self, problem, backend="auto", settings=None):
         if not isinstance(problem, Problem):
             raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
                                     "problem")
-        if problem.check == "certified" and not self.certifiable:
+        settings = problem.settings if settings is None else settings
+        if not isinstance(settings, CheckSettings):
+            raise ArgumentTypeError(f"settings must be a CheckSettings; got "
+                                    f"{type(settings).__name__}.", "settings")
+        if settings.check == "certified" and not self.can("certify"):
             raise ArgumentError(f"check must be 'barrier' or 'dense' for the {self.mode!r} "
-                                "belief model, which has no certified check; got "
-                                "'certified'.", "check")
+                                f"belief model {type(self).__name__}, which has no certified "
+                                f"check; got 'certified'.", "check")
         self.problem = problem
+        self.settings = settings
+        self.substeps = settings.substeps
         self.constraints = problem.constraints
+        self.quantiles = problem.quantiles
         self.backend = backend
+        names, kinds = self.constraints.names, self.constraints.kinds
+        self._failures = [CheckResult("constraint", j, names[j], kinds[j])
+                          for j in range(len(names))]
+        self._no_gain = CheckResult("no_gain", -1, "no stabilising feedback gain", "no_gain")
+
+    @classmethod
+    def can(cls, capability):
+        """Whether the model has a capability (a key of :data:`CAPABILITIES`).
+
+        Parameters
+        ----------
+        capability : str
+            The capability.
+
+        Returns
+        -------
+        bool
+        """
+        if capability not in CAPABILITIES:
+            raise ArgumentError(f"capability must be one of {sorted(CAPABILITIES)}; got "
+                                f"{capability!r}.", "capability")
+        return capability in cls.capabilities
+
+    @classmethod
+    def require(cls, capability, parameter, what):
+        """Raise a clear error unless the model has ``capability``.
+
+        Parameters
+        ----------
+        capability : str
+            The capability needed.
+        parameter : str
+            The parameter to name in the error.
+        what : str
+            What needs it (for the message).
+        """
+        if not cls.can(capability):
+            raise ArgumentError(f"{parameter} must be of a belief model with "
+                                f"{CAPABILITIES[capability].split(' (')[0]} for {what}; the "
+                                f"{cls.mode!r} model {cls.__name__} has none.", parameter)
 
     @property
     def kinds(self):
         """The kind of each constraint (``"obstacle"``, ``"workspace"``, ..., ``"control"``)."""
         return self.constraints.kinds
+
+    @property
+    def rejection_kinds(self):
+        """The kinds a check can fail by: the constraints' and, for a model that designs its
+        gains, ``"no_gain"``."""
+        kinds = list(dict.fromkeys(self.kinds))
+        return kinds + (["no_gain"] if self.can("designs_gains") else [])
 
     # ---------------------------------------------------------------- feasibility
     @abstractmethod
@@ -188,16 +345,15 @@ class BeliefModel(ABC):
         object
             Called as ``steer(mean, key, k, candidates, n_candidates, steer)``; returns the
             chosen control or None (see the LTI models); ``steer.reach`` is the largest
-            distance the mean can move in one edge of ``max_steps`` intervals. A steering
-            that can join two means exactly also has ``steer.connect(mean, target)``,
-            returning one control per interval, shape ``(k, m)``, or None; RRBT needs it.
+            distance the mean can move in one edge of ``max_steps`` intervals. A model with
+            the ``"connect"`` capability gives a steering with ``connect(mean, target)``,
+            returning one control per interval, shape ``(k, m)``, or None.
         """
 
     #: How many feedback gains the planner chooses from per edge (:attr:`gains`).
     n_gains = 1
 
-    @abstractmethod
-    def check(self, mean, Sigma, Lambda, u, gain=0):
+    def check(self, mean, Sigma, Lambda, u, gain=0, keep_end=False):
         """Check one measurement interval from a belief under a nominal control.
 
         Parameters
@@ -210,13 +366,79 @@ class BeliefModel(ABC):
             Nominal control.
         gain : int
             Which of the model's gains feeds back over the interval (``0 .. n_gains − 1``).
+        keep_end : bool
+            Give the belief at the interval's end also when the interval is invalid (where
+            the model computed it: not where no gain exists). Planners leave it off: a
+            rejected interval costs no copies.
 
         Returns
         -------
-        int
-            ``-1`` when valid, else the index of the violated constraint; :attr:`end`
-            then holds the belief after the update at the interval's end.
+        CheckResult
+            Valid with the belief after the update at the interval's end (copies the caller
+            owns), or the violated constraint, or ``"no_gain"``.
         """
+        r = self._check(mean, Sigma, Lambda, u, gain)
+        if r == VALID:
+            x, S, L = self._end
+            return CheckResult("valid", -1, None, None, x.copy(), S.copy(), L.copy())
+        failure = self._no_gain if r == NO_GAIN else self._failures[r]
+        if keep_end and r != NO_GAIN and self._end is not None:
+            x, S, L = self._end
+            return CheckResult(failure.reason, failure.index, failure.name, failure.kind,
+                               x.copy(), S.copy(), L.copy())
+        return failure
+
+    @abstractmethod
+    def _check(self, mean, Sigma, Lambda, u, gain):
+        """The check's verdict: :data:`VALID` (then ``self._end`` holds views of the belief
+        after the update, which the next check overwrites), the index of the violated
+        constraint, or :data:`NO_GAIN`."""
+
+    def follow(self, mean, Sigma, Lambda, controls, gain=0, task=None, progress=None,
+               t0=0.0):
+        """Check the intervals of ``controls`` in turn from a belief: the one loop over
+        intervals that the planners, refinement and certificates share.
+
+        Stops at the first invalid interval, or where the task accepts.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the first interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances there.
+        controls : sequence of ndarray, shape (m,)
+            One nominal control per interval.
+        gain : int
+            Which of the model's gains feeds back.
+        task : Task, optional
+            Advanced at every measurement time (:meth:`symgbt.tasks.Task.advance`).
+        progress : object, optional
+            The task's progress at the start.
+        t0 : float
+            Time of the first interval's start (for the task).
+
+        Returns
+        -------
+        Passage
+        """
+        beliefs = [(mean, Sigma, Lambda)]
+        dt = self.problem.system.dt
+        failure, reached = None, False
+        check = self.check
+        for i, u in enumerate(controls):
+            r = check(mean, Sigma, Lambda, u, gain)
+            if r.reason != "valid":
+                failure = r
+                break
+            mean, Sigma, Lambda = r.mean, r.Sigma, r.Lambda
+            beliefs.append((mean, Sigma, Lambda))
+            if task is not None:
+                progress = task.advance(progress, t0 + (i + 1) * dt, mean, Sigma, Lambda)
+                if task.accepting(progress):
+                    reached = True
+                    break
+        return Passage(beliefs, failure, progress, reached)
 
     @abstractmethod
     def interval_length(self, mean, u):
@@ -234,57 +456,9 @@ class BeliefModel(ABC):
         float
         """
 
-    def certify_interval(self, mean, Sigma, Lambda, u):
-        """Certified lower bounds of every constraint over one interval.
-
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances at the interval's start (after the previous update).
-        u : ndarray, shape (m,)
-            Nominal control.
-
-        Returns
-        -------
-        CertifiedOutput
-            Per sub-interval of the problem's grid, a lower bound of each ``h_j`` over it
-            (and with ``risk="tight"`` an upper bound of the total risk needed there).
-
-        Raises
-        ------
-        ArgumentError
-            When the model cannot prove its intervals (:attr:`certifiable` is False).
-        """
-        raise ArgumentError(f"plan must be of a belief model with a certified check; the "
-                            f"{self.mode!r} model has none.", "plan")
-
-    def affine_belief(self, n_intervals):
-        """The belief of an ``n_intervals``-interval plan from the start, affine in its
-        controls (for convex refinement).
-
-        Parameters
-        ----------
-        n_intervals : int
-            ``k``.
-
-        Returns
-        -------
-        AffineBelief
-
-        Raises
-        ------
-        ArgumentError
-            When the model's mean is not affine in the controls or its covariances depend
-            on them.
-        """
-        raise ArgumentError(f"plan must be of a belief model whose mean is affine in the "
-                            f"controls; the {self.mode!r} model is not, so it has no convex "
-                            f"refinement.", "plan")
-
     def end_belief(self, mean, Sigma, Lambda, u, gain=0):
-        """The belief after the update at the end of one interval.
+        """The belief after the update at the end of one interval, whether or not it is
+        valid.
 
         Parameters
         ----------
@@ -301,8 +475,172 @@ class BeliefModel(ABC):
         -------
         mean, Sigma, Lambda : ndarray
         """
-        self.check(mean, Sigma, Lambda, u, gain)
-        return tuple(a.copy() for a in self.end)
+        out = self.reference(mean, Sigma, Lambda, u, gain=gain)
+        return out.mean, out.Sigma, out.Lambda
+
+    @abstractmethod
+    def end_noise(self, mean, u):
+        """The measurement covariance at the end of an interval (None: no measurement).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        ndarray or None
+        """
+
+    @abstractmethod
+    def schedule(self, controls):
+        """The measurements of a plan at ``t_1 .. t_k``, decided by its nominal.
+
+        Parameters
+        ----------
+        controls : array_like, shape (k, m)
+            Nominal controls from the problem's start.
+
+        Returns
+        -------
+        Schedule or None
+            None when the problem has no sensing regions (the system's ``R`` everywhere).
+        """
+
+    # ---------------------------------------------------------------- beliefs compared
+    def metric(self, key_index, sample_cov):
+        """The distance between a node's belief and a sampled belief the planners use for
+        their nearest neighbour: Wasserstein-2 between ``N(x̄, Σ + Λ)`` and
+        ``N(s, S_s)`` on the sampled coordinates (:class:`BeliefMetric`).
+
+        Parameters
+        ----------
+        key_index : array_like of int
+            The sampled state indices.
+        sample_cov : ndarray, shape (ns, ns)
+            The sample's covariance.
+
+        Returns
+        -------
+        BeliefMetric
+        """
+        return BeliefMetric(key_index, sample_cov)
+
+    @staticmethod
+    def covariance_order(covs, cov, tol):
+        """The order between covariances that the planners' dominance uses: for each of
+        ``covs`` whether it is ⪰ ``cov`` and whether it is ⪯ ``cov`` (Loewner order, to
+        the relative tolerance ``tol``; :func:`loewner_orders`).
+
+        Parameters
+        ----------
+        covs : ndarray, shape (r, d, d)
+            Covariances.
+        cov : ndarray, shape (d, d)
+            The covariance they are compared with.
+        tol : float
+            Relative tolerance.
+
+        Returns
+        -------
+        over, under : ndarray of bool, shape (r,)
+        """
+        return loewner_orders(covs, cov, tol)
+
+    # ---------------------------------------------------------------- optional pieces
+    def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
+        """The interval of :meth:`check` by the numpy reference on the model's grid
+        (capability ``"dense_reference"``).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start.
+        u : ndarray, shape (m,)
+            Nominal control.
+        risk : {"uniform", "tight"}, optional
+            The settings' allocation by default; ``"tight"`` adds each constraint's
+            capacity and the risk needed per grid point.
+        gain : int
+            Which of the model's gains.
+
+        Returns
+        -------
+        IntervalOutput
+        """
+        self.require("dense_reference", "plan", "the barrier values on its grid")
+
+    @property
+    def taus(self):
+        """The times of the check's grid in one interval."""
+        return np.linspace(0.0, self.problem.system.dt, self.substeps + 1)
+
+    def certify_interval(self, mean, Sigma, Lambda, u):
+        """Certified lower bounds of every constraint over one interval (capability
+        ``"certify"``).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : ndarray, shape (m,)
+            Nominal control.
+
+        Returns
+        -------
+        CertifiedOutput
+            Per sub-interval of the settings' grid, a lower bound of each ``h_j`` over it
+            (and with ``risk="tight"`` an upper bound of the total risk needed there).
+        """
+        self.require("certify", "plan", "a certificate")
+
+    @classmethod
+    def certificate_settings(cls, settings):
+        """The settings a certificate of the model's plans proves with (capability
+        ``"certify"``): the plan's own by default.
+
+        Parameters
+        ----------
+        settings : CheckSettings
+            The plan's settings.
+
+        Returns
+        -------
+        CheckSettings
+        """
+        cls.require("certify", "plan", "a certificate")
+        return settings
+
+    def certification_flow(self):
+        """The model's belief between the grid points of one interval, for certificates
+        (capability ``"certify"``).
+
+        Returns
+        -------
+        CertificationFlow
+        """
+        self.require("certify", "plan", "a certificate")
+
+    def affine_belief(self, n_intervals):
+        """The belief of an ``n_intervals``-interval plan from the start, affine in its
+        controls (capability ``"refine"``, for convex refinement).
+
+        Parameters
+        ----------
+        n_intervals : int
+            ``k``.
+
+        Returns
+        -------
+        AffineBelief
+        """
+        self.require("refine", "plan", "a convex refinement")
 
     # ---------------------------------------------------------------- plans
     def plan_gains(self, trajectory, gains=None):
@@ -323,6 +661,16 @@ class BeliefModel(ABC):
         if self.n_gains == 1:
             return None
         return self.gains[self._gain_indices(gains, len(trajectory.controls))]
+
+    def _gain_indices(self, gains, k):
+        """The gain index of each of ``k`` intervals (zeros for a fixed gain)."""
+        if gains is None:
+            return np.zeros(k, dtype=np.int64)
+        g = np.asarray(gains, dtype=np.int64).reshape(-1)
+        if g.shape != (k,) or g.min(initial=0) < 0 or g.max(initial=0) >= self.n_gains:
+            raise ArgumentError(f"gains must hold one index in 0 .. {self.n_gains - 1} per "
+                                f"interval ({k}); got {np.asarray(gains).tolist()!r}.", "gains")
+        return g
 
     @abstractmethod
     def trajectory(self, controls, gains=None):
@@ -350,7 +698,7 @@ class BeliefModel(ABC):
 
         Parameters
         ----------
-        system : LinearSystem
+        system : LinearSystem or NonlinearSystem
             The system.
         gain : array_like, shape (m, n)
             The feedback gain.
@@ -395,28 +743,103 @@ class BeliefModel(ABC):
 
     # ---------------------------------------------------------------- closed loop
     @abstractmethod
-    def feedback(self, controls, fine_steps, gains=None):
-        """The controller the plan assumes, for the Monte-Carlo simulation.
+    def closed_loop(self, plan, fine_steps, true_schedule=False):
+        """The true closed loop the plan assumes: the system's SDE, its sensor, the robot's
+        filter and the model's controller, for Monte Carlo (:mod:`symgbt.montecarlo` only
+        runs it).
 
         Parameters
         ----------
-        controls : ndarray, shape (k, m)
-            The plan's nominal controls.
+        plan : Plan
+            A plan of this model.
         fine_steps : int
             Fine steps per measurement interval.
-        gains : array_like of int, shape (k,), optional
-            The gain index of each interval; 0 by default.
+        true_schedule : bool
+            Measure where each rollout truly is (capability ``"true_schedule"``) rather than
+            by the plan's schedule.
 
         Returns
         -------
-        object
-            ``begin(k, d)`` at the start of interval ``k``, ``step(j, d) -> (d, u)`` for
-            fine step ``j`` of it, and ``control(k, d)``, the control at ``t_k``; ``held``
-            says whether ``u`` is constant over an interval.
+        ClosedLoop
+            ``run(noise, tally)`` simulates a chunk of rollouts (see
+            :class:`symgbt.models.ClosedLoop`).
         """
 
     def __repr__(self):
         return f"{type(self).__name__}({self.problem!r})"
+
+
+
+
+class BeliefMetric:
+    """Wasserstein-2 between a node's belief ``N(x̄, Σ + Λ)`` and the sample ``N(s, S_s)`` on
+    the sampled coordinates, split for the planners' nearest-neighbour query: ``W2² =
+    |x̄ − s|² + constant(Σ, Λ)`` with the covariance part a constant of each node.
+
+    Parameters
+    ----------
+    key_index : array_like of int
+        The sampled state indices.
+    sample_cov : ndarray, shape (ns, ns)
+        The sample's covariance (zeros for point samples).
+    """
+
+    def __init__(self, key_index, sample_cov):
+        self.key_index = np.asarray(key_index, dtype=int)
+        ns = self.key_index.shape[0]
+        self.sample_cov = np.asarray(sample_cov, dtype=float).reshape(ns, ns)
+        self._point = not np.any(self.sample_cov)
+        self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
+        self._kx = np.ix_(self.key_index, self.key_index)
+
+    def constant(self, Sigma, Lambda):
+        """The covariance part of ``W2²`` (``tr Γ`` for point samples).
+
+        Parameters
+        ----------
+        Sigma, Lambda : ndarray, shape (n, n)
+            The node's covariances.
+
+        Returns
+        -------
+        float
+        """
+        G = (Sigma + Lambda)[self._kx]
+        if self._point:
+            return float(np.trace(G))
+        return float(bures2(G, self.sample_cov, root2=self._sample_root))
+
+
+def loewner_orders(covs, cov, tol):
+    """For each of ``covs`` (r, d, d): whether it is ⪰ ``cov`` and whether it is ⪯ ``cov`` in
+    the Loewner order, to the relative tolerance ``tol`` (of ``max(1, largest entry)``).
+
+    Parameters
+    ----------
+    covs : ndarray, shape (r, d, d)
+        Covariances.
+    cov : ndarray, shape (d, d)
+        The covariance they are compared with.
+    tol : float
+        Relative tolerance.
+
+    Returns
+    -------
+    over, under : ndarray of bool, shape (r,)
+    """
+    D = covs - cov
+    big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)), max(1.0, float(np.abs(cov).max())))
+    # |eigenvalues| <= d max|D_ij|: equal within the tolerance without an eigen-solve (the
+    # common case: beliefs at one place that share their covariance)
+    over = cov.shape[0] * np.abs(D).max(axis=(1, 2)) <= big
+    under = over.copy()
+    rest = np.flatnonzero(~over)
+    if rest.size:
+        Dr = D[rest]
+        ev = np.linalg.eigvalsh(0.5 * (Dr + np.swapaxes(Dr, 1, 2)))
+        over[rest] = ev[:, 0] >= -big[rest]
+        under[rest] = ev[:, -1] <= big[rest]
+    return over, under
 
 
 def grid_verdict(h, cond, cap, risk, barrier, p_safe):

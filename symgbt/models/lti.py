@@ -31,7 +31,6 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import linprog
 
-from .._linalg import exact_flow
 from ..barriers import quantile_risk, risk_quantile
 from ..belief import BeliefTrajectory
 from ..constraints import goal_risk
@@ -42,110 +41,24 @@ from ..kernels import CertificationFlow, IntervalKernel, certified_reference, in
 from ..sensing import Schedule
 from ..systems import check_gain, dlqr_gain, lqr_gain
 from ._base import AffineBelief, BeliefModel, grid_verdict
+from ._loop import LTIClosedLoop
 
 __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
-
-
-# --------------------------------------------------------------------------- closed loop
-class _Feedback:
-    """What the closed-loop controllers share: the nominal controls and ``u = ǔ_k − K d``.
-
-    ``d = x̂ − x̌`` is the deviation of the estimate from the nominal (error coordinates of
-    the Monte-Carlo simulation); ``d`` arrays hold one row per rollout.
-
-    Parameters
-    ----------
-    system : LinearSystem
-        The system.
-    gains : ndarray, shape (G, m, n)
-        The feedback gains.
-    index : ndarray of int, shape (k,)
-        The gain of each interval.
-    controls : ndarray, shape (k, m)
-        The nominal controls.
-    step : float
-        The fine time step.
-    fine_steps : int
-        Fine steps per interval.
-    """
-
-    held = False
-
-    def __init__(self, system, gains, index, controls, step, fine_steps):
-        self.controls = controls
-        self.index = index
-        self.gains_T = np.swapaxes(gains, 1, 2).copy()
-
-    def control(self, k, d):
-        """The control at ``t_k`` for deviations ``d`` (shape (c, n)); shape (c, m)."""
-        return self.controls[k] - d @ self.gains_T[self.index[k]]
-
-    def begin(self, k, d):
-        """Start interval ``k`` with the deviations ``d`` at ``t_k`` (after its update)."""
-        raise NotImplementedError
-
-    def step(self, j, d):
-        """``(d, u)`` at fine step ``j`` (1 .. fine_steps) of the interval, from ``d`` one
-        fine step earlier."""
-        raise NotImplementedError
-
-
-class ContinuousFeedback(_Feedback):
-    """``u(t) = ǔ_k − K d(t)`` on the continuously predicted estimate, ``ḋ = (A − BK) d``."""
-
-    def __init__(self, system, gains, index, controls, step, fine_steps):
-        super().__init__(system, gains, index, controls, step, fine_steps)
-        self.closed_T = [expm((system.A - system.B @ K) * step).T.copy() for K in gains]
-
-    def begin(self, k, d):
-        self._uk = self.controls[k]
-        g = self.index[k]
-        self._closed_T, self._gain_T = self.closed_T[g], self.gains_T[g]
-
-    def step(self, j, d):
-        d = d @ self._closed_T
-        return d, self._uk - d @ self._gain_T
-
-
-class HeldFeedback(_Feedback):
-    """``u_k = ǔ_k − K_d d_k`` computed at ``t_k`` after the update and held until ``t_{k+1}``;
-    then ``d(t_k + τ) = (Φ(τ) − Ψ(τ) K_d) d_k`` (exact from ``t_k``, so ``step`` ignores the
-    previous ``d``)."""
-
-    held = True
-
-    def __init__(self, system, gains, index, controls, step, fine_steps):
-        super().__init__(system, gains, index, controls, step, fine_steps)
-        n = system.n_states
-        D = np.empty((len(gains), fine_steps + 1, n, n))     # Φ(τ_j) − Ψ(τ_j) K_d
-        for j in range(fine_steps + 1):
-            P, Q, _ = exact_flow(system.A, system.B, np.zeros((n, n)), j * step)
-            D[:, j] = P - Q @ gains
-        self.held_T = np.swapaxes(D, 2, 3).copy()
-
-    def begin(self, k, d):
-        self._dk = d
-        self._u = self.control(k, d)
-        self._held_T = self.held_T[self.index[k]]
-
-    def step(self, j, d):
-        return self._dk @ self._held_T[j], self._u
 
 
 class _LTIModel(BeliefModel):
     """What the CT and DT models of an LTI system share."""
 
-    certifiable = True
-
     #: Name of the gain in messages.
     _gain_name = None
 
-    def __init__(self, problem, gain=None, backend="auto"):
-        super().__init__(problem, backend)
+    def __init__(self, problem, gain=None, backend="auto", settings=None):
+        super().__init__(problem, backend, settings)
         self.system = problem.system
-        if gain is None and problem.gains is not None:
-            Ks = [self._choice_gain(problem, g, i) for i, g in enumerate(problem.gains)]
-            self._gain_label = "every gain of problem.gains"
+        choices = self.settings.gains
+        if gain is None and choices is not None:
+            Ks = [self._choice_gain(problem, g, i) for i, g in enumerate(choices)]
+            self._gain_label = "every gain of the settings' gains"
         elif gain is None:
             Ks = [self._default_gain(problem)]
             self._gain_label = self._gain_name
@@ -156,7 +69,7 @@ class _LTIModel(BeliefModel):
         else:
             Ks = [check_gain(problem.system, gain, "gain", discrete=self._discrete)]
             self._gain_label = "the given gain"
-        if len(Ks) > 1 and problem.check == "certified":
+        if len(Ks) > 1 and self.settings.check == "certified":
             raise ArgumentError("check must be 'barrier' or 'dense' with several gains (the "
                                 "certified check takes one); got 'certified'.", "check")
         #: The belief dynamics of each gain the planner may choose (one for a fixed gain).
@@ -164,7 +77,6 @@ class _LTIModel(BeliefModel):
         self.dynamics = self.gain_dynamics[0]
         self.gains = np.array([d.K for d in self.gain_dynamics])
         self.gain = self.gains[0]
-        self.substeps = problem.substeps
         self.gain_tables = [self._grid_tables(d) for d in self.gain_dynamics]
         self.tables = self.gain_tables[0]
         self._gain_loaded = 0
@@ -177,7 +89,7 @@ class _LTIModel(BeliefModel):
                          np.ascontiguousarray(self._end_Psi[self._pos]))
         self._kernel = None
         self._cert = None
-        self.end = None
+        self._end = None
         # The nominal path of one interval: straight under a constant control when A = 0,
         # else the positions on the dense grid, P = T [x; u].
         s, pos = self.system, list(self.system.position)
@@ -240,16 +152,6 @@ class _LTIModel(BeliefModel):
         cat = lambda name: np.concatenate([getattr(q, name) for q in parts])  # noqa: E731
         return BeliefTrajectory(cat("times"), cat("means"), cat("Sigma"), cat("Lambda"),
                                 controls=controls, dynamics=dyn, t0=0.0)
-
-    def _gain_indices(self, gains, k):
-        """The gain index of each of ``k`` intervals (zeros for a fixed gain)."""
-        if gains is None:
-            return np.zeros(k, dtype=np.int64)
-        g = np.asarray(gains, dtype=np.int64).reshape(-1)
-        if g.shape != (k,) or g.min(initial=0) < 0 or g.max(initial=0) >= self.n_gains:
-            raise ArgumentError(f"gains must hold one index in 0 .. {self.n_gains - 1} per "
-                                f"interval ({k}); got {np.asarray(gains).tolist()!r}.", "gains")
-        return g
 
     # ---------------------------------------------------------------- sensing
     def schedule(self, controls):
@@ -388,7 +290,7 @@ class _LTIModel(BeliefModel):
         sig = np.min([control_spread(U, self.gains[g], st["Lambda"]) for g, st in steadies],
                      axis=0)
         ctrl = ~p.state_columns
-        if p.risk == "uniform":
+        if self.settings.risk == "uniform":
             c = p.quantiles[ctrl]
         else:
             c = np.full(len(gn), risk_quantile(p.p_safe / len(gn)))
@@ -446,14 +348,15 @@ class _LTIModel(BeliefModel):
             On the model's grid (:attr:`tables`).
         """
         p = self.problem
+        risk = self.settings.risk if risk is None else risk
         return interval_reference(self.gain_dynamics[gain], p.constraints, p.quantiles, mean,
-                                  Sigma, Lambda, u, risk=p.risk if risk is None else risk,
+                                  Sigma, Lambda, u, risk=risk,
                                   tables=self.gain_tables[gain], R=self.end_noise(mean, u),
                                   **self._check_settings())
 
     def _build_kernel(self):
         p = self.problem
-        k = IntervalKernel(self.dynamics, p.constraints, p.quantiles, risk=p.risk,
+        k = IntervalKernel(self.dynamics, p.constraints, p.quantiles, risk=self.settings.risk,
                            backend=self.backend, tables=self.tables,
                            gain_set=[(K, tab.Phi_cl) for K, tab in
                                      zip(self.gains[1:], self.gain_tables[1:])] or None,
@@ -466,12 +369,12 @@ class _LTIModel(BeliefModel):
         out = k._result
         self._h, self._cond = out.h, out.condition
         self._cap, self._risk = out.capacity, out.risk
-        self.end = (out.mean, out.Sigma, out.Lambda)
+        self._end = (out.mean, out.Sigma, out.Lambda)
         self._x, self._S, self._L, self._u = k.inputs
         n = self.system.n_states
         self._Sv, self._Lv = self._S.reshape(n, n), self._L.reshape(n, n)
         self._n_state = self.constraints.n_state
-        self._barrier = self.problem.check == "barrier"
+        self._barrier = self.settings.check == "barrier"
         self._p_safe = self.problem.p_safe
 
     def certification_flow(self):
@@ -491,7 +394,7 @@ class _LTIModel(BeliefModel):
         sub-steps, under the model's own feedback (held over the interval for ``"dt"``)."""
         p = self.problem
         return certified_reference(self.system, self.certification_flow(), p.constraints,
-                                   p.quantiles, mean, Sigma, Lambda, u, risk=p.risk)
+                                   p.quantiles, mean, Sigma, Lambda, u, risk=self.settings.risk)
 
     def affine_belief(self, n_intervals):
         if self.n_gains > 1:
@@ -530,15 +433,11 @@ class _LTIModel(BeliefModel):
             stack(Cc, (len(cp), m, m)), stack(Cd, (len(cp), m, m)) if rate is not None
             else None, rate, s.A, s.B, dense.Phi, dense.Psi, S + L)
 
-    def end_belief(self, mean, Sigma, Lambda, u, gain=0):
-        out = self.reference(mean, Sigma, Lambda, u, gain=gain)
-        return out.mean, out.Sigma, out.Lambda
-
     def prepare(self):
         if self._kernel is None:
             self._build_kernel()
 
-    def check(self, mean, Sigma, Lambda, u, gain=0):
+    def _check(self, mean, Sigma, Lambda, u, gain):
         if self._kernel is None:
             self._build_kernel()
         if gain != self._gain_loaded:
@@ -557,11 +456,10 @@ class _LTIModel(BeliefModel):
         return self._verdict()
 
     # ---------------------------------------------------------------- closed loop
-    def feedback(self, controls, fine_steps, gains=None):
-        controls = np.asarray(controls, float)
-        gains = self._gain_indices(gains, len(controls))
-        return self._feedback_type(self.system, self.gains, gains, controls,
-                                   self.system.dt / fine_steps, fine_steps)
+    def closed_loop(self, plan, fine_steps, true_schedule=False):
+        gains, index = plan.gain_choices()
+        return LTIClosedLoop(self.problem, plan, fine_steps, gains, index,
+                             held=self.can("held_feedback"), true_schedule=true_schedule)
 
 
 class ContinuousLTI(_LTIModel):
@@ -575,15 +473,24 @@ class ContinuousLTI(_LTIModel):
         Feedback gain; the problem's (continuous LQR by default).
     backend : {"auto", "jit", "sx"}
         Kernel backend.
+    settings : CheckSettings, optional
+        How intervals are checked; the problem's by default.
     """
 
     mode = "ct"
+    capabilities = frozenset({"certify", "refine", "connect", "gain_choice", "true_schedule",
+                              "reference"})
     _gain_name = "the continuous LQR gain"
     _discrete = False
 
     @classmethod
     def _default_gain(cls, problem):
         return problem.gain
+
+    @classmethod
+    def certificate_settings(cls, settings):
+        """The certified check on the plan's grid (every instant of every sub-interval)."""
+        return settings.replace(check="certified")
 
     def _choice_gain(self, problem, choice, i):
         if isinstance(choice, float):   # the LQR weights Q = I, R = ρ I
@@ -615,7 +522,8 @@ class ContinuousLTI(_LTIModel):
 
     def _affine_rate(self):
         # the barrier condition holds the certified check's h well-behaved between points too
-        return None if self.problem.check == "dense" else float(self.problem.barrier_rate)
+        st = self.settings
+        return None if st.check == "dense" else float(st.rate(self.system.dt))
 
     def _certification_flow(self):
         n = self.system.n_states
@@ -623,14 +531,12 @@ class ContinuousLTI(_LTIModel):
                                  np.eye(n), np.eye(n), self.gain.T.copy())
 
     def _check_settings(self):
-        p = self.problem
-        return dict(substeps=p.substeps, barrier_rate=p.barrier_rate, check=p.check)
+        st = self.settings
+        return dict(substeps=st.substeps, barrier_rate=st.rate(self.system.dt), check=st.check)
 
     def _verdict(self):
         return grid_verdict(self._h, self._cond, self._cap, self._risk, self._barrier,
                             self._p_safe)
-
-    _feedback_type = ContinuousFeedback
 
 
 class DiscreteLTI(_LTIModel):
@@ -644,10 +550,13 @@ class DiscreteLTI(_LTIModel):
         Discrete feedback gain; the discrete LQR gain with identity weights by default.
     backend : {"auto", "jit", "sx"}
         Kernel backend.
+    settings : CheckSettings, optional
+        How intervals are checked (its ``risk``); the problem's by default.
     """
 
     mode = "dt"
-    held_feedback = True
+    capabilities = frozenset({"certify", "refine", "connect", "gain_choice", "held_feedback",
+                              "true_schedule", "reference"})
     _gain_name = "the discrete LQR gain"
     _discrete = True
 
@@ -723,8 +632,6 @@ class DiscreteLTI(_LTIModel):
         if h0.min() < 0.0:
             return int(np.argmax(h0 < 0.0))
         return int(np.argmax(h1 < 0.0))
-
-    _feedback_type = HeldFeedback
 
 
 # --------------------------------------------------------------------------- steering

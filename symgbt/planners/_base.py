@@ -86,30 +86,32 @@ class _Search:
 
     def __init__(self, planner, problem, model, rng, sample_cov):
         s, b = problem.system, problem.start
-        self.problem, self.model, self.goal = problem, model, problem.goal_test
+        self.problem, self.model, self.task = problem, model, problem.task
         self.steer = model.steering(planner.max_steps)
         self.key_index = problem.sample_indices
         self.tree = BeliefTree(s.n_states, s.n_controls, planner.max_steps, self.key_index,
-                               sample_cov)
+                               sample_cov, metric=model.metric(self.key_index, sample_cov))
         self.root = self.tree.add(-1, b.mean, b.Sigma, b.Lambda, 0.0,
-                                  np.zeros((0, s.n_controls)))
+                                  np.zeros((0, s.n_controls)),
+                                  progress=self.task.start(b.mean, b.Sigma, b.Lambda))
         ulo, uhi = problem.control_bounds.bounding_box()
         self.stream = _Stream(rng, len(self.key_index), planner.n_candidates,
                               planner.max_steps, ulo, uhi, model.n_gains)
-        # Sampling: uniform over the sampled coordinates, or in the goal's part of the
-        # workspace (its bounding box, rejected into the goal polytope) with goal_bias.
+        # Sampling: uniform over the sampled coordinates, or in the task's target region's
+        # part of the workspace (its bounding box, rejected into the polytope) with goal_bias.
         lo, hi = problem.sample_bounds
         self.lo, self.span = lo, hi - lo
-        glo, ghi = problem.goal.intersect(problem.bounds).bounding_box()
+        target = self.task.target(0)
+        glo, ghi = target.intersect(problem.bounds).bounding_box()
         self.glo, self.gspan = glo, ghi - glo
-        self.goal_H, self.goal_g = problem.goal.unit_faces
+        self.goal_H, self.goal_g = target.unit_faces
         self.d = len(s.position)
         self.dt = s.dt
         self.state = SearchState(0, 1, math.inf, 0.0)
-        self.stats = {"rejected": {kind: 0 for kind in dict.fromkeys(model.kinds)}}
+        self.stats = {"rejected": {kind: 0 for kind in model.rejection_kinds}}
         self.best, self.best_cost, self.first, self.history = None, math.inf, None, []
         self.best_gains = None
-        self.closest = (self.goal.distance(b.mean), np.zeros((0, s.n_controls)),
+        self.closest = (self.task.distance(b.mean), np.zeros((0, s.n_controls)),
                         np.zeros(0, dtype=np.int64))
         self.t0 = time.perf_counter()
         self.deadline = None
@@ -118,7 +120,7 @@ class _Search:
         if planner.refine:
             objective = {"length": "length", "effort": "energy"}[planner.cost]
             self.refiner = Refiner(problem, model.mode, objective, planner.refine_allocation,
-                                   model=model)
+                                   model=model, settings=model.settings)
         self.refined, self.refined_cost, self.first_refined = None, math.inf, None
         self.refinements = []
 
@@ -155,7 +157,7 @@ class _Search:
 
     def note_closest(self, i):
         """A node that did not reach the goal: keep it when it is the closest so far."""
-        d = self.goal.distance(self.tree.mean[i])
+        d = self.task.distance(self.tree.mean[i], self.tree.progress[i])
         if d < self.closest[0]:
             self.closest = (d, *self.tree.edges_to(i))
 
@@ -328,20 +330,21 @@ class TreePlanner:
             return search.dt
         return float(u @ u) * search.dt
 
-    def _lower_bound(self, search, x):
-        """A lower bound of the cost from mean ``x`` to the goal (0 unless the cost is the
-        length: then the largest face violation, a lower bound of the distance)."""
+    def _lower_bound(self, search, x, progress=0):
+        """A lower bound of the cost from mean ``x`` to the task's acceptance (0 unless the
+        cost is the length: then the task's bound, for reaching a goal the largest face
+        violation, a lower bound of the distance)."""
         if self.cost != "length":
             return 0.0
-        return max(search.goal.distance(x), 0.0)
+        return search.task.lower_bound(x, progress)
 
     def _extend(self, search, i, key):
         """Propagate one edge from node ``i`` toward ``key``.
 
-        Returns ``(mean, Sigma, Lambda, cost, controls, reached, gain)`` of the new node
-        (``gain``: the index of the edge's feedback gain, drawn per iteration when the
-        problem has several), or None when no interval is valid; the caller decides
-        whether to add it.
+        Returns ``(mean, Sigma, Lambda, cost, controls, reached, gain, progress)`` of the new
+        node (``gain``: the index of the edge's feedback gain, drawn per iteration when the
+        model offers several; ``progress``: the task's), or None when no interval is valid;
+        the caller decides whether to add it.
         """
         st, tree, model = search.stream, search.tree, search.model
         k = int(st.steps[st.i])
@@ -350,26 +353,19 @@ class TreePlanner:
         u = search.steer(x, key, k, st.controls[st.i], self.n_candidates, self.steer)
         if u is None:
             return None
-        S, L = tree.Sigma[i], tree.Lambda[i]
-        cost = tree.cost[i]
-        done, reached = 0, False
-        rejected = search.stats["rejected"]
-        for _ in range(k):
-            c = self._interval_cost(search, x, u)
-            r = model.check(x, S, L, u, g)
-            if r >= 0:
-                rejected[model.kinds[r]] += 1
-                break
-            # copies: a failing next interval overwrites the kernel's outputs
-            x, S, L = (a.copy() for a in model.end)
-            cost += c
-            done += 1
-            if search.goal(x, S, L):
-                reached = True
-                break
-        if done == 0 or (done < k and not reached and not self.keep_prefix):
+        run = model.follow(x, tree.Sigma[i], tree.Lambda[i], (u,) * k, g, search.task,
+                           int(tree.progress[i]), tree.depth[i] * search.dt)
+        if run.failure is not None:
+            search.stats["rejected"][run.failure.kind] += 1
+        done = run.done
+        if done == 0 or (done < k and not run.reached and not self.keep_prefix):
             return None
-        return x, S, L, cost, np.repeat(u[None], done, axis=0), reached, g
+        cost = tree.cost[i]
+        for b in run.beliefs[:-1]:
+            cost += self._interval_cost(search, b[0], u)
+        x, S, L = run.end
+        return (x, S, L, cost, np.repeat(u[None], done, axis=0), run.reached, g,
+                run.progress)
 
     # ---------------------------------------------------------------- driver
     def solve(self, problem, mode="ct", seed=None, stop=None, time_limit=None,
@@ -414,7 +410,7 @@ class TreePlanner:
         if not isinstance(problem, Problem):
             raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
                                     "problem")
-        models.model_class(mode)
+        models.model_class(mode, problem.system)
         sample_cov = self._validate(problem)
         self._validate_extra(problem)
         stop = self._stop_condition(stop, time_limit, max_iterations)
@@ -442,8 +438,7 @@ class TreePlanner:
         model.prepare()
         search = _Search(self, problem, model, rng, sample_cov)
         stats, state, tree, st = search.stats, search.state, search.tree, search.stream
-        b = problem.start
-        if search.goal(b.mean, b.Sigma, b.Lambda):
+        if search.task.accepting(tree.progress[search.root]):
             search.record_solution(search.root, 0.0, elapsed=0.0)
         self._begin(search)
         stats["setup_time"] = time.perf_counter() - t_setup
@@ -478,7 +473,6 @@ class TreePlanner:
             memory_bytes=tree.nbytes, seed=seed_record, interrupted=interrupted,
         )
         stats.update(self._extra_stats(search))
-        result_problem = problem
         if search.refiner is not None:
             stats.update(refinements=search.refinements,
                          refine_time=sum(r["seconds"] for r in search.refinements),
@@ -490,7 +484,6 @@ class TreePlanner:
             if search.refined is not None and search.refined_cost < cost:
                 # (refinement holds one gain, so the refined plan has no gain choices)
                 controls, cost, gains = search.refined, search.refined_cost, None
-                result_problem = search.refiner.problem
                 if search.refiner.allocation == "optimal":
                     model = search.refiner.model
                     stats["allocation"] = search.refined_allocation.tolist()
@@ -510,7 +503,7 @@ class TreePlanner:
                 cost = self._plan_cost(plan)
         log.info("%s-%s: %s after %d iterations, %d nodes, %.3g s", mode, self.name, msg, it,
                  tree.n_alive, elapsed)
-        return self._result(status, plan, result_problem, mode, seed_record, stats, msg, cost)
+        return self._result(status, plan, problem, mode, seed_record, stats, msg, cost)
 
     def _plan_cost(self, plan):
         if self.cost == "length":

@@ -21,8 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._linalg import sqrt_psd
-from ..belief import bures2
+from ..models import BeliefMetric
 
 
 class BeliefTree:
@@ -40,19 +39,19 @@ class BeliefTree:
         Covariance of the samples (zeros for point samples).
     capacity : int
         Initial number of node slots.
+    metric : BeliefMetric, optional
+        The belief model's distance (:meth:`symgbt.models.BeliefModel.metric`);
+        Wasserstein-2 over ``key_index`` by default.
     """
 
     _FIELDS = ("mean", "Sigma", "Lambda", "key", "base", "parent", "cost", "depth",
-               "edge_u", "edge_k", "edge_g", "children", "alive", "active", "goal")
+               "edge_u", "edge_k", "edge_g", "children", "alive", "active", "goal", "progress")
 
-    def __init__(self, n, m, max_steps, key_index, sample_cov, capacity=256):
+    def __init__(self, n, m, max_steps, key_index, sample_cov, capacity=256, metric=None):
         self.n, self.m, self.max_steps = n, m, max_steps
         self.key_index = np.asarray(key_index, dtype=int)
-        ns = self.key_index.shape[0]
-        self.sample_cov = np.asarray(sample_cov, dtype=float).reshape(ns, ns)
-        self._point = not np.any(self.sample_cov)
-        self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
-        self._kx = np.ix_(self.key_index, self.key_index)
+        self.metric = BeliefMetric(key_index, sample_cov) if metric is None else metric
+        self.sample_cov = self.metric.sample_cov
         self.size = 0          # high-water mark of used slots
         self.n_alive = 0
         self.n_added = 0
@@ -78,6 +77,7 @@ class BeliefTree:
             "alive": np.zeros(cap, dtype=bool),
             "active": np.zeros(cap, dtype=bool),
             "goal": np.zeros(cap, dtype=bool),
+            "progress": np.zeros(cap, dtype=np.int64),
         }
         for name, arr in new.items():
             old = getattr(self, name, None)
@@ -87,7 +87,7 @@ class BeliefTree:
         self.capacity = cap
 
     def covariance_constant(self, Sigma, Lambda):
-        """The covariance part of ``W2²`` between a node and the sample distribution.
+        """The covariance part of the metric between a node and the sample distribution.
 
         Parameters
         ----------
@@ -98,12 +98,9 @@ class BeliefTree:
         -------
         float
         """
-        G = (Sigma + Lambda)[self._kx]
-        if self._point:
-            return float(np.trace(G))
-        return float(bures2(G, self.sample_cov, root2=self._sample_root))
+        return self.metric.constant(Sigma, Lambda)
 
-    def add(self, parent, mean, Sigma, Lambda, cost, controls, gain=0):
+    def add(self, parent, mean, Sigma, Lambda, cost, controls, gain=0, progress=0):
         """Add a node; returns its index.
 
         Parameters
@@ -120,6 +117,8 @@ class BeliefTree:
             Nominal controls of the edge from the parent (``k = 0`` for the root).
         gain : int
             The index of the edge's feedback gain.
+        progress : int
+            The task's progress at the node.
 
         Returns
         -------
@@ -144,6 +143,7 @@ class BeliefTree:
         self.edge_k[i] = k
         self.edge_u[i, :k] = controls
         self.edge_g[i] = gain
+        self.progress[i] = progress
         self.children[i] = 0
         self.alive[i] = self.active[i] = True
         self.goal[i] = False

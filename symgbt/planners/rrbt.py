@@ -53,8 +53,9 @@ from collections import deque
 import numpy as np
 
 from ..errors import ArgumentError
+from ..models import loewner_orders
 from ._base import TreePlanner
-from .sst import _orders, check_dominance_tol
+from .sst import check_dominance_tol
 
 __all__ = ["RRBT", "dominates", "DOMINANCE_TOLERANCE"]
 
@@ -87,8 +88,8 @@ def dominates(cost_a, Sigma_a, Lambda_a, cost_b, Sigma_b, Lambda_b, tol=DOMINANC
     """
     if cost_a > cost_b:
         return False
-    under_S = _orders(np.asarray(Sigma_a, float)[None], np.asarray(Sigma_b, float), tol)[1]
-    under_L = _orders(np.asarray(Lambda_a, float)[None], np.asarray(Lambda_b, float), tol)[1]
+    under_S = loewner_orders(np.asarray(Sigma_a, float)[None], np.asarray(Sigma_b, float), tol)[1]
+    under_L = loewner_orders(np.asarray(Lambda_a, float)[None], np.asarray(Lambda_b, float), tol)[1]
     return bool(under_S[0] and under_L[0])
 
 
@@ -171,10 +172,10 @@ class RRBT(TreePlanner):
 
     # ---------------------------------------------------------------- set-up
     def _begin(self, search):
-        if not hasattr(search.steer, "connect"):
+        if not search.model.can("connect"):
             raise ArgumentError(f"planner 'rrbt' needs a belief model that joins two means "
                                 f"exactly (steering with connect); the {search.model.mode!r} "
-                                f"model's steering has none.", "planner")
+                                f"model {type(search.model).__name__} has none.", "planner")
         p = search.problem
         graph = search.graph = _Graph(p.system.n_states, search.key_index)
         graph.add_vertex(p.start.mean)
@@ -206,13 +207,13 @@ class RRBT(TreePlanner):
         edge = self._extend(search, i, key)
         if edge is None:
             return
-        x, S, L, cost, controls, reached, g = edge
+        x, S, L, cost, controls, reached, g, progress = edge
         v = graph.vertex[i]
         w = graph.add_vertex(x)
         e = graph.add_edge(v, w, controls, g)
         graph.edge_cost[e] = cost - tree.cost[i]
         queue = deque()
-        self._arrive(search, i, e, S, L, cost, reached, queue)
+        self._arrive(search, i, e, S, L, cost, progress, queue)
         for n in list(graph.nodes[v]):
             if n != i:
                 self._push(search, n, e, queue)
@@ -259,43 +260,47 @@ class RRBT(TreePlanner):
             search.counts["bounded"] += 1
             return
         search.counts["propagations"] += 1
-        x, S, L = graph.means[src], tree.Sigma[n], tree.Lambda[n]
-        rejected = search.stats["rejected"]
-        ec = 0.0
-        for u in controls:
-            if not known:
-                ec += self._interval_cost(search, x, u)
-            r = model.check(x, S, L, u, g)
-            if r >= 0:
-                rejected[model.kinds[r]] += 1
-                return
-            x, S, L = model.end
+        run = model.follow(graph.means[src], tree.Sigma[n], tree.Lambda[n], controls, g)
+        if run.failure is not None:
+            search.stats["rejected"][run.failure.kind] += 1
+            return
         if not known:
+            ec = 0.0
+            for b, u in zip(run.beliefs[:-1], controls):
+                ec += self._interval_cost(search, b[0], u)
             graph.edge_cost[e] = known = ec
         cost = tree.cost[n] + known
         if self.bound and cost + self._lower_bound(search, graph.means[dst]) >= best:
             search.counts["bounded"] += 1
             return
-        S, L = S.copy(), L.copy()
-        self._arrive(search, n, e, S, L, cost, search.goal(graph.means[dst], S, L), queue)
+        _, S, L = run.end
+        # the task advances at the edge's end, at the vertex's mean (the edge joins it
+        # exactly)
+        task = search.task
+        progress = task.advance(int(tree.progress[n]), (tree.depth[n] + len(controls))
+                                * search.dt, graph.means[dst], S, L)
+        self._arrive(search, n, e, S, L, cost, progress, queue)
 
-    def _arrive(self, search, parent, e, S, L, cost, reached, queue):
-        """A belief reaching the end of edge ``e`` from node ``parent``: keep it unless a node
-        there dominates it; remove the nodes it dominates."""
-        tree, graph = search.tree, search.graph
+    def _arrive(self, search, parent, e, S, L, cost, progress, queue):
+        """A belief reaching the end of edge ``e`` from node ``parent`` in the task's
+        ``progress``: keep it unless a node there dominates it; remove the nodes it
+        dominates."""
+        tree, graph, order = search.tree, search.graph, search.model.covariance_order
         _, dst, controls, g = graph.edges[e]
         here = np.array(graph.nodes[dst], dtype=np.int64)
         beaten = np.zeros(0, dtype=np.int64)
         if here.size:
             tol = self.dominance_tol
-            overS, underS = _orders(tree.Sigma[here], S, tol)
-            overL, underL = _orders(tree.Lambda[here], L, tol)
+            same = search.task.comparable(tree.progress[here], progress)
+            overS, underS = order(tree.Sigma[here], S, tol)
+            overL, underL = order(tree.Lambda[here], L, tol)
             c = tree.cost[here]
-            if np.any((c <= cost) & underS & underL):
+            if np.any((c <= cost) & underS & underL & same):
                 search.counts["discarded"] += 1
                 return
-            beaten = here[(cost <= c) & overS & overL]
-        j = tree.add(parent, graph.means[dst], S, L, cost, controls, g)
+            beaten = here[(cost <= c) & overS & overL & same]
+        reached = search.task.accepting(progress)
+        j = tree.add(parent, graph.means[dst], S, L, cost, controls, g, progress)
         graph.attach(j, dst)
         if beaten.size:
             ancestors = set(tree.path(j))

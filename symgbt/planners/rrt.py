@@ -66,8 +66,8 @@ class RRT(TreePlanner):
         edge = self._extend(search, i, key)
         if edge is None:
             return
-        x, S, L, cost, controls, reached, g = edge
-        j = tree.add(i, x, S, L, cost, controls, g)
+        x, S, L, cost, controls, reached, g, progress = edge
+        j = tree.add(i, x, S, L, cost, controls, g, progress)
         if reached:
             tree.mark_goal(j)
             search.record_solution(j, cost)

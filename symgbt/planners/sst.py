@@ -32,30 +32,13 @@ import numpy as np
 from .._linalg import sqrt_psd
 from ..belief import bures2
 from ..errors import ArgumentError
+from ..models import loewner_orders
 from ._base import TreePlanner
 
 __all__ = ["SST", "dominates", "check_dominance_tol"]
 
 #: Relative tolerance of the covariance order in :func:`dominates` (and SST's default).
 DOMINANCE_TOLERANCE = 1e-3
-
-
-def _orders(covs, cov, tol):
-    """For each of ``covs`` (r, ns, ns): whether it is ⪰ ``cov`` and whether it is ⪯ ``cov``
-    in the Loewner order, to the relative tolerance ``tol`` (as :func:`dominates`)."""
-    D = covs - cov
-    big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)), max(1.0, float(np.abs(cov).max())))
-    # |eigenvalues| <= ns max|D_ij|: equal within the tolerance without an eigen-solve (the
-    # common case: beliefs at one place that share their covariance)
-    over = cov.shape[0] * np.abs(D).max(axis=(1, 2)) <= big
-    under = over.copy()
-    rest = np.flatnonzero(~over)
-    if rest.size:
-        Dr = D[rest]
-        ev = np.linalg.eigvalsh(0.5 * (Dr + np.swapaxes(Dr, 1, 2)))
-        over[rest] = ev[:, 0] >= -big[rest]
-        under[rest] = ev[:, -1] <= big[rest]
-    return over, under
 
 
 def check_dominance_tol(value):
@@ -94,7 +77,7 @@ def dominates(cost_a, cov_a, cost_b, cov_b, tol=DOMINANCE_TOLERANCE):
     """
     if cost_a > cost_b:
         return False
-    under = _orders(np.asarray(cov_a, float)[None], np.asarray(cov_b, float), tol)[1]
+    under = loewner_orders(np.asarray(cov_a, float)[None], np.asarray(cov_b, float), tol)[1]
     return bool(under[0])
 
 
@@ -228,8 +211,9 @@ class SST(TreePlanner):
         edge = self._extend(search, i, key)
         if edge is None:
             return
-        x, S, L, cost, controls, reached, g = edge
-        if self.bound and cost + self._lower_bound(search, x) >= search.state.best_cost:
+        x, S, L, cost, controls, reached, g, progress = edge
+        if self.bound and cost + self._lower_bound(search, x, progress) >= \
+                search.state.best_cost:
             search.counts["bounded"] += 1
             return
         cov = (S + L)[search.kx]
@@ -237,13 +221,17 @@ class SST(TreePlanner):
         if w >= 0:
             reps = np.array([r for r in wit.reps[w] if tree.alive[r]], dtype=np.int64)
             # the representatives against the new node, both ways, in one batch
-            over, under = _orders(self._covs(search, reps), cov, self.dominance_tol)
+            over, under = search.model.covariance_order(self._covs(search, reps), cov,
+                                                        self.dominance_tol)
+            if len(reps):       # the task says which progress may stand for which
+                same = search.task.comparable(tree.progress[reps], progress)
+                over, under = over & same, under & same
             rc = tree.cost[reps]
             if np.any((rc <= cost) & under):          # one is no costlier, no more uncertain
                 search.counts["discarded"] += 1
                 return
             beaten = (cost <= rc) & over
-        j = tree.add(i, x, S, L, cost, controls, g)
+        j = tree.add(i, x, S, L, cost, controls, g, progress)
         if w < 0:
             self._new_witness(search, j)
         else:

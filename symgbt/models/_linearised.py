@@ -1,0 +1,291 @@
+"""What the belief models of nonlinear systems compute beside their checks: the interval's
+LQR gain by compiled Newton–Kleinman iterations, the nominal path's length, and the steering
+(candidate controls rolled out over every edge length in one compiled function, one
+Gauss–Newton step on the linearised reach of the sample).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..geometry import Box
+from ..kernels import bind_buffers, compiled_function, signature
+from .lti import control_spread
+
+__all__ = ["LinearisedSteering", "NewtonGain", "Buffered", "length_function"]
+
+
+def _rk4(f, x, u, h, steps):
+    for _ in range(steps):
+        k1 = f(x, u)
+        k2 = f(x + 0.5 * h * k1, u)
+        k3 = f(x + 0.5 * h * k2, u)
+        k4 = f(x + h * k3, u)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def _control_spread_along(model, intervals):
+    """The largest spread ``sqrt(βⱼᵀKΛKᵀβⱼ)`` of the feedback's control along each face of
+    ``U`` over ``intervals`` intervals from the start under ``u_ref`` and under the centre of
+    ``U``'s bounding box (the system's ``R`` at every measurement). The spread grows with
+    the speed for a wheeled robot; at the corners of ``U`` it would leave no room to turn,
+    so the steering box is a compromise and the check has the last word."""
+    s, p = model.system, model.problem
+    dyn = model.dynamics
+    U = p.control_bounds
+    lo, hi = U.bounding_box()
+    sig = np.zeros(len(U.unit_faces[1]))
+    for u in (s.u_ref, 0.5 * (lo + hi)):
+        b = p.start
+        for _ in range(intervals):
+            K = s.gain_at(b.mean, u)
+            if K is None:
+                break
+            _, _, L, b = dyn.interval(b, u, K, model.substeps)
+            sig = np.maximum(sig, control_spread(U, K, L))
+    return sig
+
+
+#: Newton–Kleinman iterations of the compiled gain (quadratic convergence from the last
+#: interval's gain; the residual test decides).
+_NEWTON_ITERATIONS = 4
+
+
+def _newton_gain(system, iterations):
+    """``(x, u, K0, Qx, Ru) -> (K, residual, minor)``: Newton–Kleinman on the Riccati equation
+    of the linearisation at ``(x, u)`` from ``K0``: solve ``A_clᵀP + PA_cl + Qx + KᵀRuK = 0``
+    (``A_cl = A − BK``, as a linear system in ``vec P``), then ``K = Ru⁻¹BᵀP``. ``residual``
+    is the largest Riccati residual over ``1 + max|P|``, ``minor`` the smallest leading
+    principal minor of ``P`` (all positive: ``P ≻ 0``)."""
+    n, m = system.n_states, system.n_controls
+    x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+    K0, Qx, Ru = ca.SX.sym("K0", m, n), ca.SX.sym("Qx", n, n), ca.SX.sym("Ru", m, m)
+    _, A, B = system.linearization(x, u)
+    Ri = ca.inv(Ru)
+    eye = ca.DM.eye(n)
+    K = K0
+    P = None
+    for _ in range(iterations):
+        Acl = A - ca.mtimes(B, K)
+        M = Qx + ca.mtimes(ca.mtimes(K.T, Ru), K)
+        lyap = ca.kron(eye, Acl.T) + ca.kron(Acl.T, eye)
+        P = ca.reshape(ca.solve(lyap, -ca.vec(M)), n, n)
+        P = 0.5 * (P + P.T)
+        K = ca.mtimes(ca.mtimes(Ri, B.T), P)
+    res = (ca.mtimes(A.T, P) + ca.mtimes(P, A)
+           - ca.mtimes(ca.mtimes(ca.mtimes(P, B), Ri), ca.mtimes(B.T, P)) + Qx)
+    scale = 1 + ca.mmax(ca.fabs(P))
+    minors = [ca.det(P[:i, :i]) for i in range(1, n + 1)]
+    return ca.Function("newton_gain", [x, u, K0, Qx, Ru],
+                       [K, ca.mmax(ca.fabs(res)) / scale, ca.mmin(ca.vertcat(*minors))],
+                       ["x", "u", "K0", "Qx", "Ru"], ["K", "residual", "minor"], {"cse": True})
+
+
+class NewtonGain:
+    """The compiled :func:`_newton_gain` of a system, called through buffers."""
+
+    def __init__(self, system, backend="auto"):
+        name = "symgbt_gain_" + signature({"system": system.signature,
+                                           "iterations": _NEWTON_ITERATIONS,
+                                           "n": system.n_states, "m": system.n_controls})
+        fn, _, _ = compiled_function(name, lambda: _rename(
+            _newton_gain(system, _NEWTON_ITERATIONS), name), backend)
+        self._call = Buffered(fn)
+        self._Qx, self._Ru = system.Qx, system.Ru
+
+    def __call__(self, x, u, K0):
+        return self._call(x, u, K0, self._Qx, self._Ru)
+
+
+def _rename(fn, name):
+    """``fn`` under another name (the compiled library's)."""
+    args = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+    return ca.Function(name, args, fn(*args), fn.name_in(), fn.name_out())
+
+
+class Buffered:
+    """A CasADi function called through preallocated buffers (no argument conversion):
+    ``f(*arrays)`` copies the inputs in (vectors as they are, matrices column-major) and
+    returns views of the outputs (column-major, their shapes), overwritten by the next call."""
+
+    def __init__(self, fn):
+        self._ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._views = [o.reshape(fn.size_out(i), order="F") for i, o in enumerate(outs)]
+        self._buf, self._eval = bind_buffers(fn, self._ins, outs)
+
+    def __call__(self, *args):
+        for a, v in zip(self._ins, args):
+            if np.ndim(v) == 2:
+                a.reshape(v.shape[::-1])[...] = v.T
+            else:
+                a[:] = v
+        self._eval()
+        return self._views
+
+
+#: RK4 steps per interval of the steering's rollouts and of the path length (proposals and
+#: costs, not the belief: the check integrates it on its own grid).
+_COARSE_STEPS = 4
+
+
+def length_function(system):
+    """``(x, u) -> ∫ ‖ṗ‖ dt`` over one interval (the path length of the nominal)."""
+    n = system.n_states
+    pos = list(system.position)
+    z, u = ca.SX.sym("z", n + 1), ca.SX.sym("u", system.n_controls)
+
+    def rhs(zz, uu):
+        xd = system.f(zz[:n], uu)
+        return ca.vertcat(xd, ca.norm_2(xd[pos]))
+
+    zT = _rk4(rhs, z, u, system.dt / _COARSE_STEPS, _COARSE_STEPS)
+    x = ca.SX.sym("x", n)
+    return ca.Function("length", [x, u], [ca.substitute(zT[n], z, ca.vertcat(x, 0))])
+
+
+class LinearisedSteering:
+    """The steering of one search for a nonlinear model.
+
+    The controls drawn in the bounding box of ``U`` (those inside ``U``), clipped into ``U``
+    tightened by the feedback's control spread (estimated once over 20 intervals from the
+    start under a few held controls, as the LTI steering does with its transient), are
+    rolled out over the edge's ``k`` intervals (RK4, :data:`_COARSE_STEPS` steps per interval:
+    the steering only proposes, the check integrates the belief on its grid); the one ending
+    nearest the sample is then improved by one Gauss–Newton step on the linearised reach,
+    ``Δu = J⁺ (s − p(u))`` with ``J = ∂p/∂u`` by AD, clipped into the bounding box and kept
+    when its end is nearer. The sampled coordinates are the problem's
+    (:attr:`~symgbt.Problem.sample_indices`). The rollouts of every candidate over every edge
+    length up to ``max_steps`` are one compiled function (:func:`_rollouts`).
+
+    Parameters
+    ----------
+    model : ContinuousNonlinear
+        The model.
+    max_steps : int
+        Most intervals of one edge.
+
+    Attributes
+    ----------
+    reach : float
+        The largest distance the sampled coordinates move from the start in one edge of
+        ``max_steps`` intervals, over the corners of ``U``'s bounding box.
+    """
+
+    def __init__(self, model, max_steps):
+        p, s = model.problem, model.system
+        self.system, self.max_steps = s, max_steps
+        self.idx = list(p.sample_indices)
+        self.U = p.control_bounds
+        self._box = isinstance(self.U, Box)
+        self.lo, self.hi = self.U.bounding_box()
+        self._H, self._g = self.U.unit_faces
+        if self._box:   # U tightened by the spread of the feedback's control
+            sig = _control_spread_along(model, 20)
+            c = p.quantiles[~p.state_columns] * sig
+            d = self.U.dim
+            lo, hi = self.U.lo + c[d:], self.U.hi - c[:d]
+            ok = lo < hi
+            self.lo, self.hi = np.where(ok, lo, self.lo), np.where(ok, hi, self.hi)
+        self.m = s.n_controls
+        self.d = len(self.idx)
+        self._backend = model.backend
+        self._fns = {}
+        corners = np.array(np.meshgrid(*zip(self.lo, self.hi))).reshape(self.m, -1).T
+        x0 = p.start.mean
+        P, _ = self._rollouts(len(corners))(x0, corners.T)
+        ends = P[:, (max_steps - 1)::max_steps]
+        self.reach = float(np.max(np.linalg.norm(ends.T - x0[self.idx], axis=1)))
+
+    def _rollouts(self, c):
+        """The compiled rollouts of ``c`` candidates (:func:`_rollouts`), built once."""
+        f = self._fns.get(c)
+        if f is None:
+            f = self._fns[c] = Buffered(_rollouts(self.system, self.idx, self.max_steps, c,
+                                                   self._backend))
+        return f
+
+    def __call__(self, mean, key, k, candidates, n_candidates, steer):
+        """The nominal control of an edge (see the class docstring and
+        :meth:`symgbt.models.lti.LeastSquaresSteering.__call__` for the arguments).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the edge's start.
+        key : ndarray, shape (ns,)
+            The sample.
+        k : int
+            Intervals of the edge.
+        candidates : ndarray, shape (n_candidates + 1, m)
+            Drawn controls; the last row is scratch space.
+        n_candidates : int
+            How many rows are drawn.
+        steer : bool
+            Whether to add the Gauss–Newton control.
+
+        Returns
+        -------
+        ndarray, shape (m,) or None
+        """
+        nc = n_candidates
+        cands = candidates[:nc] if nc else candidates[nc:nc + 1]
+        if not nc:  # no drawn candidate: start from the middle of U's bounding box
+            cands[0] = 0.5 * (self.lo + self.hi)
+        if self._box:
+            cands = np.clip(cands, self.lo, self.hi)
+        else:
+            cands = cands[(cands @ self._H.T <= self._g).all(axis=1)]
+            if len(cands) == 0:
+                return None
+        c, K, m = len(cands), self.max_steps, self.m
+        P, J = self._rollouts(c)(mean, cands.T)
+        Pk = P[:, k - 1::K]                                  # (d, c): the ends after k
+        d2 = ((Pk - key[:, None]) ** 2).sum(axis=0)
+        i = int(np.argmin(d2))
+        best = cands[i].copy()
+        if not steer:
+            return best
+        j = i * K + k - 1
+        Ji = J[:, j * m:(j + 1) * m]
+        r = key - Pk[:, i]
+        # the least-norm Gauss–Newton step Jᵀ(JJᵀ + εI)⁻¹ r
+        JJ = Ji @ Ji.T
+        JJ[np.diag_indices_from(JJ)] += 1e-9 * (1.0 + np.trace(JJ))
+        u = candidates[nc]
+        np.minimum(np.maximum(best + Ji.T @ np.linalg.solve(JJ, r), self.lo, out=u), self.hi,
+                   out=u)
+        if not self._box and not np.all(self._H @ u <= self._g):
+            return best
+        p2 = self._rollouts(1)(mean, u)[0][:, k - 1]
+        return u if ((p2 - key) ** 2).sum() < d2[i] else best
+
+
+def _rollouts(system, idx, max_steps, c, backend="auto"):
+    """``(x, U) -> (P, J)`` for ``c`` controls (the columns of ``U``) held from ``x``: the
+    sampled coordinates after ``1 .. max_steps`` intervals (column ``i K + k − 1`` of ``P``,
+    ``K = max_steps``) and their Jacobians in the control (columns ``(i K + k − 1) m ...``
+    of ``J``), by RK4 with :data:`_COARSE_STEPS` steps per interval, compiled."""
+    n, m = system.n_states, system.n_controls
+    name = "symgbt_steer_" + signature({"system": system.signature, "dt": system.dt,
+                                        "idx": list(map(int, idx)), "steps": max_steps,
+                                        "c": c, "coarse": _COARSE_STEPS})
+
+    def build():
+        x, U = ca.SX.sym("x", n), ca.SX.sym("U", m, c)
+        Ps, Js = [], []
+        for i in range(c):
+            u = U[:, i]
+            z = x
+            for _ in range(max_steps):
+                z = _rk4(lambda a, b: system.f(a, b), z, u, system.dt / _COARSE_STEPS,
+                         _COARSE_STEPS)
+                pk = z[idx]
+                Ps.append(pk)
+                Js.append(ca.jacobian(pk, u))
+        return ca.Function(name, [x, U], [ca.densify(ca.horzcat(*Ps)),
+                                          ca.densify(ca.horzcat(*Js))], {"cse": True})
+
+    return compiled_function(name, build, backend)[0]

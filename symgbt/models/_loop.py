@@ -1,0 +1,307 @@
+"""The true closed loop a plan assumes, for Monte Carlo: the base and the LTI loop.
+
+A belief model gives the closed loop of its plans (:meth:`BeliefModel.closed_loop`);
+:mod:`symgbt.montecarlo` runs it on chunks of rollouts and tallies what it records. A loop
+calls its tally at every fine step (``record``), at the plan's belief grid (``moments``) and
+at the end (``finish``); see :class:`ClosedLoop`.
+
+The LTI loop (:class:`LTIClosedLoop`) runs in error coordinates, which are exact for linear
+systems: the estimation error ``e = x − x̂`` obeys ``de = Ae dt + G dw`` (the control
+cancels) and jumps to ``(I − LC)e − Lv`` at a measurement; the deviation ``d = x̂ − x̌`` of the
+estimate from the nominal follows the controller (``ḋ = (A − BK)d`` for the continuous
+feedback, ``d(t_k + τ) = (Φ(τ) − Ψ(τ)K_d) d_k`` for the held one) and jumps by
+``L(Ce + v)``; the state is ``x = x̌ + d + e``. The filter's gain ``L_k`` comes from its own
+covariance recursion (:func:`filter_update`), written apart from the belief model's Kalman
+update, so that the simulation checks the model rather than repeating it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+from .._linalg import exact_flow, sqrt_psd, symmetrize
+
+__all__ = ["ClosedLoop", "LTIClosedLoop", "filter_update"]
+
+
+def filter_update(C, R, P):
+    """The filter's own Kalman update of its covariance (Joseph form; batched over leading
+    axes): ``(P⁺, L)``.
+
+    Parameters
+    ----------
+    C : ndarray, shape (p, n)
+        Measurement matrix.
+    R : ndarray, shape (p, p)
+        Measurement covariance.
+    P : ndarray, shape (..., n, n)
+        Prior covariances.
+
+    Returns
+    -------
+    P : ndarray, shape (..., n, n)
+    L : ndarray, shape (..., n, p)
+    """
+    T = lambda M: np.swapaxes(M, -1, -2)  # noqa: E731
+    L = T(np.linalg.solve(C @ P @ C.T + R, C @ P))
+    IL = np.eye(P.shape[-1]) - L @ C
+    return symmetrize(IL @ P @ T(IL) + L @ R @ T(L)), L
+
+
+class ClosedLoop:
+    """What every closed loop of a plan shares: its grid and the tally's protocol.
+
+    ``run(noise, tally)`` simulates ``noise.rows`` rollouts: ``tally.begin(rows)``, then
+    ``tally.record(i, x, ctrl_bad)`` at fine step ``i`` (true states ``x``, rows of rollouts;
+    whether each control left ``U``), ``tally.moments(x, e, d)`` at every belief grid point
+    (the state's deviation measured as :attr:`moment_offset` says, the estimation error,
+    the estimate's deviation from the nominal) and ``tally.finish(x)`` with the final
+    states. ``noise.normal(cols)`` gives standard normals, ``(rows, cols)``.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    plan : Plan
+        The plan.
+    fine_steps : int
+        Fine steps per measurement interval.
+
+    Attributes
+    ----------
+    step : float
+        The fine step ``Δt / M``.
+    steps : int
+        Fine steps of the whole plan.
+    grid : ndarray of int
+        The fine steps at the plan's belief grid.
+    nominal : ndarray, shape (steps + 1, n)
+        The nominal mean on the fine grid.
+    moment_offset : float or ndarray
+        Added to the empirical mean of ``x`` (0: the moments are of ``x`` itself; the
+        nominal where they are of the deviation).
+    schedule : str
+        ``"plan"`` or ``"true"``: whose measurement schedule the robot's filter follows.
+    """
+
+    schedule = "plan"
+
+    def __init__(self, problem, plan, fine_steps):
+        s = problem.system
+        self.problem, self.plan, self.fine_steps = problem, plan, fine_steps
+        self.system = s
+        self.dt = s.dt
+        self.step = s.dt / fine_steps
+        self.controls = plan.controls
+        self.n_intervals = plan.controls.shape[0]
+        self.steps = self.n_intervals * fine_steps
+        self.position = list(s.position)
+        self.stride = fine_steps // plan.belief.stride   # fine steps between belief points
+        self.grid = np.arange(0, self.steps + 1, self.stride)
+        self.moment_offset = 0.0
+
+    def run(self, noise, tally):
+        """Simulate a chunk of rollouts (see the class docstring).
+
+        Parameters
+        ----------
+        noise : object
+            ``normal(cols)`` and ``rows``.
+        tally : object
+            ``begin``, ``record``, ``moments``, ``finish``.
+        """
+        raise NotImplementedError
+
+
+class _Feedback:
+    """What the LTI controllers share: the nominal controls and ``u = ǔ_k − K d``, with
+    ``d = x̂ − x̌`` (rows of rollouts)."""
+
+    held = False
+
+    def __init__(self, system, gains, index, controls, step, fine_steps):
+        self.controls = controls
+        self.index = index
+        self.gains_T = np.swapaxes(gains, 1, 2).copy()
+
+    def control(self, k, d):
+        """The control at ``t_k`` for deviations ``d`` (shape (c, n)); shape (c, m)."""
+        return self.controls[k] - d @ self.gains_T[self.index[k]]
+
+
+class ContinuousFeedback(_Feedback):
+    """``u(t) = ǔ_k − K d(t)`` on the continuously predicted estimate, ``ḋ = (A − BK) d``."""
+
+    def __init__(self, system, gains, index, controls, step, fine_steps):
+        super().__init__(system, gains, index, controls, step, fine_steps)
+        self.closed_T = [expm((system.A - system.B @ K) * step).T.copy() for K in gains]
+
+    def begin(self, k, d):
+        """Start interval ``k`` with the deviations ``d`` at ``t_k`` (after its update)."""
+        self._uk = self.controls[k]
+        g = self.index[k]
+        self._closed_T, self._gain_T = self.closed_T[g], self.gains_T[g]
+
+    def step(self, j, d):
+        """``(d, u)`` at fine step ``j`` of the interval from ``d`` one fine step earlier."""
+        d = d @ self._closed_T
+        return d, self._uk - d @ self._gain_T
+
+
+class HeldFeedback(_Feedback):
+    """``u_k = ǔ_k − K_d d_k`` computed at ``t_k`` after the update and held until ``t_{k+1}``;
+    then ``d(t_k + τ) = (Φ(τ) − Ψ(τ) K_d) d_k`` (exact from ``t_k``, so ``step`` ignores the
+    previous ``d``)."""
+
+    held = True
+
+    def __init__(self, system, gains, index, controls, step, fine_steps):
+        super().__init__(system, gains, index, controls, step, fine_steps)
+        n = system.n_states
+        D = np.empty((len(gains), fine_steps + 1, n, n))     # Φ(τ_j) − Ψ(τ_j) K_d
+        for j in range(fine_steps + 1):
+            P, Q, _ = exact_flow(system.A, system.B, np.zeros((n, n)), j * step)
+            D[:, j] = P - Q @ gains
+        self.held_T = np.swapaxes(D, 2, 3).copy()
+
+    def begin(self, k, d):
+        """Start interval ``k`` with the deviations ``d`` at ``t_k`` (after its update)."""
+        self._dk = d
+        self._u = self.control(k, d)
+        self._held_T = self.held_T[self.index[k]]
+
+    def step(self, j, d):
+        """``(d, u)`` at fine step ``j``: exact from ``t_k``."""
+        return self._dk @ self._held_T[j], self._u
+
+
+class LTIClosedLoop(ClosedLoop):
+    """The true closed loop of a plan of an LTI system, in error coordinates (see the module
+    docstring).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem.
+    plan : Plan
+        The plan.
+    fine_steps : int
+        Fine steps per interval.
+    gains : ndarray, shape (G, m, n)
+        The gains the plan chose from.
+    index : ndarray of int, shape (k,)
+        The gain of each interval.
+    held : bool
+        Whether the feedback is computed at each measurement and held.
+    true_schedule : bool
+        Measure where each rollout's true position is (sensing regions).
+    """
+
+    def __init__(self, problem, plan, fine_steps, gains, index, held=False,
+                 true_schedule=False):
+        super().__init__(problem, plan, fine_steps)
+        s = self.system
+        h = self.step
+        n = s.n_states
+        feedback = HeldFeedback if held else ContinuousFeedback
+        self.controller = feedback(s, gains, index, self.controls, h, fine_steps)
+        Phi, Psi, W = exact_flow(s.A, s.B, s.process_noise, h)
+        self.Phi_T = Phi.T.copy()
+        self.noise_T = sqrt_psd(W).T.copy()               # W = R Rᵀ, R symmetric
+        xn = np.empty((self.steps + 1, n))
+        xn[0] = problem.start.mean
+        for k in range(self.n_intervals):
+            for j in range(fine_steps):
+                i = k * fine_steps + j
+                xn[i + 1] = Phi @ xn[i] + Psi @ self.controls[k]
+        self.nominal = xn
+        # The filter's own covariance recursion and gains (independent of the belief model),
+        # with the measurements of the plan's schedule (the R of each t_k, or none).
+        PhiD, _, WD = exact_flow(s.A, s.B, s.process_noise, s.dt)
+        self.PhiD, self.WD = PhiD, WD
+        P = problem.start.Sigma.copy()
+        self.kalman_T, self.R_root_T = [], []
+        C = s.C
+        noises = plan.measurement_noise
+        for k in range(self.n_intervals):
+            P = symmetrize(PhiD @ P @ PhiD.T + WD)
+            if not plan.measured[k]:
+                self.kalman_T.append(None)
+                self.R_root_T.append(None)
+                continue
+            R = noises[k]
+            P, L = filter_update(C, R, P)
+            self.kalman_T.append(L.T.copy())
+            self.R_root_T.append(sqrt_psd(R).T.copy())
+        self.C_T = C.T.copy()
+        # or, with true_schedule, each rollout's own: the sensor of its true position
+        self.sensing = problem.sensing if true_schedule else None
+        if self.sensing is not None:
+            self.schedule = "true"
+            sensors = [r.R for r in self.sensing.regions] + [self.sensing.outside]
+            self.sensor_roots = [None if R is None else sqrt_psd(R).T.copy() for R in sensors]
+
+    def run(self, noise, tally):
+        s = self.system
+        n, c = s.n_states, noise.rows
+        cons, ctrl, xn = self.problem.constraints, self.controller, self.nominal
+        fine = self.fine_steps
+        b0 = self.problem.start
+        e = noise.normal(n) @ sqrt_psd(b0.Sigma)
+        d = noise.normal(n) @ sqrt_psd(b0.Lambda)
+        tally.begin(c)
+        x = xn[0] + d + e
+        tally.record(0, x, cons.control_violations(ctrl.control(0, d)))
+        tally.moments(x, e, d)
+        p = self.C_T.shape[1]
+        P = None if self.sensing is None else np.repeat(b0.Sigma[None], c, axis=0)
+        for k in range(self.n_intervals):
+            ctrl.begin(k, d)
+            held_bad = None
+            for j in range(1, fine + 1):
+                i = k * fine + j
+                e = e @ self.Phi_T + noise.normal(n) @ self.noise_T
+                d, u = ctrl.step(j, d)
+                if ctrl.held:
+                    if held_bad is None:
+                        held_bad = cons.control_violations(u)
+                    ctrl_bad = held_bad
+                else:
+                    ctrl_bad = cons.control_violations(u)
+                x = xn[i] + d + e
+                if j == fine:
+                    z = noise.normal(p)            # drawn measured or not: same streams
+                    if P is not None:
+                        P, Ly = self._own_update(P, x, e, z)
+                        e = e - Ly
+                        d = d + Ly
+                    elif self.kalman_T[k] is not None:
+                        y = e @ self.C_T + z @ self.R_root_T[k]
+                        Ly = y @ self.kalman_T[k]
+                        e = e - Ly
+                        d = d + Ly
+                    if k + 1 < self.n_intervals:  # the control after the update applies from t_k
+                        ctrl_bad = ctrl_bad | cons.control_violations(ctrl.control(k + 1, d))
+                tally.record(i, x, ctrl_bad)
+                if i % self.stride == 0:
+                    tally.moments(x, e, d)
+        tally.finish(x)
+
+    def _own_update(self, P, x, e, z):
+        """Each rollout's filter at a measurement time, with the sensor of its true position:
+        returns its covariance after the update and the correction ``L y`` (zero rows where
+        nothing is measured)."""
+        P = symmetrize(self.PhiD @ P @ self.PhiD.T + self.WD)
+        sensor = np.atleast_1d(self.sensing.sensor(x[:, self.position]))
+        Ly = np.zeros_like(e)
+        C = self.C_T.T
+        roots = self.sensor_roots
+        for i, root in enumerate(roots):
+            rows = np.flatnonzero(sensor == (i if i < len(roots) - 1 else -1))
+            if rows.size == 0 or root is None:
+                continue
+            P[rows], L = filter_update(C, root.T @ root, P[rows])
+            y = e[rows] @ self.C_T + z[rows] @ root
+            Ly[rows] = np.einsum("cij,cj->ci", L, y)
+        return P, Ly
