@@ -94,8 +94,8 @@ def _random_problem(rng, n, n_u, substeps, dt):
     problem = sg.Problem(system, sg.GaussianBelief(mean, Sigma, Lambda), obstacles,
                          goal=sg.Box([80, 80], [90, 90]), bounds=sg.Box([-100, -100], [100, 100]),
                          control_bounds=sg.Box(-ulim * np.ones(n_u), ulim * np.ones(n_u)),
-                         p_safe=float(rng.uniform(0.01, 0.2)), substeps=substeps,
-                         check="certified")
+                         p_safe=float(rng.uniform(0.01, 0.2)),
+                         settings=sg.CheckSettings(substeps=substeps, check="certified"))
     return problem, (mean, Sigma, Lambda), u
 
 
@@ -233,7 +233,8 @@ def test_dense_check_misses_a_corner_that_the_certificate_catches():
     base = sg.benchmarks.problem("env1")
     start = sg.GaussianBelief([-5.0, 0.0], 0.01 * np.eye(2))
     p = sg.Problem(base.system, start, [box], sg.Box([40, 40], [45, 45]),
-                   sg.Box([-20, -20], [50, 50]), sg.Box([-30, -30], [30, 30]), 0.1, substeps=1)
+                   sg.Box([-20, -20], [50, 50]), sg.Box([-30, -30], [30, 30]), 0.1,
+                   settings=sg.CheckSettings(substeps=1))
     x0, S0, L0 = np.array([0.0, 0.0]), 0.01 * np.eye(2), 0.005 * np.eye(2)
     u = np.array([20.0, 0.0])                          # 10 units in one interval of 0.5 s
     dense = model(p.replace(check="dense"), "ct")

@@ -124,7 +124,7 @@ def test_sx_backend_and_no_compiler_fallback(rng, monkeypatch):
     jit = IntervalKernel(dyn, cons, c)
     sx = IntervalKernel(dyn, cons, c, backend="sx")
     assert sx.backend == "sx"
-    monkeypatch.setattr(kernels, "_WARNED_NO_CC", False)
+    monkeypatch.setattr(kernels._compile, "_WARNED_NO_CC", False)
     monkeypatch.setenv("CC", "/nonexistent/cc")
     monkeypatch.setenv("SYMGBT_CACHE_DIR", os.environ["SYMGBT_CACHE_DIR"] + "-nocc")
     with pytest.warns(RuntimeWarning, match="no C compiler found"):

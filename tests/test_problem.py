@@ -91,9 +91,11 @@ def test_start_too_close_to_a_wall_for_its_risk():
 def test_start_check_in_tight_mode_reports_the_total_risk():
     # x = 0.3: z = 0.3 / sqrt(0.1) = 0.95, risk 0.17 > 0.1.
     with pytest.raises(InfeasibleStartError, match="total risk below p_safe"):
-        single(start=sg.GaussianBelief([0.3, 5.0], 0.1 * np.eye(2)), risk="tight")
+        single(start=sg.GaussianBelief([0.3, 5.0], 0.1 * np.eye(2)),
+               settings=sg.CheckSettings(risk="tight"))
     # x = 0.5: risk Φ(-1.58) = 0.057 fits the whole budget, which uniform risk does not give.
-    single(start=sg.GaussianBelief([0.5, 5.0], 0.1 * np.eye(2)), risk="tight")
+    single(start=sg.GaussianBelief([0.5, 5.0], 0.1 * np.eye(2)),
+           settings=sg.CheckSettings(risk="tight"))
 
 
 def test_goal_errors():
@@ -123,9 +125,11 @@ def test_input_errors():
     with pytest.raises(DimensionError, match="velocity_bounds must be None"):
         single(velocity_bounds=sg.Box([-1, -1], [1, 1]))
     with pytest.raises(ValueError, match="risk must be one of"):
-        single(risk="greedy")
+        sg.CheckSettings(risk="greedy")
     with pytest.raises(ValueError, match="check must be one of"):
-        single(check="sparse")
+        single(settings=sg.CheckSettings(check="sparse"))
+    with pytest.raises(TypeError, match="settings must be a CheckSettings"):
+        single(settings={"substeps": 5})
     with pytest.raises(DimensionError, match="gain"):
         single(gain=np.zeros((2, 3)))
 
@@ -147,8 +151,8 @@ def test_errors_carry_the_parameter_they_are_about():
         "start": dict(start=sg.GaussianBelief([20.0, 20.0], 0.1 * np.eye(2))),
         "p_safe": dict(p_safe=1.5),
         "goal": dict(goal=sg.Box([60, 60], [70, 70])),
-        "risk": dict(risk="greedy"),
-        "substeps": dict(substeps=0),
+        "risk": lambda: sg.CheckSettings(risk="greedy"),
+        "substeps": lambda: single(settings=sg.CheckSettings().replace(substeps=0)),
         "gain": dict(gain=np.zeros((2, 3))),
         "obstacles[1]": dict(obstacles=[sg.Box([17, 17], [33, 33]), sg.Box([1, 1, 1], [2, 2, 2])]),
         "control_bounds": dict(control_bounds=sg.Box([-1], [1])),
@@ -156,7 +160,7 @@ def test_errors_carry_the_parameter_they_are_about():
     }
     for parameter, change in cases.items():
         with pytest.raises(sg.errors.SymgbtError) as exc:
-            single(**change)
+            change() if callable(change) else single(**change)
         assert exc.value.parameter == parameter, (parameter, str(exc.value))
 
 
@@ -167,3 +171,27 @@ def test_no_vertex_enumeration_on_the_goal_checks():
     with pytest.raises(InvalidGoalError, match=r"inside obstacles\[0\]"):
         single(obstacles=[hexagon], goal=sg.Box([20, 20], [25, 25]))
     single(obstacles=[hexagon], goal=sg.Box([26, 26], [34, 34]))  # partly outside: fine
+
+
+def test_the_check_settings_live_apart_from_the_question():
+    """How a problem is checked is a CheckSettings; the old keywords still work, with a
+    deprecation naming the replacement; replace() changes a setting without touching the
+    question, and a default barrier rate follows the sub-steps."""
+    p = single(settings=sg.CheckSettings(substeps=5, risk="tight"))
+    assert (p.substeps, p.risk, p.check) == (5, "tight", "barrier")
+    assert p.barrier_rate == pytest.approx(5 / p.system.dt)
+    with pytest.warns(DeprecationWarning, match=r"settings=sg.CheckSettings\(substeps=...\)"):
+        old = single(substeps=5)
+    assert old.settings == sg.CheckSettings(substeps=5)
+    q = p.replace(substeps=20)
+    assert q.settings == sg.CheckSettings(substeps=20, risk="tight")
+    assert q.barrier_rate == pytest.approx(20 / p.system.dt)
+    assert q.start is p.start and q.obstacles == p.obstacles and q.goal is p.goal
+    fixed = p.replace(barrier_rate=3.0).replace(substeps=40)
+    assert fixed.barrier_rate == 3.0
+    # a model takes other settings without another problem
+    m = sg.models.model(p, "ct", settings=p.settings.replace(check="dense", risk="uniform"))
+    assert m.problem is p and m.settings.check == "dense" and m.substeps == 5
+    data = sg.io.problem_to_dict(q)
+    back = sg.io.problem_from_dict(data)
+    assert back.settings == q.settings and back.replace(substeps=10).barrier_rate == 20.0

@@ -1,0 +1,432 @@
+"""The compiled interval kernels: :class:`IntervalKernel` (LTI) and
+:class:`LinearisedKernel` (a nonlinear system's belief linearised along the nominal), called
+through preallocated buffers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import as_choice, as_positive, as_vector
+from ..barriers import CHECKS, RISKS
+from ..constraints import Constraints
+from ..dynamics import INTERNAL_STEPS, BeliefDynamics, DiscreteBeliefDynamics, FlowTables
+from ..errors import ArgumentError, ArgumentTypeError
+from ._compile import bind_buffers, compiled_function, signature
+from ._emit import (
+    IntervalOutput,
+    _build_interval,
+    _build_layout,
+    _build_linearised,
+    _certifiable,
+    _linearised_layout,
+    _pack,
+    _signature,
+    _unpack_check,
+)
+from .reference import CertificationFlow
+
+__all__ = ["IntervalKernel", "IntervalOutput", "LinearisedKernel"]
+
+
+# --------------------------------------------------------------------------- kernel
+class IntervalKernel:
+    """Evaluate one measurement interval: barriers on the grid and the end-of-interval jump.
+
+    Parameters
+    ----------
+    dynamics : BeliefDynamics or DiscreteBeliefDynamics
+        Belief dynamics: the system and the feedback gain ``K``.
+    constraints : Constraints
+        The constraints (see :meth:`symgbt.constraints.Constraints.build`).
+    quantiles : array_like, shape (M,)
+        ``c(δ_j)`` of each constraint (used by ``h`` and ``ḣ + λh``). In ``risk="tight"``
+        mode the capacities are returned as well.
+    substeps : int
+        Grid sub-steps ``m`` per interval.
+    barrier_rate : float, optional
+        ``λ``; by default ``1 / δt = m / Δt``.
+    risk : {"uniform", "tight"}
+        ``"tight"`` adds the capacity of every constraint and the needed total risk per grid
+        point to the outputs.
+    check : {"barrier", "dense", "certified"}
+        Whether the tight capacities include the barrier condition; ``"certified"`` returns,
+        for every sub-interval and constraint, a certified lower bound of ``h`` over the whole
+        sub-interval instead of values at the grid points (the continuous-time flow
+        ``Λ' = (A − BK)Λ + Λ(A − BK)ᵀ``; see :func:`certified_reference`).
+    backend : {"auto", "jit", "sx"}
+        ``"jit"`` compiles with the C compiler, ``"sx"`` uses CasADi's SX virtual machine,
+        ``"auto"`` compiles when a compiler is found and warns otherwise.
+    tables : FlowTables, optional
+        Grid tables to use instead of ``dynamics.flow_tables(substeps)``; the grid then has
+        ``len(tables.taus)`` points. The discrete-time model passes its two-point grid
+        ``(I, F)`` here (required for a :class:`~symgbt.DiscreteBeliefDynamics`).
+    gain_set : sequence of (K, Phi_cl), optional
+        Other gains (each with its closed-loop table ``Φ_cl`` on the grid) to be loaded
+        later (:meth:`gain_buffers`, :meth:`load`) without a recompile: ``K`` and ``Φ_cl``
+        are compiled with the union of their sparsity patterns.
+
+    Raises
+    ------
+    KernelCompileError
+        When the C compiler fails on the generated code.
+    """
+
+    def __init__(self, dynamics, constraints, quantiles, substeps=10, barrier_rate=None,
+                 risk="uniform", check="barrier", backend="auto", tables=None,
+                 gain_set=None):
+        if not isinstance(dynamics, BeliefDynamics | DiscreteBeliefDynamics):
+            raise ArgumentTypeError(
+                "dynamics must be a BeliefDynamics or DiscreteBeliefDynamics; got "
+                f"{type(dynamics).__name__}.", "dynamics")
+        if not isinstance(constraints, Constraints):
+            raise ArgumentTypeError(
+                f"constraints must be Constraints; got {type(constraints).__name__}.",
+                "constraints")
+        self.risk = as_choice("risk", risk, RISKS)
+        self.check = as_choice("check", check, CHECKS)
+        as_choice("backend", backend, ("auto", "jit", "sx"))
+        self.dynamics, self.constraints = dynamics, constraints
+        self.substeps = as_positive("substeps", substeps, integer=True)
+        if tables is None:
+            if not isinstance(dynamics, BeliefDynamics):
+                raise ArgumentTypeError("tables must be given for a DiscreteBeliefDynamics "
+                                        "(its two-point grid_tables()); got None.", "tables")
+            tables = dynamics.flow_tables(self.substeps)
+        elif not isinstance(tables, FlowTables):
+            raise ArgumentTypeError(f"tables must be FlowTables; got {type(tables).__name__}.",
+                                    "tables")
+        self.tables = tables
+        dt = dynamics.system.dt
+        self.barrier_rate = (self.substeps / dt if barrier_rate is None
+                             else as_positive("barrier_rate", barrier_rate))
+        M = constraints.n_constraints
+        self.quantiles = _certifiable(as_vector("quantiles", quantiles, size=M), self.check)
+        self._layout = _build_layout(dynamics, constraints, self.tables, self.check,
+                                     gain_set)
+        N = self.tables.taus.shape[0]
+        key = _signature(dynamics, constraints, self._layout, risk, check, N)
+        self.name = f"symgbt_{key}"
+        self._function = self._load(backend)
+        self._setup_buffers(N, M)
+
+    # ---------------------------------------------------------- construction
+    def _load(self, backend):
+        """The interval function: from the disk cache, freshly compiled, or on the SX VM."""
+        N = self.tables.taus.shape[0]
+        fn, self.backend, self.library = compiled_function(
+            self.name, lambda: _build_interval(self.dynamics, self.constraints, self._layout,
+                                               self.risk, self.check, self.name, N), backend)
+        return fn
+
+    def _setup_buffers(self, N, M):
+        lay, s, cons, tab = self._layout, self.dynamics.system, self.constraints, self.tables
+        n, m = s.n_states, s.n_controls
+        sp = dict(zip(lay.names, lay.sparsity))
+
+        def stacked(name, T):
+            return np.concatenate([_pack(T[j], sp[name]) for j in range(N)])
+
+        values = {
+            "x0": np.zeros(n), "S0": np.zeros(n * n), "L0": np.zeros(n * n), "u": np.zeros(m),
+            "A": _pack(s.A, sp["A"]), "B": _pack(s.B, sp["B"]),
+            "D": _pack(s.process_noise, sp["D"]), "K": _pack(self.dynamics.K, sp["K"]),
+            "C": _pack(s.C, sp["C"]), "R": _pack(s.R, sp["R"]), "meas": np.ones(1),
+            "Phi": stacked("Phi", tab.Phi), "Psi": stacked("Psi", tab.Psi),
+            "W": stacked("W", tab.W), "Phi_cl": stacked("Phi_cl", tab.Phi_cl),
+            "box_lo": np.ascontiguousarray(cons.box_lo.ravel()),
+            "box_hi": np.ascontiguousarray(cons.box_hi.ravel()),
+            "alpha": _pack(cons.alpha.T, sp["alpha"]), "gamma": cons.gamma.copy(),
+            "beta": _pack(cons.beta.T, sp["beta"]), "eta": cons.eta.copy(),
+            "c": self.quantiles.copy(), "lam": np.array([self.barrier_rate]),
+        }
+        if self.check == "certified":
+            values["kap"], values["grow"] = self._certification_constants()
+        for i, (H, g) in enumerate(cons.polytopes):
+            values[f"poly_H{i}"] = np.ascontiguousarray(H.ravel())  # (d, k) column-major
+            values[f"poly_g{i}"] = np.ascontiguousarray(g, dtype=float)
+        self._in = {k: np.ascontiguousarray(v, dtype=float) for k, v in values.items()}
+        self._x0, self._S0, self._L0, self._u = (self._in[k] for k in ("x0", "S0", "L0", "u"))
+        self._R, self._meas = self._in["R"], self._in["meas"]
+        self._S0v, self._L0v = self._S0.reshape(n, n), self._L0.reshape(n, n)
+        # Mapped outputs: (M, N) column-major == (N, M) row-major.
+        tight = self.risk == "tight"
+        if self.check == "certified":   # per sub-interval: lower bounds (and capacities, risk)
+            shapes = [(N - 1, M)] + ([(N - 1, M), (N - 1,)] if tight else [])
+        else:
+            shapes = [(N, M), (N, M)] + ([(N, M), (N,)] if tight else [])
+        self._out = [np.zeros(sh) for sh in shapes]
+        self._xe, self._Se, self._Le = np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
+        o = self._out
+        if self.check == "certified":
+            self._result = IntervalOutput(o[0], None, o[1] if tight else None,
+                                          o[2] if tight else None, self._xe, self._Se, self._Le)
+        else:
+            self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
+                                          o[3] if tight else None, self._xe, self._Se, self._Le)
+        self._buf, self._eval = bind_buffers(self._function, [self._in[nm] for nm in lay.names],
+                                             [*o, self._xe, self._Se, self._Le])
+
+    def _certification_constants(self):
+        s = self.dynamics.system
+        n = s.n_states
+        flow = CertificationFlow(self.tables, s.A - s.B @ self.dynamics.K, self.tables.Phi_cl,
+                                 np.eye(n), np.eye(n), self.dynamics.K.T)
+        k1, growth = flow.constants(s)
+        return (np.array([k1, self.tables.taus[1] - self.tables.taus[0]]),
+                _pack(growth.T, self._layout.sparsity[self._layout.names.index("grow")]))
+
+    # ---------------------------------------------------------- evaluation
+    def gain_buffers(self, K, Phi_cl):
+        """The kernel's inputs for another feedback gain, packed once for :meth:`load`.
+
+        Parameters
+        ----------
+        K : ndarray, shape (m, n)
+            The gain.
+        Phi_cl : ndarray, shape (N, n, n)
+            The closed-loop flow ``e^{(A − BK)τ_j}`` on the grid (the gain's tables).
+
+        Returns
+        -------
+        dict
+        """
+        sp = dict(zip(self._layout.names, self._layout.sparsity))
+        N = self.tables.taus.shape[0]
+        out = {"K": _pack(K, sp["K"]),
+               "Phi_cl": np.concatenate([_pack(Phi_cl[j], sp["Phi_cl"]) for j in range(N)])}
+        for name, v in out.items():
+            if v.shape != self._in[name].shape or not np.allclose(
+                    _unpack_check(K if name == "K" else Phi_cl, sp[name], N, name == "K"), 0):
+                raise ArgumentError(f"{name} must fit the kernel's sparsity pattern; build "
+                                    "the kernel with the gain in its gain_set.", name)
+        return out
+
+    def load(self, buffers):
+        """Copy input buffers into the kernel's inputs.
+
+        Parameters
+        ----------
+        buffers : dict
+            From :meth:`gain_buffers`.
+        """
+        for name, v in buffers.items():
+            self._in[name][:] = v
+
+    def set_measurement(self, R):
+        """The measurement at the interval's end, for the next calls.
+
+        Parameters
+        ----------
+        R : ndarray, shape (p, p), or None
+            Its covariance; None for no measurement (no jump).
+        """
+        if R is None:
+            self._meas[0] = 0.0
+        else:
+            self._meas[0] = 1.0
+            self._R[:] = R.ravel(order="F")
+
+    def set_quantiles(self, quantiles):
+        """Replace the quantiles ``c(δ_j)`` without rebuilding anything.
+
+        Parameters
+        ----------
+        quantiles : array_like, shape (M,)
+            New quantiles.
+        """
+        q = _certifiable(as_vector("quantiles", quantiles, size=self.constraints.n_constraints),
+                         self.check)
+        self._in["c"][:] = q
+        self.quantiles = q
+
+    def __call__(self, mean, Sigma, Lambda, u):
+        """Evaluate one interval.
+
+        Parameters
+        ----------
+        mean : array_like, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : array_like, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : array_like, shape (m,)
+            Nominal control of the interval.
+
+        Returns
+        -------
+        IntervalOutput
+            Views of internal buffers, overwritten by the next call (use ``.copy()``).
+        """
+        self._x0[:] = mean
+        self._S0v[...] = Sigma
+        self._L0v[...] = Lambda
+        self._u[:] = u
+        self._eval()
+        return self._result
+
+    def evaluate_loaded(self):
+        """Evaluate with the inputs already in the buffers (the fast path)."""
+        self._eval()
+        return self._result
+
+    @property
+    def inputs(self):
+        """The input buffers ``(mean, Sigma (flat), Lambda (flat), u)`` for in-place writes."""
+        return self._x0, self._S0, self._L0, self._u
+
+    def __getstate__(self):
+        raise TypeError("IntervalKernel holds compiled code and cannot be pickled; "
+                        "rebuild it from its dynamics and constraints.")
+
+    def __repr__(self):
+        c = self.constraints
+        return (f"IntervalKernel(backend={self.backend!r}, M={c.n_constraints}, "
+                f"substeps={self.substeps}, risk={self.risk!r}, check={self.check!r})")
+
+
+class LinearisedKernel:
+    """The compiled interval kernel of the belief linearised along the nominal of a
+    :class:`~symgbt.NonlinearSystem` (:class:`symgbt.models.ContinuousNonlinear`).
+
+    From the belief at the interval's start, the nominal control and the interval's gain,
+    it integrates mean, ``Σ`` and ``Λ`` over the grid of ``m`` sub-steps
+    (:func:`linearised_step`: ``internal_steps`` RK4 steps per sub-step), evaluates ``h``
+    and ``ḣ + λh`` of every constraint at every grid point with ``ḣ`` by AD along the
+    right-hand side, as the LTI kernel does, and the Kalman update at the end. Inputs
+    that change without a recompile: the belief, control, gain, diffusion, ``R``, the
+    interval's length and the constraint data; compiled in: ``f``'s expression (its
+    structure keys the disk cache), dimensions, ``m`` and ``internal_steps``.
+
+    Parameters
+    ----------
+    system : NonlinearSystem
+        The system.
+    constraints : Constraints
+        The constraints.
+    quantiles : array_like, shape (M,)
+        ``c(δ_j)``.
+    substeps : int
+        Grid sub-steps ``m``.
+    internal_steps : int, optional
+        RK4 steps per sub-step; :data:`symgbt.dynamics.INTERNAL_STEPS` (the model's
+        trajectories) by default.
+    barrier_rate : float, optional
+        ``λ``; ``m / Δt`` by default.
+    risk : {"uniform", "tight"}
+        As for :class:`IntervalKernel`.
+    check : {"barrier", "dense"}
+        As for :class:`IntervalKernel` (no certified check).
+    backend : {"auto", "jit", "sx"}
+        As for :class:`IntervalKernel`.
+    """
+
+    def __init__(self, system, constraints, quantiles, substeps=10, internal_steps=None,
+                 barrier_rate=None, risk="uniform", check="barrier", backend="auto"):
+        if not isinstance(constraints, Constraints):
+            raise ArgumentTypeError(
+                f"constraints must be Constraints; got {type(constraints).__name__}.",
+                "constraints")
+        self.risk = as_choice("risk", risk, RISKS)
+        self.check = as_choice("check", check, ("barrier", "dense"))
+        as_choice("backend", backend, ("auto", "jit", "sx"))
+        self.system, self.constraints = system, constraints
+        self.substeps = as_positive("substeps", substeps, integer=True)
+        self.internal_steps = (INTERNAL_STEPS if internal_steps is None else
+                               as_positive("internal_steps", internal_steps, integer=True))
+        self.barrier_rate = (self.substeps / system.dt if barrier_rate is None
+                             else as_positive("barrier_rate", barrier_rate))
+        M = constraints.n_constraints
+        self.quantiles = as_vector("quantiles", quantiles, size=M)
+        self._layout = _linearised_layout(system, constraints)
+        N = self.substeps + 1
+        self.name = "symgbt_nl_" + signature({
+            "system": system.signature, "position": list(constraints.position),
+            "polys": [int(H.shape[0]) for H, _ in constraints.polytopes], "risk": self.risk,
+            "check": self.check, "grid": N, "internal": self.internal_steps,
+            "inputs": [[nm, sp.size1(), sp.size2()] for nm, sp in
+                       zip(self._layout.names, self._layout.sparsity)]})
+        self._function = self._load(backend, N)
+        self._setup_buffers(N, M)
+
+    def _load(self, backend, N):
+        fn, self.backend, self.library = compiled_function(
+            self.name, lambda: _build_linearised(self.system, self.constraints, self._layout,
+                                                 self.risk, self.check, self.name, N,
+                                                 self.internal_steps), backend)
+        return fn
+
+    def _setup_buffers(self, N, M):
+        s, cons, lay = self.system, self.constraints, self._layout
+        n, m = s.n_states, s.n_controls
+        sp = dict(zip(lay.names, lay.sparsity))
+        values = {
+            "x0": np.zeros(n), "S0": np.zeros(n * n), "L0": np.zeros(n * n), "u": np.zeros(m),
+            "K": np.zeros(m * n), "D": _pack(s.process_noise, sp["D"]),
+            "R": _pack(s.R, sp["R"]), "meas": np.ones(1), "length": np.array([s.dt]),
+            "box_lo": np.ascontiguousarray(cons.box_lo.ravel()),
+            "box_hi": np.ascontiguousarray(cons.box_hi.ravel()),
+            "alpha": _pack(cons.alpha.T, sp["alpha"]), "gamma": cons.gamma.copy(),
+            "beta": _pack(cons.beta.T, sp["beta"]), "eta": cons.eta.copy(),
+            "c": self.quantiles.copy(), "lam": np.array([self.barrier_rate]),
+        }
+        for i, (H, g) in enumerate(cons.polytopes):
+            values[f"poly_H{i}"] = np.ascontiguousarray(H.ravel())
+            values[f"poly_g{i}"] = np.ascontiguousarray(g, dtype=float)
+        self._in = {k: np.ascontiguousarray(v, dtype=float) for k, v in values.items()}
+        self._x0, self._S0, self._L0, self._u, self._K = (
+            self._in[k] for k in ("x0", "S0", "L0", "u", "K"))
+        self._R, self._meas = self._in["R"], self._in["meas"]
+        self._S0v, self._L0v = self._S0.reshape(n, n), self._L0.reshape(n, n)
+        self._Kv = self._K.reshape(n, m).T          # column-major (m, n)
+        tight = self.risk == "tight"
+        shapes = [(N, M), (N, M)] + ([(N, M), (N,)] if tight else [])
+        o = self._out = [np.zeros(sh) for sh in shapes]
+        self._xe, self._Se, self._Le = np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
+        self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
+                                      o[3] if tight else None, self._xe, self._Se, self._Le)
+        self._buf, self._eval = bind_buffers(self._function, [self._in[nm] for nm in lay.names],
+                                             [*o, self._xe, self._Se, self._Le])
+
+    def set_measurement(self, R):
+        """The measurement at the interval's end (None: no update), as
+        :meth:`IntervalKernel.set_measurement`.
+
+        Parameters
+        ----------
+        R : ndarray, shape (p, p), or None
+            Its covariance.
+        """
+        IntervalKernel.set_measurement(self, R)
+
+    def __call__(self, mean, Sigma, Lambda, u, K):
+        """Evaluate one interval.
+
+        Parameters
+        ----------
+        mean : array_like, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : array_like, shape (n, n)
+            Covariances at the interval's start (after the previous update).
+        u : array_like, shape (m,)
+            Nominal control.
+        K : array_like, shape (m, n)
+            The interval's feedback gain.
+
+        Returns
+        -------
+        IntervalOutput
+            Views of internal buffers, overwritten by the next call.
+        """
+        self._x0[:] = mean
+        self._S0v[...] = Sigma
+        self._L0v[...] = Lambda
+        self._u[:] = u
+        self._Kv[...] = K
+        self._eval()
+        return self._result
+
+    def __getstate__(self):
+        raise TypeError("LinearisedKernel holds compiled code and cannot be pickled.")
+
+    def __repr__(self):
+        return (f"LinearisedKernel(backend={self.backend!r}, M={self.constraints.n_constraints}, "
+                f"substeps={self.substeps}, internal_steps={self.internal_steps})")
