@@ -24,6 +24,7 @@ from . import (
     plotting,
     problem,
     refinement,
+    robots,
     sensing,
     settings,
     tasks,
@@ -38,6 +39,7 @@ from .plan import Plan, PlanResult, PlanStatus
 from .planners import RRBT, RRT, SST, plan
 from .problem import Problem
 from .refinement import RefineResult, RefineStatus, refine
+from .robots import fixed_wing, kinematic_car, unicycle
 from .sensing import Schedule, Sensing, SensingRegion
 from .settings import CheckSettings
 from .systems import (
@@ -45,11 +47,8 @@ from .systems import (
     NonlinearSystem,
     dlqr_gain,
     double_integrator,
-    fixed_wing,
-    kinematic_car,
     lqr_gain,
     single_integrator,
-    unicycle,
 )
 from .tasks import ReachGoal, Task
 
@@ -99,6 +98,7 @@ __all__ = [
     "sensing",
     "settings",
     "tasks",
+    "robots",
     "constraints",
     "experiments",
     "io",

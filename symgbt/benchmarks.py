@@ -36,9 +36,10 @@ from .belief import GaussianBelief
 from .errors import ArgumentError
 from .geometry import Box, Polytope
 from .problem import Problem
+from .robots import ROBOTS
 from .sensing import Sensing, SensingRegion
 from .settings import CheckSettings
-from .systems import ROBOTS, double_integrator, single_integrator
+from .systems import double_integrator, single_integrator
 
 __all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
            "detour", "two_gains", "regular_polygon",

@@ -19,10 +19,10 @@ from .belief import GaussianBelief
 from .errors import ProblemFileError, SymgbtError
 from .geometry import Box, Polytope
 from .problem import Problem
+from .robots import ROBOTS
 from .sensing import Sensing, SensingRegion
 from .settings import CheckSettings
 from .systems import (
-    ROBOTS,
     LinearSystem,
     NonlinearSystem,
     double_integrator,

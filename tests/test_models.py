@@ -225,7 +225,7 @@ def test_the_models_closed_loop_is_the_one_it_checks():
 def test_the_steering_box_is_tightened_by_the_transient_spread():
     """The feedback's control spread peaks just after the first update, above its steady
     value; the steering control toward a far sample is clipped at U tightened by that peak."""
-    from symgbt.models.lti import control_spread
+    from symgbt.models._steering import control_spread
 
     p = sg.benchmarks.problem("env1", control_limit=1.0)
     m = model(p, "ct")

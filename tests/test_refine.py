@@ -10,7 +10,8 @@ from symgbt.errors import ArgumentError
 from symgbt.models import model
 from symgbt.montecarlo import evaluate
 from symgbt.planners import FirstSolution, IterationLimit
-from symgbt.refinement import Refiner, RefineStatus, _chords, refine
+from symgbt.refinement import Refiner, RefineStatus, refine
+from symgbt.refinement._program import _chords
 
 FIRST = FirstSolution() | IterationLimit(20000)
 

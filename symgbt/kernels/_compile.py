@@ -29,9 +29,9 @@ log = logging.getLogger("symgbt")
 # compiled function's signature, so that no library built from other code is ever loaded.
 _HERE = Path(__file__).parent
 KERNEL_SOURCES = hashlib.sha256(b"".join(
-    [p.read_bytes() for p in sorted(_HERE.glob("*.py"))]
-    + [(_HERE.parent / nm).read_bytes() for nm in ("barriers.py", "dynamics.py",
-                                                    "constraints.py")]
+    p.read_bytes() for p in [*sorted(_HERE.glob("*.py")),
+                             *sorted((_HERE.parent / "dynamics").glob("*.py")),
+                             _HERE.parent / "barriers.py", _HERE.parent / "constraints.py"]
 )).hexdigest()[:16]
 _WARNED_NO_CC = False
 

@@ -18,17 +18,11 @@ import numpy as np
 
 from ..errors import ArgumentError
 from ..systems import NonlinearSystem
-from ._base import (
-    CAPABILITIES,
-    AffineBelief,
-    BeliefMetric,
-    BeliefModel,
-    CheckResult,
-    Passage,
-    loewner_orders,
-)
+from ._base import CAPABILITIES, AffineBelief, BeliefModel
+from ._check import CheckResult, Passage
 from ._loop import ClosedLoop, LTIClosedLoop
 from ._loop_nonlinear import NonlinearClosedLoop
+from ._order import BeliefMetric, loewner_orders
 from .lti import ContinuousLTI, DiscreteLTI
 from .nonlinear import ContinuousNonlinear, DiscreteNonlinear
 

@@ -7,19 +7,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._linalg import sqrt_psd
-from ..belief import bures2
 from ..errors import ArgumentError, ArgumentTypeError
 from ..problem import Problem
 from ..settings import CheckSettings
+from ._check import NO_GAIN, VALID, CheckResult, Passage
+from ._order import BeliefMetric, loewner_orders
 
-__all__ = ["AffineBelief", "BeliefMetric", "BeliefModel", "CAPABILITIES", "CheckResult",
-           "NO_GAIN", "Passage", "VALID", "grid_verdict", "loewner_orders"]
+__all__ = ["AffineBelief", "BeliefModel", "CAPABILITIES"]
 
-#: :meth:`BeliefModel._check`'s verdict for a valid interval (else a constraint's index).
-VALID = -1
-#: Its verdict where no stabilising feedback gain exists on the interval.
-NO_GAIN = -2
 
 
 @dataclass(frozen=True)
@@ -114,82 +109,6 @@ CAPABILITIES = {
                      "(montecarlo schedule='true')",
     "reference": "a numpy reference of its check on its grid (reference, taus)",
 }
-
-
-class CheckResult:
-    """The verdict of one interval check (:meth:`BeliefModel.check`).
-
-    Parameters
-    ----------
-    reason : {"valid", "constraint", "no_gain"}
-        Valid; a constraint violated; no stabilising feedback gain exists on the interval.
-    index : int
-        The violated constraint's index (``reason="constraint"``), else -1.
-    name, kind : str or None
-        The violated constraint's name and kind; ``kind="no_gain"`` for that reason.
-    mean, Sigma, Lambda : ndarray or None
-        The belief after the update at the interval's end, owned by the result (copies),
-        when the interval is valid (or when asked with ``keep_end``); None otherwise.
-    """
-
-    __slots__ = ("reason", "index", "name", "kind", "mean", "Sigma", "Lambda")
-
-    def __init__(self, reason, index=-1, name=None, kind=None, mean=None, Sigma=None,
-                 Lambda=None):
-        self.reason, self.index, self.name, self.kind = reason, index, name, kind
-        self.mean, self.Sigma, self.Lambda = mean, Sigma, Lambda
-
-    @property
-    def valid(self):
-        """Whether every constraint holds over the interval."""
-        return self.reason == "valid"
-
-    @property
-    def end(self):
-        """``(mean, Sigma, Lambda)`` after the update (None when invalid)."""
-        return None if self.mean is None else (self.mean, self.Sigma, self.Lambda)
-
-    def __repr__(self):
-        if self.valid:
-            return "CheckResult(valid)"
-        if self.reason == "constraint":
-            return f"CheckResult(violates {self.index}: {self.name})"
-        return f"CheckResult({self.reason})"
-
-
-class Passage:
-    """What :meth:`BeliefModel.follow` found along a sequence of intervals.
-
-    Parameters
-    ----------
-    beliefs : list of tuple
-        ``(mean, Sigma, Lambda)`` at the start of the first interval and after every valid
-        one (``done + 1`` entries for ``done`` valid intervals).
-    failure : CheckResult or None
-        The check of the first invalid interval.
-    progress : object
-        The task's progress after the last valid interval (None without a task).
-    reached : bool
-        Whether the task accepted at the end of the last valid interval (the passage stops
-        there).
-    """
-
-    __slots__ = ("beliefs", "failure", "progress", "reached")
-
-    def __init__(self, beliefs, failure, progress, reached):
-        self.beliefs, self.failure = beliefs, failure
-        self.progress, self.reached = progress, reached
-
-    @property
-    def done(self):
-        """Valid intervals followed."""
-        return len(self.beliefs) - 1
-
-    @property
-    def end(self):
-        """The belief after the last valid interval (the start when none is)."""
-        return self.beliefs[-1]
-
 
 class BeliefModel(ABC):
     """A belief model of a problem: how beliefs evolve, are checked, steered, compared and
@@ -767,114 +686,3 @@ class BeliefModel(ABC):
 
     def __repr__(self):
         return f"{type(self).__name__}({self.problem!r})"
-
-
-
-
-class BeliefMetric:
-    """Wasserstein-2 between a node's belief ``N(x̄, Σ + Λ)`` and the sample ``N(s, S_s)`` on
-    the sampled coordinates, split for the planners' nearest-neighbour query: ``W2² =
-    |x̄ − s|² + constant(Σ, Λ)`` with the covariance part a constant of each node.
-
-    Parameters
-    ----------
-    key_index : array_like of int
-        The sampled state indices.
-    sample_cov : ndarray, shape (ns, ns)
-        The sample's covariance (zeros for point samples).
-    """
-
-    def __init__(self, key_index, sample_cov):
-        self.key_index = np.asarray(key_index, dtype=int)
-        ns = self.key_index.shape[0]
-        self.sample_cov = np.asarray(sample_cov, dtype=float).reshape(ns, ns)
-        self._point = not np.any(self.sample_cov)
-        self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
-        self._kx = np.ix_(self.key_index, self.key_index)
-
-    def constant(self, Sigma, Lambda):
-        """The covariance part of ``W2²`` (``tr Γ`` for point samples).
-
-        Parameters
-        ----------
-        Sigma, Lambda : ndarray, shape (n, n)
-            The node's covariances.
-
-        Returns
-        -------
-        float
-        """
-        G = (Sigma + Lambda)[self._kx]
-        if self._point:
-            return float(np.trace(G))
-        return float(bures2(G, self.sample_cov, root2=self._sample_root))
-
-
-def loewner_orders(covs, cov, tol):
-    """For each of ``covs`` (r, d, d): whether it is ⪰ ``cov`` and whether it is ⪯ ``cov`` in
-    the Loewner order, to the relative tolerance ``tol`` (of ``max(1, largest entry)``).
-
-    Parameters
-    ----------
-    covs : ndarray, shape (r, d, d)
-        Covariances.
-    cov : ndarray, shape (d, d)
-        The covariance they are compared with.
-    tol : float
-        Relative tolerance.
-
-    Returns
-    -------
-    over, under : ndarray of bool, shape (r,)
-    """
-    D = covs - cov
-    big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)), max(1.0, float(np.abs(cov).max())))
-    # |eigenvalues| <= d max|D_ij|: equal within the tolerance without an eigen-solve (the
-    # common case: beliefs at one place that share their covariance)
-    over = cov.shape[0] * np.abs(D).max(axis=(1, 2)) <= big
-    under = over.copy()
-    rest = np.flatnonzero(~over)
-    if rest.size:
-        Dr = D[rest]
-        ev = np.linalg.eigvalsh(0.5 * (Dr + np.swapaxes(Dr, 1, 2)))
-        over[rest] = ev[:, 0] >= -big[rest]
-        under[rest] = ev[:, -1] <= big[rest]
-    return over, under
-
-
-def grid_verdict(h, cond, cap, risk, barrier, p_safe):
-    """The verdict of a check on a dense grid: ``-1`` when every grid point holds, else the
-    index of the violated constraint at the first grid point that fails.
-
-    Parameters
-    ----------
-    h, cond : ndarray, shape (N, M)
-        Barrier values and barrier conditions at the grid points.
-    cap : ndarray or None, shape (N, M)
-        Capacities (tight risk), else None.
-    risk : ndarray or None, shape (N,)
-        Risk needed per grid point (tight risk), else None.
-    barrier : bool
-        Whether the barrier condition is checked.
-    p_safe : float
-        The risk bound.
-
-    Returns
-    -------
-    int
-    """
-    if risk is not None:
-        if risk.max() <= p_safe:
-            return -1
-        i = int(np.argmax(risk > p_safe))
-        return int(np.argmin(cap[i]))
-    if barrier:
-        if h.min() >= 0.0 and cond.min() >= 0.0:
-            return -1
-        bad = (h < 0.0) | (cond < 0.0)
-    else:
-        if h.min() >= 0.0:
-            return -1
-        bad = h < 0.0
-    i = int(np.argmax(bad.any(axis=1)))
-    return int(np.argmax(bad[i]))

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..geometry import Box
 from ..kernels import bind_buffers, compiled_function, signature
-from .lti import control_spread
+from ._steering import control_spread
 
 __all__ = ["LinearisedSteering", "NewtonGain", "Buffered", "length_function"]
 

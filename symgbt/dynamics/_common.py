@@ -1,0 +1,217 @@
+"""What every belief dynamics shares: the symbolic right-hand side and Kalman jump (CasADi),
+the numpy Kalman update, the exact LTI flow tables, and the argument helpers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .._linalg import exact_flow, symmetrize
+from .._validation import as_array, as_positive
+from ..belief import GaussianBelief
+from ..errors import DimensionError
+
+__all__ = ["FlowTables", "belief_rhs", "kalman_jump", "kalman_update", "SYSTEM_NOISE"]
+
+#: The default measurement covariance of an update: the system's own ``R``.
+SYSTEM_NOISE = "system"
+
+
+# --------------------------------------------------------------------------- symbolic
+def belief_rhs(A, B, D, K, x, Sigma, Lambda, u):
+    """Symbolic right-hand side of Theorem 1.
+
+    Works on CasADi SX/MX symbols and on numeric matrices alike.
+
+    Parameters
+    ----------
+    A, B : casadi matrix
+        Drift and input matrices.
+    D : casadi matrix
+        The diffusion ``G Q Gᵀ``.
+    K : casadi matrix
+        The feedback gain.
+    x : casadi vector
+        The mean.
+    Sigma, Lambda : casadi matrix
+        The covariances.
+    u : casadi vector
+        The nominal control.
+
+    Returns
+    -------
+    xdot, Sigmadot, Lambdadot
+    """
+    Acl = A - ca.mtimes(B, K)
+    xdot = ca.mtimes(A, x) + ca.mtimes(B, u)
+    Sdot = ca.mtimes(A, Sigma) + ca.mtimes(Sigma, A.T) + D
+    Ldot = ca.mtimes(Acl, Lambda) + ca.mtimes(Lambda, Acl.T)
+    return xdot, Sdot, Ldot
+
+
+def kalman_jump(C, R, Sigma, Lambda):
+    """Symbolic Kalman update of the expected belief (Joseph form).
+
+    Parameters
+    ----------
+    C : casadi matrix
+        Measurement matrix.
+    R : casadi matrix
+        Measurement covariance.
+    Sigma, Lambda : casadi matrix
+        Covariances just before the measurement.
+
+    Returns
+    -------
+    Sigma_plus, Lambda_plus
+    """
+    n = Sigma.shape[0]
+    S = ca.mtimes(ca.mtimes(C, Sigma), C.T) + R
+    # L = Σ Cᵀ S⁻¹, computed as a solve with the symmetric S.
+    L = ca.solve(S, ca.mtimes(C, Sigma)).T
+    IL = ca.DM.eye(n) - ca.mtimes(L, C)
+    Sp = ca.mtimes(ca.mtimes(IL, Sigma), IL.T) + ca.mtimes(ca.mtimes(L, R), L.T)
+    Lp = Lambda + ca.mtimes(ca.mtimes(L, S), L.T)
+    return Sp, Lp
+
+
+def kalman_update(C, R, Sigma, Lambda):
+    """Kalman update of the expected belief in numpy (Joseph form; batched over leading axes).
+
+    The numeric twin of :func:`kalman_jump`: ``S = CΣ⁻Cᵀ + R``, ``L = Σ⁻CᵀS⁻¹``,
+    ``Σ⁺ = (I − LC)Σ⁻(I − LC)ᵀ + LRLᵀ``, ``Λ⁺ = Λ⁻ + LSLᵀ``, both symmetrised.
+
+    Parameters
+    ----------
+    C : ndarray, shape (p, n)
+        Measurement matrix.
+    R : ndarray, shape (p, p), or None
+        Measurement covariance; None for no measurement (no jump: the covariances are
+        returned, symmetrised).
+    Sigma, Lambda : ndarray, shape (..., n, n)
+        Covariances just before the measurement.
+
+    Returns
+    -------
+    Sigma_plus, Lambda_plus : ndarray
+    """
+    if R is None:
+        return symmetrize(Sigma), symmetrize(Lambda)
+    S = C @ Sigma @ C.T + R
+    L = np.swapaxes(np.linalg.solve(S, C @ Sigma), -1, -2)
+    IL = np.eye(Sigma.shape[-1]) - L @ C
+    Sp = IL @ Sigma @ np.swapaxes(IL, -1, -2) + L @ R @ np.swapaxes(L, -1, -2)
+    Lp = Lambda + L @ S @ np.swapaxes(L, -1, -2)
+    return symmetrize(Sp), symmetrize(Lp)
+
+
+# --------------------------------------------------------------------------- tables
+@dataclass(frozen=True)
+class FlowTables:
+    """The exact flow over the sub-step grid ``τ_j = j Δt / m``, ``j = 0..m``.
+
+    Attributes
+    ----------
+    taus : ndarray, shape (m + 1,)
+    Phi : ndarray, shape (m + 1, n, n)
+        ``e^{A τ_j}``.
+    Psi : ndarray, shape (m + 1, n, m_u)
+        ``∫_0^{τ_j} e^{As} ds B``.
+    W : ndarray, shape (m + 1, n, n)
+        ``∫_0^{τ_j} e^{As} G Q Gᵀ e^{Aᵀs} ds``.
+    Phi_cl : ndarray, shape (m + 1, n, n)
+        ``e^{(A − BK) τ_j}``.
+    """
+
+    taus: np.ndarray
+    Phi: np.ndarray
+    Psi: np.ndarray
+    W: np.ndarray
+    Phi_cl: np.ndarray
+
+    @property
+    def substeps(self):
+        """Number of sub-steps ``m``."""
+        return self.taus.shape[0] - 1
+
+    def flow(self, mean, Sigma, Lambda, u=None):
+        """The exact flow from one belief to every grid point (no jump, not symmetrised).
+
+        The one numpy implementation of the interval flow: the belief model, the numpy
+        kernel reference and the steady-state iteration all call it.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,) or None
+            Mean at the interval's start (None: covariances only).
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start.
+        u : ndarray, shape (m_u,), optional
+            Nominal control (needed with ``mean``).
+
+        Returns
+        -------
+        means : ndarray, shape (N, n) or None
+        Sigma, Lambda : ndarray, shape (N, n, n)
+        """
+        X = None if mean is None else self.Phi @ mean + self.Psi @ u
+        S = self.Phi @ Sigma @ np.swapaxes(self.Phi, 1, 2) + self.W
+        L = self.Phi_cl @ Lambda @ np.swapaxes(self.Phi_cl, 1, 2)
+        return X, S, L
+
+
+def _tables(A, B, D, Acl, dt, substeps):
+    taus = np.linspace(0.0, dt, substeps + 1)
+    n, mu = B.shape
+    Phi = np.empty((substeps + 1, n, n))
+    Psi = np.empty((substeps + 1, n, mu))
+    W = np.empty((substeps + 1, n, n))
+    Pcl = np.empty((substeps + 1, n, n))
+    zero_b = np.zeros((n, 0))
+    for j, tau in enumerate(taus):
+        Phi[j], Psi[j], W[j] = exact_flow(A, B, D, tau)
+        Pcl[j] = exact_flow(Acl, zero_b, np.zeros((n, n)), tau)[0]
+    return FlowTables(taus, Phi, Psi, W, Pcl)
+
+
+# --------------------------------------------------------------------------- controls
+def _controls(u, steps, m):
+    u = np.asarray(u, dtype=float)
+    if u.ndim == 1:
+        if steps is None:
+            raise TypeError("steps must be given when u is a single control of shape (m,).")
+        steps = as_positive("steps", steps, integer=True)
+        u = np.broadcast_to(as_array("u", u, shape=(m,)), (steps, m)).copy()
+    elif u.ndim == 2:
+        u = as_array("u", u, shape=(None, m))
+        if u.shape[0] == 0:
+            raise DimensionError("u must hold at least one control; got shape (0, m).")
+        if steps is not None and steps != u.shape[0]:
+            raise DimensionError(
+                f"steps must equal the number of controls u.shape[0] = {u.shape[0]}; got {steps}."
+            )
+    else:
+        raise DimensionError(f"u must have shape ({m},) or (k, {m}); got shape {u.shape}.")
+    return u
+
+
+def _noises(schedule, k):
+    """The measurement covariance of each of ``k`` intervals' ends from a schedule."""
+    if schedule is None:
+        return [SYSTEM_NOISE] * k
+    if len(schedule) != k:
+        raise DimensionError(f"schedule must hold one measurement per interval ({k}); got "
+                             f"{len(schedule)}.", "schedule")
+    return list(schedule.noises)
+
+
+def _check_belief(belief, n):
+    if not isinstance(belief, GaussianBelief):
+        raise TypeError(f"b0 must be a GaussianBelief; got {type(belief).__name__}.")
+    if belief.n != n:
+        raise DimensionError(f"b0 must have dimension {n}; got {belief.n}.")
+
+
+# --------------------------------------------------------------------------- CT model

@@ -1,0 +1,82 @@
+"""How the planners compare beliefs: the Wasserstein-2 metric of their nearest neighbour
+and the Loewner order of their dominance (the belief model's defaults)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._linalg import sqrt_psd
+from ..belief import bures2
+
+__all__ = ["BeliefMetric", "loewner_orders"]
+
+
+class BeliefMetric:
+    """Wasserstein-2 between a node's belief ``N(x̄, Σ + Λ)`` and the sample ``N(s, S_s)`` on
+    the sampled coordinates, split for the planners' nearest-neighbour query: ``W2² =
+    |x̄ − s|² + constant(Σ, Λ)`` with the covariance part a constant of each node.
+
+    Parameters
+    ----------
+    key_index : array_like of int
+        The sampled state indices.
+    sample_cov : ndarray, shape (ns, ns)
+        The sample's covariance (zeros for point samples).
+    """
+
+    def __init__(self, key_index, sample_cov):
+        self.key_index = np.asarray(key_index, dtype=int)
+        ns = self.key_index.shape[0]
+        self.sample_cov = np.asarray(sample_cov, dtype=float).reshape(ns, ns)
+        self._point = not np.any(self.sample_cov)
+        self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
+        self._kx = np.ix_(self.key_index, self.key_index)
+
+    def constant(self, Sigma, Lambda):
+        """The covariance part of ``W2²`` (``tr Γ`` for point samples).
+
+        Parameters
+        ----------
+        Sigma, Lambda : ndarray, shape (n, n)
+            The node's covariances.
+
+        Returns
+        -------
+        float
+        """
+        G = (Sigma + Lambda)[self._kx]
+        if self._point:
+            return float(np.trace(G))
+        return float(bures2(G, self.sample_cov, root2=self._sample_root))
+
+
+def loewner_orders(covs, cov, tol):
+    """For each of ``covs`` (r, d, d): whether it is ⪰ ``cov`` and whether it is ⪯ ``cov`` in
+    the Loewner order, to the relative tolerance ``tol`` (of ``max(1, largest entry)``).
+
+    Parameters
+    ----------
+    covs : ndarray, shape (r, d, d)
+        Covariances.
+    cov : ndarray, shape (d, d)
+        The covariance they are compared with.
+    tol : float
+        Relative tolerance.
+
+    Returns
+    -------
+    over, under : ndarray of bool, shape (r,)
+    """
+    D = covs - cov
+    big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)), max(1.0, float(np.abs(cov).max())))
+    # |eigenvalues| <= d max|D_ij|: equal within the tolerance without an eigen-solve (the
+    # common case: beliefs at one place that share their covariance)
+    over = cov.shape[0] * np.abs(D).max(axis=(1, 2)) <= big
+    under = over.copy()
+    rest = np.flatnonzero(~over)
+    if rest.size:
+        Dr = D[rest]
+        ev = np.linalg.eigvalsh(0.5 * (Dr + np.swapaxes(Dr, 1, 2)))
+        over[rest] = ev[:, 0] >= -big[rest]
+        under[rest] = ev[:, -1] <= big[rest]
+    return over, under

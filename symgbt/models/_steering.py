@@ -1,0 +1,189 @@
+"""The steering of the LTI models: least-squares controls toward a sample, clipped into the
+control set tightened by the feedback's spread, and RRBT's exact connections."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linprog
+
+from ..geometry import Box
+
+__all__ = ["LeastSquaresSteering", "control_spread"]
+
+
+class LeastSquaresSteering:
+    """The steering of one search for an LTI model (see the module docstring).
+
+    Parameters
+    ----------
+    model : ContinuousLTI or DiscreteLTI
+        The model.
+    max_steps : int
+        Most measurement intervals of one edge.
+
+    Attributes
+    ----------
+    reach : float
+        The largest distance, in the sampled coordinates, that the mean moves in one edge
+        of ``max_steps`` intervals under a control of the (tightened) control set.
+    """
+
+    def __init__(self, model, max_steps):
+        p, s = model.problem, model.system
+        idx = p.sample_indices
+        F, H = s.discretize()[:2]
+        PhiK, PsiK = [np.eye(s.n_states)], [np.zeros((s.n_states, s.n_controls))]
+        for _ in range(max_steps):
+            PhiK.append(F @ PhiK[-1])
+            PsiK.append(F @ PsiK[-1] + H)
+        self._PhiK = [P[idx] for P in PhiK]
+        PsiKs = [P[idx] for P in PsiK]
+        self._PsiKT = [np.ascontiguousarray(P.T) for P in PsiKs]
+        self._pinv = [np.linalg.pinv(P) if k else None for k, P in enumerate(PsiKs)]
+        # The steering box: U tightened by the largest spread of the control, the transient
+        # from the start included.
+        U = p.control_bounds
+        Hn, gn = U.unit_faces
+        sensors = model._sensors()
+        sig = np.zeros(len(gn)) if not sensors else np.min(
+            [control_spread(U, model.gains[g], model.steady_state(start=p.start, R=R, gain=g)
+                            ["Lambda_transient"])
+             for R in sensors for g in range(model.n_gains)], axis=0)
+        c = p.quantiles[~p.state_columns]
+        self._U_H, self._U_g_tight, self._U_g = Hn, gn - c * sig, gn
+        self._box = isinstance(U, Box)
+        if self._box:
+            d = U.dim
+            self._lo = U.lo + (c * sig)[d:]
+            self._hi = U.hi - (c * sig)[:d]
+            corners = np.array(np.meshgrid(*zip(self._lo, self._hi))).reshape(d, -1).T
+        else:  # vertices for small control sets, else support points along the axes (LPs)
+            corners = U.vertices() if U.dim <= 3 else _axis_supports(U)
+        self.reach = float(np.max(np.linalg.norm(corners @ self._PsiKT[max_steps], axis=1)))
+        # Exact connections (:meth:`connect`): the full state after k intervals of one
+        # control each is F^k x + M_k [u_0; ...; u_{k-1}], M_k = [F^{k-1} H, ..., F H, H].
+        self._Fk = PhiK
+        self._Mk, self._Mk_pinv = [None], [None]
+        for k in range(1, max_steps + 1):
+            M = np.hstack([PhiK[k - 1 - i] @ H for i in range(k)])
+            self._Mk.append(M)
+            self._Mk_pinv.append(np.linalg.pinv(M))
+        self.m = s.n_controls
+        self.max_steps = max_steps
+
+    def connect(self, mean, target):
+        """The controls that bring the mean exactly to ``target`` in the fewest intervals.
+
+        For ``k = 1 .. max_steps``, the least-norm sequence of one control per interval that
+        ends at ``target`` (all states, not only the sampled ones), taken at the first ``k``
+        where it reaches ``target`` (to 1e-9 of the distance) and every control lies in the
+        tightened ``U`` (where the control chance constraints can hold). The edges of
+        RRBT's graph (:class:`~symgbt.planners.RRBT`) are made by it.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the edge's start.
+        target : ndarray, shape (n,)
+            Mean to reach.
+
+        Returns
+        -------
+        ndarray, shape (k, m) or None
+            None when no ``k <= max_steps`` reaches ``target`` inside the tightened ``U``.
+        """
+        tol = 1e-9 * max(1.0, float(np.abs(target - mean).max()))
+        for k in range(1, self.max_steps + 1):
+            r = target - self._Fk[k] @ mean
+            u = self._Mk_pinv[k] @ r
+            if np.abs(self._Mk[k] @ u - r).max() > tol:
+                continue
+            U = u.reshape(k, self.m)
+            if self._box:
+                if np.all(U >= self._lo) and np.all(U <= self._hi):
+                    return U
+            elif np.all(U @ self._U_H.T <= self._U_g_tight):
+                return U
+        return None
+
+    def __call__(self, mean, key, k, candidates, n_candidates, steer):
+        """The nominal control of an edge: the candidate whose mean ends nearest the sample.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the edge's start.
+        key : ndarray, shape (ns,)
+            The sample, on the sampled coordinates.
+        k : int
+            Intervals of the edge.
+        candidates : ndarray, shape (n_candidates + 1, m)
+            Controls drawn in the bounding box of ``U``; the last row is scratch space for
+            the steering control.
+        n_candidates : int
+            How many of the rows are drawn candidates.
+        steer : bool
+            Whether to add the least-squares steering control.
+
+        Returns
+        -------
+        ndarray, shape (m,) or None
+            None when no candidate lies in ``U``.
+        """
+        nc = n_candidates
+        cands = candidates
+        r = key - self._PhiK[k] @ mean                    # what the control must add
+        if steer:
+            u = cands[nc]
+            np.dot(self._pinv[k], r, out=u)
+            if self._box:
+                np.minimum(np.maximum(u, self._lo, out=u), self._hi, out=u)
+                cands = cands if nc else cands[nc:]
+            else:
+                ok = (self._U_H @ u <= self._U_g_tight).all()
+                cands = cands if ok else cands[:nc]
+        else:
+            cands = cands[:nc]
+        if not self._box:
+            cands = cands[(cands @ self._U_H.T <= self._U_g).all(axis=1)]
+            if len(cands) == 0:
+                return None
+        if len(cands) == 1:
+            return cands[0]
+        diff = cands @ self._PsiKT[k] - r
+        return cands[int(np.argmin((diff * diff).sum(axis=1)))]
+
+
+def _axis_supports(polytope):
+    """Points of the polytope farthest along ±e_i (one LP each)."""
+    d = polytope.dim
+    Hn, gn = polytope.unit_faces
+    out = []
+    for i in range(d):
+        for sgn in (1.0, -1.0):
+            obj = np.zeros(d)
+            obj[i] = -sgn
+            out.append(linprog(obj, A_ub=Hn, b_ub=gn, bounds=[(None, None)] * d,
+                               method="highs").x)
+    return np.array(out)
+
+
+def control_spread(control_bounds, K, Lambda):
+    """Largest spread ``max_t sqrt(βⱼᵀKΛ(t)Kᵀβⱼ)`` of the feedback along each face of ``U``.
+
+    Parameters
+    ----------
+    control_bounds : Polytope
+        The control set ``U``.
+    K : ndarray, shape (m, n)
+        The feedback gain.
+    Lambda : ndarray, shape (N, n, n)
+        Estimate covariances over time.
+
+    Returns
+    -------
+    ndarray, shape (faces,)
+    """
+    kb = control_bounds.unit_faces[0] @ K                              # rows βᵀK (sign-free)
+    s2 = np.einsum("kn,Nnm,km->Nk", kb, Lambda, kb)
+    return np.sqrt(np.maximum(s2, 0.0)).max(axis=0)
