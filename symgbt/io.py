@@ -202,6 +202,25 @@ class _Reader:
             self.fail(f"{where}.{key}" if where else key, "missing.")
         return table[key]
 
+    def numeric(self, key, value, what="a number or an array of numbers"):
+        """``value`` when it is a number or a (nested) array of numbers, else a clear error
+        naming the key (TOML strings and booleans are not numbers)."""
+        def ok(v):
+            if isinstance(v, list):
+                return all(ok(w) for w in v)
+            return isinstance(v, int | float) and not isinstance(v, bool)
+        if not ok(value):
+            self.fail(key, f"must be {what}; got {value!r} ({_toml_type(value)}).")
+        return value
+
+    def number(self, key, value, integer=False):
+        """``value`` when it is one number (an integer with ``integer``)."""
+        kind = int if integer else int | float
+        if isinstance(value, bool) or not isinstance(value, kind):
+            self.fail(key, f"must be {'an integer' if integer else 'a number'}; got "
+                           f"{value!r} ({_toml_type(value)}).")
+        return value
+
     def build(self, key, fn, *args, **kw):
         try:
             return fn(*args, **kw)
@@ -222,6 +241,8 @@ class _Reader:
         box, poly = {"lo", "hi"} & set(table), {"H", "g"} & set(table)
         if box and poly:
             self.fail(key, "must give either lo/hi (a box) or H/g (a polytope), not both.")
+        for k in set(table) & {"lo", "hi", "H", "g"}:
+            self.numeric(f"{key}.{k}", table[k])
         if box:
             return self.build(key, Box, self.need(table, "lo", key), self.need(table, "hi", key))
         if box_only:
@@ -244,13 +265,14 @@ class _Reader:
             if extra:
                 self.fail(f"system.{sorted(extra)[0]}", f"unknown key for the built-in system "
                           f"{kind!r}; expected {', '.join(sorted(allowed))}.")
-            args = {k: v for k, v in sysd.items() if k != "kind"}
+            args = {k: self.numeric(f"system.{k}", v) for k, v in sysd.items() if k != "kind"}
             return self.build("system", _BUILT_IN[kind], **args)
         extra = set(sysd) - {"A", "B", "G", "Q", "C", "R", "dt", "position"}
         if extra:
             self.fail(f"system.{sorted(extra)[0]}",
                       "unknown key; expected kind, or A, B, G, Q, C, R, dt, position.")
-        mats = {k: self.need(sysd, k, "system") for k in ("A", "B", "G", "Q", "C", "R", "dt")}
+        mats = {k: self.numeric(f"system.{k}", self.need(sysd, k, "system"))
+                for k in ("A", "B", "G", "Q", "C", "R", "dt")}
         return self.build("system", LinearSystem, **mats, position=sysd.get("position", (0, 1)))
 
     def entry_point(self, sysd):
@@ -285,20 +307,24 @@ class _Reader:
         extra = set(st) - {"mean", "Sigma", "Lambda"}
         if extra:
             self.fail(f"start.{sorted(extra)[0]}", "unknown key; expected mean, Sigma, Lambda.")
-        mean = self.need(st, "mean", "start")
+        mean = self.numeric("start.mean", self.need(st, "mean", "start"), "a list of numbers")
         if np.ndim(mean) != 1 or len(mean) != n:
             self.fail("start.mean", f"must be a list of {n} numbers (the system's states); got "
                                     f"{mean!r}.")
-        Sig = self.need(st, "Sigma", "start")
+        Sig = self.numeric("start.Sigma", self.need(st, "Sigma", "start"),
+                           "a variance or a matrix of numbers")
         if np.isscalar(Sig):
             Sig = float(Sig) * np.eye(n)
         Lam = st.get("Lambda")
+        if Lam is not None:
+            self.numeric("start.Lambda", Lam, "a variance or a matrix of numbers")
         if Lam is not None and np.isscalar(Lam):
             Lam = float(Lam) * np.eye(n)
         return self.build("start", GaussianBelief, mean, Sig, Lam)
 
     def noise(self, key, value, p):
-        if np.isscalar(value) and not isinstance(value, str | bool):
+        self.numeric(key, value, "a variance or a matrix of numbers")
+        if np.isscalar(value):
             value = float(value) * np.eye(p)
         return value
 
@@ -356,11 +382,34 @@ class _Reader:
         if extra:
             self.fail(f"settings.{sorted(extra)[0]}",
                       f"unknown key; expected some of {sorted(_SETTINGS)}.")
-        p_safe = self.need(data, "p_safe", "")
+        p_safe = self.number("p_safe", self.need(data, "p_safe", ""))
+        for k in ("substeps",):
+            if k in settings:
+                self.number(f"settings.{k}", settings[k], integer=True)
+        for k in ("barrier_rate",):
+            if k in settings:
+                self.number(f"settings.{k}", settings[k])
+        if "gain" in settings:
+            self.numeric("settings.gain", settings["gain"], "a matrix of numbers")
+        for k in ("risk", "check"):
+            if k in settings and not isinstance(settings[k], str):
+                self.fail(f"settings.{k}", f"must be a string; got {settings[k]!r} "
+                                           f"({_toml_type(settings[k])}).")
         sensing = (None if data.get("sensing") is None
                    else self.sensing(data["sensing"], system))
         planner = self.table("planner", data.get("planner", {}), "name, mode, time_limit, "
                              "seed and planner parameters")
+        for k in ("name", "mode"):
+            if k in planner and not isinstance(planner[k], str):
+                self.fail(f"planner.{k}", f"must be a string; got {planner[k]!r} "
+                                          f"({_toml_type(planner[k])}).")
+        if "seed" in planner:
+            self.number("planner.seed", planner["seed"], integer=True)
+        if "time_limit" in planner:
+            self.number("planner.time_limit", planner["time_limit"])
+            if not planner["time_limit"] > 0:
+                self.fail("planner.time_limit", f"must be a number of seconds > 0; got "
+                                                f"{planner['time_limit']!r}.")
         try:
             gain = settings.pop("gain", None)
             check = CheckSettings(**settings)
@@ -377,3 +426,16 @@ class _Reader:
         except SymgbtError as exc:
             self.fail(self.key_of(exc.parameter), str(exc))
         return problem, dict(planner)
+
+
+def _toml_type(value):
+    """The TOML name of a value's type, for messages."""
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, dict):
+        return "a table"
+    return type(value).__name__

@@ -13,7 +13,6 @@ from __future__ import annotations
 import numbers
 
 import casadi as ca
-import control
 import numpy as np
 
 from ._linalg import care_gain, exact_flow, wrap_angle
@@ -29,6 +28,14 @@ __all__ = [
     "lqr_gain",
     "dlqr_gain",
 ]
+
+
+def _control():
+    """python-control, imported when a gain is first designed (it takes a second to import,
+    which commands that design none need not pay)."""
+    import control
+
+    return control
 
 
 class _Sampled:
@@ -179,13 +186,13 @@ class LinearSystem(_Sampled):
     # ------------------------------------------------------------ internals
     def _check_structure(self):
         n = self.n_states
-        ctrb = control.ctrb(self.A, self.B)
+        ctrb = _control().ctrb(self.A, self.B)
         rank = np.linalg.matrix_rank(ctrb)
         if rank < n:
             raise ControllabilityError(
                 "(A, B) must be controllable; "
                 f"got a controllability matrix of rank {rank} < n = {n}.", "B")
-        obsv = control.obsv(self.A, self.C)
+        obsv = _control().obsv(self.A, self.C)
         rank = np.linalg.matrix_rank(obsv)
         if rank < n:
             raise ObservabilityError(
@@ -302,7 +309,7 @@ def lqr_gain(system, Qx=None, Ru=None):
     """
     _check_system(system)
     Qx, Ru = _weights(system, Qx, Ru)
-    K, _, _ = control.lqr(system.A, system.B, Qx, Ru)
+    K, _, _ = _control().lqr(system.A, system.B, Qx, Ru)
     return np.asarray(K, dtype=float)
 
 
@@ -324,7 +331,7 @@ def dlqr_gain(system, Qx=None, Ru=None):
     _check_system(system)
     Qx, Ru = _weights(system, Qx, Ru)
     F, H, _ = system.discretize()
-    K, _, _ = control.dlqr(F, H, Qx, Ru)
+    K, _, _ = _control().dlqr(F, H, Qx, Ru)
     return np.asarray(K, dtype=float)
 
 
@@ -590,7 +597,7 @@ class NonlinearSystem(_Sampled):
             raise ObservabilityError(
                 f"{name} must be where the linearisation is detectable; (∂f/∂x, C) {at} has an "
                 "unobservable mode that is not stable: measure more of the state.", name)
-        K, _, _ = control.lqr(A, B, self.Qx, self.Ru)
+        K, _, _ = _control().lqr(A, B, self.Qx, self.Ru)
         return np.asarray(K, dtype=float)
 
     # ----------------------------------------------------------------- data

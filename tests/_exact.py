@@ -76,3 +76,17 @@ def halfspace_risk(alpha, gamma, x, G):
     s = np.sqrt(max(alpha @ G @ alpha, 0.0))
     m = alpha @ x - gamma
     return float(ndtr(-m / s)) if s > 0 else float(m < 0)
+
+
+def halfspace_h_along(alpha, gamma, c, X, G):
+    """:func:`halfspace_h` at every instant: ``X`` (N, n) means, ``G`` (N, n, n)."""
+    var = np.einsum("i,nij,j->n", alpha, G, alpha)
+    return X @ alpha - gamma - c * np.sqrt(np.maximum(var, 0.0))
+
+
+def halfspace_risk_along(alpha, gamma, X, G):
+    """:func:`halfspace_risk` at every instant: ``X`` (N, n) means, ``G`` (N, n, n)."""
+    s = np.sqrt(np.maximum(np.einsum("i,nij,j->n", alpha, G, alpha), 0.0))
+    m = X @ alpha - gamma
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(s > 0, ndtr(-m / np.where(s > 0, s, 1.0)), (m < 0).astype(float))

@@ -233,6 +233,16 @@ def toml_with(tmp_path, old, new):
      "obstacles[0]"),
     ('risk = "uniform"', 'risk = 3', "settings.risk"),
     ("substeps = 10", "substeps = -1", "settings.substeps"),
+    # values of the wrong type, by their key (not a bare ValueError or TypeError)
+    ("Sigma = 0.1", 'Sigma = "big"', "start.Sigma"),
+    ("mean = [5.0, 5.0, 0.0, 0.0]", 'mean = [5.0, "5", 0.0, 0.0]', "start.mean"),
+    ("substeps = 10", 'substeps = "10"', "settings.substeps"),
+    ("p_safe = 0.1", 'p_safe = "0.1"', "p_safe"),
+    ("lo = [0.0, 15.0]", 'lo = [0.0, true]', "obstacles[0].lo"),
+    ("measurement_noise = 0.1", 'measurement_noise = "low"', "system.measurement_noise"),
+    ("time_limit = 30.0", 'time_limit = "30"', "planner.time_limit"),
+    ('name = "rrt"', 'name = "rrt"\nseed = 1.5', "planner.seed"),
+    ('name = "rrt"', 'name = 3', "planner.name"),
 ])
 def test_problem_file_errors_name_their_key(tmp_path, old, new, key):
     with pytest.raises(sg.errors.ProblemFileError, match=re.escape(f"key {key!r}")) as exc:

@@ -139,13 +139,12 @@ def test_certified_bounds_are_sound(seed, substeps, mode, dims):
                 if inside[0, j]:
                     continue              # the bound is then the (negative) inside margin
                 a, g = alpha[0, j], gamma[0, j]
-                h = np.array([_exact.halfspace_h(a, g, c[j], x, Gm)
-                              for x, Gm in zip(X[seg], G[seg])])
+                h = _exact.halfspace_h_along(a, g, c[j], X[seg], G[seg])
             else:
                 a = g = None
                 b, e = cons.beta[j - cons.n_state], cons.eta[j - cons.n_state]
-                h = np.array([_exact.halfspace_h(b, e - b @ u, c[j], np.zeros_like(u), Um)
-                              for Um in U[seg]])
+                h = _exact.halfspace_h_along(b, e - b @ u, c[j],
+                                             np.zeros((len(U[seg]), len(u))), U[seg])
             w = int(np.argmin(h))
             t0, t1 = taus[seg][max(w - 1, 0)], taus[seg][min(w + 1, len(h) - 1)]
             true_min = h[w]
@@ -170,10 +169,10 @@ def test_certified_bounds_are_sound(seed, substeps, mode, dims):
         if j < cons.n_state:
             a, g = cons.alpha[j - cons.n_boxes - len(cons.polytopes)], \
                 cons.gamma[j - cons.n_boxes - len(cons.polytopes)]
-            p = [_exact.halfspace_risk(a, g, x, Gm) for x, Gm in zip(X, G)]
+            p = _exact.halfspace_risk_along(a, g, X, G)
         else:
             b, e = cons.beta[j - cons.n_state], cons.eta[j - cons.n_state]
-            p = [_exact.halfspace_risk(b, e - b @ u, np.zeros_like(u), Um) for Um in U]
+            p = _exact.halfspace_risk_along(b, e - b @ u, np.zeros((len(U), len(u))), U)
         assert max(p) <= delta * (1 + 1e-9)
 
 

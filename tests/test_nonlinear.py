@@ -411,3 +411,83 @@ def test_the_compiled_newton_gain_is_the_riccati_gain_or_declines():
     A, B = _unicycle_jacobians(x0, u0)
     np.testing.assert_allclose(model.interval_gain(x0, u0),
                                control.lqr(A, B, np.eye(3), np.eye(2))[0], atol=1e-10)
+
+
+# --------------------------------------------------------------------------- the seam
+def _integrator_twins(sensing):
+    """The single integrator as a LinearSystem and as a NonlinearSystem ``f(x, u) = u``:
+    the same SDE, sensor and problem."""
+    lin = sg.single_integrator()
+    nl = sg.NonlinearSystem(lambda x, u: u, 2, 2, lin.G, lin.Q, C=lin.C, R=lin.R, dt=lin.dt)
+    base = sg.benchmarks.problem("env1").replace(obstacles=[], sensing=sensing)
+    return base, base.replace(system=nl, gain=None)
+
+
+def test_true_schedule_of_the_nonlinear_loop_is_the_linear_loop_rollout_by_rollout():
+    """Each rollout's own sensor (schedule="true"): for f(x, u) = u the EKF is the Kalman
+    filter, the stochastic Heun step and RK4 are exact, so the nonlinear closed loop must
+    reproduce the LTI one (an independent implementation, in error coordinates) on the same
+    random streams, rollout by rollout, also where rollouts cross a sensing boundary. The
+    one difference is Heun's trapezoid on the continuous feedback's control, O(h²) globally:
+    T h² |K|² |d| / 12 ≈ 5e-5 for T = 4 s, h = Δt/40, |K| ≈ 1, |d| ≈ 1."""
+    lit = sg.Sensing([sg.SensingRegion(sg.Box([0, 0], [25, 50]), 0.1 * np.eye(2))])
+    lin_p, nl_p = _integrator_twins(lit)
+    controls = np.tile([6.74, 6.74], (8, 1))     # x(t_6) = 25.22: by the boundary x = 25
+    lin_plan = sg.Plan.from_controls(lin_p, controls)
+    nl_plan = sg.Plan.from_controls(nl_p, controls)
+    np.testing.assert_array_equal(lin_plan.measured, nl_plan.measured)
+    assert not nl_plan.measured[5:].any() and nl_plan.measured[:5].all()
+    N = 2000
+    reps = {}
+    for name, p, plan in (("lin", lin_p, lin_plan), ("nl", nl_p, nl_plan)):
+        for schedule in ("plan", "true"):
+            reps[name, schedule] = sg.montecarlo.evaluate(p, plan, n_rollouts=N, seed=4,
+                                                          schedule=schedule, n_samples=N)
+    for schedule in ("plan", "true"):
+        a, b = reps["lin", schedule], reps["nl", schedule]
+        assert a.schedule == b.schedule == schedule
+        np.testing.assert_allclose(b.samples, a.samples, atol=3e-4)
+        np.testing.assert_allclose(b.Sigma_hat, a.Sigma_hat, rtol=1e-3, atol=1e-6)
+        np.testing.assert_allclose(b.cov, a.cov, rtol=1e-3, atol=1e-6)
+        assert abs(b.goal_probability - a.goal_probability) <= 2 / N
+    # rollouts lit at t_6 measured there by the true schedule and not by the plan's: the
+    # spread of the estimate's error shrinks there
+    k6 = 6 * nl_plan.substeps
+    lit_at_6 = (reps["nl", "true"].samples[:, 6 * 40, 0] <= 25).mean()
+    assert 0.01 < lit_at_6 < 0.99
+    assert np.trace(reps["nl", "true"].Sigma_hat[k6]) < np.trace(reps["nl", "plan"].Sigma_hat[k6])
+
+
+def test_a_nonlinear_problem_that_can_never_be_solved_says_so():
+    """A control set too tight for the feedback's spread, a goal smaller than the spread:
+    refused by the model's screen at the start's linearisation, by the parameter, as the
+    status of the plan."""
+    p = sg.benchmarks.problem("env1", system="unicycle")
+    for mode in ("ct", "dt"):
+        sg.models.model(p, mode).check_feasible()       # the suite's problem passes
+    tight = p.replace(control_bounds=sg.Box([-0.01, -0.01], [0.01, 0.01]))
+    with pytest.raises(sg.errors.InfeasibleControlError, match="control_bounds must leave"):
+        sg.models.model(tight, "ct").check_feasible()
+    r = sg.plan(tight, "rrt", "ct", seed=0, max_iterations=20)
+    assert r.status is sg.PlanStatus.INVALID_START and "control_bounds" in r.message
+    small = p.replace(goal=sg.Box([44, 44], [44.1, 44.1]))
+    with pytest.raises(sg.errors.InvalidGoalError) as exc:
+        sg.models.model(small, "dt").check_feasible()
+    assert exc.value.parameter == "goal"
+    assert sg.plan(small, "rrt", "ct", seed=0, max_iterations=20).status \
+        is sg.PlanStatus.INVALID_GOAL
+
+
+def test_no_stabilising_gain_is_its_own_reason():
+    """At v = 0 the unicycle's linearisation cannot be stabilised (the heading's direction
+    of travel is not controllable): the check says "no_gain", not a control face."""
+    p = sg.benchmarks.problem("env1", system="unicycle")
+    b = p.start
+    for mode in ("ct", "dt"):
+        m = sg.models.model(p, mode)
+        r = m.check(b.mean, b.Sigma, b.Lambda, np.array([0.0, 0.3]))
+        assert not r.valid and r.reason == "no_gain" and r.kind == "no_gain" and r.end is None
+        assert "no_gain" in m.rejection_kinds
+        assert m.check(b.mean, b.Sigma, b.Lambda, np.array([3.0, 0.3])).valid
+    res = sg.plan(p, "rrt", "ct", seed=0, max_iterations=200)
+    assert set(res.stats["rejected"]) == {"obstacle", "workspace", "control", "no_gain"}

@@ -32,18 +32,10 @@ def _control_spread_along(model, intervals):
     ``U``'s bounding box (the system's ``R`` at every measurement). The spread grows with
     the speed for a wheeled robot; at the corners of ``U`` it would leave no room to turn,
     so the steering box is a compromise and the check has the last word."""
-    s, p = model.system, model.problem
-    dyn = model.dynamics
-    U = p.control_bounds
-    lo, hi = U.bounding_box()
+    U = model.problem.control_bounds
     sig = np.zeros(len(U.unit_faces[1]))
-    for u in (s.u_ref, 0.5 * (lo + hi)):
-        b = p.start
-        for _ in range(intervals):
-            K = s.gain_at(b.mean, u)
-            if K is None:
-                break
-            _, _, L, b = dyn.interval(b, u, K, model.substeps)
+    for run in model.reference_runs(intervals):
+        for K, L, _ in run:
             sig = np.maximum(sig, control_spread(U, K, L))
     return sig
 

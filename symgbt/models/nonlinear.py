@@ -31,23 +31,27 @@ affine in the controls), RRBT's exact connections and a choice of gains per edge
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import linprog
 
 from .._linalg import care_gain, dare_gain
-from ..barriers import capacity, quantile_risk
+from ..barriers import capacity, quantile_risk, risk_quantile
 from ..belief import BeliefTrajectory
+from ..constraints import goal_risk
 from ..dynamics import (
+    SYSTEM_NOISE,
     DiscreteNonlinearDynamics,
     NonlinearBeliefDynamics,
     discrete_function,
     kalman_update,
 )
-from ..errors import ArgumentError
+from ..errors import ArgumentError, InfeasibleControlError, InvalidGoalError
 from ..kernels import LinearisedKernel, bind_buffers
 from ..sensing import Schedule
 from ._base import BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
 from ._linearised import Buffered, LinearisedSteering, NewtonGain, length_function
 from ._loop_nonlinear import NonlinearClosedLoop
+from ._steering import control_spread
 
 __all__ = ["ContinuousNonlinear", "DiscreteNonlinear", "LinearisedSteering"]
 
@@ -69,6 +73,7 @@ class _LinearisedModel(BeliefModel):
         self.dynamics = NonlinearBeliefDynamics(s)
         self._end = None
         self._p_safe = problem.p_safe
+        self._references = {}
         # the linearisation, evaluated through preallocated buffers (the hot path)
         n, m = s.n_states, s.n_controls
         self._lin_x, self._lin_u = np.zeros(n), np.zeros(m)
@@ -136,11 +141,108 @@ class _LinearisedModel(BeliefModel):
         self._warm[key] = self._K_last = K
         return K
 
+    #: Intervals the feasibility screen follows from the start (:meth:`check_feasible`).
+    SCREEN_INTERVALS = 20
+
+    def reference_runs(self, intervals, R=SYSTEM_NOISE):
+        """The belief from the start under each reference control (``system.u_ref`` and
+        the centre of ``U``'s bounding box), interval by interval with the gain designed at
+        each start: what the steering's box and the feasibility screen read. Computed once
+        per ``(intervals, R)``.
+
+        Parameters
+        ----------
+        intervals : int
+            Intervals to follow (a run stops early where no gain stabilises).
+        R : ndarray or None, optional
+            The measurement covariance at every measurement; the system's by default.
+
+        Returns
+        -------
+        list of list of tuple
+            Per reference control, ``(K, Lambda, posterior)`` of every interval
+            (``Lambda`` on the grid, ``posterior`` the belief after the update).
+        """
+        key = (intervals, None if isinstance(R, str) else np.asarray(R).tobytes()
+               if R is not None else "none")
+        if key not in self._references:
+            s, p = self.system, self.problem
+            lo, hi = p.control_bounds.bounding_box()
+            runs = []
+            for u in (s.u_ref, 0.5 * (lo + hi)):
+                b, run = p.start, []
+                for _ in range(intervals):
+                    K = s.gain_at(b.mean, u)
+                    if K is None:
+                        break
+                    _, _, L, b = self.dynamics.interval(b, u, K, self.substeps, R)
+                    run.append((K, L, b))
+                runs.append(run)
+            self._references[key] = runs
+        return self._references[key]
+
     def check_feasible(self):
-        """Nothing to rule out in advance: a nonlinear belief has no steady state to test
-        (the start's linearisation was checked by the problem); intervals whose
-        linearisation cannot be stabilised fail their check."""
-        return None
+        """Raise when the belief linearised at the start rules every plan out.
+
+        A nonlinear belief has no steady state of its own; the screen follows the belief
+        from the start for :data:`SCREEN_INTERVALS` intervals under each reference control
+        (:meth:`reference_runs`) and each sensor the robot can have, and raises only when
+        every one of them fails: the goal test at the goal's centre with the last
+        interval's spread, or a nominal control keeping every face of ``U`` with the last
+        interval's feedback spread. It is a screen at the start's linearisation, not a proof
+        over every path (elsewhere the spread may be smaller); the checks of every interval
+        have the last word.
+
+        Raises
+        ------
+        InvalidGoalError
+            When the goal is too small for every screened spread.
+        InfeasibleControlError
+            When the control set leaves no room for every screened feedback spread.
+        """
+        p, s = self.problem, self.system
+        U = p.control_bounds
+        noises = [SYSTEM_NOISE] if self.sensing is None else self._sensors()
+        pos = list(s.position)
+        inside = p.goal.intersect(p.bounds)
+        goal_risk_best, spread_best = np.inf, None
+        Hn, gn = U.unit_faces
+        for R in noises:
+            for run in self.reference_runs(self.SCREEN_INTERVALS, R):
+                if len(run) < self.SCREEN_INTERVALS:
+                    continue              # no gain somewhere on the way: nothing to say
+                K, L, b = run[-1]
+                G = (b.Sigma + b.Lambda)[np.ix_(pos, pos)]
+                goal_risk_best = min(goal_risk_best,
+                                     goal_risk(p.goal, inside.chebyshev_center, G))
+                sig = control_spread(U, K, L[-1:])
+                spread_best = sig if spread_best is None else np.minimum(spread_best, sig)
+        if spread_best is None:
+            return
+        if goal_risk_best > p.p_safe:
+            raise InvalidGoalError(
+                f"goal must be large enough for the goal test P(x in goal) >= 1 - p_safe; at "
+                f"its centre the spread of the belief linearised at the start (under u_ref and "
+                f"the centre of U, {self.SCREEN_INTERVALS} intervals) leaves "
+                f"{goal_risk_best:.3g} > p_safe = {p.p_safe:g} outside it.", "goal")
+        ctrl = ~p.state_columns
+        c = (p.quantiles[ctrl] if self.settings.risk == "uniform"
+             else np.full(len(gn), risk_quantile(p.p_safe / len(gn))))
+        res = linprog(np.zeros(Hn.shape[1]), A_ub=Hn, b_ub=gn - c * spread_best,
+                      bounds=[(None, None)] * Hn.shape[1], method="highs")
+        if res.status == 2:
+            raise InfeasibleControlError(
+                f"control_bounds must leave room for the feedback's spread: the belief "
+                f"linearised at the start spreads the control by σ = "
+                f"{np.array2string(spread_best, precision=3)} along the faces, and with c(δ) = "
+                f"{c.max():.3g} no nominal control keeps every face (the tightened set is "
+                f"empty). Widen control_bounds, raise p_safe or raise the control weight Ru.",
+                "control_bounds")
+
+    def _sensors(self):
+        """The measurement covariances the robot can have somewhere."""
+        out = [r.R for r in self.sensing.regions]
+        return out + ([self.sensing.outside] if self.sensing.outside is not None else [])
 
     def steering(self, max_steps):
         return LinearisedSteering(self, max_steps)
