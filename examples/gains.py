@@ -2,7 +2,7 @@
 
 ``sg.benchmarks.two_gains()`` starts with ``Σ₀ = 2 I``, so the first Kalman update leaves a
 large ``Λ``: a firm gain would spread the control past its bounds, a gentle one leaves the
-state spread too wide for the 2-wide gap. With ``Problem(gains=[4.0, 0.04])`` (LQR weights)
+state spread too wide for the 2-wide gap. With ``CheckSettings(gains=[4.0, 0.04])`` (LQR weights)
 the planner draws one gain per edge; the plan starts gently and switches. Writes
 ``gains.png``: the plan coloured by gain, the spreads against time, and Monte Carlo.
 ``SYMGBT_QUICK=1`` (or ``--quick``) uses fewer rollouts.

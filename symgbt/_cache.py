@@ -14,12 +14,18 @@ be written, the caller runs without a compiled library.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
 import tempfile
 import warnings
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no lock, the atomic writes alone
+    fcntl = None
 
 log = logging.getLogger("symgbt")
 
@@ -66,6 +72,37 @@ def lookup(name):
             except OSError:
                 pass
     return None
+
+
+@contextlib.contextmanager
+def building(name):
+    """Hold the entry ``name`` while it is built: an exclusive lock on ``.locks/name`` in the
+    cache directory (kept, empty), so that concurrent processes compile an entry once (the
+    others wait, then find it). Without a lockable directory it holds nothing (each process
+    may then build the entry; the atomic writes keep that safe).
+
+    Parameters
+    ----------
+    name : str
+        The entry's name.
+    """
+    handle = None
+    if fcntl is not None:
+        try:
+            locks = cache_dir() / ".locks"
+            locks.mkdir(exist_ok=True)
+            handle = open(locks / name, "a")  # noqa: SIM115
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        except OSError:
+            if handle is not None:
+                handle.close()
+            handle = None
+    try:
+        yield
+    finally:
+        if handle is not None:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            handle.close()
 
 
 def store(name, write):

@@ -116,7 +116,10 @@ def test_p_safe_outside_the_open_unit_interval_is_named(p):
 def test_every_problem_argument_is_named(name, value, expect):
     key = name.split("[")[0]
     value = [value] if name == "obstacles[0]" and not isinstance(value, list) else value
-    msg = raises_about(name, sg.Problem, **problem_args(**{key: value}))
+    if key in sg.settings.SETTING_NAMES:      # how a problem is checked: its settings
+        msg = raises_about(name, sg.CheckSettings, **{key: value})
+    else:
+        msg = raises_about(name, sg.Problem, **problem_args(**{key: value}))
     assert expect in msg
 
 
@@ -430,9 +433,10 @@ def test_concurrent_writers_share_one_entry(tmp_path):
     libs = {o[0].split()[1] for o in outs}
     assert {o[0].split()[0] for o in outs} == {"jit"} and len(libs) == 1
     so = Path(libs.pop())
-    # one entry and its checksum, no temporary file left behind
-    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [so.name,
+    # one entry and its checksum, no temporary file left behind; the entry's build lock
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [".locks", so.name,
                                                                        so.name + ".sha256"]
+    assert [p.name for p in (tmp_path / "cache" / ".locks").iterdir()] == [so.stem]
 
 
 # --------------------------------------------------------------------------- interrupts

@@ -325,7 +325,7 @@ def test_tight_risk_plans_from_a_start_that_only_tight_risk_admits():
     start = sg.GaussianBelief([0.5, 5.0], 0.1 * np.eye(2))
     with pytest.raises(sg.errors.InfeasibleStartError):
         small_problem(start=start)
-    p = small_problem(start=start, risk="tight")
+    p = small_problem(start=start, settings=sg.CheckSettings(risk="tight"))
     for planner in ("rrt", "sst"):
         r = sg.plan(p, planner, "ct", seed=1, stop=RRT_BUDGET)
         assert r.status is sg.PlanStatus.SOLVED, r.message

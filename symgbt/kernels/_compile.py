@@ -128,29 +128,37 @@ def compiled_function(name, build, backend="auto"):
         ``"jit"`` or ``"sx"``.
     library : Path or None
     """
-    global _WARNED_NO_CC
-    if backend != "sx":
+    if backend == "sx":
+        return build(), "sx", None
+    so = _cache.lookup(name)
+    if so is not None:
+        return ca.external(name, str(so)), "jit", so
+    # one process compiles an entry while the others wait for it (parallel tests, sweeps)
+    with _cache.building(name):
         so = _cache.lookup(name)
         if so is not None:
             return ca.external(name, str(so)), "jit", so
-    fn = build()
-    if backend != "sx":
-        cc = _find_compiler()
-        if cc is None and backend == "jit":
-            raise ArgumentError("backend='jit' needs a C compiler (set CC); none was found.",
-                                "backend")
-        so = None if cc is None else _cache.store(name, lambda out: _compile([fn], name, cc,
-                                                                              out))
-        if so is not None:
-            log.info("compiled %s", so)
-            return ca.external(name, str(so)), "jit", so
-        if backend == "auto" and not _WARNED_NO_CC:
-            why = ("no C compiler found" if cc is None
-                   else "no directory could be written for the compiled function")
-            warnings.warn(f"{why}: compiled functions run on CasADi's SX virtual machine "
-                          "(slower); set CC to a compiler and SYMGBT_CACHE_DIR to a writable "
-                          "directory to compile them.", RuntimeWarning, stacklevel=3)
-            _WARNED_NO_CC = True
+        return _compiled(name, build(), backend)
+
+
+def _compiled(name, fn, backend):
+    """``fn`` compiled into the cache and loaded, or on the SX VM without a compiler."""
+    global _WARNED_NO_CC
+    cc = _find_compiler()
+    if cc is None and backend == "jit":
+        raise ArgumentError("backend='jit' needs a C compiler (set CC); none was found.",
+                            "backend")
+    so = None if cc is None else _cache.store(name, lambda out: _compile([fn], name, cc, out))
+    if so is not None:
+        log.info("compiled %s", so)
+        return ca.external(name, str(so)), "jit", so
+    if backend == "auto" and not _WARNED_NO_CC:
+        why = ("no C compiler found" if cc is None
+               else "no directory could be written for the compiled function")
+        warnings.warn(f"{why}: compiled functions run on CasADi's SX virtual machine "
+                      "(slower); set CC to a compiler and SYMGBT_CACHE_DIR to a writable "
+                      "directory to compile them.", RuntimeWarning, stacklevel=4)
+        _WARNED_NO_CC = True
     return fn, "sx", None
 
 
