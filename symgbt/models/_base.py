@@ -342,19 +342,21 @@ class BeliefModel(ABC):
         Passage
         """
         beliefs = [(mean, Sigma, Lambda)]
-        dt = self.problem.system.dt
         failure, reached = None, False
-        check = self.check
+        check = self._check                 # the hot path: no result object per valid step
+        if task is not None:
+            advance, accepting, dt = task.advance, task.accepting, self.problem.system.dt
         for i, u in enumerate(controls):
             r = check(mean, Sigma, Lambda, u, gain)
-            if r.reason != "valid":
-                failure = r
+            if r != VALID:
+                failure = self._no_gain if r == NO_GAIN else self._failures[r]
                 break
-            mean, Sigma, Lambda = r.mean, r.Sigma, r.Lambda
+            x, S, L = self._end
+            mean, Sigma, Lambda = x.copy(), S.copy(), L.copy()
             beliefs.append((mean, Sigma, Lambda))
             if task is not None:
-                progress = task.advance(progress, t0 + (i + 1) * dt, mean, Sigma, Lambda)
-                if task.accepting(progress):
+                progress = advance(progress, t0 + (i + 1) * dt, mean, Sigma, Lambda)
+                if accepting(progress):
                     reached = True
                     break
         return Passage(beliefs, failure, progress, reached)

@@ -354,16 +354,17 @@ class TreePlanner:
         if u is None:
             return None
         run = model.follow(x, tree.Sigma[i], tree.Lambda[i], (u,) * k, g, search.task,
-                           int(tree.progress[i]), tree.depth[i] * search.dt)
+                           tree.progress[i], tree.depth[i] * search.dt)
         if run.failure is not None:
             search.stats["rejected"][run.failure.kind] += 1
-        done = run.done
+        beliefs = run.beliefs
+        done = len(beliefs) - 1
         if done == 0 or (done < k and not run.reached and not self.keep_prefix):
             return None
         cost = tree.cost[i]
-        for b in run.beliefs[:-1]:
-            cost += self._interval_cost(search, b[0], u)
-        x, S, L = run.end
+        for j in range(done):
+            cost += self._interval_cost(search, beliefs[j][0], u)
+        x, S, L = beliefs[done]
         return (x, S, L, cost, np.repeat(u[None], done, axis=0), run.reached, g,
                 run.progress)
 

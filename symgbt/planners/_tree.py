@@ -52,6 +52,7 @@ class BeliefTree:
         self.key_index = np.asarray(key_index, dtype=int)
         self.metric = BeliefMetric(key_index, sample_cov) if metric is None else metric
         self.sample_cov = self.metric.sample_cov
+        self._constant = self.metric.constant
         self.size = 0          # high-water mark of used slots
         self.n_alive = 0
         self.n_added = 0
@@ -136,7 +137,7 @@ class BeliefTree:
         self.Lambda[i] = Lambda
         key = mean[self.key_index]
         self.key[i] = key
-        self.base[i] = key @ key + self.covariance_constant(Sigma, Lambda)
+        self.base[i] = key @ key + self._constant(Sigma, Lambda)
         self.parent[i] = parent
         self.cost[i] = cost
         k = len(controls)
