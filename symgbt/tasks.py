@@ -24,6 +24,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from ._docs import shared
 from .constraints import GoalTest
 from .errors import ArgumentError
 
@@ -87,21 +88,13 @@ class Task(ABC):
         bool
         """
 
+    @shared
     def comparable(self, progresses, progress):
         """Whether nodes in ``progresses`` and a node in ``progress`` may dominate one another
         (planners prune by cost and covariance only among comparable nodes): equal progress
         by default.
 
-        Parameters
-        ----------
-        progresses : ndarray of int
-            Progress states of existing nodes.
-        progress : int
-            The new node's.
-
-        Returns
-        -------
-        ndarray of bool
+        {progresses}
         """
         return np.asarray(progresses) == progress
 
@@ -149,34 +142,18 @@ class Task(ABC):
         return ()
 
     @abstractmethod
+    @shared
     def distance(self, mean, progress=0):
         """Signed distance of a mean to the task's next acceptance (negative inside).
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean.
-        progress : int
-            Progress state.
-
-        Returns
-        -------
-        float
+        {task_mean}
         """
 
+    @shared
     def lower_bound(self, mean, progress=0):
         """A lower bound of the path length from ``mean`` to acceptance.
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean.
-        progress : int
-            Progress state.
-
-        Returns
-        -------
-        float
+        {task_mean}
         """
         return max(self.distance(mean, progress), 0.0)
 
@@ -259,20 +236,12 @@ class ReachGoal(Task):
     def accepting(self, progress):
         return progress == 1
 
+    @shared
     def comparable(self, progresses, progress):
         """Always: acceptance is monotone in the covariance at one mean, so a node that
         dominates another reaches the goal wherever it does (to the order's tolerance).
 
-        Parameters
-        ----------
-        progresses : ndarray of int
-            Progress states of existing nodes.
-        progress : int
-            The new node's.
-
-        Returns
-        -------
-        ndarray of bool
+        {progresses}
         """
         return np.ones(np.shape(progresses), dtype=bool)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._docs import shared
 from .._validation import as_choice, as_positive, as_vector
 from ..barriers import CHECKS, RISKS
 from ..constraints import Constraints
@@ -397,17 +398,11 @@ class LinearisedKernel:
         """
         IntervalKernel.set_measurement(self, R)
 
+    @shared
     def __call__(self, mean, Sigma, Lambda, u, K):
         """Evaluate one interval.
 
-        Parameters
-        ----------
-        mean : array_like, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : array_like, shape (n, n)
-            Covariances at the interval's start (after the previous update).
-        u : array_like, shape (m,)
-            Nominal control.
+        {interval}
         K : array_like, shape (m, n)
             The interval's feedback gain.
 

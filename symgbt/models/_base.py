@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._docs import shared
 from ..errors import ArgumentError, ArgumentTypeError
 from ..problem import Problem
 from ..settings import CheckSettings
@@ -272,17 +273,11 @@ class BeliefModel(ABC):
     #: How many feedback gains the planner chooses from per edge (:attr:`gains`).
     n_gains = 1
 
+    @shared
     def check(self, mean, Sigma, Lambda, u, gain=0, keep_end=False):
         """Check one measurement interval from a belief under a nominal control.
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances at the interval's start (after the previous update).
-        u : ndarray, shape (m,)
-            Nominal control.
+        {interval}
         gain : int
             Which of the model's gains feeds back over the interval (``0 .. n_gains − 1``).
         keep_end : bool
@@ -362,33 +357,23 @@ class BeliefModel(ABC):
         return Passage(beliefs, failure, progress, reached)
 
     @abstractmethod
+    @shared
     def interval_length(self, mean, u):
         """Length of the nominal path in the workspace over one interval.
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        u : ndarray, shape (m,)
-            Nominal control.
+        {mean_u}
 
         Returns
         -------
         float
         """
 
+    @shared
     def end_belief(self, mean, Sigma, Lambda, u, gain=0):
         """The belief after the update at the end of one interval, whether or not it is
         valid.
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances at the interval's start.
-        u : ndarray, shape (m,)
-            Nominal control.
+        {interval}
         gain : int
             Which of the model's gains.
 
@@ -400,15 +385,11 @@ class BeliefModel(ABC):
         return out.mean, out.Sigma, out.Lambda
 
     @abstractmethod
+    @shared
     def end_noise(self, mean, u):
         """The measurement covariance at the end of an interval (None: no measurement).
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        u : ndarray, shape (m,)
-            Nominal control.
+        {mean_u}
 
         Returns
         -------
@@ -450,39 +431,23 @@ class BeliefModel(ABC):
         return BeliefMetric(key_index, sample_cov)
 
     @staticmethod
+    @shared
     def covariance_order(covs, cov, tol):
         """The order between covariances that the planners' dominance uses: for each of
         ``covs`` whether it is ⪰ ``cov`` and whether it is ⪯ ``cov`` (Loewner order, to
         the relative tolerance ``tol``; :func:`loewner_orders`).
 
-        Parameters
-        ----------
-        covs : ndarray, shape (r, d, d)
-            Covariances.
-        cov : ndarray, shape (d, d)
-            The covariance they are compared with.
-        tol : float
-            Relative tolerance.
-
-        Returns
-        -------
-        over, under : ndarray of bool, shape (r,)
+        {orders}
         """
         return loewner_orders(covs, cov, tol)
 
     # ---------------------------------------------------------------- optional pieces
+    @shared
     def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
         """The interval of :meth:`check` by the numpy reference on the model's grid
         (capability ``"dense_reference"``).
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances at the interval's start.
-        u : ndarray, shape (m,)
-            Nominal control.
+        {interval}
         risk : {"uniform", "tight"}, optional
             The settings' allocation by default; ``"tight"`` adds each constraint's
             capacity and the risk needed per grid point.
@@ -500,18 +465,12 @@ class BeliefModel(ABC):
         """The times of the check's grid in one interval."""
         return np.linspace(0.0, self.problem.system.dt, self.substeps + 1)
 
+    @shared
     def certify_interval(self, mean, Sigma, Lambda, u):
         """Certified lower bounds of every constraint over one interval (capability
         ``"certify"``).
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances at the interval's start (after the previous update).
-        u : ndarray, shape (m,)
-            Nominal control.
+        {interval}
 
         Returns
         -------

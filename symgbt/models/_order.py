@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._docs import shared
 from .._linalg import sqrt_psd
 from ..belief import bures2
 
@@ -32,17 +33,11 @@ class BeliefMetric:
         self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
         self._kx = np.ix_(self.key_index, self.key_index)
 
+    @shared
     def constant(self, Sigma, Lambda):
         """The covariance part of ``W2²`` (``tr Γ`` for point samples).
 
-        Parameters
-        ----------
-        Sigma, Lambda : ndarray, shape (n, n)
-            The node's covariances.
-
-        Returns
-        -------
-        float
+        {node_covariances}
         """
         G = (Sigma + Lambda)[self._kx]
         if self._point:
@@ -50,22 +45,12 @@ class BeliefMetric:
         return float(bures2(G, self.sample_cov, root2=self._sample_root))
 
 
+@shared
 def loewner_orders(covs, cov, tol):
     """For each of ``covs`` (r, d, d): whether it is ⪰ ``cov`` and whether it is ⪯ ``cov`` in
     the Loewner order, to the relative tolerance ``tol`` (of ``max(1, largest entry)``).
 
-    Parameters
-    ----------
-    covs : ndarray, shape (r, d, d)
-        Covariances.
-    cov : ndarray, shape (d, d)
-        The covariance they are compared with.
-    tol : float
-        Relative tolerance.
-
-    Returns
-    -------
-    over, under : ndarray of bool, shape (r,)
+    {orders}
     """
     D = covs - cov
     big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)), max(1.0, float(np.abs(cov).max())))

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import linprog
 
+from .._docs import shared
 from ..barriers import quantile_risk, risk_quantile
 from ..belief import BeliefTrajectory
 from ..constraints import goal_risk
@@ -156,18 +157,6 @@ class _LTIModel(BeliefModel):
 
     # ---------------------------------------------------------------- sensing
     def schedule(self, controls):
-        """The measurements of a plan at ``t_1 .. t_k``, decided by its nominal.
-
-        Parameters
-        ----------
-        controls : array_like, shape (k, m)
-            Nominal controls from the problem's start.
-
-        Returns
-        -------
-        Schedule or None
-            None when the problem has no sensing regions (the system's ``R`` everywhere).
-        """
         if self.sensing is None:
             return None
         controls = np.asarray(controls, dtype=float).reshape(-1, self.system.n_controls)
@@ -179,15 +168,11 @@ class _LTIModel(BeliefModel):
         ends = np.array(ends).reshape(-1, self.system.n_states)
         return self.sensing.schedule(ends[:, pos])
 
+    @shared
     def end_noise(self, mean, u):
         """The measurement covariance at the end of an interval (None: no measurement).
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        u : ndarray, shape (m,)
-            Nominal control.
+        {mean_u}
 
         Returns
         -------
@@ -326,28 +311,8 @@ class _LTIModel(BeliefModel):
             self._build_kernel()
         return self._kernel
 
+    @shared
     def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
-        """The interval of :meth:`check` evaluated by the numpy reference (no kernel).
-
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances at the interval's start.
-        u : ndarray, shape (m,)
-            Nominal control.
-        risk : {"uniform", "tight"}, optional
-            The problem's allocation by default; ``"tight"`` adds each constraint's
-            capacity and the risk needed per grid point.
-        gain : int
-            Which of the model's gains.
-
-        Returns
-        -------
-        IntervalOutput
-            On the model's grid (:attr:`tables`).
-        """
         p = self.problem
         risk = self.settings.risk if risk is None else risk
         return interval_reference(self.gain_dynamics[gain], p.constraints, p.quantiles, mean,

@@ -33,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
+from .._docs import shared
 from .._linalg import care_gain, dare_gain
 from ..barriers import capacity, quantile_risk, risk_quantile
 from ..belief import BeliefTrajectory
@@ -257,15 +258,11 @@ class _LinearisedModel(BeliefModel):
         """The grid times of one interval."""
         return np.linspace(0.0, self.system.dt, self.substeps + 1)
 
+    @shared
     def end_noise(self, mean, u, K=None):
         """The measurement covariance at the end of an interval (None: no measurement).
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        u : ndarray, shape (m,)
-            Nominal control.
+        {mean_u}
         K : ndarray, optional
             Unused by the mean (which the measurement is decided by).
 
@@ -285,17 +282,6 @@ class _LinearisedModel(BeliefModel):
 
     # ---------------------------------------------------------------- plans
     def schedule(self, controls):
-        """The measurements of a plan at ``t_1 .. t_k``, decided by its nominal.
-
-        Parameters
-        ----------
-        controls : array_like, shape (k, m)
-            Nominal controls from the problem's start.
-
-        Returns
-        -------
-        Schedule or None
-        """
         if self.sensing is None:
             return None
         controls = np.asarray(controls, float).reshape(-1, self.system.n_controls)
@@ -425,18 +411,12 @@ class ContinuousNonlinear(_LinearisedModel):
         return grid_verdict(self._h, self._cond, self._cap, self._risk, self._barrier,
                             self._p_safe)
 
+    @shared
     def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
         """The interval of :meth:`check` with its outputs copied (the kernel of the tight
         allocation when ``risk="tight"``, for the capacities).
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances there.
-        u : ndarray, shape (m,)
-            Nominal control.
+        {interval}
         risk : {"uniform", "tight"}, optional
             The problem's allocation by default.
         gain : int

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._docs import shared
 from ..models import BeliefMetric
 
 
@@ -87,17 +88,11 @@ class BeliefTree:
             setattr(self, name, arr)
         self.capacity = cap
 
+    @shared
     def covariance_constant(self, Sigma, Lambda):
         """The covariance part of the metric between a node and the sample distribution.
 
-        Parameters
-        ----------
-        Sigma, Lambda : ndarray, shape (n, n)
-            The node's covariances.
-
-        Returns
-        -------
-        float
+        {node_covariances}
         """
         return self.metric.constant(Sigma, Lambda)
 
@@ -199,13 +194,11 @@ class BeliefTree:
         self.n_alive -= 1
 
     # ---------------------------------------------------------------- queries
+    @shared
     def distances2(self, sample_key):
         """``W2²`` from every slot to the sample (``inf`` for inactive and free slots).
 
-        Parameters
-        ----------
-        sample_key : ndarray, shape (ns,)
-            Sampled mean.
+        {sample_key}
 
         Returns
         -------
@@ -214,13 +207,11 @@ class BeliefTree:
         s = self.size
         return self.base[:s] - 2.0 * (self.key[:s] @ sample_key) + sample_key @ sample_key
 
+    @shared
     def nearest(self, sample_key):
         """Index of the active node nearest to the sample.
 
-        Parameters
-        ----------
-        sample_key : ndarray, shape (ns,)
-            Sampled mean.
+        {sample_key}
 
         Returns
         -------

@@ -52,6 +52,7 @@ from collections import deque
 
 import numpy as np
 
+from .._docs import shared
 from ..errors import ArgumentError
 from ..models import loewner_orders
 from ._base import TreePlanner
@@ -93,6 +94,7 @@ def dominates(cost_a, Sigma_a, Lambda_a, cost_b, Sigma_b, Lambda_b, tol=DOMINANC
     return bool(under_S[0] and under_L[0])
 
 
+@shared
 class RRBT(TreePlanner):
     """RRBT (see the module docstring).
 
@@ -112,26 +114,7 @@ class RRBT(TreePlanner):
         Relative tolerance (>= 0) of the covariance order: covariances closer than this
         (relative to ``max(1, largest entry)``) count as equal. Default 0.1
         (:data:`DOMINANCE_TOLERANCE`).
-    goal_bias : float
-        Probability of sampling in the goal, in [0, 1). Default 0.05.
-    max_steps : int
-        Most measurement intervals of one edge (>= 1). Default 5.
-    n_candidates : int
-        Random controls per iteration (>= 0). Default 4.
-    steer : bool
-        Add the model's steering control to the candidates. Default True.
-    keep_prefix : bool
-        Keep the valid prefix of an extension that fails. Default True.
-    sample_cov : float or array_like
-        Covariance of the sampled belief (see :class:`~symgbt.planners.RRT`). Default 0.
-    cost : {"length", "duration", "effort"}
-        Cost to minimise. Default "length".
-    backend : {"auto", "jit", "sx"}
-        Interval kernel backend. Default "auto".
-    refine : bool
-        Refine each new best solution while searching (:func:`symgbt.refine`). Default False.
-    refine_allocation : {"fixed", "optimal"}
-        The risks of the refinements. Default "fixed".
+    {planner_common}
     **common
         The parameters of :class:`~symgbt.planners.TreePlanner` above (by keyword).
 

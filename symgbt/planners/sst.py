@@ -29,6 +29,7 @@ import numbers
 
 import numpy as np
 
+from .._docs import shared
 from .._linalg import sqrt_psd
 from ..belief import bures2
 from ..errors import ArgumentError
@@ -81,6 +82,7 @@ def dominates(cost_a, cov_a, cost_b, cov_b, tol=DOMINANCE_TOLERANCE):
     return bool(under[0])
 
 
+@shared
 class SST(TreePlanner):
     """GBT-SST (see the module docstring).
 
@@ -99,29 +101,7 @@ class SST(TreePlanner):
         Relative tolerance (>= 0) of the covariance order of the dominance rule
         (:func:`dominates`): covariances closer than this count as equal, and the cheaper
         node alone represents its witness. Default 1e-3.
-    goal_bias : float
-        Probability of sampling in the goal, in [0, 1). Default 0.05.
-    max_steps : int
-        Most measurement intervals of one edge (>= 1). Default 5.
-    n_candidates : int
-        Random controls per iteration (>= 0). Default 4.
-    steer : bool
-        Add the model's steering control to the candidates. Default True.
-    keep_prefix : bool
-        Keep the valid prefix of an edge that fails. Default True.
-    sample_cov : float or array_like
-        Covariance of the sampled belief (see :class:`RRT`). Default 0.
-    cost : {"length", "duration", "effort"}
-        Cost to minimise. Default "length".
-    backend : {"auto", "jit", "sx"}
-        Interval kernel backend. Default "auto".
-    refine : bool
-        Refine each new best solution while searching (:func:`symgbt.refine`); the time
-        counts in the budget; pruning and the stop conditions use the tree's own (unrefined)
-        costs, which bound what the tree can still find, and the result is the best refined
-        plan. Default False.
-    refine_allocation : {"fixed", "optimal"}
-        The risks of the refinements. Default "fixed".
+    {planner_common}
     **common
         The parameters of :class:`~symgbt.planners.TreePlanner` above (by keyword).
 

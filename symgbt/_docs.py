@@ -1,0 +1,114 @@
+"""Numpydoc blocks that several docstrings share, written once.
+
+A docstring line that holds only ``{name}`` (at any indentation) is replaced, by
+:func:`shared`, with the block of that name from :data:`BLOCKS`, indented like the line. The
+docstrings users read (``help``, Sphinx) are the filled ones.
+"""
+
+from __future__ import annotations
+
+import re
+import textwrap
+
+__all__ = ["BLOCKS", "shared"]
+
+BLOCKS = {
+    # one interval of a belief model
+    "interval": """\
+Parameters
+----------
+mean : ndarray, shape (n,)
+    Mean at the interval's start.
+Sigma, Lambda : ndarray, shape (n, n)
+    Covariances at the interval's start (after the previous update).
+u : ndarray, shape (m,)
+    Nominal control.""",
+    "mean_u": """\
+Parameters
+----------
+mean : ndarray, shape (n,)
+    Mean at the interval's start.
+u : ndarray, shape (m,)
+    Nominal control.""",
+    # tasks
+    "task_mean": """\
+Parameters
+----------
+mean : ndarray, shape (n,)
+    Mean.
+progress : int
+    Progress state.
+
+Returns
+-------
+float""",
+    "progresses": """\
+Parameters
+----------
+progresses : ndarray of int
+    Progress states of existing nodes.
+progress : int
+    The new node's.
+
+Returns
+-------
+ndarray of bool""",
+    # the planners' order of covariances
+    "orders": """\
+Parameters
+----------
+covs : ndarray, shape (r, d, d)
+    Covariances.
+cov : ndarray, shape (d, d)
+    The covariance they are compared with.
+tol : float
+    Relative tolerance (of ``max(1, largest entry)``).
+
+Returns
+-------
+over, under : ndarray of bool, shape (r,)""",
+    "node_covariances": """\
+Parameters
+----------
+Sigma, Lambda : ndarray, shape (n, n)
+    The node's covariances.
+
+Returns
+-------
+float""",
+    "sample_key": """\
+Parameters
+----------
+sample_key : ndarray, shape (ns,)
+    Sampled mean.""",
+    # what every tree planner takes
+    "planner_common": """\
+goal_bias, max_steps, n_candidates, steer, keep_prefix, sample_cov, cost, backend : object
+    As for :class:`~symgbt.RRT` (defaults 0.05, 5, 4, True, True, 0, "length", "auto").
+refine, refine_allocation : object
+    Refine each new best solution while searching (:func:`symgbt.refine`; the time counts
+    in the budget, pruning and the stop conditions use the tree's own, unrefined, costs,
+    and the result is the best refined plan), with the risks of ``refine_allocation``.
+    Defaults False, "fixed".""",
+}
+
+_LINE = re.compile(r"^( *)\{(\w+)\}$", re.M)
+
+
+def shared(obj):
+    """Fill the shared blocks of ``obj``'s docstring (a function or a class).
+
+    Parameters
+    ----------
+    obj : callable
+        A function or class whose docstring names blocks as ``{name}`` lines.
+
+    Returns
+    -------
+    callable
+        ``obj``, its docstring filled.
+    """
+    if obj.__doc__:
+        obj.__doc__ = _LINE.sub(lambda m: textwrap.indent(BLOCKS[m.group(2)], m.group(1)),
+                                obj.__doc__)
+    return obj
