@@ -215,30 +215,19 @@ class Problem:
         self._check_start()
 
     # ---------------------------------------------------------------- settings
-    @property
-    def substeps(self):
-        """Grid sub-steps ``m`` per interval (:attr:`settings`)."""
-        return self.settings.substeps
-
-    @property
-    def risk(self):
-        """The risk allocation (:attr:`settings`)."""
-        return self.settings.risk
-
-    @property
-    def check(self):
-        """The kind of check (:attr:`settings`)."""
-        return self.settings.check
+    substeps = property(lambda self: self.settings.substeps,
+                        doc="Grid sub-steps ``m`` per interval (:attr:`settings`).")
+    risk = property(lambda self: self.settings.risk,
+                    doc="The risk allocation (:attr:`settings`).")
+    check = property(lambda self: self.settings.check,
+                     doc="The kind of check (:attr:`settings`).")
+    gains = property(lambda self: self.settings.gains,
+                     doc="The gain choices (:attr:`settings`), or None for one gain.")
 
     @property
     def barrier_rate(self):
         """``λ`` of the barrier condition, ``m/Δt`` unless set (:attr:`settings`)."""
         return self.settings.rate(self.system.dt)
-
-    @property
-    def gains(self):
-        """The gain choices (:attr:`settings`), or None for one gain."""
-        return self.settings.gains
 
     # ---------------------------------------------------------------- derived
     @property

@@ -6,9 +6,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
+from ..barriers import risk_quantile
+from ..errors import InfeasibleControlError
 from ..geometry import Box
 
-__all__ = ["LeastSquaresSteering", "control_spread"]
+__all__ = ["LeastSquaresSteering", "control_spread", "require_control_room"]
 
 
 class LeastSquaresSteering:
@@ -187,3 +189,41 @@ def control_spread(control_bounds, K, Lambda):
     kb = control_bounds.unit_faces[0] @ K                              # rows βᵀK (sign-free)
     s2 = np.einsum("kn,Nnm,km->Nk", kb, Lambda, kb)
     return np.sqrt(np.maximum(s2, 0.0)).max(axis=0)
+
+
+def require_control_room(problem, settings, spread, how, remedy):
+    """Raise unless some nominal control keeps every face of ``U`` with its risk when the
+    feedback spreads the control by ``spread`` along the faces: the tightened set
+    ``{ǔ : βⱼᵀǔ ≥ ηⱼ + c(δⱼ)σⱼ}`` must not be empty (a linear program).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (``U``, ``P_safe``, the uniform quantiles).
+    settings : CheckSettings
+        Its check settings (the risk allocation).
+    spread : ndarray, shape (faces,)
+        ``σⱼ`` along each face.
+    how : str
+        Where the spread comes from, for the message.
+    remedy : str
+        What to change besides ``control_bounds`` and ``p_safe``, for the message.
+
+    Raises
+    ------
+    InfeasibleControlError
+        When the tightened set is empty.
+    """
+    Hn, gn = problem.control_bounds.unit_faces
+    if settings.risk == "uniform":
+        c = problem.quantiles[~problem.state_columns]
+    else:
+        c = np.full(len(gn), risk_quantile(problem.p_safe / len(gn)))
+    res = linprog(np.zeros(Hn.shape[1]), A_ub=Hn, b_ub=gn - c * spread,
+                  bounds=[(None, None)] * Hn.shape[1], method="highs")
+    if res.status == 2:
+        raise InfeasibleControlError(
+            f"control_bounds must leave room for the feedback's spread: {how} spreads by "
+            f"σ = {np.array2string(spread, precision=3)} along the faces, and with "
+            f"c(δ) = {c.max():.3g} no nominal control keeps every face (the tightened set is "
+            f"empty). Widen control_bounds, raise p_safe or {remedy}.", "control_bounds")

@@ -29,21 +29,20 @@ import math
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.optimize import linprog
 
 from .._docs import shared
-from ..barriers import quantile_risk, risk_quantile
+from ..barriers import quantile_risk
 from ..belief import BeliefTrajectory
 from ..constraints import goal_risk
 from ..dynamics import BeliefDynamics, DiscreteBeliefDynamics, kalman_update
-from ..errors import ArgumentError, InfeasibleControlError, InvalidGoalError
+from ..errors import ArgumentError, InvalidGoalError
 from ..kernels import CertificationFlow, IntervalKernel, certified_reference, interval_reference
 from ..sensing import Schedule
 from ..systems import check_gain, dlqr_gain, lqr_gain
 from ._base import AffineBelief, BeliefModel
 from ._check import grid_verdict
 from ._loop import LTIClosedLoop
-from ._steering import LeastSquaresSteering, control_spread
+from ._steering import LeastSquaresSteering, control_spread, require_control_room
 
 __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
 
@@ -170,14 +169,6 @@ class _LTIModel(BeliefModel):
 
     @shared
     def end_noise(self, mean, u):
-        """The measurement covariance at the end of an interval (None: no measurement).
-
-        {mean_u}
-
-        Returns
-        -------
-        ndarray or None
-        """
         if self.sensing is None:
             return self.system.R
         return self.sensing.noise(self._end_sensor(mean, u))
@@ -272,24 +263,11 @@ class _LTIModel(BeliefModel):
                 f"at its centre the steady-state spread of the {self.mode.upper()} model leaves "
                 f"{risk:.3g} > p_safe = {p.p_safe:g} outside it.", "goal")
         U = p.control_bounds
-        Hn, gn = U.unit_faces
         sig = np.min([control_spread(U, self.gains[g], st["Lambda"]) for g, st in steadies],
                      axis=0)
-        ctrl = ~p.state_columns
-        if self.settings.risk == "uniform":
-            c = p.quantiles[ctrl]
-        else:
-            c = np.full(len(gn), risk_quantile(p.p_safe / len(gn)))
-        res = linprog(np.zeros(Hn.shape[1]), A_ub=Hn, b_ub=gn - c * sig,
-                      bounds=[(None, None)] * Hn.shape[1], method="highs")
-        if res.status == 2:
-            raise InfeasibleControlError(
-                f"control_bounds must leave room for the feedback's spread: with "
-                f"{self._gain_label} the steady-state control spreads by σ = "
-                f"{np.array2string(sig, precision=3)} along the faces, and with c(δ) = "
-                f"{c.max():.3g} no nominal control keeps every face (the tightened set is "
-                f"empty). Widen control_bounds, raise p_safe or use a gentler gain.",
-                "control_bounds")
+        require_control_room(p, self.settings, sig,
+                             f"with {self._gain_label} the steady-state control",
+                             "use a gentler gain")
 
     # ---------------------------------------------------------------- steering
     def steering(self, max_steps):

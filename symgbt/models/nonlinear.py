@@ -31,11 +31,10 @@ affine in the controls), RRBT's exact connections and a choice of gains per edge
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linprog
 
 from .._docs import shared
 from .._linalg import care_gain, dare_gain
-from ..barriers import capacity, quantile_risk, risk_quantile
+from ..barriers import capacity, quantile_risk
 from ..belief import BeliefTrajectory
 from ..constraints import goal_risk
 from ..dynamics import (
@@ -45,14 +44,14 @@ from ..dynamics import (
     discrete_function,
     kalman_update,
 )
-from ..errors import ArgumentError, InfeasibleControlError, InvalidGoalError
+from ..errors import ArgumentError, InvalidGoalError
 from ..kernels import LinearisedKernel, bind_buffers
 from ..sensing import Schedule
 from ._base import BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
 from ._linearised import Buffered, LinearisedSteering, NewtonGain, length_function
 from ._loop_nonlinear import NonlinearClosedLoop
-from ._steering import control_spread
+from ._steering import control_spread, require_control_room
 
 __all__ = ["ContinuousNonlinear", "DiscreteNonlinear", "LinearisedSteering"]
 
@@ -207,7 +206,6 @@ class _LinearisedModel(BeliefModel):
         pos = list(s.position)
         inside = p.goal.intersect(p.bounds)
         goal_risk_best, spread_best = np.inf, None
-        Hn, gn = U.unit_faces
         for R in noises:
             for run in self.reference_runs(self.SCREEN_INTERVALS, R):
                 if len(run) < self.SCREEN_INTERVALS:
@@ -226,19 +224,9 @@ class _LinearisedModel(BeliefModel):
                 f"its centre the spread of the belief linearised at the start (under u_ref and "
                 f"the centre of U, {self.SCREEN_INTERVALS} intervals) leaves "
                 f"{goal_risk_best:.3g} > p_safe = {p.p_safe:g} outside it.", "goal")
-        ctrl = ~p.state_columns
-        c = (p.quantiles[ctrl] if self.settings.risk == "uniform"
-             else np.full(len(gn), risk_quantile(p.p_safe / len(gn))))
-        res = linprog(np.zeros(Hn.shape[1]), A_ub=Hn, b_ub=gn - c * spread_best,
-                      bounds=[(None, None)] * Hn.shape[1], method="highs")
-        if res.status == 2:
-            raise InfeasibleControlError(
-                f"control_bounds must leave room for the feedback's spread: the belief "
-                f"linearised at the start spreads the control by σ = "
-                f"{np.array2string(spread_best, precision=3)} along the faces, and with c(δ) = "
-                f"{c.max():.3g} no nominal control keeps every face (the tightened set is "
-                f"empty). Widen control_bounds, raise p_safe or raise the control weight Ru.",
-                "control_bounds")
+        require_control_room(p, self.settings, spread_best,
+                             "the control of the belief linearised at the start",
+                             "raise the control weight Ru")
 
     def _sensors(self):
         """The measurement covariances the robot can have somewhere."""
