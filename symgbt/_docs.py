@@ -12,28 +12,58 @@ import textwrap
 
 __all__ = ["BLOCKS", "shared"]
 
+_MEAN = """\
+mean : ndarray, shape (n,)
+    Mean at the interval's start."""
+_COVARIANCES = """\
+Sigma, Lambda : ndarray, shape (n, n)
+    Covariances at the interval's start (after the previous update)."""
+_CONTROL = """\
+u : ndarray, shape (m,)
+    Nominal control."""
+_PARAMETERS = "Parameters\n----------\n"
+
 BLOCKS = {
     # one interval of a belief model
-    "interval": """\
-Parameters
-----------
-mean : ndarray, shape (n,)
-    Mean at the interval's start.
-Sigma, Lambda : ndarray, shape (n, n)
-    Covariances at the interval's start (after the previous update).
-u : ndarray, shape (m,)
-    Nominal control.""",
-    "mean_u": """\
-Parameters
-----------
-mean : ndarray, shape (n,)
-    Mean at the interval's start.
-u : ndarray, shape (m,)
-    Nominal control.""",
+    "interval": _PARAMETERS + "\n".join((_MEAN, _COVARIANCES, _CONTROL)),
+    "mean_u": _PARAMETERS + "\n".join((_MEAN, _CONTROL)),
+    "controls": _PARAMETERS + """\
+controls : ndarray, shape (k, m)
+    Nominal controls, one per interval.""",
+    # a plan's closed loop
+    "loop": _PARAMETERS + """\
+problem : Problem
+    The problem.
+plan : Plan
+    The plan.
+fine_steps : int
+    Fine steps per measurement interval.""",
+    # belief dynamics
+    "flow": _PARAMETERS + """\
+belief : GaussianBelief
+    The belief at the start.
+u : array_like, shape (m,)
+    The nominal control.
+tau : float
+    Elapsed time, ``0 <= tau``.
+
+Returns
+-------
+GaussianBelief""",
+    "gain_of_interval": """\
+k : int
+    The interval (named in the error).
+
+Returns
+-------
+ndarray, shape (m, n)
+
+Raises
+------
+ArgumentError
+    When no gain stabilises the linearisation there.""",
     # tasks
-    "task_mean": """\
-Parameters
-----------
+    "task_mean": _PARAMETERS + """\
 mean : ndarray, shape (n,)
     Mean.
 progress : int
@@ -42,9 +72,7 @@ progress : int
 Returns
 -------
 float""",
-    "progresses": """\
-Parameters
-----------
+    "progresses": _PARAMETERS + """\
 progresses : ndarray of int
     Progress states of existing nodes.
 progress : int
@@ -54,9 +82,7 @@ Returns
 -------
 ndarray of bool""",
     # the planners' order of covariances
-    "orders": """\
-Parameters
-----------
+    "orders": _PARAMETERS + """\
 covs : ndarray, shape (r, d, d)
     Covariances.
 cov : ndarray, shape (d, d)
@@ -67,18 +93,14 @@ tol : float
 Returns
 -------
 over, under : ndarray of bool, shape (r,)""",
-    "node_covariances": """\
-Parameters
-----------
+    "node_covariances": _PARAMETERS + """\
 Sigma, Lambda : ndarray, shape (n, n)
     The node's covariances.
 
 Returns
 -------
 float""",
-    "sample_key": """\
-Parameters
-----------
+    "sample_key": _PARAMETERS + """\
 sample_key : ndarray, shape (ns,)
     Sampled mean.""",
     # what every tree planner takes

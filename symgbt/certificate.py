@@ -27,9 +27,7 @@ import numpy as np
 from . import models
 from ._validation import as_positive
 from .barriers import capacity, quantile_risk
-from .errors import ArgumentTypeError
 from .plan import Plan
-from .problem import Problem
 
 __all__ = ["Certificate", "Failure", "certify"]
 
@@ -225,12 +223,7 @@ def certify(problem, plan, substeps=None):
         When the plan is of another system or start, or of a belief model that cannot be
         certified.
     """
-    if not isinstance(problem, Problem):
-        raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
-                                "problem")
-    if not isinstance(plan, Plan):
-        raise ArgumentTypeError(f"plan must be a Plan; got {type(plan).__name__}.", "plan")
-    plan.check_problem(problem, "the certificate is for this problem")
+    Plan.judged_on(plan, problem, "the certificate is for this problem")
     m = plan.substeps if substeps is None else as_positive("substeps", substeps, integer=True)
     cls = models.model_class(plan.mode, plan.system)
     cls.require("certify", "plan", "a certificate")

@@ -32,7 +32,6 @@ from . import models
 from ._validation import as_seed, check_names
 from .errors import ArgumentError, ArgumentTypeError
 from .plan import Plan
-from .problem import Problem
 
 __all__ = ["evaluate", "MonteCarloReport", "clopper_pearson_upper", "SEED_BLOCK"]
 
@@ -243,12 +242,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     -------
     MonteCarloReport
     """
-    if not isinstance(problem, Problem):
-        raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
-                                "problem")
-    if not isinstance(plan, Plan):
-        raise ArgumentTypeError(f"plan must be a Plan; got {type(plan).__name__}.", "plan")
-    plan.check_problem(problem, "the rollouts are checked against this problem")
+    Plan.judged_on(plan, problem, "the rollouts are checked against this problem")
     n_rollouts = _positive_int("n_rollouts", n_rollouts)
     chunk_size = _positive_int("chunk_size", chunk_size)
     substeps = plan.substeps

@@ -353,6 +353,34 @@ class Plan:
         now = problem_digest(problem)
         return [k for k in now if self.problem_digest.get(k) != now[k]]
 
+    @staticmethod
+    def judged_on(plan, problem, purpose):
+        """Check the arguments of a judgement of ``plan`` on ``problem`` (a certificate, a
+        Monte Carlo): their types, then :meth:`check_problem`.
+
+        Parameters
+        ----------
+        plan : Plan
+            The plan.
+        problem : Problem
+            The problem.
+        purpose : str
+            The end of a warning (see :meth:`check_problem`).
+
+        Raises
+        ------
+        ArgumentTypeError
+            When either is of the wrong type.
+        """
+        from .problem import Problem
+
+        if not isinstance(problem, Problem):
+            raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
+                                    "problem")
+        if not isinstance(plan, Plan):
+            raise ArgumentTypeError(f"plan must be a Plan; got {type(plan).__name__}.", "plan")
+        plan.check_problem(problem, purpose)
+
     def check_problem(self, problem, purpose):
         """Refuse a problem the plan cannot be judged on; warn about one it was not made for.
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .._docs import shared
 from .._linalg import exact_flow, symmetrize
 from .._validation import as_array, as_positive
 from ..belief import BeliefTrajectory, GaussianBelief
@@ -121,21 +122,11 @@ class BeliefDynamics:
         return kalman_update(self.system.C, self.system.R if R is SYSTEM_NOISE else R,
                              Sigma, Lambda)
 
+    @shared
     def flow(self, belief, u, tau):
         """Exact flow of ``belief`` under nominal control ``u`` for a time ``tau`` (no jump).
 
-        Parameters
-        ----------
-        belief : GaussianBelief
-            The belief at the start.
-        u : array_like, shape (m,)
-            The nominal control.
-        tau : float
-            Elapsed time, ``0 <= tau``.
-
-        Returns
-        -------
-        GaussianBelief
+        {flow}
         """
         s = self.system
         u = as_array("u", u, shape=(s.n_controls,))

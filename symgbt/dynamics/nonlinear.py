@@ -6,6 +6,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .._docs import shared
 from .._linalg import symmetrize
 from .._validation import as_array, as_positive
 from ..belief import BeliefTrajectory, GaussianBelief
@@ -130,26 +131,12 @@ class NonlinearBeliefDynamics:
         return (y[:n], symmetrize(y[n:n + n * n].reshape(n, n, order="F")),
                 symmetrize(y[n + n * n:].reshape(n, n, order="F")))
 
+    @shared
     def gain(self, mean, u, k=0):
         """The LQR gain of the linearisation at ``(mean, u)``.
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            The interval's start.
-        u : ndarray, shape (m,)
-            Its nominal control.
-        k : int
-            The interval (named in the error).
-
-        Returns
-        -------
-        ndarray, shape (m, n)
-
-        Raises
-        ------
-        ArgumentError
-            When the linearisation there is not stabilisable.
+        {mean_u}
+        {gain_of_interval}
         """
         K = self.system.gain_at(mean, u)
         if K is None:
@@ -197,21 +184,11 @@ class NonlinearBeliefDynamics:
             Sp, Lp = kalman_update(C, R, S[-1], L[-1])
         return X, S, L, GaussianBelief(X[-1], Sp, Lp)
 
+    @shared
     def flow(self, belief, u, tau):
         """The belief a time ``tau`` after ``belief`` under ``u`` and this object's gain.
 
-        Parameters
-        ----------
-        belief : GaussianBelief
-            The belief at the start.
-        u : array_like, shape (m,)
-            The nominal control.
-        tau : float
-            Elapsed time, ``0 <= tau``.
-
-        Returns
-        -------
-        GaussianBelief
+        {flow}
         """
         if self.K is None:
             raise ArgumentError("K must be given to flow a belief (the interval's gain); got "
@@ -392,6 +369,7 @@ class DiscreteNonlinearDynamics:
                                                    self.system.dt if length is None else length))
         return x.ravel(), F, H, W
 
+    @shared
     def gain(self, F, H, k=0):
         """The discrete LQR gain of ``(F, H)`` with the system's weights.
 
@@ -399,17 +377,7 @@ class DiscreteNonlinearDynamics:
         ----------
         F, H : ndarray, shape (n, n), (n, m)
             The flow's Jacobians over the interval.
-        k : int
-            The interval (named in the error).
-
-        Returns
-        -------
-        ndarray, shape (m, n)
-
-        Raises
-        ------
-        ArgumentError
-            When no gain stabilises it.
+        {gain_of_interval}
         """
         from .._linalg import dare_gain
 

@@ -240,17 +240,11 @@ class IntervalKernel:
         self._in["c"][:] = q
         self.quantiles = q
 
+    @shared
     def __call__(self, mean, Sigma, Lambda, u):
         """Evaluate one interval.
 
-        Parameters
-        ----------
-        mean : array_like, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : array_like, shape (n, n)
-            Covariances at the interval's start (after the previous update).
-        u : array_like, shape (m,)
-            Nominal control of the interval.
+        {interval}
 
         Returns
         -------

@@ -77,13 +77,11 @@ class AffineBelief:
         """``k``."""
         return self.Gamma.shape[0]
 
+    @shared
     def means(self, controls):
         """The interval means ``x_0 .. x_k`` under ``controls``.
 
-        Parameters
-        ----------
-        controls : ndarray, shape (k, m)
-            Nominal controls.
+        {controls}
 
         Returns
         -------
@@ -158,6 +156,9 @@ class BeliefModel(ABC):
     mode = None
     #: What the model can do: keys of :data:`CAPABILITIES`.
     capabilities = frozenset()
+    #: Whether its belief lives on the dense grid (``k m + 1`` points) or at the
+    #: measurement times (``k + 1``).
+    dense_grid = True
 
     def __init__(self, problem, backend="auto", settings=None):
         if not isinstance(problem, Problem):
@@ -590,7 +591,6 @@ class BeliefModel(ABC):
         """
 
     @classmethod
-    @abstractmethod
     def grid_points(cls, n_intervals, substeps):
         """The number of points of the model's belief grid along ``n_intervals`` intervals.
 
@@ -605,6 +605,7 @@ class BeliefModel(ABC):
         -------
         int
         """
+        return n_intervals * substeps + 1 if cls.dense_grid else n_intervals + 1
 
     @classmethod
     @abstractmethod

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from .._docs import shared
 from .._linalg import exact_flow, sqrt_psd, symmetrize
 
 __all__ = ["ClosedLoop", "LTIClosedLoop", "filter_update"]
@@ -49,6 +50,7 @@ def filter_update(C, R, P):
     return symmetrize(IL @ P @ T(IL) + L @ R @ T(L)), L
 
 
+@shared
 class ClosedLoop:
     """What every closed loop of a plan shares: its grid and the tally's protocol.
 
@@ -59,14 +61,7 @@ class ClosedLoop:
     the estimate's deviation from the nominal) and ``tally.finish(x)`` with the final
     states. ``noise.normal(cols)`` gives standard normals, ``(rows, cols)``.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
-    plan : Plan
-        The plan.
-    fine_steps : int
-        Fine steps per measurement interval.
+    {loop}
 
     Attributes
     ----------
@@ -176,18 +171,12 @@ class HeldFeedback(_Feedback):
         return self._dk @ self._held_T[j], self._u
 
 
+@shared
 class LTIClosedLoop(ClosedLoop):
     """The true closed loop of a plan of an LTI system, in error coordinates (see the module
     docstring).
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
-    plan : Plan
-        The plan.
-    fine_steps : int
-        Fine steps per interval.
+    {loop}
     gains : ndarray, shape (G, m, n)
         The gains the plan chose from.
     index : ndarray of int, shape (k,)

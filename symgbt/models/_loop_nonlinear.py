@@ -16,6 +16,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .._docs import shared
 from .._linalg import sqrt_psd, symmetrize
 from ..kernels import bind_buffers, compiled_function, signature
 from ._loop import ClosedLoop
@@ -23,18 +24,12 @@ from ._loop import ClosedLoop
 __all__ = ["NonlinearClosedLoop"]
 
 
+@shared
 class NonlinearClosedLoop(ClosedLoop):
     """The true closed loop of a plan of a nonlinear system (see the module docstring).
     Moments are of ``wrap(x − x̌)`` (:attr:`moment_offset` adds ``x̌`` back).
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
-    plan : Plan
-        The plan (its gains per interval).
-    fine_steps : int
-        Fine steps per interval.
+    {loop}
     held : bool
         Whether the feedback is computed at each measurement and held.
     true_schedule : bool

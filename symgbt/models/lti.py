@@ -444,10 +444,6 @@ class ContinuousLTI(_LTIModel):
     _dynamics_type = BeliefDynamics
 
     @classmethod
-    def grid_points(cls, n_intervals, substeps):
-        return n_intervals * substeps + 1          # the dense grid
-
-    @classmethod
     def dense_means(cls, plan):
         return plan.belief.means                 # the belief's own grid is the dense one
 
@@ -501,6 +497,7 @@ class DiscreteLTI(_LTIModel):
     mode = "dt"
     capabilities = frozenset({"certify", "refine", "connect", "gain_choice", "held_feedback",
                               "true_schedule", "reference"})
+    dense_grid = False
     _gain_name = "the discrete LQR gain"
     _discrete = True
 
@@ -516,10 +513,6 @@ class DiscreteLTI(_LTIModel):
                             f"a matrix, a gain of the continuous-time controller.", "gains")
 
     _dynamics_type = DiscreteBeliefDynamics
-
-    @classmethod
-    def grid_points(cls, n_intervals, substeps):
-        return n_intervals + 1                     # the measurement times
 
     @classmethod
     def dense_means(cls, plan):

@@ -90,6 +90,7 @@ class _LinearisedModel(BeliefModel):
         self._newton_ok = bool(np.linalg.eigvalsh(s.Qx)[0] > 0.0)
 
     # ---------------------------------------------------------------- pieces
+    @shared
     def interval_gain(self, mean, u):
         """The LQR gain of the linearisation at ``(mean, u)`` (the interval's gain), or None
         where it is not stabilisable.
@@ -100,12 +101,7 @@ class _LinearisedModel(BeliefModel):
         loop is stable and the solution the stabilising one); otherwise from the Hamiltonian
         (:func:`symgbt._linalg.care_gain`).
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            The interval's start.
-        u : ndarray, shape (m,)
-            Its nominal control.
+        {mean_u}
 
         Returns
         -------
@@ -347,10 +343,6 @@ class ContinuousNonlinear(_LinearisedModel):
         return NonlinearBeliefDynamics(system, gain)
 
     @classmethod
-    def grid_points(cls, n_intervals, substeps):
-        return n_intervals * substeps + 1
-
-    @classmethod
     def dense_means(cls, plan):
         return plan.belief.means
 
@@ -454,6 +446,7 @@ class DiscreteNonlinear(_LinearisedModel):
 
     mode = "dt"
     capabilities = frozenset({"designs_gains", "held_feedback", "true_schedule"})
+    dense_grid = False
 
     def __init__(self, problem, gain=None, backend="auto", settings=None):
         super().__init__(problem, gain, backend, settings)
@@ -467,10 +460,6 @@ class DiscreteNonlinear(_LinearisedModel):
     @classmethod
     def belief_dynamics(cls, system, gain):
         return DiscreteNonlinearDynamics(system, gain)
-
-    @classmethod
-    def grid_points(cls, n_intervals, substeps):
-        return n_intervals + 1
 
     @classmethod
     def dense_means(cls, plan):

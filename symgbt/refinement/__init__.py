@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import models
+from .._docs import shared
 from .._validation import as_choice, as_positive
 from ..errors import ArgumentError, ArgumentTypeError
 from ..plan import Plan
@@ -196,14 +197,12 @@ class Refiner:
         self.build_time = 0.0
 
     # ---------------------------------------------------------------- evaluation
+    @shared
     def cost(self, controls):
         """The objective of ``controls``: the planners' ``"length"`` on the dense grid (as
         :meth:`Plan.length`) or the energy.
 
-        Parameters
-        ----------
-        controls : ndarray, shape (k, m)
-            Nominal controls.
+        {controls}
 
         Returns
         -------
@@ -213,14 +212,12 @@ class Refiner:
             return 0.0
         return self._program(len(controls)).cost(np.asarray(controls, float))
 
+    @shared
     def accepts(self, controls):
         """Whether the model's check passes every interval of ``controls`` from the start and
         the last belief meets the goal test.
 
-        Parameters
-        ----------
-        controls : ndarray, shape (k, m)
-            Nominal controls.
+        {controls}
 
         Returns
         -------
