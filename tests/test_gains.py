@@ -95,6 +95,29 @@ def test_monte_carlo_with_the_per_interval_gains_keeps_p_safe(problem, result):
     assert np.abs(rep.Lambda_hat - L).max() < tol
 
 
+def test_a_plan_with_a_gain_per_edge_is_refined_with_its_gains(problem, result):
+    """Refinement holds each interval's gain: the covariances follow them, the model's own
+    check (with each interval's gain, a loop written here) accepts the refined plan, and the
+    Monte Carlo of its closed loop keeps P_safe."""
+    ref = sg.refine(problem, result)
+    assert ref.cost < result.cost
+    np.testing.assert_array_equal(ref.plan.gains, result.plan.gains)
+    model = sg.models.model(problem, "ct")
+    G = model.gains
+    b = problem.start
+    x, S, L = b.mean, b.Sigma, b.Lambda
+    for u, K in zip(ref.plan.controls, ref.plan.gains):
+        g = int(np.flatnonzero(np.all(G == K, axis=(1, 2)))[0])
+        r = model.check(x, S, L, u, g)
+        assert r.valid
+        x, S, L = r.end
+    assert problem.goal_test(x, S, L)
+    rep = sg.montecarlo.evaluate(problem, ref.plan, n_rollouts=1000, seed=3)
+    assert rep.chance_constraint_satisfied
+    s = sg.plan(problem, sg.RRT(max_steps=10, refine=True), "ct", seed=0, time_limit=30)
+    assert s.solved and s.cost <= s.stats["unrefined_cost"] and s.plan.gains is not None
+
+
 def test_saved_plans_keep_their_gains(problem, result, tmp_path):
     result.save(tmp_path / "p.json")
     back = sg.PlanResult.load(tmp_path / "p.json")
@@ -141,8 +164,6 @@ def test_bad_gains():
         sg.models.model(q, "dt")
     with pytest.raises(sg.errors.ArgumentError, match="several gains"):
         sg.models.model(q.replace(check="certified"), "ct")
-    with pytest.raises(sg.errors.ArgumentError, match="refine must be False"):
-        sg.plan(q, sg.RRT(refine=True), "ct", seed=0, time_limit=1)
     model = sg.models.model(q, "ct")
     with pytest.raises(sg.errors.ArgumentError, match="gains must hold one index"):
         model.trajectory(np.zeros((2, 2)), gains=[0, 5])

@@ -255,9 +255,40 @@ def test_bad_sensing_names_the_region():
         sg.SensingRegion(sg.Box([1, 1], [0, 0]), np.eye(2))
 
 
-def test_refinement_and_monte_carlo_options_refuse_clearly(detour, detour_plan):
-    with pytest.raises(sg.errors.ArgumentError, match="sensing"):
-        sg.refine(detour, detour_plan)
+def _accepted_by_its_own_check(p, plan):
+    """Every interval passes the model's check (the schedule from the plan's own nominal)
+    and the last belief meets the goal test (a loop written here, not the library's)."""
+    m = sg.models.model(p, plan.mode, settings=plan.settings)
+    x, S, L = p.start.mean, p.start.Sigma, p.start.Lambda
+    _, index = plan.gain_choices()
+    for u, g in zip(plan.controls, index):
+        r = m.check(x, S, L, u, int(g) if m.n_gains > 1 else 0)
+        if not r.valid:
+            return False
+        x, S, L = r.end
+    return bool(p.goal_test(x, S, L))
+
+
+def test_a_sensing_plan_is_refined_with_its_schedule_held_in_each_program(detour,
+                                                                          detour_plan):
+    """Each convex program holds the iterate's measurement schedule (the covariances are
+    then fixed); the model's own check, which decides the schedule from the refined nominal,
+    accepts the result, and the exact risk on a 4x finer grid stays below P_safe."""
+    ref = sg.refine(detour, detour_plan)
+    assert ref.cost < ref.history[0] and ref.cost == pytest.approx(ref.plan.length())
+    assert ref.plan.schedule is not None
+    assert _accepted_by_its_own_check(detour, ref.plan)
+    assert_keeps_its_chance_constraint(detour, ref.plan)
+
+
+def test_planners_refine_sensing_plans_in_the_loop(detour):
+    r = sg.plan(detour, sg.RRT(refine=True), "ct", seed=0, time_limit=30)
+    assert r.solved and r.cost <= r.stats["unrefined_cost"]
+    assert _accepted_by_its_own_check(detour, r.plan)
+    assert_keeps_its_chance_constraint(detour, r.plan)
+
+
+def test_monte_carlo_options_refuse_clearly(detour, detour_plan):
     with pytest.raises(sg.errors.ArgumentError, match="schedule must be 'plan' or 'true'"):
         sg.montecarlo.evaluate(detour, detour_plan, n_rollouts=10, schedule="both")
     lit = sg.benchmarks.detour(sensing=False)
@@ -269,11 +300,6 @@ def test_refinement_and_monte_carlo_options_refuse_clearly(detour, detour_plan):
 def test_the_certificate_follows_the_schedule(detour, detour_plan):
     cert = sg.certify(detour, detour_plan)
     assert cert.valid
-
-
-def test_planners_refuse_refinement_with_sensing(detour):
-    with pytest.raises(sg.errors.ArgumentError, match="refine must be False"):
-        sg.plan(detour, sg.RRT(refine=True), "ct", seed=0, time_limit=1)
 
 
 # --------------------------------------------------------------------------- the search

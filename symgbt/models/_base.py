@@ -324,8 +324,8 @@ class BeliefModel(ABC):
             Covariances there.
         controls : sequence of ndarray, shape (m,)
             One nominal control per interval.
-        gain : int
-            Which of the model's gains feeds back.
+        gain : int or sequence of int
+            Which of the model's gains feeds back: one for every interval, or one each.
         task : Task, optional
             Advanced at every measurement time (:meth:`symgbt.tasks.Task.advance`).
         progress : object, optional
@@ -342,8 +342,9 @@ class BeliefModel(ABC):
         check = self._check                 # the hot path: no result object per valid step
         if task is not None:
             advance, accepting, dt = task.advance, task.accepting, self.problem.system.dt
+        each = np.ndim(gain) > 0
         for i, u in enumerate(controls):
-            r = check(mean, Sigma, Lambda, u, gain)
+            r = check(mean, Sigma, Lambda, u, int(gain[i]) if each else gain)
             if r != VALID:
                 failure = self._no_gain if r == NO_GAIN else self._failures[r]
                 break
@@ -508,14 +509,22 @@ class BeliefModel(ABC):
         """
         self.require("certify", "plan", "a certificate")
 
-    def affine_belief(self, n_intervals):
+    def affine_belief(self, n_intervals, schedule=None, gains=None):
         """The belief of an ``n_intervals``-interval plan from the start, affine in its
         controls (capability ``"refine"``, for convex refinement).
+
+        The covariances do not depend on the controls once the measurements are fixed: with
+        sensing regions the plan's schedule is given (a program around it is valid for plans
+        that keep it; the model's own check accepts or rejects every candidate).
 
         Parameters
         ----------
         n_intervals : int
             ``k``.
+        schedule : Schedule, optional
+            The measurement of each interval (required with sensing regions).
+        gains : array_like of int, shape (k,), optional
+            The gain index of each interval; 0 by default.
 
         Returns
         -------

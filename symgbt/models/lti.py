@@ -340,25 +340,28 @@ class _LTIModel(BeliefModel):
         return certified_reference(self.system, self.certification_flow(), p.constraints,
                                    p.quantiles, mean, Sigma, Lambda, u, risk=self.settings.risk)
 
-    def affine_belief(self, n_intervals):
-        if self.n_gains > 1:
-            raise ArgumentError("plan must be of a problem with one gain for a convex "
-                                "refinement; got a problem with several gains.", "plan")
-        if self.sensing is not None:
-            raise ArgumentError("plan must be of a problem without sensing regions for a "
-                                "convex refinement: where the robot measures depends on the "
-                                "controls, so the covariances are not fixed; got a problem "
-                                "with sensing.", "plan")
+    def affine_belief(self, n_intervals, schedule=None, gains=None):
+        if self.sensing is not None and schedule is None:
+            raise ArgumentError("schedule must be the plan's measurements (model.schedule("
+                                "controls)) for a problem with sensing regions: where the robot "
+                                "measures decides the covariances; got None.", "schedule")
+        if schedule is not None and len(schedule) != n_intervals:
+            raise ArgumentError(f"schedule must hold {n_intervals} measurements; got "
+                                f"{len(schedule)}.", "schedule")
+        index = self._gain_indices(gains, n_intervals)
         s, tab, p = self.system, self.tables, self.problem
+        noises = [s.R] * n_intervals if schedule is None else schedule.noises
         b = p.start
         S, L = b.Sigma, b.Lambda
         cp = self._control_points()
         rate = self._affine_rate()
         Gam, Gd, Cc, Cd = [], [], [], []
-        K = self.gain
-        F = s.A - s.B @ K
-        for _ in range(n_intervals):
-            _, Sg, Lg = tab.flow(None, S, L)
+        for i in range(n_intervals):
+            # the mean's flow is the open loop's, the same for every gain; the covariances
+            # follow the interval's gain and the schedule's measurement
+            K = self.gains[index[i]]
+            F = s.A - s.B @ K
+            _, Sg, Lg = self.gain_tables[index[i]].flow(None, S, L)
             Gam.append(Sg + Lg)
             Cc.append(K @ Lg[cp] @ K.T)
             if rate is not None:
@@ -366,7 +369,8 @@ class _LTIModel(BeliefModel):
                 Ld = F @ Lg + Lg @ F.T
                 Gd.append(Sd + Ld)
                 Cd.append(K @ Ld[cp] @ K.T)
-            S, L = kalman_update(s.C, s.R, Sg[-1], Lg[-1])
+            S, L = (Sg[-1], Lg[-1]) if noises[i] is None else kalman_update(
+                s.C, noises[i], Sg[-1], Lg[-1])
         n, m = s.n_states, s.n_controls
         dense = self._dense_tables()
         stack = (lambda v, shape: np.array(v) if v else np.zeros((0, *shape)))  # noqa: E731

@@ -144,13 +144,14 @@ class _Search:
             limit = self.deadline - time.perf_counter()
             if limit <= 0:
                 return
-        res = self.refiner.refine(controls, time_limit=limit)
+        res = self.refiner.refine(controls, time_limit=limit, gains=self.best_gains)
         now = time.perf_counter() - self.t0
         self.refinements.append({"elapsed": now, "cost": cost, "refined_cost": res.cost,
                                  "iterations": res.iterations, "seconds": res.elapsed,
                                  "status": res.status.value})
         if res.cost < self.refined_cost:
             self.refined, self.refined_cost = res.plan.controls, res.cost
+            self.refined_gains = self.best_gains
             self.refined_allocation = res.allocation
         if self.first_refined is None:
             self.first_refined = now
@@ -289,13 +290,6 @@ class TreePlanner:
             raise ArgumentError("refine must be False with cost='duration': a refinement "
                                 "keeps the number of intervals, so it cannot shorten a plan; "
                                 "got True.", "refine")
-        if p["refine"] and problem.gains is not None:
-            raise ArgumentError("refine must be False for a problem with several gains: the "
-                                "convex refinement holds one gain; got True.", "refine")
-        if p["refine"] and problem.sensing is not None:
-            raise ArgumentError("refine must be False for a problem with sensing regions: "
-                                "where the robot measures depends on the controls, so the "
-                                "convex refinement does not apply; got True.", "refine")
         as_choice("refine_allocation", p["refine_allocation"], ALLOCATIONS)
         ns = len(problem.sample_indices)
         sc = p["sample_cov"]
@@ -483,8 +477,9 @@ class TreePlanner:
         if search.best is not None:
             controls, cost, gains = search.best, search.best_cost, search.best_gains
             if search.refined is not None and search.refined_cost < cost:
-                # (refinement holds one gain, so the refined plan has no gain choices)
-                controls, cost, gains = search.refined, search.refined_cost, None
+                # (refinement holds each interval's gain)
+                controls, cost, gains = search.refined, search.refined_cost, \
+                    search.refined_gains
                 if search.refiner.allocation == "optimal":
                     model = search.refiner.model
                     stats["allocation"] = search.refined_allocation.tolist()

@@ -192,7 +192,7 @@ class Refiner:
         self.model = model
         model.require("refine", "plan", "a convex refinement")
         self.shortcuts = bool(shortcuts)
-        self.model.affine_belief(0)               # refuses a model without one, early
+        self._gains = None                        # the gain index of each interval
         self._programs = {}
         self.build_time = 0.0
 
@@ -210,7 +210,8 @@ class Refiner:
         """
         if len(controls) == 0:
             return 0.0
-        return self._program(len(controls)).cost(np.asarray(controls, float))
+        controls = np.asarray(controls, float)
+        return self._program(len(controls), controls=controls).cost(controls)
 
     @shared
     def accepts(self, controls):
@@ -224,21 +225,33 @@ class Refiner:
         bool
         """
         b, task = self.problem.start, self.problem.task
-        run = self.model.follow(b.mean, b.Sigma, b.Lambda, controls)
+        run = self.model.follow(b.mean, b.Sigma, b.Lambda, controls, self._gain_of(len(controls)))
         if run.failure is not None:
             return False
         return bool(task.accepting(task.along(run.beliefs, self.problem.system.dt)))
 
-    def _program(self, k, optimal=False):
-        key = (k, optimal)
+    def _gain_of(self, k):
+        """The gain index of each of ``k`` intervals (the first gain without a choice)."""
+        return 0 if self._gains is None else self._gains[:k]
+
+    def _program(self, k, optimal=False, controls=None):
+        """The program of ``k`` intervals, for the measurements ``controls`` make (with
+        sensing regions the schedule is held fixed in the program; the model's check of
+        each candidate decides) and the refinement's gains."""
+        schedule = None if controls is None else self.model.schedule(controls)
+        key = (k, optimal,
+               None if schedule is None else tuple(R is None or R.tobytes()
+                                                   for R in schedule.noises),
+               None if self._gains is None else self._gains.tobytes())
         if key not in self._programs:
             t = time.perf_counter()
-            self._programs[key] = _Program(self, self.model.affine_belief(k), optimal)
+            ab = self.model.affine_belief(k, schedule=schedule, gains=self._gains)
+            self._programs[key] = _Program(self, ab, optimal)
             self.build_time += time.perf_counter() - t
         return self._programs[key]
 
     # ---------------------------------------------------------------- refinement
-    def refine(self, controls, max_iterations=20, time_limit=None, clock=None):
+    def refine(self, controls, max_iterations=20, time_limit=None, clock=None, gains=None):
         """Refine a plan's controls (see :func:`refine`). With ``allocation="optimal"`` the
         problem's risks come first and the risks are set free from the result, so the
         optimal allocation is never costlier than the fixed one.
@@ -253,6 +266,9 @@ class Refiner:
             Seconds.
         clock : float, optional
             ``time.perf_counter()`` at the start of the budget (now by default).
+        gains : array_like of int, shape (k,), optional
+            The gain index of each interval in the model's gains (a plan that chose one per
+            edge); held fixed.
 
         Returns
         -------
@@ -263,7 +279,9 @@ class Refiner:
         if time_limit is not None:
             time_limit = as_positive("time_limit", time_limit)
         U = np.array(controls, dtype=float)
-        original = Plan.from_model(self.model, U)
+        self._gains = None if gains is None or self.model.n_gains == 1 else \
+            self.model._gain_indices(gains, len(U))
+        original = Plan.from_model(self.model, U, self._gains)
         build0 = self.build_time
         run = _Run(self.cost(U), time.perf_counter() - t0)
         if len(U) and self.shortcuts:
@@ -271,9 +289,8 @@ class Refiner:
         if len(U) and run.status is not RefineStatus.TIME_LIMIT:
             phases = [False] + ([True] if self.allocation == "optimal" else [])
             for optimal in phases:
-                prog = self._program(len(U), optimal)
                 alloc = _uniform_risks(self.problem, len(U)) if optimal else None
-                U, alloc = self._phase(prog, U, alloc, run, max_iterations, time_limit, t0)
+                U, alloc = self._phase(optimal, U, alloc, run, max_iterations, time_limit, t0)
                 if run.status in (RefineStatus.TIME_LIMIT, RefineStatus.MAX_ITERATIONS):
                     break
             run.alloc = alloc
@@ -281,14 +298,17 @@ class Refiner:
             run.status = RefineStatus.CONVERGED
         if run.status is RefineStatus.CONVERGED and len(run.history) == 1 and run.rejected:
             run.status = RefineStatus.UNCHANGED
-        return RefineResult(Plan.from_model(self.model, U), run.history[-1], run.history,
+        return RefineResult(Plan.from_model(self.model, U, self._gains), run.history[-1],
+                            run.history,
                             run.status, self.problem,
                             None if run.alloc is None else run.alloc.copy(), run.iterations,
                             run.rejected, time.perf_counter() - t0, self.build_time - build0,
                             run.solve_time, run.times, original)
 
-    def _phase(self, prog, U, alloc, run, max_iterations, time_limit, t0):
-        """Programs around the current iterate until the cost stops improving."""
+    def _phase(self, optimal, U, alloc, run, max_iterations, time_limit, t0):
+        """Programs around the current iterate until the cost stops improving (the program
+        of the iterate's measurements, with sensing regions)."""
+        prog = self._program(len(U), optimal, U)
         radius = prog.initial_radius
         cost = run.history[-1]
         run.status = RefineStatus.MAX_ITERATIONS
@@ -297,6 +317,7 @@ class Refiner:
                 run.status = RefineStatus.TIME_LIMIT
                 break
             run.iterations += 1
+            prog = self._program(len(U), optimal, U)   # the iterate's measurements
             ts = time.perf_counter()
             new = prog.solve(U, alloc, radius)
             run.solve_time += time.perf_counter() - ts
@@ -335,14 +356,14 @@ class Refiner:
         longest, every start ``a``, ``rounds`` sweeps; a window must save ``min_gain`` of the
         cost to be checked (measured on the suite: one sweep and 0.1 % keep nearly all of
         the gain of more and cost a fraction of their time)."""
-        ab = self.model.affine_belief(len(U))
         mdl = self.model
+        prog = self._program(len(U), controls=U)        # its interval costs
+        ab = prog.ab
         k, m = len(U), ab.Psi.shape[1]
         starts = self._beliefs(U)                          # (Sigma, Lambda) at each t_i
         if starts is None:
             return U
         maps = _WindowMaps(ab, list(self.problem.constraints.position), k)
-        prog = self._program(k)                         # its interval costs
         energy = self.objective == "energy"
         dt = self.problem.system.dt
         d, S = maps.d, maps.S
@@ -389,7 +410,8 @@ class Refiner:
                         a = int(A_[i])
                         cand = U.copy()
                         cand[a:a + length] = W[:, i].reshape(length, m)
-                        if self._window_ok(mdl, X[a], starts[a], cand[a:a + length]):
+                        if self._window_ok(mdl, X[a], starts[a], cand[a:a + length],
+                                           self._gains, a):
                             U, improved = cand, True
                             X = ab.means(U)
                             per = prog.interval_costs(U)
@@ -404,15 +426,16 @@ class Refiner:
     def _beliefs(self, U):
         """``(Sigma, Lambda)`` at the start of every interval of ``U`` (None if it fails)."""
         b = self.problem.start
-        run = self.model.follow(b.mean, b.Sigma, b.Lambda, U)
+        run = self.model.follow(b.mean, b.Sigma, b.Lambda, U, self._gain_of(len(U)))
         if run.failure is not None:
             return None
         return [(S, L) for _, S, L in run.beliefs[:-1]]
 
     @staticmethod
-    def _window_ok(mdl, x, belief, controls):
+    def _window_ok(mdl, x, belief, controls, gains, a):
         S, L = belief
-        return mdl.follow(x, S, L, controls).failure is None
+        g = 0 if gains is None else gains[a:a + len(controls)]
+        return mdl.follow(x, S, L, controls, g).failure is None
 
     def _line_search(self, U, alloc, newU, new_alloc, steps=5):
         """The program's solution, or the first of the points halfway, a quarter of the way,
@@ -494,10 +517,12 @@ def refine(problem, plan, objective="length", allocation="fixed", max_iterations
                                 f"{type(plan).__name__}.", "plan")
     plan.check_problem(problem, "the plan is refined on this problem")
     designs = models.model_class(plan.mode, plan.system).can("designs_gains")
+    gains, index = plan.gain_choices()
     ref = Refiner(problem, plan.mode, objective, allocation,
-                  gain=None if designs else plan.gain, settings=plan.settings_for(problem))
+                  gain=None if designs else gains, settings=plan.settings_for(problem))
+    ref._gains = None if len(gains) == 1 else index
     if not ref.accepts(plan.controls):
         raise ArgumentError("plan must pass the model's check and the goal test to be "
                             "refined; it does not" + (" with risk='tight'" if allocation
                                                       == "optimal" else "") + ".", "plan")
-    return ref.refine(plan.controls, max_iterations, time_limit)
+    return ref.refine(plan.controls, max_iterations, time_limit, gains=index)
