@@ -227,7 +227,8 @@ class Plan:
         gain = per[0] if per is not None and len(per) else model.gain
         return cls(model.mode, model.system, gain, controls, traj, model.substeps,
                    problem_digest(model.problem), model.schedule(controls), per,
-                   model.settings.replace(gains=None))
+                   model.settings if model.can("designs_gains")   # the designs' weights
+                   else model.settings.replace(gains=None))       # the gains are the plan's
 
     @classmethod
     def from_controls(cls, problem, controls, mode="ct", gain=None):

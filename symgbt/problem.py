@@ -178,10 +178,12 @@ class Problem:
         gains = settings.gains
         if isinstance(system, NonlinearSystem):
             reference = system.check_linearization(start.mean, "start")
-            if gains is not None:
-                raise ArgumentError("gains must be None for a nonlinear system (its gain is "
-                                    "designed on every interval); got a choice of gains.",
-                                    "gains")
+            for i, g in enumerate(gains or ()):
+                if np.ndim(g):
+                    raise ArgumentError(f"gains[{i}] must be a positive number ρ for a "
+                                        f"nonlinear system (its gain is designed on every "
+                                        f"interval, with the control weight ρ Ru); got a "
+                                        f"matrix.", f"gains[{i}]")
             if gain is not None and not np.allclose(gain, reference, rtol=1e-6, atol=1e-9):
                 raise ArgumentError("gain must be None for a nonlinear system (its gain is the "
                                     "LQR gain of the linearisation on every interval; tune "

@@ -548,7 +548,7 @@ class NonlinearSystem(_Sampled):
                                 f"{'value' if what == 'finite' else 'Jacobian'} there.", name)
         return A, B
 
-    def gain_at(self, x, u):
+    def gain_at(self, x, u, Ru=None):
         """The LQR gain of the linearisation at ``(x, u)`` (weights ``Qx``, ``Ru``), or None
         where it is not stabilisable.
 
@@ -558,13 +558,15 @@ class NonlinearSystem(_Sampled):
             State.
         u : array_like, shape (m,)
             Control.
+        Ru : ndarray, shape (m, m), optional
+            The control weight; the system's by default (a choice of gains scales it).
 
         Returns
         -------
         ndarray, shape (m, n), or None
         """
         A, B = self.linearize(x, u)
-        return care_gain(A, B, self.Qx, self.Ru)
+        return care_gain(A, B, self.Qx, self.Ru if Ru is None else Ru)
 
     def check_linearization(self, x, name="start"):
         """Raise unless the linearisation at ``(x, u_ref)`` is stabilisable and detectable.

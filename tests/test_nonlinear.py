@@ -30,17 +30,19 @@ def _unicycle_jacobians(x, u):
     return A, B
 
 
-def _reference_belief(system, start, controls, substeps):
+def _reference_belief(system, start, controls, substeps, weights=None):
     """The linearised Kalman filter's expected belief on the plan's grid, by DOP853 at
     rtol 1e-12 on the nominal and covariance ODEs, with the LQR gain of each interval from
-    python-control and the Joseph-form update."""
+    python-control (control weight ``weights[k]``, the identity by default) and the
+    Joseph-form update."""
     D = system.process_noise
     R = system.R
     x, S, L = start.mean.copy(), start.Sigma.copy(), start.Lambda.copy()
     means, Sig, Lam = [], [], []
     for k, u in enumerate(controls):
         A0, B0 = _unicycle_jacobians(x, u)
-        K = np.asarray(control.lqr(A0, B0, np.eye(3), np.eye(2))[0])
+        Ru = np.eye(2) if weights is None else weights[k]
+        K = np.asarray(control.lqr(A0, B0, np.eye(3), Ru)[0])
 
         def rhs(t, y, u=u, K=K):
             xx = y[:3]
@@ -491,3 +493,35 @@ def test_no_stabilising_gain_is_its_own_reason():
         assert m.check(b.mean, b.Sigma, b.Lambda, np.array([3.0, 0.3])).valid
     res = sg.plan(p, "rrt", "ct", seed=0, max_iterations=200)
     assert set(res.stats["rejected"]) == {"obstacle", "workspace", "control", "no_gain"}
+
+
+def test_a_choice_of_lqr_weights_per_edge():
+    """CheckSettings(gains=[ρ1, ρ2]) for a nonlinear robot: the planner draws one design
+    (control weight ρ Ru) per edge; the plan's belief and gains are those of an independent
+    linearised Kalman filter (DOP853, python-control's lqr) with each interval's weight, the
+    model says which design each interval used, and its Monte Carlo keeps the constraint."""
+    p = sg.benchmarks.problem("env4", system="unicycle").replace(gains=[1.0, 10.0])
+    assert sg.models.model(p, "ct").n_gains == 2
+    r = sg.plan(p, "rrt", "ct", seed=0, max_iterations=3000)
+    assert r.solved
+    plan = r.plan
+    model, index = sg.models.plan_model(p, plan)
+    assert set(index.tolist()) == {0, 1}          # both designs are used
+    weights = [(1.0, 10.0)[g] * np.eye(2) for g in index]
+    X, S, L = _reference_belief(p.system, p.start, plan.controls, plan.substeps, weights)
+    np.testing.assert_allclose(plan.belief.means, X, atol=1e-6)
+    np.testing.assert_allclose(plan.belief.Sigma, S, atol=1e-6)
+    np.testing.assert_allclose(plan.belief.Lambda, L, atol=1e-6)
+    m = plan.substeps
+    for k in (0, int(np.argmax(index == 1)), int(np.argmax(index == 0))):
+        A0, B0 = _unicycle_jacobians(plan.belief.means[k * m], plan.controls[k])
+        K = np.asarray(control.lqr(A0, B0, np.eye(3), weights[k])[0])
+        np.testing.assert_allclose(plan.gains[k], K, atol=1e-8)
+    rep = sg.montecarlo.evaluate(p, plan, n_rollouts=1000, seed=0)
+    lower = rep.max_violation_probability - (
+        clopper_pearson_upper(rep._state_counts.max(), 1000) - rep._state_counts.max() / 1000)
+    assert rep.chance_constraint_satisfied or lower <= p.p_safe
+    with pytest.raises(ArgumentError, match=r"gains\[0\] must be a positive number"):
+        sg.benchmarks.problem("env1", system="unicycle").replace(gains=[np.eye(2, 3)])
+    dt = sg.plan(p, "rrt", "dt", seed=0, max_iterations=3000)
+    assert dt.solved and len(np.unique(dt.plan.gains, axis=0)) > 1

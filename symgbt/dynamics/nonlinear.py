@@ -132,13 +132,13 @@ class NonlinearBeliefDynamics:
                 symmetrize(y[n + n * n:].reshape(n, n, order="F")))
 
     @shared
-    def gain(self, mean, u, k=0):
+    def gain(self, mean, u, k=0, Ru=None):
         """The LQR gain of the linearisation at ``(mean, u)``.
 
         {mean_u}
         {gain_of_interval}
         """
-        K = self.system.gain_at(mean, u)
+        K = self.system.gain_at(mean, u, Ru)
         if K is None:
             raise ArgumentError(f"u must keep the linearisation stabilisable; at interval {k} "
                                 f"(x̄ = {np.round(mean, 4).tolist()}, ǔ = "
@@ -199,7 +199,8 @@ class NonlinearBeliefDynamics:
             y = self._advance(y, np.asarray(u, float), self.K, tau / steps)
         return GaussianBelief(*self._unpack(y))
 
-    def propagate(self, b0, u, steps=None, substeps=10, t0=0.0, schedule=None, gains=None):
+    def propagate(self, b0, u, steps=None, substeps=10, t0=0.0, schedule=None, gains=None,
+                  weights=None):
         """Propagate the expected belief over whole intervals, designing each interval's
         gain at its start (or taking ``gains``).
 
@@ -219,6 +220,9 @@ class NonlinearBeliefDynamics:
             Measurement covariances at ``t_1 .. t_k``.
         gains : array_like, shape (k, m, n), optional
             The gains; the LQR gains along the nominal by default.
+        weights : sequence of ndarray, optional
+            The control weight ``Ru`` of each interval's design (a choice of gains); the
+            system's by default.
 
         Returns
         -------
@@ -238,7 +242,8 @@ class NonlinearBeliefDynamics:
         noises = _noises(schedule, k)
         b, per = b0, []
         for i in range(k):
-            K = self.gain(b.mean, U[i], i) if gains is None else np.asarray(gains[i], float)
+            K = (self.gain(b.mean, U[i], i, None if weights is None else weights[i])
+                 if gains is None else np.asarray(gains[i], float))
             X, S, L, b = self.interval(b, U[i], K, m, noises[i])
             sl = slice(i * m, (i + 1) * m)
             means[sl], Sig[sl], Lam[sl] = X[:-1], S[:-1], L[:-1]
@@ -370,7 +375,7 @@ class DiscreteNonlinearDynamics:
         return x.ravel(), F, H, W
 
     @shared
-    def gain(self, F, H, k=0):
+    def gain(self, F, H, k=0, Ru=None):
         """The discrete LQR gain of ``(F, H)`` with the system's weights.
 
         Parameters
@@ -378,16 +383,18 @@ class DiscreteNonlinearDynamics:
         F, H : ndarray, shape (n, n), (n, m)
             The flow's Jacobians over the interval.
         {gain_of_interval}
+        Ru : ndarray, optional
+            The control weight; the system's by default.
         """
         from .._linalg import dare_gain
 
-        K = dare_gain(F, H, self.system.Qx, self.system.Ru)
+        K = dare_gain(F, H, self.system.Qx, self.system.Ru if Ru is None else Ru)
         if K is None:
             raise ArgumentError(f"u must keep the discretised linearisation stabilisable; at "
                                 f"interval {k} no discrete LQR gain stabilises it.", "u")
         return K
 
-    def step(self, belief, u, K=None, R=SYSTEM_NOISE, k=0):
+    def step(self, belief, u, K=None, R=SYSTEM_NOISE, k=0, Ru=None):
         """One interval: the belief after the update at its end, and the gain used.
 
         Parameters
@@ -402,6 +409,8 @@ class DiscreteNonlinearDynamics:
             Measurement covariance at the end (None: none); the system's by default.
         k : int
             The interval (named in errors).
+        Ru : ndarray, optional
+            The control weight of the gain's design; the system's by default.
 
         Returns
         -------
@@ -409,7 +418,7 @@ class DiscreteNonlinearDynamics:
         K : ndarray, shape (m, n)
         """
         x, F, H, W = self.sensitivities(belief.mean, u)
-        K = self.gain(F, H, k) if K is None else K
+        K = self.gain(F, H, k, Ru) if K is None else K
         Fc = F - H @ K
         S = symmetrize(F @ belief.Sigma @ F.T + W)
         L = symmetrize(Fc @ belief.Lambda @ Fc.T)
@@ -419,7 +428,7 @@ class DiscreteNonlinearDynamics:
             S, L = kalman_update(C, R, S, L)
         return GaussianBelief(x, S, L), K
 
-    def propagate(self, b0, u, steps=None, t0=0.0, schedule=None, gains=None):
+    def propagate(self, b0, u, steps=None, t0=0.0, schedule=None, gains=None, weights=None):
         """The belief at ``t_0 .. t_k`` (after each update).
 
         Parameters
@@ -436,6 +445,8 @@ class DiscreteNonlinearDynamics:
             Measurement covariances at ``t_1 .. t_k``.
         gains : array_like, shape (k, m, n), optional
             The held gains; designed per interval by default.
+        weights : sequence of ndarray, optional
+            The control weight ``Ru`` of each interval's design; the system's by default.
 
         Returns
         -------
@@ -449,7 +460,7 @@ class DiscreteNonlinearDynamics:
         b, out, per = b0, [b0], []
         for i, ui in enumerate(U):
             b, K = self.step(b, ui, None if gains is None else np.asarray(gains[i], float),
-                             noises[i], i)
+                             noises[i], i, None if weights is None else weights[i])
             out.append(b)
             per.append(DiscreteNonlinearDynamics(s, K, self.substeps))
         times = t0 + np.arange(len(U) + 1) * s.dt

@@ -14,8 +14,6 @@ baseline (:mod:`symgbt.models.nonlinear`).
 
 from __future__ import annotations
 
-import numpy as np
-
 from ..errors import ArgumentError
 from ..systems import NonlinearSystem
 from ._base import CAPABILITIES, AffineBelief, BeliefModel
@@ -93,8 +91,8 @@ def plan_model(problem, plan, backend="auto", settings=None):
     cls = model_class(plan.mode, problem.system)
     settings = plan.settings_for(problem) if settings is None else settings
     if cls.can("designs_gains"):
-        return (cls(problem, backend=backend, settings=settings),
-                np.zeros(plan.n_intervals, dtype=np.int64))
+        model = cls(problem, backend=backend, settings=settings)
+        return model, model.gain_index(plan)
     gains, index = plan.gain_choices()
     return cls(problem, gain=gains, backend=backend, settings=settings.replace(gains=None)), index
 

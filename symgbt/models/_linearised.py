@@ -87,8 +87,8 @@ class NewtonGain:
         self._call = Buffered(fn)
         self._Qx, self._Ru = system.Qx, system.Ru
 
-    def __call__(self, x, u, K0):
-        return self._call(x, u, K0, self._Qx, self._Ru)
+    def __call__(self, x, u, K0, Ru=None):
+        return self._call(x, u, K0, self._Qx, self._Ru if Ru is None else Ru)
 
 
 def _rename(fn, name):

@@ -24,8 +24,9 @@ the true spread is from it.
   belief at the measurement times with a discrete LQR gain per interval, held, checked at
   the measurement times only.
 
-Not offered for nonlinear systems: the certified check, convex refinement (the mean is not
-affine in the controls), RRBT's exact connections and a choice of gains per edge.
+A choice of gains per edge (``CheckSettings(gains=[ρ, ...])``) is a choice of LQR designs:
+the control weight ``ρ Ru``. Not offered for nonlinear systems: the certified check, convex
+refinement (the mean is not affine in the controls) and RRBT's exact connections.
 """
 
 from __future__ import annotations
@@ -69,6 +70,9 @@ class _LinearisedModel(BeliefModel):
         self.system = s = problem.system
         self.gain = problem.gain
         self.gains = self.gain[None]
+        # a choice of gains per edge: the LQR design's control weight ρ Ru for each ρ
+        choices = self.settings.gains
+        self._weights = [s.Ru] if choices is None else [float(r) * s.Ru for r in choices]
         self.sensing = problem.sensing
         self.dynamics = NonlinearBeliefDynamics(s)
         self._end = None
@@ -84,14 +88,19 @@ class _LinearisedModel(BeliefModel):
         self._sensor = None
         # the compiled Newton–Kleinman gain (positive definite state weights only: then a
         # positive definite Lyapunov solution proves the closed loop stable)
-        self._K_last = None
+        self._K_last = [None] * len(self._weights)
         self._warm = {}
         self._newton = None          # built by prepare() or on the first gain
         self._newton_ok = bool(np.linalg.eigvalsh(s.Qx)[0] > 0.0)
 
+    @property
+    def n_gains(self):
+        """How many LQR designs (control weights ``ρ Ru``) the planner chooses from."""
+        return len(self._weights)
+
     # ---------------------------------------------------------------- pieces
     @shared
-    def interval_gain(self, mean, u):
+    def interval_gain(self, mean, u, gain=0):
         """The LQR gain of the linearisation at ``(mean, u)`` (the interval's gain), or None
         where it is not stabilisable.
 
@@ -102,23 +111,27 @@ class _LinearisedModel(BeliefModel):
         (:func:`symgbt._linalg.care_gain`).
 
         {mean_u}
+        gain : int
+            Which design (control weight ``ρ Ru`` of the settings' ``gains``; the system's
+            ``Ru`` without a choice).
 
         Returns
         -------
         ndarray, shape (m, n), or None
         """
         n, m = self.system.n_states, self.system.n_controls
+        Ru = self._weights[gain]
         if self._newton_ok:
             if self._newton is None:
                 self._newton = NewtonGain(self.system, self.backend)
             # warm start: the gain last designed from this mean (an edge from the same node)
             # or at the interval before it (the same edge), else the last one
-            key = mean.tobytes()
-            K0 = self._warm.get(key, self._K_last)
+            key = self._key(mean, gain)
+            K0 = self._warm.get(key, self._K_last[gain])
             if K0 is not None:
-                K, res, minor = self._newton(mean, u, K0)
+                K, res, minor = self._newton(mean, u, K0, Ru)
                 if res[0, 0] <= 1e-11 and minor[0, 0] > 0.0:
-                    return self._remember(key, K.copy())
+                    return self._remember(key, K.copy(), gain)
         self._lin_x[:] = mean
         self._lin_u[:] = u
         self._lin_eval()
@@ -126,16 +139,54 @@ class _LinearisedModel(BeliefModel):
         B = self._lin_B.reshape(m, n).T
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
             return None
-        K = care_gain(A, B, self.system.Qx, self.system.Ru)
+        K = care_gain(A, B, self.system.Qx, Ru)
         if K is not None and self._newton_ok:
-            self._remember(mean.tobytes(), K)
+            self._remember(self._key(mean, gain), K, gain)
         return K
 
-    def _remember(self, key, K):
+    @staticmethod
+    def _key(mean, gain):
+        """The warm start's key: the mean (and the design, when there is a choice)."""
+        return mean.tobytes() if gain == 0 else (gain, mean.tobytes())
+
+    def _remember(self, key, K, gain=0):
         if len(self._warm) > 200000:
             self._warm.clear()
-        self._warm[key] = self._K_last = K
+        self._warm[key] = self._K_last[gain] = K
         return K
+
+    def _design(self, mean, u, gain):
+        """The gain design ``gain`` gives an interval from ``mean`` under ``u`` (or None)."""
+        return self.interval_gain(mean, u, gain)
+
+    def _interval_weights(self, gains, k):
+        """The control weight of each of ``k`` intervals' designs."""
+        return [self._weights[g] for g in self._gain_indices(gains, k)]
+
+    def gain_index(self, plan):
+        """The design each interval of a plan of this model used (the one whose LQR gain at
+        the interval's start is the plan's; zeros without a choice).
+
+        Parameters
+        ----------
+        plan : Plan
+            A plan of this model.
+
+        Returns
+        -------
+        ndarray of int, shape (k,)
+        """
+        k = plan.n_intervals
+        if self.n_gains == 1 or k == 0:
+            return np.zeros(k, dtype=np.int64)
+        stride = plan.belief.stride
+        out = np.zeros(k, dtype=np.int64)
+        for i, (u, K) in enumerate(zip(plan.controls, plan.gains)):
+            x = plan.belief.means[i * stride]
+            errs = [np.inf if G is None else np.abs(G - K).max()
+                    for G in (self._design(x, u, g) for g in range(self.n_gains))]
+            out[i] = int(np.argmin(errs))
+        return out
 
     #: Intervals the feasibility screen follows from the start (:meth:`check_feasible`).
     SCREEN_INTERVALS = 20
@@ -331,7 +382,7 @@ class ContinuousNonlinear(_LinearisedModel):
     """
 
     mode = "ct"
-    capabilities = frozenset({"designs_gains", "true_schedule", "reference"})
+    capabilities = frozenset({"designs_gains", "gain_choice", "true_schedule", "reference"})
 
     def __init__(self, problem, gain=None, backend="auto", settings=None):
         super().__init__(problem, gain, backend, settings)
@@ -374,7 +425,7 @@ class ContinuousNonlinear(_LinearisedModel):
     def _check(self, mean, Sigma, Lambda, u, gain):
         if self._kernel is None:
             self.prepare()
-        K = self.interval_gain(mean, u)
+        K = self.interval_gain(mean, u, gain)
         if K is None:
             return NO_GAIN
         k = self._kernel
@@ -387,7 +438,7 @@ class ContinuousNonlinear(_LinearisedModel):
                 self._sensor = i
                 k(mean, Sigma, Lambda, u, K)
         if self._newton_ok:   # the next interval of the edge starts from there
-            self._warm[out.mean.tobytes()] = K
+            self._warm[self._key(out.mean, gain)] = K
         return grid_verdict(self._h, self._cond, self._cap, self._risk, self._barrier,
                             self._p_safe)
 
@@ -407,7 +458,7 @@ class ContinuousNonlinear(_LinearisedModel):
         IntervalOutput
         """
         risk = self.settings.risk if risk is None else risk
-        K = self.interval_gain(mean, u)
+        K = self.interval_gain(mean, u, gain)
         if K is None:
             raise ArgumentError("u must keep the linearisation stabilisable at the interval's "
                                 "start; no LQR gain stabilises it there.", "u")
@@ -420,7 +471,8 @@ class ContinuousNonlinear(_LinearisedModel):
         if len(controls) == 0:
             return self._start_trajectory(controls)
         return self.dynamics.propagate(self.problem.start, controls, substeps=self.substeps,
-                                       schedule=self.schedule(controls))
+                                       schedule=self.schedule(controls),
+                                       weights=self._interval_weights(gains, len(controls)))
 
 
 class DiscreteNonlinear(_LinearisedModel):
@@ -445,7 +497,8 @@ class DiscreteNonlinear(_LinearisedModel):
     """
 
     mode = "dt"
-    capabilities = frozenset({"designs_gains", "held_feedback", "true_schedule"})
+    capabilities = frozenset({"designs_gains", "gain_choice", "held_feedback",
+                              "true_schedule"})
     dense_grid = False
 
     def __init__(self, problem, gain=None, backend="auto", settings=None):
@@ -486,12 +539,12 @@ class DiscreteNonlinear(_LinearisedModel):
             parts.append(cons.control_terms(u, K, L[None], zz))
         return [np.concatenate([q[i] for q in parts], axis=1)[0] for i in (0, 1)]
 
-    def _predict(self, mean, Sigma, Lambda, u):
+    def _predict(self, mean, Sigma, Lambda, u, gain=0):
         """``(x, K, Σ⁻, Λ⁻)`` at ``t_{k+1}`` before its update, or None without a gain."""
         self.prepare()
         x, F, H, W = self._dstep(mean, u, self.system.dt)
         x = x[:, 0].copy()
-        K = dare_gain(F, H, self.system.Qx, self.system.Ru)
+        K = dare_gain(F, H, self.system.Qx, self._weights[gain])
         if K is None:
             return None
         Fc = F - H @ K
@@ -507,7 +560,7 @@ class DiscreteNonlinear(_LinearisedModel):
 
     def _check(self, mean, Sigma, Lambda, u, gain):
         self._end = None                 # computed only for a valid interval
-        step = self._predict(mean, Sigma, Lambda, u)
+        step = self._predict(mean, Sigma, Lambda, u, gain)
         if step is None:
             return NO_GAIN
         x, K, Sm, Lm = step
@@ -530,8 +583,13 @@ class DiscreteNonlinear(_LinearisedModel):
         self._end = self._update(x, Sm, Lm)
         return VALID
 
+    def _design(self, mean, u, gain):
+        n = self.system.n_states
+        step = self._predict(mean, np.zeros((n, n)), np.zeros((n, n)), u, gain)
+        return None if step is None else step[1]
+
     def end_belief(self, mean, Sigma, Lambda, u, gain=0):
-        step = self._predict(mean, Sigma, Lambda, u)
+        step = self._predict(mean, Sigma, Lambda, u, gain)
         if step is None:
             raise ArgumentError("u must keep the linearisation stabilisable at the interval's "
                                 "start; no discrete LQR gain stabilises it there.", "u")
@@ -545,6 +603,7 @@ class DiscreteNonlinear(_LinearisedModel):
             return BeliefTrajectory([0.0], start.mean[None], start.Sigma[None],
                                     start.Lambda[None], controls=controls,
                                     dynamics=self.discrete)
-        return self.discrete.propagate(start, controls, schedule=self.schedule(controls))
+        return self.discrete.propagate(start, controls, schedule=self.schedule(controls),
+                                       weights=self._interval_weights(gains, len(controls)))
 
 
