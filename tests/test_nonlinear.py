@@ -233,8 +233,9 @@ def test_a_start_the_robot_cannot_steer_from_is_refused():
     base = sg.benchmarks.problem("env1", system="unicycle")
     with pytest.raises(ControllabilityError, match="start must be where the linearisation"):
         base.replace(system=at_rest, gain=None)
-    with pytest.raises(ArgumentError, match="gains must be None for a nonlinear system"):
-        base.replace(gains=[1.0, 2.0])
+    with pytest.raises(ArgumentError, match=r"gains\[1\] must be a positive number ρ for a "
+                                            r"nonlinear system"):
+        base.replace(gains=[1.0, np.eye(2, 3)])
 
 
 def test_models_a_nonlinear_system_does_not_have_say_so(unicycle_plan):
@@ -409,7 +410,7 @@ def test_the_compiled_newton_gain_is_the_riccati_gain_or_declines():
     _, res, minor = model._newton(x0, u0, bad)
     assert not (res[0, 0] <= 1e-11 and minor[0, 0] > 0)
     model._warm.clear()
-    model._K_last = bad
+    model._K_last = [bad]                      # the last gain of the (one) design
     A, B = _unicycle_jacobians(x0, u0)
     np.testing.assert_allclose(model.interval_gain(x0, u0),
                                control.lqr(A, B, np.eye(3), np.eye(2))[0], atol=1e-10)

@@ -136,6 +136,8 @@ class NonlinearBeliefDynamics:
         """The LQR gain of the linearisation at ``(mean, u)``.
 
         {mean_u}
+        Ru : ndarray, optional
+            The control weight; the system's by default.
         {gain_of_interval}
         """
         K = self.system.gain_at(mean, u, Ru)
@@ -382,9 +384,9 @@ class DiscreteNonlinearDynamics:
         ----------
         F, H : ndarray, shape (n, n), (n, m)
             The flow's Jacobians over the interval.
-        {gain_of_interval}
         Ru : ndarray, optional
             The control weight; the system's by default.
+        {gain_of_interval}
         """
         from .._linalg import dare_gain
 
