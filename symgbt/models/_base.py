@@ -342,7 +342,8 @@ class BeliefModel(ABC):
         check = self._check                 # the hot path: no result object per valid step
         if task is not None:
             advance, accepting, dt = task.advance, task.accepting, self.problem.system.dt
-        each = np.ndim(gain) > 0
+            t0 = float(t0)
+        each = type(gain) is not int and np.ndim(gain) > 0
         for i, u in enumerate(controls):
             r = check(mean, Sigma, Lambda, u, int(gain[i]) if each else gain)
             if r != VALID:
