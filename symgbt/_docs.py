@@ -62,6 +62,16 @@ Raises
 ------
 ArgumentError
     When no gain stabilises the linearisation there.""",
+    "propagated": _PARAMETERS + """\
+b0 : GaussianBelief
+    Belief at ``t0``.
+u : array_like, shape (m,) or (k, m)
+    Nominal controls.
+steps : int, optional
+    ``k`` when ``u`` is one control.""",
+    "model_plan": _PARAMETERS + """\
+plan : Plan
+    A plan of this model.""",
     # tasks
     "task_mean": _PARAMETERS + """\
 mean : ndarray, shape (n,)

@@ -313,17 +313,11 @@ class DiscreteBeliefDynamics:
                                Sm, Lm)
         return symmetrize(Sm), GaussianBelief(x, Sp, Lp)
 
+    @shared
     def propagate(self, b0, u, steps=None, t0=0.0, schedule=None):
         """Propagate at measurement times only.
 
-        Parameters
-        ----------
-        b0 : GaussianBelief
-            Belief at ``t0``.
-        u : array_like, shape (m,) or (k, m)
-            One nominal control for all ``steps`` intervals, or one per interval.
-        steps : int, optional
-            Number of intervals; required when ``u`` is a single control.
+        {propagated}
         t0 : float
             Start time.
         schedule : Schedule, optional

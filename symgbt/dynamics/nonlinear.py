@@ -201,19 +201,13 @@ class NonlinearBeliefDynamics:
             y = self._advance(y, np.asarray(u, float), self.K, tau / steps)
         return GaussianBelief(*self._unpack(y))
 
+    @shared
     def propagate(self, b0, u, steps=None, substeps=10, t0=0.0, schedule=None, gains=None,
                   weights=None):
         """Propagate the expected belief over whole intervals, designing each interval's
         gain at its start (or taking ``gains``).
 
-        Parameters
-        ----------
-        b0 : GaussianBelief
-            Belief at ``t0``.
-        u : array_like, shape (m,) or (k, m)
-            Nominal controls.
-        steps : int, optional
-            ``k`` when ``u`` is one control.
+        {propagated}
         substeps : int
             Grid sub-steps.
         t0 : float
@@ -430,17 +424,11 @@ class DiscreteNonlinearDynamics:
             S, L = kalman_update(C, R, S, L)
         return GaussianBelief(x, S, L), K
 
+    @shared
     def propagate(self, b0, u, steps=None, t0=0.0, schedule=None, gains=None, weights=None):
         """The belief at ``t_0 .. t_k`` (after each update).
 
-        Parameters
-        ----------
-        b0 : GaussianBelief
-            Belief at ``t0``.
-        u : array_like, shape (m,) or (k, m)
-            Nominal controls.
-        steps : int, optional
-            ``k`` when ``u`` is one control.
+        {propagated}
         t0 : float
             Start time.
         schedule : Schedule, optional

@@ -619,13 +619,11 @@ class BeliefModel(ABC):
 
     @classmethod
     @abstractmethod
+    @shared
     def dense_means(cls, plan):
         """The nominal means of a plan on its dense grid (``k m + 1`` points).
 
-        Parameters
-        ----------
-        plan : Plan
-            A plan of this model.
+        {model_plan}
 
         Returns
         -------
@@ -634,15 +632,13 @@ class BeliefModel(ABC):
 
     # ---------------------------------------------------------------- closed loop
     @abstractmethod
+    @shared
     def closed_loop(self, plan, fine_steps, true_schedule=False):
         """The true closed loop the plan assumes: the system's SDE, its sensor, the robot's
         filter and the model's controller, for Monte Carlo (:mod:`symgbt.montecarlo` only
         runs it).
 
-        Parameters
-        ----------
-        plan : Plan
-            A plan of this model.
+        {model_plan}
         fine_steps : int
             Fine steps per measurement interval.
         true_schedule : bool

@@ -163,14 +163,12 @@ class _LinearisedModel(BeliefModel):
         """The control weight of each of ``k`` intervals' designs."""
         return [self._weights[g] for g in self._gain_indices(gains, k)]
 
+    @shared
     def gain_index(self, plan):
         """The design each interval of a plan of this model used (the one whose LQR gain at
         the interval's start is the plan's; zeros without a choice).
 
-        Parameters
-        ----------
-        plan : Plan
-            A plan of this model.
+        {model_plan}
 
         Returns
         -------
