@@ -246,8 +246,6 @@ def test_models_a_nonlinear_system_does_not_have_say_so(unicycle_plan):
         sg.refine(problem, result.plan)
     with pytest.raises(ArgumentError, match="certified check"):
         sg.certify(problem, result.plan)
-    with pytest.raises(ArgumentError, match="connect"):
-        sg.plan(problem, planner="rrbt", max_iterations=20, seed=0)
 
 
 def test_wrap_keeps_angle_differences_in_range():
@@ -526,3 +524,37 @@ def test_a_choice_of_lqr_weights_per_edge():
         sg.benchmarks.problem("env1", system="unicycle").replace(gains=[np.eye(2, 3)])
     dt = sg.plan(p, "rrt", "dt", seed=0, max_iterations=3000)
     assert dt.solved and len(np.unique(dt.plan.gains, axis=0)) > 1
+
+
+@pytest.mark.parametrize("mode", ["ct", "dt"])
+def test_rrbt_for_a_nonlinear_robot(mode):
+    """RRBT on the unicycle: its graph's edges are exact connections (every edge's controls
+    bring its source vertex's mean to its target's, checked by an independent DOP853
+    integration of the unicycle at rtol 1e-12), the plan follows its vertices, and its Monte
+    Carlo of the true SDE with the robot's EKF keeps the chance constraint."""
+    from symgbt.planners import FirstSolution, IterationLimit
+
+    p = sg.benchmarks.problem("env1", system="unicycle")
+    algo = sg.RRBT()
+    r = sg.plan(p, algo, mode, seed=0, stop=FirstSolution() | IterationLimit(1500),
+                time_limit=None)
+    assert r.solved
+    g = algo.graph_
+
+    def exact(x, controls):
+        for u in controls:
+            sol = solve_ivp(lambda t, y, u=u: [u[0] * np.cos(y[2]), u[0] * np.sin(y[2]), u[1]],
+                            (0, p.system.dt), x, rtol=1e-12, atol=1e-12, method="DOP853")
+            x = sol.y[:, -1]
+        return x
+
+    connected = [e for e in g.edges if len(e[2]) and not np.allclose(
+        g.means[e[0]], g.means[e[1]])]
+    assert len(connected) > 20
+    for src, dst, controls, _ in connected[::5]:
+        np.testing.assert_allclose(exact(g.means[src], controls), g.means[dst], atol=1e-7)
+    rep = sg.montecarlo.evaluate(p, r.plan, n_rollouts=1000, seed=0)
+    lower = rep.max_violation_probability - (
+        clopper_pearson_upper(rep._state_counts.max(), 1000) - rep._state_counts.max() / 1000)
+    assert rep.chance_constraint_satisfied or lower <= p.p_safe
+    assert rep.goal_probability > 0.8

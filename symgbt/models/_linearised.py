@@ -9,6 +9,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..dynamics import discrete_function
 from ..geometry import Box
 from ..kernels import bind_buffers, compiled_function, signature
 from ._steering import control_spread
@@ -184,12 +185,87 @@ class LinearisedSteering:
         self.m = s.n_controls
         self.d = len(self.idx)
         self._backend = model.backend
+        self._step, self._substeps = None, model.substeps
         self._fns = {}
         corners = np.array(np.meshgrid(*zip(self.lo, self.hi))).reshape(self.m, -1).T
         x0 = p.start.mean
         P, _ = self._rollouts(len(corners))(x0, corners.T)
         ends = P[:, (max_steps - 1)::max_steps]
         self.reach = float(np.max(np.linalg.norm(ends.T - x0[self.idx], axis=1)))
+
+    #: Gauss–Newton iterations of an exact connection (:meth:`connect`).
+    CONNECT_ITERATIONS = 12
+
+    def connect(self, mean, target):
+        """Controls that bring the nominal mean exactly to ``target`` in the fewest
+        intervals, one per interval (RRBT's edges; the LTI steering's counterpart).
+
+        For ``k = 1 .. max_steps`` a shooting problem: the mean after ``k`` intervals of the
+        model's own nominal integration (RK4 with the kernel's steps, by the discrete step
+        of the DT model, which also gives ``F = ∂x⁺/∂x`` and ``H = ∂x⁺/∂u``), solved by
+        least-norm Gauss–Newton steps on every state (angles wrapped) from the held control
+        the steering proposes, projected into the tightened box of ``U`` and halved until
+        the residual falls; accepted at the first ``k`` where the residual falls to ``1e-9``
+        of the distance with every control in the tightened set.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the edge's start.
+        target : ndarray, shape (n,)
+            Mean to reach.
+
+        Returns
+        -------
+        ndarray, shape (k, m) or None
+        """
+        if self._step is None:
+            self._step = Buffered(discrete_function(self.system, self._substeps))
+        s, m = self.system, self.m
+        tol = 1e-9 * max(1.0, float(np.abs(s.wrap(target - mean)).max()))
+        scratch = np.zeros((1, m))
+        for k in range(1, self.max_steps + 1):
+            u0 = self(mean, target[self.idx], k, scratch, 0, True)
+            if u0 is None:
+                continue
+            U = np.tile(u0, (k, 1))
+            r, Fs, Hs = self._shoot(mean, target, U)
+            for _ in range(self.CONNECT_ITERATIONS):
+                err = float(np.abs(r).max())
+                if err <= tol:
+                    if self._box and np.all(U >= self.lo) and np.all(U <= self.hi):
+                        return U
+                    if not self._box and np.all(U @ self._H.T <= self._g):
+                        return U
+                    break
+                # J = [F_{k-1}..F_1 H_0, ..., H_{k-1}]: the chain rule backwards
+                J = np.empty((s.n_states, k * m))
+                P = np.eye(s.n_states)
+                for i in range(k - 1, -1, -1):
+                    J[:, i * m:(i + 1) * m] = P @ Hs[i]
+                    P = P @ Fs[i]
+                step = (np.linalg.pinv(J) @ r).reshape(k, m)
+                for _ in range(6):           # halve the step until the residual falls
+                    V = np.clip(U + step, self.lo, self.hi) if self._box else U + step
+                    rv, Fv, Hv = self._shoot(mean, target, V)
+                    if np.abs(rv).max() < err:
+                        U, r, Fs, Hs = V, rv, Fv, Hv
+                        break
+                    step = 0.5 * step
+                else:
+                    break                     # no descent from here
+        return None
+
+    def _shoot(self, mean, target, U):
+        """The residual ``wrap(target − x_k)`` after the intervals of ``U`` and each
+        interval's ``F``, ``H``."""
+        x, Fs, Hs, dt = mean, [], [], self.system.dt
+        for u in U:
+            x, F, H, _ = self._step(x, u, dt)
+            x = x[:, 0].copy()
+            Fs.append(F.copy())
+            Hs.append(H.copy())
+        return self.system.wrap(target - x), Fs, Hs
 
     def _rollouts(self, c):
         """The compiled rollouts of ``c`` candidates (:func:`_rollouts`), built once."""

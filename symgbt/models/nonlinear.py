@@ -25,8 +25,9 @@ the true spread is from it.
   the measurement times only.
 
 A choice of gains per edge (``CheckSettings(gains=[ρ, ...])``) is a choice of LQR designs:
-the control weight ``ρ Ru``. Not offered for nonlinear systems: the certified check, convex
-refinement (the mean is not affine in the controls) and RRBT's exact connections.
+the control weight ``ρ Ru``. RRBT's exact connections are a shooting problem solved by
+Gauss–Newton (:meth:`LinearisedSteering.connect`). Not offered for nonlinear systems: the
+certified check and convex refinement (the mean is not affine in the controls).
 """
 
 from __future__ import annotations
@@ -380,7 +381,8 @@ class ContinuousNonlinear(_LinearisedModel):
     """
 
     mode = "ct"
-    capabilities = frozenset({"designs_gains", "gain_choice", "true_schedule", "reference"})
+    capabilities = frozenset({"designs_gains", "gain_choice", "true_schedule", "reference",
+                              "connect"})
 
     def __init__(self, problem, gain=None, backend="auto", settings=None):
         super().__init__(problem, gain, backend, settings)
@@ -496,7 +498,7 @@ class DiscreteNonlinear(_LinearisedModel):
 
     mode = "dt"
     capabilities = frozenset({"designs_gains", "gain_choice", "held_feedback",
-                              "true_schedule"})
+                              "true_schedule", "connect"})
     dense_grid = False
 
     def __init__(self, problem, gain=None, backend="auto", settings=None):
