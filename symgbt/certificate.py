@@ -226,8 +226,7 @@ def certify(problem, plan, substeps=None):
     Plan.judged_on(plan, problem, "the certificate is for this problem")
     m = plan.substeps if substeps is None else as_positive("substeps", substeps, integer=True)
     cls = models.model_class(plan.mode, plan.system)
-    cls.require("certify", "plan", "a certificate")
-    settings = cls.certificate_settings(plan.settings_for(problem))
+    settings = cls.certificate_settings(plan.settings_for(problem))   # refuses, with why
     # one model per gain of the plan (the certified check takes one gain)
     gains, index = plan.gain_choices()
     coarse_s = settings.replace(substeps=m, gains=None)

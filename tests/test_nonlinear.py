@@ -244,7 +244,7 @@ def test_models_a_nonlinear_system_does_not_have_say_so(unicycle_plan):
         sg.plan(problem, planner="rrt", mode="exact", max_iterations=5)
     with pytest.raises(ArgumentError, match="affine in the controls"):
         sg.refine(problem, result.plan)
-    with pytest.raises(ArgumentError, match="certified check"):
+    with pytest.raises(ArgumentError, match="certified check.*constant A"):
         sg.certify(problem, result.plan)
 
 

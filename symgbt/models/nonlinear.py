@@ -359,6 +359,18 @@ class _LinearisedModel(BeliefModel):
                                 start.Lambda[None], controls=controls,
                                 dynamics=self.dynamics)
 
+    @classmethod
+    def certificate_settings(cls, settings):
+        """Refused: the certificate's bounds rest on the exact flow of an LTI system (a
+        constant ``A``, the growth of its matrix exponentials bounded by log norms); the
+        linearised belief's ``A(t)`` varies along the nominal, and bounds of ``∂f/∂x`` over
+        each sub-interval, which a certificate of it would need, are not built."""
+        raise ArgumentError(f"plan must be of a belief model with a certified check for a "
+                            f"certificate; the {cls.mode!r} model {cls.__name__} has none: "
+                            f"the certificate's bounds assume the exact LTI flow (constant A), "
+                            f"and the linearised belief's A(t) varies along the nominal.",
+                            "plan")
+
     def closed_loop(self, plan, fine_steps, true_schedule=False):
         return NonlinearClosedLoop(self.problem, plan, fine_steps,
                                    held=self.can("held_feedback"), true_schedule=true_schedule)
