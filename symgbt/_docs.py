@@ -72,6 +72,16 @@ steps : int, optional
     "model_plan": _PARAMETERS + """\
 plan : Plan
     A plan of this model.""",
+    "connect": _PARAMETERS + """\
+mean : ndarray, shape (n,)
+    Mean at the edge's start.
+target : ndarray, shape (n,)
+    Mean to reach.
+
+Returns
+-------
+ndarray, shape (k, m) or None
+    None when no ``k <= max_steps`` reaches ``target`` inside the tightened ``U``.""",
     # tasks
     "task_mean": _PARAMETERS + """\
 mean : ndarray, shape (n,)

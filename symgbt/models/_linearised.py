@@ -9,6 +9,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .._docs import shared
 from ..dynamics import discrete_function
 from ..geometry import Box
 from ..kernels import bind_buffers, compiled_function, signature
@@ -196,6 +197,7 @@ class LinearisedSteering:
     #: Gauss–Newton iterations of an exact connection (:meth:`connect`).
     CONNECT_ITERATIONS = 12
 
+    @shared
     def connect(self, mean, target):
         """Controls that bring the nominal mean exactly to ``target`` in the fewest
         intervals, one per interval (RRBT's edges; the LTI steering's counterpart).
@@ -208,16 +210,7 @@ class LinearisedSteering:
         the residual falls; accepted at the first ``k`` where the residual falls to ``1e-9``
         of the distance with every control in the tightened set.
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the edge's start.
-        target : ndarray, shape (n,)
-            Mean to reach.
-
-        Returns
-        -------
-        ndarray, shape (k, m) or None
+        {connect}
         """
         if self._step is None:
             self._step = Buffered(discrete_function(self.system, self._substeps))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linprog
 
+from .._docs import shared
 from ..barriers import risk_quantile
 from ..errors import InfeasibleControlError
 from ..geometry import Box
@@ -73,6 +74,7 @@ class LeastSquaresSteering:
         self.m = s.n_controls
         self.max_steps = max_steps
 
+    @shared
     def connect(self, mean, target):
         """The controls that bring the mean exactly to ``target`` in the fewest intervals.
 
@@ -82,17 +84,7 @@ class LeastSquaresSteering:
         tightened ``U`` (where the control chance constraints can hold). The edges of
         RRBT's graph (:class:`~symgbt.planners.RRBT`) are made by it.
 
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the edge's start.
-        target : ndarray, shape (n,)
-            Mean to reach.
-
-        Returns
-        -------
-        ndarray, shape (k, m) or None
-            None when no ``k <= max_steps`` reaches ``target`` inside the tightened ``U``.
+        {connect}
         """
         tol = 1e-9 * max(1.0, float(np.abs(target - mean).max()))
         for k in range(1, self.max_steps + 1):
