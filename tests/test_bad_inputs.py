@@ -476,7 +476,7 @@ def test_an_interrupted_bench_keeps_its_records_and_resumes(tmp_path):
     exe = Path(sys.executable).parent / "symgbt"
     out = tmp_path / "b"
     argv = [str(exe), "bench", "--systems", "single_integrator", "--envs", "env1", "env2",
-            "--planners", "sst", "--modes", "ct", "--runs", "3", "--sst-time", "1.5",
+            "--planners", "sst", "--modes", "ct", "--runs", "3", "--sst-time", "0.5",
             "--workers", "1", "--out", str(out)]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_interruptible)
