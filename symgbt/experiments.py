@@ -18,33 +18,25 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import datetime
 import json
-import math
-import os
-import platform
 import socket
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from . import benchmarks, models
+from ._ompl_logs import ANYTIME, machine, write_ompl_logs
 from ._version import __version__
 from .errors import ArgumentError
 from .montecarlo import evaluate
-from .plan import PlanStatus
 from .planners import PLANNERS, FirstSolution, TimeLimit
 from .planners import plan as make_plan
-from .planners import planner as make_planner
 
 __all__ = ["RunSpec", "RunRecord", "run_specs", "run", "sweep", "table1", "table_markdown",
            "write_csv", "machine", "run_key", "read_records", "RUN_KEY", "paper_tables",
            "PaperTables", "PAPER_TABLE2", "PAPER_TABLE3", "write_ompl_logs", "ANYTIME",
            "SUITE_PLANNERS"]
 
-#: The planners that improve their plan until the budget (their runs carry a cost history).
-ANYTIME = ("sst", "rrbt")
 #: The planners of the paper's Table I (the sweep's default).
 SUITE_PLANNERS = ("rrt", "sst")
 
@@ -490,156 +482,6 @@ def write_csv(records, path):
         for r in records:
             w.writerow(dataclasses.asdict(r) if dataclasses.is_dataclass(r) else r)
     return path
-
-
-#: The run properties of an OMPL log, in order: (name, type, value of a record dict).
-_OMPL_RUN = (
-    ("time", "REAL", lambda r: r["elapsed"]),
-    ("solved", "BOOLEAN", lambda r: r["status"] in ("solved", "approximate")),
-    ("approximate solution", "BOOLEAN", lambda r: r["status"] == "approximate"),
-    ("status", "ENUM", lambda r: _STATUS.index(PlanStatus(r["status"]))),
-    ("best cost", "REAL", lambda r: r["cost"]),
-    ("solution length", "REAL", lambda r: r["cost"]),
-    ("time to first solution", "REAL", lambda r: r["time_to_first_solution"]),
-    ("iterations", "INTEGER", lambda r: r["iterations"]),
-    ("graph states", "INTEGER", lambda r: r["nodes"]),
-    ("seed", "INTEGER", lambda r: r["seed"]),
-    ("mc success", "REAL", lambda r: r.get("success")),
-    ("mc collision free", "REAL", lambda r: r.get("collision_free")),
-    ("mc goal", "REAL", lambda r: r.get("goal")),
-    ("max violation probability", "REAL", lambda r: r.get("max_violation")),
-    ("max violation upper bound", "REAL", lambda r: r.get("max_violation_upper")),
-    ("chance constraint held", "BOOLEAN", lambda r: r.get("satisfied")),
-)
-_STATUS = list(PlanStatus)
-#: Progress samples per anytime run (a regular grid over the block's longest run).
-_OMPL_PROGRESS_SAMPLES = 100
-
-
-def _ompl_value(v):
-    if v is None:
-        return ""
-    if isinstance(v, bool | np.bool_):
-        return str(int(v))
-    if isinstance(v, float) and not math.isfinite(v):
-        return "inf" if v > 0 else "nan"
-    return repr(v) if isinstance(v, float) else str(v)
-
-
-def write_ompl_logs(records, directory, seed=0, started=None):
-    """Write run records as OMPL benchmark logs, one file per problem.
-
-    Each problem (environment, system, control limit and variant) is one OMPL experiment,
-    ``<env>_<system>[_u<limit>][_<variant>].log``: the preamble (symgbt's version, the
-    problem's settings as experiment properties, host, date, a description of the problem,
-    the machine, the sweep's seed, the longest budget, runs per planner, the seconds spent,
-    the status enum of :class:`~symgbt.PlanStatus`), then one planner block per planner and
-    mode (``CT-RRT``, ``DT-SST``, ``CT-RRBT``, ...) with the planner's parameters, one line of
-    run properties per run and, for the anytime planners, the best cost on a regular time grid
-    as progress data. The run properties are OMPL's (``time``, ``solved`` — a solution, exact
-    or approximate, as in OMPL —, ``approximate solution``, ``status``, ``best cost``,
-    ``solution length``, ``iterations``, ``graph states``) and symgbt's (``time to first
-    solution``, ``seed``, the Monte-Carlo success, collision-free and goal probabilities, the
-    largest ``p̂`` and its upper bound, whether the chance constraint held; empty when the run
-    was not validated). ``ompl_benchmark_statistics.py LOG ... -d benchmark.db`` turns them into
-    the database that Planner Arena plots.
-
-    Parameters
-    ----------
-    records : sequence of RunRecord or dict
-        Run records (as :func:`sweep` makes or :func:`read_records` reads).
-    directory : str or Path
-        Where the logs go (created).
-    seed : int
-        The sweep's root seed.
-    started : datetime.datetime, optional
-        When the sweep started (default: now).
-
-    Returns
-    -------
-    list of Path
-        The logs written.
-    """
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    started = datetime.datetime.now() if started is None else started
-    experiments = {}
-    for r in records:
-        r = dataclasses.asdict(r) if dataclasses.is_dataclass(r) else dict(r)
-        key = (r["env"], r["system"], r["control_limit"], r.get("variant", ""))
-        experiments.setdefault(key, []).append(r)
-    host = socket.gethostname()
-    info = machine()
-    written = []
-    for (env, system, limit, variant), rows in sorted(experiments.items()):
-        name = "_".join([env, system] + ([f"u{limit:g}"] if limit != 10.0 else [])
-                        + ([variant] if variant else []))
-        prob = benchmarks.problem(env, system=system, control_limit=limit)
-        blocks = {}
-        for r in rows:
-            blocks.setdefault((r["mode"], r["planner"]), []).append(r)
-        runs = max(len(b) for b in blocks.values())
-        budget = max((r.get("time_limit") or 0.0) for r in rows)
-        lines = [f"symgbt version {__version__}", f"Experiment {name}",
-                 "4 experiment properties",
-                 f"p_safe REAL = {prob.p_safe!r}", f"dt REAL = {prob.system.dt!r}",
-                 f"substeps INTEGER = {prob.substeps}", f"control_limit REAL = {limit!r}",
-                 f"Running on {host}", f"Starting at {started:%Y-%m-%d %H:%M:%S}",
-                 "<<<|", f"{env}: {benchmarks.describe(env)}; system {system}; "
-                 f"{len(prob.obstacles)} obstacles; P_safe {prob.p_safe:g}; risk {prob.risk}; "
-                 f"check {prob.check}" + (f"; variant {variant}" if variant else ""), "|>>>",
-                 "<<<|", f"{info['platform']}; {info['cpus']} CPUs; Python {info['python']}",
-                 "|>>>",
-                 f"{int(seed)} is the random seed", f"{budget!r} seconds per run",
-                 "0.0 MB per run", f"{runs} runs per planner",
-                 f"{sum(r['elapsed'] for r in rows)!r} seconds spent to collect the data",
-                 "1 enum type",
-                 "status|" + "|".join(s.value for s in _STATUS),
-                 f"{len(blocks)} planners"]
-        for (mode, planner), block in sorted(blocks.items()):
-            lines += _ompl_block(env, mode, planner, sorted(block, key=lambda r: r["run"]))
-        path = directory / f"{name}.log"
-        path.write_text("\n".join(lines) + "\n")
-        written.append(path)
-    return written
-
-
-def _ompl_block(env, mode, planner, rows):
-    params = make_planner(planner, **benchmarks.planner_settings(env)).get_params()
-    lines = [f"{mode.upper()}-{planner.upper()}", f"{len(params) + 1} common properties",
-             f"mode = {mode}"]
-    lines += [f"{k} = {v}" for k, v in params.items()]
-    lines.append(f"{len(_OMPL_RUN)} properties for each run")
-    lines += [f"{n} {t}" for n, t, _ in _OMPL_RUN]
-    lines.append(f"{len(rows)} runs")
-    lines += ["".join(_ompl_value(get(r)) + "; " for _, _, get in _OMPL_RUN) for r in rows]
-    if planner in ANYTIME:
-        end = max(r["elapsed"] for r in rows)
-        grid = end * np.arange(1, _OMPL_PROGRESS_SAMPLES + 1) / _OMPL_PROGRESS_SAMPLES
-        lines += ["2 progress properties for each run", "time REAL", "best cost REAL",
-                  f"{len(rows)} runs"]
-        for r in rows:
-            hist = r.get("cost_history") or []
-            samples = []
-            for t in grid[grid <= r["elapsed"] + 1e-12]:
-                best = min((c for e, _, c in hist if e <= t), default=math.inf)
-                samples.append(f"{_ompl_value(float(t))},{_ompl_value(float(best))},;")
-            lines.append("".join(samples))
-    lines.append(".")
-    return lines
-
-
-def machine():
-    """What a benchmark record says about where it ran.
-
-    Returns
-    -------
-    dict
-        Python version, platform, host, CPU count and the symgbt version.
-    """
-    return {"python": platform.python_version(), "platform": platform.platform(),
-            "host": socket.gethostname(), "cpus": os.cpu_count(), "symgbt": __version__,
-            "argv": list(sys.argv)}
 
 
 #: The paper's Table II (probability of avoiding obstacles and reaching the goal).

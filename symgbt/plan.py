@@ -24,7 +24,7 @@ from .errors import ArgumentError, ArgumentTypeError, DimensionError, ResultFile
 from .io import problem_from_dict, problem_to_dict
 from .sensing import Schedule
 from .settings import CheckSettings
-from .systems import LinearSystem, NonlinearSystem, system_from_dict
+from .systems import check_system, system_from_dict
 
 __all__ = ["Plan", "PlanResult", "PlanStatus", "problem_digest"]
 
@@ -96,10 +96,7 @@ class Plan:
 
     def __init__(self, mode, system, gain, controls, belief, substeps=10, problem_digest=None,
                  schedule=None, gains=None, settings=None):
-        if not isinstance(system, LinearSystem | NonlinearSystem):
-            raise ArgumentTypeError(
-                f"system must be a LinearSystem or NonlinearSystem; got "
-                f"{type(system).__name__}.", "system")
+        check_system(system)
         self._model = models.model_class(mode, system)
         self.mode = mode
         self.system = system

@@ -41,7 +41,7 @@ from .errors import (
 from .geometry import Box, Polytope
 from .sensing import Sensing
 from .settings import SETTING_NAMES, CheckSettings
-from .systems import LinearSystem, NonlinearSystem, check_gain, lqr_gain
+from .systems import NonlinearSystem, check_gain, check_system, lqr_gain
 from .tasks import ReachGoal, Task
 
 __all__ = ["Problem"]
@@ -124,11 +124,7 @@ class Problem:
                  gain=None, velocity_bounds=None, substeps=None, risk=None,
                  barrier_rate=None, check=None, sensing=None, gains=None, settings=None,
                  task=None):
-        if not isinstance(system, LinearSystem | NonlinearSystem):
-            raise ArgumentTypeError(
-                f"system must be a LinearSystem or NonlinearSystem; got "
-                f"{type(system).__name__}.", "system")
-        self.system = system
+        self.system = check_system(system)
         n, d = system.n_states, len(system.position)
         if not isinstance(start, GaussianBelief):
             raise ArgumentTypeError(
@@ -206,13 +202,12 @@ class Problem:
         )
         M = self.constraints.n_constraints
         self.quantiles = np.full(M, risk_quantile(uniform_risk(self.p_safe, M)))
-        if task is None:
-            task = ReachGoal(goal, system.position, self.p_safe)
-        elif not isinstance(task, Task):
+        reach = ReachGoal(goal, system.position, self.p_safe)
+        if task is not None and not isinstance(task, Task):
             raise ArgumentTypeError(f"task must be a Task or None; got {type(task).__name__}.",
                                     "task")
-        self.task = task
-        self.goal_test = ReachGoal(goal, system.position, self.p_safe).test
+        self.task = reach if task is None else task
+        self.goal_test = reach.test
         self._check_goal()
         self._check_start()
 

@@ -17,12 +17,19 @@ import numpy as np
 
 from ._linalg import care_gain, exact_flow, wrap_angle
 from ._validation import as_array, as_covariance, as_matrix, as_positive
-from .errors import ArgumentError, ControllabilityError, DimensionError, ObservabilityError
+from .errors import (
+    ArgumentError,
+    ArgumentTypeError,
+    ControllabilityError,
+    DimensionError,
+    ObservabilityError,
+)
 
 __all__ = [
     "LinearSystem",
     "NonlinearSystem",
     "system_from_dict",
+    "check_system",
     "single_integrator",
     "double_integrator",
     "lqr_gain",
@@ -333,6 +340,27 @@ def dlqr_gain(system, Qx=None, Ru=None):
     F, H, _ = system.discretize()
     K, _, _ = _control().dlqr(F, H, Qx, Ru)
     return np.asarray(K, dtype=float)
+
+
+def check_system(system, name="system"):
+    """Raise unless ``system`` is a system (a :class:`LinearSystem` or a
+    :class:`NonlinearSystem`).
+
+    Parameters
+    ----------
+    system : object
+        The value given.
+    name : str
+        The parameter, for the message.
+
+    Returns
+    -------
+    LinearSystem or NonlinearSystem
+    """
+    if not isinstance(system, LinearSystem | NonlinearSystem):
+        raise ArgumentTypeError(f"{name} must be a LinearSystem or NonlinearSystem; got "
+                                f"{type(system).__name__}.", name)
+    return system
 
 
 def _check_system(system):

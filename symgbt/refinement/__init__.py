@@ -213,17 +213,27 @@ class Refiner:
         controls = np.asarray(controls, float)
         return self._program(len(controls), controls=controls).cost(controls)
 
+    def _set_gains(self, gains, k):
+        """Hold the gain index of each of ``k`` intervals (None: the model's one gain)."""
+        self._gains = None if gains is None or self.model.n_gains == 1 else \
+            self.model._gain_indices(gains, k)
+
     @shared
-    def accepts(self, controls):
+    def accepts(self, controls, gains=None):
         """Whether the model's check passes every interval of ``controls`` from the start and
         the last belief meets the goal test.
 
         {controls}
+        gains : array_like of int, shape (k,), optional
+            The gain index of each interval (a plan that chose one per edge); the ones the
+            refinement holds by default.
 
         Returns
         -------
         bool
         """
+        if gains is not None:
+            self._set_gains(gains, len(controls))
         b, task = self.problem.start, self.problem.task
         run = self.model.follow(b.mean, b.Sigma, b.Lambda, controls, self._gain_of(len(controls)))
         if run.failure is not None:
@@ -279,8 +289,7 @@ class Refiner:
         if time_limit is not None:
             time_limit = as_positive("time_limit", time_limit)
         U = np.array(controls, dtype=float)
-        self._gains = None if gains is None or self.model.n_gains == 1 else \
-            self.model._gain_indices(gains, len(U))
+        self._set_gains(gains, len(U))
         original = Plan.from_model(self.model, U, self._gains)
         build0 = self.build_time
         run = _Run(self.cost(U), time.perf_counter() - t0)
@@ -520,8 +529,7 @@ def refine(problem, plan, objective="length", allocation="fixed", max_iterations
     gains, index = plan.gain_choices()
     ref = Refiner(problem, plan.mode, objective, allocation,
                   gain=None if designs else gains, settings=plan.settings_for(problem))
-    ref._gains = None if len(gains) == 1 else index
-    if not ref.accepts(plan.controls):
+    if not ref.accepts(plan.controls, index):
         raise ArgumentError("plan must pass the model's check and the goal test to be "
                             "refined; it does not" + (" with risk='tight'" if allocation
                                                       == "optimal" else "") + ".", "plan")
