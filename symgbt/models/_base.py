@@ -20,21 +20,28 @@ __all__ = ["AffineBelief", "BeliefModel", "CAPABILITIES"]
 
 @dataclass(frozen=True)
 class AffineBelief:
-    """The expected belief of a ``k``-interval plan as an affine function of its controls.
+    """The expected belief of a ``k``-interval plan as an affine function of its controls:
+    exact for an LTI model, the linearisation about the plan it was built at for a nonlinear
+    robot (valid near it; the model's own check accepts or rejects every candidate).
 
-    The interval means follow ``x_{i+1} = Φ x_i + Ψ u_i`` from ``x_0``; inside interval
-    ``i`` the mean at check point ``j`` is ``Φ_j x_i + Ψ_j u_i`` (what the model's check
-    evaluates there), its rate ``A x + B u``. The covariances do not depend on the controls.
-    What :func:`symgbt.refine` poses its convex programs on.
+    The interval means follow ``x_{i+1} = Φ_i x_i + Ψ_i u_i + φ_i`` from ``x_0``; inside
+    interval ``i`` the mean at check point ``j`` is ``Φ_ij x_i + Ψ_ij u_i + φ_ij`` (what the
+    model's check evaluates there) and its rate ``A_ij x_i + B_ij u_i + a_ij``; the dense grid
+    of the path length likewise. The covariances are held: they do not depend on the
+    controls of an LTI model, and are those of the linearisation point otherwise. What
+    :func:`symgbt.refine` poses its convex programs on.
 
     Attributes
     ----------
     start : ndarray, shape (n,)
         ``x_0``.
-    Phi, Psi : ndarray, shape (n, n), (n, m)
-        One whole interval.
-    Phi_j, Psi_j : ndarray, shape (P, n, n), (P, n, m)
-        The ``P`` check points of an interval.
+    Phi, Psi, offset : ndarray, shape (k, n, n), (k, n, m), (k, n)
+        Each whole interval.
+    Phi_j, Psi_j, offset_j : ndarray, shape (k, P, n, n), (k, P, n, m), (k, P, n)
+        The ``P`` check points of each interval.
+    rate_x, rate_u, rate_offset : ndarray or None
+        The mean's rate at the check points, shaped as ``Phi_j, Psi_j, offset_j`` (None
+        without the barrier condition).
     Gamma : ndarray, shape (k, P, n, n)
         ``Σ + Λ`` at every check point (state constraints).
     Gamma_rate : ndarray or None, shape (k, P, n, n)
@@ -47,30 +54,77 @@ class AffineBelief:
         Its time derivative (barrier condition).
     rate : float or None
         The barrier rate ``λ``, None for a check of ``h ≥ 0`` only.
-    A, B : ndarray
-        The system (the rate of the mean).
-    dense_Phi, dense_Psi : ndarray, shape (S, n, n), (S, n, m)
-        The dense grid of one interval (the path length).
+    dense_Phi, dense_Psi, dense_offset : ndarray, shape (k, S, n, n), (k, S, n, m), (k, S, n)
+        The dense grid of each interval (the path length).
     Gamma_end : ndarray, shape (n, n)
         ``Σ + Λ`` at the plan's end (the goal test).
+    straight : bool
+        Whether the nominal position moves on a straight line within every interval (its
+        length is then ``|Ψ_i u_i|`` on the position rows).
+    exact : bool
+        Whether the map is exact for every control (an LTI model) rather than a
+        linearisation; shortcuts, which move windows of a plan far from it, need it.
     """
 
     start: np.ndarray
     Phi: np.ndarray
     Psi: np.ndarray
+    offset: np.ndarray
     Phi_j: np.ndarray
     Psi_j: np.ndarray
+    offset_j: np.ndarray
+    rate_x: np.ndarray | None
+    rate_u: np.ndarray | None
+    rate_offset: np.ndarray | None
     Gamma: np.ndarray
     Gamma_rate: np.ndarray | None
     control_points: np.ndarray
     control_cov: np.ndarray
     control_rate: np.ndarray | None
     rate: float | None
-    A: np.ndarray
-    B: np.ndarray
     dense_Phi: np.ndarray
     dense_Psi: np.ndarray
+    dense_offset: np.ndarray
     Gamma_end: np.ndarray
+    straight: bool = False
+    exact: bool = True
+
+    @classmethod
+    def invariant(cls, start, Phi_j, Psi_j, dense_Phi, dense_Psi, A, B, k, **covariances):
+        """The map of an LTI model, the same in every interval (broadcast views).
+
+        Parameters
+        ----------
+        start : ndarray, shape (n,)
+            ``x_0``.
+        Phi_j, Psi_j : ndarray, shape (P, n, n), (P, n, m)
+            The check points of one interval (the last is its end).
+        dense_Phi, dense_Psi : ndarray, shape (S, n, n), (S, n, m)
+            Its dense grid.
+        A, B : ndarray
+            The system (the mean's rate ``A x + B u``).
+        k : int
+            Intervals.
+        **covariances
+            ``Gamma, Gamma_rate, control_points, control_cov, control_rate, rate,
+            Gamma_end``.
+
+        Returns
+        -------
+        AffineBelief
+        """
+        n = A.shape[0]
+        tile = lambda M: np.broadcast_to(M, (k,) + M.shape)  # noqa: E731
+        zeros = lambda P: np.broadcast_to(np.zeros(n), (k, P, n))  # noqa: E731
+        P = Phi_j.shape[0]
+        barrier = covariances["rate"] is not None
+        return cls(start, tile(Phi_j[-1]), tile(Psi_j[-1]), np.broadcast_to(np.zeros(n), (k, n)),
+                   tile(Phi_j), tile(Psi_j), zeros(P),
+                   tile(A @ Phi_j) if barrier else None,
+                   tile(A @ Psi_j + B) if barrier else None, zeros(P) if barrier else None,
+                   dense_Phi=tile(dense_Phi), dense_Psi=tile(dense_Psi),
+                   dense_offset=zeros(dense_Phi.shape[0]), straight=not np.any(A),
+                   exact=True, **covariances)
 
     @property
     def n_intervals(self):
@@ -88,9 +142,46 @@ class AffineBelief:
         ndarray, shape (k + 1, n)
         """
         X = [self.start]
-        for u in controls:
-            X.append(self.Phi @ X[-1] + self.Psi @ u)
+        for Phi, Psi, c, u in zip(self.Phi, self.Psi, self.offset, controls):
+            X.append(Phi @ X[-1] + Psi @ u + c)
         return np.array(X)
+
+    def points(self, X, controls):
+        """The means at every check point, row ``j k + i`` (point ``j`` of interval ``i``).
+
+        Parameters
+        ----------
+        X : ndarray, shape (k + 1, n)
+            The interval means (:meth:`means`).
+        controls : ndarray, shape (k, m)
+            Nominal controls.
+
+        Returns
+        -------
+        ndarray, shape (P k, n)
+        """
+        Z = (np.einsum("kjab,kb->jka", self.Phi_j, X[:-1])
+             + np.einsum("kjab,kb->jka", self.Psi_j, controls) + self.offset_j.transpose(1, 0, 2))
+        return Z.reshape(-1, Z.shape[2])
+
+    def point_rates(self, X, controls):
+        """The mean's rate at every check point (rows as :meth:`points`).
+
+        Parameters
+        ----------
+        X : ndarray, shape (k + 1, n)
+            The interval means.
+        controls : ndarray, shape (k, m)
+            Nominal controls.
+
+        Returns
+        -------
+        ndarray, shape (P k, n)
+        """
+        V = (np.einsum("kjab,kb->jka", self.rate_x, X[:-1])
+             + np.einsum("kjab,kb->jka", self.rate_u, controls)
+             + self.rate_offset.transpose(1, 0, 2))
+        return V.reshape(-1, V.shape[2])
 
 
 #: What a belief model can do (:attr:`BeliefModel.capabilities`), declared as data: callers
@@ -98,8 +189,8 @@ class AffineBelief:
 #: to what it is, as error messages name it.
 CAPABILITIES = {
     "certify": "a certified check (certify_interval, certification_flow: sg.certify)",
-    "refine": "a mean affine in the controls and covariances that do not depend on them "
-              "(affine_belief: sg.refine)",
+    "refine": "a belief affine in the controls, exactly or linearised about a plan, "
+              "with its covariances held (affine_belief: sg.refine)",
     "connect": "exact connections between two means (steering(...).connect: RRBT)",
     "gain_choice": "a choice of feedback gains per edge (CheckSettings(gains=...))",
     "designs_gains": "a gain designed on every interval (it takes no gain)",
@@ -510,13 +601,14 @@ class BeliefModel(ABC):
         """
         self.require("certify", "plan", "a certificate")
 
-    def affine_belief(self, n_intervals, schedule=None, gains=None):
+    def affine_belief(self, n_intervals, schedule=None, gains=None, controls=None):
         """The belief of an ``n_intervals``-interval plan from the start, affine in its
-        controls (capability ``"refine"``, for convex refinement).
+        controls (capability ``"refine"``, for convex refinement): exact for an LTI model,
+        the linearisation about ``controls`` for a nonlinear robot.
 
-        The covariances do not depend on the controls once the measurements are fixed: with
-        sensing regions the plan's schedule is given (a program around it is valid for plans
-        that keep it; the model's own check accepts or rejects every candidate).
+        The covariances are held: with sensing regions the plan's schedule is given (a
+        program around it is valid for plans that keep it), and a nonlinear robot's are
+        those of ``controls``; the model's own check accepts or rejects every candidate.
 
         Parameters
         ----------
@@ -526,12 +618,25 @@ class BeliefModel(ABC):
             The measurement of each interval (required with sensing regions).
         gains : array_like of int, shape (k,), optional
             The gain index of each interval; 0 by default.
+        controls : ndarray, shape (k, m), optional
+            The plan linearised about (required by a model whose map is not exact).
 
         Returns
         -------
         AffineBelief
         """
         self.require("refine", "plan", "a convex refinement")
+
+    def _affine_noises(self, n_intervals, schedule):
+        """The measurement of each interval of :meth:`affine_belief` (the schedule's)."""
+        if self.sensing is not None and schedule is None:
+            raise ArgumentError("schedule must be the plan's measurements (model.schedule("
+                                "controls)) for a problem with sensing regions: where the robot "
+                                "measures decides the covariances; got None.", "schedule")
+        if schedule is not None and len(schedule) != n_intervals:
+            raise ArgumentError(f"schedule must hold {n_intervals} measurements; got "
+                                f"{len(schedule)}.", "schedule")
+        return [self.system.R] * n_intervals if schedule is None else schedule.noises
 
     # ---------------------------------------------------------------- plans
     def plan_gains(self, trajectory, gains=None):

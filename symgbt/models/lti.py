@@ -340,17 +340,10 @@ class _LTIModel(BeliefModel):
         return certified_reference(self.system, self.certification_flow(), p.constraints,
                                    p.quantiles, mean, Sigma, Lambda, u, risk=self.settings.risk)
 
-    def affine_belief(self, n_intervals, schedule=None, gains=None):
-        if self.sensing is not None and schedule is None:
-            raise ArgumentError("schedule must be the plan's measurements (model.schedule("
-                                "controls)) for a problem with sensing regions: where the robot "
-                                "measures decides the covariances; got None.", "schedule")
-        if schedule is not None and len(schedule) != n_intervals:
-            raise ArgumentError(f"schedule must hold {n_intervals} measurements; got "
-                                f"{len(schedule)}.", "schedule")
+    def affine_belief(self, n_intervals, schedule=None, gains=None, controls=None):
+        noises = self._affine_noises(n_intervals, schedule)
         index = self._gain_indices(gains, n_intervals)
         s, tab, p = self.system, self.tables, self.problem
-        noises = [s.R] * n_intervals if schedule is None else schedule.noises
         b = p.start
         S, L = b.Sigma, b.Lambda
         cp = self._control_points()
@@ -375,11 +368,12 @@ class _LTIModel(BeliefModel):
         dense = self._dense_tables()
         stack = (lambda v, shape: np.array(v) if v else np.zeros((0, *shape)))  # noqa: E731
         P = tab.Phi.shape[0]
-        return AffineBelief(
-            b.mean.copy(), tab.Phi[-1], tab.Psi[-1], tab.Phi, tab.Psi, stack(Gam, (P, n, n)),
-            stack(Gd, (P, n, n)) if rate is not None else None, cp,
-            stack(Cc, (len(cp), m, m)), stack(Cd, (len(cp), m, m)) if rate is not None
-            else None, rate, s.A, s.B, dense.Phi, dense.Psi, S + L)
+        return AffineBelief.invariant(
+            b.mean.copy(), tab.Phi, tab.Psi, dense.Phi, dense.Psi, s.A, s.B, n_intervals,
+            Gamma=stack(Gam, (P, n, n)), Gamma_rate=stack(Gd, (P, n, n)) if rate is not None
+            else None, control_points=cp, control_cov=stack(Cc, (len(cp), m, m)),
+            control_rate=stack(Cd, (len(cp), m, m)) if rate is not None else None, rate=rate,
+            Gamma_end=S + L)
 
     def prepare(self):
         if self._kernel is None:

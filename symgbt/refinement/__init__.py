@@ -368,7 +368,7 @@ class Refiner:
         mdl = self.model
         prog = self._program(len(U), controls=U)        # its interval costs
         ab = prog.ab
-        k, m = len(U), ab.Psi.shape[1]
+        k, m = len(U), ab.Psi.shape[2]
         starts = self._beliefs(U)                          # (Sigma, Lambda) at each t_i
         if starts is None:
             return U

@@ -48,8 +48,9 @@ class _WindowMaps:
     a shorter one is its leading block."""
 
     def __init__(self, ab, pos, longest):
-        n, m = ab.Psi.shape
-        Px, Pu = ab.dense_Phi[:, pos], ab.dense_Psi[:, pos]          # (S, d, n), (S, d, m)
+        Phi, Psi = ab.Phi[0], ab.Psi[0]                              # the same every interval
+        n, m = Psi.shape
+        Px, Pu = ab.dense_Phi[0][:, pos], ab.dense_Psi[0][:, pos]    # (S, d, n), (S, d, m)
         S, d = Px.shape[0], len(pos)
         F, E = np.eye(n), np.zeros((n, longest * m))
         Tx = np.empty((longest, S, d, n))
@@ -59,9 +60,9 @@ class _WindowMaps:
             Tx[i] = Px @ F
             Tw[i] = Px @ E
             Tw[i][:, :, i * m:(i + 1) * m] += Pu
-            F = ab.Phi @ F
-            E = ab.Phi @ E
-            E[:, i * m:(i + 1) * m] += ab.Psi
+            F = Phi @ F
+            E = Phi @ E
+            E[:, i * m:(i + 1) * m] += Psi
             self.F.append(F)
             self.E.append(E[:, :(i + 1) * m].copy())
         self.Tx, self.Tw, self.S, self.d, self.n, self.m = Tx, Tw, S, d, n, m
@@ -157,7 +158,7 @@ class _Program:
         self.cons, self.ab, self.problem = cons, ab, p
         s = p.system
         n, m, k = s.n_states, s.n_controls, ab.n_intervals
-        P = ab.Phi_j.shape[0]
+        P = ab.Phi_j.shape[1]
         self.k, self.P, self.n, self.m = k, P, n, m
         self.optimal = optimal
         self.energy = refiner.objective == "energy"
@@ -172,11 +173,12 @@ class _Program:
         self.threshold = self.initial_radius * s.dt
         self.oU = (k + 1) * n
         self.oD = self.oU + k * m
-        # maps of the check points: the mean, and x' + λx (barrier condition)
-        self.Sx, self.Su = ab.Phi_j, ab.Psi_j
+        # maps of the check points (interval, point): the mean, and x' + λx (barrier
+        # condition)
+        self.Sx, self.Su, self.s0 = ab.Phi_j, ab.Psi_j, ab.offset_j
         if self.barrier:
-            Al = s.A + lam * np.eye(n)
-            self.Vx, self.Vu = Al @ ab.Phi_j, Al @ ab.Psi_j + s.B
+            self.Vx, self.Vu = ab.rate_x + lam * ab.Phi_j, ab.rate_u + lam * ab.Psi_j
+            self.v0 = ab.rate_offset + lam * ab.offset_j
         self.G = np.concatenate([ab.Gamma[:, j] for j in range(P)])       # row j k + i
         self.Gd = (np.concatenate([ab.Gamma_rate[:, j] for j in range(P)]) if self.barrier
                    else None)
@@ -196,7 +198,7 @@ class _Program:
 
     # ---------------------------------------------------------------- fixed parts
     def _equalities(self):
-        """``X_0 = start``, ``X_{i+1} − Φ X_i − Ψ U_i = 0``."""
+        """``X_0 = start``, ``X_{i+1} − Φ_i X_i − Ψ_i U_i = φ_i``."""
         ab, n, m, k = self.ab, self.n, self.m, self.k
         eq = _Rows()
         eq.add(np.arange(n)[:, None], np.ones((n, 1)), ab.start)
@@ -204,9 +206,8 @@ class _Program:
         for r in range(n):
             cols = np.concatenate([((i + 1) * n + r)[:, None], i[:, None] * n + np.arange(n),
                                    self.oU + i[:, None] * m + np.arange(m)], axis=1)
-            vals = np.concatenate([np.ones((k, 1)), np.tile(-ab.Phi[r], (k, 1)),
-                                   np.tile(-ab.Psi[r], (k, 1))], axis=1)
-            eq.add(cols, vals, np.zeros(k))
+            vals = np.concatenate([np.ones((k, 1)), -ab.Phi[:, r], -ab.Psi[:, r]], axis=1)
+            eq.add(cols, vals, ab.offset[:, r])
         return eq
 
     def _fixed_controls(self):
@@ -226,21 +227,24 @@ class _Program:
         return rows
 
     def _objective_data(self):
-        """The path segments on the dense grid as one sparse map of ``[X; U]``."""
+        """The path segments on the dense grid as one sparse affine map of ``[X; U]``
+        (:attr:`seg` and :attr:`seg_offset`)."""
         from scipy.sparse import csr_matrix
 
-        ab, s = self.ab, self.problem.system
+        ab = self.ab
         n, m, k, pos = self.n, self.m, self.k, list(self.cons.position)
         d = len(pos)
-        if not np.any(s.A):                              # straight segments: |Ψ_pos u_i|
-            blocks = [(ab.Psi[pos], None)]
-        else:
-            Px, Pu = ab.dense_Phi[:, pos], ab.dense_Psi[:, pos]
-            blocks = [(Pu[j + 1] - Pu[j], Px[j + 1] - Px[j]) for j in range(len(Px) - 1)]
-        rows, cols, vals = [], [], []
+        rows, cols, vals, offsets = [], [], [], []
         r0 = 0
         for i in range(k):
-            for Mu, Mx in blocks:
+            if ab.straight:                              # straight segments: |Ψ_pos u_i|
+                blocks = [(ab.Psi[i][pos], None, ab.offset[i][pos])]
+            else:
+                Px, Pu = ab.dense_Phi[i][:, pos], ab.dense_Psi[i][:, pos]
+                c = ab.dense_offset[i][:, pos]
+                blocks = [(Pu[j + 1] - Pu[j], Px[j + 1] - Px[j], c[j + 1] - c[j])
+                          for j in range(len(Px) - 1)]
+            for Mu, Mx, c in blocks:
                 for a in range(d):
                     if Mx is not None:
                         rows.append(np.full(n, r0 + a))
@@ -249,10 +253,12 @@ class _Program:
                     rows.append(np.full(m, r0 + a))
                     cols.append(self.oU + i * m + np.arange(m))
                     vals.append(Mu[a])
+                offsets.append(c)
                 r0 += d
         self.seg = csr_matrix((np.concatenate(vals), (np.concatenate(rows),
                                                       np.concatenate(cols))),
                               shape=(r0, self.oD))
+        self.seg_offset = np.concatenate(offsets) if offsets else np.zeros(0)
         self.n_seg, self.d = r0 // d, d
 
     # ---------------------------------------------------------------- per program
@@ -262,7 +268,7 @@ class _Program:
         if self.energy:
             return np.sum(U * U, axis=1) * self.problem.system.dt
         v = np.concatenate([self.ab.means(U).ravel(), U.ravel()])
-        seg = (self.seg @ v).reshape(self.k, -1, self.d)
+        seg = (self.seg @ v + self.seg_offset).reshape(self.k, -1, self.d)
         return np.sum(np.sqrt(np.sum(seg * seg, axis=2)), axis=1)
 
     def cost(self, U):
@@ -270,12 +276,9 @@ class _Program:
         return float(np.sum(self.interval_costs(U)))
 
     def _points(self, U):
-        """The means at every check point (row ``j k + i``) and at the interval starts."""
-        ab = self.ab
-        X = ab.means(U)
-        Z = np.concatenate([X[:-1] @ ab.Phi_j[j].T + U @ ab.Psi_j[j].T
-                            for j in range(self.P)])
-        return X, Z
+        """The means at the interval starts and at every check point (row ``j k + i``)."""
+        X = self.ab.means(U)
+        return X, self.ab.points(X, U)
 
     def _linearise(self, U, alloc):
         """Half-spaces and spreads of every (check point, state constraint) at the current
@@ -294,8 +297,7 @@ class _Program:
         margin = np.einsum("Nja,Na->Nj", alpha, Z) - gamma
         lin["h"] = margin - c * sig
         if self.barrier:
-            s = self.problem.system
-            xd = Z @ s.A.T + np.tile(U, (P, 1)) @ s.B.T
+            xd = self.ab.point_rates(X, U)
             lin["dsig"] = _rate(np.einsum("Nja,Nab,Njb->Nj", alpha, self.Gd, alpha), sig)
             lin["cond"] = (np.einsum("Nja,Na->Nj", alpha, xd) - c * lin["dsig"]
                            + self.lam * lin["h"])
@@ -329,10 +331,13 @@ class _Program:
                 continue
             pt, itv = N // k, N % k
             a = alpha[N, j]
-            Mx, Mu = (self.Sx, self.Su) if kind == "h" else (self.Vx, self.Vu)
+            Mx, Mu, M0 = ((self.Sx, self.Su, self.s0) if kind == "h"
+                          else (self.Vx, self.Vu, self.v0))
             cols = [itv[:, None] * n + np.arange(n), self.oU + itv[:, None] * m + np.arange(m)]
-            vals = [np.einsum("Ra,Rab->Rb", a, Mx[pt]), np.einsum("Ra,Rab->Rb", a, Mu[pt])]
-            off = gamma[N, j] if kind == "h" else self.lam * gamma[N, j]
+            vals = [np.einsum("Ra,Rab->Rb", a, Mx[itv, pt]),
+                    np.einsum("Ra,Rab->Rb", a, Mu[itv, pt])]
+            off = ((gamma[N, j] if kind == "h" else self.lam * gamma[N, j])
+                   - np.einsum("Ra,Ra->R", a, M0[itv, pt]))
             spread = sig[N, j] if kind == "h" else lin["dsig"][N, j] + self.lam * sig[N, j]
             c = lin["c"][N, j]
             if colC is None:
@@ -457,15 +462,14 @@ class _Program:
         """Which (check point, state constraint) rows the new controls break, the
         half-spaces of the current iterate held (the program's own constraints)."""
         P = self.P
-        _, Z = self._points(U)
+        X, Z = self._points(U)
         alpha, gamma, sig = lin["alpha"], lin["gamma"], lin["sig"]
         c = lin["c"] if C is None else np.tile(C[:, : self.Ms], (P, 1))
         margin = np.einsum("Nja,Na->Nj", alpha, Z) - gamma
         bad_h = margin - c * sig < 0
         if not self.barrier:
             return bad_h, np.zeros_like(bad_h)
-        s = self.problem.system
-        xd = Z @ s.A.T + np.tile(U, (P, 1)) @ s.B.T
+        xd = self.ab.point_rates(X, U)
         cond = (np.einsum("Nja,Na->Nj", alpha, xd) + self.lam * margin
                 - c * (lin["dsig"] + self.lam * sig))
         return bad_h, cond < 0
@@ -473,7 +477,7 @@ class _Program:
     def _conic(self, equalities, inequalities, size):
         """Solve ``min objective  s.t.  equalities, inequalities (a·v >= b)`` with Clarabel in
         conic form ``A x + s = b``: the zero cone, the non-negative cone and, for the length,
-        one second-order cone ``(t_s, seg_s v)`` per path segment (``min Σ t_s``). The
+        one second-order cone ``(t_s, seg_s v + c_s)`` per path segment (``min Σ t_s``). The
         solution ``v`` or None."""
         import clarabel
         from scipy.sparse import coo_matrix, csc_matrix, vstack
@@ -501,7 +505,9 @@ class _Program:
                   np.concatenate([sc.col, size + np.arange(nt)]))),
                 shape=(nt * (d + 1), size + nt))
             A = vstack([_pad(Aeq, size + nt), _pad(-Ain, size + nt), cone_rows])
-            b = np.concatenate([beq, -b_in, np.zeros(nt * (d + 1))])
+            b_cone = np.zeros((nt, d + 1))
+            b_cone[:, 1:] = self.seg_offset.reshape(nt, d)
+            b = np.concatenate([beq, -b_in, b_cone.ravel()])
             cones += [clarabel.SecondOrderConeT(d + 1)] * nt
         settings = clarabel.DefaultSettings()
         settings.verbose = False
