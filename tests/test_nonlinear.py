@@ -242,8 +242,8 @@ def test_models_a_nonlinear_system_does_not_have_say_so(unicycle_plan):
     problem, result = unicycle_plan
     with pytest.raises(ArgumentError, match="mode must be one of"):
         sg.plan(problem, planner="rrt", mode="exact", max_iterations=5)
-    with pytest.raises(ArgumentError, match="affine in the controls"):
-        sg.refine(problem, result.plan)
+    with pytest.raises(ArgumentError, match="controls must be the plan to linearise about"):
+        sg.models.model(problem, "ct").affine_belief(result.plan.n_intervals)
     with pytest.raises(ArgumentError, match="certified check.*constant A"):
         sg.certify(problem, result.plan)
 
@@ -313,6 +313,106 @@ def test_monte_carlo_keeps_the_chance_constraint_of_a_ct_plan(unicycle_plan):
     assert rep.chance_constraint_satisfied or lower <= problem.p_safe
     assert rep.covariance_error()[-1] < 0.15
     assert rep.goal_probability > 0.85
+
+
+# --------------------------------------------------------------------------- refinement
+@pytest.mark.parametrize("mode", ["ct", "dt"])
+def test_the_linearised_affine_belief_is_the_nominal_to_first_order(unicycle_plan, mode):
+    """The affine belief of a nonlinear robot about a plan: at the plan, its means and the
+    covariances it holds are the independent reference's; away from it, its error is the
+    second-order remainder (halving the step quarters it)."""
+    problem, result = unicycle_plan
+    U = result.plan.controls[:12]
+    m = result.plan.substeps
+    model = sg.models.model(problem, mode)
+    ab = model.affine_belief(len(U), controls=U)
+    X, S, L = _reference_belief(problem.system, problem.start, U, m)
+    # every dense point of every interval, row j k + i, before the update at its end
+    k = len(U)
+    Xab = ab.means(U)
+    np.testing.assert_allclose(Xab, X[::m], atol=1e-7)
+    dense = np.einsum("kgab,kb->kga", ab.dense_Phi, Xab[:-1]) + \
+        np.einsum("kgab,kb->kga", ab.dense_Psi, U) + ab.dense_offset
+    for i in range(k):
+        np.testing.assert_allclose(dense[i], X[i * m:(i + 1) * m + 1], atol=1e-7)
+    Z = ab.points(Xab, U).reshape(len(model._check_points()), k, 3)
+    pts = model._check_points()
+    for j, g in enumerate(pts):
+        np.testing.assert_allclose(Z[j], X[np.arange(k) * m + g], atol=1e-7)
+    if mode == "ct":                    # the grid's covariances, the start's after its update
+        for i in range(k):
+            np.testing.assert_allclose(ab.Gamma[i, :m], S[i * m:(i + 1) * m]
+                                       + L[i * m:(i + 1) * m], atol=1e-7)
+    else:                               # the discrete EKF's, which the DT model plans with
+        b = model.trajectory(U)
+        np.testing.assert_allclose(ab.Gamma[:, 0], b.Sigma[:-1] + b.Lambda[:-1], atol=1e-12)
+    rng = np.random.default_rng(0)
+    D = rng.standard_normal(U.shape) * [1.0, 0.2]
+    errs = []
+    for eps in (0.2, 0.1, 0.05):
+        Ue = U + eps * D
+        Xe = _reference_belief(problem.system, problem.start, Ue, m)[0][::m]
+        errs.append(np.abs(ab.means(Ue) - Xe).max())
+    assert errs[0] > 1e-4                  # the map is not exact away from the plan ...
+    for a, b in zip(errs, errs[1:]):       # ... and its error is O(ε²)
+        assert 3.0 < a / b < 5.0
+
+
+def test_a_nonlinear_plan_is_refined_and_keeps_its_guarantee(unicycle_plan):
+    """Sequential convex programming on the linearisation: the plan gets shorter, every
+    accepted iterate passes the model's check, the refined nominal and belief are the
+    independent reference's, and the true closed loop keeps the chance constraint."""
+    problem, result = unicycle_plan
+    ref = sg.refine(problem, result)
+    assert ref.iterations >= 2 and ref.status is sg.RefineStatus.CONVERGED
+    assert ref.history[0] == pytest.approx(result.plan.length())
+    assert all(b < a for a, b in zip(ref.history, ref.history[1:]))
+    assert ref.cost < 0.97 * ref.history[0]
+    plan = ref.plan
+    assert plan.length() == pytest.approx(ref.cost, rel=1e-9)
+    model = sg.models.model(problem, "ct")
+    b = problem.start
+    assert model.follow(b.mean, b.Sigma, b.Lambda, plan.controls).failure is None
+    X, S, L = _reference_belief(problem.system, problem.start, plan.controls, plan.substeps)
+    np.testing.assert_allclose(plan.belief.means, X, atol=1e-6)
+    np.testing.assert_allclose(plan.belief.Sigma, S, atol=1e-6)
+    assert problem.goal.contains(plan.belief.means[-1, :2])
+    N = 1000
+    rep = sg.montecarlo.evaluate(problem, plan, n_rollouts=N, seed=0)
+    lower = rep.max_violation_probability - (
+        clopper_pearson_upper(rep._state_counts.max(), N) - rep._state_counts.max() / N)
+    assert rep.chance_constraint_satisfied or lower <= problem.p_safe
+
+
+def test_a_dt_nonlinear_plan_is_refined_under_the_dt_check():
+    problem = sg.benchmarks.problem("env1", system="unicycle")
+    result = sg.plan(problem, planner="rrt", mode="dt", seed=2, max_iterations=3000)
+    ref = sg.refine(problem, result)
+    assert ref.cost < 0.95 * ref.history[0]
+    model = sg.models.model(problem, "dt")
+    b = problem.start
+    assert model.follow(b.mean, b.Sigma, b.Lambda, ref.plan.controls).failure is None
+    assert ref.plan.mode == "dt"
+
+
+def test_a_nonlinear_sensing_plan_is_refined_with_its_schedule_held():
+    """Lit along the left and the top edges only: the plan keeps to the light, each program
+    holds its iterate's schedule, and the model's own check (which measures where the
+    refined nominal is) rejects the iterates that cut through the dark."""
+    base = sg.benchmarks.problem("env1", system="unicycle")
+    R = base.system.R
+    problem = base.replace(sensing=sg.Sensing([sg.SensingRegion(sg.Box([0, 0], [15, 50]), R),
+                                               sg.SensingRegion(sg.Box([0, 36], [50, 50]), R)]))
+    result = sg.plan(problem, planner="rrt", mode="ct", seed=2, max_iterations=3000)
+    ref = sg.refine(problem, result)
+    assert ref.cost < 0.99 * ref.history[0] and ref.rejected >= 1
+    model = sg.models.model(problem, "ct")
+    b = problem.start
+    run = model.follow(b.mean, b.Sigma, b.Lambda, ref.plan.controls)
+    assert run.failure is None
+    ends = ref.plan.belief.means[ref.plan.substeps::ref.plan.substeps, :2]
+    lit = np.array([problem.sensing.sensor(p) >= 0 for p in ends])
+    np.testing.assert_array_equal(ref.plan.schedule.measured, lit)
 
 
 # --------------------------------------------------------------------------- robots

@@ -26,6 +26,7 @@ from .nonlinear import (
     discrete_function,
     discrete_step,
     linearised_step,
+    nominal_sensitivities,
 )
 
 __all__ = [
@@ -37,6 +38,7 @@ __all__ = [
     "discrete_step",
     "discrete_function",
     "linearised_step",
+    "nominal_sensitivities",
     "belief_rhs",
     "kalman_jump",
     "kalman_update",

@@ -22,7 +22,7 @@ from ._common import (
 )
 
 __all__ = ["NonlinearBeliefDynamics", "DiscreteNonlinearDynamics", "discrete_step",
-           "discrete_function", "linearised_step", "INTERNAL_STEPS"]
+           "discrete_function", "linearised_step", "nominal_sensitivities", "INTERNAL_STEPS"]
 
 
 # --------------------------------------------------------------------------- linearised
@@ -91,6 +91,57 @@ def _step_function(system):
     if key not in _STEPS:
         _STEPS[key] = linearised_step(system, INTERNAL_STEPS)[0]
     return _STEPS[key]
+
+
+_SENSITIVITIES = {}
+
+
+def nominal_sensitivities(system, substeps):
+    """The nominal on the grid of one interval with its sensitivities, as a CasADi SX
+    function ``(x0, u) -> (Z, Zx, Zu, F, A, B)``, built once per system and grid.
+
+    ``Z`` (n, S+1) holds the means at the ``S + 1`` grid points (RK4 with
+    :data:`INTERNAL_STEPS` steps per sub-step, the scheme of :func:`linearised_step`),
+    ``Zx`` (n(S+1), n) and ``Zu`` (n(S+1), m) their Jacobians in ``x0`` and ``u`` (point
+    ``j`` in rows ``j n .. j n + n − 1``), ``F`` (n, S+1) ``f`` there and ``A`` (n, n(S+1)),
+    ``B`` (n, m(S+1)) its Jacobians: the linearisation convex refinement poses its programs on.
+
+    Parameters
+    ----------
+    system : NonlinearSystem
+        The system.
+    substeps : int
+        Grid sub-steps ``S`` per interval.
+
+    Returns
+    -------
+    casadi.Function
+    """
+    key = (system.signature, system.n_states, system.n_controls, substeps)
+    if key in _SENSITIVITIES:
+        return _SENSITIVITIES[key]
+    n, m = system.n_states, system.n_controls
+    x0, u = ca.SX.sym("x0", n), ca.SX.sym("u", m)
+    h = system.dt / substeps / INTERNAL_STEPS
+    f = lambda x: system.linearization(x, u)[0]  # noqa: E731
+    z, Z = x0, [x0]
+    for _ in range(substeps):
+        for _ in range(INTERNAL_STEPS):
+            k1 = f(z)
+            k2 = f(z + 0.5 * h * k1)
+            k3 = f(z + 0.5 * h * k2)
+            k4 = f(z + h * k3)
+            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        Z.append(z)
+    lins = [system.linearization(zj, u) for zj in Z]
+    flat = ca.vertcat(*Z)
+    fn = ca.Function("nominal_sensitivities", [x0, u],
+                     [ca.horzcat(*Z), ca.jacobian(flat, x0), ca.jacobian(flat, u),
+                      ca.horzcat(*[q[0] for q in lins]), ca.horzcat(*[q[1] for q in lins]),
+                      ca.horzcat(*[q[2] for q in lins])],
+                     ["x0", "u"], ["Z", "Zx", "Zu", "F", "A", "B"], {"cse": True})
+    _SENSITIVITIES[key] = fn
+    return fn
 
 
 class NonlinearBeliefDynamics:

@@ -26,8 +26,11 @@ the true spread is from it.
 
 A choice of gains per edge (``CheckSettings(gains=[ρ, ...])``) is a choice of LQR designs:
 the control weight ``ρ Ru``. RRBT's exact connections are a shooting problem solved by
-Gauss–Newton (:meth:`LinearisedSteering.connect`). Not offered for nonlinear systems: the
-certified check and convex refinement (the mean is not affine in the controls).
+Gauss–Newton (:meth:`LinearisedSteering.connect`). Convex refinement poses its programs on
+the linearisation about the current plan (:meth:`_LinearisedModel.affine_belief`: the
+nominal's sensitivities, the plan's covariances held), re-linearised after every accepted
+step, and keeps only what the model's own check accepts. Not offered: the certified check
+(its bounds assume the exact LTI flow).
 """
 
 from __future__ import annotations
@@ -37,19 +40,21 @@ import numpy as np
 from .._docs import shared
 from .._linalg import care_gain, dare_gain
 from ..barriers import capacity, quantile_risk
-from ..belief import BeliefTrajectory
+from ..belief import BeliefTrajectory, GaussianBelief
 from ..constraints import goal_risk
 from ..dynamics import (
     SYSTEM_NOISE,
     DiscreteNonlinearDynamics,
     NonlinearBeliefDynamics,
+    belief_rhs,
     discrete_function,
     kalman_update,
+    nominal_sensitivities,
 )
 from ..errors import ArgumentError, InvalidGoalError
 from ..kernels import LinearisedKernel, bind_buffers
 from ..sensing import Schedule
-from ._base import BeliefModel
+from ._base import AffineBelief, BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
 from ._linearised import Buffered, LinearisedSteering, NewtonGain, length_function
 from ._loop_nonlinear import NonlinearClosedLoop
@@ -306,8 +311,6 @@ class _LinearisedModel(BeliefModel):
         """
         if self.sensing is None:
             return self.system.R
-        from ..belief import GaussianBelief
-
         n = self.system.n_states
         b = GaussianBelief(mean, np.eye(n))
         X, _, _, _ = self.dynamics.interval(b, u, np.zeros((self.system.n_controls, n)),
@@ -332,6 +335,62 @@ class _LinearisedModel(BeliefModel):
                                        schedule=Schedule([None] * len(controls)),
                                        gains=zero).means
 
+
+    def affine_belief(self, n_intervals, schedule=None, gains=None, controls=None):
+        if controls is None:
+            raise ArgumentError("controls must be the plan to linearise about: a nonlinear "
+                                "robot's belief is affine in its controls only to first order "
+                                "around a nominal; got None.", "controls")
+        s = self.system
+        n, m = s.n_states, s.n_controls
+        U = np.asarray(controls, dtype=float).reshape(-1, m)
+        if len(U) != n_intervals:
+            raise ArgumentError(f"controls must hold {n_intervals} controls; got {len(U)}.",
+                                "controls")
+        noises = self._affine_noises(n_intervals, schedule)
+        index = self._gain_indices(gains, n_intervals)
+        sens = nominal_sensitivities(s, self.substeps)
+        rate = None if self.settings.check == "dense" or not self.dense_grid else \
+            float(self.settings.rate(s.dt))
+        b = self.problem.start
+        x, S, L = b.mean, b.Sigma, b.Lambda
+        parts = []
+        for i, u in enumerate(U):
+            Z, Zx, Zu, F, A, B = (np.array(q, dtype=float) for q in sens(x, u))
+            G = Z.shape[1]
+            Z, F = Z.T, F.T                                            # (G, n)
+            Zx, Zu = Zx.reshape(G, n, n), Zu.reshape(G, n, m)
+            A = A.reshape(n, G, n).transpose(1, 0, 2)                  # (G, n, n)
+            B = B.reshape(n, G, m).transpose(1, 0, 2)
+            offset = Z - Zx @ x - Zu @ u
+            held = self._held(i, x, S, L, u, index[i], noises[i], A, B, rate is not None)
+            pts = held["points"]
+            rx = A[pts] @ Zx[pts] if rate is not None else None
+            ru = A[pts] @ Zu[pts] + B[pts] if rate is not None else None
+            parts.append(dict(
+                Phi=Zx[-1], Psi=Zu[-1], offset=offset[-1], Phi_j=Zx[pts], Psi_j=Zu[pts],
+                offset_j=offset[pts], rate_x=rx, rate_u=ru,
+                rate_offset=None if rx is None else F[pts] - rx @ x - ru @ u,
+                dense_Phi=Zx, dense_Psi=Zu, dense_offset=offset, **held["covariances"]))
+            x, (S, L) = Z[-1], held["next"]
+        return self._stack_affine(b.mean.copy(), parts, n_intervals, rate, S + L)
+
+    def _stack_affine(self, start, parts, k, rate, Gamma_end):
+        """The :class:`AffineBelief` of the intervals' pieces (empty arrays for ``k = 0``)."""
+        s, P = self.system, len(self._check_points())
+        n, m = s.n_states, s.n_controls
+        G, Pc = self.substeps + 1, len(self._control_points())
+        shapes = dict(Phi=(n, n), Psi=(n, m), offset=(n,), Phi_j=(P, n, n), Psi_j=(P, n, m),
+                      offset_j=(P, n), rate_x=(P, n, n), rate_u=(P, n, m), rate_offset=(P, n),
+                      dense_Phi=(G, n, n), dense_Psi=(G, n, m), dense_offset=(G, n),
+                      Gamma=(P, n, n), Gamma_rate=(P, n, n), control_cov=(Pc, m, m),
+                      control_rate=(Pc, m, m))
+        rated = ("rate_x", "rate_u", "rate_offset", "Gamma_rate", "control_rate")
+        fields = {key: None if rate is None and key in rated else
+                  (np.array([p[key] for p in parts]) if k else np.zeros((0,) + shape))
+                  for key, shape in shapes.items()}
+        return AffineBelief(start, control_points=self._control_points(), rate=rate,
+                            Gamma_end=Gamma_end, straight=False, exact=False, **fields)
 
     def plan_gains(self, trajectory, gains=None):
         """The gain of each interval of a plan: those its trajectory designed.
@@ -394,7 +453,7 @@ class ContinuousNonlinear(_LinearisedModel):
 
     mode = "ct"
     capabilities = frozenset({"designs_gains", "gain_choice", "true_schedule", "reference",
-                              "connect"})
+                              "connect", "refine"})
 
     def __init__(self, problem, gain=None, backend="auto", settings=None):
         super().__init__(problem, gain, backend, settings)
@@ -454,6 +513,33 @@ class ContinuousNonlinear(_LinearisedModel):
         return grid_verdict(self._h, self._cond, self._cap, self._risk, self._barrier,
                             self._p_safe)
 
+    def _check_points(self):
+        return np.arange(self.substeps + 1)            # every grid point
+
+    _control_points = _check_points
+
+    def _held(self, i, x, S, L, u, gain, R, A, B, rated):
+        """The covariances of interval ``i`` at the linearisation point: the grid's (before
+        the update at its end), their rates, the feedback's control covariance, and the
+        covariances after the update."""
+        K = self.interval_gain(x, u, gain)
+        if K is None:
+            raise ArgumentError(f"controls must keep the linearisation stabilisable at the "
+                                f"start of every interval; no LQR gain stabilises interval "
+                                f"{i}.", "controls")
+        _, Sg, Lg, post = self.dynamics.interval(GaussianBelief(x, S, L), u, K,
+                                                 self.substeps, R)
+        cov = dict(Gamma=Sg + Lg, control_cov=K @ Lg @ K.T)
+        if rated:
+            D = self.system.process_noise
+            Sd = np.array([[np.asarray(q, dtype=float)
+                            for q in belief_rhs(a, b, D, K, x, Sj, Lj, u)[1:]]
+                           for a, b, Sj, Lj in zip(A, B, Sg, Lg)])
+            cov["Gamma_rate"] = Sd[:, 0] + Sd[:, 1]
+            cov["control_rate"] = K @ Sd[:, 1] @ K.T
+        return dict(points=self._check_points(), covariances=cov,
+                    next=(post.Sigma, post.Lambda))
+
     @shared
     def reference(self, mean, Sigma, Lambda, u, risk=None, gain=0):
         """The interval of :meth:`check` with its outputs copied (the kernel of the tight
@@ -510,7 +596,7 @@ class DiscreteNonlinear(_LinearisedModel):
 
     mode = "dt"
     capabilities = frozenset({"designs_gains", "gain_choice", "held_feedback",
-                              "true_schedule", "connect"})
+                              "true_schedule", "connect", "refine"})
     dense_grid = False
 
     def __init__(self, problem, gain=None, backend="auto", settings=None):
@@ -594,6 +680,29 @@ class DiscreteNonlinear(_LinearisedModel):
                 return int(np.argmax(h1 < 0.0))
         self._end = self._update(x, Sm, Lm)
         return VALID
+
+    def _check_points(self):
+        return np.array([0, self.substeps])       # t_k and t_{k+1} on the nominal's grid
+
+    def _control_points(self):
+        return np.array([0])                      # the held feedback at t_k
+
+    def _held(self, i, x, S, L, u, gain, R, A, B, rated):
+        """The covariances of interval ``i`` at its two check points, the held feedback's
+        control covariance at ``t_k`` and the covariances after the update."""
+        step = self._predict(x, S, L, u, gain)
+        if step is None:
+            raise ArgumentError(f"controls must keep the linearisation stabilisable at the "
+                                f"start of every interval; no discrete LQR gain stabilises "
+                                f"interval {i}.", "controls")
+        x1, K, Sm, Lm = step
+        if R is not None:
+            C = np.array(self.system.measurement(x1)[1], dtype=float)
+            Sm, Lm = kalman_update(C, R, Sm, Lm)
+        return dict(points=self._check_points(),
+                    covariances=dict(Gamma=np.stack([S + L, step[2] + step[3]]),
+                                     control_cov=(K @ L @ K.T)[None]),
+                    next=(0.5 * (Sm + Sm.T), 0.5 * (Lm + Lm.T)))
 
     def _design(self, mean, u, gain):
         n = self.system.n_states

@@ -23,6 +23,13 @@ current risk bounds it (``c`` is convex). The refined plan is then checked with
 ``risk="tight"`` (each constraint's needed risk, summed against ``P_safe``), the check
 whose guarantee that allocation has.
 
+A nonlinear robot's belief is affine in its controls only to first order: its programs are
+posed on the linearisation about the current iterate (the nominal's sensitivities on the
+grid, the iterate's covariances and gains held, :meth:`AffineBelief` with ``exact=False``),
+re-linearised after every accepted step; the trust region and the model's own check, which
+accepts or rejects every candidate, keep the guarantee exactly as above. Shortcuts, which
+move whole windows far from the plan, are for exact maps only.
+
 The programs move a plan within its homotopy class (the side of each obstacle is held with
 its half-space); shortcuts over windows of intervals come first (the straightest controls
 between the window's end means, a straight segment for the single integrator), kept under
@@ -247,18 +254,24 @@ class Refiner:
     def _program(self, k, optimal=False, controls=None):
         """The program of ``k`` intervals, for the measurements ``controls`` make (with
         sensing regions the schedule is held fixed in the program; the model's check of
-        each candidate decides) and the refinement's gains."""
+        each candidate decides) and the refinement's gains. A model whose map is a
+        linearisation (a nonlinear robot) has it rebuilt about ``controls`` whenever they
+        change."""
         schedule = None if controls is None else self.model.schedule(controls)
         key = (k, optimal,
                None if schedule is None else tuple(R is None or R.tobytes()
                                                    for R in schedule.noises),
                None if self._gains is None else self._gains.tobytes())
-        if key not in self._programs:
+        prog = self._programs.get(key)
+        if prog is None or (not prog.ab.exact and controls is not None
+                            and not np.array_equal(prog.at, controls)):
             t = time.perf_counter()
-            ab = self.model.affine_belief(k, schedule=schedule, gains=self._gains)
-            self._programs[key] = _Program(self, ab, optimal)
+            ab = self.model.affine_belief(k, schedule=schedule, gains=self._gains,
+                                          controls=controls)
+            self._programs[key] = prog = _Program(self, ab, optimal)
+            prog.at = None if controls is None else np.array(controls, dtype=float)
             self.build_time += time.perf_counter() - t
-        return self._programs[key]
+        return prog
 
     # ---------------------------------------------------------------- refinement
     def refine(self, controls, max_iterations=20, time_limit=None, clock=None, gains=None):
@@ -368,6 +381,8 @@ class Refiner:
         mdl = self.model
         prog = self._program(len(U), controls=U)        # its interval costs
         ab = prog.ab
+        if not ab.exact:          # a window far from the plan is beyond its linearisation
+            return U
         k, m = len(U), ab.Psi.shape[2]
         starts = self._beliefs(U)                          # (Sigma, Lambda) at each t_i
         if starts is None:
@@ -525,10 +540,9 @@ def refine(problem, plan, objective="length", allocation="fixed", max_iterations
         raise ArgumentTypeError(f"plan must be a Plan or PlanResult; got "
                                 f"{type(plan).__name__}.", "plan")
     plan.check_problem(problem, "the plan is refined on this problem")
-    designs = models.model_class(plan.mode, plan.system).can("designs_gains")
-    gains, index = plan.gain_choices()
+    model, index = models.plan_model(problem, plan)
     ref = Refiner(problem, plan.mode, objective, allocation,
-                  gain=None if designs else gains, settings=plan.settings_for(problem))
+                  gain=None if model.can("designs_gains") else model.gains, model=model)
     if not ref.accepts(plan.controls, index):
         raise ArgumentError("plan must pass the model's check and the goal test to be "
                             "refined; it does not" + (" with risk='tight'" if allocation
