@@ -69,6 +69,40 @@ u : array_like, shape (m,) or (k, m)
     Nominal controls.
 steps : int, optional
     ``k`` when ``u`` is one control.""",
+    "t0_schedule": """\
+t0 : float
+    Start time.
+schedule : Schedule, optional
+    The measurement covariance at each of ``t_1 .. t_k`` (None entries: no
+    measurement); the system's ``R`` at every one by default.""",
+    "from_dict": _PARAMETERS + """\
+data : dict
+    What the matching ``to_dict`` produced.""",
+    "problem": _PARAMETERS + """\
+problem : Problem
+    The problem.""",
+    "write_path": """\
+path : str or Path
+    File to write.
+
+Returns
+-------
+Path""",
+    "nonlinear_model": _PARAMETERS + """\
+problem : Problem
+    A problem with a :class:`~symgbt.NonlinearSystem`.
+gain : None
+    Refused when given: the gains are designed per interval.""",
+    # the numpy references of the kernels
+    "reference_interval": """\
+constraints : Constraints
+    The constraints.
+quantiles : array_like, shape (M,)
+    ``c(δ_j)``.
+mean, Sigma, Lambda : array_like
+    Belief at the interval's start.
+u : array_like, shape (m,)
+    Nominal control.""",
     "model_plan": _PARAMETERS + """\
 plan : Plan
     A plan of this model.""",
@@ -82,6 +116,16 @@ Returns
 -------
 ndarray, shape (k, m) or None
     None when no ``k <= max_steps`` reaches ``target`` inside the tightened ``U``.""",
+    # an affine belief's check points
+    "at_points": _PARAMETERS + """\
+X : ndarray, shape (k + 1, n)
+    The interval means (:meth:`means`).
+controls : ndarray, shape (k, m)
+    Nominal controls.
+
+Returns
+-------
+ndarray, shape (P k, n)""",
     # tasks
     "task_mean": _PARAMETERS + """\
 mean : ndarray, shape (n,)
@@ -120,6 +164,28 @@ Sigma, Lambda : ndarray, shape (n, n)
 Returns
 -------
 float""",
+    # figures
+    "ax_artists": """\
+ax : matplotlib Axes, optional
+    Where to draw.
+
+Returns
+-------
+list of matplotlib artists""",
+    # the planners' dominance of nodes
+    "costs": _PARAMETERS + """\
+cost_a, cost_b : float
+    Costs from the root.""",
+    "order_tol": """\
+tol : float
+    Relative tolerance of the covariance order.
+
+Returns
+-------
+bool""",
+    "node": _PARAMETERS + """\
+i : int
+    Node index.""",
     "sample_key": _PARAMETERS + """\
 sample_key : ndarray, shape (ns,)
     Sampled mean.""",

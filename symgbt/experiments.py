@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import benchmarks, models
+from ._docs import shared
 from ._ompl_logs import ANYTIME, machine, write_ompl_logs
 from ._version import __version__
 from .errors import ArgumentError
@@ -460,6 +461,7 @@ def table_markdown(table):
     return "\n".join(lines) + "\n"
 
 
+@shared
 def write_csv(records, path):
     """Write run records as CSV.
 
@@ -467,12 +469,7 @@ def write_csv(records, path):
     ----------
     records : sequence of RunRecord
         Run records.
-    path : str or Path
-        File to write.
-
-    Returns
-    -------
-    Path
+    {write_path}
     """
     path = Path(path)
     fields = [f.name for f in dataclasses.fields(RunRecord)]

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import models
+from ._docs import shared
 from .belief import GaussianBelief
 from .errors import ProblemFileError, SymgbtError
 from .geometry import Box, Polytope
@@ -34,13 +35,11 @@ from .tasks import task_from_dict
 __all__ = ["problem_to_dict", "problem_from_dict", "load_toml"]
 
 
+@shared
 def problem_to_dict(problem):
     """Plain-data form of a problem (lists, floats and strings) for saving.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
+    {problem}
 
     Returns
     -------
@@ -74,13 +73,11 @@ def problem_to_dict(problem):
     return out
 
 
+@shared
 def problem_from_dict(data):
     """Inverse of :func:`problem_to_dict`.
 
-    Parameters
-    ----------
-    data : dict
-        As produced by :func:`problem_to_dict`.
+    {from_dict}
 
     Returns
     -------

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from . import models
+from ._docs import shared
 from ._validation import as_array, as_positive
 from .belief import BeliefTrajectory
 from .errors import ArgumentError, ArgumentTypeError, DimensionError, ResultFileError, SymgbtError
@@ -145,14 +146,12 @@ class Plan:
             return CheckSettings(substeps=self.substeps)
         return self._settings
 
+    @shared
     def settings_for(self, problem):
         """The settings to judge the plan by on ``problem``: its own when it has them, else
         the problem's with the plan's ``substeps``.
 
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
+        {problem}
 
         Returns
         -------
@@ -297,13 +296,11 @@ class Plan:
         }
 
     @classmethod
+    @shared
     def from_dict(cls, data):
         """Inverse of :meth:`to_dict`.
 
-        Parameters
-        ----------
-        data : dict
-            As produced by :meth:`to_dict`.
+        {from_dict}
 
         Returns
         -------
@@ -526,17 +523,13 @@ class PlanResult:
         return cls(status, plan, cost, stats, data["seed"], data["planner"], data["mode"],
                    params, problem, data.get("message", ""))
 
+    @shared
     def save(self, path):
         """Write the result as JSON.
 
         Parameters
         ----------
-        path : str or Path
-            File to write.
-
-        Returns
-        -------
-        Path
+        {write_path}
         """
         path = Path(path)
         path.write_text(json.dumps(self.to_dict(), indent=1, allow_nan=False))

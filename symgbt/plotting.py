@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import models
+from ._docs import shared
 
 __all__ = [
     "plot_workspace",
@@ -37,19 +38,12 @@ def _axes(ax, **fig_kw):
     return ax
 
 
+@shared
 def plot_workspace(problem, ax=None):
     """The workspace with its obstacles, the goal and the start.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
-    ax : matplotlib Axes, optional
-        Where to draw.
-
-    Returns
-    -------
-    list of matplotlib artists
+    {problem}
+    {ax_artists}
     """
     from matplotlib.patches import Polygon, Rectangle
 
@@ -212,6 +206,7 @@ def plot_tree(tree, ax=None, color="0.6", max_edges=20000, position=None, dt=1.0
     return arts
 
 
+@shared
 def plot_barriers(problem, plan, ax=None):
     """``h(t)`` and ``ḣ + λh`` per constraint along a plan, and the risk it uses.
 
@@ -221,10 +216,7 @@ def plot_barriers(problem, plan, ax=None):
     plan needs at each grid point (``Σ_j Φ(−capacity_j)``, tight allocation) against
     ``P_safe``; with uniform allocation each constraint holds ``P_safe / M`` of it.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
+    {problem}
     plan : Plan
         The plan.
     ax : sequence of three matplotlib Axes, optional
@@ -348,15 +340,13 @@ def plot_certificate(certificate, ax=None, n_labels=4):
     return arts
 
 
+@shared
 def plot_refinement(problem, before, result, axes=None, sigma=2.0, every=5):
     """A refinement: the plan before and after it in the workspace with their σ-ellipses,
     the cost per accepted iterate and, with ``allocation="optimal"``, the risk each
     constraint gets along the plan.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
+    {problem}
     before : Plan
         The plan that was refined.
     result : RefineResult
@@ -408,6 +398,7 @@ def plot_refinement(problem, before, result, axes=None, sigma=2.0, every=5):
     return arts
 
 
+@shared
 def plot_violations(report, ax=None):
     """``p̂(t)`` of a Monte-Carlo report, by kind and in total, against ``P_safe``.
 
@@ -415,12 +406,7 @@ def plot_violations(report, ax=None):
     ----------
     report : MonteCarloReport
         The report.
-    ax : matplotlib Axes, optional
-        Where to draw.
-
-    Returns
-    -------
-    list of matplotlib artists
+    {ax_artists}
     """
     ax = _axes(ax, figsize=(7, 4))
     arts = []
@@ -438,6 +424,7 @@ def plot_violations(report, ax=None):
     return arts
 
 
+@shared
 def plot_rollouts(report, problem, ax=None):
     """The sampled rollouts of a Monte-Carlo report in the workspace.
 
@@ -447,12 +434,7 @@ def plot_rollouts(report, problem, ax=None):
         The report (its ``samples``).
     problem : Problem
         The problem (obstacles, goal, workspace).
-    ax : matplotlib Axes, optional
-        Where to draw.
-
-    Returns
-    -------
-    list of matplotlib artists
+    {ax_artists}
     """
     ax = _axes(ax, figsize=(5.5, 5.5))
     arts = plot_workspace(problem, ax=ax)
@@ -512,6 +494,7 @@ def plot_environments(system="single_integrator", axes=None):
     return arts
 
 
+@shared
 def plot_bench(table, metric="time", ax=None):
     """Bar plots of a benchmark table in the style of the paper's Figure 3 (mean and one
     standard deviation, cut at zero).
@@ -523,12 +506,7 @@ def plot_bench(table, metric="time", ax=None):
         "std_cost", ...}}`` as made by :func:`symgbt.benchmarks.table1`.
     metric : {"time", "cost"}
         What to draw.
-    ax : matplotlib Axes, optional
-        Where to draw.
-
-    Returns
-    -------
-    list of matplotlib artists
+    {ax_artists}
     """
     if metric not in ("time", "cost"):
         raise ValueError(f"metric must be 'time' or 'cost'; got {metric!r}.")

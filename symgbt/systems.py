@@ -46,7 +46,8 @@ def _control():
 
 
 class _Sampled:
-    """What every system with sampled measurements has: positions, velocities, diffusion."""
+    """What every system with sampled measurements has: positions, velocities, diffusion,
+    the wrapping of angle differences."""
 
     @property
     def velocity(self):
@@ -57,6 +58,29 @@ class _Sampled:
     def process_noise(self):
         """The diffusion ``G Q G^T`` of the state, shape (n, n)."""
         return self.G @ self.Q @ self.G.T
+
+    #: State indices that are angles (none for a linear system).
+    angles = ()
+
+    def wrap(self, d):
+        """Differences of states with their angle components (:attr:`angles`) wrapped into
+        ``[−π, π)``; ``d`` itself when there are none.
+
+        Parameters
+        ----------
+        d : ndarray, shape (..., n)
+            Differences of two states.
+
+        Returns
+        -------
+        ndarray
+        """
+        if not self.angles:
+            return d
+        d = np.array(d, dtype=float)
+        a = list(self.angles)
+        d[..., a] = wrap_angle(d[..., a])
+        return d
 
 
 class LinearSystem(_Sampled):
@@ -127,23 +151,6 @@ class LinearSystem(_Sampled):
         """Number of measured outputs ``p``."""
         return self.C.shape[0]
 
-
-    #: State indices that are angles (none for a linear system).
-    angles = ()
-
-    def wrap(self, d):
-        """Differences of states with their angle components wrapped (none here: ``d``).
-
-        Parameters
-        ----------
-        d : ndarray, shape (..., n)
-            Differences of two states.
-
-        Returns
-        -------
-        ndarray
-        """
-        return d
 
     def discretize(self, dt=None):
         """Exact zero-order-hold discretisation.
@@ -506,47 +513,14 @@ class NonlinearSystem(_Sampled):
         self.linearize(np.zeros(n), self.u_ref, "f")
 
     # ----------------------------------------------------------------- sizes
-    @property
-    def n_states(self):
-        """Number of states ``n``."""
-        return self._n
-
-    @property
-    def n_controls(self):
-        """Number of controls ``m``."""
-        return self._m
-
-    @property
-    def n_outputs(self):
-        """Number of measured outputs ``p``."""
-        return self._p
-
-
-    @property
-    def signature(self):
-        """The structure of ``f`` and of the measurement as text (kernels are cached by it)."""
-        return self._signature
+    n_states = property(lambda self: self._n, doc="Number of states ``n``.")
+    n_controls = property(lambda self: self._m, doc="Number of controls ``m``.")
+    n_outputs = property(lambda self: self._p, doc="Number of measured outputs ``p``.")
+    signature = property(lambda self: self._signature,
+                         doc="The structure of ``f`` and of the measurement as text (kernels "
+                             "are cached by it).")
 
     # ----------------------------------------------------------------- maths
-    def wrap(self, d):
-        """Differences of states with their angle components wrapped into ``[−π, π)``.
-
-        Parameters
-        ----------
-        d : ndarray, shape (..., n)
-            Differences of two states.
-
-        Returns
-        -------
-        ndarray
-        """
-        if not self.angles:
-            return d
-        d = np.array(d, dtype=float)
-        a = list(self.angles)
-        d[..., a] = wrap_angle(d[..., a])
-        return d
-
     def linearize(self, x, u, name="x"):
         """``(A, B) = (∂f/∂x, ∂f/∂u)`` at ``(x, u)``.
 

@@ -17,7 +17,7 @@ derivatives differentiate along and what the compiled interval kernel is made of
 discreteKF1–4), which knows the belief at measurement times only.
 """
 
-from ._common import SYSTEM_NOISE, FlowTables, belief_rhs, kalman_jump, kalman_update
+from ._common import SYSTEM_NOISE, FlowTables, belief_rhs, kalman_jump, kalman_update, rk4
 from .lti import BeliefDynamics, DiscreteBeliefDynamics
 from .nonlinear import (
     INTERNAL_STEPS,
@@ -42,6 +42,7 @@ __all__ = [
     "belief_rhs",
     "kalman_jump",
     "kalman_update",
+    "rk4",
     "SYSTEM_NOISE",
     "INTERNAL_STEPS",
 ]

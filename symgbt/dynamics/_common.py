@@ -51,6 +51,33 @@ def belief_rhs(A, B, D, K, x, Sigma, Lambda, u):
     return xdot, Sdot, Ldot
 
 
+def rk4(f, z, h, steps):
+    """``steps`` classical Runge–Kutta steps of ``h`` of ``ż = f(z)`` (symbolic or numeric).
+
+    Parameters
+    ----------
+    f : callable
+        The right-hand side.
+    z : casadi matrix or ndarray
+        The start.
+    h : float or casadi scalar
+        The step.
+    steps : int
+        How many.
+
+    Returns
+    -------
+    casadi matrix or ndarray
+    """
+    for _ in range(steps):
+        k1 = f(z)
+        k2 = f(z + 0.5 * h * k1)
+        k3 = f(z + 0.5 * h * k2)
+        k4 = f(z + h * k3)
+        z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return z
+
+
 def kalman_jump(C, R, Sigma, Lambda):
     """Symbolic Kalman update of the expected belief (Joseph form).
 
@@ -174,6 +201,55 @@ def _tables(A, B, D, Acl, dt, substeps):
         Phi[j], Psi[j], W[j] = exact_flow(A, B, D, tau)
         Pcl[j] = exact_flow(Acl, zero_b, np.zeros((n, n)), tau)[0]
     return FlowTables(taus, Phi, Psi, W, Pcl)
+
+
+def propagate_grid(system, b0, u, steps, substeps, t0, schedule, interval):
+    """The expected belief over whole measurement intervals on the grid, interval by
+    interval: ``interval(i, belief, u_i, m, R_i) -> (means, Sigma, Lambda, posterior)`` on
+    the ``m + 1`` points of interval ``i`` (the model's own step).
+
+    Parameters
+    ----------
+    system : LinearSystem or NonlinearSystem
+        The system.
+    b0 : GaussianBelief
+        Belief at ``t0``.
+    u : array_like, shape (m,) or (k, m)
+        Nominal controls.
+    steps : int or None
+        ``k`` when ``u`` is one control.
+    substeps : int
+        Grid sub-steps ``m`` per interval.
+    t0 : float
+        Start time.
+    schedule : Schedule or None
+        The measurement of each interval.
+    interval : callable
+        One interval.
+
+    Returns
+    -------
+    times, means, Sigma, Lambda : ndarray
+        ``k m + 1`` grid points; at each measurement time the belief after the update.
+    controls : ndarray, shape (k, m)
+    """
+    _check_belief(b0, system.n_states)
+    U = _controls(u, steps, system.n_controls)
+    k = U.shape[0]
+    m = as_positive("substeps", substeps, integer=True)
+    n = system.n_states
+    N = k * m + 1
+    means, Sig, Lam = np.empty((N, n)), np.empty((N, n, n)), np.empty((N, n, n))
+    noises = _noises(schedule, k)
+    b = b0
+    for i in range(k):
+        X, S, L, b = interval(i, b, U[i], m, noises[i])
+        sl = slice(i * m, (i + 1) * m)
+        means[sl], Sig[sl], Lam[sl] = X[:-1], S[:-1], L[:-1]
+    means[-1], Sig[-1], Lam[-1] = b.mean, b.Sigma, b.Lambda
+    times = t0 + np.arange(N) * (system.dt / m)
+    times[::m] = t0 + np.arange(k + 1) * system.dt       # exact at the measurement times
+    return times, means, Sig, Lam, U
 
 
 # --------------------------------------------------------------------------- controls

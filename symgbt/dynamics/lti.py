@@ -21,6 +21,7 @@ from ._common import (
     belief_rhs,
     kalman_jump,
     kalman_update,
+    propagate_grid,
 )
 
 __all__ = ["BeliefDynamics", "DiscreteBeliefDynamics"]
@@ -187,50 +188,24 @@ class BeliefDynamics:
         Sp, Lp = self.update(S[-1], L[-1], R)
         return X, S, L, GaussianBelief(X[-1], Sp, Lp)
 
+    @shared
     def propagate(self, b0, u, steps=None, substeps=10, t0=0.0, schedule=None):
-        """Propagate the expected belief over whole measurement intervals.
+        """Propagate the expected belief over whole measurement intervals (the belief at
+        ``t0`` is not updated at ``t0``).
 
-        Parameters
-        ----------
-        b0 : GaussianBelief
-            Belief at ``t0`` (not updated at ``t0``).
-        u : array_like, shape (m,) or (k, m)
-            One nominal control held for all ``steps`` intervals, or one per interval.
-        steps : int, optional
-            Number of intervals ``k``; required when ``u`` is a single control.
+        {propagated}
         substeps : int
             Grid sub-steps ``m`` per interval.
-        t0 : float
-            Start time.
-        schedule : Schedule, optional
-            The measurement covariance at each of ``t_1 .. t_k`` (None entries: no
-            measurement); the system's ``R`` at every one by default.
+        {t0_schedule}
 
         Returns
         -------
         BeliefTrajectory
             ``k * m + 1`` grid points; at each measurement time the belief after the update.
         """
-        s = self.system
-        _check_belief(b0, s.n_states)
-        U = _controls(u, steps, s.n_controls)
-        k = U.shape[0]
-        m = as_positive("substeps", substeps, integer=True)
-        n = s.n_states
-        N = k * m + 1
-        times = t0 + np.arange(N) * (s.dt / m)
-        means = np.empty((N, n))
-        Sig = np.empty((N, n, n))
-        Lam = np.empty((N, n, n))
-        b = b0
-        noises = _noises(schedule, k)
-        for i in range(k):
-            X, S, L, b = self.interval(b, U[i], m, noises[i])
-            sl = slice(i * m, (i + 1) * m)
-            means[sl], Sig[sl], Lam[sl] = X[:-1], S[:-1], L[:-1]
-        means[-1], Sig[-1], Lam[-1] = b.mean, b.Sigma, b.Lambda
-        # Grid times: multiples of dt/m exactly at measurement times.
-        times[::m] = t0 + np.arange(k + 1) * s.dt
+        times, means, Sig, Lam, U = propagate_grid(
+            self.system, b0, u, steps, substeps, t0, schedule,
+            lambda i, b, ui, m, R: self.interval(b, ui, m, R))
         return BeliefTrajectory(times, means, Sig, Lam, controls=U, dynamics=self, t0=t0)
 
     def __getstate__(self):
@@ -318,11 +293,7 @@ class DiscreteBeliefDynamics:
         """Propagate at measurement times only.
 
         {propagated}
-        t0 : float
-            Start time.
-        schedule : Schedule, optional
-            The measurement covariance at each of ``t_1 .. t_k`` (None entries: no
-            measurement); the system's ``R`` at every one by default.
+        {t0_schedule}
 
         Returns
         -------

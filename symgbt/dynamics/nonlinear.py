@@ -19,6 +19,8 @@ from ._common import (
     _noises,
     belief_rhs,
     kalman_update,
+    propagate_grid,
+    rk4,
 )
 
 __all__ = ["NonlinearBeliefDynamics", "DiscreteNonlinearDynamics", "discrete_step",
@@ -54,14 +56,7 @@ def linearised_step(system, internal_steps):
     K, D, h = ca.SX.sym("K", m, n), ca.SX.sym("D", n, n), ca.SX.sym("h")
     rhs = ca.Function("rhs", [y, u, K, D], [_linearised_rhs(system, y, u, K, D)],
                       ["y", "u", "K", "D"], ["ydot"])
-    hs = h / internal_steps
-    z = y
-    for _ in range(internal_steps):
-        k1 = rhs(z, u, K, D)
-        k2 = rhs(z + 0.5 * hs * k1, u, K, D)
-        k3 = rhs(z + 0.5 * hs * k2, u, K, D)
-        k4 = rhs(z + hs * k3, u, K, D)
-        z = z + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    z = rk4(lambda z: rhs(z, u, K, D), y, h / internal_steps, internal_steps)
     step = ca.Function("step", [y, u, K, D, h], [z], ["y", "u", "K", "D", "h"], ["y_next"],
                        {"cse": True})
     return step, rhs
@@ -124,15 +119,9 @@ def nominal_sensitivities(system, substeps):
     x0, u = ca.SX.sym("x0", n), ca.SX.sym("u", m)
     h = system.dt / substeps / INTERNAL_STEPS
     f = lambda x: system.linearization(x, u)[0]  # noqa: E731
-    z, Z = x0, [x0]
+    Z = [x0]
     for _ in range(substeps):
-        for _ in range(INTERNAL_STEPS):
-            k1 = f(z)
-            k2 = f(z + 0.5 * h * k1)
-            k3 = f(z + 0.5 * h * k2)
-            k4 = f(z + h * k3)
-            z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        Z.append(z)
+        Z.append(rk4(f, Z[-1], h, INTERNAL_STEPS))
     lins = [system.linearization(zj, u) for zj in Z]
     flat = ca.vertcat(*Z)
     fn = ca.Function("nominal_sensitivities", [x0, u],
@@ -277,26 +266,16 @@ class NonlinearBeliefDynamics:
             Its ``dynamics`` holds one :class:`NonlinearBeliefDynamics` per interval, with
             that interval's gain.
         """
-        s = self.system
-        _check_belief(b0, s.n_states)
-        U = _controls(u, steps, s.n_controls)
-        k = U.shape[0]
-        m = as_positive("substeps", substeps, integer=True)
-        n = s.n_states
-        N = k * m + 1
-        times = t0 + np.arange(N) * (s.dt / m)
-        means, Sig, Lam = np.empty((N, n)), np.empty((N, n, n)), np.empty((N, n, n))
-        noises = _noises(schedule, k)
-        b, per = b0, []
-        for i in range(k):
-            K = (self.gain(b.mean, U[i], i, None if weights is None else weights[i])
+        per = []
+
+        def interval(i, b, ui, m, R):
+            K = (self.gain(b.mean, ui, i, None if weights is None else weights[i])
                  if gains is None else np.asarray(gains[i], float))
-            X, S, L, b = self.interval(b, U[i], K, m, noises[i])
-            sl = slice(i * m, (i + 1) * m)
-            means[sl], Sig[sl], Lam[sl] = X[:-1], S[:-1], L[:-1]
-            per.append(NonlinearBeliefDynamics(s, K))
-        means[-1], Sig[-1], Lam[-1] = b.mean, b.Sigma, b.Lambda
-        times[::m] = t0 + np.arange(k + 1) * s.dt
+            per.append(NonlinearBeliefDynamics(self.system, K))
+            return self.interval(b, ui, K, m, R)
+
+        times, means, Sig, Lam, U = propagate_grid(self.system, b0, u, steps, substeps, t0,
+                                                   schedule, interval)
         return BeliefTrajectory(times, means, Sig, Lam, controls=U, dynamics=per or self, t0=t0)
 
     def __repr__(self):
@@ -336,13 +315,7 @@ def discrete_step(system, steps):
                           ca.vec(ca.mtimes(A, W) + ca.mtimes(W, A.T) + D))
 
     z = ca.vertcat(x0, ca.vec(ca.DM.eye(n)), ca.DM.zeros(n * m), ca.DM.zeros(n * n))
-    h = T / steps
-    for _ in range(steps):
-        k1 = rhs(z)
-        k2 = rhs(z + 0.5 * h * k1)
-        k3 = rhs(z + 0.5 * h * k2)
-        k4 = rhs(z + h * k3)
-        z = z + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    z = rk4(rhs, z, T / steps, steps)
     W = ca.reshape(z[n + n * n + n * m:], n, n)
     return ca.Function("discrete_step", [x0, u, T],
                        [z[:n], ca.reshape(z[n:n + n * n], n, n),

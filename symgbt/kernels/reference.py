@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._docs import shared
 from .._validation import as_vector
 from ..barriers import BIG, capacity, certified_bounds, quantile_risk, required_risk
 from ..dynamics import SYSTEM_NOISE, FlowTables, kalman_update
@@ -18,6 +19,7 @@ __all__ = ["interval_reference", "CertificationFlow", "CertifiedOutput", "certif
 
 
 # --------------------------------------------------------------------------- reference
+@shared
 def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u, substeps=10,
                        barrier_rate=None, risk="uniform", check="barrier", tables=None,
                        R=SYSTEM_NOISE):
@@ -31,14 +33,7 @@ def interval_reference(dynamics, constraints, quantiles, mean, Sigma, Lambda, u,
     ----------
     dynamics : BeliefDynamics or DiscreteBeliefDynamics
         Belief dynamics (system and gain).
-    constraints : Constraints
-        The constraints.
-    quantiles : array_like, shape (M,)
-        ``c(δ_j)``.
-    mean, Sigma, Lambda : array_like
-        Belief at the interval's start.
-    u : array_like, shape (m,)
-        Nominal control.
+    {reference_interval}
     substeps : int
         Grid sub-steps.
     barrier_rate : float, optional
@@ -242,6 +237,7 @@ class CertifiedOutput:
     risk: np.ndarray | None
 
 
+@shared
 def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambda, u,
                         risk="uniform"):
     """numpy version of the certified check of one interval (the proof is in docs/concepts).
@@ -263,14 +259,7 @@ def certified_reference(system, flow, constraints, quantiles, mean, Sigma, Lambd
         The system.
     flow : CertificationFlow
         The model's belief between grid points.
-    constraints : Constraints
-        The constraints.
-    quantiles : array_like, shape (M,)
-        ``c(δ_j)``.
-    mean, Sigma, Lambda : array_like
-        Belief at the interval's start.
-    u : array_like, shape (m,)
-        Nominal control.
+    {reference_interval}
     risk : {"uniform", "tight"}
         ``"tight"`` adds the bound of the total needed risk per sub-interval.
 

@@ -14,6 +14,7 @@ baseline (:mod:`symgbt.models.nonlinear`).
 
 from __future__ import annotations
 
+from .._docs import shared
 from ..errors import ArgumentError
 from ..systems import NonlinearSystem
 from ._base import CAPABILITIES, AffineBelief, BeliefModel
@@ -65,15 +66,13 @@ def model_class(mode, system=None):
         raise ArgumentError(f"mode must be one of {MODES}; got {mode!r}.", "mode") from None
 
 
+@shared
 def plan_model(problem, plan, backend="auto", settings=None):
     """The belief model a plan was made with: its mode, its gains (those it chose from, for
     a model with a fixed gain or a choice of them; a model that designs its gain on every
     interval designs them again, the same).
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
+    {problem}
     plan : Plan
         A plan of it.
     backend : {"auto", "jit", "sx"}
@@ -97,16 +96,14 @@ def plan_model(problem, plan, backend="auto", settings=None):
     return cls(problem, gain=gains, backend=backend, settings=settings.replace(gains=None)), index
 
 
+@shared
 def model(problem, mode="ct", gain=None, backend="auto", settings=None):
     """The belief model of ``problem`` named by ``mode``.
 
     Building it is cheap: the compiled kernel is loaded on the first check. Call
     :meth:`BeliefModel.check_feasible` to learn early whether the model admits any plan.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
+    {problem}
     mode : str
         One of :data:`MODES`.
     gain : array_like, shape (m, n), optional

@@ -146,42 +146,28 @@ class AffineBelief:
             X.append(Phi @ X[-1] + Psi @ u + c)
         return np.array(X)
 
+    @shared
     def points(self, X, controls):
         """The means at every check point, row ``j k + i`` (point ``j`` of interval ``i``).
 
-        Parameters
-        ----------
-        X : ndarray, shape (k + 1, n)
-            The interval means (:meth:`means`).
-        controls : ndarray, shape (k, m)
-            Nominal controls.
-
-        Returns
-        -------
-        ndarray, shape (P k, n)
+        {at_points}
         """
-        Z = (np.einsum("kjab,kb->jka", self.Phi_j, X[:-1])
-             + np.einsum("kjab,kb->jka", self.Psi_j, controls) + self.offset_j.transpose(1, 0, 2))
-        return Z.reshape(-1, Z.shape[2])
+        return _at_points(self.Phi_j, self.Psi_j, self.offset_j, X, controls)
 
+    @shared
     def point_rates(self, X, controls):
         """The mean's rate at every check point (rows as :meth:`points`).
 
-        Parameters
-        ----------
-        X : ndarray, shape (k + 1, n)
-            The interval means.
-        controls : ndarray, shape (k, m)
-            Nominal controls.
-
-        Returns
-        -------
-        ndarray, shape (P k, n)
+        {at_points}
         """
-        V = (np.einsum("kjab,kb->jka", self.rate_x, X[:-1])
-             + np.einsum("kjab,kb->jka", self.rate_u, controls)
-             + self.rate_offset.transpose(1, 0, 2))
-        return V.reshape(-1, V.shape[2])
+        return _at_points(self.rate_x, self.rate_u, self.rate_offset, X, controls)
+
+
+def _at_points(Mx, Mu, M0, X, controls):
+    """``Mx_ij x_i + Mu_ij u_i + M0_ij`` in rows ``j k + i``."""
+    V = (np.einsum("kjab,kb->jka", Mx, X[:-1]) + np.einsum("kjab,kb->jka", Mu, controls)
+         + M0.transpose(1, 0, 2))
+    return V.reshape(-1, V.shape[2])
 
 
 #: What a belief model can do (:attr:`BeliefModel.capabilities`), declared as data: callers
@@ -200,6 +186,7 @@ CAPABILITIES = {
     "reference": "a numpy reference of its check on its grid (reference, taus)",
 }
 
+@shared
 class BeliefModel(ABC):
     """A belief model of a problem: how beliefs evolve, are checked, steered, compared and
     executed.
@@ -220,10 +207,7 @@ class BeliefModel(ABC):
     Subclasses set :attr:`mode`, the name that picks them in ``sg.plan(..., mode=...)``,
     and :attr:`capabilities`.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
+    {problem}
     backend : {"auto", "jit", "sx"}
         Backend of the compiled interval kernel.
     settings : CheckSettings, optional

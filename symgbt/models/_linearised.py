@@ -10,22 +10,12 @@ import casadi as ca
 import numpy as np
 
 from .._docs import shared
-from ..dynamics import discrete_function
+from ..dynamics import discrete_function, rk4
 from ..geometry import Box
 from ..kernels import bind_buffers, compiled_function, signature
 from ._steering import control_spread
 
 __all__ = ["LinearisedSteering", "NewtonGain", "Buffered", "length_function"]
-
-
-def _rk4(f, x, u, h, steps):
-    for _ in range(steps):
-        k1 = f(x, u)
-        k2 = f(x + 0.5 * h * k1, u)
-        k3 = f(x + 0.5 * h * k2, u)
-        k4 = f(x + h * k3, u)
-        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return x
 
 
 def _control_spread_along(model, intervals):
@@ -135,7 +125,7 @@ def length_function(system):
         xd = system.f(zz[:n], uu)
         return ca.vertcat(xd, ca.norm_2(xd[pos]))
 
-    zT = _rk4(rhs, z, u, system.dt / _COARSE_STEPS, _COARSE_STEPS)
+    zT = rk4(lambda zz: rhs(zz, u), z, system.dt / _COARSE_STEPS, _COARSE_STEPS)
     x = ca.SX.sym("x", n)
     return ca.Function("length", [x, u], [ca.substitute(zT[n], z, ca.vertcat(x, 0))])
 
@@ -341,8 +331,8 @@ def _rollouts(system, idx, max_steps, c, backend="auto"):
             u = U[:, i]
             z = x
             for _ in range(max_steps):
-                z = _rk4(lambda a, b: system.f(a, b), z, u, system.dt / _COARSE_STEPS,
-                         _COARSE_STEPS)
+                z = rk4(lambda a, u=u: system.f(a, u), z, system.dt / _COARSE_STEPS,
+                        _COARSE_STEPS)
                 pk = z[idx]
                 Ps.append(pk)
                 Js.append(ca.jacobian(pk, u))

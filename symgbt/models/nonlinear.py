@@ -99,6 +99,13 @@ class _LinearisedModel(BeliefModel):
         self._newton = None          # built by prepare() or on the first gain
         self._newton_ok = bool(np.linalg.eigvalsh(s.Qx)[0] > 0.0)
 
+    #: The belief dynamics of a saved plan (:meth:`belief_dynamics`).
+    _dynamics_class = NonlinearBeliefDynamics
+
+    @classmethod
+    def belief_dynamics(cls, system, gain):
+        return cls._dynamics_class(system, gain)
+
     @property
     def n_gains(self):
         """How many LQR designs (control weights ``ρ Ru``) the planner chooses from."""
@@ -435,16 +442,12 @@ class _LinearisedModel(BeliefModel):
                                    held=self.can("held_feedback"), true_schedule=true_schedule)
 
 
+@shared
 class ContinuousNonlinear(_LinearisedModel):
     """The continuous-time belief of a nonlinear system, linearised along the nominal (see
     the module docstring).
 
-    Parameters
-    ----------
-    problem : Problem
-        A problem with a :class:`~symgbt.NonlinearSystem`.
-    gain : None
-        Refused when given: the gains are designed per interval.
+    {nonlinear_model}
     backend : {"auto", "jit", "sx"}
         Kernel backend.
     settings : CheckSettings, optional
@@ -459,10 +462,6 @@ class ContinuousNonlinear(_LinearisedModel):
         super().__init__(problem, gain, backend, settings)
         self._kernel = None
         self._barrier = self.settings.check == "barrier"
-
-    @classmethod
-    def belief_dynamics(cls, system, gain):
-        return NonlinearBeliefDynamics(system, gain)
 
     @classmethod
     def dense_means(cls, plan):
@@ -573,6 +572,7 @@ class ContinuousNonlinear(_LinearisedModel):
                                        weights=self._interval_weights(gains, len(controls)))
 
 
+@shared
 class DiscreteNonlinear(_LinearisedModel):
     """The discrete-time baseline for a nonlinear system (``mode="dt"``): the discrete EKF
     belief at the measurement times (:class:`~symgbt.dynamics.DiscreteNonlinearDynamics`:
@@ -582,12 +582,7 @@ class DiscreteNonlinear(_LinearisedModel):
     control at ``t_k``, the states at ``t_{k+1}``. The nominal, its lengths, the steering and
     the sensing are the continuous-time model's.
 
-    Parameters
-    ----------
-    problem : Problem
-        A problem with a :class:`~symgbt.NonlinearSystem`.
-    gain : None
-        Refused when given: the gains are designed per interval.
+    {nonlinear_model}
     backend : {"auto", "jit", "sx"}
         Unused (the check has no compiled kernel: two points, in numpy).
     settings : CheckSettings, optional
@@ -598,6 +593,7 @@ class DiscreteNonlinear(_LinearisedModel):
     capabilities = frozenset({"designs_gains", "gain_choice", "held_feedback",
                               "true_schedule", "connect", "refine"})
     dense_grid = False
+    _dynamics_class = DiscreteNonlinearDynamics
 
     def __init__(self, problem, gain=None, backend="auto", settings=None):
         super().__init__(problem, gain, backend, settings)
@@ -607,10 +603,6 @@ class DiscreteNonlinear(_LinearisedModel):
         self._ns = p.constraints.n_state
         self._c = p.quantiles
         self._tight = self.settings.risk == "tight"
-
-    @classmethod
-    def belief_dynamics(cls, system, gain):
-        return DiscreteNonlinearDynamics(system, gain)
 
     @classmethod
     def dense_means(cls, plan):

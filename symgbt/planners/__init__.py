@@ -1,5 +1,6 @@
 """Belief-space planners: GBT-RRT, GBT-SST and RRBT, their tree storage and stop conditions."""
 
+from .._docs import shared
 from ..errors import ArgumentError, ArgumentTypeError
 from ._base import TreePlanner
 from ._tree import BeliefTree
@@ -17,24 +18,9 @@ from .termination import (
     TimeLimit,
 )
 
-__all__ = [
-    "RRT",
-    "SST",
-    "RRBT",
-    "TreePlanner",
-    "BeliefTree",
-    "StopCondition",
-    "SearchState",
-    "TimeLimit",
-    "IterationLimit",
-    "FirstSolution",
-    "CostReached",
-    "AnyOf",
-    "AllOf",
-    "planner",
-    "plan",
-    "PLANNERS",
-]
+__all__ = ["RRT", "SST", "RRBT", "TreePlanner", "BeliefTree", "StopCondition", "SearchState",
+           "TimeLimit", "IterationLimit", "FirstSolution", "CostReached", "AnyOf", "AllOf",
+           "planner", "plan", "PLANNERS"]
 
 _PLANNERS = {"rrt": RRT, "sst": SST, "rrbt": RRBT}
 
@@ -59,14 +45,12 @@ def planner(name, **params):
     return _by_name(name, params)
 
 
+@shared
 def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iterations=None,
          stop=None, callback=None, callback_every=100, **params):
     """Plan on ``problem``: the one-call entry point.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
+    {problem}
     planner : {"rrt", "sst", "rrbt"} or TreePlanner
         The planner, by name (then ``params`` are its parameters) or as an instance.
     mode : str

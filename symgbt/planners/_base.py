@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from .. import models
+from .._docs import shared
 from .._validation import as_bool, as_choice, as_covariance, as_positive, as_seed, check_names
 from ..errors import ArgumentError, ArgumentTypeError, InfeasibleControlError, InvalidGoalError
 from ..plan import Plan, PlanResult, PlanStatus
@@ -363,14 +364,12 @@ class TreePlanner:
                 run.progress)
 
     # ---------------------------------------------------------------- driver
+    @shared
     def solve(self, problem, mode="ct", seed=None, stop=None, time_limit=None,
               max_iterations=None, callback=None, callback_every=100):
         """Search for a plan.
 
-        Parameters
-        ----------
-        problem : Problem
-            The problem.
+        {problem}
         mode : str
             The belief model (:data:`symgbt.models.MODES`): ``"ct"`` checks every interval on
             the dense grid with the barrier condition, ``"dt"`` the measurement times only.

@@ -152,35 +152,29 @@ class BeliefTree:
         self.n_added += 1
         return i
 
+    @shared
     def deactivate(self, i):
         """Keep node ``i`` in the tree but never select it for expansion again.
 
-        Parameters
-        ----------
-        i : int
-            Node index.
+        {node}
         """
         self.active[i] = False
         self.base[i] = np.inf
 
+    @shared
     def mark_goal(self, i):
         """Mark node ``i`` as reaching the goal; it is not expanded further.
 
-        Parameters
-        ----------
-        i : int
-            Node index.
+        {node}
         """
         self.goal[i] = True
         self.deactivate(i)
 
+    @shared
     def remove(self, i):
         """Remove node ``i`` (a leaf) and free its slot.
 
-        Parameters
-        ----------
-        i : int
-            Node index.
+        {node}
         """
         if self.children[i]:
             raise ValueError(f"only leaves can be removed; node {i} has children.")
@@ -219,13 +213,11 @@ class BeliefTree:
         """
         return int(np.argmin(self.distances2(sample_key)))
 
+    @shared
     def path(self, i):
         """Node indices from the root to ``i``.
 
-        Parameters
-        ----------
-        i : int
-            Node index.
+        {node}
 
         Returns
         -------
@@ -237,13 +229,11 @@ class BeliefTree:
             i = self.parent[i]
         return out[::-1]
 
+    @shared
     def controls_to(self, i):
         """The nominal controls from the root to node ``i``, shape (k, m).
 
-        Parameters
-        ----------
-        i : int
-            Node index.
+        {node}
 
         Returns
         -------
@@ -251,13 +241,11 @@ class BeliefTree:
         """
         return self.edges_to(i)[0]
 
+    @shared
     def edges_to(self, i):
         """The nominal control and the gain index of every interval from the root to ``i``.
 
-        Parameters
-        ----------
-        i : int
-            Node index.
+        {node}
 
         Returns
         -------

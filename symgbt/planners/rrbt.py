@@ -54,7 +54,7 @@ import numpy as np
 
 from .._docs import shared
 from ..errors import ArgumentError
-from ..models import loewner_orders
+from . import sst
 from ._base import TreePlanner
 from .sst import check_dominance_tol
 
@@ -68,30 +68,20 @@ __all__ = ["RRBT", "dominates", "DOMINANCE_TOLERANCE"]
 DOMINANCE_TOLERANCE = 0.1
 
 
+@shared
 def dominates(cost_a, Sigma_a, Lambda_a, cost_b, Sigma_b, Lambda_b, tol=DOMINANCE_TOLERANCE):
     """RRBT's partial order: whether belief node ``a`` dominates node ``b`` at one vertex.
 
     ``c_a ≤ c_b``, ``Σ_b − Σ_a ⪰ 0`` and ``Λ_b − Λ_a ⪰ 0``, each covariance order to the
     relative tolerance ``tol`` (as :func:`symgbt.planners.sst.dominates`).
 
-    Parameters
-    ----------
-    cost_a, cost_b : float
-        Costs from the root.
+    {costs}
     Sigma_a, Lambda_a, Sigma_b, Lambda_b : ndarray, shape (n, n)
         The nodes' estimation and estimate covariances.
-    tol : float
-        Relative tolerance of the covariance order.
-
-    Returns
-    -------
-    bool
+    {order_tol}
     """
-    if cost_a > cost_b:
-        return False
-    under_S = loewner_orders(np.asarray(Sigma_a, float)[None], np.asarray(Sigma_b, float), tol)[1]
-    under_L = loewner_orders(np.asarray(Lambda_a, float)[None], np.asarray(Lambda_b, float), tol)[1]
-    return bool(under_S[0] and under_L[0])
+    return (sst.dominates(cost_a, Sigma_a, cost_b, Sigma_b, tol)
+            and sst.dominates(cost_a, Lambda_a, cost_b, Lambda_b, tol))
 
 
 @shared

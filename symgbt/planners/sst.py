@@ -56,6 +56,7 @@ def check_dominance_tol(value):
                             "dominance_tol")
 
 
+@shared
 def dominates(cost_a, cov_a, cost_b, cov_b, tol=DOMINANCE_TOLERANCE):
     """Whether belief node ``a`` dominates node ``b``: no costlier and no more uncertain.
 
@@ -63,18 +64,10 @@ def dominates(cost_a, cov_a, cost_b, cov_b, tol=DOMINANCE_TOLERANCE):
     eigenvalue at least ``−tol · max(1, ‖cov_a‖, ‖cov_b‖)`` (max-abs entries; so that
     equal covariances, up to rounding or a transient's last traces, compare by cost alone).
 
-    Parameters
-    ----------
-    cost_a, cost_b : float
-        Costs from the root.
+    {costs}
     cov_a, cov_b : ndarray, shape (ns, ns)
         Total covariances on the sampled coordinates.
-    tol : float
-        Relative tolerance of the covariance order.
-
-    Returns
-    -------
-    bool
+    {order_tol}
     """
     if cost_a > cost_b:
         return False

@@ -154,14 +154,12 @@ class RefineResult:
         return 1.0 - self.cost / self.history[0] if self.history[0] > 0 else 0.0
 
 
+@shared
 class Refiner:
     """Refines plans of one problem and belief model (:func:`refine` makes one per call; a
     planner keeps one per search, so the programs of each plan length are built once).
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem.
+    {problem}
     mode : str
         The belief model (:data:`symgbt.models.MODES`).
     objective : {"length", "energy"}
