@@ -136,6 +136,9 @@ progress : int
 Returns
 -------
 float""",
+    "progress": _PARAMETERS + """\
+progress : int
+    A progress state.""",
     "progresses": _PARAMETERS + """\
 progresses : ndarray of int
     Progress states of existing nodes.

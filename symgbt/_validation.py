@@ -146,6 +146,16 @@ def as_choice(name, value, choices):
     return value
 
 
+def as_list(name, value, what):
+    """``list(value)``, or an :class:`ArgumentTypeError` naming ``name`` and ``what`` it must
+    be a sequence of."""
+    try:
+        return list(value)
+    except TypeError:
+        raise ArgumentTypeError(f"{name} must be a sequence of {what}; got "
+                                f"{type(value).__name__}.", name) from None
+
+
 def as_bool(name, value):
     """Return ``value`` when it is a bool (``numpy.bool_`` included); no truthy stand-ins."""
     if not isinstance(value, bool | np.bool_):

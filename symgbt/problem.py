@@ -26,7 +26,7 @@ import warnings
 
 import numpy as np
 
-from ._validation import as_probability, check_names
+from ._validation import as_list, as_probability, check_names
 from .barriers import capacity, quantile_risk, risk_quantile, uniform_risk
 from .belief import GaussianBelief
 from .constraints import Constraints
@@ -133,11 +133,7 @@ class Problem:
             raise DimensionError(f"start must be a belief of dimension {n}; got {start.n}.",
                                  "start")
         self.start = start
-        try:
-            self.obstacles = list(obstacles)
-        except TypeError:
-            raise ArgumentTypeError(f"obstacles must be a sequence of Polytopes; got "
-                                    f"{type(obstacles).__name__}.", "obstacles") from None
+        self.obstacles = as_list("obstacles", obstacles, "Polytopes")
         for i, o in enumerate(self.obstacles):
             _check_polytope(f"obstacles[{i}]", o, d)
         _check_polytope("goal", goal, d)

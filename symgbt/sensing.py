@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validation import as_covariance
+from ._validation import as_covariance, as_list
 from .errors import ArgumentTypeError, DimensionError
 from .geometry import Polytope
 
@@ -80,11 +80,7 @@ class Sensing:
     """
 
     def __init__(self, regions, outside=None):
-        try:
-            self.regions = list(regions)
-        except TypeError:
-            raise ArgumentTypeError(f"regions must be a sequence of SensingRegion; got "
-                                    f"{type(regions).__name__}.", "regions") from None
+        self.regions = as_list("regions", regions, "SensingRegion")
         for i, r in enumerate(self.regions):
             if not isinstance(r, SensingRegion):
                 raise ArgumentTypeError(f"regions[{i}] must be a SensingRegion; got "

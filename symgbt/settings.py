@@ -14,7 +14,7 @@ import numbers
 
 import numpy as np
 
-from ._validation import as_choice, as_positive, check_names
+from ._validation import as_choice, as_list, as_positive, check_names
 from .barriers import CHECKS, RISKS
 from .errors import ArgumentError, ArgumentTypeError
 
@@ -149,11 +149,7 @@ def _gain_items(gains):
     if isinstance(gains, str) or (isinstance(gains, np.ndarray) and gains.ndim != 3):
         raise ArgumentTypeError(f"gains must be a sequence of LQR weights or gain matrices; "
                                 f"got {type(gains).__name__}.", "gains")
-    try:
-        items = list(gains)
-    except TypeError:
-        raise ArgumentTypeError(f"gains must be a sequence of LQR weights or gain matrices; "
-                                f"got {type(gains).__name__}.", "gains") from None
+    items = as_list("gains", gains, "LQR weights or gain matrices")
     if not items:
         raise ArgumentError("gains must hold at least one gain; got an empty sequence.",
                             "gains")

@@ -75,13 +75,11 @@ class Task(ABC):
         """
 
     @abstractmethod
+    @shared
     def accepting(self, progress):
         """Whether a plan may end in ``progress``.
 
-        Parameters
-        ----------
-        progress : int
-            A progress state.
+        {progress}
 
         Returns
         -------
@@ -123,14 +121,12 @@ class Task(ABC):
             progress = self.advance(progress, t0 + (i + 1) * dt, *b)
         return progress
 
+    @shared
     def active(self, progress, t):
         """The task's own constraints active at ``t`` in ``progress``, beside the world's
         (which are always active).
 
-        Parameters
-        ----------
-        progress : int
-            A progress state.
+        {progress}
         t : float
             A time.
 
@@ -158,13 +154,11 @@ class Task(ABC):
         return max(self.distance(mean, progress), 0.0)
 
     @abstractmethod
+    @shared
     def target(self, progress=0):
         """The region to bias samples toward in ``progress`` (workspace coordinates).
 
-        Parameters
-        ----------
-        progress : int
-            Progress state.
+        {progress}
 
         Returns
         -------

@@ -164,6 +164,24 @@ def _signature(dyn, cons, layout, risk, check, N):
 
 
 # --------------------------------------------------------------------------- symbolic
+def _box_separation(p, lo, hi):
+    """The half-space through the Euclidean closest point of the box ``[lo, hi]`` to the
+    position ``p``: its unit normal, its offset, whether ``p`` is outside (else no
+    half-space separates) and the largest face margin ``<= 0`` inside."""
+    q = ca.fmin(ca.fmax(p, lo), hi)
+    dv = p - q
+    d2 = ca.dot(dv, dv)
+    outside = d2 > 1e-24
+    a_out = dv / ca.sqrt(ca.if_else(outside, d2, 1))
+    return a_out, ca.dot(a_out, q), outside, ca.fmax(ca.mmax(p - hi), ca.mmax(lo - p))
+
+
+def _largest_face(Hs, gs, p, n_faces):
+    """The face ``(Hⱼ, gⱼ)`` of a polytope of largest margin ``Hⱼᵀp − gⱼ`` at ``p``."""
+    return _select([(Hs[:, j], gs[j]) for j in range(n_faces)],
+                   [ca.dot(Hs[:, j], p) - gs[j] for j in range(n_faces)])
+
+
 def _select(cands, key):
     """Pick, by largest ``key``, one tuple of SX expressions out of ``cands``."""
     best, best_key = cands[0], key[0]
@@ -208,21 +226,13 @@ def _constraint_outputs(sym, cons, x, S, L, bd, u, K, c, lam, risk, check):
     # 1. boxes: the Euclidean closest point. Inside a box no half-space separates; every
     #    face then has margin <= 0 and the face of largest margin is reported (h <= 0).
     for i in range(cons.n_boxes):
-        lo, hi = sym["box_lo"][:, i], sym["box_hi"][:, i]
-        q = ca.fmin(ca.fmax(p, lo), hi)
-        dv = p - q
-        d2 = ca.dot(dv, dv)
-        outside = d2 > 1e-24
-        a_out = dv / ca.sqrt(ca.if_else(outside, d2, 1))
-        terms = state_fn(x, S, L, bd, lift(a_out), ca.dot(a_out, q))
-        inside = ca.fmax(ca.mmax(p - hi), ca.mmax(lo - p))
+        a_out, offset, outside, inside = _box_separation(p, sym["box_lo"][:, i],
+                                                         sym["box_hi"][:, i])
+        terms = state_fn(x, S, L, bd, lift(a_out), offset)
         emit(tuple(ca.if_else(outside, t, z) for t, z in zip(terms, (inside, 0, 0, 0))))
     # 2. general polytopes: the face of largest margin.
     for i, (H, _) in enumerate(cons.polytopes):
-        Hs, gsym = sym[f"poly_H{i}"], sym[f"poly_g{i}"]
-        cands = [(Hs[:, j], gsym[j]) for j in range(H.shape[0])]
-        keys = [ca.dot(Hs[:, j], p) - gsym[j] for j in range(H.shape[0])]
-        a_ws, gam = _select(cands, keys)
+        a_ws, gam = _largest_face(sym[f"poly_H{i}"], sym[f"poly_g{i}"], p, H.shape[0])
         emit(state_fn(x, S, L, bd, lift(a_ws), gam))
     # 3. state half-spaces.
     for i in range(cons.alpha.shape[0]):
@@ -385,22 +395,14 @@ def _build_certified(dyn, cons, layout, risk, name):
 
     k = 0
     for i in range(cons.n_boxes):
-        lo, hi = sym["box_lo"][:, i], sym["box_hi"][:, i]
-        qpt = ca.fmin(ca.fmax(p, lo), hi)
-        dv = p - qpt
-        d2 = ca.dot(dv, dv)
-        outside = d2 > 1e-24
-        a_out = dv / ca.sqrt(ca.if_else(outside, d2, 1))
-        low, cap = state(lift(a_out), ca.dot(a_out, qpt), k)
-        inside = ca.fmax(ca.mmax(p - hi), ca.mmax(lo - p))
+        a_out, offset, outside, inside = _box_separation(p, sym["box_lo"][:, i],
+                                                         sym["box_hi"][:, i])
+        low, cap = state(lift(a_out), offset, k)
         lows.append(ca.if_else(outside, low, inside))
         caps.append(ca.if_else(outside, cap, -BIG))
         k += 1
     for i, (H, _) in enumerate(cons.polytopes):
-        Hs, gsym = sym[f"poly_H{i}"], sym[f"poly_g{i}"]
-        cands = [(Hs[:, j], gsym[j]) for j in range(H.shape[0])]
-        keys = [ca.dot(Hs[:, j], p) - gsym[j] for j in range(H.shape[0])]
-        a_ws, gam = _select(cands, keys)
+        a_ws, gam = _largest_face(sym[f"poly_H{i}"], sym[f"poly_g{i}"], p, H.shape[0])
         low, cap = state(lift(a_ws), gam, k)
         lows.append(low)
         caps.append(cap)

@@ -131,7 +131,24 @@ class CostReached(StopCondition):
         return f"CostReached({self.cost:g})"
 
 
-class AnyOf(StopCondition):
+class _Combination(StopCondition):
+    """Conditions combined by :attr:`_reduce` (nested combinations of the same kind are
+    flattened)."""
+
+    _reduce = staticmethod(any)
+    _join = " | "
+
+    def __init__(self, *conditions):
+        self.conditions = _flatten(type(self), conditions)
+
+    def __call__(self, state):
+        return self._reduce(c(state) for c in self.conditions)
+
+    def __repr__(self):
+        return self._join.join(map(repr, self.conditions))
+
+
+class AnyOf(_Combination):
     """Stop when any of the conditions holds.
 
     Parameters
@@ -140,17 +157,8 @@ class AnyOf(StopCondition):
         The conditions.
     """
 
-    def __init__(self, *conditions):
-        self.conditions = _flatten(AnyOf, conditions)
 
-    def __call__(self, state):
-        return any(c(state) for c in self.conditions)
-
-    def __repr__(self):
-        return " | ".join(map(repr, self.conditions))
-
-
-class AllOf(StopCondition):
+class AllOf(_Combination):
     """Stop when all of the conditions hold.
 
     Parameters
@@ -159,14 +167,11 @@ class AllOf(StopCondition):
         The conditions.
     """
 
-    def __init__(self, *conditions):
-        self.conditions = _flatten(AllOf, conditions)
-
-    def __call__(self, state):
-        return all(c(state) for c in self.conditions)
+    _reduce = staticmethod(all)
+    _join = " & "
 
     def __repr__(self):
-        return "(" + " & ".join(map(repr, self.conditions)) + ")"
+        return "(" + super().__repr__() + ")"
 
 
 def _flatten(kind, conditions):
