@@ -20,6 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import symgbt as sg
+from symgbt.cli import main
 from symgbt.constraints import Constraints
 from symgbt.errors import SymgbtError
 
@@ -261,7 +262,7 @@ def symgbt(*argv, cwd=None, env=None):
                           timeout=300)
 
 
-def test_every_cli_failure_is_one_line_and_status_2(tmp_path):
+def test_every_cli_failure_is_one_line_and_status_2(tmp_path, capsys, monkeypatch):
     bad_utf8 = tmp_path / "bad.toml"
     bad_utf8.write_bytes(b"\xff\xfe p_safe = 0.1")
     a_file = tmp_path / "a-file"
@@ -285,10 +286,21 @@ def test_every_cli_failure_is_one_line_and_status_2(tmp_path):
         (["bench", "--workers", "-2"], "--workers"),
         (["frobnicate"], "invalid choice"),
     ]
-    for argv, expect in cases:
-        res = symgbt(*argv, cwd=tmp_path)
-        assert res.returncode == 2, (argv, res.stdout, res.stderr)
-        err = res.stderr.strip()
+    # the console script itself for an argument error and a failure at run time; the
+    # rest through the same entry point in this process (the script is sys.exit(main()))
+    for i, (argv, expect) in enumerate(cases):
+        if i in (0, len(cases) - 1):
+            res = symgbt(*argv, cwd=tmp_path)
+            status, err = res.returncode, res.stderr
+        else:
+            monkeypatch.chdir(tmp_path)
+            try:
+                status = main(argv)
+            except SystemExit as exc:           # argparse's own errors
+                status = exc.code
+            err = capsys.readouterr().err
+        assert status == 2, (argv, err)
+        err = err.strip()
         assert "Traceback" not in err and len(err.splitlines()) == 1, (argv, err)
         assert expect in err, (argv, err)
 
