@@ -27,6 +27,7 @@ from . import (
     robots,
     sensing,
     settings,
+    stl,
     tasks,
 )
 from ._version import __version__
@@ -50,7 +51,7 @@ from .systems import (
     lqr_gain,
     single_integrator,
 )
-from .tasks import ReachGoal, Task
+from .tasks import ReachGoal, Task, TemporalTask
 
 __all__ = [
     "__version__",
@@ -77,6 +78,7 @@ __all__ = [
     "CheckSettings",
     "Task",
     "ReachGoal",
+    "TemporalTask",
     "plan",
     "RRT",
     "SST",
@@ -98,6 +100,7 @@ __all__ = [
     "sensing",
     "settings",
     "tasks",
+    "stl",
     "robots",
     "constraints",
     "experiments",

@@ -7,13 +7,15 @@ is distributed as ``N(x̄, Γ)`` with the total covariance ``Γ = Σ + Λ``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ._linalg import sqrt_psd, symmetrize
 from ._validation import as_array, as_covariance, as_vector
 from .errors import DimensionError
 
-__all__ = ["GaussianBelief", "BeliefTrajectory", "wasserstein2", "bures2"]
+__all__ = ["GaussianBelief", "BeliefTrajectory", "IntervalGrid", "wasserstein2", "bures2"]
 
 
 class GaussianBelief:
@@ -236,3 +238,32 @@ class BeliefTrajectory:
 
     def __repr__(self):
         return f"BeliefTrajectory(N={len(self)}, t=[{self.times[0]:g}, {self.times[-1]:g}])"
+
+
+@dataclass(frozen=True)
+class IntervalGrid:
+    """The expected belief of one interval at the points its model checks (before the
+    update at its end): what a task's own chance constraints are evaluated on.
+
+    Attributes
+    ----------
+    times : ndarray, shape (P,)
+        From the interval's start.
+    means : ndarray, shape (P, n)
+        Nominal means.
+    rates : ndarray or None, shape (P, n)
+        Their time derivatives (None for a check at the points only).
+    Gamma : ndarray, shape (P, n, n)
+        ``Σ + Λ``.
+    Gamma_rate : ndarray or None, shape (P, n, n)
+        Its time derivative.
+    barrier_rate : float or None
+        ``λ`` of the barrier condition ``ḣ + λh ≥ 0`` between points (None: points only).
+    """
+
+    times: np.ndarray
+    means: np.ndarray
+    rates: np.ndarray | None
+    Gamma: np.ndarray
+    Gamma_rate: np.ndarray | None
+    barrier_rate: float | None

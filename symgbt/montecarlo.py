@@ -71,7 +71,8 @@ class MonteCarloReport:
     collision_free_probability : float
         Fraction with no state violation at any fine step.
     goal_probability : float
-        Fraction whose final state is in the goal.
+        Fraction that did what the task asks (the final state in the goal for the default
+        task, the whole formula for a temporal task: :attr:`task_satisfaction_probability`).
     control_ok_probability : float
         Fraction whose control stayed in ``U`` at every fine step.
     times : ndarray, shape (K M + 1,)
@@ -118,6 +119,13 @@ class MonteCarloReport:
     def __init__(self, **fields):
         check_names("MonteCarloReport got unknown fields", fields, self._FIELDS)
         self.__dict__.update(fields)
+
+    @property
+    def task_satisfaction_probability(self):
+        """The fraction of rollouts that did what the task asks (the whole formula of a
+        temporal task on the fine grid; the goal reached for the default task): what the
+        per-instant guarantee does not bound."""
+        return self.goal_probability
 
     def covariance_error(self, components=None):
         """Relative error of the empirical covariance against the predicted one along the
@@ -390,7 +398,7 @@ class _Tally:
             positions = np.stack(self._trail, axis=1)
         else:
             positions = x[:, self.position][:, None]
-        done = self.task.satisfied(positions)
+        done = self.task.satisfied(positions, self.loop.step)
         acc["success"] += int(np.count_nonzero(~self.bad_state & ~self.bad_ctrl & done))
         acc["free"] += int(np.count_nonzero(~self.bad_state))
         acc["goal"] += int(np.count_nonzero(done))

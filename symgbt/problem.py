@@ -196,13 +196,20 @@ class Problem:
             system, self.obstacles, control_bounds=control_bounds, workspace=bounds,
             velocity_bounds=velocity_bounds,
         )
-        M = self.constraints.n_constraints
-        self.quantiles = np.full(M, risk_quantile(uniform_risk(self.p_safe, M)))
         reach = ReachGoal(goal, system.position, self.p_safe)
         if task is not None and not isinstance(task, Task):
             raise ArgumentTypeError(f"task must be a Task or None; got {type(task).__name__}.",
                                     "task")
-        self.task = reach if task is None else task
+        if task is not None and task.n_constraints and self.settings.risk != "uniform":
+            raise ArgumentError(f"settings.risk must be 'uniform' with a task that has chance "
+                                f"constraints of its own ({task!r}): they share P_safe with "
+                                f"the world's by the uniform allocation; got "
+                                f"{self.settings.risk!r}.", "settings.risk")
+        # the world's constraints and the task's own share P_safe (uniform, Boole)
+        M = self.constraints.n_constraints
+        share = M + (0 if task is None else task.n_constraints)
+        self.quantiles = np.full(M, risk_quantile(uniform_risk(self.p_safe, share)))
+        self.task = reach if task is None else task.bind(self)
         self.goal_test = reach.test
         self._check_goal()
         self._check_start()

@@ -24,11 +24,15 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from . import stl
 from ._docs import shared
+from .barriers import risk_quantile
+from .belief import IntervalGrid
 from .constraints import GoalTest
-from .errors import ArgumentError
+from .errors import ArgumentError, ArgumentTypeError, DimensionError
+from .geometry import Polytope
 
-__all__ = ["Task", "ReachGoal", "TASKS", "task_from_dict"]
+__all__ = ["Task", "ReachGoal", "TemporalTask", "TASKS", "task_from_dict"]
 
 
 class Task(ABC):
@@ -36,6 +40,47 @@ class Task(ABC):
 
     #: The name of the kind of task (io).
     kind = None
+    #: Whether the task has chance constraints of its own, checked on every interval's grid
+    #: (:meth:`advance_grid`) rather than at measurement times (:meth:`advance`).
+    dense = False
+    #: The progress of a violated task (an interval that breaks it is invalid).
+    VIOLATED = -1
+    #: The chance constraints of its own that share ``P_safe`` with the world's.
+    n_constraints = 0
+
+    def bind(self, problem):
+        """The task for ``problem`` (its workspace coordinates, risks and grid); this one by
+        default.
+
+        Parameters
+        ----------
+        problem : Problem
+            The problem the task is part of (its constraints and ``P_safe`` are set).
+
+        Returns
+        -------
+        Task
+        """
+        return self
+
+    def advance_grid(self, progress, t0, grid):
+        """The progress after one interval from ``t0``, read on its grid (a dense task), or
+        :attr:`VIOLATED`.
+
+        Parameters
+        ----------
+        progress : int
+            Progress at ``t0``.
+        t0 : float
+            The interval's start.
+        grid : IntervalGrid
+            The interval's belief (:meth:`symgbt.models.BeliefModel.interval_grid`).
+
+        Returns
+        -------
+        int
+        """
+        raise NotImplementedError(f"{type(self).__name__} is not a dense task.")
 
     @abstractmethod
     def start(self, mean, Sigma, Lambda):
@@ -85,6 +130,32 @@ class Task(ABC):
         -------
         bool
         """
+
+    @shared
+    def rank(self, progress):
+        """How far a progress state is from acceptance, in the task's own steps (the
+        planners aim their goal bias at the lowest seen); 0 everywhere by default.
+
+        {progress}
+
+        Returns
+        -------
+        int
+        """
+        return 0
+
+    @shared
+    def group(self, progress):
+        """A hashable key shared by the progress states that ask the same next (the planners
+        grow such a group at a time, with its :meth:`target`); the state itself by default.
+
+        {progress}
+
+        Returns
+        -------
+        object
+        """
+        return progress
 
     @shared
     def comparable(self, progresses, progress):
@@ -166,13 +237,15 @@ class Task(ABC):
         """
 
     @abstractmethod
-    def satisfied(self, positions):
+    def satisfied(self, positions, step):
         """Whether simulated rollouts did what the task asks.
 
         Parameters
         ----------
         positions : ndarray, shape (r, N, d)
             Workspace positions of ``r`` rollouts on the ``N`` fine steps of the plan.
+        step : float
+            Seconds between fine steps.
 
         Returns
         -------
@@ -245,13 +318,15 @@ class ReachGoal(Task):
     def target(self, progress=0):
         return self.goal
 
-    def satisfied(self, positions):
+    def satisfied(self, positions, step):
         """Whether each rollout's final position lies in the goal.
 
         Parameters
         ----------
         positions : ndarray, shape (r, N, d)
             Workspace positions of the rollouts (the last is read).
+        step : float
+            Unused.
 
         Returns
         -------
@@ -267,8 +342,282 @@ class ReachGoal(Task):
         return f"ReachGoal({self.goal!r})"
 
 
+class TemporalTask(Task):
+    """A bounded signal-temporal-logic formula over regions of the workspace (:mod:`symgbt.stl`)
+    with chance semantics, checked at every instant.
+
+    **Chance semantics.** Each atom occurrence of the formula is a chance constraint that
+    shares ``P_safe`` with the world's constraints: with ``M`` world constraints and ``K``
+    atom occurrences, every one gets ``δ = P_safe / (M + K)`` (Boole at every instant). The
+    atom ``A`` holds at ``t`` when ``P(p(t) ∈ A) ≥ 1 − δ``, bounded by Boole over ``A``'s faces
+    (``δ/F`` each, the goal test's bound): every face's barrier ``h = g − hᵀp̄ − c(δ/F)σ ≥ 0``;
+    ``!A`` holds when ``P(p(t) ∈ A) ≤ δ``, by the separating face of largest margin (an
+    obstacle's barrier). On a grid of step ``h`` the instant ``t_j`` stands for
+    ``[t_j, t_{j+1})``: the atom holds there when its barriers are ``≥ 0`` at both ends and,
+    with the barrier condition of the model's check, ``ḣ + λh ≥ 0`` at ``t_j`` (so ``G``
+    holds at every instant of its window, as the world's constraints do). The formula is
+    then read on these values with the discrete-time semantics of :func:`symgbt.stl.satisfied`
+    (``F[a,b]`` witnessed at a grid instant of ``[a, b]``).
+
+    **What a plan guarantees**: at every instant, the probability that the robot breaks the
+    world's constraints or an atom the formula needs then is at most ``P_safe`` (as the paper
+    states it for obstacles). It does not bound the probability that a whole run violates
+    the formula (nor that it collides somewhere); Monte Carlo reports that
+    (``task_satisfaction_probability``).
+
+    **Progress** is the formula progressed to the node's time (what must still hold), with
+    the atoms' values there; a plan is accepted when the formula is decided true by its last
+    instant, and an interval whose progression decides false is invalid. Every window must
+    be decided within the plan: ``G[0,60] !B`` needs a plan of at least 60 s.
+
+    Parameters
+    ----------
+    formula : str or Formula
+        The formula (:func:`symgbt.stl.parse`).
+    regions : dict of str to Polytope
+        The regions its atoms name, in workspace coordinates.
+    """
+
+    kind = "stl"
+    dense = True
+    horizon = None
+
+    def __init__(self, formula, regions):
+        stl.check_regions(regions)
+        self.regions = dict(regions)
+        if isinstance(formula, str):
+            self.text = formula
+            self.formula = stl.parse(formula, self.regions)
+        elif isinstance(formula, stl.Formula):
+            self.formula, self.text = formula, str(formula)
+            for a in stl.atoms(formula):
+                if a.name not in self.regions:
+                    raise ArgumentError(f"task: the atom {a.name!r} names no region; the "
+                                        f"regions are {sorted(self.regions)}.", "task")
+        else:
+            raise ArgumentTypeError(f"task must be a formula (text or symgbt.stl.Formula); got "
+                                    f"{type(formula).__name__}.", "task")
+        self.occurrences = stl.atoms(self.formula)
+        self.n_constraints = len(self.occurrences)
+        self._atoms = sorted(set(self.occurrences), key=str)
+        self.position = None
+
+    def bind(self, problem):
+        task = TemporalTask(self.formula, self.regions)
+        task.text = self.text
+        task.position = list(problem.system.position)
+        d = len(task.position)
+        for name, r in self.regions.items():
+            if r.dim != d:
+                raise DimensionError(f"regions[{name!r}] must be a polytope of the workspace's "
+                                     f"dimension {d}; got {r.dim}.", f"regions[{name!r}]")
+        task.delta = problem.p_safe / (problem.constraints.n_constraints + self.n_constraints)
+        task._faces = {name: r.unit_faces for name, r in self.regions.items()}
+        task._c_out = float(risk_quantile(task.delta))
+        task._c_in = {name: float(risk_quantile(task.delta / len(g)))
+                      for name, (_, g) in task._faces.items()}
+        task._bounds = problem.bounds
+        task._table, task._ids, task._memo = [], {}, {}
+        task._accepting = {}
+        return task
+
+    # ---------------------------------------------------------------- atoms on a belief
+    def atom_values(self, grid):
+        """Each atom's value on every segment ``[t_j, t_{j+1})`` of a grid and at its last
+        point (see the class docstring).
+
+        Parameters
+        ----------
+        grid : IntervalGrid
+            An interval's belief.
+
+        Returns
+        -------
+        segments : dict of Atom to ndarray of bool, shape (P − 1,)
+        last : dict of Atom to bool
+        """
+        pos = self.position
+        p = grid.means[:, pos]
+        G = grid.Gamma[:, pos][:, :, pos]
+        barrier = grid.rates is not None and grid.barrier_rate is not None
+        seg, last = {}, {}
+        for atom in self._atoms:
+            H, g = self._faces[atom.name]
+            var = np.einsum("fa,Pab,fb->Pf", H, G, H)
+            sig = np.sqrt(np.maximum(var, 0.0))
+            margin = p @ H.T - g                         # > 0: outside that face
+            if atom.inside:
+                h = -margin - self._c_in[atom.name] * sig              # every face
+                point = np.all(h >= 0.0, axis=1)
+            else:
+                f = np.argmax(margin, axis=1)[:, None]
+                sig = np.take_along_axis(sig, f, 1)
+                h = np.take_along_axis(margin, f, 1) - self._c_out * sig
+                point = h[:, 0] >= 0.0
+            ok = point[:-1] & point[1:]
+            if barrier:
+                sign = -1.0 if atom.inside else 1.0
+                Hf = H if atom.inside else H[f[:, 0]][:, None]         # (F, d) or (P, 1, d)
+                pd = grid.rates[:, pos]
+                Gd = grid.Gamma_rate[:, pos][:, :, pos]
+                if atom.inside:
+                    dm = sign * (pd @ H.T)
+                    dvar = np.einsum("fa,Pab,fb->Pf", H, Gd, H)
+                    c = self._c_in[atom.name]
+                else:
+                    dm = sign * np.einsum("Pfa,Pa->Pf", Hf, pd)
+                    dvar = np.einsum("Pfa,Pab,Pfb->Pf", Hf, Gd, Hf)
+                    c = self._c_out
+                dsig = np.where(sig > 0, dvar / (2.0 * np.where(sig > 0, sig, 1.0)), 0.0)
+                cond = dm - c * dsig + grid.barrier_rate * h
+                ok &= np.all(cond >= 0.0, axis=1)[:-1]
+            seg[atom] = ok
+            last[atom] = bool(point[-1])
+        return seg, last
+
+    def _point_values(self, mean, Sigma, Lambda):
+        """Each atom's value at one belief (its barriers only)."""
+        G = Sigma + Lambda
+        return self.atom_values(IntervalGrid(np.zeros(2), np.stack([mean, mean]), None,
+                                             np.stack([G, G]), None, None))[1]
+
+    # ---------------------------------------------------------------- progress
+    def _intern(self, formula, values, h):
+        key = (formula, tuple(values[a] for a in self._atoms), h)
+        i = self._ids.get(key)
+        if i is None:
+            i = self._ids[key] = len(self._table)
+            self._table.append(key)
+        return i
+
+    def _step(self, formula, values, h):
+        key = (formula, tuple(values[a] for a in self._atoms), h)
+        out = self._memo.get(key)
+        if out is None:
+            out = self._memo[key] = stl.progress(formula, values, h)
+        return out
+
+    @shared
+    def formula_at(self, progress):
+        """What must still hold at the time of a progress state.
+
+        {progress}
+
+        Returns
+        -------
+        Formula
+        """
+        return self._table[progress][0]
+
+    def start(self, mean, Sigma, Lambda):
+        return self._intern(self.formula, self._point_values(mean, Sigma, Lambda), None)
+
+    def advance(self, progress, t, mean, Sigma, Lambda):
+        raise NotImplementedError("a temporal task advances on the grid of every interval "
+                                  "(advance_grid), not at measurement times.")
+
+    def advance_grid(self, progress, t0, grid):
+        f = self._table[progress][0]
+        seg, last = self.atom_values(grid)
+        h = round(float(grid.times[1] - grid.times[0]), 12)
+        for j in range(len(grid.times) - 1):
+            f = self._step(f, {a: bool(v[j]) for a, v in seg.items()}, h)
+            if f == stl.FALSE:
+                return self.VIOLATED
+        return self._intern(f, last, h)
+
+    def accepting(self, progress):
+        out = self._accepting.get(progress)
+        if out is None:
+            f, vals, h = self._table[progress]
+            if f in (stl.TRUE, stl.FALSE) or h is None:
+                out = f == stl.TRUE
+            else:
+                out = stl.progress(f, dict(zip(self._atoms, vals)), h) == stl.TRUE
+            self._accepting[progress] = out
+        return out
+
+    @shared
+    def rank(self, progress):
+        """How many regions the formula still asks to reach in a progress state (0 when it
+        asks none; the planners' goal bias follows the lowest).
+
+        {progress}
+
+        Returns
+        -------
+        int
+        """
+        return len(stl.pending_targets(self.formula_at(progress)))
+
+    @shared
+    def group(self, progress):
+        """The regions the formula still asks for, in order (:func:`symgbt.stl.pending_targets`).
+
+        {progress}
+
+        Returns
+        -------
+        tuple of str
+        """
+        return tuple(stl.pending_targets(self.formula_at(progress)))
+
+    def distance(self, mean, progress=0):
+        names = stl.pending_targets(self.formula_at(progress))
+        if not names:
+            return 0.0
+        return float(self.regions[names[0]].signed_distance(mean[self.position]))
+
+    def target(self, progress=0):
+        names = stl.pending_targets(self.formula_at(progress))
+        return self.regions[names[0]] if names else self._bounds
+
+    def satisfied(self, positions, step):
+        """Whether each rollout satisfies the formula (positions exactly in or out of each
+        region; the discrete-time semantics on the fine grid).
+
+        Parameters
+        ----------
+        positions : ndarray, shape (r, N, d)
+            Workspace positions of the rollouts on the fine grid from ``t0``.
+        step : float
+            Seconds between fine steps.
+
+        Returns
+        -------
+        ndarray of bool, shape (r,)
+        """
+        signals = self.signals(positions)
+        return stl.satisfied(self.formula, signals, step)[:, 0]
+
+    def signals(self, positions):
+        """Whether each position lies in each region (closed), per positive atom.
+
+        Parameters
+        ----------
+        positions : ndarray, shape (..., d)
+            Workspace positions.
+
+        Returns
+        -------
+        dict of Atom to ndarray of bool, shape (...)
+        """
+        out = {}
+        for name, r in self.regions.items():
+            H, g = r.H, r.g
+            out[stl.Atom(name)] = np.all(positions @ H.T <= g + 1e-12, axis=-1)
+        return out
+
+    def to_dict(self):
+        return {"kind": self.kind, "formula": self.text,
+                "regions": {k: r.to_dict() for k, r in self.regions.items()}}
+
+    def __repr__(self):
+        return f"TemporalTask({self.text!r})"
+
+
 #: The kinds of task by name.
-TASKS = {ReachGoal.kind: ReachGoal}
+TASKS = {ReachGoal.kind: ReachGoal, TemporalTask.kind: TemporalTask}
 
 
 def task_from_dict(data, goal, position, p_safe):
@@ -292,4 +641,7 @@ def task_from_dict(data, goal, position, p_safe):
     kind = "reach" if data is None else data.get("kind")
     if kind not in TASKS:
         raise ArgumentError(f"task kind must be one of {sorted(TASKS)}; got {kind!r}.", "task")
+    if kind == TemporalTask.kind:
+        return TemporalTask(data["formula"], {k: Polytope.from_dict(r)
+                                              for k, r in data["regions"].items()})
     return ReachGoal(goal, position, p_safe)

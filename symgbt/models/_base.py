@@ -257,6 +257,7 @@ class BeliefModel(ABC):
         self._failures = [CheckResult("constraint", j, names[j], kinds[j])
                           for j in range(len(names))]
         self._no_gain = CheckResult("no_gain", -1, "no stabilising feedback gain", "no_gain")
+        self._task_failure = CheckResult("task", -1, "the task's own constraints", "task")
 
     @classmethod
     def can(cls, capability):
@@ -304,7 +305,7 @@ class BeliefModel(ABC):
         """The kinds a check can fail by: the constraints' and, for a model that designs its
         gains, ``"no_gain"``."""
         kinds = list(dict.fromkeys(self.kinds))
-        return kinds + (["no_gain"] if self.can("designs_gains") else [])
+        return kinds + (["no_gain"] if self.can("designs_gains") else []) + ["task"]
 
     # ---------------------------------------------------------------- feasibility
     @abstractmethod
@@ -385,11 +386,13 @@ class BeliefModel(ABC):
         constraint, or :data:`NO_GAIN`."""
 
     def follow(self, mean, Sigma, Lambda, controls, gain=0, task=None, progress=None,
-               t0=0.0):
+               t0=0.0, stop_on_accept=True):
         """Check the intervals of ``controls`` in turn from a belief: the one loop over
         intervals that the planners, refinement and certificates share.
 
-        Stops at the first invalid interval, or where the task accepts.
+        Stops at the first invalid interval (the model's check, or a task with constraints
+        of its own, :attr:`symgbt.tasks.Task.dense`, on :meth:`interval_grid`), or where the
+        task accepts.
 
         Parameters
         ----------
@@ -407,6 +410,9 @@ class BeliefModel(ABC):
             The task's progress at the start.
         t0 : float
             Time of the first interval's start (for the task).
+        stop_on_accept : bool
+            Stop where the task accepts (a planner's edge), or follow every interval (a whole
+            plan).
 
         Returns
         -------
@@ -415,23 +421,35 @@ class BeliefModel(ABC):
         beliefs = [(mean, Sigma, Lambda)]
         failure, reached = None, False
         check = self._check                 # the hot path: no result object per valid step
+        dense = task is not None and task.dense
         if task is not None:
             advance, accepting, dt = task.advance, task.accepting, self.problem.system.dt
             t0 = float(t0)
         each = type(gain) is not int and np.ndim(gain) > 0
         for i, u in enumerate(controls):
-            r = check(mean, Sigma, Lambda, u, int(gain[i]) if each else gain)
+            g = int(gain[i]) if each else gain
+            r = check(mean, Sigma, Lambda, u, g)
             if r != VALID:
                 failure = self._no_gain if r == NO_GAIN else self._failures[r]
                 break
+            if dense:
+                after = task.advance_grid(progress, t0 + i * dt,
+                                          self.interval_grid(mean, Sigma, Lambda, u, g))
+                if after == task.VIOLATED:
+                    failure = self._task_failure
+                    break
+                progress = after
             x, S, L = self._end
             mean, Sigma, Lambda = x.copy(), S.copy(), L.copy()
             beliefs.append((mean, Sigma, Lambda))
             if task is not None:
-                progress = advance(progress, t0 + (i + 1) * dt, mean, Sigma, Lambda)
-                if accepting(progress):
+                if not dense:
+                    progress = advance(progress, t0 + (i + 1) * dt, mean, Sigma, Lambda)
+                if accepting(progress) and stop_on_accept:
                     reached = True
                     break
+        if task is not None and failure is None and not reached and accepting(progress):
+            reached = True
         return Passage(beliefs, failure, progress, reached)
 
     @abstractmethod
@@ -444,6 +462,21 @@ class BeliefModel(ABC):
         Returns
         -------
         float
+        """
+
+    @abstractmethod
+    @shared
+    def interval_grid(self, mean, Sigma, Lambda, u, gain=0):
+        """The belief at the points the check of one interval evaluates, with the rates its
+        barrier condition reads (:class:`IntervalGrid`).
+
+        {interval}
+        gain : int
+            Which of the model's gains.
+
+        Returns
+        -------
+        IntervalGrid
         """
 
     @shared

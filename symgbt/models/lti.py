@@ -32,7 +32,7 @@ from scipy.linalg import expm
 
 from .._docs import shared
 from ..barriers import quantile_risk
-from ..belief import BeliefTrajectory
+from ..belief import BeliefTrajectory, IntervalGrid
 from ..constraints import goal_risk
 from ..dynamics import BeliefDynamics, DiscreteBeliefDynamics, kalman_update
 from ..errors import ArgumentError, InvalidGoalError
@@ -374,6 +374,18 @@ class _LTIModel(BeliefModel):
             else None, control_points=cp, control_cov=stack(Cc, (len(cp), m, m)),
             control_rate=stack(Cd, (len(cp), m, m)) if rate is not None else None, rate=rate,
             Gamma_end=S + L)
+
+    def interval_grid(self, mean, Sigma, Lambda, u, gain=0):
+        s, tab = self.system, self.gain_tables[gain]
+        X, S, L = tab.flow(mean, Sigma, Lambda, u)
+        rate = self._affine_rate()
+        if rate is None:
+            return IntervalGrid(tab.taus, X, None, S + L, None, None)
+        K = self.gains[gain]
+        F = s.A - s.B @ K
+        At, Ft = s.A.T, F.T
+        Gd = s.A @ S + S @ At + s.process_noise + F @ L + L @ Ft
+        return IntervalGrid(tab.taus, X, X @ At + s.B @ u, S + L, Gd, rate)
 
     def prepare(self):
         if self._kernel is None:

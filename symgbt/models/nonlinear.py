@@ -40,7 +40,7 @@ import numpy as np
 from .._docs import shared
 from .._linalg import care_gain, dare_gain
 from ..barriers import capacity, quantile_risk
-from ..belief import BeliefTrajectory, GaussianBelief
+from ..belief import BeliefTrajectory, GaussianBelief, IntervalGrid
 from ..constraints import goal_risk
 from ..dynamics import (
     SYSTEM_NOISE,
@@ -517,6 +517,31 @@ class ContinuousNonlinear(_LinearisedModel):
 
     _control_points = _check_points
 
+    def interval_grid(self, mean, Sigma, Lambda, u, gain=0):
+        K = self.interval_gain(mean, u, gain)
+        if K is None:
+            raise ArgumentError("u must keep the linearisation stabilisable at the interval's "
+                                "start; no LQR gain stabilises it there.", "u")
+        X, Sg, Lg, _ = self.dynamics.interval(GaussianBelief(mean, Sigma, Lambda), u, K,
+                                              self.substeps, None)
+        if self.settings.check == "dense":
+            return IntervalGrid(self.taus, X, None, Sg + Lg, None, None)
+        _, _, _, F, A, B = (np.array(q, dtype=float)
+                            for q in nominal_sensitivities(self.system, self.substeps)(mean, u))
+        n, m, G = len(mean), len(u), len(X)
+        A = A.reshape(n, G, n).transpose(1, 0, 2)
+        B = B.reshape(n, G, m).transpose(1, 0, 2)
+        rates = self._covariance_rates(A, B, K, mean, Sg, Lg, u)
+        return IntervalGrid(self.taus, X, F.T, Sg + Lg, rates[:, 0] + rates[:, 1],
+                            float(self.settings.rate(self.system.dt)))
+
+    def _covariance_rates(self, A, B, K, x, Sg, Lg, u):
+        """``(Σ̇, Λ̇)`` at every grid point, (G, 2, n, n)."""
+        D = self.system.process_noise
+        return np.array([[np.asarray(q, dtype=float)
+                          for q in belief_rhs(a, b, D, K, x, Sj, Lj, u)[1:]]
+                         for a, b, Sj, Lj in zip(A, B, Sg, Lg)])
+
     def _held(self, i, x, S, L, u, gain, R, A, B, rated):
         """The covariances of interval ``i`` at the linearisation point: the grid's (before
         the update at its end), their rates, the feedback's control covariance, and the
@@ -530,10 +555,7 @@ class ContinuousNonlinear(_LinearisedModel):
                                                  self.substeps, R)
         cov = dict(Gamma=Sg + Lg, control_cov=K @ Lg @ K.T)
         if rated:
-            D = self.system.process_noise
-            Sd = np.array([[np.asarray(q, dtype=float)
-                            for q in belief_rhs(a, b, D, K, x, Sj, Lj, u)[1:]]
-                           for a, b, Sj, Lj in zip(A, B, Sg, Lg)])
+            Sd = self._covariance_rates(A, B, K, x, Sg, Lg, u)
             cov["Gamma_rate"] = Sd[:, 0] + Sd[:, 1]
             cov["control_rate"] = K @ Sd[:, 1] @ K.T
         return dict(points=self._check_points(), covariances=cov,
@@ -678,6 +700,15 @@ class DiscreteNonlinear(_LinearisedModel):
 
     def _control_points(self):
         return np.array([0])                      # the held feedback at t_k
+
+    def interval_grid(self, mean, Sigma, Lambda, u, gain=0):
+        step = self._predict(mean, Sigma, Lambda, u, gain)
+        if step is None:
+            raise ArgumentError("u must keep the linearisation stabilisable at the interval's "
+                                "start; no discrete LQR gain stabilises it there.", "u")
+        x1, _, Sm, Lm = step
+        return IntervalGrid(np.array([0.0, self.system.dt]), np.stack([mean, x1]), None,
+                            np.stack([Sigma + Lambda, Sm + Lm]), None, None)
 
     def _held(self, i, x, S, L, u, gain, R, A, B, rated):
         """The covariances of interval ``i`` at its two check points, the held feedback's

@@ -48,10 +48,10 @@ class _Stream:
     into the bounding box of ``U``, plus one spare row for the steering control.
     """
 
-    def __init__(self, rng, ns, nc, max_steps, ulo, uhi, n_gains=1):
+    def __init__(self, rng, ns, nc, max_steps, ulo, uhi, n_gains=1, focus=False):
         self.rng, self.ns, self.nc, self.max_steps = rng, ns, nc, max_steps
         self.ulo, self.uspan = ulo, uhi - ulo
-        self.n_gains = n_gains
+        self.n_gains, self.focus = n_gains, focus
         self.gains = np.zeros(_BLOCK, dtype=np.int64)
         self.i = _BLOCK
 
@@ -65,7 +65,15 @@ class _Stream:
         self.controls[:, : self.nc] = self.ulo + r.random((_BLOCK, self.nc, m)) * self.uspan
         if self.n_gains > 1:     # drawn only when there is a choice: fixed-gain streams unchanged
             self.gains = r.integers(0, self.n_gains, _BLOCK)
+        if self.focus:           # likewise for a task with progress of its own
+            self.pick = r.random(_BLOCK)
         self.i = 0
+
+
+#: The share of samples that a task with progress of its own spends on one group of nodes
+#: at a time (:meth:`_Search.focus`), and within those the share on the groups that have
+#: come furthest.
+FOCUS_SHARE, FURTHEST_SHARE = 0.5, 0.7
 
 
 class _Search:
@@ -97,15 +105,14 @@ class _Search:
                                   progress=self.task.start(b.mean, b.Sigma, b.Lambda))
         ulo, uhi = problem.control_bounds.bounding_box()
         self.stream = _Stream(rng, len(self.key_index), planner.n_candidates,
-                              planner.max_steps, ulo, uhi, model.n_gains)
+                              planner.max_steps, ulo, uhi, model.n_gains, self.task.dense)
         # Sampling: uniform over the sampled coordinates, or in the task's target region's
         # part of the workspace (its bounding box, rejected into the polytope) with goal_bias.
         lo, hi = problem.sample_bounds
         self.lo, self.span = lo, hi - lo
-        target = self.task.target(0)
-        glo, ghi = target.intersect(problem.bounds).bounding_box()
-        self.glo, self.gspan = glo, ghi - glo
-        self.goal_H, self.goal_g = target.unit_faces
+        self.mask, self._groups = None, {}
+        self.glo, self.gspan, self.goal_H, self.goal_g = self._target_box(
+            self.task.target(self.tree.progress[self.root]))
         self.d = len(s.position)
         self.dt = s.dt
         self.state = SearchState(0, 1, math.inf, 0.0)
@@ -156,6 +163,58 @@ class _Search:
             self.refined_allocation = res.allocation
         if self.first_refined is None:
             self.first_refined = now
+
+    def distances2(self, key):
+        """``W2²`` from every node to a sample (:meth:`BeliefTree.distances2`), only the
+        nodes of the focused group in reach (:meth:`focus`)."""
+        d2 = self.tree.distances2(key)
+        return d2 if self.mask is None else np.where(self.mask, d2, np.inf)
+
+    def _target_box(self, target):
+        glo, ghi = target.intersect(self.problem.bounds).bounding_box()
+        return (glo, ghi - glo, *target.unit_faces)
+
+    def _group(self, progress):
+        """``(key, rank, target box)`` of a progress state's group (:meth:`Task.group`)."""
+        g = self._groups.get(progress)
+        if g is None:
+            key = self.task.group(progress)
+            g = self._groups[progress] = (key, self.task.rank(progress),
+                                          self._target_box(self.task.target(progress)))
+        return g
+
+    def focus(self, r):
+        """Grow the search from one group of nodes of a task with progress of its own (the
+        nodes whose task asks the same of them next, :meth:`Task.group`): with probability
+        :data:`FURTHEST_SHARE` one of the groups that have come furthest (the lowest
+        :meth:`Task.rank`), else any; ``r`` uniform in ``[0, 1)`` picks it. The sample's
+        goal bias aims at that group's target and only its nodes are extended.
+
+        Parameters
+        ----------
+        r : float
+            Uniform in ``[0, 1)``.
+
+        Returns
+        -------
+        tuple
+            The group's target box ``(lo, span, H, g)``.
+        """
+        tree = self.tree
+        n = tree.size
+        live = np.isfinite(tree.base[:n])
+        ids, inv = np.unique(tree.progress[:n], return_inverse=True)
+        info = [self._group(int(p)) for p in ids]
+        keys = sorted({info[j][0]: info[j][1] for j in np.unique(inv[live])}.items(),
+                      key=lambda kv: (kv[1], str(kv[0])))
+        best = [k for k, rank in keys if rank == keys[0][1]]
+        if r < FURTHEST_SHARE:
+            key = best[int(r / FURTHEST_SHARE * len(best))]
+        else:
+            key = keys[int((r - FURTHEST_SHARE) / (1 - FURTHEST_SHARE) * len(keys))][0]
+        member = np.array([g[0] == key for g in info])
+        self.mask = live & member[inv]
+        return next(g[2] for g in info if g[0] == key)
 
     def note_closest(self, i):
         """A node that did not reach the goal: keep it when it is the closest so far."""
@@ -308,12 +367,17 @@ class TreePlanner:
         st = search.stream
         i = st.i
         u = st.unit[i]
+        box = (search.glo, search.gspan, search.goal_H, search.goal_g)
+        search.mask = None
+        if st.focus and st.pick[i] < FOCUS_SHARE:
+            box = search.focus(st.pick[i] / FOCUS_SHARE)
         if st.bias[i] < self.goal_bias:
             d = search.d
+            glo, gspan, H, h = box
             key = search.lo + u * search.span
-            g = search.glo + u[:d] * search.gspan
+            g = glo + u[:d] * gspan
             # rejection into a general goal polytope: fall back to the box sample
-            if np.all(search.goal_H @ g <= search.goal_g):
+            if np.all(H @ g <= h):
                 key[:d] = g
             return key
         return search.lo + u * search.span

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from ._base import TreePlanner
 from .termination import FirstSolution
 
@@ -62,7 +64,7 @@ class RRT(TreePlanner):
     def _iterate(self, search):
         tree = search.tree
         key = self._sample(search)
-        i = tree.nearest(key)
+        i = int(np.argmin(search.distances2(key)))
         edge = self._extend(search, i, key)
         if edge is None:
             return

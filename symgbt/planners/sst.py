@@ -175,7 +175,7 @@ class SST(TreePlanner):
     def _iterate(self, search):
         tree, wit = search.tree, search.witnesses
         key = self._sample(search)
-        d2 = tree.distances2(key)
+        d2 = search.distances2(key)
         near = d2 <= search.selection_radius ** 2
         if near.any():
             i = int(np.argmin(np.where(near, tree.cost[: tree.size], np.inf)))
