@@ -105,6 +105,14 @@ class MonteCarloReport:
         Positions of the first rollouts, for plotting.
     schedule : str
         Whose schedule the robot's filter measured by: ``"plan"`` or ``"true"``.
+    task_violation_probability : ndarray or None, shape (K M + 1,)
+        With a temporal task: at each fine time, the share of rollouts outside (or inside)
+        a region the plan's satisfaction needs then (:meth:`TemporalTask.requirements`).
+    instant_violation_probability : ndarray or None, shape (K M + 1,)
+        The share that breaks the world's constraints, the control set or a needed atom at
+        that time: what the plan's per-instant guarantee bounds by ``P_safe``.
+    witnesses : list of (str, float) or None
+        The plan's ``F``/``U`` witnesses and their times.
     """
 
     _FIELDS = frozenset({
@@ -114,7 +122,8 @@ class MonteCarloReport:
         "max_violation_probability", "max_violation_time", "max_violation_upper",
         "chance_constraint_satisfied", "grid_times", "mean", "cov", "Sigma_hat",
         "Lambda_hat", "samples", "schedule", "_state_counts", "_control_counts",
-        "predicted_cov", "position"})
+        "predicted_cov", "position", "task_violation_probability",
+        "instant_violation_probability", "witnesses"})
 
     def __init__(self, **fields):
         check_names("MonteCarloReport got unknown fields", fields, self._FIELDS)
@@ -286,7 +295,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     if schedule == "true":
         model.require("true_schedule", "schedule", "schedule='true'")
     loop = model.closed_loop(plan, fine_steps, true_schedule=schedule == "true")
-    tally = _Tally(problem, loop, n_samples)
+    tally = _Tally(problem, loop, n_samples, model)
     done = 0
     for b0 in range(0, blocks, per_chunk):
         chunk = streams[b0:b0 + per_chunk]
@@ -334,7 +343,7 @@ class _Tally:
     """What the Monte Carlo counts while a closed loop runs (the loop calls ``begin``,
     ``record``, ``moments`` and ``finish``; :class:`symgbt.models.ClosedLoop`)."""
 
-    def __init__(self, problem, loop, n_samples):
+    def __init__(self, problem, loop, n_samples, model):
         self.problem, self.loop = problem, loop
         self.constraints = problem.constraints
         self.kinds = [k for k in dict.fromkeys(self.constraints.kinds)]
@@ -353,6 +362,17 @@ class _Tally:
         }
         self.keep = 0
         self.n_samples = n_samples
+        # a task with constraints of its own: the atoms the plan needs at each fine step
+        self.needed, self.witnesses = {}, None
+        if self.task.dense:
+            needed, self.witnesses, h = self.task.requirements(model, loop.plan)
+            r = int(round(h / loop.step))
+            for j, atoms in needed.items():
+                rows = [(self.task.regions[a.name], a.inside) for a in sorted(atoms, key=str)]
+                for i in range(j * r, min((j + 1) * r, steps + 1)):
+                    self.needed[i] = rows
+            self.acc["task"] = np.zeros(steps + 1, dtype=np.int64)
+            self.acc["with_task"] = np.zeros(steps + 1, dtype=np.int64)
 
     def begin(self, rows):
         """A chunk of ``rows`` rollouts starts (the first ones keep their positions while
@@ -374,6 +394,15 @@ class _Tally:
             st |= hit
         acc["state"][i] += np.count_nonzero(st)
         acc["control"][i] += np.count_nonzero(ctrl_bad)
+        rows = self.needed.get(i)
+        if rows is not None:
+            p = x[:, self.position]
+            fail = np.zeros(len(x), dtype=bool)
+            for region, inside in rows:
+                within = np.all(p @ region.H.T <= region.g, axis=1)
+                fail |= ~within if inside else within
+            acc["task"][i] += np.count_nonzero(fail)
+            acc["with_task"][i] += np.count_nonzero(fail | st | ctrl_bad)
         np.logical_or(self.bad_state, st, out=self.bad_state)
         np.logical_or(self.bad_ctrl, ctrl_bad, out=self.bad_ctrl)
         keep = self.keep
@@ -444,4 +473,7 @@ class _Tally:
             samples=acc["samples"][: acc["kept"]], schedule=loop.schedule,
             predicted_cov=plan.belief.total_cov, position=tuple(self.position),
             _state_counts=acc["state"], _control_counts=acc["control"],
+            task_violation_probability=acc["task"] / N if "task" in acc else None,
+            instant_violation_probability=acc["with_task"] / N if "task" in acc else None,
+            witnesses=self.witnesses,
         )

@@ -47,6 +47,8 @@ class Task(ABC):
     VIOLATED = -1
     #: The chance constraints of its own that share ``P_safe`` with the world's.
     n_constraints = 0
+    #: The region every plan ends in (the goal test's), or None.
+    final_region = None
 
     def bind(self, problem):
         """The task for ``problem`` (its workspace coordinates, risks and grid); this one by
@@ -288,7 +290,7 @@ class ReachGoal(Task):
     horizon = 1
 
     def __init__(self, goal, position, p_safe):
-        self.goal = goal
+        self.goal = self.final_region = goal
         self.position = list(position)
         self.test = GoalTest(goal, position, p_safe)
         self._H, self._g = goal.unit_faces
@@ -549,6 +551,121 @@ class TemporalTask(Task):
         int
         """
         return len(stl.pending_targets(self.formula_at(progress)))
+
+    def plan_signals(self, model, plan):
+        """The atoms' chance values on every segment of a plan's grid (what its
+        progression read).
+
+        Parameters
+        ----------
+        model : BeliefModel
+            The plan's model.
+        plan : Plan
+            The plan.
+
+        Returns
+        -------
+        signals : dict of Atom to ndarray of bool, shape (J,)
+            ``J`` grid instants ``t_j = j h``, the last one the plan's end (its point value).
+        h : float
+            The grid step.
+        """
+        st = model.problem.start
+        index = model.gain_index(plan) if model.can("designs_gains") else \
+            plan.gain_choices()[1]
+        run = model.follow(st.mean, st.Sigma, st.Lambda, plan.controls, index)
+        if run.failure is not None:
+            raise ArgumentError(f"plan must pass its model's check to be read by the task; "
+                                f"it fails at {run.failure!r}.", "plan")
+        seg = {a: [] for a in self._atoms}
+        last, h = self._point_values(st.mean, st.Sigma, st.Lambda), model.taus[1]
+        for (mean, S, L), u, g in zip(run.beliefs, plan.controls, index):
+            grid = model.interval_grid(mean, S, L, u, int(g))
+            vals, last = self.atom_values(grid)
+            for a in self._atoms:
+                seg[a].append(vals[a])
+            h = float(grid.times[1] - grid.times[0])
+        return {a: np.concatenate(seg[a] + [[last[a]]]) for a in self._atoms}, h
+
+    def requirements(self, model, plan):
+        """The atoms a plan's satisfaction of the formula rests on, instant by instant: for
+        ``G`` every instant of its window, for ``F`` and ``U`` the first instant of the
+        window that witnesses them (:attr:`witnesses`), for ``|`` the first operand that
+        holds. Each is a chance constraint of the plan at that instant.
+
+        Parameters
+        ----------
+        model : BeliefModel
+            The plan's model.
+        plan : Plan
+            The plan.
+
+        Returns
+        -------
+        needed : dict of int to set of Atom
+            Grid instant ``j`` (time ``j h``) → the atoms needed there.
+        witnesses : list of (str, float)
+            Each ``F``/``U`` witnessed and the time of its witness.
+        h : float
+            The grid step.
+        """
+        signals, h = self.plan_signals(model, plan)
+        J = len(next(iter(signals.values())))
+        witnesses = []
+
+        def need(f, t):
+            if t >= J:
+                return None
+            if isinstance(f, stl.Atom):
+                return [(f, t)] if signals[f][t] else None
+            if f == stl.TRUE:
+                return []
+            if f == stl.FALSE:
+                return None
+            if isinstance(f, stl.And):
+                out = []
+                for g in f.args:
+                    r = need(g, t)
+                    if r is None:
+                        return None
+                    out += r
+                return out
+            if isinstance(f, stl.Or):
+                return next((r for r in (need(g, t) for g in f.args) if r is not None), None)
+            ia, ib = stl._steps(f.a, f.b, h)
+            if isinstance(f, stl.Always):
+                out = []
+                for k in range(ia, ib + 1):
+                    r = need(f.arg, t + k)
+                    if r is None:
+                        return None
+                    out += r
+                return out
+            if isinstance(f, stl.Eventually):
+                for k in range(ia, ib + 1):
+                    r = need(f.arg, t + k)
+                    if r is not None:
+                        witnesses.append((str(f), (t + k) * h))
+                        return r
+                return None
+            before = []
+            for k in range(ib + 1):
+                if k >= ia:
+                    r = need(f.right, t + k)
+                    if r is not None:
+                        witnesses.append((str(f), (t + k) * h))
+                        return before + r
+                r = need(f.left, t + k)
+                if r is None:
+                    return None
+                before += r
+            return None
+
+        found = need(self.formula, 0)
+        needed = {}
+        for atom, t in found or ():
+            needed.setdefault(t, set()).add(atom)
+        return needed, witnesses, h
 
     @shared
     def group(self, progress):

@@ -233,7 +233,12 @@ class RRBT(TreePlanner):
             search.counts["bounded"] += 1
             return
         search.counts["propagations"] += 1
-        run = model.follow(graph.means[src], tree.Sigma[n], tree.Lambda[n], controls, g)
+        task = search.task
+        t0 = tree.depth[n] * search.dt
+        # a task with constraints of its own is followed along the edge's grid; the others
+        # advance at the edge's end
+        run = model.follow(graph.means[src], tree.Sigma[n], tree.Lambda[n], controls, g,
+                           *((task, int(tree.progress[n]), t0, False) if task.dense else ()))
         if run.failure is not None:
             search.stats["rejected"][run.failure.kind] += 1
             return
@@ -249,9 +254,8 @@ class RRBT(TreePlanner):
         _, S, L = run.end
         # the task advances at the edge's end, at the vertex's mean (the edge joins it
         # exactly)
-        task = search.task
-        progress = task.advance(int(tree.progress[n]), (tree.depth[n] + len(controls))
-                                * search.dt, graph.means[dst], S, L)
+        progress = run.progress if task.dense else task.advance(
+            int(tree.progress[n]), t0 + len(controls) * search.dt, graph.means[dst], S, L)
         self._arrive(search, n, e, S, L, cost, progress, queue)
 
     def _arrive(self, search, parent, e, S, L, cost, progress, queue):

@@ -240,7 +240,12 @@ class Refiner:
         if gains is not None:
             self._set_gains(gains, len(controls))
         b, task = self.problem.start, self.problem.task
-        run = self.model.follow(b.mean, b.Sigma, b.Lambda, controls, self._gain_of(len(controls)))
+        g = self._gain_of(len(controls))
+        if task.dense:              # its own constraints along the whole plan
+            run = self.model.follow(b.mean, b.Sigma, b.Lambda, controls, g, task,
+                                    task.start(b.mean, b.Sigma, b.Lambda), 0.0, False)
+            return run.failure is None and bool(task.accepting(run.progress))
+        run = self.model.follow(b.mean, b.Sigma, b.Lambda, controls, g)
         if run.failure is not None:
             return False
         return bool(task.accepting(task.along(run.beliefs, self.problem.system.dt)))
@@ -432,8 +437,9 @@ class Refiner:
                         a = int(A_[i])
                         cand = U.copy()
                         cand[a:a + length] = W[:, i].reshape(length, m)
-                        if self._window_ok(mdl, X[a], starts[a], cand[a:a + length],
-                                           self._gains, a):
+                        if (self.accepts(cand) if self.problem.task.dense else
+                                self._window_ok(mdl, X[a], starts[a], cand[a:a + length],
+                                                self._gains, a)):
                             U, improved = cand, True
                             X = ab.means(U)
                             per = prog.interval_costs(U)

@@ -398,8 +398,11 @@ class _Program:
 
     def _goal_rows(self, X):
         """The goal faces at the end: the input's face risks, the rest of P_safe shared
-        equally (the Boole sum of the goal test stays at most P_safe)."""
+        equally (the Boole sum of the goal test stays at most P_safe); none for a task that
+        asks for no final region (its own check of every candidate decides)."""
         p, n = self.problem, self.n
+        if p.task.final_region is None:
+            return _Rows()
         end = X[-1, self.pos]
         with np.errstate(divide="ignore"):
             r = quantile_risk((self.goal_g - self.goal_H @ end) / self.goal_sig)

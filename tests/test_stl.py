@@ -1,0 +1,213 @@
+"""Temporal-logic tasks: the formula language, its semantics against an independent monitor
+(rtamt), the chance semantics of atoms against closed forms, and plans that keep them."""
+
+import numpy as np
+import pytest
+import rtamt
+from scipy.stats import norm
+
+import symgbt as sg
+from symgbt import stl
+from symgbt.errors import ArgumentError
+from symgbt.montecarlo import clopper_pearson_upper
+
+REGIONS = {"A": sg.Box([5, 35], [12, 45]), "B": sg.Box([40, 5], [48, 12]),
+           "D": sg.Box([20, 20], [30, 30])}
+SEQUENCE = "F[0,15] A & F[0,40] B & G[0,20] !D"
+
+
+# --------------------------------------------------------------------------- the language
+def test_formulas_parse_with_precedence_and_nesting():
+    f = stl.parse("F[5,40] A & G[0,60] !B", REGIONS)
+    assert f == stl.And((stl.Eventually(5, 40, stl.Atom("A")),
+                         stl.Always(0, 60, stl.Atom("B", False))))
+    assert stl.parse("F[0,30] G[0,5] A", REGIONS) == stl.Eventually(
+        0, 30, stl.Always(0, 5, stl.Atom("A")))
+    assert stl.parse("!D U[0,40] A | B", REGIONS) == stl.Or(
+        (stl.Until(0, 40, stl.Atom("D", False), stl.Atom("A")), stl.Atom("B")))
+    assert stl.horizon(stl.parse("G[0,60] F[0,20] A", REGIONS)) == 80
+    assert [str(a) for a in stl.atoms(stl.parse(SEQUENCE, REGIONS))] == ["A", "B", "!D"]
+
+
+@pytest.mark.parametrize("text, match", [
+    ("F[5,40 A", r"at position 1: expected an operator window"),
+    ("A & ", r"at position 4: expected a region name.*got the end"),
+    ("A B", r"at position 2: expected '&', '\|', 'U\[a,b\]' or the end; got 'B'"),
+    ("!(A)", r"at position 1: '!' applies to a region name"),
+    ("F[a,3] A", r"at position 2: expected a time in seconds; got 'a'"),
+    ("(A & B", r"at position 6: expected '\)'; got the end"),
+    ("A % B", r"at position 2: expected a region name"),
+    ("", r"at position 0: expected a formula"),
+])
+def test_parse_errors_name_the_position_and_what_was_expected(text, match):
+    with pytest.raises(stl.STLSyntaxError, match=match):
+        stl.parse(text, REGIONS)
+
+
+def test_bad_atoms_and_windows_are_clear_errors():
+    with pytest.raises(ArgumentError, match=r"'X' names no region; the regions are \['A'"):
+        stl.parse("F[0,5] X", REGIONS)
+    with pytest.raises(ArgumentError, match=r"the window \[5,4\] of F is empty"):
+        stl.parse("F[5,4] A", REGIONS)
+    with pytest.raises(sg.errors.ArgumentTypeError, match="regions must be a non-empty dict"):
+        stl.parse("A", {})
+    with pytest.raises(sg.errors.ArgumentTypeError, match=r"regions\['A'\] must be a Polytope"):
+        sg.TemporalTask("A", {"A": [0, 1]})
+    p = sg.benchmarks.problem("env1")
+    with pytest.raises(sg.errors.DimensionError, match=r"regions\['C'\] must be a polytope of "
+                                                      r"the workspace's dimension 2; got 3"):
+        p.replace(task=sg.TemporalTask("F[0,5] C", {"C": sg.Box([0, 0, 0], [1, 1, 1])}))
+    with pytest.raises(ArgumentError, match="settings.risk must be 'uniform'"):
+        p.replace(task=sg.TemporalTask(SEQUENCE, REGIONS), risk="tight")
+
+
+# --------------------------------------------------------------------------- semantics
+def _rtamt_spec(formula):
+    """The formula in rtamt's language over signals ``A``, ``B``, ``D`` (+1 in, −1 out),
+    windows in grid steps."""
+    def write(f):
+        if isinstance(f, stl.Atom):
+            return f"({f.name} >= 0)" if f.inside else f"(not({f.name} >= 0))"
+        if isinstance(f, stl.And | stl.Or):
+            return "(" + (" and " if isinstance(f, stl.And) else " or ").join(
+                write(g) for g in f.args) + ")"
+        w = f"[{int(f.a)}:{int(f.b)}]"
+        if isinstance(f, stl.Eventually):
+            return f"(eventually{w}{write(f.arg)})"
+        if isinstance(f, stl.Always):
+            return f"(always{w}{write(f.arg)})"
+        return f"(({write(f.left)}) until{w} ({write(f.right)}))"
+
+    spec = rtamt.StlDiscreteTimeSpecification()
+    for name in "ABD":
+        spec.declare_var(name, "float")
+    spec.spec = write(formula)
+    spec.parse()
+    return spec
+
+
+@pytest.mark.parametrize("text", ["F[1,3] A & G[0,4] !B", "F[0,3] G[0,2] A", "G[0,3] F[0,1] A",
+                                  "!B U[1,3] A", "(A | B) U[0,2] (D & F[0,1] A)",
+                                  "G[0,2] (A | F[1,2] B)"])
+def test_monitor_and_progression_agree_with_rtamt(text):
+    """On random Boolean signals (step 1 s): symgbt's discrete-time monitor at t = 0, the
+    formula progressed instant by instant, and rtamt's discrete-time robustness > 0 agree on
+    every signal (rtamt's `until` is strict before its witness, as symgbt's)."""
+    f = stl.parse(text, REGIONS)
+    rng = np.random.default_rng(1)
+    N = 14
+    for _ in range(150):
+        sig = {k: rng.random(N) < 0.55 for k in "ABD"}
+        ours = bool(stl.satisfied(f, {stl.Atom(k): v for k, v in sig.items()}, 1.0)[0])
+        g = f
+        for j in range(N):
+            vals = {stl.Atom(k, pol): bool(sig[k][j]) == pol for k in "ABD" for pol in (True,
+                                                                                        False)}
+            g = stl.progress(g, vals, 1.0)
+        assert (g == stl.TRUE) == ours
+        spec = _rtamt_spec(f)
+        rob = spec.evaluate({"time": list(range(N)),
+                             **{k: [1.0 if b else -1.0 for b in v] for k, v in sig.items()}})
+        assert (rob[0][1] > 0) == ours
+
+
+def test_an_inside_atom_is_the_boole_bound_of_the_region_and_an_outside_atom_its_best_face():
+    """At a belief N(p, Γ): "in A" holds iff every face's barrier with δ/F is >= 0, "out of
+    A" iff the separating face of largest margin has P(wrong side) <= δ (closed forms)."""
+    p = sg.benchmarks.problem("env1").replace(task=sg.TemporalTask(SEQUENCE, REGIONS))
+    task = p.task
+    M = p.constraints.n_constraints
+    assert task.delta == pytest.approx(p.p_safe / (M + 3))
+    assert p.quantiles[0] == pytest.approx(norm.ppf(1 - task.delta))
+    G = np.diag([0.3, 0.5])
+    n = p.system.n_states
+    S = np.zeros((n, n))
+    S[:2, :2] = G
+    lo, hi = REGIONS["A"].lo, REGIONS["A"].hi
+    c4 = norm.ppf(1 - task.delta / 4)
+    for x in np.linspace(5.0, 12.0, 15):
+        for y in (36.0, 40.0, 44.5):
+            mean = np.zeros(n)
+            mean[:2] = x, y
+            vals = task._point_values(mean, S, np.zeros((n, n)))
+            sx, sy = np.sqrt(0.3), np.sqrt(0.5)
+            inside = (min(x - lo[0], hi[0] - x) >= c4 * sx and
+                      min(y - lo[1], hi[1] - y) >= c4 * sy)
+            assert vals[stl.Atom("A")] == inside
+    # out of D: the face of largest margin
+    for x in (14.0, 18.0, 19.5):
+        mean = np.zeros(n)
+        mean[:2] = x, 25.0
+        vals = task._point_values(mean, S, np.zeros((n, n)))
+        assert vals[stl.Atom("D", False)] == (20.0 - x >= norm.ppf(1 - task.delta) * sx)
+
+
+# --------------------------------------------------------------------------- planning
+@pytest.fixture(scope="module")
+def sequence_problem():
+    return sg.benchmarks.problem("env1").replace(task=sg.TemporalTask(SEQUENCE, REGIONS))
+
+
+@pytest.mark.parametrize("planner, mode", [("rrt", "ct"), ("rrt", "dt"), ("sst", "ct")])
+def test_planners_solve_a_sequence_with_deadlines(sequence_problem, planner, mode):
+    """A plan visits A by 15 s and B by 40 s, never in D, and lasts the 20 s the G window
+    needs; the model's check and the task re-followed from the start accept it, and its
+    nominal does what the formula asks."""
+    p = sequence_problem
+    r = sg.plan(p, planner, mode, seed=0, max_iterations=4000, time_limit=60)
+    assert r.solved
+    plan = r.plan
+    task, b = p.task, p.start
+    mdl = sg.models.model(p, mode)
+    run = mdl.follow(b.mean, b.Sigma, b.Lambda, plan.controls, task=task,
+                     progress=task.start(b.mean, b.Sigma, b.Lambda), stop_on_accept=False)
+    assert run.failure is None and task.accepting(run.progress)
+    assert plan.belief.times[-1] >= 20.0
+    pos = plan.belief.means[:, :2]
+    h = plan.belief.times[1] - plan.belief.times[0]
+    assert task.satisfied(pos[None], h)[0]
+
+
+def test_a_temporal_plan_keeps_every_chance_constraint_in_monte_carlo(sequence_problem):
+    """1000 rollouts of the true closed loop: at every fine instant the share of rollouts
+    that break the world's constraints, the control set or an atom the plan needs then (its
+    witnesses, its G window) stays within P_safe (Clopper–Pearson at the worst instant), and
+    every witness holds with at least 1 − δ. The whole formula's satisfaction over the run
+    is reported beside it; it is not what the guarantee bounds."""
+    p = sequence_problem
+    r = sg.plan(p, "rrt", "ct", seed=0, max_iterations=4000)
+    N = 1000
+    rep = sg.montecarlo.evaluate(p, r.plan, n_rollouts=N, seed=0)
+    inst = rep.instant_violation_probability
+    k = int(round(inst.max() * N))
+    assert inst.max() - (clopper_pearson_upper(k, N) - k / N) <= p.p_safe
+    assert [w[0] for w in rep.witnesses] == ["F[0,15] A", "F[0,40] B"]
+    delta = p.task.delta
+    for _, t in rep.witnesses:
+        i = int(round(t / (r.plan.system.dt / rep.fine_steps)))
+        k = int(round(rep.task_violation_probability[i] * N))
+        assert k / N - (clopper_pearson_upper(k, N) - k / N) <= delta
+    # the needed atoms are checked where the plan needs them: before 20 s (the G window)
+    # and at the witnesses, nowhere after the plan's last requirement
+    assert 0.0 <= rep.task_satisfaction_probability <= 1.0
+    assert np.all(inst >= rep.violation_probability - 1e-12)
+
+
+def test_refinement_keeps_the_task(sequence_problem):
+    p = sequence_problem
+    r = sg.plan(p, "rrt", "ct", seed=0, max_iterations=4000)
+    ref = sg.refine(p, r)
+    assert ref.cost < ref.history[0]
+    task, b = p.task, p.start
+    mdl = sg.models.model(p, "ct")
+    run = mdl.follow(b.mean, b.Sigma, b.Lambda, ref.plan.controls, task=task,
+                     progress=task.start(b.mean, b.Sigma, b.Lambda), stop_on_accept=False)
+    assert run.failure is None and task.accepting(run.progress)
+
+
+def test_a_task_round_trips_through_plain_data(sequence_problem):
+    d = sg.io.problem_to_dict(sequence_problem)
+    back = sg.io.problem_from_dict(d)
+    assert isinstance(back.task, sg.TemporalTask) and back.task.text == SEQUENCE
+    assert back.task.delta == sequence_problem.task.delta
+    np.testing.assert_array_equal(back.quantiles, sequence_problem.quantiles)
