@@ -29,6 +29,8 @@ The harness that runs planners over the suite is :mod:`symgbt.experiments`.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from . import models
@@ -42,8 +44,9 @@ from .settings import CheckSettings
 from .systems import double_integrator, single_integrator
 
 __all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
-           "detour", "two_gains", "regular_polygon",
-           "ENVIRONMENTS", "SCENES", "SYSTEMS", "ROBOT_SETTINGS", "BUILDING_HEIGHTS"]
+           "detour", "two_gains", "regular_polygon", "temporal",
+           "ENVIRONMENTS", "SCENES", "SYSTEMS", "ROBOT_SETTINGS", "BUILDING_HEIGHTS",
+           "TEMPORAL_TASKS", "TASK_REGIONS"]
 
 #: Obstacles of each environment, boxes as ``((x_lo, x_hi), (y_lo, y_hi))``.
 ENVIRONMENTS = {
@@ -387,3 +390,54 @@ def two_gains(gains=(4.0, 0.04)):
         goal=Box([33.0, 8.0], [37.0, 12.0]), bounds=Box([0.0, 0.0], [40.0, 20.0]),
         control_bounds=Box([-10.0, -10.0], [10.0, 10.0]), p_safe=0.05,
         settings=CheckSettings(gains=list(gains)))
+
+
+#: Regions of the temporal-logic tasks on env1 (workspace ``[0, 50]²``, the obstacle
+#: ``[17, 33]²``, the start at ``(5, 5)``): stations ``A`` (upper left), ``B`` (lower right,
+#: where the sample is taken), the charger ``C`` (upper right), the base ``P`` around the
+#: start, the dark corridor ``D`` right of the obstacle and the band ``W`` across the right
+#: side.
+TASK_REGIONS = {"A": ((5, 12), (35, 45)), "B": ((40, 48), (5, 12)), "C": ((38, 48), (38, 48)),
+                "P": ((2, 12), (2, 12)), "D": ((34, 40), (14, 36)), "W": ((36, 50), (20, 26))}
+
+#: The temporal-logic tasks on env1, by name: a sequence with deadlines (A within 15 s, B
+#: within 40 s, out of the dark corridor for the first 25 s), reach-and-stay (the charger
+#: within 20 s, then 5 s in it), a patrol (back at the base every 12 s for 20 s, A visited
+#: within 20 s) and "avoid the band until the sample is taken" (``U``), then the charger.
+TEMPORAL_TASKS = {
+    "sequence": "F[0,15] A & F[0,40] B & G[0,25] !D",
+    "reach_and_stay": "F[0,20] G[0,5] C",
+    "patrol": "G[0,20] F[0,12] P & F[0,20] A",
+    "until": "!W U[0,30] B & F[0,45] C",
+}
+
+
+def temporal(name, system="single_integrator", control_limit=10.0):
+    """env1 with one of the :data:`TEMPORAL_TASKS` (its regions from :data:`TASK_REGIONS`).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`TEMPORAL_TASKS`.
+    system : str
+        As for :func:`problem`.
+    control_limit : float
+        As for :func:`problem`.
+
+    Returns
+    -------
+    Problem
+    """
+    from .tasks import TemporalTask
+
+    if name not in TEMPORAL_TASKS:
+        raise ArgumentError(f"name must be one of {sorted(TEMPORAL_TASKS)}; got {name!r}.",
+                            "name")
+    text = TEMPORAL_TASKS[name]
+    regions = {k: Box([x[0], y[0]], [x[1], y[1]]) for k, (x, y) in TASK_REGIONS.items()
+               if re.search(rf"\b{k}\b", text)}
+    base = problem("env1", system=system, control_limit=control_limit)
+    if len(base.system.position) != 2:
+        raise ArgumentError(f"system must move in the plane for the temporal tasks of env1; "
+                            f"got {system!r}.", "system")
+    return base.replace(task=TemporalTask(text, regions))

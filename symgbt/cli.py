@@ -98,6 +98,10 @@ def build_parser():
                    help="refine the solutions by convex programming (sg.refine)")
     p.add_argument("--refine-allocation", choices=("fixed", "optimal"), default=None,
                    help="the refinement's risks (implies --refine)")
+    p.add_argument("--task", metavar="FORMULA", default=None,
+                   help="a temporal-logic task, e.g. 'F[0,15] A & G[0,20] !B' (with --regions)")
+    p.add_argument("--regions", metavar="FILE", default=None,
+                   help="a TOML file of the task's regions: one table each, lo/hi or H/g")
     p.add_argument("--out", default="out", help="output directory")
 
     v = sub.add_parser("validate", help="Monte Carlo on a saved plan")
@@ -229,6 +233,15 @@ def _plan(args):
         settings = benchmarks.planner_settings(args.env)
     changes = {k: v for k, v in (("risk", args.risk), ("check", args.check),
                                  ("barrier_rate", args.barrier_rate)) if v is not None}
+    if (args.task is None) != (args.regions is None):
+        raise SymgbtError("--task and --regions go together: a formula and the file of the "
+                          "regions it names.", "--task")
+    if args.task is not None:
+        from .io import load_regions
+        from .tasks import TemporalTask
+
+        changes["task"] = TemporalTask(args.task, load_regions(_input_file("--regions",
+                                                                           args.regions)))
     if changes:
         problem = problem.replace(**changes)
     # the command line overrides the file's [planner] table; the rest of it are parameters

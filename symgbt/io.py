@@ -30,9 +30,9 @@ from .systems import (
     single_integrator,
     system_from_dict,
 )
-from .tasks import task_from_dict
+from .tasks import TemporalTask, task_from_dict
 
-__all__ = ["problem_to_dict", "problem_from_dict", "load_toml"]
+__all__ = ["load_regions", "problem_to_dict", "problem_from_dict", "load_toml"]
 
 
 @shared
@@ -113,7 +113,8 @@ def problem_from_dict(data):
 
 # --------------------------------------------------------------------------- TOML
 _TOP_KEYS = {"system", "start", "obstacles", "goal", "bounds", "control_bounds",
-             "velocity_bounds", "p_safe", "settings", "planner", "sensing"}
+             "velocity_bounds", "p_safe", "settings", "planner", "sensing", "task",
+             "regions"}
 _SETTINGS = {"substeps", "risk", "check", "barrier_rate", "gain", "gains"}
 _BUILT_IN = {"single_integrator": single_integrator, "double_integrator": double_integrator,
              **ROBOTS}
@@ -150,6 +151,10 @@ def load_toml(path):
         lo = [0.0, 0.0]
         hi = [50.0, 30.0]
         R = 0.01
+        task = "F[0,15] A & G[0,20] !B"   # optional: a temporal-logic task (symgbt.stl)
+        [regions.A]                  # its regions: lo/hi or H/g
+        lo = [5.0, 35.0]
+        hi = [12.0, 45.0]
         [settings]                   # optional: substeps, risk, check, barrier_rate, gain,
                                      # gains (LQR weights or matrices, one chosen per edge)
         [planner]                    # optional: name, mode, time_limit, seed, parameters
@@ -352,6 +357,25 @@ class _Reader:
             self.fail(key if key.startswith("sensing") else f"sensing.{key}", str(exc))
         return sensing
 
+    def task(self, data):
+        """The temporal-logic task of ``task`` over the ``[regions]`` table, or None."""
+        text, regions = data.get("task"), data.get("regions")
+        if text is None:
+            if regions is not None:
+                self.fail("regions", "given without a task; add task = \"...\" (a formula "
+                                     "over them).")
+            return None
+        if not isinstance(text, str):
+            self.fail("task", f"must be a formula as a string; got {text!r} "
+                              f"({_toml_type(text)}).")
+        self.table("regions", self.need(data, "regions", ""), "one table per region")
+        polys = {name: self.polytope(f"regions.{name}", r) for name, r in regions.items()}
+        try:
+            return TemporalTask(text, polys)
+        except SymgbtError as exc:
+            key = exc.parameter or "task"
+            self.fail(key if key.startswith(("task", "regions")) else f"task.{key}", str(exc))
+
     def key_of(self, parameter):
         """The file key of a :class:`Problem` argument."""
         if parameter is not None and parameter.split("[")[0] in _SETTINGS:
@@ -394,6 +418,7 @@ class _Reader:
                                            f"({_toml_type(settings[k])}).")
         sensing = (None if data.get("sensing") is None
                    else self.sensing(data["sensing"], system))
+        task = self.task(data)
         planner = self.table("planner", data.get("planner", {}), "name, mode, time_limit, "
                              "seed and planner parameters")
         for k in ("name", "mode"):
@@ -411,7 +436,8 @@ class _Reader:
             gain = settings.pop("gain", None)
             check = CheckSettings(**settings)
             problem = Problem(system, start, obstacles, goal, bounds, ubox, p_safe,
-                              gain=gain, velocity_bounds=vel, sensing=sensing, settings=check)
+                              gain=gain, velocity_bounds=vel, sensing=sensing, settings=check,
+                              task=task)
             mode = planner.get("mode", "ct")
             try:
                 model = models.model(problem, mode)
@@ -423,6 +449,35 @@ class _Reader:
         except SymgbtError as exc:
             self.fail(self.key_of(exc.parameter), str(exc))
         return problem, dict(planner)
+
+
+def load_regions(path):
+    """Read the regions of a temporal-logic task from a TOML file: one table per region,
+    ``lo``/``hi`` (a box) or ``H``/``g`` (a polytope), named as the formula names them.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+
+    Returns
+    -------
+    dict of str to Polytope
+
+    Raises
+    ------
+    ProblemFileError
+        Naming the key that is wrong.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ProblemFileError(f"{path}: not a TOML file of regions ({exc}).") from None
+    reader = _Reader(path)
+    if not data:
+        reader.fail("regions", "the file holds no region (one table each: [A] lo, hi).")
+    return {name: reader.polytope(name, r) for name, r in data.items()}
 
 
 def _toml_type(value):

@@ -394,11 +394,10 @@ class _Tally:
             st |= hit
         acc["state"][i] += np.count_nonzero(st)
         acc["control"][i] += np.count_nonzero(ctrl_bad)
-        rows = self.needed.get(i)
-        if rows is not None:
-            p = x[:, self.position]
+        if "task" in acc:
             fail = np.zeros(len(x), dtype=bool)
-            for region, inside in rows:
+            p = x[:, self.position]
+            for region, inside in self.needed.get(i, ()):
                 within = np.all(p @ region.H.T <= region.g, axis=1)
                 fail |= ~within if inside else within
             acc["task"][i] += np.count_nonzero(fail)

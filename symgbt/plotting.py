@@ -23,6 +23,7 @@ __all__ = [
     "plot_refinement",
     "plot_montecarlo",
     "plot_violations",
+    "plot_task",
     "plot_rollouts",
     "plot_environments",
     "plot_bench",
@@ -65,8 +66,15 @@ def plot_workspace(problem, ax=None):
     arts += _sensing(problem, ax)
     for o in problem.obstacles:
         arts.append(ax.add_patch(Polygon(o.projection(), color="0.35", zorder=1)))
-    arts.append(ax.add_patch(Polygon(problem.goal.projection(), color="C2", alpha=0.35,
-                                     zorder=1, label="goal")))
+    if problem.task.final_region is not None:
+        arts.append(ax.add_patch(Polygon(problem.goal.projection(), color="C2", alpha=0.35,
+                                         zorder=1, label="goal")))
+    for k, (name, region) in enumerate(problem.task.regions.items()):
+        corners = region.projection()
+        arts.append(ax.add_patch(Polygon(corners, fill=True, color=f"C{(k + 2) % 10}",
+                                         alpha=0.25, ls="--", lw=1.2, zorder=1)))
+        arts.append(ax.annotate(name, corners.mean(axis=0), ha="center", va="center",
+                                fontsize=10, weight="bold", zorder=6))
     arts += ax.plot(*problem.start.mean[pos[:2]], "k*", ms=10, zorder=5, label="start")
     pad = 0.02 * (hi - lo)
     projected = " (projection)" if problem.bounds.dim > 2 else ""
@@ -399,6 +407,44 @@ def plot_refinement(problem, before, result, axes=None, sigma=2.0, every=5):
 
 
 @shared
+def plot_task(problem, plan, ax=None):
+    """A temporal task along a plan: for each atom, the instants where its chance constraint
+    holds on the plan's belief (light), those the plan's satisfaction needs (dark: a ``G``
+    window, a witness) and the witnesses of ``F``/``U`` (lines), against time.
+
+    {problem}
+    plan : Plan
+        A plan of it.
+    {ax_artists}
+    """
+    ax = _axes(ax, figsize=(7.0, 2.8))
+    task = problem.task
+    model, _ = models.plan_model(problem, plan)
+    signals, h = task.plan_signals(model, plan)
+    needed, witnesses, _ = task.requirements(model, plan)
+    atoms = sorted(signals, key=str)
+    arts = []
+    for row, atom in enumerate(atoms):
+        t = np.arange(len(signals[atom])) * h
+        holds = signals[atom]
+        arts.append(ax.broken_barh([(ti, h) for ti in t[holds]], (row - 0.35, 0.7),
+                                   color="C0", alpha=0.25))
+        need = [j for j, a in needed.items() if atom in a]
+        arts.append(ax.broken_barh([(j * h, h) for j in sorted(need)], (row - 0.35, 0.7),
+                                   color="C0"))
+    named = set()
+    for name, t in witnesses:              # a G F has a witness per instance: name the first
+        arts.append(ax.axvline(t, color="C3", lw=0.8, ls="--", alpha=0.6))
+        if name not in named:
+            named.add(name)
+            arts.append(ax.annotate(name, (t, len(atoms) - 0.45), fontsize=7, color="C3",
+                                    rotation=90, va="top", ha="right"))
+    ax.set(yticks=range(len(atoms)), yticklabels=[str(a) for a in atoms],
+           ylim=(-0.6, len(atoms) - 0.4), xlabel="time (s)",
+           title=f"{task.text}  (light: holds with 1 − δ, dark: needed)")
+    return arts
+
+
 def plot_violations(report, ax=None):
     """``p̂(t)`` of a Monte-Carlo report, by kind and in total, against ``P_safe``.
 

@@ -37,7 +37,8 @@ from .errors import ArgumentError, ArgumentTypeError
 from .geometry import Polytope
 
 __all__ = ["Formula", "Atom", "And", "Or", "Eventually", "Always", "Until", "TRUE", "FALSE",
-           "parse", "satisfied", "progress", "atoms", "horizon", "STLSyntaxError"]
+           "parse", "satisfied", "progress", "atoms", "horizon", "pending_targets",
+           "STLSyntaxError"]
 
 #: Times closer than this are equal (windows shift by the grid step at every instant).
 _EPS = 1e-9
@@ -573,23 +574,37 @@ def progress(formula, values, h):
 
 
 def pending_targets(formula):
-    """The regions the formula still asks to reach, soonest window first (positive atoms
-    under ``F`` or the right of ``U``, and ``G`` windows of positive atoms)."""
+    """The regions the formula still asks to reach, the soonest deadline first: the positive
+    atoms under ``F`` (deadline its window's end) or on the right of ``U``, inside ``G``
+    windows from their start (the first obligation ``G[a,b] F[c,d]`` asks for is due at
+    ``a + d``), and positive atoms of a ``G`` window (due when it opens).
+
+    Parameters
+    ----------
+    formula : Formula
+        What must still hold.
+
+    Returns
+    -------
+    list of str
+    """
     out = []
 
-    def walk(f, key):
+    def walk(f, offset, due):
         if isinstance(f, Atom):
             if f.inside:
-                out.append((key, f.name))
+                out.append((offset if due is None else due, f.name))
         elif isinstance(f, And | Or):
             for g in f.args:
-                walk(g, key)
-        elif isinstance(f, Eventually | Always):
-            walk(f.arg, key + f.a)
+                walk(g, offset, due)
+        elif isinstance(f, Eventually):
+            walk(f.arg, offset + f.a, offset + f.b if due is None else due)
+        elif isinstance(f, Always):
+            walk(f.arg, offset + f.a, due)
         elif isinstance(f, Until):
-            walk(f.right, key + f.a)
+            walk(f.right, offset + f.a, offset + f.b if due is None else due)
 
-    walk(formula, 0.0)
+    walk(formula, 0.0, None)
     seen, names = set(), []
     for _, name in sorted(out):
         if name not in seen:

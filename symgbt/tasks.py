@@ -49,6 +49,8 @@ class Task(ABC):
     n_constraints = 0
     #: The region every plan ends in (the goal test's), or None.
     final_region = None
+    #: The task's own regions by name (figures draw them).
+    regions = {}
 
     def bind(self, problem):
         """The task for ``problem`` (its workspace coordinates, risks and grid); this one by
@@ -662,6 +664,7 @@ class TemporalTask(Task):
             return None
 
         found = need(self.formula, 0)
+        witnesses = list(dict.fromkeys(witnesses))        # a G's instances share witnesses
         needed = {}
         for atom, t in found or ():
             needed.setdefault(t, set()).add(atom)

@@ -211,3 +211,25 @@ def test_a_task_round_trips_through_plain_data(sequence_problem):
     assert isinstance(back.task, sg.TemporalTask) and back.task.text == SEQUENCE
     assert back.task.delta == sequence_problem.task.delta
     np.testing.assert_array_equal(back.quantiles, sequence_problem.quantiles)
+
+
+@pytest.mark.parametrize("mode", ["ct", "dt"])
+def test_a_nonlinear_robot_plans_a_temporal_task(mode):
+    """The unicycle keeps out of the band W until it has taken the sample in B, then reaches
+    the charger C: its plan is accepted by its own model re-followed with the task, its
+    nominal does what the formula asks, and the atoms it needs hold on its linearised
+    belief at every instant they are needed."""
+    p = sg.benchmarks.temporal("until", system="unicycle")
+    r = sg.plan(p, "rrt", mode, seed=0, max_iterations=4000, time_limit=120)
+    assert r.solved
+    task, b = p.task, p.start
+    mdl = sg.models.model(p, mode)
+    run = mdl.follow(b.mean, b.Sigma, b.Lambda, r.plan.controls, task=task,
+                     progress=task.start(b.mean, b.Sigma, b.Lambda), stop_on_accept=False)
+    assert run.failure is None and task.accepting(run.progress)
+    signals, h = task.plan_signals(mdl, r.plan)
+    needed, witnesses, _ = task.requirements(mdl, r.plan)
+    assert [w for w, _ in witnesses] == ["(!W U[0,30] B)", "F[0,45] C"]
+    assert all(signals[a][j] for j, atoms in needed.items() for a in atoms)
+    dense = mdl.dense_means(r.plan)[:, :2]
+    assert task.satisfied(dense[None], p.system.dt / r.plan.substeps)[0]

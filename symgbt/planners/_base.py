@@ -66,7 +66,7 @@ class _Stream:
         if self.n_gains > 1:     # drawn only when there is a choice: fixed-gain streams unchanged
             self.gains = r.integers(0, self.n_gains, _BLOCK)
         if self.focus:           # likewise for a task with progress of its own
-            self.pick = r.random(_BLOCK)
+            self.pick = r.random((_BLOCK, 2))
         self.i = 0
 
 
@@ -74,6 +74,11 @@ class _Stream:
 #: at a time (:meth:`_Search.focus`), and within those the share on the groups that have
 #: come furthest.
 FOCUS_SHARE, FURTHEST_SHARE = 0.5, 0.7
+#: The share of focused samples that extend a group's latest nodes only, and the share of
+#: its nodes that are the latest.
+LATEST_SHARE = 0.3
+#: The goal bias of a focused sample (toward its group's target), at least.
+FOCUS_BIAS = 0.3
 
 
 class _Search:
@@ -183,16 +188,19 @@ class _Search:
                                           self._target_box(self.task.target(progress)))
         return g
 
-    def focus(self, r):
+    def focus(self, r, r_time):
         """Grow the search from one group of nodes of a task with progress of its own (the
         nodes whose task asks the same of them next, :meth:`Task.group`): with probability
         :data:`FURTHEST_SHARE` one of the groups that have come furthest (the lowest
         :meth:`Task.rank`), else any; ``r`` uniform in ``[0, 1)`` picks it. The sample's
-        goal bias aims at that group's target and only its nodes are extended.
+        goal bias aims at that group's target and only its nodes are extended; with
+        probability :data:`LATEST_SHARE` (``r_time``) only its latest nodes (the last
+        :data:`LATEST_SHARE` of its times), so that a task with long windows grows on in
+        time too.
 
         Parameters
         ----------
-        r : float
+        r, r_time : float
             Uniform in ``[0, 1)``.
 
         Returns
@@ -214,6 +222,9 @@ class _Search:
             key = keys[int((r - FURTHEST_SHARE) / (1 - FURTHEST_SHARE) * len(keys))][0]
         member = np.array([g[0] == key for g in info])
         self.mask = live & member[inv]
+        if r_time < LATEST_SHARE:
+            depth = tree.depth[:n]
+            self.mask &= depth >= np.quantile(depth[self.mask], 1.0 - LATEST_SHARE)
         return next(g[2] for g in info if g[0] == key)
 
     def note_closest(self, i):
@@ -369,9 +380,11 @@ class TreePlanner:
         u = st.unit[i]
         box = (search.glo, search.gspan, search.goal_H, search.goal_g)
         search.mask = None
-        if st.focus and st.pick[i] < FOCUS_SHARE:
-            box = search.focus(st.pick[i] / FOCUS_SHARE)
-        if st.bias[i] < self.goal_bias:
+        bias = self.goal_bias
+        if st.focus and st.pick[i, 0] < FOCUS_SHARE:
+            box = search.focus(st.pick[i, 0] / FOCUS_SHARE, st.pick[i, 1])
+            bias = max(bias, FOCUS_BIAS)
+        if st.bias[i] < bias:
             d = search.d
             glo, gspan, H, h = box
             key = search.lo + u * search.span

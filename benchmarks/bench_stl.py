@@ -1,0 +1,96 @@
+"""Temporal-logic tasks on env1: time to the first solution, and what Monte Carlo measures.
+
+1. **Search**: for each task of :data:`symgbt.benchmarks.TEMPORAL_TASKS` (single integrator),
+   CT-RRT and CT-SST to their first solution, ``--seeds`` seeds, ``--time`` s each: the
+   median and the share solved.
+2. **Monte Carlo** (``--rollouts`` rollouts of one CT-RRT and one DT-RRT plan per task, seed
+   0): the largest share of rollouts that break, at one instant, the world's constraints or
+   an atom the plan needs then (what the per-instant guarantee bounds by ``P_safe``; with
+   its Clopper–Pearson upper bound), the worst witness's failure against ``δ``, and the
+   whole formula's satisfaction over the run (which the guarantee does not bound). The DT
+   plans are checked at the measurement times only: the contrast shows what happens between
+   them.
+
+Prints the tables and writes ``benchmarks/results/bench_stl.json``.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_stl.py [--seeds 20] [--time 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+import symgbt as sg
+from symgbt.experiments import machine
+from symgbt.montecarlo import clopper_pearson_upper
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def search(name, planner, seeds, limit):
+    p = sg.benchmarks.temporal(name)
+    out = []
+    for seed in range(seeds):
+        r = sg.plan(p, planner, "ct", seed=seed, time_limit=limit,
+                    stop=sg.planners.FirstSolution())
+        out.append(r.stats.get("time_to_first_solution") if r.solved else None)
+    return out
+
+
+def monte_carlo(name, mode, rollouts):
+    p = sg.benchmarks.temporal(name)
+    r = sg.plan(p, "rrt", mode, seed=0, max_iterations=20000, time_limit=60)
+    if not r.solved:
+        return None
+    rep = sg.montecarlo.evaluate(p, r.plan, n_rollouts=rollouts, seed=0)
+    inst = rep.instant_violation_probability
+    i = int(np.argmax(inst))
+    k = int(round(inst[i] * rollouts))
+    step = p.system.dt / rep.fine_steps
+    worst = max((rep.task_violation_probability[int(round(t / step))]
+                 for _, t in rep.witnesses), default=0.0)
+    return {"instant_max": float(inst[i]), "instant_time": float(rep.times[i]),
+            "instant_upper": float(clopper_pearson_upper(k, rollouts)),
+            "p_safe": p.p_safe, "delta": p.task.delta, "witness_worst": float(worst),
+            "witnesses": rep.witnesses, "satisfaction": rep.task_satisfaction_probability,
+            "world_max": rep.max_violation_probability, "cost": r.cost}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--time", type=float, default=10.0)
+    ap.add_argument("--rollouts", type=int, default=1000)
+    args = ap.parse_args()
+    rows = {"search": {}, "montecarlo": {}}
+    print(f"{'task':15} {'planner':7} {'median s':>9} {'solved':>7}")
+    for name in sg.benchmarks.TEMPORAL_TASKS:
+        for planner in ("rrt", "sst"):
+            t = search(name, planner, args.seeds, args.time)
+            rows["search"][f"{name}/{planner}"] = t
+            ok = [x for x in t if x is not None]
+            med = float(np.median([x if x is not None else np.inf for x in t]))
+            print(f"{name:15} {planner:7} {med:>9.3f} {len(ok)}/{len(t):<5}")
+    print(f"\n{'task':15} {'mode':4} {'max p̂(t)':>10} {'upper':>7} {'P_safe':>7} "
+          f"{'witness':>8} {'δ':>7} {'formula':>8}")
+    for name in sg.benchmarks.TEMPORAL_TASKS:
+        for mode in ("ct", "dt"):
+            m = monte_carlo(name, mode, args.rollouts)
+            rows["montecarlo"][f"{name}/{mode}"] = m
+            if m is None:
+                print(f"{name:15} {mode:4} unsolved")
+                continue
+            print(f"{name:15} {mode:4} {m['instant_max']:>10.4f} {m['instant_upper']:>7.4f} "
+                  f"{m['p_safe']:>7.3f} {m['witness_worst']:>8.4f} {m['delta']:>7.4f} "
+                  f"{m['satisfaction']:>8.3f}")
+    out = ROOT / "benchmarks" / "results" / "bench_stl.json"
+    out.write_text(json.dumps({"machine": machine(), "args": vars(args), **rows}, indent=1))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
