@@ -10,6 +10,9 @@
    whole formula's satisfaction over the run (which the guarantee does not bound). The DT
    plans are checked at the measurement times only: the contrast shows what happens between
    them.
+3. **CT against DT between measurements**: "reach B within 20 s, never in the strip S" with
+   S a 2-wide strip across the way (``--contrast`` seeds, CT-RRT and DT-RRT): the share of
+   plans whose largest per-instant violation exceeds ``P_safe``.
 
 Prints the tables and writes ``benchmarks/results/bench_stl.json``.
 
@@ -60,13 +63,31 @@ def monte_carlo(name, mode, rollouts):
             "world_max": rep.max_violation_probability, "cost": r.cost}
 
 
+CONTRAST_PROBLEM = sg.benchmarks.problem("env1").replace(task=sg.TemporalTask(
+    "F[0,20] B & G[0,20] !S", {"S": sg.Box([24, 0], [26, 12]), "B": sg.Box([40, 5], [48, 12])}))
+
+
+def contrast(mode, seeds, rollouts):
+    out = []
+    for seed in range(seeds):
+        r = sg.plan(CONTRAST_PROBLEM, "rrt", mode, seed=seed, max_iterations=20000,
+                    time_limit=30)
+        if not r.solved:
+            out.append(None)
+            continue
+        rep = sg.montecarlo.evaluate(CONTRAST_PROBLEM, r.plan, n_rollouts=rollouts, seed=0)
+        out.append(float(rep.instant_violation_probability.max()))
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--time", type=float, default=10.0)
     ap.add_argument("--rollouts", type=int, default=1000)
+    ap.add_argument("--contrast", type=int, default=10)
     args = ap.parse_args()
-    rows = {"search": {}, "montecarlo": {}}
+    rows = {"search": {}, "montecarlo": {}, "contrast": {}}
     print(f"{'task':15} {'planner':7} {'median s':>9} {'solved':>7}")
     for name in sg.benchmarks.TEMPORAL_TASKS:
         for planner in ("rrt", "sst"):
@@ -87,6 +108,13 @@ def main():
             print(f"{name:15} {mode:4} {m['instant_max']:>10.4f} {m['instant_upper']:>7.4f} "
                   f"{m['p_safe']:>7.3f} {m['witness_worst']:>8.4f} {m['delta']:>7.4f} "
                   f"{m['satisfaction']:>8.3f}")
+    print(f"\n{'mode':4} {'plans':>5} {'max p̂(t) > P_safe':>19}  max p̂(t) per seed")
+    for mode in ("ct", "dt"):
+        got = contrast(mode, args.contrast, args.rollouts)
+        rows["contrast"][mode] = got
+        done = [g for g in got if g is not None]
+        bad = sum(g > CONTRAST_PROBLEM.p_safe for g in done)
+        print(f"{mode:4} {len(done):>5} {bad:>19}  {[round(g, 3) for g in done]}")
     out = ROOT / "benchmarks" / "results" / "bench_stl.json"
     out.write_text(json.dumps({"machine": machine(), "args": vars(args), **rows}, indent=1))
     print(f"wrote {out}")

@@ -233,3 +233,73 @@ def test_a_nonlinear_robot_plans_a_temporal_task(mode):
     assert all(signals[a][j] for j, atoms in needed.items() for a in atoms)
     dense = mdl.dense_means(r.plan)[:, :2]
     assert task.satisfied(dense[None], p.system.dt / r.plan.substeps)[0]
+
+
+# --------------------------------------------------------------------------- files, command
+EXAMPLE = sg.benchmarks.__file__.replace("symgbt/benchmarks.py", "examples/problems/"
+                                                                  "inspection.toml")
+
+
+def _with(tmp_path, old, new):
+    text = open(EXAMPLE).read()
+    assert old in text
+    f = tmp_path / "task.toml"
+    f.write_text(text.replace(old, new))
+    return f
+
+
+def test_a_problem_file_takes_a_task_over_its_regions():
+    p, _ = sg.io.load_toml(EXAMPLE)
+    assert isinstance(p.task, sg.TemporalTask) and p.task.text == SEQUENCE.replace("20", "25")
+    assert sorted(p.task.regions) == ["A", "B", "D"]
+
+
+@pytest.mark.parametrize("old, new, key, match", [
+    ('task = "F[0,15] A', 'task = 3\n#', "task", "must be a formula as a string"),
+    ('task = "F[0,15] A', 'task = "F[0,15] X', "task", "'X' names no region"),
+    ('task = "F[0,15] A', 'task = "F[0,15 A', "task", "at position 4: expected a time"),
+    ("[regions.A]\nlo = [5.0, 35.0]", "[regions.A]\nlo = [5.0, true]", "regions.A.lo",
+     "must be a number"),
+    ('task = "F[0,15] A & F[0,40] B & G[0,25] !D"', "", "regions", "given without a task"),
+])
+def test_problem_file_task_errors_name_their_key(tmp_path, old, new, key, match):
+    with pytest.raises(sg.errors.ProblemFileError, match=match) as exc:
+        sg.io.load_toml(_with(tmp_path, old, new))
+    assert exc.value.parameter == key
+
+
+def test_the_command_line_plans_a_task_and_refuses_half_of_one(tmp_path, capsys,
+                                                               monkeypatch):
+    from symgbt.cli import main
+
+    regions = tmp_path / "regions.toml"
+    regions.write_text("".join(f"[{k}]\nlo = {list(map(float, r.lo))}\nhi = "
+                               f"{list(map(float, r.hi))}\n" for k, r in REGIONS.items()))
+    monkeypatch.chdir(tmp_path)
+    assert main(["plan", "--env", "env1", "--task", SEQUENCE, "--regions", str(regions),
+                 "--max-iterations", "4000", "--out", "o"]) == 0
+    res = sg.PlanResult.load(tmp_path / "o" / "plan.json")
+    assert res.solved and isinstance(res.problem.task, sg.TemporalTask)
+    assert (tmp_path / "o" / "plan.png").stat().st_size > 10000
+    capsys.readouterr()
+    assert main(["plan", "--env", "env1", "--task", SEQUENCE, "--out", "o"]) == 2
+    assert "--task and --regions go together" in capsys.readouterr().err
+
+
+def test_dt_plans_miss_a_task_between_measurements_ct_plans_do_not():
+    """A 2-wide strip S across the way to B: the DT plan of seed 2 jumps it between two
+    measurement times (its atoms are checked there only) and the rollouts are inside S at
+    that instant; the CT plan of the same seed keeps every instant within P_safe."""
+    p = sg.benchmarks.problem("env1").replace(task=sg.TemporalTask(
+        "F[0,20] B & G[0,20] !S", {"S": sg.Box([24, 0], [26, 12]),
+                                   "B": sg.Box([40, 5], [48, 12])}))
+    N = 500
+    worst = {}
+    for mode in ("ct", "dt"):
+        r = sg.plan(p, "rrt", mode, seed=2, max_iterations=20000, time_limit=120)
+        assert r.solved
+        rep = sg.montecarlo.evaluate(p, r.plan, n_rollouts=N, seed=0)
+        k = int(round(rep.instant_violation_probability.max() * N))
+        worst[mode] = (k / N - (clopper_pearson_upper(k, N) - k / N), clopper_pearson_upper(k, N))
+    assert worst["ct"][0] <= p.p_safe
+    assert worst["dt"][0] > p.p_safe
