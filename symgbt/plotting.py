@@ -445,6 +445,7 @@ def plot_task(problem, plan, ax=None):
     return arts
 
 
+@shared
 def plot_violations(report, ax=None):
     """``p̂(t)`` of a Monte-Carlo report, by kind and in total, against ``P_safe``.
 

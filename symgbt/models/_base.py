@@ -302,10 +302,11 @@ class BeliefModel(ABC):
 
     @property
     def rejection_kinds(self):
-        """The kinds a check can fail by: the constraints' and, for a model that designs its
-        gains, ``"no_gain"``."""
+        """The kinds a check can fail by: the constraints', ``"no_gain"`` for a model that
+        designs its gains, and ``"task"`` for a task with constraints of its own."""
         kinds = list(dict.fromkeys(self.kinds))
-        return kinds + (["no_gain"] if self.can("designs_gains") else []) + ["task"]
+        return kinds + (["no_gain"] if self.can("designs_gains") else []) + (
+            ["task"] if self.problem.task.dense else [])
 
     # ---------------------------------------------------------------- feasibility
     @abstractmethod
