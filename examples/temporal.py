@@ -2,7 +2,7 @@
 
 Each task of :data:`symgbt.benchmarks.TEMPORAL_TASKS` (a sequence with deadlines,
 reach-and-stay, a patrol, avoid-until) is planned by CT-RRT with the single integrator; 1000
-rollouts of the true closed loop (``SYMGBT_QUICK=1`` or ``--quick``: 200) measure, at every
+rollouts of the true closed loop (``SYMGBT_QUICK=1`` or ``--quick``: 100) measure, at every
 instant, the share that breaks the world's constraints or an atom the plan needs then (what
 the plan bounds by ``P_safe``), and the whole formula's satisfaction over the run (what it
 does not bound). Writes ``temporal.png``: each plan among its regions, and its atoms against
@@ -38,7 +38,7 @@ for k, name in enumerate(names):
     result = sg.plan(problem, "rrt", "ct", seed=0, max_iterations=20000)
     print(f"{name}: {problem.task.text}: {result.status.value}, cost {result.cost:.1f}, "
           f"{result.stats['time_to_first_solution']:.2f} s")
-    report = sg.montecarlo.evaluate(problem, result.plan, n_rollouts=200 if quick else 1000,
+    report = sg.montecarlo.evaluate(problem, result.plan, n_rollouts=100 if quick else 1000,
                                     seed=0)
     print(f"  max over instants of P(break a constraint the plan needs then) = "
           f"{report.instant_violation_probability.max():.3f} (P_safe = {problem.p_safe}); "

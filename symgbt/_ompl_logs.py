@@ -155,7 +155,11 @@ def _ompl_block(env, mode, planner, rows):
         for r in rows:
             hist = r.get("cost_history") or []
             samples = []
-            for t in grid[grid <= r["elapsed"] + 1e-12]:
+            times = grid[grid <= r["elapsed"] + 1e-12]
+            if not len(times) or times[-1] < r["elapsed"]:
+                # the run's own end, so its last improvement is in its last sample
+                times = np.append(times, r["elapsed"])
+            for t in times:
                 best = min((c for e, _, c in hist if e <= t), default=math.inf)
                 samples.append(f"{_ompl_value(float(t))},{_ompl_value(float(best))},;")
             lines.append("".join(samples))

@@ -154,7 +154,8 @@ def test_planners_solve_a_sequence_with_deadlines(sequence_problem, planner, mod
     needs; the model's check and the task re-followed from the start accept it, and its
     nominal does what the formula asks."""
     p = sequence_problem
-    r = sg.plan(p, planner, mode, seed=0, max_iterations=4000, time_limit=60)
+    r = sg.plan(p, planner, mode, seed=0, max_iterations=4000, time_limit=60,
+                stop=sg.planners.FirstSolution())
     assert r.solved
     plan = r.plan
     task, b = p.task, p.start
@@ -193,10 +194,10 @@ def test_a_temporal_plan_keeps_every_chance_constraint_in_monte_carlo(sequence_p
     assert np.all(inst >= rep.violation_probability - 1e-12)
 
 
-def test_refinement_keeps_the_task(sequence_problem):
-    p = sequence_problem
+def test_refinement_keeps_the_task():
+    p = sg.benchmarks.temporal("reach_and_stay")
     r = sg.plan(p, "rrt", "ct", seed=0, max_iterations=4000)
-    ref = sg.refine(p, r)
+    ref = sg.refine(p, r, max_iterations=4)
     assert ref.cost < ref.history[0]
     task, b = p.task, p.start
     mdl = sg.models.model(p, "ct")

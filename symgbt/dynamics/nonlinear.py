@@ -24,7 +24,8 @@ from ._common import (
 )
 
 __all__ = ["NonlinearBeliefDynamics", "DiscreteNonlinearDynamics", "discrete_step",
-           "discrete_function", "linearised_step", "nominal_sensitivities", "INTERNAL_STEPS"]
+           "discrete_function", "linearised_step", "nominal_sensitivities", "belief_rates",
+           "INTERNAL_STEPS"]
 
 
 # --------------------------------------------------------------------------- linearised
@@ -81,11 +82,45 @@ _STEPS = {}
 
 
 def _step_function(system):
-    """The grid step of a system's linearised belief, built once per expression."""
+    """The grid step of a system's linearised belief and its right-hand side, built once per
+    expression."""
     key = (system.signature, system.n_states, system.n_controls)
     if key not in _STEPS:
-        _STEPS[key] = linearised_step(system, INTERNAL_STEPS)[0]
-    return _STEPS[key]
+        _STEPS[key] = linearised_step(system, INTERNAL_STEPS)
+    return _STEPS[key][0]
+
+
+def belief_rates(system, means, Sigma, Lambda, u, K):
+    """``(ẋ̄, Σ̇, Λ̇)`` of the linearised belief at a batch of points (the right-hand side of
+    :func:`linearised_step`, one call for all of them).
+
+    Parameters
+    ----------
+    system : NonlinearSystem
+        The system.
+    means : ndarray, shape (N, n)
+        Means.
+    Sigma, Lambda : ndarray, shape (N, n, n)
+        Covariances.
+    u : ndarray, shape (m,)
+        The nominal control.
+    K : ndarray, shape (m, n)
+        The interval's gain.
+
+    Returns
+    -------
+    xdot : ndarray, shape (N, n)
+    Sigma_dot, Lambda_dot : ndarray, shape (N, n, n)
+    """
+    _step_function(system)
+    rhs = _STEPS[(system.signature, system.n_states, system.n_controls)][1]
+    N, n = means.shape
+    Y = np.concatenate([means, Sigma.transpose(0, 2, 1).reshape(N, -1),
+                        Lambda.transpose(0, 2, 1).reshape(N, -1)], axis=1)
+    out = np.array(rhs.map(N)(Y.T, u, K, system.process_noise), dtype=float).T
+    Sd = out[:, n:n + n * n].reshape(N, n, n).transpose(0, 2, 1)
+    Ld = out[:, n + n * n:].reshape(N, n, n).transpose(0, 2, 1)
+    return out[:, :n], Sd, Ld
 
 
 _SENSITIVITIES = {}

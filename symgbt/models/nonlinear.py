@@ -46,7 +46,7 @@ from ..dynamics import (
     SYSTEM_NOISE,
     DiscreteNonlinearDynamics,
     NonlinearBeliefDynamics,
-    belief_rhs,
+    belief_rates,
     discrete_function,
     kalman_update,
     nominal_sensitivities,
@@ -526,21 +526,9 @@ class ContinuousNonlinear(_LinearisedModel):
                                               self.substeps, None)
         if self.settings.check == "dense":
             return IntervalGrid(self.taus, X, None, Sg + Lg, None, None)
-        _, _, _, F, A, B = (np.array(q, dtype=float)
-                            for q in nominal_sensitivities(self.system, self.substeps)(mean, u))
-        n, m, G = len(mean), len(u), len(X)
-        A = A.reshape(n, G, n).transpose(1, 0, 2)
-        B = B.reshape(n, G, m).transpose(1, 0, 2)
-        rates = self._covariance_rates(A, B, K, mean, Sg, Lg, u)
-        return IntervalGrid(self.taus, X, F.T, Sg + Lg, rates[:, 0] + rates[:, 1],
+        Xd, Sd, Ld = belief_rates(self.system, X, Sg, Lg, u, K)
+        return IntervalGrid(self.taus, X, Xd, Sg + Lg, Sd + Ld,
                             float(self.settings.rate(self.system.dt)))
-
-    def _covariance_rates(self, A, B, K, x, Sg, Lg, u):
-        """``(Σ̇, Λ̇)`` at every grid point, (G, 2, n, n)."""
-        D = self.system.process_noise
-        return np.array([[np.asarray(q, dtype=float)
-                          for q in belief_rhs(a, b, D, K, x, Sj, Lj, u)[1:]]
-                         for a, b, Sj, Lj in zip(A, B, Sg, Lg)])
 
     def _held(self, i, x, S, L, u, gain, R, A, B, rated):
         """The covariances of interval ``i`` at the linearisation point: the grid's (before
@@ -551,13 +539,13 @@ class ContinuousNonlinear(_LinearisedModel):
             raise ArgumentError(f"controls must keep the linearisation stabilisable at the "
                                 f"start of every interval; no LQR gain stabilises interval "
                                 f"{i}.", "controls")
-        _, Sg, Lg, post = self.dynamics.interval(GaussianBelief(x, S, L), u, K,
+        X, Sg, Lg, post = self.dynamics.interval(GaussianBelief(x, S, L), u, K,
                                                  self.substeps, R)
         cov = dict(Gamma=Sg + Lg, control_cov=K @ Lg @ K.T)
         if rated:
-            Sd = self._covariance_rates(A, B, K, x, Sg, Lg, u)
-            cov["Gamma_rate"] = Sd[:, 0] + Sd[:, 1]
-            cov["control_rate"] = K @ Sd[:, 1] @ K.T
+            _, Sd, Ld = belief_rates(self.system, X, Sg, Lg, u, K)
+            cov["Gamma_rate"] = Sd + Ld
+            cov["control_rate"] = K @ Ld @ K.T
         return dict(points=self._check_points(), covariances=cov,
                     next=(post.Sigma, post.Lambda))
 
