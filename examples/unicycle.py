@@ -6,7 +6,7 @@ with the robot's own EKF and compares the empirical spread with the predicted on
 plan (the guarantee is for the linearised belief; the rollouts measure how far). The
 fixed-wing ``(x, y, z, ψ)`` (:func:`symgbt.fixed_wing`) flies env4's blocks as buildings of
 different heights. Writes ``unicycle_env6.png`` and ``fixed_wing_env4.png``.
-``SYMGBT_QUICK=1`` uses fewer rollouts.
+``SYMGBT_QUICK=1`` uses fewer rollouts and env1 (one obstacle) for both robots.
 """
 
 # %%
@@ -31,9 +31,10 @@ quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
 out = Path(args.out)
 out.mkdir(parents=True, exist_ok=True)
 rollouts = 200 if quick else 2000
+env2d, env3d = ("env1", "env1") if quick else ("env6", "env4")
 
 # %% The unicycle through the narrow passage
-problem = sg.benchmarks.problem("env6", system="unicycle")
+problem = sg.benchmarks.problem(env2d, system="unicycle")
 result = sg.plan(problem, planner="rrt", mode="ct", seed=0, time_limit=60)
 print(result)
 plan = result.plan
@@ -48,7 +49,7 @@ fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(17, 5.6))
 plotting.plot_rollouts(report, problem, ax=a1)
 plotting.plot_plan(plan, ax=a1, at="measurements", color="k", label="plan (2σ of Γ)")
 a1.legend(loc="upper left", fontsize=8)
-a1.set_title(f"CT-RRT, unicycle, env6: {len(report.samples)} rollouts of the true SDE")
+a1.set_title(f"CT-RRT, unicycle, {env2d}: {len(report.samples)} rollouts of the true SDE")
 t = report.grid_times
 pos = list(problem.system.position)
 for i, name in ((0, "x"), (1, "y")):
@@ -64,7 +65,7 @@ fig.savefig(out / "unicycle_env6.png", dpi=110)
 plt.close(fig)
 
 # %% The fixed-wing among buildings (env4 in 3-D)
-problem3 = sg.benchmarks.problem("env4", system="fixed_wing")
+problem3 = sg.benchmarks.problem(env3d, system="fixed_wing")
 result3 = sg.plan(problem3, planner="rrt", mode="ct", seed=0, time_limit=60)
 print(result3)
 report3 = sg.montecarlo.evaluate(problem3, result3.plan, n_rollouts=rollouts // 2, seed=0)
@@ -73,7 +74,7 @@ fig = plt.figure(figsize=(13, 6))
 ax = fig.add_subplot(1, 2, 1, projection="3d")
 plotting.plot_scene_3d(problem3, result3.plan, report3, ax=ax)
 ax.view_init(elev=28, azim=-60)
-ax.set_title("CT-RRT, fixed-wing, env4 as buildings")
+ax.set_title(f"CT-RRT, fixed-wing, {env3d} as buildings")
 ax2 = fig.add_subplot(1, 2, 2)
 plotting.plot_workspace(problem3, ax=ax2)
 plotting.plot_plan(result3.plan, ax=ax2, at="measurements")
