@@ -75,6 +75,9 @@ t0 : float
 schedule : Schedule, optional
     The measurement covariance at each of ``t_1 .. t_k`` (None entries: no
     measurement); the system's ``R`` at every one by default.""",
+    "toml_file": _PARAMETERS + """\
+path : str or Path
+    The file.""",
     "from_dict": _PARAMETERS + """\
 data : dict
     What the matching ``to_dict`` produced.""",

@@ -120,6 +120,7 @@ _BUILT_IN = {"single_integrator": single_integrator, "double_integrator": double
              **ROBOTS}
 
 
+@shared
 def load_toml(path):
     """Read a problem (and optional planner settings) from a TOML file.
 
@@ -163,10 +164,7 @@ def load_toml(path):
     (``"ct"`` by default), so that a goal too small for its spread or control bounds its
     feedback cannot keep are reported with their key.
 
-    Parameters
-    ----------
-    path : str or Path
-        The file.
+    {toml_file}
 
     Returns
     -------
@@ -180,14 +178,17 @@ def load_toml(path):
         Naming the key that is missing or wrong (also as its ``parameter``).
     """
     path = Path(path)
+    return _Reader(path).read(_read_toml(path))
+
+
+def _read_toml(path):
+    """The tables of a TOML file, or a :class:`ProblemFileError` saying why not."""
     try:
-        data = tomllib.loads(path.read_text())
+        return tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ProblemFileError(f"{path}: not valid TOML ({exc}).") from None
     except UnicodeDecodeError as exc:
         raise ProblemFileError(f"{path}: not a text file ({exc}).") from None
-    reader = _Reader(path)
-    return reader.read(data)
 
 
 class _Reader:
@@ -451,14 +452,12 @@ class _Reader:
         return problem, dict(planner)
 
 
+@shared
 def load_regions(path):
     """Read the regions of a temporal-logic task from a TOML file: one table per region,
     ``lo``/``hi`` (a box) or ``H``/``g`` (a polytope), named as the formula names them.
 
-    Parameters
-    ----------
-    path : str or Path
-        The file.
+    {toml_file}
 
     Returns
     -------
@@ -470,10 +469,7 @@ def load_regions(path):
         Naming the key that is wrong.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ProblemFileError(f"{path}: not a TOML file of regions ({exc}).") from None
+    data = _read_toml(path)
     reader = _Reader(path)
     if not data:
         reader.fail("regions", "the file holds no region (one table each: [A] lo, hi).")

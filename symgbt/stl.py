@@ -125,8 +125,19 @@ class Or(Formula):
 
 
 @dataclass(frozen=True)
-class Eventually(Formula):
-    """``F[a,b] arg``: ``arg`` at some instant of ``[a, b]``.
+class _Windowed(Formula):
+    """An operator over one operand and a window ``[a, b]`` (seconds from now)."""
+
+    a: float
+    b: float
+    arg: Formula
+    _op = ""
+
+    def __str__(self):
+        return f"{self._op}[{_t(self.a)},{_t(self.b)}] {self.arg}"
+
+
+_WINDOW_DOC = """
 
     Parameters
     ----------
@@ -136,32 +147,15 @@ class Eventually(Formula):
         The operand.
     """
 
-    a: float
-    b: float
-    arg: Formula
 
-    def __str__(self):
-        return f"F[{_t(self.a)},{_t(self.b)}] {self.arg}"
+class Eventually(_Windowed):
+    __doc__ = "``F[a,b] arg``: ``arg`` at some instant of ``[a, b]``." + _WINDOW_DOC
+    _op = "F"
 
 
-@dataclass(frozen=True)
-class Always(Formula):
-    """``G[a,b] arg``: ``arg`` at every instant of ``[a, b]``.
-
-    Parameters
-    ----------
-    a, b : float
-        The window, seconds from now.
-    arg : Formula
-        The operand.
-    """
-
-    a: float
-    b: float
-    arg: Formula
-
-    def __str__(self):
-        return f"G[{_t(self.a)},{_t(self.b)}] {self.arg}"
+class Always(_Windowed):
+    __doc__ = "``G[a,b] arg``: ``arg`` at every instant of ``[a, b]``." + _WINDOW_DOC
+    _op = "G"
 
 
 @dataclass(frozen=True)

@@ -615,6 +615,15 @@ class TemporalTask(Task):
         J = len(next(iter(signals.values())))
         witnesses = []
 
+        def every(reqs):
+            """The requirements of every operand, None when one cannot hold."""
+            out = []
+            for r in reqs:
+                if r is None:
+                    return None
+                out += r
+            return out
+
         def need(f, t):
             if t >= J:
                 return None
@@ -625,24 +634,12 @@ class TemporalTask(Task):
             if f == stl.FALSE:
                 return None
             if isinstance(f, stl.And):
-                out = []
-                for g in f.args:
-                    r = need(g, t)
-                    if r is None:
-                        return None
-                    out += r
-                return out
+                return every(need(g, t) for g in f.args)
             if isinstance(f, stl.Or):
                 return next((r for r in (need(g, t) for g in f.args) if r is not None), None)
             ia, ib = stl._steps(f.a, f.b, h)
             if isinstance(f, stl.Always):
-                out = []
-                for k in range(ia, ib + 1):
-                    r = need(f.arg, t + k)
-                    if r is None:
-                        return None
-                    out += r
-                return out
+                return every(need(f.arg, t + k) for k in range(ia, ib + 1))
             if isinstance(f, stl.Eventually):
                 for k in range(ia, ib + 1):
                     r = need(f.arg, t + k)

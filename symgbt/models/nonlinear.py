@@ -690,11 +690,7 @@ class DiscreteNonlinear(_LinearisedModel):
         return np.array([0])                      # the held feedback at t_k
 
     def interval_grid(self, mean, Sigma, Lambda, u, gain=0):
-        step = self._predict(mean, Sigma, Lambda, u, gain)
-        if step is None:
-            raise ArgumentError("u must keep the linearisation stabilisable at the interval's "
-                                "start; no discrete LQR gain stabilises it there.", "u")
-        x1, _, Sm, Lm = step
+        x1, _, Sm, Lm = self._predicted(mean, Sigma, Lambda, u, gain)
         return IntervalGrid(np.array([0.0, self.system.dt]), np.stack([mean, x1]), None,
                             np.stack([Sigma + Lambda, Sm + Lm]), None, None)
 
@@ -721,12 +717,16 @@ class DiscreteNonlinear(_LinearisedModel):
         return None if step is None else step[1]
 
     def end_belief(self, mean, Sigma, Lambda, u, gain=0):
+        x, _, Sm, Lm = self._predicted(mean, Sigma, Lambda, u, gain)
+        return self._update(x, Sm, Lm)
+
+    def _predicted(self, mean, Sigma, Lambda, u, gain):
+        """:meth:`_predict`, or the error of an interval without a stabilising gain."""
         step = self._predict(mean, Sigma, Lambda, u, gain)
         if step is None:
             raise ArgumentError("u must keep the linearisation stabilisable at the interval's "
                                 "start; no discrete LQR gain stabilises it there.", "u")
-        x, _, Sm, Lm = step
-        return self._update(x, Sm, Lm)
+        return step
 
     def trajectory(self, controls, gains=None):
         start = self.problem.start
