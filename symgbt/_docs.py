@@ -129,6 +129,15 @@ controls : ndarray, shape (k, m)
 Returns
 -------
 ndarray, shape (P k, n)""",
+    # formulas
+    "operands": _PARAMETERS + """\
+args : tuple of Formula
+    The operands.""",
+    "window": _PARAMETERS + """\
+a, b : float
+    The window, seconds from now.
+arg : Formula
+    The operand.""",
     # tasks
     "task_mean": _PARAMETERS + """\
 mean : ndarray, shape (n,)
@@ -139,6 +148,11 @@ progress : int
 Returns
 -------
 float""",
+    "model_and_plan": _PARAMETERS + """\
+model : BeliefModel
+    The plan's model.
+plan : Plan
+    The plan.""",
     "progress": _PARAMETERS + """\
 progress : int
     A progress state.""",

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._docs import shared
 from .errors import ArgumentError, ArgumentTypeError
 from .geometry import Polytope
 
@@ -93,35 +94,23 @@ class Atom(Formula):
 
 
 @dataclass(frozen=True)
-class And(Formula):
-    """Every one of ``args``.
-
-    Parameters
-    ----------
-    args : tuple of Formula
-        The operands.
-    """
+class _Junction(Formula):
+    """Operands joined by :attr:`_join`."""
 
     args: tuple
+    _join = ""
 
     def __str__(self):
-        return "(" + " & ".join(map(str, self.args)) + ")"
+        return "(" + self._join.join(map(str, self.args)) + ")"
 
 
-@dataclass(frozen=True)
-class Or(Formula):
-    """At least one of ``args``.
+def _operator(base, name, doc, **attrs):
+    """A subclass of ``base`` named ``name`` with a shared docstring (:mod:`symgbt._docs`)."""
+    return shared(type(name, (base,), {"__doc__": doc, "__module__": __name__, **attrs}))
 
-    Parameters
-    ----------
-    args : tuple of Formula
-        The operands.
-    """
 
-    args: tuple
-
-    def __str__(self):
-        return "(" + " | ".join(map(str, self.args)) + ")"
+And = _operator(_Junction, "And", "Every one of ``args``.\n\n{operands}\n", _join=" & ")
+Or = _operator(_Junction, "Or", "At least one of ``args``.\n\n{operands}\n", _join=" | ")
 
 
 @dataclass(frozen=True)
@@ -137,25 +126,10 @@ class _Windowed(Formula):
         return f"{self._op}[{_t(self.a)},{_t(self.b)}] {self.arg}"
 
 
-_WINDOW_DOC = """
-
-    Parameters
-    ----------
-    a, b : float
-        The window, seconds from now.
-    arg : Formula
-        The operand.
-    """
-
-
-class Eventually(_Windowed):
-    __doc__ = "``F[a,b] arg``: ``arg`` at some instant of ``[a, b]``." + _WINDOW_DOC
-    _op = "F"
-
-
-class Always(_Windowed):
-    __doc__ = "``G[a,b] arg``: ``arg`` at every instant of ``[a, b]``." + _WINDOW_DOC
-    _op = "G"
+Eventually = _operator(_Windowed, "Eventually", "``F[a,b] arg``: ``arg`` at some instant of "
+                       "``[a, b]``.\n\n{window}\n", _op="F")
+Always = _operator(_Windowed, "Always", "``G[a,b] arg``: ``arg`` at every instant of "
+                   "``[a, b]``.\n\n{window}\n", _op="G")
 
 
 @dataclass(frozen=True)
@@ -303,19 +277,19 @@ class _Parser:
             self.fail("'&', '|', 'U[a,b]' or the end")
         return f
 
-    def disj(self):
-        parts = [self.conj()]
-        while self.peek()[:2] == ("sym", "|"):
+    def joined(self, symbol, operand, kind):
+        """Operands joined by ``symbol`` into one ``kind`` (a single operand alone)."""
+        parts = [operand()]
+        while self.peek()[:2] == ("sym", symbol):
             self.take()
-            parts.append(self.conj())
-        return parts[0] if len(parts) == 1 else Or(tuple(parts))
+            parts.append(operand())
+        return parts[0] if len(parts) == 1 else kind(tuple(parts))
+
+    def disj(self):
+        return self.joined("|", self.conj, Or)
 
     def conj(self):
-        parts = [self.until()]
-        while self.peek()[:2] == ("sym", "&"):
-            self.take()
-            parts.append(self.until())
-        return parts[0] if len(parts) == 1 else And(tuple(parts))
+        return self.joined("&", self.until, And)
 
     def until(self):
         left = self.unary()

@@ -554,16 +554,12 @@ class TemporalTask(Task):
         """
         return len(stl.pending_targets(self.formula_at(progress)))
 
+    @shared
     def plan_signals(self, model, plan):
         """The atoms' chance values on every segment of a plan's grid (what its
         progression read).
 
-        Parameters
-        ----------
-        model : BeliefModel
-            The plan's model.
-        plan : Plan
-            The plan.
+        {model_and_plan}
 
         Returns
         -------
@@ -589,18 +585,14 @@ class TemporalTask(Task):
             h = float(grid.times[1] - grid.times[0])
         return {a: np.concatenate(seg[a] + [[last[a]]]) for a in self._atoms}, h
 
+    @shared
     def requirements(self, model, plan):
         """The atoms a plan's satisfaction of the formula rests on, instant by instant: for
         ``G`` every instant of its window, for ``F`` and ``U`` the first instant of the
         window that witnesses them (:attr:`witnesses`), for ``|`` the first operand that
         holds. Each is a chance constraint of the plan at that instant.
 
-        Parameters
-        ----------
-        model : BeliefModel
-            The plan's model.
-        plan : Plan
-            The plan.
+        {model_and_plan}
 
         Returns
         -------
