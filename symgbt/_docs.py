@@ -133,6 +133,9 @@ ndarray, shape (P k, n)""",
     "operands": _PARAMETERS + """\
 args : tuple of Formula
     The operands.""",
+    "formula": _PARAMETERS + """\
+formula : Formula
+    The formula.""",
     "window": _PARAMETERS + """\
 a, b : float
     The window, seconds from now.

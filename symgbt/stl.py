@@ -386,13 +386,11 @@ def check_regions(regions):
 
 
 # --------------------------------------------------------------------------- structure
+@shared
 def atoms(formula):
     """Every atom occurrence of ``formula``, in order (an atom that occurs twice twice).
 
-    Parameters
-    ----------
-    formula : Formula
-        The formula.
+    {formula}
 
     Returns
     -------
@@ -409,13 +407,11 @@ def atoms(formula):
     return []
 
 
+@shared
 def horizon(formula):
     """The time up to which ``formula`` reads its signals (seconds).
 
-    Parameters
-    ----------
-    formula : Formula
-        The formula.
+    {formula}
 
     Returns
     -------
@@ -431,16 +427,14 @@ def horizon(formula):
 
 
 # --------------------------------------------------------------------------- semantics
+@shared
 def satisfied(formula, signals, h):
     """Whether ``formula`` holds at every instant of sampled Boolean signals (discrete-time
     semantics on the grid ``t_j = j h``; a window reads the instants ``j h`` in ``[a, b]``,
     and an instant past the signals' end counts as false, so a formula holds only where the
     signals last long enough to decide it).
 
-    Parameters
-    ----------
-    formula : Formula
-        The formula.
+    {formula}
     signals : dict of Atom to ndarray of bool, shape (..., N)
         Each positive atom's value at the ``N`` instants (a negated atom is its negation).
     h : float
