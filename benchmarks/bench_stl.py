@@ -55,7 +55,7 @@ def monte_carlo(name, mode, rollouts):
     k = int(round(inst[i] * rollouts))
     step = p.system.dt / rep.fine_steps
     worst = max((rep.task_violation_probability[int(round(t / step))]
-                 for _, t in rep.witnesses), default=0.0)
+                 for _, _, t in rep.witnesses), default=0.0)
     return {"instant_max": float(inst[i]), "instant_time": float(rep.times[i]),
             "instant_upper": float(clopper_pearson_upper(k, rollouts)),
             "p_safe": p.p_safe, "delta": p.task.delta, "witness_worst": float(worst),

@@ -44,7 +44,7 @@ for k, name in enumerate(names):
           f"{report.instant_violation_probability.max():.3f} (P_safe = {problem.p_safe}); "
           f"the whole formula held in {report.task_satisfaction_probability:.1%} of the runs; "
           f"{len(report.witnesses)} witnesses, the first "
-          f"{[(w, round(t, 2)) for w, t in report.witnesses[:3]]}")
+          f"{[(w, round(t, 2)) for w, _, t in report.witnesses[:3]]}")
     sg.plotting.plot_workspace(problem, ax=axes[0, k])
     sg.plotting.plot_plan(result.plan, ax=axes[0, k], every=10)
     axes[0, k].set_title(name.replace("_", " "))

@@ -87,6 +87,11 @@ class Plan:
         The ``R`` of each (zeros where nothing is measured).
     gains : ndarray, shape (k, m, n)
         The feedback gain of each interval (``gain`` repeated for a fixed gain).
+    witnesses : list of (str, (float, float), float)
+        With a temporal task (:class:`symgbt.TemporalTask`): for every ``F`` and ``U`` the
+        plan's satisfaction rests on, its operand, its window in seconds from ``t0`` and the
+        instant ``t*`` at which the plan claims the operand with at least its allocated
+        probability; empty otherwise.
 
     Raises
     ------
@@ -137,6 +142,7 @@ class Plan:
                 raise ArgumentError(f"settings must have the plan's substeps "
                                     f"({self.substeps}); got {settings.substeps}.", "settings")
         self._settings = settings
+        self.witnesses = []
 
     @property
     def settings(self):
@@ -221,10 +227,14 @@ class Plan:
         traj = model.trajectory(controls, gains)
         per = model.plan_gains(traj, gains)
         gain = per[0] if per is not None and len(per) else model.gain
-        return cls(model.mode, model.system, gain, controls, traj, model.substeps,
+        plan = cls(model.mode, model.system, gain, controls, traj, model.substeps,
                    problem_digest(model.problem), model.schedule(controls), per,
                    model.settings if model.can("designs_gains")   # the designs' weights
                    else model.settings.replace(gains=None))       # the gains are the plan's
+        task = model.problem.task
+        if task.dense and len(controls):
+            plan.witnesses = task.requirements(model, plan)[1]
+        return plan
 
     @classmethod
     def from_controls(cls, problem, controls, mode="ct", gain=None):
@@ -293,6 +303,7 @@ class Plan:
                 None if R is None else np.asarray(R).tolist() for R in self.schedule.noises],
             "gains": None if self._gains is None else self._gains.tolist(),
             "settings": None if self._settings is None else self._settings.to_dict(),
+            "witnesses": [[w, list(window), t] for w, window, t in self.witnesses],
         }
 
     @classmethod
@@ -326,8 +337,10 @@ class Plan:
             sched = Schedule([None if R is None else np.array(R, dtype=float) for R in sched])
         settings = data.get("settings")
         settings = None if settings is None else CheckSettings.from_dict(settings)
-        return cls(data["mode"], system, gain, controls, traj, data.get("substeps", 10),
+        plan = cls(data["mode"], system, gain, controls, traj, data.get("substeps", 10),
                    data.get("problem_digest"), sched, gains, settings)
+        plan.witnesses = [(w, tuple(window), t) for w, window, t in data.get("witnesses", [])]
+        return plan
 
     def differences(self, problem):
         """The parts of ``problem`` that differ from the problem the plan was made for.

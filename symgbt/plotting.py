@@ -433,7 +433,8 @@ def plot_task(problem, plan, ax=None):
         arts.append(ax.broken_barh([(j * h, h) for j in sorted(need)], (row - 0.35, 0.7),
                                    color="C0"))
     named = set()
-    for name, t in witnesses:              # a G F has a witness per instance: name the first
+    for operand, (a, b), t in witnesses:   # a G F has a witness per instance: name the first
+        name = f"{operand} in [{a:g}, {b:g}]"
         arts.append(ax.axvline(t, color="C3", lw=0.8, ls="--", alpha=0.6))
         if name not in named:
             named.add(name)

@@ -38,8 +38,11 @@ from .errors import ArgumentError, ArgumentTypeError
 from .geometry import Polytope
 
 __all__ = ["Formula", "Atom", "And", "Or", "Eventually", "Always", "Until", "TRUE", "FALSE",
-           "parse", "satisfied", "progress", "atoms", "horizon", "pending_targets",
+           "formula", "parse", "satisfied", "progress", "atoms", "horizon", "pending_targets",
            "STLSyntaxError"]
+
+#: The atom that names the problem's goal when no region is called so.
+GOAL = "goal"
 
 #: Times closer than this are equal (windows shift by the grid step at every instant).
 _EPS = 1e-9
@@ -333,8 +336,9 @@ class _Parser:
         return Atom(name)
 
 
-def parse(text, regions):
-    """The formula of ``text`` over ``regions``.
+def formula(text, regions):
+    """The formula of ``text`` over ``regions`` (:class:`Formula`; :func:`parse` makes the
+    task of it).
 
     Parameters
     ----------
@@ -361,7 +365,35 @@ def parse(text, regions):
     if not text.strip():
         raise STLSyntaxError("task: at position 0: expected a formula; got an empty text.",
                              "task")
-    return _Parser(text, set(regions)).formula()
+    return _Parser(text, set(regions) | {GOAL}).formula()
+
+
+def parse(text, regions):
+    """The temporal-logic task of ``text`` over ``regions``: what ``problem.replace(task=)``
+    takes (:class:`symgbt.TemporalTask`; :func:`formula` is the formula alone). An atom
+    ``goal`` that no region names is the problem's goal.
+
+    Parameters
+    ----------
+    text : str
+        The formula (see the module docstring).
+    regions : dict of str to Polytope
+        The regions its atoms name (workspace coordinates).
+
+    Returns
+    -------
+    TemporalTask
+
+    Raises
+    ------
+    STLSyntaxError
+        When ``text`` does not parse (the position and what was expected are named).
+    ArgumentError
+        When an atom names no region or a window is empty or negative.
+    """
+    from .tasks import TemporalTask  # the task is built on this module
+
+    return TemporalTask(text, regions)
 
 
 def check_regions(regions):

@@ -377,7 +377,8 @@ class TemporalTask(Task):
     Parameters
     ----------
     formula : str or Formula
-        The formula (:func:`symgbt.stl.parse`).
+        The formula (:func:`symgbt.stl.formula`); an atom ``goal`` that no region names is
+        the problem's goal.
     regions : dict of str to Polytope
         The regions its atoms name, in workspace coordinates.
     """
@@ -389,13 +390,14 @@ class TemporalTask(Task):
     def __init__(self, formula, regions):
         stl.check_regions(regions)
         self.regions = dict(regions)
+        self._given = dict(regions)          # without the problem's goal (bind adds it)
         if isinstance(formula, str):
             self.text = formula
-            self.formula = stl.parse(formula, self.regions)
+            self.formula = stl.formula(formula, self.regions)
         elif isinstance(formula, stl.Formula):
             self.formula, self.text = formula, str(formula)
             for a in stl.atoms(formula):
-                if a.name not in self.regions:
+                if a.name not in self.regions and a.name != stl.GOAL:
                     raise ArgumentError(f"task: the atom {a.name!r} names no region; the "
                                         f"regions are {sorted(self.regions)}.", "task")
         else:
@@ -407,16 +409,19 @@ class TemporalTask(Task):
         self.position = None
 
     def bind(self, problem):
-        task = TemporalTask(self.formula, self.regions)
-        task.text = self.text
+        regions = dict(self._given)
+        if any(a.name == stl.GOAL for a in self.occurrences):
+            regions.setdefault(stl.GOAL, problem.goal)
+        task = TemporalTask(self.formula, regions)
+        task.text, task._given = self.text, self._given
         task.position = list(problem.system.position)
         d = len(task.position)
-        for name, r in self.regions.items():
+        for name, r in task.regions.items():
             if r.dim != d:
                 raise DimensionError(f"regions[{name!r}] must be a polytope of the workspace's "
                                      f"dimension {d}; got {r.dim}.", f"regions[{name!r}]")
         task.delta = problem.p_safe / (problem.constraints.n_constraints + self.n_constraints)
-        task._faces = {name: r.unit_faces for name, r in self.regions.items()}
+        task._faces = {name: r.unit_faces for name, r in task.regions.items()}
         task._c_out = float(risk_quantile(task.delta))
         task._c_in = {name: float(risk_quantile(task.delta / len(g)))
                       for name, (_, g) in task._faces.items()}
@@ -598,14 +603,20 @@ class TemporalTask(Task):
         -------
         needed : dict of int to set of Atom
             Grid instant ``j`` (time ``j h``) → the atoms needed there.
-        witnesses : list of (str, float)
-            Each ``F``/``U`` witnessed and the time of its witness.
+        witnesses : list of (str, (float, float), float)
+            Each ``F``/``U`` witnessed: its operand, its window from ``t0`` and the time of
+            its witness (:attr:`symgbt.Plan.witnesses`).
         h : float
             The grid step.
         """
         signals, h = self.plan_signals(model, plan)
         J = len(next(iter(signals.values())))
         witnesses = []
+
+        def _witness(operand, f, t, k):
+            """(operand, its window from t0, the witness's time) of an F or U read at t."""
+            return (str(operand), (round(t * h + f.a, 9), round(t * h + f.b, 9)),
+                    round((t + k) * h, 9))
 
         def every(reqs):
             """The requirements of every operand, None when one cannot hold."""
@@ -636,7 +647,7 @@ class TemporalTask(Task):
                 for k in range(ia, ib + 1):
                     r = need(f.arg, t + k)
                     if r is not None:
-                        witnesses.append((str(f), (t + k) * h))
+                        witnesses.append(_witness(f.arg, f, t, k))
                         return r
                 return None
             before = []
@@ -644,7 +655,7 @@ class TemporalTask(Task):
                 if k >= ia:
                     r = need(f.right, t + k)
                     if r is not None:
-                        witnesses.append((str(f), (t + k) * h))
+                        witnesses.append(_witness(f.right, f, t, k))
                         return before + r
                 r = need(f.left, t + k)
                 if r is None:
@@ -719,7 +730,7 @@ class TemporalTask(Task):
 
     def to_dict(self):
         return {"kind": self.kind, "formula": self.text,
-                "regions": {k: r.to_dict() for k, r in self.regions.items()}}
+                "regions": {k: r.to_dict() for k, r in self._given.items()}}
 
     def __repr__(self):
         return f"TemporalTask({self.text!r})"

@@ -18,15 +18,15 @@ SEQUENCE = "F[0,15] A & F[0,40] B & G[0,20] !D"
 
 # --------------------------------------------------------------------------- the language
 def test_formulas_parse_with_precedence_and_nesting():
-    f = stl.parse("F[5,40] A & G[0,60] !B", REGIONS)
+    f = stl.formula("F[5,40] A & G[0,60] !B", REGIONS)
     assert f == stl.And((stl.Eventually(5, 40, stl.Atom("A")),
                          stl.Always(0, 60, stl.Atom("B", False))))
-    assert stl.parse("F[0,30] G[0,5] A", REGIONS) == stl.Eventually(
+    assert stl.formula("F[0,30] G[0,5] A", REGIONS) == stl.Eventually(
         0, 30, stl.Always(0, 5, stl.Atom("A")))
-    assert stl.parse("!D U[0,40] A | B", REGIONS) == stl.Or(
+    assert stl.formula("!D U[0,40] A | B", REGIONS) == stl.Or(
         (stl.Until(0, 40, stl.Atom("D", False), stl.Atom("A")), stl.Atom("B")))
-    assert stl.horizon(stl.parse("G[0,60] F[0,20] A", REGIONS)) == 80
-    assert [str(a) for a in stl.atoms(stl.parse(SEQUENCE, REGIONS))] == ["A", "B", "!D"]
+    assert stl.horizon(stl.formula("G[0,60] F[0,20] A", REGIONS)) == 80
+    assert [str(a) for a in stl.atoms(stl.formula(SEQUENCE, REGIONS))] == ["A", "B", "!D"]
 
 
 @pytest.mark.parametrize("text, match", [
@@ -41,16 +41,26 @@ def test_formulas_parse_with_precedence_and_nesting():
 ])
 def test_parse_errors_name_the_position_and_what_was_expected(text, match):
     with pytest.raises(stl.STLSyntaxError, match=match):
-        stl.parse(text, REGIONS)
+        stl.formula(text, REGIONS)
+
+
+def test_parse_makes_the_task_and_goal_names_the_problems_goal():
+    p = sg.benchmarks.problem("env1")
+    task = sg.stl.parse("F[0,15] A & F[0,40] goal", {"A": REGIONS["A"]})
+    assert isinstance(task, sg.TemporalTask)
+    q = p.replace(task=task)
+    assert q.task.regions["goal"] is p.goal and q.task.n_constraints == 2
+    r = sg.plan(q, "rrt", "ct", seed=0, max_iterations=4000)
+    assert r.solved and [w[0] for w in r.plan.witnesses] == ["A", "goal"]
 
 
 def test_bad_atoms_and_windows_are_clear_errors():
     with pytest.raises(ArgumentError, match=r"'X' names no region; the regions are \['A'"):
-        stl.parse("F[0,5] X", REGIONS)
+        stl.formula("F[0,5] X", REGIONS)
     with pytest.raises(ArgumentError, match=r"the window \[5,4\] of F is empty"):
-        stl.parse("F[5,4] A", REGIONS)
+        stl.formula("F[5,4] A", REGIONS)
     with pytest.raises(sg.errors.ArgumentTypeError, match="regions must be a non-empty dict"):
-        stl.parse("A", {})
+        stl.formula("A", {})
     with pytest.raises(sg.errors.ArgumentTypeError, match=r"regions\['A'\] must be a Polytope"):
         sg.TemporalTask("A", {"A": [0, 1]})
     p = sg.benchmarks.problem("env1")
@@ -93,7 +103,7 @@ def test_monitor_and_progression_agree_with_rtamt(text):
     """On random Boolean signals (step 1 s): symgbt's discrete-time monitor at t = 0, the
     formula progressed instant by instant, and rtamt's discrete-time robustness > 0 agree on
     every signal (rtamt's `until` is strict before its witness, as symgbt's)."""
-    f = stl.parse(text, REGIONS)
+    f = stl.formula(text, REGIONS)
     rng = np.random.default_rng(1)
     N = 14
     for _ in range(150):
@@ -182,9 +192,11 @@ def test_a_temporal_plan_keeps_every_chance_constraint_in_monte_carlo(sequence_p
     inst = rep.instant_violation_probability
     k = int(round(inst.max() * N))
     assert inst.max() - (clopper_pearson_upper(k, N) - k / N) <= p.p_safe
-    assert [w[0] for w in rep.witnesses] == ["F[0,15] A", "F[0,40] B"]
+    assert [w[:2] for w in rep.witnesses] == [("A", (0.0, 15.0)), ("B", (0.0, 40.0))]
+    assert rep.witnesses == r.plan.witnesses
     delta = p.task.delta
-    for _, t in rep.witnesses:
+    for _, (a, b), t in rep.witnesses:
+        assert a <= t <= b
         i = int(round(t / (r.plan.system.dt / rep.fine_steps)))
         k = int(round(rep.task_violation_probability[i] * N))
         assert k / N - (clopper_pearson_upper(k, N) - k / N) <= delta
@@ -230,7 +242,7 @@ def test_a_nonlinear_robot_plans_a_temporal_task(mode):
     assert run.failure is None and task.accepting(run.progress)
     signals, h = task.plan_signals(mdl, r.plan)
     needed, witnesses, _ = task.requirements(mdl, r.plan)
-    assert [w for w, _ in witnesses] == ["(!W U[0,30] B)", "F[0,45] C"]
+    assert [w for w, _, _ in witnesses] == ["B", "C"]
     assert all(signals[a][j] for j, atoms in needed.items() for a in atoms)
     dense = mdl.dense_means(r.plan)[:, :2]
     assert task.satisfied(dense[None], p.system.dt / r.plan.substeps)[0]
@@ -304,3 +316,17 @@ def test_dt_plans_miss_a_task_between_measurements_ct_plans_do_not():
         worst[mode] = (k / N - (clopper_pearson_upper(k, N) - k / N), clopper_pearson_upper(k, N))
     assert worst["ct"][0] <= p.p_safe
     assert worst["dt"][0] > p.p_safe
+
+
+def test_a_plan_records_its_witnesses_and_keeps_them_when_saved(sequence_problem, tmp_path):
+    p = sequence_problem
+    r = sg.plan(p, "rrt", "ct", seed=0, max_iterations=4000)
+    w = r.plan.witnesses
+    assert [x[0] for x in w] == ["A", "B"] and all(a <= t <= b for _, (a, b), t in w)
+    # at each witness the plan's belief puts at least 1 − δ/F on every face of the region
+    for name, _, t in w:
+        j = int(round(t / (p.system.dt / r.plan.substeps)))
+        b = r.plan.belief[j]
+        assert p.task._point_values(b.mean, b.Sigma, b.Lambda)[stl.Atom(name)]
+    r.save(tmp_path / "plan.json")
+    assert sg.PlanResult.load(tmp_path / "plan.json").plan.witnesses == w
