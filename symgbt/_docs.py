@@ -133,6 +133,18 @@ ndarray, shape (P k, n)""",
     "operands": _PARAMETERS + """\
 args : tuple of Formula
     The operands.""",
+    "formula_text": _PARAMETERS + """\
+text : str
+    The formula (see the module docstring).
+regions : dict of str to Polytope
+    The regions its atoms name (workspace coordinates).""",
+    "formula_errors": """\
+Raises
+------
+STLSyntaxError
+    When ``text`` does not parse (the position and what was expected are named).
+ArgumentError
+    When an atom names no region or a window is empty or negative.""",
     "formula": _PARAMETERS + """\
 formula : Formula
     The formula.""",

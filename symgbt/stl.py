@@ -336,27 +336,18 @@ class _Parser:
         return Atom(name)
 
 
+@shared
 def formula(text, regions):
     """The formula of ``text`` over ``regions`` (:class:`Formula`; :func:`parse` makes the
     task of it).
 
-    Parameters
-    ----------
-    text : str
-        The formula (see the module docstring).
-    regions : dict of str to Polytope
-        The regions its atoms name (workspace coordinates).
+    {formula_text}
 
     Returns
     -------
     Formula
 
-    Raises
-    ------
-    STLSyntaxError
-        When ``text`` does not parse (the position and what was expected are named).
-    ArgumentError
-        When an atom names no region or a window is empty or negative.
+    {formula_errors}
     """
     if not isinstance(text, str):
         raise ArgumentTypeError(f"task must be a formula as text; got {type(text).__name__}.",
@@ -368,28 +359,19 @@ def formula(text, regions):
     return _Parser(text, set(regions) | {GOAL}).formula()
 
 
+@shared
 def parse(text, regions):
     """The temporal-logic task of ``text`` over ``regions``: what ``problem.replace(task=)``
     takes (:class:`symgbt.TemporalTask`; :func:`formula` is the formula alone). An atom
     ``goal`` that no region names is the problem's goal.
 
-    Parameters
-    ----------
-    text : str
-        The formula (see the module docstring).
-    regions : dict of str to Polytope
-        The regions its atoms name (workspace coordinates).
+    {formula_text}
 
     Returns
     -------
     TemporalTask
 
-    Raises
-    ------
-    STLSyntaxError
-        When ``text`` does not parse (the position and what was expected are named).
-    ArgumentError
-        When an atom names no region or a window is empty or negative.
+    {formula_errors}
     """
     from .tasks import TemporalTask  # the task is built on this module
 
