@@ -25,10 +25,30 @@ def test_console_script_is_installed():
 
 
 @pytest.mark.parametrize("script", sorted((ROOT / "examples").glob("*.py")), ids=lambda p: p.name)
-def test_example_runs_quick(script, tmp_path):
+def test_example_runs_quick(script, tmp_path, monkeypatch):
+    """Every example as a script (``__main__``, its own argv, ``SYMGBT_QUICK=1``), in this
+    process so that symgbt and matplotlib are imported once (the quickstart also runs as its
+    own process below)."""
+    import runpy
+
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setenv("SYMGBT_QUICK", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [str(script), "--out", str(tmp_path)])
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    finally:
+        plt.close("all")
+    pngs = list(tmp_path.glob("*.png"))
+    assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+
+
+def test_an_example_runs_as_its_own_process(tmp_path):
+    script = ROOT / "examples" / "quickstart.py"
     env = dict(os.environ, SYMGBT_QUICK="1", MPLBACKEND="Agg")
     out = subprocess.run([sys.executable, str(script), "--out", str(tmp_path)], env=env,
                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
-    pngs = list(tmp_path.glob("*.png"))
-    assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert (tmp_path / "quickstart.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
