@@ -52,7 +52,7 @@ def problem_to_dict(problem):
         "system": a["system"].to_dict(),
         "start": a["start"].to_dict(),
         "obstacles": [o.to_dict() for o in a["obstacles"]],
-        "goal": a["goal"].to_dict(),
+        "goal": None if a["goal"] is None else a["goal"].to_dict(),
         "bounds": a["bounds"].to_dict(),
         "control_bounds": a["control_bounds"].to_dict(),
         "velocity_bounds": (None if a["velocity_bounds"] is None
@@ -92,7 +92,7 @@ def problem_from_dict(data):
     settings = CheckSettings(substeps=substeps, risk=data.get("risk", "uniform"),
                              check=data.get("check", "barrier"), barrier_rate=rate,
                              gains=data.get("gains"))
-    goal = Polytope.from_dict(data["goal"])
+    goal = None if data.get("goal") is None else Polytope.from_dict(data["goal"])
     task = data.get("task")
     return Problem(
         system,
@@ -393,7 +393,9 @@ class _Reader:
         if not isinstance(obs, list):
             self.fail("obstacles", "must be an array of tables ([[obstacles]]).")
         obstacles = [self.polytope(f"obstacles[{i}]", o) for i, o in enumerate(obs)]
-        goal = self.polytope("goal", self.need(data, "goal", ""))
+        # a temporal task may do without a goal
+        goal = (None if "goal" not in data and "task" in data
+                else self.polytope("goal", self.need(data, "goal", "")))
         bounds = self.polytope("bounds", self.need(data, "bounds", ""), box_only=True)
         ubox = self.polytope("control_bounds", self.need(data, "control_bounds", ""))
         vb = data.get("velocity_bounds")

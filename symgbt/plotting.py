@@ -56,8 +56,10 @@ def plot_workspace(problem, ax=None):
         for o in problem.obstacles:
             olo, ohi = o.bounding_box()
             arts.append(ax.axvspan(olo[0], ohi[0], color="0.35", zorder=1))
-        glo, ghi = problem.goal.bounding_box()
-        arts.append(ax.axvspan(glo[0], ghi[0], color="C2", alpha=0.35, zorder=1, label="goal"))
+        if problem.task.final_region is not None:
+            glo, ghi = problem.goal.bounding_box()
+            arts.append(ax.axvspan(glo[0], ghi[0], color="C2", alpha=0.35, zorder=1,
+                                   label="goal"))
         arts += ax.plot(problem.start.mean[pos[0]], 0.0, "k*", ms=10, zorder=5, label="start")
         pad = 0.02 * (hi[0] - lo[0])
         ax.set(xlim=(lo[0] - pad, hi[0] + pad), xlabel="x", ylabel="time (s)")
@@ -625,9 +627,10 @@ def plot_scene_3d(problem, plan=None, report=None, ax=None, sigma=2.0, every=5):
         lo, hi = o.bounding_box()
         arts.append(ax.add_collection3d(Poly3DCollection(
             _cuboid_faces(lo, hi), facecolor="0.55", edgecolor="0.25", lw=0.4, alpha=0.55)))
-    glo, ghi = problem.goal.bounding_box()
-    arts.append(ax.add_collection3d(Poly3DCollection(
-        _cuboid_faces(glo, ghi), facecolor="C2", edgecolor="C2", lw=0.4, alpha=0.25)))
+    if problem.task.final_region is not None:
+        glo, ghi = problem.goal.bounding_box()
+        arts.append(ax.add_collection3d(Poly3DCollection(
+            _cuboid_faces(glo, ghi), facecolor="C2", edgecolor="C2", lw=0.4, alpha=0.25)))
     pos = list(problem.system.position)
     arts.append(ax.scatter(*problem.start.mean[pos], color="k", marker="*", s=80,
                            label="start"))

@@ -60,8 +60,9 @@ class Problem:
         Belief at ``t0 = 0`` (``Lambda`` zero unless given).
     obstacles : sequence of Polytope
         Convex obstacles in workspace coordinates.
-    goal : Polytope
-        Goal region in workspace coordinates.
+    goal : Polytope or None
+        Goal region in workspace coordinates; None for a task that asks for no goal region
+        (a :class:`~symgbt.TemporalTask` whose formula does not name ``goal``).
     bounds : Box
         Workspace keep-in bounds.
     control_bounds : Polytope
@@ -112,8 +113,8 @@ class Problem:
         The constraints, their order, names and kinds.
     quantiles : ndarray, shape (M,)
         ``c(P_safe / M)`` for every constraint (uniform allocation).
-    goal_test : GoalTest
-        The goal condition at a measurement time.
+    goal_test : GoalTest or None
+        The goal condition at a measurement time (None without a goal).
     settings : CheckSettings
         How intervals are checked.
     task : Task
@@ -136,7 +137,13 @@ class Problem:
         self.obstacles = as_list("obstacles", obstacles, "Polytopes")
         for i, o in enumerate(self.obstacles):
             _check_polytope(f"obstacles[{i}]", o, d)
-        _check_polytope("goal", goal, d)
+        if goal is None:
+            if not isinstance(task, Task) or task.final_region is not None:
+                raise ArgumentTypeError("goal must be a Polytope (None only with a task that "
+                                        "asks for no goal region, such as a TemporalTask); "
+                                        "got None.", "goal")
+        else:
+            _check_polytope("goal", goal, d)
         self.goal = goal
         if not isinstance(bounds, Box):
             raise ArgumentTypeError(
@@ -196,7 +203,6 @@ class Problem:
             system, self.obstacles, control_bounds=control_bounds, workspace=bounds,
             velocity_bounds=velocity_bounds,
         )
-        reach = ReachGoal(goal, system.position, self.p_safe)
         if task is not None and not isinstance(task, Task):
             raise ArgumentTypeError(f"task must be a Task or None; got {type(task).__name__}.",
                                     "task")
@@ -209,9 +215,11 @@ class Problem:
         M = self.constraints.n_constraints
         share = M + (0 if task is None else task.n_constraints)
         self.quantiles = np.full(M, risk_quantile(uniform_risk(self.p_safe, share)))
+        reach = None if goal is None else ReachGoal(goal, system.position, self.p_safe)
         self.task = reach if task is None else task.bind(self)
-        self.goal_test = reach.test
-        self._check_goal()
+        self.goal_test = None if reach is None else reach.test
+        if goal is not None:
+            self._check_goal()
         self._check_start()
 
     # ---------------------------------------------------------------- settings

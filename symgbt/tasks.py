@@ -410,8 +410,11 @@ class TemporalTask(Task):
 
     def bind(self, problem):
         regions = dict(self._given)
-        if any(a.name == stl.GOAL for a in self.occurrences):
-            regions.setdefault(stl.GOAL, problem.goal)
+        if any(a.name == stl.GOAL for a in self.occurrences) and stl.GOAL not in regions:
+            if problem.goal is None:
+                raise ArgumentError("task names 'goal', the problem's goal; the problem has "
+                                    "none (goal=None).", "task")
+            regions[stl.GOAL] = problem.goal
         task = TemporalTask(self.formula, regions)
         task.text, task._given = self.text, self._given
         task.position = list(problem.system.position)

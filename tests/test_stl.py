@@ -330,3 +330,21 @@ def test_a_plan_records_its_witnesses_and_keeps_them_when_saved(sequence_problem
         assert p.task._point_values(b.mean, b.Sigma, b.Lambda)[stl.Atom(name)]
     r.save(tmp_path / "plan.json")
     assert sg.PlanResult.load(tmp_path / "plan.json").plan.witnesses == w
+
+
+def test_a_temporal_problem_needs_no_goal(tmp_path):
+    base = sg.benchmarks.problem("env1")
+    p = base.replace(goal=None, task=sg.stl.parse("F[0,20] G[0,5] C", {
+        "C": sg.benchmarks.temporal("reach_and_stay").task.regions["C"]}))
+    assert p.goal is None and p.goal_test is None
+    r = sg.plan(p, "rrt", "ct", seed=0, max_iterations=4000)
+    assert r.solved and r.plan.witnesses[0][0] == "G[0,5] C"
+    back = sg.io.problem_from_dict(sg.io.problem_to_dict(p))
+    assert back.goal is None and back.task.text == p.task.text
+    with pytest.raises(sg.errors.ArgumentTypeError, match="goal must be a Polytope"):
+        base.replace(goal=None)
+    with pytest.raises(ArgumentError, match="task names 'goal'.*has none"):
+        base.replace(goal=None, task=sg.stl.parse("F[0,20] goal", {"C": REGIONS["A"]}))
+    f = _with(tmp_path, "[goal]                 # not asked by the task; kept for the "
+                        "problem's checks\nlo = [42.0, 42.0]\nhi = [48.0, 48.0]\n", "")
+    assert sg.io.load_toml(f)[0].goal is None

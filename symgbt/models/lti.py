@@ -254,9 +254,11 @@ class _LTIModel(BeliefModel):
         steadies = [(g, self.steady_state(R=R, gain=g)) for R in sensors
                     for g in range(self.n_gains)]
         pos = list(self.system.position)
-        inside = p.goal.intersect(p.bounds)
-        risk = min(goal_risk(p.goal, inside.chebyshev_center, st["Gamma_meas"][np.ix_(pos, pos)])
-                   for _, st in steadies)
+        goal = p.task.final_region              # the region every plan must end in, if any
+        inside = None if goal is None else goal.intersect(p.bounds)
+        risk = 0.0 if goal is None else min(
+            goal_risk(goal, inside.chebyshev_center, st["Gamma_meas"][np.ix_(pos, pos)])
+            for _, st in steadies)
         if risk > p.p_safe:
             raise InvalidGoalError(
                 f"goal must be large enough for the goal test P(x in goal) >= 1 - p_safe; even "

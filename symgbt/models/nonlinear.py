@@ -262,16 +262,18 @@ class _LinearisedModel(BeliefModel):
         U = p.control_bounds
         noises = [SYSTEM_NOISE] if self.sensing is None else self._sensors()
         pos = list(s.position)
-        inside = p.goal.intersect(p.bounds)
-        goal_risk_best, spread_best = np.inf, None
+        goal = p.task.final_region              # the region every plan must end in, if any
+        inside = None if goal is None else goal.intersect(p.bounds)
+        goal_risk_best, spread_best = (np.inf if goal is not None else 0.0), None
         for R in noises:
             for run in self.reference_runs(self.SCREEN_INTERVALS, R):
                 if len(run) < self.SCREEN_INTERVALS:
                     continue              # no gain somewhere on the way: nothing to say
                 K, L, b = run[-1]
                 G = (b.Sigma + b.Lambda)[np.ix_(pos, pos)]
-                goal_risk_best = min(goal_risk_best,
-                                     goal_risk(p.goal, inside.chebyshev_center, G))
+                if goal is not None:
+                    goal_risk_best = min(goal_risk_best,
+                                         goal_risk(goal, inside.chebyshev_center, G))
                 sig = control_spread(U, K, L[-1:])
                 spread_best = sig if spread_best is None else np.minimum(spread_best, sig)
         if spread_best is None:

@@ -191,10 +191,11 @@ class _Program:
             self.pts, self.chord_a, self.chord_b = _chords(p.p_safe, self.M)
         self.eq, self.fixed = self._equalities(), self._fixed_controls()
         self._objective_data()
-        self.goal_H, self.goal_g = p.goal.unit_faces
         self.pos = list(cons.position)
-        Gp = ab.Gamma_end[np.ix_(self.pos, self.pos)]
-        self.goal_sig = np.sqrt(np.einsum("fi,ij,fj->f", self.goal_H, Gp, self.goal_H))
+        if p.task.final_region is not None:
+            self.goal_H, self.goal_g = p.task.final_region.unit_faces
+            Gp = ab.Gamma_end[np.ix_(self.pos, self.pos)]
+            self.goal_sig = np.sqrt(np.einsum("fi,ij,fj->f", self.goal_H, Gp, self.goal_H))
 
     # ---------------------------------------------------------------- fixed parts
     def _equalities(self):
