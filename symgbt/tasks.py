@@ -24,7 +24,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from . import stl
+from . import formulas
 from ._docs import shared
 from .barriers import risk_quantile
 from .belief import IntervalGrid
@@ -388,33 +388,33 @@ class TemporalTask(Task):
     horizon = None
 
     def __init__(self, formula, regions):
-        stl.check_regions(regions)
+        formulas.check_regions(regions)
         self.regions = dict(regions)
         self._given = dict(regions)          # without the problem's goal (bind adds it)
         if isinstance(formula, str):
             self.text = formula
-            self.formula = stl.formula(formula, self.regions)
-        elif isinstance(formula, stl.Formula):
+            self.formula = formulas.formula(formula, self.regions)
+        elif isinstance(formula, formulas.Formula):
             self.formula, self.text = formula, str(formula)
-            for a in stl.atoms(formula):
-                if a.name not in self.regions and a.name != stl.GOAL:
+            for a in formulas.atoms(formula):
+                if a.name not in self.regions and a.name != formulas.GOAL:
                     raise ArgumentError(f"task: the atom {a.name!r} names no region; the "
                                         f"regions are {sorted(self.regions)}.", "task")
         else:
             raise ArgumentTypeError(f"task must be a formula (text or symgbt.stl.Formula); got "
                                     f"{type(formula).__name__}.", "task")
-        self.occurrences = stl.atoms(self.formula)
+        self.occurrences = formulas.atoms(self.formula)
         self.n_constraints = len(self.occurrences)
         self._atoms = sorted(set(self.occurrences), key=str)
         self.position = None
 
     def bind(self, problem):
         regions = dict(self._given)
-        if any(a.name == stl.GOAL for a in self.occurrences) and stl.GOAL not in regions:
+        if any(a.name == formulas.GOAL for a in self.occurrences) and formulas.GOAL not in regions:
             if problem.goal is None:
                 raise ArgumentError("task names 'goal', the problem's goal; the problem has "
                                     "none (goal=None).", "task")
-            regions[stl.GOAL] = problem.goal
+            regions[formulas.GOAL] = problem.goal
         task = TemporalTask(self.formula, regions)
         task.text, task._given = self.text, self._given
         task.position = list(problem.system.position)
@@ -506,7 +506,7 @@ class TemporalTask(Task):
         key = (formula, tuple(values[a] for a in self._atoms), h)
         out = self._memo.get(key)
         if out is None:
-            out = self._memo[key] = stl.progress(formula, values, h)
+            out = self._memo[key] = formulas.progress(formula, values, h)
         return out
 
     @shared
@@ -534,7 +534,7 @@ class TemporalTask(Task):
         h = round(float(grid.times[1] - grid.times[0]), 12)
         for j in range(len(grid.times) - 1):
             f = self._step(f, {a: bool(v[j]) for a, v in seg.items()}, h)
-            if f == stl.FALSE:
+            if f == formulas.FALSE:
                 return self.VIOLATED
         return self._intern(f, last, h)
 
@@ -542,10 +542,10 @@ class TemporalTask(Task):
         out = self._accepting.get(progress)
         if out is None:
             f, vals, h = self._table[progress]
-            if f in (stl.TRUE, stl.FALSE) or h is None:
-                out = f == stl.TRUE
+            if f in (formulas.TRUE, formulas.FALSE) or h is None:
+                out = f == formulas.TRUE
             else:
-                out = stl.progress(f, dict(zip(self._atoms, vals)), h) == stl.TRUE
+                out = formulas.progress(f, dict(zip(self._atoms, vals)), h) == formulas.TRUE
             self._accepting[progress] = out
         return out
 
@@ -560,7 +560,7 @@ class TemporalTask(Task):
         -------
         int
         """
-        return len(stl.pending_targets(self.formula_at(progress)))
+        return len(formulas.pending_targets(self.formula_at(progress)))
 
     @shared
     def plan_signals(self, model, plan):
@@ -633,20 +633,20 @@ class TemporalTask(Task):
         def need(f, t):
             if t >= J:
                 return None
-            if isinstance(f, stl.Atom):
+            if isinstance(f, formulas.Atom):
                 return [(f, t)] if signals[f][t] else None
-            if f == stl.TRUE:
+            if f == formulas.TRUE:
                 return []
-            if f == stl.FALSE:
+            if f == formulas.FALSE:
                 return None
-            if isinstance(f, stl.And):
+            if isinstance(f, formulas.And):
                 return every(need(g, t) for g in f.args)
-            if isinstance(f, stl.Or):
+            if isinstance(f, formulas.Or):
                 return next((r for r in (need(g, t) for g in f.args) if r is not None), None)
-            ia, ib = stl._steps(f.a, f.b, h)
-            if isinstance(f, stl.Always):
+            ia, ib = formulas.window_steps(f.a, f.b, h)
+            if isinstance(f, formulas.Always):
                 return every(need(f.arg, t + k) for k in range(ia, ib + 1))
-            if isinstance(f, stl.Eventually):
+            if isinstance(f, formulas.Eventually):
                 for k in range(ia, ib + 1):
                     r = need(f.arg, t + k)
                     if r is not None:
@@ -683,16 +683,16 @@ class TemporalTask(Task):
         -------
         tuple of str
         """
-        return tuple(stl.pending_targets(self.formula_at(progress)))
+        return tuple(formulas.pending_targets(self.formula_at(progress)))
 
     def distance(self, mean, progress=0):
-        names = stl.pending_targets(self.formula_at(progress))
+        names = formulas.pending_targets(self.formula_at(progress))
         if not names:
             return 0.0
         return float(self.regions[names[0]].signed_distance(mean[self.position]))
 
     def target(self, progress=0):
-        names = stl.pending_targets(self.formula_at(progress))
+        names = formulas.pending_targets(self.formula_at(progress))
         return self.regions[names[0]] if names else self._bounds
 
     def satisfied(self, positions, step):
@@ -711,7 +711,7 @@ class TemporalTask(Task):
         ndarray of bool, shape (r,)
         """
         signals = self.signals(positions)
-        return stl.satisfied(self.formula, signals, step)[:, 0]
+        return formulas.satisfied(self.formula, signals, step)[:, 0]
 
     def signals(self, positions):
         """Whether each position lies in each region (closed), per positive atom.
@@ -728,7 +728,7 @@ class TemporalTask(Task):
         out = {}
         for name, r in self.regions.items():
             H, g = r.H, r.g
-            out[stl.Atom(name)] = np.all(positions @ H.T <= g + 1e-12, axis=-1)
+            out[formulas.Atom(name)] = np.all(positions @ H.T <= g + 1e-12, axis=-1)
         return out
 
     def to_dict(self):

@@ -372,7 +372,7 @@ class _LinearisedModel(BeliefModel):
             A = A.reshape(n, G, n).transpose(1, 0, 2)                  # (G, n, n)
             B = B.reshape(n, G, m).transpose(1, 0, 2)
             offset = Z - Zx @ x - Zu @ u
-            held = self._held(i, x, S, L, u, index[i], noises[i], A, B, rate is not None)
+            held = self._held(i, x, S, L, u, index[i], noises[i], rate is not None)
             pts = held["points"]
             rx = A[pts] @ Zx[pts] if rate is not None else None
             ru = A[pts] @ Zu[pts] + B[pts] if rate is not None else None
@@ -532,7 +532,7 @@ class ContinuousNonlinear(_LinearisedModel):
         return IntervalGrid(self.taus, X, Xd, Sg + Lg, Sd + Ld,
                             float(self.settings.rate(self.system.dt)))
 
-    def _held(self, i, x, S, L, u, gain, R, A, B, rated):
+    def _held(self, i, x, S, L, u, gain, R, rated):
         """The covariances of interval ``i`` at the linearisation point: the grid's (before
         the update at its end), their rates, the feedback's control covariance, and the
         covariances after the update."""
@@ -696,7 +696,7 @@ class DiscreteNonlinear(_LinearisedModel):
         return IntervalGrid(np.array([0.0, self.system.dt]), np.stack([mean, x1]), None,
                             np.stack([Sigma + Lambda, Sm + Lm]), None, None)
 
-    def _held(self, i, x, S, L, u, gain, R, A, B, rated):
+    def _held(self, i, x, S, L, u, gain, R, rated):
         """The covariances of interval ``i`` at its two check points, the held feedback's
         control covariance at ``t_k`` and the covariances after the update."""
         step = self._predict(x, S, L, u, gain)
