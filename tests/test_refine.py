@@ -16,15 +16,29 @@ from symgbt.refinement._program import _chords
 FIRST = FirstSolution() | IterationLimit(20000)
 
 
+class _Solved(dict):
+    """One CT-RRT plan per (env, system), planned when a test first asks for it
+    (deterministic: stops at the first solution)."""
+
+    def __missing__(self, key):
+        env, system = key
+        p = sg.benchmarks.problem(env, system=system)
+        self[key] = (p, sg.plan(p, "rrt", "ct", seed=3, stop=FIRST, time_limit=None))
+        return self[key]
+
+
 @pytest.fixture(scope="module")
 def solved():
-    """One CT-RRT plan per env and system (deterministic: stops at the first solution)."""
-    out = {}
-    for s in sg.benchmarks.SYSTEMS:
-        for env in sg.benchmarks.names():
-            p = sg.benchmarks.problem(env, system=s)
-            out[(env, s)] = (p, sg.plan(p, "rrt", "ct", seed=3, stop=FIRST, time_limit=None))
-    return out
+    return _Solved()
+
+
+# Refinement on both robots and on the scenes that stress it most: the narrow passages of
+# env4 and env5, the many obstacles of env6 and the open env1 (the whole suite is the
+# refinement benchmark's, benchmarks/bench_refine.py).
+REFINED = [("env1", "single_integrator"), ("env4", "double_integrator"),
+           ("env5", "single_integrator"), ("env6", "double_integrator")]
+REFINED_IN_THE_LOOP = [("env1", "double_integrator"), ("env3", "single_integrator"),
+                       ("env6", "double_integrator")]
 
 
 def accepted(p, plan):
@@ -83,8 +97,7 @@ def test_the_affine_belief_is_the_model_belief(system, mode):
         assert ab.rate is None and ab.Gamma_rate is None
 
 
-@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
-@pytest.mark.parametrize("env", ["env1", "env2", "env3", "env4", "env5", "env6"])
+@pytest.mark.parametrize("env, system", REFINED)
 def test_refined_rrt_plans_are_cheaper_and_keep_the_guarantee(solved, env, system):
     p, r = solved[(env, system)]
     assert r.solved
@@ -97,8 +110,7 @@ def test_refined_rrt_plans_are_cheaper_and_keep_the_guarantee(solved, env, syste
     assert_keeps_its_chance_constraint(p, ref.plan)
 
 
-@pytest.mark.parametrize("system", sg.benchmarks.SYSTEMS)
-@pytest.mark.parametrize("env", ["env1", "env2", "env3", "env4", "env5", "env6"])
+@pytest.mark.parametrize("env, system", REFINED_IN_THE_LOOP)
 def test_sst_refined_in_the_loop_keeps_the_guarantee(env, system):
     p = sg.benchmarks.problem(env, system=system)
     stop = (FirstSolution() & IterationLimit(400)) | IterationLimit(20000)
