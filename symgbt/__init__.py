@@ -10,6 +10,7 @@ programming and :func:`certify` proves (or not),
 
 from . import (
     barriers,
+    baselines,
     benchmarks,
     certificate,
     constraints,
@@ -103,6 +104,7 @@ __all__ = [
     "tasks",
     "stl",
     "formulas",
+    "baselines",
     "robots",
     "constraints",
     "experiments",

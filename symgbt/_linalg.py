@@ -145,3 +145,30 @@ def dare_gain(F, H, Qx, Ru):
 def wrap_angle(a):
     """Angles (array) wrapped into ``[−π, π)``."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+class SparseRows:
+    """Sparse linear rows ``a·v >= b`` over the program's variable vector (COO pieces)."""
+
+    def __init__(self):
+        self.r, self.c, self.v, self.b, self.n = [], [], [], [], 0
+
+    def add(self, cols, vals, rhs):
+        """Rows with the given column indices and values, (R, w) each, and right sides (R,)."""
+        R = len(rhs)
+        if R == 0:
+            return
+        self.r.append(np.repeat(np.arange(self.n, self.n + R), cols.shape[1]))
+        self.c.append(cols.ravel())
+        self.v.append(vals.ravel())
+        self.b.append(np.asarray(rhs, float))
+        self.n += R
+
+    def matrix(self, size):
+        from scipy.sparse import csr_matrix
+
+        if self.n == 0:
+            return None, None
+        A = csr_matrix((np.concatenate(self.v), (np.concatenate(self.r),
+                                                 np.concatenate(self.c))), shape=(self.n, size))
+        return A, np.concatenate(self.b)

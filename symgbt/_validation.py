@@ -139,6 +139,17 @@ def as_positive(name, value, integer=False):
     return value
 
 
+def as_nonnegative(name, value):
+    """Return ``value`` as a finite float ``>= 0``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ArgumentTypeError(f"{name} must be a non-negative real number; got {value!r}.",
+                                name)
+    value = float(value)
+    if not np.isfinite(value) or value < 0.0:
+        raise ArgumentError(f"{name} must be a finite number >= 0; got {value!r}.", name)
+    return value
+
+
 def as_choice(name, value, choices):
     """Return ``value`` when it is one of ``choices`` (strings)."""
     if not isinstance(value, str) or value not in choices:

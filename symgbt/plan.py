@@ -46,6 +46,8 @@ class PlanStatus(enum.Enum):
     INVALID_START = "invalid start"
     #: The goal cannot be reached by any belief (too small, outside, inside an obstacle).
     INVALID_GOAL = "invalid goal"
+    #: A complete planner proved that no plan exists (the deterministic baseline's program).
+    INFEASIBLE = "infeasible"
 
 
 class Plan:

@@ -579,18 +579,16 @@ class TemporalTask(Task):
         st = model.problem.start
         index = model.gain_index(plan) if model.can("designs_gains") else \
             plan.gain_choices()[1]
-        run = model.follow(st.mean, st.Sigma, st.Lambda, plan.controls, index)
-        if run.failure is not None:
-            raise ArgumentError(f"plan must pass its model's check to be read by the task; "
-                                f"it fails at {run.failure!r}.", "plan")
         seg = {a: [] for a in self._atoms}
-        last, h = self._point_values(st.mean, st.Sigma, st.Lambda), model.taus[1]
-        for (mean, S, L), u, g in zip(run.beliefs, plan.controls, index):
+        mean, S, L = st.mean, st.Sigma, st.Lambda
+        last, h = self._point_values(mean, S, L), model.taus[1]
+        for u, g in zip(plan.controls, index):      # the belief, whether or not it is valid
             grid = model.interval_grid(mean, S, L, u, int(g))
             vals, last = self.atom_values(grid)
             for a in self._atoms:
                 seg[a].append(vals[a])
             h = float(grid.times[1] - grid.times[0])
+            mean, S, L = model.end_belief(mean, S, L, u, int(g))
         return {a: np.concatenate(seg[a] + [[last[a]]]) for a in self._atoms}, h
 
     @shared
@@ -667,7 +665,8 @@ class TemporalTask(Task):
             return None
 
         found = need(self.formula, 0)
-        witnesses = list(dict.fromkeys(witnesses))        # a G's instances share witnesses
+        # a G's instances share witnesses; a plan that does not satisfy the formula claims none
+        witnesses = list(dict.fromkeys(witnesses)) if found is not None else []
         needed = {}
         for atom, t in found or ():
             needed.setdefault(t, set()).add(atom)

@@ -348,3 +348,77 @@ def test_a_temporal_problem_needs_no_goal(tmp_path):
     f = _with(tmp_path, "[goal]                 # not asked by the task; kept for the "
                         "problem's checks\nlo = [42.0, 42.0]\nhi = [48.0, 48.0]\n", "")
     assert sg.io.load_toml(f)[0].goal is None
+
+
+# --------------------------------------------------------------------------- the baseline
+def _mean_signals(task, positions, margin=0.0):
+    """Each atom's value on the mean at the grid instants (the baseline's semantics)."""
+    out = {}
+    for a in set(stl.atoms(task.formula)):
+        H, g = task.regions[a.name].unit_faces
+        e = positions @ H.T - g
+        out[stl.Atom(a.name)] = np.all(e <= -margin + 1e-7, axis=1) if a.inside else \
+            ~np.any(e >= margin - 1e-7, axis=1)
+    return out
+
+
+def test_the_deterministic_baseline_finds_the_l1_shortest_mean_path():
+    """F[0,1] A from (5, 5) to the box A = [8, 10] x [8, 12]: two intervals of Δt = 0.5 at
+    up to 10 a component, so the shortest L1 path of the mean is the L1 distance 6."""
+    p = sg.benchmarks.problem("env1").replace(
+        task=sg.TemporalTask("F[0,1] A", {"A": sg.Box([8, 8], [10, 12])}))
+    r = sg.baselines.stl_milp(p)
+    assert r.solved and r.planner == "stl-milp" and r.plan.n_intervals == 2
+    assert r.stats["objective"] == pytest.approx(6.0, abs=1e-6)
+    assert r.cost == pytest.approx(r.plan.length(), rel=1e-12) and r.cost >= np.sqrt(18) - 1e-9
+    end = r.plan.belief.means[-1, :2]
+    assert np.all(end >= [8 - 1e-6, 8 - 1e-6])
+    # out of reach in 1 s: the program is infeasible and says so
+    far = p.replace(task=sg.TemporalTask("F[0,1] A", {"A": sg.Box([30, 40], [35, 45])}))
+    r = sg.baselines.stl_milp(far)
+    assert r.status is sg.PlanStatus.INFEASIBLE and r.plan is None and "infeasible" in r.message
+
+
+@pytest.mark.parametrize("dense, margin", [(False, 0.0), (True, 1.0)])
+def test_baseline_plans_satisfy_the_formula_at_the_mean_not_the_chance_constraints(dense,
+                                                                                    margin):
+    """Reach-and-stay on env1: the baseline's mean satisfies the formula on its grid (by
+    ``margin``), keeps out of the obstacle there and within the control bounds; the chance
+    semantics reject the plan (its mean on a region's boundary), and Monte Carlo of the same
+    closed loop shows the whole formula failing in most runs at margin 0."""
+    p = sg.benchmarks.temporal("reach_and_stay")
+    r = sg.baselines.stl_milp(p, dense=dense, margin=margin, time_limit=20)
+    assert r.solved
+    plan, task = r.plan, p.task
+    P = p.substeps if dense else 1
+    step = p.substeps // P
+    pos = plan.belief.means[::step, :2]
+    h = p.system.dt / P
+    assert len(pos) == plan.n_intervals * P + 1
+    assert plan.duration >= stl.horizon(task.formula) - 1e-9
+    assert stl.satisfied(task.formula, _mean_signals(task, pos, margin - 1e-5), h)[0]
+    assert np.all(p.obstacles[0].signed_distance(pos) >= margin - 1e-5)
+    assert np.all(np.abs(plan.controls) <= 10 + 1e-6)
+    b = p.start
+    run = sg.models.model(p, "ct").follow(b.mean, b.Sigma, b.Lambda, plan.controls, task=task,
+                                          progress=task.start(b.mean, b.Sigma, b.Lambda),
+                                          stop_on_accept=False)
+    assert run.failure is not None or not task.accepting(run.progress)
+    assert plan.witnesses == []
+    if margin == 0.0:
+        rep = sg.montecarlo.evaluate(p, plan, n_rollouts=200, seed=0)
+        # the mean stays on C's boundary for 5 s: each instant there is about a coin toss
+        assert rep.task_satisfaction_probability < 0.5
+
+
+def test_the_baseline_refuses_what_it_cannot_plan():
+    p = sg.benchmarks.problem("env1")
+    with pytest.raises(sg.errors.ArgumentTypeError, match="problem.task must be a TemporalTask"):
+        sg.baselines.stl_milp(p)
+    t = sg.benchmarks.temporal("reach_and_stay")
+    with pytest.raises(ArgumentError, match="margin must be a finite number >= 0; got -1"):
+        sg.baselines.stl_milp(t, margin=-1)
+    with pytest.raises(ArgumentError, match="time_limit"):
+        sg.baselines.stl_milp(t, time_limit=0)
+    with pytest.raises(ArgumentError, match="linear system"):
+        sg.baselines.stl_milp(sg.benchmarks.temporal("reach_and_stay", system="unicycle"))

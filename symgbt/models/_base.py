@@ -178,6 +178,8 @@ CAPABILITIES = {
     "refine": "a belief affine in the controls, exactly or linearised about a plan, "
               "with its covariances held (affine_belief: sg.refine)",
     "connect": "exact connections between two means (steering(...).connect: RRBT)",
+    "affine_mean": "a mean exactly affine in the controls, an LTI model's (the deterministic "
+                   "STL baseline, sg.baselines.stl_milp)",
     "gain_choice": "a choice of feedback gains per edge (CheckSettings(gains=...))",
     "designs_gains": "a gain designed on every interval (it takes no gain)",
     "held_feedback": "a feedback computed at each measurement and held until the next",

@@ -434,8 +434,8 @@ class ContinuousLTI(_LTIModel):
     """
 
     mode = "ct"
-    capabilities = frozenset({"certify", "refine", "connect", "gain_choice", "true_schedule",
-                              "reference"})
+    capabilities = frozenset({"certify", "refine", "connect", "affine_mean", "gain_choice",
+                              "true_schedule", "reference"})
     _gain_name = "the continuous LQR gain"
     _discrete = False
 
@@ -507,8 +507,8 @@ class DiscreteLTI(_LTIModel):
     """
 
     mode = "dt"
-    capabilities = frozenset({"certify", "refine", "connect", "gain_choice", "held_feedback",
-                              "true_schedule", "reference"})
+    capabilities = frozenset({"certify", "refine", "connect", "affine_mean", "gain_choice",
+                              "held_feedback", "true_schedule", "reference"})
     dense_grid = False
     _gain_name = "the discrete LQR gain"
     _discrete = True

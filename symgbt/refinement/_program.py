@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from .._linalg import SparseRows
 from ..barriers import quantile_risk, risk_quantile
 
 #: Safety margin on every linear constraint, in the units of h.
@@ -112,33 +113,6 @@ class _WindowMaps:
             self._maps[length] = (sol[:, :n], sol[:, n:], Txl, Twl)
 
 
-class _Rows:
-    """Sparse linear rows ``a·v >= b`` over the program's variable vector (COO pieces)."""
-
-    def __init__(self):
-        self.r, self.c, self.v, self.b, self.n = [], [], [], [], 0
-
-    def add(self, cols, vals, rhs):
-        """Rows with the given column indices and values, (R, w) each, and right sides (R,)."""
-        R = len(rhs)
-        if R == 0:
-            return
-        self.r.append(np.repeat(np.arange(self.n, self.n + R), cols.shape[1]))
-        self.c.append(cols.ravel())
-        self.v.append(vals.ravel())
-        self.b.append(np.asarray(rhs, float))
-        self.n += R
-
-    def matrix(self, size):
-        from scipy.sparse import csr_matrix
-
-        if self.n == 0:
-            return None, None
-        A = csr_matrix((np.concatenate(self.v), (np.concatenate(self.r),
-                                                 np.concatenate(self.c))), shape=(self.n, size))
-        return A, np.concatenate(self.b)
-
-
 class _Program:
     """The convex program of one plan length (sparse matrices, solved by Clarabel).
 
@@ -201,7 +175,7 @@ class _Program:
     def _equalities(self):
         """``X_0 = start``, ``X_{i+1} − Φ_i X_i − Ψ_i U_i = φ_i``."""
         ab, n, m, k = self.ab, self.n, self.m, self.k
-        eq = _Rows()
+        eq = SparseRows()
         eq.add(np.arange(n)[:, None], np.ones((n, 1)), ab.start)
         i = np.arange(k)
         for r in range(n):
@@ -214,7 +188,7 @@ class _Program:
     def _fixed_controls(self):
         """With the problem's risks, the control faces are bounds on each ``βᵀu_i``:
         ``η + cσ_u`` and ``η + c(σ_u + σ̇_u/λ)`` (barrier condition) at every check point."""
-        rows = _Rows()
+        rows = SparseRows()
         if self.optimal:
             return rows
         cons, p, k = self.cons, self.problem, self.k
@@ -323,7 +297,7 @@ class _Program:
 
     def _state_rows(self, lin, sel_h, sel_c, alloc, colD, colC):
         """The rows of the selected (check point, state constraint) pairs."""
-        rows = _Rows()
+        rows = SparseRows()
         k, n, m = self.k, self.n, self.m
         alpha, gamma, sig = lin["alpha"], lin["gamma"], lin["sig"]
         for kind, sel in (("h", sel_h), ("cond", sel_c)):
@@ -360,7 +334,7 @@ class _Program:
     def _risk_rows(self, alloc, colD, colC):
         """With variable risks: the chords ``C >= a + b δ``, the range of ``δ``, the total
         ``Σ_j δ_ij <= P_safe`` of every interval, and the control faces with their condition."""
-        rows = _Rows()
+        rows = SparseRows()
         k, Ms, p = self.k, self.Ms, self.problem
         play = colD >= 0
         D, C = colD[play], colC[play]
@@ -403,7 +377,7 @@ class _Program:
         asks for no final region (its own check of every candidate decides)."""
         p, n = self.problem, self.n
         if p.task.final_region is None:
-            return _Rows()
+            return SparseRows()
         end = X[-1, self.pos]
         with np.errstate(divide="ignore"):
             r = quantile_risk((self.goal_g - self.goal_H @ end) / self.goal_sig)
@@ -411,7 +385,7 @@ class _Program:
         if slack < 0:
             return None
         d = np.clip(r + slack / len(r), 1e-300, 1 - 1e-16)
-        rows = _Rows()
+        rows = SparseRows()
         cols = np.tile(self.k * n + np.array(self.pos), (len(r), 1))
         rows.add(cols, -self.goal_H, -(self.goal_g - risk_quantile(d) * self.goal_sig))
         return rows
@@ -429,7 +403,7 @@ class _Program:
         sel_h = lin["h"] <= thr
         sel_c = (lin["cond"] <= self.lam * thr) if self.barrier else np.zeros_like(sel_h)
         k, m = self.k, self.m
-        box = _Rows()                                      # the trust region |U − U0| <= r
+        box = SparseRows()                                      # the trust region |U − U0| <= r
         ucol = (self.oU + np.arange(k * m))[:, None]
         u0 = np.asarray(U, float).ravel()
         box.add(ucol, -np.ones((k * m, 1)), -(u0 + radius))
