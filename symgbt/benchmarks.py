@@ -33,7 +33,8 @@ import re
 
 import numpy as np
 
-from . import models
+from . import formulas, models
+from ._validation import as_positive
 from .belief import GaussianBelief
 from .errors import ArgumentError
 from .geometry import Box, Polytope
@@ -412,7 +413,7 @@ TEMPORAL_TASKS = {
 }
 
 
-def temporal(name, system="single_integrator", control_limit=10.0):
+def temporal(name, system="single_integrator", control_limit=10.0, time_scale=1.0):
     """env1 with one of the :data:`TEMPORAL_TASKS` (its regions from :data:`TASK_REGIONS`).
 
     Parameters
@@ -423,6 +424,10 @@ def temporal(name, system="single_integrator", control_limit=10.0):
         As for :func:`problem`.
     control_limit : float
         As for :func:`problem`.
+    time_scale : float
+        Every window's times multiplied by it (:func:`symgbt.formulas.stretched`): the
+        deadlines are the single integrator's (14 m/s at the corner of its control set);
+        the unicycle, at 5 m/s less its feedback's spread, needs about 2.
 
     Returns
     -------
@@ -440,4 +445,6 @@ def temporal(name, system="single_integrator", control_limit=10.0):
     if len(base.system.position) != 2:
         raise ArgumentError(f"system must move in the plane for the temporal tasks of env1; "
                             f"got {system!r}.", "system")
-    return base.replace(task=TemporalTask(text, regions))
+    scale = as_positive("time_scale", time_scale)
+    f = text if scale == 1.0 else formulas.stretched(formulas.formula(text, regions), scale)
+    return base.replace(task=TemporalTask(f, regions))

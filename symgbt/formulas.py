@@ -39,7 +39,7 @@ from .errors import ArgumentError, ArgumentTypeError
 from .geometry import Polytope
 
 __all__ = ["Formula", "Atom", "And", "Or", "Eventually", "Always", "Until", "TRUE", "FALSE",
-           "formula", "satisfied", "window_steps", "progress", "atoms", "horizon",
+           "formula", "satisfied", "window_steps", "progress", "atoms", "horizon", "stretched",
            "pending_targets", "STLSyntaxError"]
 
 #: The atom that names the problem's goal when no region is called so.
@@ -401,6 +401,32 @@ def atoms(formula):
     if isinstance(formula, Until):
         return atoms(formula.left) + atoms(formula.right)
     return []
+
+
+def stretched(formula, factor):
+    """``formula`` with every window's times multiplied by ``factor`` (the same mission
+    for a robot ``factor`` times slower).
+
+    Parameters
+    ----------
+    formula : Formula
+        The formula.
+    factor : float
+        A positive factor.
+
+    Returns
+    -------
+    Formula
+    """
+    f = formula
+    if isinstance(f, And | Or):
+        return type(f)(tuple(stretched(g, factor) for g in f.args))
+    if isinstance(f, Eventually | Always):
+        return type(f)(*_window(f.a * factor, f.b * factor), stretched(f.arg, factor))
+    if isinstance(f, Until):
+        return Until(*_window(f.a * factor, f.b * factor), stretched(f.left, factor),
+                     stretched(f.right, factor))
+    return f
 
 
 @shared

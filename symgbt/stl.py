@@ -24,6 +24,7 @@ from .formulas import (  # noqa: F401 - the language, here too (documented in fo
     pending_targets,
     progress,
     satisfied,
+    stretched,
 )
 from .tasks import TemporalTask
 

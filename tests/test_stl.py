@@ -29,6 +29,21 @@ def test_formulas_parse_with_precedence_and_nesting():
     assert [str(a) for a in stl.atoms(stl.formula(SEQUENCE, REGIONS))] == ["A", "B", "!D"]
 
 
+def test_pending_targets_come_soonest_deadline_first_and_progress_moves_them():
+    f = stl.formula("F[0,40] B & F[0,15] A & G[0,20] !D", REGIONS)
+    assert stl.pending_targets(f) == ["A", "B"]
+    # A reached at t = 0: what remains after one step of 0.5 s asks for B only
+    after = stl.progress(f, {stl.Atom("A"): True, stl.Atom("B"): False,
+                             stl.Atom("D", False): True}, 0.5)
+    assert after == stl.formula("F[0,39.5] B & G[0,19.5] !D", REGIONS)
+    assert stl.pending_targets(after) == ["B"]
+    slow = stl.stretched(stl.formula("!D U[1,20] A & G[0,20] F[0,12] B", REGIONS), 2.0)
+    assert slow == stl.formula("!D U[2,40] A & G[0,40] F[0,24] B", REGIONS)
+    assert stl.horizon(slow) == 64
+    p = sg.benchmarks.temporal("patrol", time_scale=2.0)
+    assert p.task.formula == stl.stretched(sg.benchmarks.temporal("patrol").task.formula, 2.0)
+
+
 @pytest.mark.parametrize("text, match", [
     ("F[5,40 A", r"at position 1: expected an operator window"),
     ("A & ", r"at position 4: expected a region name.*got the end"),

@@ -192,6 +192,7 @@ class NonlinearBeliefDynamics:
         self.K = None if K is None else as_array("K", K, shape=(system.n_controls,
                                                                  system.n_states))
         self._step = _step_function(system)
+        self._grids = {}
         self._D = system.process_noise
 
     def _advance(self, y, u, K, h):
@@ -222,6 +223,40 @@ class NonlinearBeliefDynamics:
                                 f"{np.round(u, 4).tolist()}) no LQR gain stabilises it.", "u")
         return K
 
+    def grid(self, mean, Sigma, Lambda, u, K, substeps=10):
+        """The belief at the ``substeps + 1`` grid points of one interval under the gain
+        ``K``, before the update at its end (one call of the grid step accumulated over the
+        interval; no validation: the hot path of a task's grid).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances there.
+        u : ndarray, shape (m,)
+            Nominal control.
+        K : ndarray, shape (m, n)
+            The interval's gain.
+        substeps : int
+            Grid sub-steps.
+
+        Returns
+        -------
+        means, Sigma, Lambda : ndarray, shape (substeps + 1, n), (substeps + 1, n, n)
+        """
+        n, h = self.system.n_states, self.system.dt / substeps
+        y = np.concatenate([mean, np.ravel(Sigma, order="F"), np.ravel(Lambda, order="F")])
+        if substeps not in self._grids:
+            self._grids[substeps] = self._step.mapaccum(substeps)
+        Y = np.empty((substeps + 1, len(y)))
+        Y[0] = y
+        Y[1:] = np.array(self._grids[substeps](y, u, K, self._D, h), dtype=float).T
+        X = Y[:, :n].copy()
+        S = Y[:, n:n + n * n].reshape(-1, n, n).transpose(0, 2, 1)
+        L = Y[:, n + n * n:].reshape(-1, n, n).transpose(0, 2, 1)
+        return X, 0.5 * (S + S.transpose(0, 2, 1)), 0.5 * (L + L.transpose(0, 2, 1))
+
     def interval(self, belief, u, K, substeps=10, R=SYSTEM_NOISE):
         """One measurement interval on the grid (as :meth:`BeliefDynamics.interval`) under
         the gain ``K``.
@@ -245,14 +280,7 @@ class NonlinearBeliefDynamics:
         posterior : GaussianBelief
         """
         s = self.system
-        n, h = s.n_states, s.dt / substeps
-        y = self._pack(belief)
-        X, S, L = np.empty((substeps + 1, n)), np.empty((substeps + 1, n, n)), \
-            np.empty((substeps + 1, n, n))
-        for j in range(substeps + 1):
-            if j:
-                y = self._advance(y, u, K, h)
-            X[j], S[j], L[j] = self._unpack(y)
+        X, S, L = self.grid(belief.mean, belief.Sigma, belief.Lambda, u, K, substeps)
         R = s.R if R is SYSTEM_NOISE else R
         if R is None:
             Sp, Lp = S[-1], L[-1]

@@ -524,8 +524,7 @@ class ContinuousNonlinear(_LinearisedModel):
         if K is None:
             raise ArgumentError("u must keep the linearisation stabilisable at the interval's "
                                 "start; no LQR gain stabilises it there.", "u")
-        X, Sg, Lg, _ = self.dynamics.interval(GaussianBelief(mean, Sigma, Lambda), u, K,
-                                              self.substeps, None)
+        X, Sg, Lg = self.dynamics.grid(mean, Sigma, Lambda, u, K, self.substeps)
         if self.settings.check == "dense":
             return IntervalGrid(self.taus, X, None, Sg + Lg, None, None)
         Xd, Sd, Ld = belief_rates(self.system, X, Sg, Lg, u, K)
