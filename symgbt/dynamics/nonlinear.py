@@ -226,20 +226,9 @@ class NonlinearBeliefDynamics:
     def grid(self, mean, Sigma, Lambda, u, K, substeps=10):
         """The belief at the ``substeps + 1`` grid points of one interval under the gain
         ``K``, before the update at its end (one call of the grid step accumulated over the
-        interval; no validation: the hot path of a task's grid).
-
-        Parameters
-        ----------
-        mean : ndarray, shape (n,)
-            Mean at the interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances there.
-        u : ndarray, shape (m,)
-            Nominal control.
-        K : ndarray, shape (m, n)
-            The interval's gain.
-        substeps : int
-            Grid sub-steps.
+        interval; no validation: the hot path of a task's grid). ``mean``, ``Sigma`` and
+        ``Lambda`` are the start's arrays, ``u``, ``K`` and ``substeps`` as for
+        :meth:`interval`.
 
         Returns
         -------
