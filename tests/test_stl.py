@@ -437,3 +437,30 @@ def test_the_baseline_refuses_what_it_cannot_plan():
         sg.baselines.stl_milp(t, time_limit=0)
     with pytest.raises(ArgumentError, match="linear system"):
         sg.baselines.stl_milp(sg.benchmarks.temporal("reach_and_stay", system="unicycle"))
+
+
+def test_a_temporal_task_with_sensing_regions():
+    """The detour scene, measured only in its lit regions: take the sample in S, in the dark
+    before the wall, within 20 s, then the goal within 40 s. The plan is accepted by its
+    model re-followed with the task, its schedule is the sensing model's (with unmeasured
+    intervals: it went into the dark), and 500 rollouts keep every instant within P_safe
+    (Clopper–Pearson at the worst instant)."""
+    p = sg.benchmarks.detour()
+    p = p.replace(task=sg.TemporalTask("F[0,20] S & F[0,40] goal",
+                                       {"S": sg.Box([20.5, 2], [24.5, 26])}))
+    r = sg.plan(p, "rrt", "ct", seed=3, time_limit=30, stop=sg.planners.FirstSolution())
+    assert r.solved
+    task, b = p.task, p.start
+    mdl = sg.models.model(p, "ct")
+    run = mdl.follow(b.mean, b.Sigma, b.Lambda, r.plan.controls, task=task,
+                     progress=task.start(b.mean, b.Sigma, b.Lambda), stop_on_accept=False)
+    assert run.failure is None and task.accepting(run.progress)
+    np.testing.assert_array_equal(r.plan.schedule.measured,
+                                  mdl.schedule(r.plan.controls).measured)
+    assert not r.plan.schedule.measured.all()
+    assert [w for w, _, _ in r.plan.witnesses] == ["S", "goal"]
+    N = 500
+    rep = sg.montecarlo.evaluate(p, r.plan, n_rollouts=N, seed=0)
+    inst = rep.instant_violation_probability
+    k = int(round(inst.max() * N))
+    assert inst.max() - (clopper_pearson_upper(k, N) - k / N) <= p.p_safe
