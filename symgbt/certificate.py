@@ -261,7 +261,7 @@ def certify(problem, plan, substeps=None):
         sampled_h = _exact_h(fine, cons, c, x, S, L, np.zeros(plan.system.n_controls))[:1]
 
     failure = None
-    bad = (risk > problem.p_safe) if tight else (bounds < 0.0).any(axis=2)
+    bad = (risk > problem.constraint_budget) if tight else (bounds < 0.0).any(axis=2)
     if bad.any():
         # the first failing interval; there the constraint and sub-interval of the lowest
         # bound (tight: the sub-interval of the largest risk bound)
@@ -278,7 +278,7 @@ def certify(problem, plan, substeps=None):
                            bounds, risk, tight)
     return Certificate(lower, bounds, risk, times, sampled_times, sampled_h, failure,
                        tuple(problem.constraint_names), tuple(cons.kinds), plan.mode, m,
-                       settings.risk, float(problem.p_safe))
+                       settings.risk, float(problem.constraint_budget))
 
 
 def _exact_terms(model, cons, mean, Sigma, Lambda, u):
@@ -312,7 +312,7 @@ def _failure(model, cons, c, problem, i, s, j, m, dt, mean, Sigma, Lambda, u, bo
                                        check="dense")).sum(axis=1)
         w = int(np.argmax(total))
         value, bound = float(total[w]), float(risk[i, s])
-        real = value > problem.p_safe
+        real = value > problem.constraint_budget
     else:
         h = margin[seg, j] - c[j] * sigma[seg, j]
         w = int(np.argmin(h))

@@ -244,6 +244,15 @@ class Problem:
         return self.constraints.n_constraints
 
     @property
+    def constraint_budget(self):
+        """The share of ``P_safe`` the ``M`` constraints take at an instant: all of it, less
+        ``δ`` for each chance constraint of the task's own (``K`` atom occurrences of a
+        temporal task: ``P_safe M / (M + K)``), so that Boole over both stays at most
+        ``P_safe``."""
+        M, K = self.n_constraints, self.task.n_constraints
+        return self.p_safe if K == 0 else self.p_safe * M / (M + K)
+
+    @property
     def constraint_names(self):
         """Readable names of the ``M`` constraints, in order."""
         return self.constraints.names

@@ -221,16 +221,26 @@ def test_a_temporal_plan_keeps_every_chance_constraint_in_monte_carlo(sequence_p
     assert np.all(inst >= rep.violation_probability - 1e-12)
 
 
-def test_refinement_keeps_the_task():
+@pytest.mark.parametrize("allocation", ["fixed", "optimal"])
+def test_refinement_keeps_the_task(allocation):
+    """A refined plan is accepted by its model with the task; with the optimal allocation
+    the world's constraints share only what the task's atoms leave of P_safe at every
+    interval (P_safe M / (M + K)), so that Boole over both stays within P_safe."""
     p = sg.benchmarks.temporal("reach_and_stay")
     r = sg.plan(p, "rrt", "ct", seed=0, max_iterations=4000)
-    ref = sg.refine(p, r, max_iterations=4)
+    ref = sg.refine(p, r, max_iterations=4 if allocation == "fixed" else 30,
+                    allocation=allocation)
     assert ref.cost < ref.history[0]
     task, b = p.task, p.start
-    mdl = sg.models.model(p, "ct")
+    mdl = sg.models.model(p, "ct", settings=ref.plan.settings)
     run = mdl.follow(b.mean, b.Sigma, b.Lambda, ref.plan.controls, task=task,
                      progress=task.start(b.mean, b.Sigma, b.Lambda), stop_on_accept=False)
     assert run.failure is None and task.accepting(run.progress)
+    if allocation == "optimal":
+        M, K = p.n_constraints, task.n_constraints
+        assert p.constraint_budget == pytest.approx(p.p_safe * M / (M + K), rel=1e-12)
+        assert ref.allocation.sum(axis=1).max() <= p.constraint_budget * (1 + 1e-9)
+        assert ref.allocation.sum(axis=1).max() + K * task.delta <= p.p_safe * (1 + 1e-9)
 
 
 def test_a_task_round_trips_through_plain_data(sequence_problem):

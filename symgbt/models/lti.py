@@ -321,7 +321,7 @@ class _LTIModel(BeliefModel):
         self._Sv, self._Lv = self._S.reshape(n, n), self._L.reshape(n, n)
         self._n_state = self.constraints.n_state
         self._barrier = self.settings.check == "barrier"
-        self._p_safe = self.problem.p_safe
+        self._p_safe = self.problem.constraint_budget   # the tight check's total
 
     def certification_flow(self):
         """The model's belief between the grid points of one interval, for certificates.

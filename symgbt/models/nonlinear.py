@@ -82,7 +82,7 @@ class _LinearisedModel(BeliefModel):
         self.sensing = problem.sensing
         self.dynamics = NonlinearBeliefDynamics(s)
         self._end = None
-        self._p_safe = problem.p_safe
+        self._p_safe = problem.constraint_budget   # the tight check's total
         self._references = {}
         # the linearisation, evaluated through preallocated buffers (the hot path)
         n, m = s.n_states, s.n_controls

@@ -37,7 +37,7 @@ def _chords(p_safe, n_constraints):
 def _uniform_risks(problem, k):
     """The problem's uniform risks, (k, M): where variable risks start."""
     M = problem.n_constraints
-    return np.full((k, M), problem.p_safe / M)
+    return np.full((k, M), problem.constraint_budget / M)
 
 
 class _WindowMaps:
@@ -162,7 +162,7 @@ class _Program:
                        if self.barrier else None)
         self.ucols = self.oU + np.arange(k)[:, None] * m + np.arange(m)    # (k, m)
         if optimal:
-            self.pts, self.chord_a, self.chord_b = _chords(p.p_safe, self.M)
+            self.pts, self.chord_a, self.chord_b = _chords(p.constraint_budget, self.M)
         self.eq, self.fixed = self._equalities(), self._fixed_controls()
         self._objective_data()
         self.pos = list(cons.position)
@@ -350,7 +350,7 @@ class _Program:
         for i in range(k):
             cols[i, : play[i].sum()] = colD[i, play[i]]
             vals[i, : play[i].sum()] = -1.0
-        rows.add(cols, vals, -(p.p_safe - fixed))
+        rows.add(cols, vals, -(p.constraint_budget - fixed))
         beta, eta = self.cons.beta, self.cons.eta
         for f in range(beta.shape[0]):
             cC, cD = colC[:, Ms + f], colD[:, Ms + f]
