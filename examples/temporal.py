@@ -7,6 +7,8 @@ instant, the share that breaks the world's constraints or an atom the plan needs
 the plan bounds by ``P_safe``), and the whole formula's satisfaction over the run (what it
 does not bound). Writes ``temporal.png``: each plan among its regions, and its atoms against
 time (light: the chance constraint holds, dark: the plan needs it; dashed: the witnesses).
+Last, the deterministic baseline (:func:`symgbt.baselines.stl_milp`) on reach-and-stay, at
+margin 0 and 1, under the same closed loop.
 """
 
 # %%
@@ -53,3 +55,14 @@ for k, name in enumerate(names):
 fig.tight_layout()
 fig.savefig(out / "temporal.png", dpi=110)
 print(f"wrote {out / 'temporal.png'}")
+
+# %% the deterministic baseline: the same formula at the mean only (a mixed-integer program)
+problem = sg.benchmarks.temporal("reach_and_stay")
+for margin in (0.0, 1.0):
+    base = sg.baselines.stl_milp(problem, margin=margin, time_limit=10)
+    report = sg.montecarlo.evaluate(problem, base.plan, n_rollouts=100 if quick else 1000,
+                                    seed=0)
+    print(f"baseline, margin {margin:g}: {base.message}, {base.stats['binaries']} binaries; "
+          f"the whole formula held in {report.task_satisfaction_probability:.1%} of the runs, "
+          f"max over instants of P(break a world constraint) = "
+          f"{report.max_violation_probability:.3f}")
