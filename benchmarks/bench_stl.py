@@ -22,6 +22,7 @@
 Prints the tables and writes ``benchmarks/results/bench_stl.json``.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_stl.py [--seeds 20] [--time 10]
+        [--only search montecarlo baseline contrast]
 """
 
 from __future__ import annotations
@@ -72,7 +73,16 @@ def monte_carlo(name, mode, rollouts, system="single_integrator"):
             "instant_upper": float(clopper_pearson_upper(k, rollouts)),
             "p_safe": p.p_safe, "delta": p.task.delta, "witness_worst": float(worst),
             "witnesses": rep.witnesses, "satisfaction": rep.task_satisfaction_probability,
-            "world_max": rep.max_violation_probability, "cost": r.cost}
+            "world_max": rep.max_violation_probability, "cost": r.cost, **_by_kind(rep)}
+
+
+def _by_kind(rep):
+    """The largest per-instant violation of the state constraints (obstacles, workspace,
+    velocity) and of the control set, apart."""
+    kinds = rep.violation_by_kind
+    state = sum(v for k, v in kinds.items() if k != "control")
+    return {"state_max": float(np.max(state)),
+            "control_max": float(np.max(kinds["control"])) if "control" in kinds else 0.0}
 
 
 def baseline(name, system, margin, limit, rollouts):
@@ -83,7 +93,7 @@ def baseline(name, system, margin, limit, rollouts):
     if r.solved:
         rep = sg.montecarlo.evaluate(p, r.plan, n_rollouts=rollouts, seed=0)
         out.update(satisfaction=rep.task_satisfaction_probability,
-                   world_max=rep.max_violation_probability)
+                   world_max=rep.max_violation_probability, **_by_kind(rep))
     return out
 
 
@@ -104,6 +114,69 @@ def contrast(mode, seeds, rollouts):
     return out
 
 
+def run_search(args, rows):
+    print(f"{'task':15} {'system':18} {'planner':7} {'median s':>9} {'solved':>7}")
+    for name in sg.benchmarks.TEMPORAL_TASKS:
+        for system, planner, scale in SEARCHES:
+            t = search(name, system, planner, args.seeds, args.time, scale)
+            rows[f"{name}/{system}/{planner}"] = t
+            ok = [x for x in t if x is not None]
+            med = float(np.median([x if x is not None else np.inf for x in t]))
+            print(f"{name:15} {system:18} {planner:7} {med:>9.3f} {len(ok)}/{len(t):<5}",
+                  flush=True)
+
+
+def run_montecarlo(args, rows):
+    print(f"\n{'task':15} {'mode':4} {'max p̂(t)':>10} {'upper':>7} {'P_safe':>7} "
+          f"{'witness':>8} {'δ':>7} {'formula':>8}")
+    for name in sg.benchmarks.TEMPORAL_TASKS:
+        for mode in ("ct", "dt"):
+            m = monte_carlo(name, mode, args.rollouts)
+            rows[f"{name}/{mode}"] = m
+            if m is None:
+                print(f"{name:15} {mode:4} unsolved")
+                continue
+            print(f"{name:15} {mode:4} {m['instant_max']:>10.4f} {m['instant_upper']:>7.4f} "
+                  f"{m['p_safe']:>7.3f} {m['witness_worst']:>8.4f} {m['delta']:>7.4f} "
+                  f"{m['satisfaction']:>8.3f}")
+
+
+def run_baseline(args, rows):
+    print(f"\n{'task':15} {'system':18} {'planner':16} {'status':>9} {'s':>6} {'formula':>8} "
+          f"{'max p̂(t)':>10} {'state':>7} {'control':>7}")
+    for name in sg.benchmarks.TEMPORAL_TASKS:
+        for system in ("single_integrator", "double_integrator"):
+            m = monte_carlo(name, "ct", args.rollouts, system)
+            rows[f"{name}/{system}/ct-rrt"] = m
+            if m is not None:
+                print(f"{name:15} {system:18} {'CT-RRT':16} {'solved':>9} {'':>6} "
+                      f"{m['satisfaction']:>8.3f} {m['world_max']:>10.4f} "
+                      f"{m['state_max']:>7.4f} {m['control_max']:>7.4f}")
+            for margin in (0.0, args.margin):
+                b = baseline(name, system, margin, args.milp_time, args.rollouts)
+                label = f"milp margin {margin:g}"
+                rows[f"{name}/{system}/{label}"] = b
+                sat = (f"{b['satisfaction']:>8.3f} {b['world_max']:>10.4f} "
+                       f"{b['state_max']:>7.4f} {b['control_max']:>7.4f}") \
+                    if "satisfaction" in b else ""
+                print(f"{name:15} {system:18} {label:16} {b['status']:>9} "
+                      f"{b['elapsed']:>6.1f} {sat}", flush=True)
+
+
+def run_contrast(args, rows):
+    print(f"\n{'mode':4} {'plans':>5} {'max p̂(t) > P_safe':>19}  max p̂(t) per seed")
+    for mode in ("ct", "dt"):
+        got = contrast(mode, args.contrast, args.rollouts)
+        rows[mode] = got
+        done = [g for g in got if g is not None]
+        bad = sum(g > CONTRAST_PROBLEM.p_safe for g in done)
+        print(f"{mode:4} {len(done):>5} {bad:>19}  {[round(g, 3) for g in done]}")
+
+
+SECTIONS = {"search": run_search, "montecarlo": run_montecarlo, "baseline": run_baseline,
+            "contrast": run_contrast}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -112,54 +185,16 @@ def main():
     ap.add_argument("--contrast", type=int, default=10)
     ap.add_argument("--milp-time", type=float, default=30.0)
     ap.add_argument("--margin", type=float, default=1.0)
+    ap.add_argument("--only", nargs="+", choices=list(SECTIONS),
+                    help="run these sections and keep the others of the saved JSON")
     args = ap.parse_args()
-    rows = {"search": {}, "montecarlo": {}, "baseline": {}, "contrast": {}}
-    print(f"{'task':15} {'system':18} {'planner':7} {'median s':>9} {'solved':>7}")
-    for name in sg.benchmarks.TEMPORAL_TASKS:
-        for system, planner, scale in SEARCHES:
-            t = search(name, system, planner, args.seeds, args.time, scale)
-            rows["search"][f"{name}/{system}/{planner}"] = t
-            ok = [x for x in t if x is not None]
-            med = float(np.median([x if x is not None else np.inf for x in t]))
-            print(f"{name:15} {system:18} {planner:7} {med:>9.3f} {len(ok)}/{len(t):<5}",
-                  flush=True)
-    print(f"\n{'task':15} {'mode':4} {'max p̂(t)':>10} {'upper':>7} {'P_safe':>7} "
-          f"{'witness':>8} {'δ':>7} {'formula':>8}")
-    for name in sg.benchmarks.TEMPORAL_TASKS:
-        for mode in ("ct", "dt"):
-            m = monte_carlo(name, mode, args.rollouts)
-            rows["montecarlo"][f"{name}/{mode}"] = m
-            if m is None:
-                print(f"{name:15} {mode:4} unsolved")
-                continue
-            print(f"{name:15} {mode:4} {m['instant_max']:>10.4f} {m['instant_upper']:>7.4f} "
-                  f"{m['p_safe']:>7.3f} {m['witness_worst']:>8.4f} {m['delta']:>7.4f} "
-                  f"{m['satisfaction']:>8.3f}")
-    print(f"\n{'task':15} {'system':18} {'planner':16} {'status':>9} {'s':>6} {'formula':>8} "
-          f"{'max p̂(t)':>10}")
-    for name in sg.benchmarks.TEMPORAL_TASKS:
-        for system in ("single_integrator", "double_integrator"):
-            m = monte_carlo(name, "ct", args.rollouts, system)
-            rows["baseline"][f"{name}/{system}/ct-rrt"] = m
-            if m is not None:
-                print(f"{name:15} {system:18} {'CT-RRT':16} {'solved':>9} {'':>6} "
-                      f"{m['satisfaction']:>8.3f} {m['world_max']:>10.4f}")
-            for margin in (0.0, args.margin):
-                b = baseline(name, system, margin, args.milp_time, args.rollouts)
-                label = f"milp margin {margin:g}"
-                rows["baseline"][f"{name}/{system}/{label}"] = b
-                sat = f"{b['satisfaction']:>8.3f} {b['world_max']:>10.4f}" \
-                    if "satisfaction" in b else ""
-                print(f"{name:15} {system:18} {label:16} {b['status']:>9} "
-                      f"{b['elapsed']:>6.1f} {sat}", flush=True)
-    print(f"\n{'mode':4} {'plans':>5} {'max p̂(t) > P_safe':>19}  max p̂(t) per seed")
-    for mode in ("ct", "dt"):
-        got = contrast(mode, args.contrast, args.rollouts)
-        rows["contrast"][mode] = got
-        done = [g for g in got if g is not None]
-        bad = sum(g > CONTRAST_PROBLEM.p_safe for g in done)
-        print(f"{mode:4} {len(done):>5} {bad:>19}  {[round(g, 3) for g in done]}")
     out = ROOT / "benchmarks" / "results" / "bench_stl.json"
+    saved = json.loads(out.read_text()) if args.only and out.exists() else {}
+    rows = {k: saved.get(k, {}) for k in SECTIONS}
+    for name, section in SECTIONS.items():
+        if args.only is None or name in args.only:
+            rows[name] = {}
+            section(args, rows[name])
     out.write_text(json.dumps({"machine": machine(), "args": vars(args), **rows}, indent=1))
     print(f"wrote {out}")
 
