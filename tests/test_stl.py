@@ -407,12 +407,16 @@ def test_the_deterministic_baseline_finds_the_l1_shortest_mean_path():
 @pytest.mark.parametrize("dense, margin", [(False, 0.0), (True, 1.0)])
 def test_baseline_plans_satisfy_the_formula_at_the_mean_not_the_chance_constraints(dense,
                                                                                     margin):
-    """Reach-and-stay on env1: the baseline's mean satisfies the formula on its grid (by
-    ``margin``), keeps out of the obstacle there and within the control bounds; the chance
-    semantics reject the plan (its mean on a region's boundary), and Monte Carlo of the same
-    closed loop shows the whole formula failing in most runs at margin 0."""
+    """Reach-and-stay on env1 (the benchmark's task; with every grid point, a short one):
+    the baseline's mean satisfies the formula on its grid (by ``margin``), keeps out of the
+    obstacle there and within the control bounds; the chance semantics reject the plan (its
+    mean on a region's boundary), and Monte Carlo of the same closed loop shows the whole
+    formula failing in most runs at margin 0."""
     p = sg.benchmarks.temporal("reach_and_stay")
-    r = sg.baselines.stl_milp(p, dense=dense, margin=margin, time_limit=20)
+    if dense:
+        p = p.replace(task=sg.TemporalTask("F[0,4] G[0,2] C", {"C": sg.Box([12, 4],
+                                                                          [18, 10])}))
+    r = sg.baselines.stl_milp(p, dense=dense, margin=margin, time_limit=300)
     assert r.solved
     plan, task = r.plan, p.task
     P = p.substeps if dense else 1

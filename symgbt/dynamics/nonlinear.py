@@ -223,12 +223,17 @@ class NonlinearBeliefDynamics:
                                 f"{np.round(u, 4).tolist()}) no LQR gain stabilises it.", "u")
         return K
 
+    @shared
     def grid(self, mean, Sigma, Lambda, u, K, substeps=10):
         """The belief at the ``substeps + 1`` grid points of one interval under the gain
         ``K``, before the update at its end (one call of the grid step accumulated over the
-        interval; no validation: the hot path of a task's grid). ``mean``, ``Sigma`` and
-        ``Lambda`` are the start's arrays, ``u``, ``K`` and ``substeps`` as for
-        :meth:`interval`.
+        interval; no validation: the hot path of a task's grid).
+
+        {interval}
+        K : ndarray, shape (m, n)
+            The interval's gain.
+        substeps : int
+            Grid sub-steps.
 
         Returns
         -------
