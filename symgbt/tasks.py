@@ -579,16 +579,20 @@ class TemporalTask(Task):
         st = model.problem.start
         index = model.gain_index(plan) if model.can("designs_gains") else \
             plan.gain_choices()[1]
+        # the interval starts as the model's check follows them (what a planner read), and
+        # past an interval it rejects (a plan made elsewhere) as the belief goes on
+        starts = list(model.follow(st.mean, st.Sigma, st.Lambda, plan.controls, index).beliefs)
+        while len(starts) < len(plan.controls):
+            i = len(starts) - 1
+            starts.append(model.end_belief(*starts[i], plan.controls[i], int(index[i])))
         seg = {a: [] for a in self._atoms}
-        mean, S, L = st.mean, st.Sigma, st.Lambda
-        last, h = self._point_values(mean, S, L), model.taus[1]
-        for u, g in zip(plan.controls, index):      # the belief, whether or not it is valid
+        last, h = self._point_values(*starts[0]), model.taus[1]
+        for (mean, S, L), u, g in zip(starts, plan.controls, index):
             grid = model.interval_grid(mean, S, L, u, int(g))
             vals, last = self.atom_values(grid)
             for a in self._atoms:
                 seg[a].append(vals[a])
             h = float(grid.times[1] - grid.times[0])
-            mean, S, L = model.end_belief(mean, S, L, u, int(g))
         return {a: np.concatenate(seg[a] + [[last[a]]]) for a in self._atoms}, h
 
     @shared
