@@ -20,7 +20,7 @@ import numpy as np
 
 from . import formulas, models
 from ._linalg import SparseRows
-from ._validation import as_nonnegative, as_positive
+from ._validation import as_bool, as_nonnegative, as_positive
 from .errors import ArgumentTypeError
 from .plan import Plan, PlanResult, PlanStatus
 from .tasks import TemporalTask
@@ -67,6 +67,7 @@ def stl_milp(problem, mode="ct", dense=False, margin=0.0, time_limit=30.0, gap=1
     if not isinstance(problem.task, TemporalTask):
         raise ArgumentTypeError(f"problem.task must be a TemporalTask (the baseline plans a "
                                 f"formula); got {problem.task!r}.", "problem.task")
+    dense = as_bool("dense", dense)
     margin = as_nonnegative("margin", margin)
     time_limit = as_positive("time_limit", time_limit)
     gap = as_positive("gap", gap)
@@ -84,40 +85,39 @@ def stl_milp(problem, mode="ct", dense=False, margin=0.0, time_limit=30.0, gap=1
              "build_time": time.perf_counter() - start}
     params = {"mode": mode, "dense": dense, "margin": margin, "time_limit": time_limit,
               "gap": gap}
+
+    def result(status, message, plan=None):
+        stats["elapsed"] = time.perf_counter() - start
+        return PlanResult(status, plan, np.inf if plan is None else plan.length(), stats, None,
+                          NAME, mode, params, problem, message)
+
     if p is None:                                   # the formula is false on any signal
-        return PlanResult(PlanStatus.INFEASIBLE, None, np.inf, stats, None, NAME, mode, params,
-                          problem, "the formula cannot hold within its horizon")
+        return result(PlanStatus.INFEASIBLE, "the formula cannot hold within its horizon")
     try:
         with warnings.catch_warnings():     # at the time limit: the status says so
             warnings.filterwarnings("ignore", "Solution may be inaccurate")
             p.solve(solver=cp.HIGHS, canon_backend=cp.SCIPY_CANON_BACKEND,
                     time_limit=time_limit, mip_rel_gap=gap)
     except cp.error.SolverError as exc:
-        stats["elapsed"] = time.perf_counter() - start
-        return PlanResult(PlanStatus.TIMEOUT, None, np.inf, stats, None, NAME, mode, params,
-                          problem, f"the solver failed: {exc}")
+        return result(PlanStatus.TIMEOUT, f"the solver failed: {exc}")
     stats["solve_time"] = time.perf_counter() - start - stats["build_time"]
-    stats["elapsed"] = time.perf_counter() - start
-    controls = program.controls
     if p.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-        return PlanResult(PlanStatus.INFEASIBLE, None, np.inf, stats, None, NAME, mode, params,
-                          problem, "no plan satisfies the formula at the mean (the program is "
-                          "infeasible)")
+        return result(PlanStatus.INFEASIBLE, "no plan satisfies the formula at the mean (the "
+                      "program is infeasible)")
+    controls = program.controls
     if controls is None:
-        return PlanResult(PlanStatus.TIMEOUT, None, np.inf, stats, None, NAME, mode, params,
-                          problem, f"no plan found in {time_limit:g} s ({p.status})")
-    plan = Plan.from_controls(problem, controls, mode=mode)
+        return result(PlanStatus.TIMEOUT, f"no plan found in {time_limit:g} s ({p.status})")
     stats["objective"] = float(p.value)
-    message = "optimal within the gap" if p.status == cp.OPTIMAL else \
-        f"the best plan found ({p.status})"
-    return PlanResult(PlanStatus.SOLVED, plan, plan.length(), stats, None, NAME, mode, params,
-                      problem, message)
+    return result(PlanStatus.SOLVED, "optimal within the gap" if p.status == cp.OPTIMAL else
+                  f"the best plan found ({p.status})",
+                  Plan.from_controls(problem, controls, mode=mode))
 
 
 class _Program:
     """The mixed-integer program of a formula on the mean at the instants ``t_j = j h``, in
-    matrix form: rows ``a·v >= b`` over one vector ``v`` of the controls, the L1 steps, the
-    formula's values (continuous in [0, 1]) and the atoms' binaries.
+    matrix form: rows ``a·v >= b`` over one vector ``v`` of the controls, the states at the
+    interval ends, the L1 steps, the formula's values (continuous in [0, 1]) and the atoms'
+    binaries (made when the formula first reads an atom at an instant).
 
     A formula's value at an instant is ``True``, ``False`` or a linear expression that is
     positive only where the formula holds: an atom's binary (or the sum of a region's face
@@ -139,15 +139,18 @@ class _Program:
         self._y0 = self._x0 + (N + 1) * n
         self.size = self._y0 + self.T * self.d
         self.binary = []                                  # columns of the binaries
-        self.n_binaries = 0
 
     def _new(self, k, binary=False):
         cols = np.arange(self.size, self.size + k)
         self.size += k
         if binary:
             self.binary.append(cols)
-            self.n_binaries += k
         return cols
+
+    @property
+    def n_binaries(self):
+        """The program's binary variables."""
+        return sum(len(c) for c in self.binary)
 
     def _affine(self, M, coef, rhs, extra_cols=None, extra_vals=None):
         """Rows ``coef · (c + V v[cols]) + extra >= rhs`` of an affine map ``M = (c, cols, V)``
@@ -219,45 +222,24 @@ class _Program:
         atom's value at each instant."""
         e = self._corners @ H.T - g                       # a·p − g over the workspace
         F = len(g)
+        big = np.maximum(e.max(axis=0) + self.margin, 0.0) if inside else \
+            np.maximum(self.margin - e.min(axis=0), 0.0)
         out = []
         for t in instants:
             c, cols, V = Pm[t]
             A = (H @ c, cols, H @ V)                      # a·p as a map
             if inside:                   # g − margin + big(1 − w) − a·p >= 0
-                big = np.maximum(e.max(axis=0) + self.margin, 0.0)
                 w = self._new(1, binary=True)
                 self._affine(A, -1.0, -(g - self.margin + big), np.tile(w, (F, 1)),
                              -big[:, None])
                 out.append((w, np.ones(1)))
             else:                        # a·p − g − margin + big(1 − w) >= 0
-                big = np.maximum(self.margin - e.min(axis=0), 0.0)
                 w = self._new(F, binary=True)
                 self._affine(A, 1.0, g + self.margin - big, w[:, None], -big[:, None])
                 out.append((w, np.ones(F)))
         return out
 
     # ------------------------------------------------------------ the formula
-    def _needs(self, f, t, out, seen):
-        """Collect the (atom, instant) pairs the encoding of ``f`` at ``t`` reads."""
-        if (f, t) in seen or t > self.T:
-            return
-        seen.add((f, t))
-        if isinstance(f, formulas.Atom):
-            out.setdefault(f, set()).add(t)
-        elif isinstance(f, formulas.And | formulas.Or):
-            for g in f.args:
-                self._needs(g, t, out, seen)
-        elif isinstance(f, formulas.Eventually | formulas.Always):
-            ia, ib = formulas.window_steps(f.a, f.b, self.h)
-            for k in range(ia, ib + 1):
-                self._needs(f.arg, t + k, out, seen)
-        elif isinstance(f, formulas.Until):
-            ia, ib = formulas.window_steps(f.a, f.b, self.h)
-            for k in range(ib + 1):
-                self._needs(f.left, t + k, out, seen)
-                if k >= ia:
-                    self._needs(f.right, t + k, out, seen)
-
     def _junction(self, vals, every):
         """The value of all (``every``) or any of ``vals``: ``True``/``False`` when decided,
         else a new ``z ∈ [0, 1]`` with ``z ≤`` each value, or ``z ≤`` their sum."""
@@ -290,8 +272,9 @@ class _Program:
             out = False
         elif f == formulas.TRUE or f == formulas.FALSE:
             out = f == formulas.TRUE
-        elif isinstance(f, formulas.Atom):
-            out = self._atom[f][t]
+        elif isinstance(f, formulas.Atom):            # its binaries, made when first read
+            H, g = self.problem.task.regions[f.name].unit_faces
+            out = self._region(self._Pm, H, g, [t], f.inside)[0]
         elif isinstance(f, formulas.And | formulas.Or):
             out = self._junction([self._value(g, t) for g in f.args],
                                  isinstance(f, formulas.And))
@@ -310,8 +293,8 @@ class _Program:
 
     def build(self, cp):
         """The program (None when the formula is false whatever the mean does); its first
-        ``N m`` entries of the continuous variable are the controls (``self.U`` after the
-        solve)."""
+        ``N m`` entries of the continuous variable are the controls (:attr:`controls` after
+        the solve)."""
         task = self.problem.task
         Pm = self._positions()
         self._world(Pm)
@@ -320,14 +303,7 @@ class _Program:
             H, g = o.unit_faces
             for cols, coef in self._region(Pm, H, g, every, inside=False):
                 self.rows.add(cols[None], coef[None], [1.0])
-        needs = {}
-        self._needs(task.formula, 0, needs, set())
-        self._atom = {}
-        for atom, ts in needs.items():
-            ts = sorted(ts)
-            H, g = task.regions[atom.name].unit_faces
-            self._atom[atom] = dict(zip(ts, self._region(Pm, H, g, ts, atom.inside)))
-        self._memo = {}
+        self._Pm, self._memo = Pm, {}
         root = self._value(task.formula, 0)
         if root is False:
             return None
