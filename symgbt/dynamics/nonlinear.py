@@ -198,14 +198,18 @@ class NonlinearBeliefDynamics:
     def _advance(self, y, u, K, h):
         return np.array(self._step(y, u, K, self._D, h)).ravel()
 
-    def _pack(self, belief):
-        return np.concatenate([belief.mean, belief.Sigma.ravel(order="F"),
-                               belief.Lambda.ravel(order="F")])
+    @staticmethod
+    def _pack(mean, Sigma, Lambda):
+        return np.concatenate([mean, np.ravel(Sigma, order="F"), np.ravel(Lambda, order="F")])
 
     def _unpack(self, y):
+        """``(mean, Σ, Λ)`` of packed beliefs ``y`` (..., n + 2n²): each matrix column-major,
+        symmetrised."""
         n = self.system.n_states
-        return (y[:n], symmetrize(y[n:n + n * n].reshape(n, n, order="F")),
-                symmetrize(y[n + n * n:].reshape(n, n, order="F")))
+        shape = y.shape[:-1] + (n, n)
+        S = np.swapaxes(y[..., n:n + n * n].reshape(shape), -1, -2)
+        L = np.swapaxes(y[..., n + n * n:].reshape(shape), -1, -2)
+        return y[..., :n].copy(), symmetrize(S), symmetrize(L)
 
     @shared
     def gain(self, mean, u, k=0, Ru=None):
@@ -239,17 +243,14 @@ class NonlinearBeliefDynamics:
         -------
         means, Sigma, Lambda : ndarray, shape (substeps + 1, n), (substeps + 1, n, n)
         """
-        n, h = self.system.n_states, self.system.dt / substeps
-        y = np.concatenate([mean, np.ravel(Sigma, order="F"), np.ravel(Lambda, order="F")])
+        h = self.system.dt / substeps
+        y = self._pack(mean, Sigma, Lambda)
         if substeps not in self._grids:
             self._grids[substeps] = self._step.mapaccum(substeps)
         Y = np.empty((substeps + 1, len(y)))
         Y[0] = y
         Y[1:] = np.array(self._grids[substeps](y, u, K, self._D, h), dtype=float).T
-        X = Y[:, :n].copy()
-        S = Y[:, n:n + n * n].reshape(-1, n, n).transpose(0, 2, 1)
-        L = Y[:, n + n * n:].reshape(-1, n, n).transpose(0, 2, 1)
-        return X, 0.5 * (S + S.transpose(0, 2, 1)), 0.5 * (L + L.transpose(0, 2, 1))
+        return self._unpack(Y)
 
     def interval(self, belief, u, K, substeps=10, R=SYSTEM_NOISE):
         """One measurement interval on the grid (as :meth:`BeliefDynamics.interval`) under
@@ -293,7 +294,7 @@ class NonlinearBeliefDynamics:
             raise ArgumentError("K must be given to flow a belief (the interval's gain); got "
                                 "None.", "K")
         steps = max(1, int(np.ceil(tau / (self.system.dt / 10) - 1e-9)))
-        y = self._pack(belief)
+        y = self._pack(belief.mean, belief.Sigma, belief.Lambda)
         for _ in range(steps):
             y = self._advance(y, np.asarray(u, float), self.K, tau / steps)
         return GaussianBelief(*self._unpack(y))
