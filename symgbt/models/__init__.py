@@ -21,12 +21,14 @@ from ._base import CAPABILITIES, AffineBelief, BeliefModel
 from ._check import CheckResult, Passage
 from ._loop import ClosedLoop, LTIClosedLoop
 from ._loop_nonlinear import NonlinearClosedLoop
+from ._online import Controller, ExtendedFilter, LinearFilter, LinearPlant, NonlinearPlant
 from ._order import BeliefMetric, loewner_orders
 from .lti import ContinuousLTI, DiscreteLTI
 from .nonlinear import ContinuousNonlinear, DiscreteNonlinear
 
 __all__ = ["AffineBelief", "BeliefMetric", "BeliefModel", "CAPABILITIES", "CheckResult",
-           "ClosedLoop", "ContinuousLTI", "ContinuousNonlinear", "DiscreteLTI",
+           "ClosedLoop", "Controller", "ExtendedFilter", "LinearFilter", "LinearPlant",
+           "NonlinearPlant", "ContinuousLTI", "ContinuousNonlinear", "DiscreteLTI",
            "DiscreteNonlinear", "LTIClosedLoop", "NonlinearClosedLoop", "Passage",
            "MODES", "loewner_orders", "model", "model_class", "plan_model"]
 

@@ -12,6 +12,7 @@ from ..errors import ArgumentError, ArgumentTypeError
 from ..problem import Problem
 from ..settings import CheckSettings
 from ._check import NO_GAIN, VALID, CheckResult, Passage
+from ._online import Controller
 from ._order import BeliefMetric, loewner_orders
 
 __all__ = ["AffineBelief", "BeliefModel", "CAPABILITIES"]
@@ -776,6 +777,55 @@ class BeliefModel(ABC):
             ``run(noise, tally)`` simulates a chunk of rollouts (see
             :class:`symgbt.models.ClosedLoop`).
         """
+
+    # ---------------------------------------------------------------- online
+    @shared
+    def controller(self, plan, estimate=None, fine_steps=None):
+        """The plan's controller online: its feedback on the robot's filter, one call at a
+        time (:class:`symgbt.models.Controller`; what :class:`symgbt.Executor` runs).
+
+        {model_plan}
+        estimate : GaussianBelief, optional
+            The robot's estimate at the plan's start (its mean) and the filter's covariance
+            (its ``Sigma``); the problem's start by default.
+        fine_steps : int, optional
+            Steps ``M`` per measurement interval of the nonlinear filter's prediction
+            (``4 m`` by default, as Monte Carlo's).
+
+        Returns
+        -------
+        Controller
+        """
+        b = self.problem.start if estimate is None else estimate
+        fine = 4 * plan.substeps if fine_steps is None else int(fine_steps)
+        return Controller(plan, self._filter(self.system.dt / fine), self.dense_means(plan),
+                          self.can("held_feedback"), b.mean, b.Sigma)
+
+    def plant(self, fine_steps=None):
+        """The true system the model assumes (its SDE and sensor), driven with the control
+        held between calls (:class:`symgbt.models.LinearPlant` or
+        :class:`~symgbt.models.NonlinearPlant`; what :func:`symgbt.execute` flies).
+
+        Parameters
+        ----------
+        fine_steps : int, optional
+            Steps ``M`` per measurement interval of a nonlinear SDE's integration (``4 m`` by
+            default).
+
+        Returns
+        -------
+        LinearPlant or NonlinearPlant
+        """
+        fine = 4 * self.substeps if fine_steps is None else int(fine_steps)
+        return self._plant(self.system.dt / fine)
+
+    @abstractmethod
+    def _filter(self, step):
+        """The robot's filter (:class:`LinearFilter` or :class:`ExtendedFilter`)."""
+
+    @abstractmethod
+    def _plant(self, step):
+        """The true system (:class:`LinearPlant` or :class:`NonlinearPlant`)."""
 
     def __repr__(self):
         return f"{type(self).__name__}({self.problem!r})"

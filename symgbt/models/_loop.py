@@ -32,8 +32,8 @@ def filter_update(C, R, P):
 
     Parameters
     ----------
-    C : ndarray, shape (p, n)
-        Measurement matrix.
+    C : ndarray, shape (p, n) or (..., p, n)
+        Measurement matrix (one, or one per covariance).
     R : ndarray, shape (p, p)
         Measurement covariance.
     P : ndarray, shape (..., n, n)
@@ -45,7 +45,7 @@ def filter_update(C, R, P):
     L : ndarray, shape (..., n, p)
     """
     T = lambda M: np.swapaxes(M, -1, -2)  # noqa: E731
-    L = T(np.linalg.solve(C @ P @ C.T + R, C @ P))
+    L = T(np.linalg.solve(C @ P @ T(C) + R, C @ P))
     IL = np.eye(P.shape[-1]) - L @ C
     return symmetrize(IL @ P @ T(IL) + L @ R @ T(L)), L
 

@@ -17,9 +17,10 @@ import casadi as ca
 import numpy as np
 
 from .._docs import shared
-from .._linalg import sqrt_psd, symmetrize
+from .._linalg import sqrt_psd
 from ..kernels import bind_buffers, compiled_function, signature
-from ._loop import ClosedLoop
+from ._loop import ClosedLoop, filter_update
+from ._online import covariance_heun, wrapped_innovation
 
 __all__ = ["NonlinearClosedLoop"]
 
@@ -68,7 +69,6 @@ class NonlinearClosedLoop(ClosedLoop):
         self.moment_offset = self.nominal[self.grid]
         self.held = held
         self._maps = {}
-        self._out_angles = list(s.output_angles)
 
     def _functions(self, c):
         fns = self._maps.get(c)
@@ -145,16 +145,10 @@ class NonlinearClosedLoop(ClosedLoop):
         z_true, _ = MEAS(x.T)
         z_hat, C = MEAS(xh.T)
         C = np.array(C).reshape(-1, c, n).transpose(1, 0, 2)[rows]
-        y = (np.array(z_true).T + z @ root - np.array(z_hat).T)[rows]
-        if self._out_angles:
-            y[:, self._out_angles] = (y[:, self._out_angles] + np.pi) % (2 * np.pi) - np.pi
-        P = P[rows]
-        CT = np.swapaxes(C, 1, 2)
-        S = C @ P @ CT + R
-        L = np.swapaxes(np.linalg.solve(S, C @ P), 1, 2)
+        y = wrapped_innovation(self.system, (np.array(z_true).T + z @ root)[rows],
+                               np.array(z_hat).T[rows])
+        P, L = filter_update(C, R, P[rows])
         xh = xh[rows] + np.einsum("cij,cj->ci", L, y)
-        IL = np.eye(n) - L @ C
-        P = symmetrize(IL @ P @ np.swapaxes(IL, 1, 2) + L @ R @ np.swapaxes(L, 1, 2))
         return xh, P
 
 
@@ -196,11 +190,7 @@ def _closed_loop_function(system, block):
     f0 = f(x, u0)
     xp = x + h * f0 + dW
     x1 = x + 0.5 * h * (f0 + f(xp, u1)) + dW
-    Pm = ca.reshape(P, n, n)
-    A0, A1 = lin(xh, u0)[1], lin(xh1, u1)[1]
-    dP0 = ca.mtimes(A0, Pm) + ca.mtimes(Pm, A0.T) + D
-    Pp = Pm + h * dP0
-    P1 = Pm + 0.5 * h * (dP0 + ca.mtimes(A1, Pp) + ca.mtimes(Pp, A1.T) + D)
+    P1 = covariance_heun(lin, xh, u0, xh1, u1, ca.reshape(P, n, n), D, h)
     one = ca.Function("loop_step", [x, xh, P, dW, uh, xn0, xnm, xn1, un, K, D, h, hold],
                       [x1, xh1, ca.vec(P1), u1], {"cse": True})
     # this module is not among the kernel sources: the expression itself keys the cache

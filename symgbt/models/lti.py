@@ -42,6 +42,7 @@ from ..systems import check_gain, dlqr_gain, lqr_gain
 from ._base import AffineBelief, BeliefModel
 from ._check import grid_verdict
 from ._loop import LTIClosedLoop
+from ._online import LinearFilter, LinearPlant
 from ._steering import LeastSquaresSteering, control_spread, require_control_room
 
 __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
@@ -416,6 +417,12 @@ class _LTIModel(BeliefModel):
         gains, index = plan.gain_choices()
         return LTIClosedLoop(self.problem, plan, fine_steps, gains, index,
                              held=self.can("held_feedback"), true_schedule=true_schedule)
+
+    def _filter(self, step):
+        return LinearFilter(self.system)
+
+    def _plant(self, step):
+        return LinearPlant(self.system)
 
 
 class ContinuousLTI(_LTIModel):

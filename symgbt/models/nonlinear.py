@@ -58,6 +58,7 @@ from ._base import AffineBelief, BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
 from ._linearised import Buffered, LinearisedSteering, NewtonGain, length_function
 from ._loop_nonlinear import NonlinearClosedLoop
+from ._online import ExtendedFilter, NonlinearPlant
 from ._steering import control_spread, require_control_room
 
 __all__ = ["ContinuousNonlinear", "DiscreteNonlinear", "LinearisedSteering"]
@@ -442,6 +443,12 @@ class _LinearisedModel(BeliefModel):
     def closed_loop(self, plan, fine_steps, true_schedule=False):
         return NonlinearClosedLoop(self.problem, plan, fine_steps,
                                    held=self.can("held_feedback"), true_schedule=true_schedule)
+
+    def _filter(self, step):
+        return ExtendedFilter(self.system, step)
+
+    def _plant(self, step):
+        return NonlinearPlant(self.system, step)
 
 
 @shared

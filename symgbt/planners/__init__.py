@@ -47,7 +47,7 @@ def planner(name, **params):
 
 @shared
 def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iterations=None,
-         stop=None, callback=None, callback_every=100, **params):
+         stop=None, callback=None, callback_every=100, warm_start=None, **params):
     """Plan on ``problem``: the one-call entry point.
 
     {problem}
@@ -69,6 +69,9 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
         ``callback(iteration, nodes, best_cost, elapsed)``; returning True stops.
     callback_every : int
         Iterations between callbacks.
+    warm_start : Plan or array_like, shape (k, m), optional
+        Controls followed from the start first, their valid intervals the tree's first
+        branch (:meth:`TreePlanner.solve`).
     **params
         Planner parameters (only with a planner given by name).
 
@@ -85,7 +88,7 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
         algo = _by_name(planner, params)
     return algo.solve(problem, mode=mode, seed=seed, stop=stop, time_limit=time_limit,
                       max_iterations=max_iterations, callback=callback,
-                      callback_every=callback_every)
+                      callback_every=callback_every, warm_start=warm_start)
 
 
 def _by_name(name, params):

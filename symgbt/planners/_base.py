@@ -24,7 +24,15 @@ import numpy as np
 
 from .. import models
 from .._docs import shared
-from .._validation import as_bool, as_choice, as_covariance, as_positive, as_seed, check_names
+from .._validation import (
+    as_array,
+    as_bool,
+    as_choice,
+    as_covariance,
+    as_positive,
+    as_seed,
+    check_names,
+)
 from ..errors import ArgumentError, ArgumentTypeError, InfeasibleControlError, InvalidGoalError
 from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem
@@ -443,7 +451,7 @@ class TreePlanner:
     # ---------------------------------------------------------------- driver
     @shared
     def solve(self, problem, mode="ct", seed=None, stop=None, time_limit=None,
-              max_iterations=None, callback=None, callback_every=100):
+              max_iterations=None, callback=None, callback_every=100, warm_start=None):
         """Search for a plan.
 
         {problem}
@@ -467,6 +475,12 @@ class TreePlanner:
             iterations and when the search ends; returning True stops the search.
         callback_every : int
             Iterations between callbacks.
+        warm_start : Plan or array_like, shape (k, m), optional
+            Controls to follow from the start before the search (replanning: the rest of
+            the plan being flown): their valid intervals enter the tree as its first
+            branch, each admitted as the planner admits its own edges, so a warm start
+            that still reaches the goal is a solution at once (RRT returns it). A
+            :class:`~symgbt.Plan` brings its gains where the model has a choice of them.
 
         Returns
         -------
@@ -497,6 +511,7 @@ class TreePlanner:
         seed_record = seed if seed is None or isinstance(seed, int) else None
         t_setup = time.perf_counter()
         model = models.model(problem, mode, backend=self.backend)
+        warm = None if warm_start is None else _warm_controls(warm_start, model)
         try:
             model.check_feasible()
         except InvalidGoalError as exc:
@@ -512,6 +527,8 @@ class TreePlanner:
         if search.task.accepting(tree.progress[search.root]):
             search.record_solution(search.root, 0.0, elapsed=0.0)
         self._begin(search)
+        if warm is not None:
+            stats["warm_intervals"] = self._warm(search, *warm)
         stats["setup_time"] = time.perf_counter() - t_setup
         t0 = search.t0 = time.perf_counter()
         if time_limit is not None:
@@ -612,7 +629,51 @@ class TreePlanner:
             out = (out if isinstance(out, StopCondition) else _Wrap(out)) | c
         return out
 
+    def _warm(self, search, controls, gains):
+        """Follow a warm start from the root in edges of at most ``max_steps`` intervals of
+        one gain, each admitted as the planner admits its own (:meth:`_admit`); returns how
+        many intervals entered the tree."""
+        tree, model, task = search.tree, search.model, search.task
+        i, done, k = search.root, 0, len(controls)
+        while done < k:
+            g = int(gains[done])
+            end = done + 1
+            while end < k and end - done < self.max_steps and gains[end] == g:
+                end += 1
+            x = tree.mean[i]
+            run = model.follow(x, tree.Sigma[i], tree.Lambda[i], controls[done:end], g, task,
+                               tree.progress[i], tree.depth[i] * search.dt)
+            steps = len(run.beliefs) - 1
+            if steps == 0:
+                break
+            cost = tree.cost[i]
+            for (xj, _, _), u in zip(run.beliefs, controls[done:done + steps]):
+                cost += self._interval_cost(search, xj, u)
+            x1, S1, L1 = run.beliefs[-1]
+            i = self._admit(search, i, (x1, S1, L1, cost, controls[done:done + steps],
+                                        run.reached, g, run.progress))
+            if i is None:
+                break
+            full = done + steps == end
+            done += steps
+            if run.reached or not full:
+                break
+        return done
+
     # subclass hooks
+    def _admit(self, search, i, edge):
+        """Add the node at the end of ``edge`` from node ``i`` (as :meth:`_extend` gives it)
+        when the planner keeps it; returns it, or None. GBT-RRT keeps every one."""
+        x, S, L, cost, controls, reached, g, progress = edge
+        tree = search.tree
+        j = tree.add(i, x, S, L, cost, controls, g, progress)
+        if reached:
+            tree.mark_goal(j)
+            search.record_solution(j, cost)
+        else:
+            search.note_closest(j)
+        return j
+
     def _default_stop(self):
         return []
 
@@ -627,6 +688,22 @@ class TreePlanner:
 
     def _iterate(self, search):
         raise NotImplementedError
+
+
+def _warm_controls(warm, model):
+    """The controls of a warm start and the index of each interval's gain in the model's."""
+    m = model.system.n_controls
+    if isinstance(warm, Plan):
+        controls = warm.controls
+        gains = np.zeros(len(controls), dtype=np.int64)
+        if model.n_gains > 1 and not model.can("designs_gains"):
+            for k, K in enumerate(warm.gains):
+                hit = np.flatnonzero(np.all(np.isclose(model.gains, K), axis=(1, 2)))
+                gains[k] = hit[0] if hit.size else 0
+        return controls, gains
+    controls = np.zeros((0, m)) if np.size(warm) == 0 else \
+        as_array("warm_start", warm, shape=(None, m))
+    return controls, np.zeros(len(controls), dtype=np.int64)
 
 
 class _Wrap(StopCondition):

@@ -180,16 +180,13 @@ class RRBT(TreePlanner):
         edge = self._extend(search, i, key)
         if edge is None:
             return
-        x, S, L, cost, controls, reached, g, progress = edge
         v = graph.vertex[i]
-        w = graph.add_vertex(x)
-        e = graph.add_edge(v, w, controls, g)
-        graph.edge_cost[e] = cost - tree.cost[i]
         queue = deque()
-        self._arrive(search, i, e, S, L, cost, progress, queue)
+        w, e, _ = self._new_vertex(search, i, edge, queue)
         for n in list(graph.nodes[v]):
             if n != i:
                 self._push(search, n, e, queue)
+        g = edge[6]
         search.radius = self._radius(search)
         connect = search.steer.connect
         for u in graph.near(w, search.radius, self.max_neighbors, v):
@@ -204,6 +201,22 @@ class RRBT(TreePlanner):
                 for n in list(graph.nodes[u]):
                     self._push(search, n, e2, queue)
         self._spread(search, queue)
+
+    def _new_vertex(self, search, i, edge, queue):
+        """A new vertex at the end of ``edge`` from node ``i``, the edge to it and the
+        belief arriving there: ``(vertex, edge, node)`` (node None when dominated)."""
+        tree, graph = search.tree, search.graph
+        x, S, L, cost, controls, reached, g, progress = edge
+        w = graph.add_vertex(x)
+        e = graph.add_edge(graph.vertex[i], w, controls, g)
+        graph.edge_cost[e] = cost - tree.cost[i]
+        return w, e, self._arrive(search, i, e, S, L, cost, progress, queue)
+
+    def _admit(self, search, i, edge):
+        queue = deque()
+        _, _, j = self._new_vertex(search, i, edge, queue)
+        self._spread(search, queue)
+        return j
 
     def _spread(self, search, queue):
         """Breadth-first propagation of the queued nodes along every out-edge (until the
@@ -260,8 +273,8 @@ class RRBT(TreePlanner):
 
     def _arrive(self, search, parent, e, S, L, cost, progress, queue):
         """A belief reaching the end of edge ``e`` from node ``parent`` in the task's
-        ``progress``: keep it unless a node there dominates it; remove the nodes it
-        dominates."""
+        ``progress``: keep it unless a node there dominates it (then None; else the new node)
+        and remove the nodes it dominates."""
         tree, graph, order = search.tree, search.graph, search.model.covariance_order
         _, dst, controls, g = graph.edges[e]
         here = np.array(graph.nodes[dst], dtype=np.int64)
@@ -274,7 +287,7 @@ class RRBT(TreePlanner):
             c = tree.cost[here]
             if np.any((c <= cost) & underS & underL & same):
                 search.counts["discarded"] += 1
-                return
+                return None
             beaten = here[(cost <= c) & overS & overL & same]
         reached = search.task.accepting(progress)
         j = tree.add(parent, graph.means[dst], S, L, cost, controls, g, progress)
@@ -290,6 +303,7 @@ class RRBT(TreePlanner):
         else:
             queue.append((j, graph.serial[j]))
             search.note_closest(j)
+        return j
 
     def _remove(self, search, b):
         """Take a dominated node out of its vertex's set: it is neither extended, propagated

@@ -62,16 +62,8 @@ class RRT(TreePlanner):
         return [FirstSolution()]
 
     def _iterate(self, search):
-        tree = search.tree
         key = self._sample(search)
         i = int(np.argmin(search.distances2(key)))
         edge = self._extend(search, i, key)
-        if edge is None:
-            return
-        x, S, L, cost, controls, reached, g, progress = edge
-        j = tree.add(i, x, S, L, cost, controls, g, progress)
-        if reached:
-            tree.mark_goal(j)
-            search.record_solution(j, cost)
-        else:
-            search.note_closest(j)
+        if edge is not None:
+            self._admit(search, i, edge)

@@ -173,7 +173,7 @@ class SST(TreePlanner):
 
     # ---------------------------------------------------------------- iteration
     def _iterate(self, search):
-        tree, wit = search.tree, search.witnesses
+        tree = search.tree
         key = self._sample(search)
         d2 = search.distances2(key)
         near = d2 <= search.selection_radius ** 2
@@ -182,13 +182,16 @@ class SST(TreePlanner):
         else:
             i = int(np.argmin(d2))
         edge = self._extend(search, i, key)
-        if edge is None:
-            return
+        if edge is not None:
+            self._admit(search, i, edge)
+
+    def _admit(self, search, i, edge):
+        tree, wit = search.tree, search.witnesses
         x, S, L, cost, controls, reached, g, progress = edge
         if self.bound and cost + self._lower_bound(search, x, progress) >= \
                 search.state.best_cost:
             search.counts["bounded"] += 1
-            return
+            return None
         cov = (S + L)[search.kx]
         w = wit.nearest(x[search.key_index], cov)
         if w >= 0:
@@ -202,7 +205,7 @@ class SST(TreePlanner):
             rc = tree.cost[reps]
             if np.any((rc <= cost) & under):          # one is no costlier, no more uncertain
                 search.counts["discarded"] += 1
-                return
+                return None
             beaten = (cost <= rc) & over
         j = tree.add(i, x, S, L, cost, controls, g, progress)
         if w < 0:
@@ -218,6 +221,7 @@ class SST(TreePlanner):
             search.record_solution(j, cost)
         else:
             search.note_closest(j)
+        return j
 
     def _extra_stats(self, search):
         self.witnesses_ = search.witnesses

@@ -1,0 +1,305 @@
+"""The plan's controller online, one measurement at a time, and the true system it drives.
+
+A belief model gives both (:meth:`BeliefModel.controller`, :meth:`BeliefModel.plant`);
+:class:`symgbt.Executor` runs the first against a user's robot or the second.
+
+The controller is a digital one: the control :meth:`Controller.control` returns is applied
+and held until the next call (zero-order hold), and the robot's filter predicts with exactly
+that control, so the filter is the exact Kalman filter of the system it drives (LTI: the
+exact discretisation over the elapsed time; nonlinear: the robot's EKF, RK4 on the estimate
+and Heun on ``Ṗ = A(x̂)P + PA(x̂)ᵀ + GQGᵀ`` in steps of at most the fine step ``h = Δt / M``).
+The feedback is the plan's: ``u = ǔ_k − K_k wrap(x̂ − x̌(t))`` on the current estimate, or,
+for a model whose feedback is held (capability ``"held_feedback"``), computed at the first
+call of each interval, after its measurement, and held until the next. The nominal ``x̌(t)``
+is the plan's, on its dense grid, flowed exactly (LTI) or by RK4 (nonlinear) between its
+points. The Kalman update is the one
+of the batch loops (:func:`symgbt.models._loop.filter_update`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from .._linalg import exact_flow, sqrt_psd, symmetrize
+from ._loop import filter_update
+
+__all__ = ["Controller", "LinearFilter", "ExtendedFilter", "LinearPlant", "NonlinearPlant"]
+
+#: Relative tolerance on times (a call at ``t_k`` within it is at ``t_k``).
+TIME_TOL = 1e-9
+
+
+class _Filter:
+    """What the robot's filters share: the update (:func:`filter_update`, Joseph form) and
+    the normalised innovation squared that gates outliers."""
+
+    def __init__(self, system):
+        self.system = system
+
+    def update(self, x, P, z, R):
+        """The Kalman update of the estimate ``x`` with covariance ``P`` by a measurement
+        ``z`` of noise ``R``: ``(x⁺, P⁺, nis)``, ``nis = yᵀ S⁻¹ y`` of the innovation ``y``."""
+        y, C = self.innovation(x, z)
+        S = C @ P @ C.T + R
+        P1, L = filter_update(C, R, P)
+        nis = float(y @ np.linalg.solve(S, y))
+        return self.system.wrap(x + L @ y), P1, nis
+
+
+class LinearFilter(_Filter):
+    """The Kalman filter of an LTI system, exact over any elapsed time (flows cached by
+    duration, so a loop at a fixed rate computes each once)."""
+
+    def __init__(self, system):
+        super().__init__(system)
+        self._flows = {}
+
+    def _flow(self, tau):
+        key = round(tau, 12)
+        f = self._flows.get(key)
+        if f is None:
+            s = self.system
+            f = self._flows[key] = exact_flow(s.A, s.B, s.process_noise, tau)
+        return f
+
+    def mean(self, x, u, tau):
+        """The state ``x`` flowed noise-free for ``tau`` under the constant control ``u``."""
+        Phi, Psi, _ = self._flow(tau)
+        return Phi @ x + Psi @ u
+
+    def predict(self, x, P, u, tau):
+        """The filter's prediction over ``tau`` with the control ``u`` held."""
+        Phi, Psi, W = self._flow(tau)
+        return Phi @ x + Psi @ u, symmetrize(Phi @ P @ Phi.T + W)
+
+    def innovation(self, x, z):
+        """``(z − C x, C)``."""
+        C = self.system.C
+        return z - C @ x, C
+
+
+def _ekf_step(system):
+    """One step of the robot's EKF prediction with the control held, symbolic and compiled
+    once: RK4 on the estimate, Heun on its covariance; and the nominal by RK4 alone."""
+    n, m = system.n_states, system.n_controls
+    sx = ca.SX.sym
+    x, P, u, D, h = sx("x", n), sx("P", n, n), sx("u", m), sx("D", n, n), sx("h")
+    f, lin = system.f, system.linearization
+    k1 = f(x, u)
+    k2 = f(x + 0.5 * h * k1, u)
+    k3 = f(x + 0.5 * h * k2, u)
+    k4 = f(x + h * k3, u)
+    x1 = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    P1 = covariance_heun(lin, x, u, x1, u, P, D, h)
+    return (ca.Function("ekf_predict", [x, P, u, D, h], [x1, P1], {"cse": True}),
+            ca.Function("rk4", [x, u, h], [x1], {"cse": True}))
+
+
+def covariance_heun(lin, x0, u0, x1, u1, P, D, h):
+    """Heun's step of ``Ṗ = A(x)P + PA(x)ᵀ + D`` from ``(x0, u0)`` to ``(x1, u1)``
+    (symbolic; the one copy the batch and online EKFs use)."""
+    A0, A1 = lin(x0, u0)[1], lin(x1, u1)[1]
+    dP0 = ca.mtimes(A0, P) + ca.mtimes(P, A0.T) + D
+    Pp = P + h * dP0
+    return P + 0.5 * h * (dP0 + ca.mtimes(A1, Pp) + ca.mtimes(Pp, A1.T) + D)
+
+
+def wrapped_innovation(system, z, z_hat):
+    """``z − ẑ`` with the output angles wrapped into ``[−π, π)`` (rows of rollouts or one)."""
+    y = z - z_hat
+    a = list(system.output_angles)
+    if a:
+        y[..., a] = (y[..., a] + np.pi) % (2 * np.pi) - np.pi
+    return y
+
+
+class ExtendedFilter(_Filter):
+    """The robot's extended Kalman filter (see the module docstring), in steps of at most
+    ``step``."""
+
+    def __init__(self, system, step):
+        super().__init__(system)
+        self.step = float(step)
+        self._predict, self._rk4 = _ekf_step(system)
+        self._D = np.asarray(system.process_noise, dtype=float)
+
+    def _pieces(self, tau):
+        k = max(1, math.ceil(tau / self.step - TIME_TOL))
+        return k, tau / k
+
+    def mean(self, x, u, tau):
+        """The state ``x`` flowed noise-free for ``tau`` under the constant control ``u``."""
+        k, h = self._pieces(tau)
+        for _ in range(k):
+            x = self._rk4(x, u, h)
+        return np.array(x).ravel()
+
+    def predict(self, x, P, u, tau):
+        """The EKF's prediction over ``tau`` with the control ``u`` held."""
+        k, h = self._pieces(tau)
+        for _ in range(k):
+            x, P = self._predict(x, P, u, self._D, h)
+        return np.array(x).ravel(), symmetrize(np.array(P))
+
+    def innovation(self, x, z):
+        """``(wrap(z − h(x)), ∂h/∂x)`` at the estimate."""
+        z_hat, C = self.system.measurement(x)
+        return wrapped_innovation(self.system, z, np.array(z_hat).ravel()), np.array(C)
+
+
+class _Plant:
+    """What the true systems share: the sensor ``z = h(x) + v``, ``v ~ N(0, R)``."""
+
+    def __init__(self, system):
+        self.system = system
+        self._roots = {}
+
+    def observe(self, x, R, rng):
+        """A measurement of the true state ``x`` with noise ``R`` (one draw from ``rng``)."""
+        key = R.tobytes()
+        root = self._roots.get(key)
+        if root is None:
+            root = self._roots[key] = sqrt_psd(R)
+        return self.output(x) + root @ rng.standard_normal(R.shape[0])
+
+
+class LinearPlant(_Plant):
+    """The true LTI system, exact over any duration with the control held."""
+
+    def __init__(self, system):
+        super().__init__(system)
+        self._flows = {}
+
+    def step(self, x, u, tau, rng):
+        """The true state after ``tau`` with the control ``u`` held (one draw from ``rng``)."""
+        key = round(tau, 12)
+        f = self._flows.get(key)
+        if f is None:
+            s = self.system
+            Phi, Psi, W = exact_flow(s.A, s.B, s.process_noise, tau)
+            f = self._flows[key] = (Phi, Psi, sqrt_psd(W))
+        Phi, Psi, root = f
+        return Phi @ x + Psi @ u + root @ rng.standard_normal(x.shape[0])
+
+    def output(self, x):
+        """``C x``."""
+        return self.system.C @ x
+
+
+class NonlinearPlant(_Plant):
+    """The true nonlinear SDE by the stochastic Heun scheme (the batch loop's) in steps of at
+    most ``step``, with the control held."""
+
+    def __init__(self, system, step):
+        super().__init__(system)
+        self.step = float(step)
+        n, m = system.n_states, system.n_controls
+        x, u, dW, h = ca.SX.sym("x", n), ca.SX.sym("u", m), ca.SX.sym("dW", n), ca.SX.sym("h")
+        f0 = system.f(x, u)
+        xp = x + h * f0 + dW
+        self._heun = ca.Function("heun", [x, u, dW, h],
+                                 [x + 0.5 * h * (f0 + system.f(xp, u)) + dW])
+        self._root = sqrt_psd(system.process_noise)
+
+    def step(self, x, u, tau, rng):
+        """The true state after ``tau`` with the control ``u`` held (draws from ``rng``)."""
+        k = max(1, math.ceil(tau / self.step - TIME_TOL))
+        h = tau / k
+        scale = math.sqrt(h)
+        for _ in range(k):
+            dW = scale * (self._root @ rng.standard_normal(x.shape[0]))
+            x = np.array(self._heun(x, u, dW, h)).ravel()
+        return x
+
+    def output(self, x):
+        """``h(x)``."""
+        return np.array(self.system.measurement(x)[0]).ravel()
+
+
+class Controller:
+    """A plan's controller online: its feedback on the robot's filter (see the module
+    docstring). Times are the plan's, from its ``t0 = 0``.
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan.
+    filter : LinearFilter or ExtendedFilter
+        The robot's filter.
+    nominal : ndarray, shape (k m + 1, n)
+        The plan's nominal mean on its dense grid (:meth:`BeliefModel.dense_means`).
+    held : bool
+        Whether the feedback is computed at the first call of each interval and held.
+    mean, P : ndarray
+        The robot's estimate at ``t0`` and its covariance.
+
+    Attributes
+    ----------
+    t : float
+        The time the filter has been predicted to.
+    mean, P : ndarray
+        The estimate there and its covariance.
+    u : ndarray
+        The control applied since :attr:`t` (the last one :meth:`control` gave).
+    """
+
+    def __init__(self, plan, filter, nominal, held, mean, P):
+        s = plan.system
+        self.plan, self.filter, self.nominal = plan, filter, nominal
+        self.system, self.dt = s, s.dt
+        self.step = s.dt / plan.substeps          # of the nominal's grid
+        self.held = held
+        self.controls, self.gains = plan.controls, plan.gains
+        self.duration = plan.n_intervals * s.dt
+        self.t, self.mean, self.P = 0.0, np.array(mean, dtype=float), np.array(P, dtype=float)
+        self._held_k = -1
+        self.u = self._law(0.0)
+
+    def interval(self, t):
+        """The interval whose control applies at ``t`` (the last one at the plan's end)."""
+        k = int(math.floor(t / self.dt + TIME_TOL))
+        return min(max(k, 0), self.plan.n_intervals - 1)
+
+    def nominal_at(self, t):
+        """The plan's nominal mean at ``t``."""
+        i = int(math.floor(t / self.step + TIME_TOL))
+        i = min(max(i, 0), len(self.nominal) - 1)
+        tau = t - i * self.step
+        if tau <= TIME_TOL * self.step:
+            return self.nominal[i]
+        return self.filter.mean(self.nominal[i], self.controls[self.interval(t)], tau)
+
+    def advance(self, t):
+        """Predict the filter to ``t`` with the control applied since :attr:`t`."""
+        tau = t - self.t
+        if tau > TIME_TOL * self.step:
+            self.mean, self.P = self.filter.predict(self.mean, self.P, self.u, tau)
+        self.t = max(t, self.t)
+
+    def control(self, t):
+        """The control to apply from ``t`` (the filter predicted there first)."""
+        self.advance(t)
+        self.u = self._law(t)
+        return self.u
+
+    def update(self, t, z, R):
+        """The filter's update at ``t`` by ``z`` of noise ``R``: the normalised innovation
+        squared."""
+        self.advance(t)
+        self.mean, self.P, nis = self.filter.update(self.mean, self.P, z, R)
+        return nis
+
+    def deviation(self, t):
+        """``wrap(x̂ − x̌(t))`` of the current estimate."""
+        return self.system.wrap(self.mean - self.nominal_at(t))
+
+    def _law(self, t):
+        k = self.interval(t)
+        if self.held:
+            if k == self._held_k:
+                return self.u
+            self._held_k = k
+        return self.controls[k] - self.gains[k] @ self.deviation(t)
