@@ -15,6 +15,7 @@ from . import (
     certificate,
     constraints,
     errors,
+    execution,
     experiments,
     formulas,
     geometry,
@@ -36,6 +37,7 @@ from ._version import __version__
 from .belief import BeliefTrajectory, GaussianBelief, wasserstein2
 from .certificate import Certificate, certify
 from .dynamics import BeliefDynamics, DiscreteBeliefDynamics, FlowTables, NonlinearBeliefDynamics
+from .execution import Executor, Replanning, Run, execute
 from .geometry import Box, Polytope
 from .kernels import IntervalKernel
 from .plan import Plan, PlanResult, PlanStatus
@@ -88,6 +90,10 @@ __all__ = [
     "Plan",
     "PlanResult",
     "PlanStatus",
+    "Executor",
+    "Replanning",
+    "Run",
+    "execute",
     "certify",
     "Certificate",
     "refine",
@@ -112,6 +118,7 @@ __all__ = [
     "models",
     "planners",
     "montecarlo",
+    "execution",
     "plotting",
     "problem",
     "barriers",

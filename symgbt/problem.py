@@ -296,6 +296,8 @@ class Problem:
         args = self.arguments()
         check_names("replace() got unknown arguments", changes, list(args) + list(SETTING_NAMES))
         new = {k: changes.pop(k) for k in SETTING_NAMES if k in changes}
+        if isinstance(self.system, NonlinearSystem):
+            args["gain"] = None     # the LQR gain at the start: designed again from a new one
         args.update(changes)
         if new:
             args["settings"] = args["settings"].replace(**new)

@@ -122,12 +122,12 @@ class ExtendedFilter(_Filter):
 
     def __init__(self, system, step):
         super().__init__(system)
-        self.step = float(step)
+        self.max_step = float(step)
         self._predict, self._rk4 = _ekf_step(system)
         self._D = np.asarray(system.process_noise, dtype=float)
 
     def _pieces(self, tau):
-        k = max(1, math.ceil(tau / self.step - TIME_TOL))
+        k = max(1, math.ceil(tau / self.max_step - TIME_TOL))
         return k, tau / k
 
     def mean(self, x, u, tau):
@@ -195,7 +195,7 @@ class NonlinearPlant(_Plant):
 
     def __init__(self, system, step):
         super().__init__(system)
-        self.step = float(step)
+        self.max_step = float(step)
         n, m = system.n_states, system.n_controls
         x, u, dW, h = ca.SX.sym("x", n), ca.SX.sym("u", m), ca.SX.sym("dW", n), ca.SX.sym("h")
         f0 = system.f(x, u)
@@ -206,7 +206,7 @@ class NonlinearPlant(_Plant):
 
     def step(self, x, u, tau, rng):
         """The true state after ``tau`` with the control ``u`` held (draws from ``rng``)."""
-        k = max(1, math.ceil(tau / self.step - TIME_TOL))
+        k = max(1, math.ceil(tau / self.max_step - TIME_TOL))
         h = tau / k
         scale = math.sqrt(h)
         for _ in range(k):
@@ -256,7 +256,7 @@ class Controller:
         self.duration = plan.n_intervals * s.dt
         self.t, self.mean, self.P = 0.0, np.array(mean, dtype=float), np.array(P, dtype=float)
         self._held_k = -1
-        self.u = self._law(0.0)
+        self.u = self.law(0.0)
 
     def interval(self, t):
         """The interval whose control applies at ``t`` (the last one at the plan's end)."""
@@ -282,21 +282,26 @@ class Controller:
     def control(self, t):
         """The control to apply from ``t`` (the filter predicted there first)."""
         self.advance(t)
-        self.u = self._law(t)
+        self.u = self.law(t)
         return self.u
 
-    def update(self, t, z, R):
-        """The filter's update at ``t`` by ``z`` of noise ``R``: the normalised innovation
-        squared."""
+    def update(self, t, z, R, nis_max=math.inf):
+        """The filter's update at ``t`` by ``z`` of noise ``R``, unless its normalised
+        innovation squared exceeds ``nis_max``: ``(nis, used)``."""
         self.advance(t)
-        self.mean, self.P, nis = self.filter.update(self.mean, self.P, z, R)
-        return nis
+        mean, P, nis = self.filter.update(self.mean, self.P, z, R)
+        if nis > nis_max:
+            return nis, False
+        self.mean, self.P = mean, P
+        return nis, True
 
     def deviation(self, t):
         """``wrap(x̂ − x̌(t))`` of the current estimate."""
         return self.system.wrap(self.mean - self.nominal_at(t))
 
-    def _law(self, t):
+    def law(self, t):
+        """The feedback's control at ``t`` on the current estimate (a held feedback's, once
+        computed in an interval, until the next)."""
         k = self.interval(t)
         if self.held:
             if k == self._held_k:
