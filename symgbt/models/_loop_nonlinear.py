@@ -18,9 +18,9 @@ import numpy as np
 
 from .._docs import shared
 from .._linalg import sqrt_psd
-from ..kernels import bind_buffers, compiled_function, signature
+from ..kernels import bind_buffers, compiled_function
 from ._loop import ClosedLoop, filter_update
-from ._online import covariance_heun, wrapped_innovation
+from ._online import covariance_heun, expression_name, wrapped_innovation
 
 __all__ = ["NonlinearClosedLoop"]
 
@@ -193,11 +193,7 @@ def _closed_loop_function(system, block):
     P1 = covariance_heun(lin, xh, u0, xh1, u1, ca.reshape(P, n, n), D, h)
     one = ca.Function("loop_step", [x, xh, P, dW, uh, xn0, xnm, xn1, un, K, D, h, hold],
                       [x1, xh1, ca.vec(P1), u1], {"cse": True})
-    # this module is not among the kernel sources: the expression itself keys the cache
-    name = "symgbt_loop_" + signature({"system": system.signature, "angles": ang,
-                                       "block": block, "expression": str(one)
-                                       + str(one.call([ca.SX.sym(f"a{i}", one.sparsity_in(i))
-                                                       for i in range(one.n_in())]))})
+    name = expression_name("symgbt_loop_", system, one, angles=ang, block=block)
 
     def build():
         mapped = one.map(block, [False] * 5 + [True] * 8, [False] * 4)

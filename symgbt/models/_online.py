@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 
 from .._linalg import exact_flow, sqrt_psd, symmetrize
+from ..kernels import bind_buffers, compiled_function, signature
 from ._loop import filter_update
 
 __all__ = ["Controller", "LinearFilter", "ExtendedFilter", "LinearPlant", "NonlinearPlant"]
@@ -81,6 +82,40 @@ class LinearFilter(_Filter):
         return z - C @ x, C
 
 
+def expression_name(prefix, system, fn, **extra):
+    """The cache name of a compiled function of a system's expressions: the expression itself
+    keys it (these modules are not among the kernel sources)."""
+    syms = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+    return prefix + signature({"system": system.signature, **extra,
+                               "expression": str(fn) + str(fn.call(syms))})
+
+
+class _Compiled:
+    """A small function of dense arguments compiled once and called on bound buffers (no
+    conversion per call): ``f(*args)`` copies the arguments in and returns the results
+    (views of the output buffers, overwritten by the next call)."""
+
+    def __init__(self, prefix, system, fn):
+        name = expression_name(prefix, system, fn)
+
+        def build():
+            args = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
+            return ca.Function(name, args, fn.call(args))
+
+        compiled = compiled_function(name, build)[0]
+        self._shapes_out = [fn.sparsity_out(i).shape for i in range(fn.n_out())]
+        self._in = [np.zeros(fn.sparsity_in(i).numel()) for i in range(fn.n_in())]
+        self._out = [np.zeros(fn.sparsity_out(i).numel()) for i in range(fn.n_out())]
+        self._buf, self._eval = bind_buffers(compiled, self._in, self._out)
+
+    def __call__(self, *args):
+        for a, v in zip(self._in, args):
+            a[:] = np.ravel(v, order="F")
+        self._eval()
+        return [o.reshape(sh, order="F") if sh[1] > 1 else o
+                for o, sh in zip(self._out, self._shapes_out)]
+
+
 def _ekf_step(system):
     """One step of the robot's EKF prediction with the control held, symbolic and compiled
     once: RK4 on the estimate, Heun on its covariance; and the nominal by RK4 alone."""
@@ -94,8 +129,10 @@ def _ekf_step(system):
     k4 = f(x + h * k3, u)
     x1 = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     P1 = covariance_heun(lin, x, u, x1, u, P, D, h)
-    return (ca.Function("ekf_predict", [x, P, u, D, h], [x1, P1], {"cse": True}),
-            ca.Function("rk4", [x, u, h], [x1], {"cse": True}))
+    return (_Compiled("symgbt_ekf_", system,
+                      ca.Function("ekf_predict", [x, P, u, D, h], [x1, P1], {"cse": True})),
+            _Compiled("symgbt_rk4_", system,
+                      ca.Function("rk4", [x, u, h], [x1], {"cse": True})))
 
 
 def covariance_heun(lin, x0, u0, x1, u1, P, D, h):
@@ -134,15 +171,15 @@ class ExtendedFilter(_Filter):
         """The state ``x`` flowed noise-free for ``tau`` under the constant control ``u``."""
         k, h = self._pieces(tau)
         for _ in range(k):
-            x = self._rk4(x, u, h)
-        return np.array(x).ravel()
+            x = self._rk4(x, u, h)[0].copy()
+        return x
 
     def predict(self, x, P, u, tau):
         """The EKF's prediction over ``tau`` with the control ``u`` held."""
         k, h = self._pieces(tau)
         for _ in range(k):
-            x, P = self._predict(x, P, u, self._D, h)
-        return np.array(x).ravel(), symmetrize(np.array(P))
+            x, P = (a.copy() for a in self._predict(x, P, u, self._D, h))
+        return x, symmetrize(P)
 
     def innovation(self, x, z):
         """``(wrap(z − h(x)), ∂h/∂x)`` at the estimate."""
@@ -200,8 +237,8 @@ class NonlinearPlant(_Plant):
         x, u, dW, h = ca.SX.sym("x", n), ca.SX.sym("u", m), ca.SX.sym("dW", n), ca.SX.sym("h")
         f0 = system.f(x, u)
         xp = x + h * f0 + dW
-        self._heun = ca.Function("heun", [x, u, dW, h],
-                                 [x + 0.5 * h * (f0 + system.f(xp, u)) + dW])
+        self._heun = _Compiled("symgbt_heun_", system, ca.Function(
+            "heun", [x, u, dW, h], [x + 0.5 * h * (f0 + system.f(xp, u)) + dW]))
         self._root = sqrt_psd(system.process_noise)
 
     def step(self, x, u, tau, rng):
@@ -211,7 +248,7 @@ class NonlinearPlant(_Plant):
         scale = math.sqrt(h)
         for _ in range(k):
             dW = scale * (self._root @ rng.standard_normal(x.shape[0]))
-            x = np.array(self._heun(x, u, dW, h)).ravel()
+            x = self._heun(x, u, dW, h)[0].copy()
         return x
 
     def output(self, x):
