@@ -47,7 +47,7 @@ from .systems import double_integrator, single_integrator
 __all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
            "detour", "two_gains", "regular_polygon", "temporal",
            "ENVIRONMENTS", "SCENES", "SYSTEMS", "ROBOT_SETTINGS", "BUILDING_HEIGHTS",
-           "TEMPORAL_TASKS", "TASK_REGIONS"]
+           "TEMPORAL_TASKS", "TASK_REGIONS", "blocking_box"]
 
 #: Obstacles of each environment, boxes as ``((x_lo, x_hi), (y_lo, y_hi))``.
 ENVIRONMENTS = {
@@ -448,3 +448,30 @@ def temporal(name, system="single_integrator", control_limit=10.0, time_scale=1.
     scale = as_positive("time_scale", time_scale)
     f = text if scale == 1.0 else formulas.stretched(formulas.formula(text, regions), scale)
     return base.replace(task=TemporalTask(f, regions))
+
+
+def blocking_box(plan, fraction=0.55, half_size=2.0):
+    """A box across a plan's path: centred on its nominal position at ``fraction`` of its
+    duration (an obstacle to reveal while it is flown, :func:`symgbt.execute`).
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan.
+    fraction : float
+        Where along its duration, in (0, 1).
+    half_size : float
+        Half the box's side.
+
+    Returns
+    -------
+    Box
+    """
+    if not 0 < fraction < 1:
+        raise ArgumentError(f"fraction must lie in (0, 1); got {fraction!r}.", "fraction")
+    if not half_size > 0:
+        raise ArgumentError(f"half_size must be positive; got {half_size!r}.", "half_size")
+    b = plan.belief
+    k = int(round(fraction * (len(b) - 1)))
+    c = b.means[k, list(plan.system.position)]
+    return Box(c - half_size, c + half_size)

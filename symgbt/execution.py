@@ -109,8 +109,6 @@ class Replanning:
                  planner="rrt", time_limit=1.0, warm=True, max_replans=20, seed=0,
                  **params):
         self.tube = None if tube is None else as_probability("tube", tube)
-        if self.tube is not None and not 0 < self.tube < 1:
-            raise ArgumentError(f"tube must lie in (0, 1) or be None; got {tube!r}.", "tube")
         for name, v in (("control", control), ("revealed", revealed), ("goal", goal),
                         ("warm", warm)):
             if not isinstance(v, (bool, np.bool_)):
@@ -264,8 +262,6 @@ class Executor:
             raise DimensionError(f"estimate must have {problem.system.n_states} states; got "
                                  f"{estimate.n}.", "estimate")
         self.gate = None if gate is None else as_probability("gate", gate)
-        if self.gate is not None and not 0 < self.gate < 1:
-            raise ArgumentError(f"gate must lie in (0, 1) or be None; got {gate!r}.", "gate")
         p = problem.system.n_outputs
         self._nis_max = math.inf if self.gate is None else float(chi2.ppf(self.gate, p))
         self.fine_steps = fine_steps

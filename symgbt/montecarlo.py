@@ -23,6 +23,7 @@ same seed gives the same rollouts whatever the chunk size.
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
@@ -33,7 +34,8 @@ from ._validation import as_seed, check_names
 from .errors import ArgumentError, ArgumentTypeError
 from .plan import Plan
 
-__all__ = ["evaluate", "MonteCarloReport", "clopper_pearson_upper", "SEED_BLOCK"]
+__all__ = ["evaluate", "MonteCarloReport", "clopper_pearson_upper", "SEED_BLOCK", "runs",
+           "RunsReport"]
 
 #: Rollouts that share one random stream (a chunk holds whole blocks).
 SEED_BLOCK = 1000
@@ -476,3 +478,198 @@ class _Tally:
             instant_violation_probability=acc["with_task"] / N if "task" in acc else None,
             witnesses=self.witnesses,
         )
+
+
+class RunsReport:
+    """What many executions of one plan measured (:func:`runs`): whole-run outcomes, with
+    and without replanning, and every replan.
+
+    Attributes
+    ----------
+    n_runs : int
+        Executions.
+    seed : int or None
+        The seed they were spawned from.
+    replan : bool
+        Whether they replanned.
+    success_probability : float
+        Fraction that reached the goal with no collision and no control outside ``U``.
+    goal_probability : float
+        Fraction whose true path satisfied the task.
+    collision_free_probability : float
+        Fraction with no state violation.
+    control_ok_probability : float
+        Fraction with every control in ``U``.
+    revealed_collision_probability : float
+        Fraction whose true position entered a revealed obstacle.
+    success_lower : float
+        One-sided Clopper–Pearson lower bound of the success probability.
+    replans_per_run : float
+        Mean replanning attempts per run.
+    latencies : ndarray
+        Seconds from trigger to new plan of every replan.
+    reasons : dict
+        Replans by reason (:data:`symgbt.execution.REASONS`).
+    adopted : int
+        Replans whose plan was flown.
+    outcomes : list of dict
+        Per run: ``success``, ``reached_goal``, ``collided``, ``collided_revealed``,
+        ``control_violated``, ``duration``, ``replans`` (each a :meth:`Replan.to_dict`).
+    samples : list of Run
+        The first runs, whole (``keep``).
+    """
+
+    def __init__(self, outcomes, samples, seed, replan, confidence):
+        from .execution import REASONS
+
+        N = len(outcomes)
+        self.n_runs, self.seed, self.replan, self.confidence = N, seed, replan, confidence
+        self.outcomes, self.samples = outcomes, samples
+
+        def share(key, value=True):
+            return sum(o[key] == value for o in outcomes) / N
+
+        self.success_probability = share("success")
+        self.goal_probability = share("reached_goal")
+        self.collision_free_probability = share("collided", False)
+        self.control_ok_probability = share("control_violated", False)
+        self.revealed_collision_probability = share("collided_revealed")
+        fails = sum(not o["success"] for o in outcomes)
+        self.success_lower = float(1.0 - clopper_pearson_upper(fails, N, confidence))
+        reps = [r for o in outcomes for r in o["replans"]]
+        self.replans_per_run = len(reps) / N
+        self.latencies = np.array([r["seconds"] for r in reps])
+        self.reasons = {k: sum(r["reason"] == k for r in reps) for k in REASONS}
+        self.adopted = sum(bool(r["adopted"]) for r in reps)
+
+    def latency(self, q=50):
+        """A percentile of the replanning latencies, seconds (nan without replans).
+
+        Parameters
+        ----------
+        q : float
+            The percentile, in [0, 100].
+
+        Returns
+        -------
+        float
+        """
+        return float(np.percentile(self.latencies, q)) if self.latencies.size else math.nan
+
+    def to_dict(self):
+        """Plain-data summary."""
+        return {"n_runs": self.n_runs, "seed": self.seed, "replan": self.replan,
+                "success_probability": self.success_probability,
+                "success_lower": self.success_lower,
+                "goal_probability": self.goal_probability,
+                "collision_free_probability": self.collision_free_probability,
+                "control_ok_probability": self.control_ok_probability,
+                "revealed_collision_probability": self.revealed_collision_probability,
+                "replans_per_run": self.replans_per_run, "reasons": self.reasons,
+                "adopted": self.adopted, "latency_median": self.latency(50),
+                "latency_p99": self.latency(99)}
+
+    def __repr__(self):
+        return (f"RunsReport(n={self.n_runs}, replan={self.replan}, "
+                f"success={self.success_probability:.4f} (lower {self.success_lower:.4f}), "
+                f"replans/run={self.replans_per_run:.3g})")
+
+
+def runs(problem, plan, n_runs=100, seed=0, replan=False, reveal=(), fine_steps=None,
+         gate=0.9999, confidence=0.95, keep=0, executor=None, chunk_size=10, progress=None):
+    """Execute ``plan`` on the true system ``n_runs`` times (:func:`symgbt.execute`), with
+    or without replanning, and report the whole-run outcomes.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem the plan solves.
+    plan : Plan
+        The plan.
+    n_runs : int
+        Executions.
+    seed : int or numpy.random.SeedSequence
+        Run ``i`` draws from child ``i`` spawned from it, so the outcomes do not depend on
+        ``executor`` or ``chunk_size``.
+    replan : bool or Replanning
+        Whether and how each run replans.
+    reveal : sequence of (float, Polytope)
+        Obstacles revealed during every run, and when.
+    fine_steps : int, optional
+        Fine steps per interval (``4 m``).
+    gate : float or None
+        The executors' chi-square gate.
+    confidence : float
+        Level of the Clopper–Pearson bound.
+    keep : int
+        Runs kept whole (:attr:`RunsReport.samples`).
+    executor : concurrent.futures.Executor, optional
+        Where to run chunks of runs (a process pool, or a Dask cluster's
+        ``client.get_executor()``); in this process by default.
+    chunk_size : int
+        Runs per task submitted to ``executor``.
+    progress : callable, optional
+        ``progress(done, n_runs)`` after each chunk.
+
+    Returns
+    -------
+    RunsReport
+    """
+    from .execution import Replanning
+
+    Plan.judged_on(plan, problem, "the runs fly it in this problem")
+    n_runs = _positive_int("n_runs", n_runs)
+    chunk_size = _positive_int("chunk_size", chunk_size)
+    if isinstance(keep, bool) or not isinstance(keep, numbers.Integral) or keep < 0:
+        raise ArgumentError(f"keep must be an integer >= 0; got {keep!r}.", "keep")
+    if isinstance(confidence, bool) or not isinstance(confidence, numbers.Real) \
+            or not 0 < confidence < 1:
+        raise ArgumentError(f"confidence must lie in (0, 1); got {confidence!r}.",
+                            "confidence")
+    if progress is not None and not callable(progress):
+        raise ArgumentTypeError(f"progress must be callable; got {type(progress).__name__}.",
+                                "progress")
+    replanning = Replanning.of(replan)
+    seed = as_seed("seed", seed)
+    if isinstance(seed, np.random.Generator):
+        raise ArgumentTypeError("seed must be an int or a numpy.random.SeedSequence (each run "
+                                "spawns its own stream); got a Generator.", "seed")
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    children = ss.spawn(n_runs)
+    chunks = [list(range(i, min(i + chunk_size, n_runs))) for i in range(0, n_runs, chunk_size)]
+    args = (problem, plan, replanning, reveal, fine_steps, gate, keep)
+    outcomes, samples, done = [None] * n_runs, [], 0
+    if executor is None:
+        results = (_run_chunk(c, [children[i] for i in c], *args) for c in chunks)
+    else:
+        futures = [executor.submit(_run_chunk, c, [children[i] for i in c], *args)
+                   for c in chunks]
+        results = (f.result() for f in futures)
+    for c, (outs, kept) in zip(chunks, results):
+        for i, o in zip(c, outs):
+            outcomes[i] = o
+        samples += kept
+        done += len(c)
+        if progress is not None:
+            progress(done, n_runs)
+    samples.sort(key=lambda r: r[0])
+    return RunsReport(outcomes, [r for _, r in samples], seed if isinstance(seed, numbers.Integral)
+                      else None, replanning is not None, confidence)
+
+
+def _run_chunk(indices, seeds, problem, plan, replanning, reveal, fine_steps, gate, keep):
+    """Runs of one chunk: their outcomes, and the whole runs among the first ``keep``."""
+    from .execution import execute
+
+    outs, kept = [], []
+    for i, ss in zip(indices, seeds):
+        run = execute(problem, plan, seed=np.random.default_rng(ss), replan=replanning,
+                      reveal=reveal, fine_steps=fine_steps, gate=gate)
+        outs.append({"success": run.success, "reached_goal": run.reached_goal,
+                     "collided": run.collided, "collided_revealed": run.collided_revealed,
+                     "control_violated": run.control_violated,
+                     "duration": float(run.times[-1]),
+                     "replans": [r.to_dict() for r in run.replans]})
+        if i < keep:
+            kept.append((i, run))
+    return outs, kept
