@@ -24,6 +24,62 @@ u : ndarray, shape (m,)
 _PARAMETERS = "Parameters\n----------\n"
 
 BLOCKS = {
+    # the robot's filter and the true system online
+    "state_flow": _PARAMETERS + """\
+x : ndarray, shape (n,)
+    The state (or estimate) at the start.
+u : ndarray, shape (m,)
+    The control, held.
+tau : float
+    Elapsed time, ``tau > 0``.""",
+    "filter_predict": _PARAMETERS + """\
+x : ndarray, shape (n,)
+    The estimate.
+P : ndarray, shape (n, n)
+    Its covariance.
+u : ndarray, shape (m,)
+    The control applied, held.
+tau : float
+    Elapsed time, ``tau > 0``.
+
+Returns
+-------
+x, P : ndarray
+    Predicted.""",
+    "innovation": _PARAMETERS + """\
+x : ndarray, shape (n,)
+    The estimate.
+z : ndarray, shape (p,)
+    The measurement.
+
+Returns
+-------
+y : ndarray, shape (p,)
+C : ndarray, shape (p, n)
+    The measurement matrix (at the estimate).""",
+    "plant_step": _PARAMETERS + """\
+x : ndarray, shape (n,)
+    The true state.
+u : ndarray, shape (m,)
+    The control, held.
+tau : float
+    Elapsed time, ``tau > 0``.
+rng : numpy.random.Generator
+    The noise's stream.
+
+Returns
+-------
+ndarray, shape (n,)""",
+    "output": _PARAMETERS + """\
+x : ndarray, shape (n,)
+    The true state.
+
+Returns
+-------
+ndarray, shape (p,)""",
+    "plan_time": _PARAMETERS + """\
+t : float
+    Time from the plan's start.""",
     # one interval of a belief model
     "interval": _PARAMETERS + "\n".join((_MEAN, _COVARIANCES, _CONTROL)),
     "mean_u": _PARAMETERS + "\n".join((_MEAN, _CONTROL)),

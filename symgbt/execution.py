@@ -57,7 +57,7 @@ from scipy.stats import chi2
 from . import models, planners
 from ._docs import shared
 from ._linalg import sqrt_psd
-from ._validation import as_covariance, as_probability, as_seed
+from ._validation import as_covariance, as_probability, as_seed, check_names
 from .belief import GaussianBelief
 from .errors import ArgumentError, ArgumentTypeError, DimensionError, SymgbtError
 from .geometry import Polytope
@@ -160,6 +160,11 @@ class Replanning:
 
 class Replan:
     """One replanning attempt of an :class:`Executor`.
+
+    Parameters
+    ----------
+    time, reason, seconds, status, cost, adopted, warm_intervals, message : object
+        As the attributes.
 
     Attributes
     ----------
@@ -539,6 +544,11 @@ def _positive(name, v):
 class Run:
     """One execution of a plan on the true system (:func:`execute`).
 
+    Parameters
+    ----------
+    **fields
+        The attributes, by name.
+
     Attributes
     ----------
     times : ndarray, shape (N,)
@@ -572,7 +582,12 @@ class Run:
         ``reached_goal`` and neither collided nor violated a control.
     """
 
+    _FIELDS = frozenset({"times", "states", "estimates", "covariances", "controls",
+                         "measurements", "replans", "plans", "revealed", "collided",
+                         "collided_revealed", "control_violated", "reached_goal", "success"})
+
     def __init__(self, **fields):
+        check_names("Run got unknown fields", fields, self._FIELDS)
         self.__dict__.update(fields)
 
     @property

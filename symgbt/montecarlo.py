@@ -484,6 +484,19 @@ class RunsReport:
     """What many executions of one plan measured (:func:`runs`): whole-run outcomes, with
     and without replanning, and every replan.
 
+    Parameters
+    ----------
+    outcomes : list of dict
+        Per run (as :attr:`outcomes`).
+    samples : list of Run
+        Runs kept whole.
+    seed : int or None
+        The seed.
+    replan : bool
+        Whether the runs replanned.
+    confidence : float
+        Level of the Clopper–Pearson bound.
+
     Attributes
     ----------
     n_runs : int

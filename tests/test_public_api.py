@@ -98,8 +98,12 @@ def test_no_keyword_argument_is_silently_ignored():
     assert takes == {
         "symgbt.Problem.replace", "symgbt.plan", "symgbt.planners.TreePlanner.set_params",
         "symgbt.planners.planner", "symgbt.montecarlo.MonteCarloReport",
-        "symgbt.CheckSettings.replace",
+        "symgbt.CheckSettings.replace", "symgbt.Replanning", "symgbt.Run",
     }
+    with pytest.raises(TypeError, match="bogus"):
+        sg.Replanning(bogus=1)
+    with pytest.raises(TypeError, match="unknown fields"):
+        sg.Run(bogus=1)
     problem = sg.benchmarks.problem("env1")
     with pytest.raises(TypeError, match="unknown"):
         sg.RRT().set_params(bogus=1)

@@ -23,6 +23,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from .._docs import shared
 from .._linalg import exact_flow, sqrt_psd, symmetrize
 from ..kernels import bind_buffers, compiled_function, signature
 from ._loop import filter_update
@@ -41,8 +42,26 @@ class _Filter:
         self.system = system
 
     def update(self, x, P, z, R):
-        """The Kalman update of the estimate ``x`` with covariance ``P`` by a measurement
-        ``z`` of noise ``R``: ``(x⁺, P⁺, nis)``, ``nis = yᵀ S⁻¹ y`` of the innovation ``y``."""
+        """The Kalman update of an estimate by a measurement.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            The estimate.
+        P : ndarray, shape (n, n)
+            Its covariance.
+        z : ndarray, shape (p,)
+            The measurement.
+        R : ndarray, shape (p, p)
+            Its noise covariance.
+
+        Returns
+        -------
+        x, P : ndarray
+            Updated.
+        nis : float
+            ``yᵀ S⁻¹ y`` of the innovation ``y`` and its covariance ``S``.
+        """
         y, C = self.innovation(x, z)
         S = C @ P @ C.T + R
         P1, L = filter_update(C, R, P)
@@ -50,9 +69,16 @@ class _Filter:
         return self.system.wrap(x + L @ y), P1, nis
 
 
+@shared
 class LinearFilter(_Filter):
     """The Kalman filter of an LTI system, exact over any elapsed time (flows cached by
-    duration, so a loop at a fixed rate computes each once)."""
+    duration, so a loop at a fixed rate computes each once).
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The system.
+    """
 
     def __init__(self, system):
         super().__init__(system)
@@ -66,18 +92,34 @@ class LinearFilter(_Filter):
             f = self._flows[key] = exact_flow(s.A, s.B, s.process_noise, tau)
         return f
 
+    @shared
     def mean(self, x, u, tau):
-        """The state ``x`` flowed noise-free for ``tau`` under the constant control ``u``."""
+        """A state flowed noise-free under a held control.
+
+        {state_flow}
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         Phi, Psi, _ = self._flow(tau)
         return Phi @ x + Psi @ u
 
+    @shared
     def predict(self, x, P, u, tau):
-        """The filter's prediction over ``tau`` with the control ``u`` held."""
+        """The filter's prediction with the control applied.
+
+        {filter_predict}
+        """
         Phi, Psi, W = self._flow(tau)
         return Phi @ x + Psi @ u, symmetrize(Phi @ P @ Phi.T + W)
 
+    @shared
     def innovation(self, x, z):
-        """``(z − C x, C)``."""
+        """The innovation ``z − C x`` and ``C``.
+
+        {innovation}
+        """
         C = self.system.C
         return z - C @ x, C
 
@@ -153,9 +195,17 @@ def wrapped_innovation(system, z, z_hat):
     return y
 
 
+@shared
 class ExtendedFilter(_Filter):
-    """The robot's extended Kalman filter (see the module docstring), in steps of at most
-    ``step``."""
+    """The robot's extended Kalman filter (see the module docstring).
+
+    Parameters
+    ----------
+    system : NonlinearSystem
+        The system.
+    step : float
+        Longest step of the prediction's integration.
+    """
 
     def __init__(self, system, step):
         super().__init__(system)
@@ -167,22 +217,38 @@ class ExtendedFilter(_Filter):
         k = max(1, math.ceil(tau / self.max_step - TIME_TOL))
         return k, tau / k
 
+    @shared
     def mean(self, x, u, tau):
-        """The state ``x`` flowed noise-free for ``tau`` under the constant control ``u``."""
+        """A state flowed noise-free under a held control (RK4).
+
+        {state_flow}
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         k, h = self._pieces(tau)
         for _ in range(k):
             x = self._rk4(x, u, h)[0].copy()
         return x
 
+    @shared
     def predict(self, x, P, u, tau):
-        """The EKF's prediction over ``tau`` with the control ``u`` held."""
+        """The EKF's prediction with the control applied.
+
+        {filter_predict}
+        """
         k, h = self._pieces(tau)
         for _ in range(k):
             x, P = (a.copy() for a in self._predict(x, P, u, self._D, h))
         return x, symmetrize(P)
 
+    @shared
     def innovation(self, x, z):
-        """``(wrap(z − h(x)), ∂h/∂x)`` at the estimate."""
+        """The innovation ``wrap(z − h(x))`` and ``∂h/∂x`` at the estimate.
+
+        {innovation}
+        """
         z_hat, C = self.system.measurement(x)
         return wrapped_innovation(self.system, z, np.array(z_hat).ravel()), np.array(C)
 
@@ -195,7 +261,21 @@ class _Plant:
         self._roots = {}
 
     def observe(self, x, R, rng):
-        """A measurement of the true state ``x`` with noise ``R`` (one draw from ``rng``)."""
+        """A measurement of the true state.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            The true state.
+        R : ndarray, shape (p, p)
+            The sensor's noise covariance.
+        rng : numpy.random.Generator
+            The noise's stream.
+
+        Returns
+        -------
+        ndarray, shape (p,)
+        """
         key = R.tobytes()
         root = self._roots.get(key)
         if root is None:
@@ -204,14 +284,24 @@ class _Plant:
 
 
 class LinearPlant(_Plant):
-    """The true LTI system, exact over any duration with the control held."""
+    """The true LTI system, exact over any duration with the control held.
+
+    Parameters
+    ----------
+    system : LinearSystem
+        The system.
+    """
 
     def __init__(self, system):
         super().__init__(system)
         self._flows = {}
 
+    @shared
     def step(self, x, u, tau, rng):
-        """The true state after ``tau`` with the control ``u`` held (one draw from ``rng``)."""
+        """The true state after ``tau`` with the control held.
+
+        {plant_step}
+        """
         key = round(tau, 12)
         f = self._flows.get(key)
         if f is None:
@@ -221,14 +311,26 @@ class LinearPlant(_Plant):
         Phi, Psi, root = f
         return Phi @ x + Psi @ u + root @ rng.standard_normal(x.shape[0])
 
+    @shared
     def output(self, x):
-        """``C x``."""
+        """``C x``.
+
+        {output}
+        """
         return self.system.C @ x
 
 
 class NonlinearPlant(_Plant):
-    """The true nonlinear SDE by the stochastic Heun scheme (the batch loop's) in steps of at
-    most ``step``, with the control held."""
+    """The true nonlinear SDE by the stochastic Heun scheme (the batch loop's), with the
+    control held.
+
+    Parameters
+    ----------
+    system : NonlinearSystem
+        The system.
+    step : float
+        Longest step of the integration.
+    """
 
     def __init__(self, system, step):
         super().__init__(system)
@@ -241,8 +343,12 @@ class NonlinearPlant(_Plant):
             "heun", [x, u, dW, h], [x + 0.5 * h * (f0 + system.f(xp, u)) + dW]))
         self._root = sqrt_psd(system.process_noise)
 
+    @shared
     def step(self, x, u, tau, rng):
-        """The true state after ``tau`` with the control ``u`` held (draws from ``rng``)."""
+        """The true state after ``tau`` with the control held.
+
+        {plant_step}
+        """
         k = max(1, math.ceil(tau / self.max_step - TIME_TOL))
         h = tau / k
         scale = math.sqrt(h)
@@ -251,11 +357,16 @@ class NonlinearPlant(_Plant):
             x = self._heun(x, u, dW, h)[0].copy()
         return x
 
+    @shared
     def output(self, x):
-        """``h(x)``."""
+        """``h(x)``.
+
+        {output}
+        """
         return np.array(self.system.measurement(x)[0]).ravel()
 
 
+@shared
 class Controller:
     """A plan's controller online: its feedback on the robot's filter (see the module
     docstring). Times are the plan's, from its ``t0 = 0``.
@@ -270,15 +381,19 @@ class Controller:
         The plan's nominal mean on its dense grid (:meth:`BeliefModel.dense_means`).
     held : bool
         Whether the feedback is computed at the first call of each interval and held.
-    mean, P : ndarray
-        The robot's estimate at ``t0`` and its covariance.
+    mean : ndarray, shape (n,)
+        The robot's estimate at ``t0``.
+    P : ndarray, shape (n, n)
+        Its filter's covariance.
 
     Attributes
     ----------
     t : float
         The time the filter has been predicted to.
-    mean, P : ndarray
-        The estimate there and its covariance.
+    mean : ndarray, shape (n,)
+        The estimate there.
+    P : ndarray, shape (n, n)
+        Its covariance.
     u : ndarray
         The control applied since :attr:`t` (the last one :meth:`control` gave).
     """
@@ -295,13 +410,29 @@ class Controller:
         self._held_k = -1
         self.u = self.law(0.0)
 
+    @shared
     def interval(self, t):
-        """The interval whose control applies at ``t`` (the last one at the plan's end)."""
+        """The interval whose control applies at ``t`` (the last one at the plan's end).
+
+        {plan_time}
+
+        Returns
+        -------
+        int
+        """
         k = int(math.floor(t / self.dt + TIME_TOL))
         return min(max(k, 0), self.plan.n_intervals - 1)
 
+    @shared
     def nominal_at(self, t):
-        """The plan's nominal mean at ``t``."""
+        """The plan's nominal mean at ``t``.
+
+        {plan_time}
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         i = int(math.floor(t / self.step + TIME_TOL))
         i = min(max(i, 0), len(self.nominal) - 1)
         tau = t - i * self.step
@@ -309,22 +440,51 @@ class Controller:
             return self.nominal[i]
         return self.filter.mean(self.nominal[i], self.controls[self.interval(t)], tau)
 
+    @shared
     def advance(self, t):
-        """Predict the filter to ``t`` with the control applied since :attr:`t`."""
+        """Predict the filter to ``t`` with the control applied since :attr:`t`.
+
+        {plan_time}
+        """
         tau = t - self.t
         if tau > TIME_TOL * self.step:
             self.mean, self.P = self.filter.predict(self.mean, self.P, self.u, tau)
         self.t = max(t, self.t)
 
+    @shared
     def control(self, t):
-        """The control to apply from ``t`` (the filter predicted there first)."""
+        """The control to apply from ``t`` (the filter predicted there first).
+
+        {plan_time}
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
         self.advance(t)
         self.u = self.law(t)
         return self.u
 
     def update(self, t, z, R, nis_max=math.inf):
-        """The filter's update at ``t`` by ``z`` of noise ``R``, unless its normalised
-        innovation squared exceeds ``nis_max``: ``(nis, used)``."""
+        """The filter's update by a measurement, unless its normalised innovation squared
+        exceeds ``nis_max``.
+
+        Parameters
+        ----------
+        t : float
+            Time from the plan's start.
+        z : ndarray, shape (p,)
+            The measurement.
+        R : ndarray, shape (p, p)
+            Its noise covariance.
+        nis_max : float
+            The gate.
+
+        Returns
+        -------
+        nis : float
+        used : bool
+        """
         self.advance(t)
         mean, P, nis = self.filter.update(self.mean, self.P, z, R)
         if nis > nis_max:
@@ -332,13 +492,29 @@ class Controller:
         self.mean, self.P = mean, P
         return nis, True
 
+    @shared
     def deviation(self, t):
-        """``wrap(x̂ − x̌(t))`` of the current estimate."""
+        """``wrap(x̂ − x̌(t))`` of the current estimate.
+
+        {plan_time}
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         return self.system.wrap(self.mean - self.nominal_at(t))
 
+    @shared
     def law(self, t):
         """The feedback's control at ``t`` on the current estimate (a held feedback's, once
-        computed in an interval, until the next)."""
+        computed in an interval, until the next).
+
+        {plan_time}
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
         k = self.interval(t)
         if self.held:
             if k == self._held_k:
