@@ -28,6 +28,8 @@ __all__ = [
     "plot_environments",
     "plot_bench",
     "plot_scene_3d",
+    "plot_run",
+    "animate_run",
 ]
 
 
@@ -657,3 +659,141 @@ def plot_scene_3d(problem, plan=None, report=None, ax=None, sigma=2.0, every=5):
            ylabel="y", zlabel="z")
     ax.set_box_aspect((hi - lo) / (hi - lo).max())
     return arts
+
+
+def plot_run(problem, run, ax=None, ellipses=True, sigma=2.0):
+    """An execution over its plans (:func:`symgbt.execute`): the true path, the estimate's
+    σ-ellipses at the measurement times, each plan flown (dashed, from where it was
+    adopted), the replans marked where they were triggered and the revealed obstacles
+    hatched in red.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem flown.
+    run : Run
+        The run.
+    ax : matplotlib Axes, optional
+        Where to draw; a new figure when None.
+    ellipses : bool
+        Draw the estimate's σ-ellipses at the measurement times.
+    sigma : float
+        Their radius in standard deviations.
+
+    Returns
+    -------
+    list of matplotlib artists
+    """
+    from matplotlib.patches import Polygon
+
+    ax = _axes(ax, figsize=(5.5, 5.5))
+    arts = plot_workspace(problem, ax=ax)
+    pos = list(problem.system.position)[:2]
+    for j, (_, poly) in enumerate(run.revealed):
+        arts.append(ax.add_patch(Polygon(poly.projection(), facecolor="none", edgecolor="C3",
+                                         hatch="//", lw=1.5, zorder=2,
+                                         label="revealed" if j == 0 else None)))
+    for j, (t0, plan) in enumerate(run.plans):
+        arts += ax.plot(*plan.belief.means[:, pos].T, "--", color=f"C{j % 10}", lw=1,
+                        zorder=3, label="plan" if j == 0 else f"replan at {t0:g} s")
+    arts += ax.plot(*run.states[:, pos].T, color="k", lw=1.2, zorder=4, label="true path")
+    if ellipses:
+        every = max(1, int(round(problem.system.dt / (run.times[1] - run.times[0]))))
+        for i in range(every, len(run.times), every):
+            arts.append(ax.add_patch(_ellipse(run.estimates[i, pos],
+                                              run.covariances[i][np.ix_(pos, pos)], sigma,
+                                              fill=False, color="C1", lw=0.6, zorder=4)))
+    for r in run.replans:
+        i = int(np.argmin(np.abs(run.times - r.time)))
+        arts += ax.plot(*run.states[i, pos], "X", ms=8, zorder=6,
+                        color="C3" if r.adopted else "0.5")
+    ax.set_title(f"success={run.success}, replans={run.n_replans}")
+    ax.legend(loc="lower right", fontsize=7, framealpha=0.8)
+    return arts
+
+
+def animate_run(problem, run, path, fps=20, every=None, dpi=80):
+    """An execution as an animation written to ``path``: the robot's true position and its
+    estimate's 2σ-ellipse moving over the workspace, each plan drawn when it is adopted and
+    each revealed obstacle when it is revealed. A ``.gif`` is written with Pillow (always
+    installed with matplotlib), an ``.mp4`` with ffmpeg when the machine has it.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem flown.
+    run : Run
+        The run.
+    path : str or Path
+        The file (``.gif`` or ``.mp4``).
+    fps : int
+        Frames per second.
+    every : int, optional
+        Fine steps per frame (one frame per measurement interval by default).
+    dpi : int
+        Resolution.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+    from matplotlib.patches import Polygon
+
+    from .errors import ArgumentError
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ArgumentError(f"path must end in .gif or .mp4; got {str(path)!r}.", "path")
+    if suffix == ".mp4" and not FFMpegWriter.isAvailable():
+        raise ArgumentError("path must end in .gif on a machine without ffmpeg (an .mp4 needs "
+                            f"it); got {str(path)!r}.", "path")
+    h = run.times[1] - run.times[0]
+    every = max(1, int(round(problem.system.dt / h))) if every is None else int(every)
+    frames = list(range(0, len(run.times), every))
+    if frames[-1] != len(run.times) - 1:
+        frames.append(len(run.times) - 1)
+    pos = list(problem.system.position)[:2]
+    fig, ax = plt.subplots(figsize=(5, 5))
+    plot_workspace(problem, ax=ax)
+    trail, = ax.plot([], [], color="k", lw=1.2, zorder=4)
+    dot, = ax.plot([], [], "o", color="k", ms=5, zorder=6)
+    ell = ax.add_patch(_ellipse(run.estimates[0, pos], run.covariances[0][np.ix_(pos, pos)],
+                                2.0, fill=False, color="C1", lw=1.2, zorder=5))
+    shown = {"plans": 0, "revealed": 0}
+    title = ax.set_title("")
+
+    def draw(i):
+        t = run.times[i]
+        while shown["plans"] < len(run.plans) and run.plans[shown["plans"]][0] <= t + 1e-9:
+            j = shown["plans"]
+            ax.plot(*run.plans[j][1].belief.means[:, pos].T, "--", color=f"C{j % 10}", lw=1,
+                    zorder=3)
+            shown["plans"] += 1
+        while shown["revealed"] < len(run.revealed) \
+                and run.revealed[shown["revealed"]][0] <= t + 1e-9:
+            poly = run.revealed[shown["revealed"]][1]
+            ax.add_patch(Polygon(poly.projection(), facecolor="none", edgecolor="C3",
+                                 hatch="//", lw=1.5, zorder=2))
+            shown["revealed"] += 1
+        trail.set_data(*run.states[: i + 1, pos].T)
+        dot.set_data([run.states[i, pos[0]]], [run.states[i, pos[1]]])
+        new = _ellipse(run.estimates[i, pos], run.covariances[i][np.ix_(pos, pos)], 2.0)
+        ell.set_center(new.get_center())
+        ell.set_width(new.get_width())
+        ell.set_height(new.get_height())
+        ell.set_angle(new.get_angle())
+        title.set_text(f"t = {t:5.2f} s")
+        return trail, dot, ell, title
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    writer = PillowWriter(fps=fps) if suffix == ".gif" else FFMpegWriter(fps=fps)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(str(path), writer=writer, dpi=dpi)
+    plt.close(fig)
+    return path

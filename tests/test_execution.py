@@ -210,3 +210,26 @@ def test_replanning_settings_are_validated():
         sg.Replanning(planner="nope")
     with pytest.raises(TypeError, match="replan must be a bool"):
         sg.Replanning.of("yes")
+
+
+def test_a_run_is_drawn_and_animated(si, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    problem, plan = si
+    box = sg.benchmarks.blocking_box(plan)
+    run = sg.execute(problem, plan, seed=2, replan=True, reveal=[(0.25 * plan.duration, box)])
+    arts = run.plot(problem)
+    assert len(arts) > len(run.times) // (4 * plan.substeps)     # an ellipse per t_k at least
+    png = tmp_path / "run.png"
+    plt.gcf().savefig(png)
+    plt.close("all")
+    assert png.stat().st_size > 10_000
+    gif = sg.plotting.animate_run(problem, run, tmp_path / "run.gif", every=80)
+    with Image.open(gif) as im:
+        assert im.n_frames == -(-(len(run.times) - 1) // 80) + 1
+    with pytest.raises(ArgumentError, match=r"path must end in \.gif or \.mp4"):
+        sg.plotting.animate_run(problem, run, tmp_path / "run.avi")
