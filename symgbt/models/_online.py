@@ -33,6 +33,21 @@ __all__ = ["Controller", "LinearFilter", "ExtendedFilter", "LinearPlant", "Nonli
 #: Relative tolerance on times (a call at ``t_k`` within it is at ``t_k``).
 TIME_TOL = 1e-9
 
+#: Exact flows ``(Φ, Ψ, W, √W)`` of LTI systems over a duration, shared by every filter and
+#: plant of a system (a loop at a fixed rate computes each once).
+_FLOWS = {}
+
+
+def _lti_flow(system, tau):
+    key = (id(system), round(tau, 12))
+    f = _FLOWS.get(key)
+    if f is None or f[4] is not system:       # (the system kept: its id is not reused)
+        if len(_FLOWS) > 4096:
+            _FLOWS.clear()
+        Phi, Psi, W = exact_flow(system.A, system.B, system.process_noise, tau)
+        f = _FLOWS[key] = (Phi, Psi, W, sqrt_psd(W), system)
+    return f
+
 
 class _Filter:
     """What the robot's filters share: the update (:func:`filter_update`, Joseph form) and
@@ -63,9 +78,7 @@ class _Filter:
             ``yᵀ S⁻¹ y`` of the innovation ``y`` and its covariance ``S``.
         """
         y, C = self.innovation(x, z)
-        S = C @ P @ C.T + R
-        P1, L = filter_update(C, R, P)
-        nis = float(y @ np.linalg.solve(S, y))
+        P1, L, nis = filter_update(C, R, P, y)
         return self.system.wrap(x + L @ y), P1, nis
 
 
@@ -80,17 +93,8 @@ class LinearFilter(_Filter):
         The system.
     """
 
-    def __init__(self, system):
-        super().__init__(system)
-        self._flows = {}
-
     def _flow(self, tau):
-        key = round(tau, 12)
-        f = self._flows.get(key)
-        if f is None:
-            s = self.system
-            f = self._flows[key] = exact_flow(s.A, s.B, s.process_noise, tau)
-        return f
+        return _lti_flow(self.system, tau)[:3]
 
     @shared
     def mean(self, x, u, tau):
@@ -292,23 +296,13 @@ class LinearPlant(_Plant):
         The system.
     """
 
-    def __init__(self, system):
-        super().__init__(system)
-        self._flows = {}
-
     @shared
     def step(self, x, u, tau, rng):
         """The true state after ``tau`` with the control held.
 
         {plant_step}
         """
-        key = round(tau, 12)
-        f = self._flows.get(key)
-        if f is None:
-            s = self.system
-            Phi, Psi, W = exact_flow(s.A, s.B, s.process_noise, tau)
-            f = self._flows[key] = (Phi, Psi, sqrt_psd(W))
-        Phi, Psi, root = f
+        Phi, Psi, _, root, _ = _lti_flow(self.system, tau)
         return Phi @ x + Psi @ u + root @ rng.standard_normal(x.shape[0])
 
     @shared
