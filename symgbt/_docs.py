@@ -46,17 +46,6 @@ Returns
 -------
 x, P : ndarray
     Predicted.""",
-    "innovation": _PARAMETERS + """\
-x : ndarray, shape (n,)
-    The estimate.
-z : ndarray, shape (p,)
-    The measurement.
-
-Returns
--------
-y : ndarray, shape (p,)
-C : ndarray, shape (p, n)
-    The measurement matrix (at the estimate).""",
     "plant_step": _PARAMETERS + """\
 x : ndarray, shape (n,)
     The true state.

@@ -26,9 +26,9 @@ from .._linalg import exact_flow, sqrt_psd, symmetrize
 __all__ = ["ClosedLoop", "LTIClosedLoop", "filter_update"]
 
 
-def filter_update(C, R, P, y=None):
+def filter_update(C, R, P):
     """The filter's own Kalman update of its covariance (Joseph form; batched over leading
-    axes): ``(P⁺, L)``, and with an innovation ``y`` its normalised square ``yᵀ S⁻¹ y``.
+    axes): ``(P⁺, L)``.
 
     Parameters
     ----------
@@ -38,23 +38,12 @@ def filter_update(C, R, P, y=None):
         Measurement covariance.
     P : ndarray, shape (..., n, n)
         Prior covariances.
-    y : ndarray, shape (p,), optional
-        The innovation (with one covariance, ``P`` of shape (n, n)).
 
     Returns
     -------
     P : ndarray, shape (..., n, n)
     L : ndarray, shape (..., n, p)
-    nis : float
-        Only with ``y``.
     """
-    if P.ndim == 2 and y is not None:       # one covariance (online): the same, unbatched
-        CP = C @ P
-        X = np.linalg.solve(CP @ C.T + R, np.column_stack((CP, y)))
-        L = X[:, :-1].T
-        IL = np.eye(P.shape[0]) - L @ C
-        M = IL @ P @ IL.T + L @ R @ L.T
-        return 0.5 * (M + M.T), L, float(y @ X[:, -1])
     T = lambda M: np.swapaxes(M, -1, -2)  # noqa: E731
     CP = C @ P
     L = T(np.linalg.solve(CP @ T(C) + R, CP))

@@ -12,8 +12,8 @@ The feedback is the plan's: ``u = ǔ_k − K_k wrap(x̂ − x̌(t))`` on the cur
 for a model whose feedback is held (capability ``"held_feedback"``), computed at the first
 call of each interval, after its measurement, and held until the next. The nominal ``x̌(t)``
 is the plan's, on its dense grid, flowed exactly (LTI) or by RK4 (nonlinear) between its
-points. The Kalman update is the one
-of the batch loops (:func:`symgbt.models._loop.filter_update`).
+points. The Kalman update is
+:func:`kalman_update`, compiled once per system with its innovation.
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ import numpy as np
 from .._docs import shared
 from .._linalg import exact_flow, sqrt_psd, symmetrize
 from ..kernels import bind_buffers, compiled_function, signature
-from ._loop import filter_update
 
 __all__ = ["Controller", "LinearFilter", "ExtendedFilter", "LinearPlant", "NonlinearPlant"]
 
@@ -50,11 +49,21 @@ def _lti_flow(system, tau):
 
 
 class _Filter:
-    """What the robot's filters share: the update (:func:`filter_update`, Joseph form) and
-    the normalised innovation squared that gates outliers."""
+    """What the robot's filters share: the Kalman update in Joseph form
+    (:func:`kalman_update`, compiled once per system with its innovation) and the normalised
+    innovation squared that gates outliers."""
 
     def __init__(self, system):
         self.system = system
+        self._update = compiled_for("symgbt_kalman_", system, self._update_function)
+
+    def _update_function(self):
+        n, p = self.system.n_states, self.system.n_outputs
+        x, P = ca.SX.sym("x", n), ca.SX.sym("P", n, n)
+        z, R = ca.SX.sym("z", p), ca.SX.sym("R", p, p)
+        y, C = self._innovation_expr(x, z)
+        x1, P1, nis = kalman_update(C, R, P, x, y)
+        return ca.Function("kalman_update", [x, P, z, R], [x1, P1, nis], {"cse": True})
 
     def update(self, x, P, z, R):
         """The Kalman update of an estimate by a measurement.
@@ -77,21 +86,56 @@ class _Filter:
         nis : float
             ``yᵀ S⁻¹ y`` of the innovation ``y`` and its covariance ``S``.
         """
-        y, C = self.innovation(x, z)
-        P1, L, nis = filter_update(C, R, P, y)
-        return self.system.wrap(x + L @ y), P1, nis
+        x1, P1, nis = self._update(x, P, z, R)
+        return self.system.wrap(x1.copy()), P1.copy(), float(nis[0])
+
+
+def kalman_update(C, R, P, x, y):
+    """The Kalman update in Joseph form, symbolic (CasADi): ``(x + L y, P⁺, yᵀ S⁻¹ y)``
+    with ``S = C P Cᵀ + R``, ``L = P Cᵀ S⁻¹`` and ``P⁺ = (I − LC) P (I − LC)ᵀ + L R Lᵀ``
+    (the online filters'; :func:`filter_update` is the batch loops' in numpy).
+
+    Parameters
+    ----------
+    C : casadi.SX, shape (p, n)
+        Measurement matrix.
+    R : casadi.SX, shape (p, p)
+        Measurement covariance.
+    P : casadi.SX, shape (n, n)
+        Prior covariance.
+    x : casadi.SX, shape (n,)
+        Prior estimate.
+    y : casadi.SX, shape (p,)
+        Innovation.
+
+    Returns
+    -------
+    x, P, nis : casadi.SX
+    """
+    n = P.shape[0]
+    CP = ca.mtimes(C, P)
+    X = ca.solve(ca.mtimes(CP, C.T) + R, ca.horzcat(CP, y))
+    L = X[:, :n].T
+    IL = ca.SX.eye(n) - ca.mtimes(L, C)
+    M = ca.mtimes([IL, P, IL.T]) + ca.mtimes([L, R, L.T])
+    return x + ca.mtimes(L, y), 0.5 * (M + M.T), ca.dot(y, X[:, n])
 
 
 @shared
 class LinearFilter(_Filter):
     """The Kalman filter of an LTI system, exact over any elapsed time (flows cached by
-    duration, so a loop at a fixed rate computes each once).
+    duration, so a loop at a fixed rate computes each once). Its covariance's prediction
+    does not depend on the control (:attr:`separable`): a controller predicts it only when
+    it is read, over the whole time elapsed.
 
     Parameters
     ----------
     system : LinearSystem
         The system.
     """
+
+    #: The covariance's prediction is independent of the control (:meth:`covariance`).
+    separable = True
 
     def _flow(self, tau):
         return _lti_flow(self.system, tau)[:3]
@@ -118,22 +162,49 @@ class LinearFilter(_Filter):
         Phi, Psi, W = self._flow(tau)
         return Phi @ x + Psi @ u, symmetrize(Phi @ P @ Phi.T + W)
 
-    @shared
-    def innovation(self, x, z):
-        """The innovation ``z − C x`` and ``C``.
+    def covariance(self, P, tau):
+        """The prediction of the covariance alone (it does not depend on the control).
 
-        {innovation}
+        Parameters
+        ----------
+        P : ndarray, shape (n, n)
+            The covariance.
+        tau : float
+            Elapsed time, ``tau > 0``.
+
+        Returns
+        -------
+        ndarray, shape (n, n)
         """
-        C = self.system.C
-        return z - C @ x, C
+        Phi, _, W = self._flow(tau)
+        return symmetrize(Phi @ P @ Phi.T + W)
+
+    def _innovation_expr(self, x, z):
+        C = ca.DM(self.system.C)
+        return z - ca.mtimes(C, x), C
+
 
 
 def expression_name(prefix, system, fn, **extra):
     """The cache name of a compiled function of a system's expressions: the expression itself
     keys it (these modules are not among the kernel sources)."""
     syms = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
-    return prefix + signature({"system": system.signature, **extra,
+    return prefix + signature({"system": getattr(system, "signature", type(system).__name__),
+                               **extra,
                                "expression": str(fn) + str(fn.call(syms))})
+
+
+#: The compiled online functions of each system, by (prefix, id): built once per process.
+_COMPILED = {}
+
+
+def compiled_for(prefix, system, function):
+    """The :class:`_Compiled` function ``function()`` of ``system`` (built on first use)."""
+    key = (prefix, id(system))
+    hit = _COMPILED.get(key)
+    if hit is None or hit[1] is not system:       # (the system kept: its id is not reused)
+        hit = _COMPILED[key] = (_Compiled(prefix, system, function()), system)
+    return hit[0]
 
 
 class _Compiled:
@@ -149,22 +220,26 @@ class _Compiled:
             return ca.Function(name, args, fn.call(args))
 
         compiled = compiled_function(name, build)[0]
-        self._shapes_out = [fn.sparsity_out(i).shape for i in range(fn.n_out())]
         self._in = [np.zeros(fn.sparsity_in(i).numel()) for i in range(fn.n_in())]
         self._out = [np.zeros(fn.sparsity_out(i).numel()) for i in range(fn.n_out())]
         self._buf, self._eval = bind_buffers(compiled, self._in, self._out)
+        # column-major views of the buffers, in the arguments' and results' shapes
+        self._args = [a.reshape(fn.sparsity_in(i).shape, order="F")
+                      for i, a in enumerate(self._in)]
+        self._results = [o.reshape(fn.sparsity_out(i).shape, order="F")
+                         if fn.sparsity_out(i).shape[1] > 1 else o
+                         for i, o in enumerate(self._out)]
 
     def __call__(self, *args):
-        for a, v in zip(self._in, args):
-            a[:] = np.ravel(v, order="F")
+        for a, v in zip(self._args, args):
+            a[...] = v if a.shape[1] > 1 else np.reshape(v, a.shape)
         self._eval()
-        return [o.reshape(sh, order="F") if sh[1] > 1 else o
-                for o, sh in zip(self._out, self._shapes_out)]
+        return self._results
 
 
 def _ekf_step(system):
-    """One step of the robot's EKF prediction with the control held, symbolic and compiled
-    once: RK4 on the estimate, Heun on its covariance; and the nominal by RK4 alone."""
+    """One step of the robot's EKF prediction with the control held, symbolic: RK4 on the
+    estimate, Heun on its covariance; and the nominal by RK4 alone."""
     n, m = system.n_states, system.n_controls
     sx = ca.SX.sym
     x, P, u, D, h = sx("x", n), sx("P", n, n), sx("u", m), sx("D", n, n), sx("h")
@@ -175,10 +250,8 @@ def _ekf_step(system):
     k4 = f(x + h * k3, u)
     x1 = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     P1 = covariance_heun(lin, x, u, x1, u, P, D, h)
-    return (_Compiled("symgbt_ekf_", system,
-                      ca.Function("ekf_predict", [x, P, u, D, h], [x1, P1], {"cse": True})),
-            _Compiled("symgbt_rk4_", system,
-                      ca.Function("rk4", [x, u, h], [x1], {"cse": True})))
+    return (ca.Function("ekf_predict", [x, P, u, D, h], [x1, P1], {"cse": True}),
+            ca.Function("rk4", [x, u, h], [x1], {"cse": True}))
 
 
 def covariance_heun(lin, x0, u0, x1, u1, P, D, h):
@@ -201,7 +274,8 @@ def wrapped_innovation(system, z, z_hat):
 
 @shared
 class ExtendedFilter(_Filter):
-    """The robot's extended Kalman filter (see the module docstring).
+    """The robot's extended Kalman filter (see the module docstring). Its covariance's
+    prediction follows the estimate's (not :attr:`separable`).
 
     Parameters
     ----------
@@ -214,7 +288,9 @@ class ExtendedFilter(_Filter):
     def __init__(self, system, step):
         super().__init__(system)
         self.max_step = float(step)
-        self._predict, self._rk4 = _ekf_step(system)
+        self.separable = False
+        self._predict = compiled_for("symgbt_ekf_", system, lambda: _ekf_step(system)[0])
+        self._rk4 = compiled_for("symgbt_rk4_", system, lambda: _ekf_step(system)[1])
         self._D = np.asarray(system.process_noise, dtype=float)
 
     def _pieces(self, tau):
@@ -247,14 +323,13 @@ class ExtendedFilter(_Filter):
             x, P = (a.copy() for a in self._predict(x, P, u, self._D, h))
         return x, symmetrize(P)
 
-    @shared
-    def innovation(self, x, z):
-        """The innovation ``wrap(z − h(x))`` and ``∂h/∂x`` at the estimate.
-
-        {innovation}
-        """
+    def _innovation_expr(self, x, z):
         z_hat, C = self.system.measurement(x)
-        return wrapped_innovation(self.system, z, np.array(z_hat).ravel()), np.array(C)
+        y = z - z_hat
+        for i in self.system.output_angles:
+            y[i] = y[i] - 2 * np.pi * ca.floor((y[i] + np.pi) / (2 * np.pi))
+        return y, C
+
 
 
 class _Plant:
@@ -314,6 +389,15 @@ class LinearPlant(_Plant):
         return self.system.C @ x
 
 
+def _heun_step(system):
+    """One stochastic Heun step of the true SDE with the control held, symbolic."""
+    n, m = system.n_states, system.n_controls
+    x, u, dW, h = ca.SX.sym("x", n), ca.SX.sym("u", m), ca.SX.sym("dW", n), ca.SX.sym("h")
+    f0 = system.f(x, u)
+    xp = x + h * f0 + dW
+    return ca.Function("heun", [x, u, dW, h], [x + 0.5 * h * (f0 + system.f(xp, u)) + dW])
+
+
 class NonlinearPlant(_Plant):
     """The true nonlinear SDE by the stochastic Heun scheme (the batch loop's), with the
     control held.
@@ -329,12 +413,7 @@ class NonlinearPlant(_Plant):
     def __init__(self, system, step):
         super().__init__(system)
         self.max_step = float(step)
-        n, m = system.n_states, system.n_controls
-        x, u, dW, h = ca.SX.sym("x", n), ca.SX.sym("u", m), ca.SX.sym("dW", n), ca.SX.sym("h")
-        f0 = system.f(x, u)
-        xp = x + h * f0 + dW
-        self._heun = _Compiled("symgbt_heun_", system, ca.Function(
-            "heun", [x, u, dW, h], [x + 0.5 * h * (f0 + system.f(xp, u)) + dW]))
+        self._heun = compiled_for("symgbt_heun_", system, lambda: _heun_step(system))
         self._root = sqrt_psd(system.process_noise)
 
     @shared
@@ -400,7 +479,8 @@ class Controller:
         self.held = held
         self.controls, self.gains = plan.controls, plan.gains
         self.duration = plan.n_intervals * s.dt
-        self.t, self.mean, self.P = 0.0, np.array(mean, dtype=float), np.array(P, dtype=float)
+        self.t, self.mean = 0.0, np.array(mean, dtype=float)
+        self._P, self._P_tau = np.array(P, dtype=float), 0.0
         self._held_k = -1
         self.u = self.law(0.0)
 
@@ -442,8 +522,20 @@ class Controller:
         """
         tau = t - self.t
         if tau > TIME_TOL * self.step:
-            self.mean, self.P = self.filter.predict(self.mean, self.P, self.u, tau)
+            if self.filter.separable:          # the covariance when it is read (exact)
+                self.mean = self.filter.mean(self.mean, self.u, tau)
+                self._P_tau += tau
+            else:
+                self.mean, self._P = self.filter.predict(self.mean, self._P, self.u, tau)
         self.t = max(t, self.t)
+
+    @property
+    def P(self):
+        """The filter's covariance at :attr:`t`."""
+        if self._P_tau > 0.0:
+            self._P = self.filter.covariance(self._P, self._P_tau)
+            self._P_tau = 0.0
+        return self._P
 
     @shared
     def control(self, t):
@@ -483,7 +575,7 @@ class Controller:
         mean, P, nis = self.filter.update(self.mean, self.P, z, R)
         if nis > nis_max:
             return nis, False
-        self.mean, self.P = mean, P
+        self.mean, self._P = mean, P
         return nis, True
 
     @shared
