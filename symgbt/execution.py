@@ -23,8 +23,9 @@ flown, after the update, on the robot's current belief ``N(x̂, P)``:
 The first that holds is the reason. A replan plans from the current belief (mean ``x̂``,
 ``Σ = P``, ``Λ = 0``: the estimate is known now) and time, with the problem's obstacles and
 those revealed, warm started with the rest of the current plan as the tree's first branch
-(a rest that is still valid from there is a solution at once: the same controls from the
-new estimate), within ``time_limit``. Planning is synchronous: the new plan starts at the
+(the rest re-anchored: its controls corrected by the feedback along the mean they steer from
+the estimate, back to the plan's nominal; a rest that is still valid from there is a
+solution at once), within ``time_limit``. Planning is synchronous: the new plan starts at the
 measurement time that triggered it (its latency is recorded, not flown). A solved plan is
 adopted; an approximate one only when the current plan is no longer valid (it is safe, it
 ends short of the goal, and the goal trigger replans at its end); otherwise the current plan
@@ -444,10 +445,9 @@ class Executor:
                                   + [p for _, p in self.revealed])
 
     def _adopt(self, plan, t, mean, P):
-        model, _ = models.plan_model(self.problem, plan)
-        self._model = model
         self.plan, self.plan_start = plan, t
-        self._ctl = model.controller(plan, GaussianBelief(mean, P), self.fine_steps)
+        self._ctl = models.model_class(plan.mode, plan.system).plan_controller(
+            plan, GaussianBelief(mean, P), self.fine_steps)
         self.plans.append((t, plan))
         self._ended = False
 
@@ -509,7 +509,7 @@ class Executor:
         rp, ctl = self.replanning, self._ctl
         t0 = time.perf_counter()
         x, P = ctl.mean.copy(), ctl.P.copy()
-        rest = self.plan.controls[k:] if rp.warm else None
+        rest = ctl.rest(k) if rp.warm else None
         warm_intervals, cost, msg = 0, math.inf, ""
         try:
             problem = self._problem_now(GaussianBelief(x, P))
@@ -675,7 +675,7 @@ def execute(problem, plan, seed=0, replan=False, reveal=(), fine_steps=None, gat
     world = problem.replace(obstacles=list(problem.obstacles) + [p for _, p in events]) \
         if events else problem
     cons, sensing = world.constraints, problem.sensing
-    plant = models.plan_model(problem, plan)[0].plant(fine)
+    plant = models.model_class(plan.mode, s).plant(s, s.dt / fine)
     h = s.dt / fine
     pos = list(s.position)
     times, states, estimates, covs, controls, measurements = [0.0], [x], [xh], \

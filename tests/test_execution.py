@@ -25,9 +25,9 @@ def di(request):
 def _fly(problem, plan, seed=0):
     """An executor against the true plant, measured at every t_k: its covariance there."""
     model = sg.models.plan_model(problem, plan)[0]
-    plant, ex = model.plant(), sg.Executor(problem, plan)
-    rng = np.random.default_rng(seed)
     x, dt, fine = problem.start.mean.copy(), problem.system.dt, 4 * plan.substeps
+    plant, ex = model.plant(problem.system, dt / fine), sg.Executor(problem, plan)
+    rng = np.random.default_rng(seed)
     h, P = dt / fine, []
     for k in range(plan.n_intervals):
         for j in range(fine):

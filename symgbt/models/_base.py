@@ -797,35 +797,49 @@ class BeliefModel(ABC):
         Controller
         """
         b = self.problem.start if estimate is None else estimate
-        fine = 4 * plan.substeps if fine_steps is None else int(fine_steps)
-        return Controller(plan, self._filter(self.system.dt / fine), self.dense_means(plan),
-                          self.can("held_feedback"), b.mean, b.Sigma)
+        return self.plan_controller(plan, b, fine_steps)
 
-    def plant(self, fine_steps=None):
+    @classmethod
+    def plan_controller(cls, plan, estimate, fine_steps=None):
+        """:meth:`controller` without a problem (the class's: nothing of a model's problem
+        is needed).
+
+        Parameters
+        ----------
+        plan : Plan
+            A plan of the model.
+        estimate : GaussianBelief
+            The robot's estimate at the plan's start and its filter's covariance.
+        fine_steps : int, optional
+            As for :meth:`controller`.
+
+        Returns
+        -------
+        Controller
+        """
+        fine = 4 * plan.substeps if fine_steps is None else int(fine_steps)
+        return Controller(plan, cls._filter(plan.system, plan.system.dt / fine),
+                          cls.dense_means(plan), cls.can("held_feedback"), estimate.mean,
+                          estimate.Sigma)
+
+    @classmethod
+    @abstractmethod
+    def plant(cls, system, step):
         """The true system the model assumes (its SDE and sensor), driven with the control
         held between calls (:class:`symgbt.models.LinearPlant` or
         :class:`~symgbt.models.NonlinearPlant`; what :func:`symgbt.execute` flies).
 
         Parameters
         ----------
-        fine_steps : int, optional
-            Steps ``M`` per measurement interval of a nonlinear SDE's integration (``4 m`` by
-            default).
+        system : LinearSystem or NonlinearSystem
+            The system.
+        step : float
+            Longest step of a nonlinear SDE's integration (Monte Carlo's ``Δt / 4m``).
 
         Returns
         -------
         LinearPlant or NonlinearPlant
         """
-        fine = 4 * self.substeps if fine_steps is None else int(fine_steps)
-        return self._plant(self.system.dt / fine)
-
-    @abstractmethod
-    def _filter(self, step):
-        """The robot's filter (:class:`LinearFilter` or :class:`ExtendedFilter`)."""
-
-    @abstractmethod
-    def _plant(self, step):
-        """The true system (:class:`LinearPlant` or :class:`NonlinearPlant`)."""
 
     def __repr__(self):
         return f"{type(self).__name__}({self.problem!r})"

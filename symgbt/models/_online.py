@@ -590,6 +590,28 @@ class Controller:
         """
         return self.system.wrap(self.mean - self.nominal_at(t))
 
+    def rest(self, k):
+        """The plan's controls from interval ``k`` re-anchored at the current estimate: each
+        ``ǔ_j − K_j wrap(x_j − x̌(t_j))`` along the mean they steer from it, which returns
+        to the plan's nominal as the feedback would (a warm start for replanning from here).
+
+        Parameters
+        ----------
+        k : int
+            The first interval (the current estimate is taken as at ``t_k``).
+
+        Returns
+        -------
+        ndarray, shape (k', m)
+        """
+        x, out, dt = self.mean.copy(), [], self.dt
+        wrap, stride = self.system.wrap, self.plan.substeps
+        for j in range(k, self.plan.n_intervals):
+            u = self.controls[j] - self.gains[j] @ wrap(x - self.nominal[j * stride])
+            out.append(u)
+            x = self.filter.mean(x, u, dt)
+        return np.array(out).reshape(-1, self.controls.shape[1])
+
     @shared
     def law(self, t):
         """The feedback's control at ``t`` on the current estimate (a held feedback's, once

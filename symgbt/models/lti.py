@@ -418,11 +418,13 @@ class _LTIModel(BeliefModel):
         return LTIClosedLoop(self.problem, plan, fine_steps, gains, index,
                              held=self.can("held_feedback"), true_schedule=true_schedule)
 
-    def _filter(self, step):
-        return LinearFilter(self.system)
+    @classmethod
+    def _filter(cls, system, step):
+        return LinearFilter(system)
 
-    def _plant(self, step):
-        return LinearPlant(self.system)
+    @classmethod
+    def plant(cls, system, step):
+        return LinearPlant(system)
 
 
 class ContinuousLTI(_LTIModel):

@@ -444,11 +444,13 @@ class _LinearisedModel(BeliefModel):
         return NonlinearClosedLoop(self.problem, plan, fine_steps,
                                    held=self.can("held_feedback"), true_schedule=true_schedule)
 
-    def _filter(self, step):
-        return ExtendedFilter(self.system, step)
+    @classmethod
+    def _filter(cls, system, step):
+        return ExtendedFilter(system, step)
 
-    def _plant(self, step):
-        return NonlinearPlant(self.system, step)
+    @classmethod
+    def plant(cls, system, step):
+        return NonlinearPlant(system, step)
 
 
 @shared
