@@ -31,7 +31,21 @@ x : ndarray, shape (n,)
 u : ndarray, shape (m,)
     The control, held.
 tau : float
-    Elapsed time, ``tau > 0``.""",
+    Elapsed time, ``tau > 0``.
+
+Returns
+-------
+ndarray, shape (n,)""",
+    "measurement": """\
+z : ndarray, shape (p,)
+    The measurement.
+R : ndarray, shape (p, p)
+    Its noise covariance.""",
+    "estimate": _PARAMETERS + """\
+x : ndarray, shape (n,)
+    The estimate.
+P : ndarray, shape (n, n)
+    Its covariance.""",
     "filter_predict": _PARAMETERS + """\
 x : ndarray, shape (n,)
     The estimate.
@@ -66,6 +80,11 @@ x : ndarray, shape (n,)
 Returns
 -------
 ndarray, shape (p,)""",
+    "problem_run": _PARAMETERS + """\
+problem : Problem
+    The problem flown.
+run : Run
+    The run.""",
     "plan_time": _PARAMETERS + """\
 t : float
     Time from the plan's start.""",

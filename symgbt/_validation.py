@@ -139,6 +139,13 @@ def as_positive(name, value, integer=False):
     return value
 
 
+def as_count(name, value):
+    """Return ``value`` as an int ``>= 0``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+        raise ArgumentError(f"{name} must be an integer >= 0; got {value!r}.", name)
+    return int(value)
+
+
 def as_nonnegative(name, value):
     """Return ``value`` as a finite float ``>= 0``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):

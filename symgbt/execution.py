@@ -58,10 +58,19 @@ from scipy.stats import chi2
 from . import models, planners
 from ._docs import shared
 from ._linalg import sqrt_psd
-from ._validation import as_covariance, as_probability, as_seed, check_names
+from ._validation import (
+    as_bool,
+    as_count,
+    as_covariance,
+    as_positive,
+    as_probability,
+    as_seed,
+    check_names,
+)
 from .belief import GaussianBelief
 from .errors import ArgumentError, ArgumentTypeError, DimensionError, SymgbtError
 from .geometry import Polytope
+from .montecarlo import fine_steps_for
 from .plan import Plan, PlanStatus
 from .problem import Problem
 from .tasks import ReachGoal
@@ -110,12 +119,9 @@ class Replanning:
                  planner="rrt", time_limit=1.0, warm=True, max_replans=20, seed=0,
                  **params):
         self.tube = None if tube is None else as_probability("tube", tube)
-        for name, v in (("control", control), ("revealed", revealed), ("goal", goal),
-                        ("warm", warm)):
-            if not isinstance(v, (bool, np.bool_)):
-                raise ArgumentTypeError(f"{name} must be a bool; got {v!r}.", name)
-        self.control, self.revealed, self.goal, self.warm = control, revealed, goal, warm
-        self.period = None if period is None else _positive("period", period)
+        self.control, self.revealed = as_bool("control", control), as_bool("revealed", revealed)
+        self.goal, self.warm = as_bool("goal", goal), as_bool("warm", warm)
+        self.period = None if period is None else as_positive("period", period)
         if isinstance(planner, planners.TreePlanner):
             if params:
                 raise ArgumentTypeError(f"params must be empty when planner is an instance; "
@@ -123,12 +129,8 @@ class Replanning:
             self.planner = planner
         else:
             self.planner = planners.planner(planner, **params)
-        self.time_limit = _positive("time_limit", time_limit)
-        if isinstance(max_replans, bool) or not isinstance(max_replans, numbers.Integral) \
-                or max_replans < 0:
-            raise ArgumentError(f"max_replans must be an integer >= 0; got {max_replans!r}.",
-                                "max_replans")
-        self.max_replans = int(max_replans)
+        self.time_limit = as_positive("time_limit", time_limit)
+        self.max_replans = as_count("max_replans", max_replans)
         self.seed = as_seed("seed", seed)
 
     @classmethod
@@ -534,13 +536,6 @@ class Executor:
             self._adopt(plan, t, x, P)
 
 
-def _positive(name, v):
-    if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) \
-            or v <= 0:
-        raise ArgumentError(f"{name} must be a positive number; got {v!r}.", name)
-    return float(v)
-
-
 class Run:
     """One execution of a plan on the true system (:func:`execute`).
 
@@ -656,15 +651,11 @@ def execute(problem, plan, seed=0, replan=False, reveal=(), fine_steps=None, gat
     Run
     """
     events = _reveal_events(reveal, problem)
-    m = plan.substeps
-    fine = 4 * m if fine_steps is None else int(fine_steps)
-    if fine < 1 or fine % m:
-        raise ArgumentError(f"fine_steps must be a positive multiple of the plan's substeps "
-                            f"m = {m}; got {fine_steps!r}.", "fine_steps")
+    fine = fine_steps_for(plan, fine_steps)
     rng = _generator(seed)
     s = problem.system
     max_duration = 4 * plan.duration + 10 * s.dt if max_duration is None \
-        else _positive("max_duration", max_duration)
+        else as_positive("max_duration", max_duration)
     b0 = problem.start
     xh = b0.mean + sqrt_psd(b0.Lambda) @ rng.standard_normal(s.n_states)
     x = xh + sqrt_psd(b0.Sigma) @ rng.standard_normal(s.n_states)

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.stats import beta as beta_dist
 
 from . import models
-from ._validation import as_seed, check_names
+from ._validation import as_count, as_seed, check_names
 from .errors import ArgumentError, ArgumentTypeError
 from .plan import Plan
 
@@ -264,27 +264,14 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     Plan.judged_on(plan, problem, "the rollouts are checked against this problem")
     n_rollouts = _positive_int("n_rollouts", n_rollouts)
     chunk_size = _positive_int("chunk_size", chunk_size)
-    substeps = plan.substeps
-    fine_steps = 4 * substeps if fine_steps is None else _positive_int("fine_steps", fine_steps)
-    if fine_steps % substeps:
-        raise ArgumentError(f"fine_steps must be a multiple of the plan's substeps m = "
-                            f"{substeps}; got {fine_steps}.", "fine_steps")
-    if isinstance(n_samples, bool) or not isinstance(n_samples, numbers.Integral) \
-            or n_samples < 0:
-        raise ArgumentError(f"n_samples must be an integer >= 0; got {n_samples!r}.",
-                            "n_samples")
-    if isinstance(confidence, bool) or not isinstance(confidence, numbers.Real) \
-            or not 0 < confidence < 1:
-        raise ArgumentError(f"confidence must lie in (0, 1); got {confidence!r}.",
-                            "confidence")
+    fine_steps = fine_steps_for(plan, fine_steps)
+    as_count("n_samples", n_samples)
+    _check_confidence_progress(confidence, progress)
     if schedule not in ("plan", "true"):
         raise ArgumentError(f"schedule must be 'plan' or 'true'; got {schedule!r}.", "schedule")
     if schedule == "true" and problem.sensing is None:
         raise ArgumentError("schedule must be 'plan' for a problem without sensing regions "
                             "(every t_k is measured); got 'true'.", "schedule")
-    if progress is not None and not callable(progress):
-        raise ArgumentTypeError(f"progress must be callable; got {type(progress).__name__}.",
-                                "progress")
     seed = as_seed("seed", seed)
     blocks = -(-n_rollouts // SEED_BLOCK)
     if isinstance(seed, np.random.Generator):
@@ -310,6 +297,29 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     return tally.report(n_rollouts, seed if isinstance(seed, numbers.Integral) else None,
                         confidence)
 
+
+
+def fine_steps_for(plan, fine_steps):
+    """The fine steps ``M`` per interval of a simulation of ``plan``: ``4 m`` by default, else
+    a multiple of its sub-steps ``m`` (an error naming ``fine_steps`` otherwise)."""
+    substeps = plan.substeps
+    if fine_steps is None:
+        return 4 * substeps
+    fine_steps = _positive_int("fine_steps", fine_steps)
+    if fine_steps % substeps:
+        raise ArgumentError(f"fine_steps must be a multiple of the plan's substeps m = "
+                            f"{substeps}; got {fine_steps}.", "fine_steps")
+    return fine_steps
+
+
+def _check_confidence_progress(confidence, progress):
+    if isinstance(confidence, bool) or not isinstance(confidence, numbers.Real) \
+            or not 0 < confidence < 1:
+        raise ArgumentError(f"confidence must lie in (0, 1); got {confidence!r}.",
+                            "confidence")
+    if progress is not None and not callable(progress):
+        raise ArgumentTypeError(f"progress must be callable; got {type(progress).__name__}.",
+                                "progress")
 
 
 def _positive_int(name, v):
@@ -630,19 +640,10 @@ def runs(problem, plan, n_runs=100, seed=0, replan=False, reveal=(), fine_steps=
     """
     from .execution import Replanning
 
+    keep, replanning = as_count("keep", keep), Replanning.of(replan)
     Plan.judged_on(plan, problem, "the runs fly it in this problem")
-    n_runs = _positive_int("n_runs", n_runs)
-    chunk_size = _positive_int("chunk_size", chunk_size)
-    if isinstance(keep, bool) or not isinstance(keep, numbers.Integral) or keep < 0:
-        raise ArgumentError(f"keep must be an integer >= 0; got {keep!r}.", "keep")
-    if isinstance(confidence, bool) or not isinstance(confidence, numbers.Real) \
-            or not 0 < confidence < 1:
-        raise ArgumentError(f"confidence must lie in (0, 1); got {confidence!r}.",
-                            "confidence")
-    if progress is not None and not callable(progress):
-        raise ArgumentTypeError(f"progress must be callable; got {type(progress).__name__}.",
-                                "progress")
-    replanning = Replanning.of(replan)
+    n_runs, chunk_size = _positive_int("n_runs", n_runs), _positive_int("chunk_size", chunk_size)
+    _check_confidence_progress(confidence, progress)
     seed = as_seed("seed", seed)
     if isinstance(seed, np.random.Generator):
         raise ArgumentTypeError("seed must be an int or a numpy.random.SeedSequence (each run "

@@ -661,18 +661,22 @@ def plot_scene_3d(problem, plan=None, report=None, ax=None, sigma=2.0, every=5):
     return arts
 
 
+def _revealed(ax, poly, label=None):
+    """A revealed obstacle, hatched in red."""
+    from matplotlib.patches import Polygon
+
+    return ax.add_patch(Polygon(poly.projection(), facecolor="none", edgecolor="C3",
+                                hatch="//", lw=1.5, zorder=2, label=label))
+
+
+@shared
 def plot_run(problem, run, ax=None, ellipses=True, sigma=2.0):
     """An execution over its plans (:func:`symgbt.execute`): the true path, the estimate's
     σ-ellipses at the measurement times, each plan flown (dashed, from where it was
     adopted), the replans marked where they were triggered and the revealed obstacles
     hatched in red.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem flown.
-    run : Run
-        The run.
+    {problem_run}
     ax : matplotlib Axes, optional
         Where to draw; a new figure when None.
     ellipses : bool
@@ -684,15 +688,12 @@ def plot_run(problem, run, ax=None, ellipses=True, sigma=2.0):
     -------
     list of matplotlib artists
     """
-    from matplotlib.patches import Polygon
 
     ax = _axes(ax, figsize=(5.5, 5.5))
     arts = plot_workspace(problem, ax=ax)
     pos = list(problem.system.position)[:2]
     for j, (_, poly) in enumerate(run.revealed):
-        arts.append(ax.add_patch(Polygon(poly.projection(), facecolor="none", edgecolor="C3",
-                                         hatch="//", lw=1.5, zorder=2,
-                                         label="revealed" if j == 0 else None)))
+        arts.append(_revealed(ax, poly, "revealed" if j == 0 else None))
     for j, (t0, plan) in enumerate(run.plans):
         arts += ax.plot(*plan.belief.means[:, pos].T, "--", color=f"C{j % 10}", lw=1,
                         zorder=3, label="plan" if j == 0 else f"replan at {t0:g} s")
@@ -712,18 +713,14 @@ def plot_run(problem, run, ax=None, ellipses=True, sigma=2.0):
     return arts
 
 
+@shared
 def animate_run(problem, run, path, fps=20, every=None, dpi=80):
     """An execution as an animation written to ``path``: the robot's true position and its
     estimate's 2σ-ellipse moving over the workspace, each plan drawn when it is adopted and
     each revealed obstacle when it is revealed. A ``.gif`` is written with Pillow (always
     installed with matplotlib), an ``.mp4`` with ffmpeg when the machine has it.
 
-    Parameters
-    ----------
-    problem : Problem
-        The problem flown.
-    run : Run
-        The run.
+    {problem_run}
     path : str or Path
         The file (``.gif`` or ``.mp4``).
     fps : int
@@ -742,7 +739,6 @@ def animate_run(problem, run, path, fps=20, every=None, dpi=80):
 
     import matplotlib.pyplot as plt
     from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
-    from matplotlib.patches import Polygon
 
     from .errors import ArgumentError
 
@@ -777,9 +773,7 @@ def animate_run(problem, run, path, fps=20, every=None, dpi=80):
             shown["plans"] += 1
         while shown["revealed"] < len(run.revealed) \
                 and run.revealed[shown["revealed"]][0] <= t + 1e-9:
-            poly = run.revealed[shown["revealed"]][1]
-            ax.add_patch(Polygon(poly.projection(), facecolor="none", edgecolor="C3",
-                                 hatch="//", lw=1.5, zorder=2))
+            _revealed(ax, run.revealed[shown["revealed"]][1])
             shown["revealed"] += 1
         trail.set_data(*run.states[: i + 1, pos].T)
         dot.set_data([run.states[i, pos[0]]], [run.states[i, pos[1]]])

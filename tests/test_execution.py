@@ -204,7 +204,7 @@ def test_execution_with_sensing_regions_measures_only_where_a_sensor_is():
 def test_replanning_settings_are_validated():
     with pytest.raises(ProbabilityError, match="tube must lie in the open interval"):
         sg.Replanning(tube=1.0)
-    with pytest.raises(ArgumentError, match="time_limit must be a positive number"):
+    with pytest.raises(ArgumentError, match="time_limit must be a positive"):
         sg.Replanning(time_limit=0)
     with pytest.raises(ArgumentError, match="planner must be one of"):
         sg.Replanning(planner="nope")

@@ -65,19 +65,12 @@ class _Filter:
         x1, P1, nis = kalman_update(C, R, P, x, y)
         return ca.Function("kalman_update", [x, P, z, R], [x1, P1, nis], {"cse": True})
 
+    @shared
     def update(self, x, P, z, R):
         """The Kalman update of an estimate by a measurement.
 
-        Parameters
-        ----------
-        x : ndarray, shape (n,)
-            The estimate.
-        P : ndarray, shape (n, n)
-            Its covariance.
-        z : ndarray, shape (p,)
-            The measurement.
-        R : ndarray, shape (p, p)
-            Its noise covariance.
+        {estimate}
+        {measurement}
 
         Returns
         -------
@@ -145,10 +138,6 @@ class LinearFilter(_Filter):
         """A state flowed noise-free under a held control.
 
         {state_flow}
-
-        Returns
-        -------
-        ndarray, shape (n,)
         """
         Phi, Psi, _ = self._flow(tau)
         return Phi @ x + Psi @ u
@@ -302,10 +291,6 @@ class ExtendedFilter(_Filter):
         """A state flowed noise-free under a held control (RK4).
 
         {state_flow}
-
-        Returns
-        -------
-        ndarray, shape (n,)
         """
         k, h = self._pieces(tau)
         for _ in range(k):
@@ -551,18 +536,13 @@ class Controller:
         self.u = self.law(t)
         return self.u
 
+    @shared
     def update(self, t, z, R, nis_max=math.inf):
         """The filter's update by a measurement, unless its normalised innovation squared
         exceeds ``nis_max``.
 
-        Parameters
-        ----------
-        t : float
-            Time from the plan's start.
-        z : ndarray, shape (p,)
-            The measurement.
-        R : ndarray, shape (p, p)
-            Its noise covariance.
+        {plan_time}
+        {measurement}
         nis_max : float
             The gate.
 

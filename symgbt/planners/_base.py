@@ -235,6 +235,14 @@ class _Search:
             self.mask &= depth >= np.quantile(depth[self.mask], 1.0 - LATEST_SHARE)
         return next(g[2] for g in info if g[0] == key)
 
+    def arrived(self, j, reached, cost):
+        """A node added: a solution when it reached the goal, else perhaps the closest."""
+        if reached:
+            self.tree.mark_goal(j)
+            self.record_solution(j, cost)
+        else:
+            self.note_closest(j)
+
     def note_closest(self, i):
         """A node that did not reach the goal: keep it when it is the closest so far."""
         d = self.task.distance(self.tree.mean[i], self.tree.progress[i])
@@ -665,13 +673,8 @@ class TreePlanner:
         """Add the node at the end of ``edge`` from node ``i`` (as :meth:`_extend` gives it)
         when the planner keeps it; returns it, or None. GBT-RRT keeps every one."""
         x, S, L, cost, controls, reached, g, progress = edge
-        tree = search.tree
-        j = tree.add(i, x, S, L, cost, controls, g, progress)
-        if reached:
-            tree.mark_goal(j)
-            search.record_solution(j, cost)
-        else:
-            search.note_closest(j)
+        j = search.tree.add(i, x, S, L, cost, controls, g, progress)
+        search.arrived(j, reached, cost)
         return j
 
     def _default_stop(self):

@@ -216,11 +216,7 @@ class SST(TreePlanner):
             keep = reps[~beaten].tolist()
             search.counts["kept_beside"] += len(keep)
             wit.reps[w] = keep + [j]
-        if reached:
-            tree.mark_goal(j)
-            search.record_solution(j, cost)
-        else:
-            search.note_closest(j)
+        search.arrived(j, reached, cost)
         return j
 
     def _extra_stats(self, search):
