@@ -2,6 +2,7 @@
 
     symgbt plan --env env6 --system double_integrator --planner sst --mode ct --out DIR
     symgbt validate DIR/plan.json --rollouts 5000
+    symgbt execute DIR/plan.json [--replan] [--runs 100] [--reveal T X0 Y0 X1 Y1]
     symgbt certify DIR/plan.json [--substeps M]
     symgbt bench --runs 20 --workers 2 --out DIR [--validate 1000] [--scheduler ADDRESS]
                  [--planners rrt sst rrbt] [--envs env1 gbt-narrow] [--format ompl]
@@ -111,6 +112,19 @@ def build_parser():
     v.add_argument("--fine-steps", type=_POS_INT, default=None)
     v.add_argument("--out", default=None, help="output directory (default: the plan's)")
 
+    e = sub.add_parser("execute", help="fly a saved plan on the true system, replanning or not")
+    e.add_argument("plan", help="a plan.json written by `symgbt plan`")
+    e.add_argument("--replan", action="store_true", help="replan (sg.Replanning's defaults)")
+    e.add_argument("--replan-time", type=_POS_FLOAT, default=1.0, metavar="SECONDS",
+                   help="the budget of one replan")
+    e.add_argument("--runs", type=_POS_INT, default=100, help="runs counted (one is drawn)")
+    e.add_argument("--seed", type=_NONNEG_INT, default=0)
+    e.add_argument("--reveal", type=float, nargs=5, action="append", default=[],
+                   metavar=("T", "X0", "Y0", "X1", "Y1"),
+                   help="a box [X0, X1] x [Y0, Y1] revealed at time T (repeatable)")
+    e.add_argument("--animate", action="store_true", help="also write run.gif")
+    e.add_argument("--out", default=None, help="output directory (default: the plan's)")
+
     c = sub.add_parser("certify", help="prove a saved plan safe at every instant, or not")
     c.add_argument("plan", help="a plan.json written by `symgbt plan`")
     c.add_argument("--substeps", type=_POS_INT, default=None,
@@ -171,8 +185,8 @@ def main(argv=None):
         parser.print_help()
         return 0
     try:
-        return {"plan": _plan, "validate": _validate, "certify": _certify, "bench": _bench,
-                "envs": _envs, "plot": _plot}[args.command](args)
+        return {"plan": _plan, "validate": _validate, "execute": _execute, "certify": _certify,
+                "bench": _bench, "envs": _envs, "plot": _plot}[args.command](args)
     except KeyboardInterrupt:
         print(f"symgbt {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -361,6 +375,46 @@ def _validate(args):
           f"chance constraint {'held' if rep.chance_constraint_satisfied else 'VIOLATED'} "
           f"(P_safe {rep.p_safe:g})")
     print(f"wrote {out / 'validation.png'}, {out / 'validation.json'}")
+    return 0
+
+
+def _execute(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .execution import Replanning, execute
+    from .geometry import Box
+    from .montecarlo import runs
+    from .plotting import animate_run
+
+    res = _load(args.plan)
+    out = _output_dir("--out", args.out if args.out else Path(args.plan).parent)
+    reveal = [(t, Box([x0, y0], [x1, y1])) for t, x0, y0, x1, y1 in args.reveal]
+    replan = Replanning(time_limit=args.replan_time) if args.replan else False
+    run = execute(res.problem, res.plan, seed=args.seed, replan=replan, reveal=reveal)
+    run.plot(res.problem)
+    plt.gcf().savefig(out / "run.png", dpi=120)
+    plt.close("all")
+    wrote = [out / "run.png"]
+    if args.animate:
+        wrote.append(animate_run(res.problem, run, out / "run.gif"))
+    bar = _Progress(args.runs, unit="runs")
+    try:
+        rep = runs(res.problem, res.plan, n_runs=args.runs, seed=args.seed, replan=replan,
+                   reveal=reveal, progress=lambda done, total: bar.update_to(done))
+    finally:
+        bar.close()
+    (out / "runs.json").write_text(json.dumps(rep.to_dict()))
+    wrote.append(out / "runs.json")
+    print(f"one run: {run}")
+    print(f"{rep.n_runs} runs {'with' if args.replan else 'without'} replanning: success "
+          f"{rep.success_probability:.3f} (lower bound {rep.success_lower:.3f}; goal "
+          f"{rep.goal_probability:.3f}, collision-free {rep.collision_free_probability:.3f}, "
+          f"controls in U {rep.control_ok_probability:.3f}), {rep.replans_per_run:.2f} "
+          f"replans per run")
+    print("wrote " + ", ".join(str(w) for w in wrote))
     return 0
 
 

@@ -36,6 +36,17 @@ def test_plan_validate_plot(tmp_path, capsys):
     assert (out / "validation.png").read_bytes()[:8] == PNG
     assert main(["plot", str(out / "plan.json"), "--out", str(tmp_path / "again.png")]) == 0
     assert (tmp_path / "again.png").read_bytes()[:8] == PNG
+    # flown on the true system, a box revealed across its path, replanning
+    box = sg.benchmarks.blocking_box(res.plan)
+    t = 0.25 * res.plan.duration
+    assert main(["execute", str(out / "plan.json"), "--replan", "--runs", "10", "--reveal",
+                 str(t), *map(str, box.lo), *map(str, box.hi)]) == 0
+    text = capsys.readouterr().out
+    assert "10 runs with replanning" in text and "wrote" in text
+    runs = json.loads((out / "runs.json").read_text())
+    assert runs["n_runs"] == 10 and runs["revealed_collision_probability"] == 0.0
+    assert runs["reasons"]["revealed"] >= 10
+    assert (out / "run.png").read_bytes()[:8] == PNG
 
 
 def test_an_anytime_plan_shows_its_progress(tmp_path, capsys):

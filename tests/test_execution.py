@@ -49,15 +49,26 @@ def test_the_online_filter_is_the_plans_estimation_covariance(di):
     assert ex.done and not ex.replans
 
 
-def test_the_robots_ekf_follows_the_linearised_belief():
+@pytest.mark.parametrize("mode", ["ct", "dt"])
+def test_the_robots_ekf_follows_the_linearised_belief_and_replans(mode):
     # the EKF linearises at its estimate, the model along the nominal: close, not equal
     p = sg.benchmarks.problem("env1", system="unicycle")
-    plan = sg.plan(p, seed=0, time_limit=30).plan
+    plan = sg.plan(p, mode=mode, seed=0, time_limit=30).plan
     P, _ = _fly(p, plan, seed=1)
     b = plan.belief
     Sigma = b.Sigma[b.stride::b.stride]
     err = np.linalg.norm(P - Sigma, axis=(1, 2)) / np.linalg.norm(Sigma, axis=(1, 2))
     assert err.max() < 0.2
+    # an estimate off the plan's tube: a replan from it, warm started by the rest
+    off = p.start.mean + np.array([0.8, -0.8, 0.1])      # a rest still valid from there
+    ex = sg.Executor(p, plan, replan=sg.Replanning(tube=0.9, control=False),
+                     estimate=sg.GaussianBelief(off, p.start.Sigma))
+    ex.control(0.0)
+    ex.advance(0.5)
+    ex.measure(0.5, np.array(p.system.measurement(ex.mean)[0]).ravel())   # no innovation
+    (r,) = ex.replans
+    assert r.reason == "tube" and r.adopted and r.warm_intervals > 0
+    assert ex.plan.mode == mode and np.allclose(ex.plan.belief.means[0], ex.mean)
 
 
 def test_runs_agree_with_the_batch_monte_carlo(si):
