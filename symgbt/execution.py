@@ -339,6 +339,25 @@ class Executor:
         self.t = t
         return self._ctl.control(t - self.plan_start).copy()
 
+    def apply(self, t, u):
+        """Another control applied from ``t`` (a user's, not :meth:`control`'s): the filter
+        predicts with it until the next call.
+
+        Parameters
+        ----------
+        t : float
+            Now; not before the previous call.
+        u : array_like, shape (m,)
+            The control applied.
+        """
+        m = self.system.n_controls
+        u = np.asarray(u, dtype=float)
+        if u.shape != (m,) or not np.all(np.isfinite(u)):
+            raise DimensionError(f"u must be a finite control of shape ({m},); got "
+                                 f"{u.tolist()!r}.", "u")
+        self.advance(t)
+        self._ctl.u = u.copy()
+
     def measure(self, t, z, R=None):
         """A measurement taken at ``t``: the filter's update, then, at a measurement time of
         the plan, the replanning triggers.

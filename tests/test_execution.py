@@ -244,3 +244,37 @@ def test_a_run_is_drawn_and_animated(si, tmp_path):
         assert im.n_frames == -(-(len(run.times) - 1) // 80) + 1
     with pytest.raises(ArgumentError, match=r"path must end in \.gif or \.mp4"):
         sg.plotting.animate_run(problem, run, tmp_path / "run.avi")
+
+
+def test_the_gym_environment_is_the_executed_world(si):
+    gym = pytest.importorskip("symgbt.gym")
+    from gymnasium.utils.env_checker import check_env
+
+    problem, plan = si
+    env = gym.ExecutionEnv(problem, plan)
+    check_env(env, skip_render_check=True)
+    # a zero residual is the plan's own controller: the run sg.execute flies, state by state
+    # (to a violation, which ends the episode, or to the plan's end)
+    for seed in range(4):
+        obs, info = env.reset(seed=seed)
+        states, done = [info["state"]], False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(np.zeros(2))
+            states.append(info["state"])
+            done = terminated or truncated
+        run = sg.execute(problem, plan, seed=seed)
+        fine = 4 * plan.substeps
+        assert np.allclose(np.array(states), run.states[::fine][:len(states)], atol=1e-9)
+        if run.collided or run.control_violated:
+            assert info["violated"] and terminated
+        else:
+            assert len(states) == len(run.states[::fine])
+            assert info["reached_goal"] == run.reached_goal == terminated
+    # the control itself: a control outside U ends the episode with the penalty
+    env = gym.ExecutionEnv(problem, plan, action="control")
+    env.reset(seed=0)
+    _, reward, terminated, _, info = env.step(np.array([10.0, 10.0]) * 0.999)
+    assert not info["violated"]
+    env.reset(seed=0)
+    _, reward, terminated, _, info = env.step(np.array([11.0, 0.0]))
+    assert terminated and info["violated"] and reward < -problem.system.dt
