@@ -24,14 +24,17 @@ The first that holds is the reason. A replan plans from the current belief (mean
 ``Σ = P``, ``Λ = 0``: the estimate is known now) and time, with the problem's obstacles and
 those revealed, warm started with the rest of the current plan as the tree's first branch
 (the rest re-anchored: its controls corrected by the feedback along the mean they steer from
-the estimate, back to the plan's nominal; a rest that is still valid from there is a
-solution at once), within ``time_limit``. Planning is synchronous: the new plan starts at the
+the estimate, back to the plan's nominal; and the rest as it was, a second branch, for when
+the feedback's correction is what left ``U``; a rest still valid from there is a solution
+at once), within ``time_limit``. Planning is synchronous: the new plan starts at the
 measurement time that triggered it (its latency is recorded, not flown). A solved plan is
-adopted; an approximate one only when the current plan is no longer valid (it is safe, it
-ends short of the goal, and the goal trigger replans at its end); otherwise the current plan
-is kept and the trigger is tried again at the next measurement. Every attempt is recorded
-(:class:`Replan`). Replanning needs the "reach the goal" task (a temporal task's deadlines
-would have to be shifted by the time flown and its progress carried: not offered).
+adopted; an approximate one (safe, ending short of the goal, where the goal trigger replans
+again) when the current plan is no longer valid (a revealed obstacle across it, a control
+outside ``U`` now) or has ended short of the goal and the new one ends nearer; otherwise
+the current plan is kept and the trigger is tried again at the next measurement. Every
+attempt is recorded (:class:`Replan`). Replanning needs the "reach the goal" task (a
+temporal task's deadlines would have to be shifted by the time flown and its progress
+carried: not offered).
 
 **Measurements**: ``None`` is no measurement; a measurement of the wrong shape is an error;
 one with NaN or inf is rejected with a warning and treated as missing; one whose normalised
@@ -185,7 +188,8 @@ class Replan:
     adopted : bool
         Whether the executor flies the new plan from :attr:`time`.
     warm_intervals : int
-        Intervals of the current plan's rest that entered the new tree.
+        Intervals of the current plan's rest that entered the new tree (the longer of its
+        two branches).
     message : str
         What the planner said.
     """
@@ -526,11 +530,24 @@ class Executor:
                            stop_on_accept=False)
         return run.failure is None
 
+    def _take_partial(self, reason, plan):
+        """Whether an approximate plan (safe, ending short of the goal) replaces the current
+        one: when that is no longer valid (a revealed obstacle across it, a control outside
+        ``U`` now), or has ended (the goal missed) and the new one ends nearer the goal."""
+        if reason in ("revealed", "control"):
+            return True
+        if reason == "goal":
+            task = self.problem.task
+            return task.distance(plan.belief.means[-1]) < task.distance(self._ctl.mean)
+        return False
+
     def _replan(self, t, k, reason):
         rp, ctl = self.replanning, self._ctl
         t0 = time.perf_counter()
         x, P = ctl.mean.copy(), ctl.P.copy()
-        rest = ctl.rest(k) if rp.warm else None
+        # the rest re-anchored, and as it was (the first alone may start outside U when
+        # the feedback is what triggered)
+        rest = [ctl.rest(k), self.plan.controls[k:]] if rp.warm else None
         warm_intervals, cost, msg = 0, math.inf, ""
         try:
             problem = self._problem_now(GaussianBelief(x, P))
@@ -541,11 +558,11 @@ class Executor:
                                       time_limit=rp.time_limit, warm_start=rest)
             status, plan, msg = result.status.value, result.plan, result.message
             cost = result.cost
-            warm_intervals = int(result.stats.get("warm_intervals", 0))
+            warm_intervals = max(result.stats.get("warm_intervals", []), default=0)
         seconds = time.perf_counter() - t0
         adopt = plan is not None and plan.n_intervals > 0 and (
             status == PlanStatus.SOLVED.value
-            or (status == PlanStatus.APPROXIMATE.value and reason == "revealed"))
+            or (status == PlanStatus.APPROXIMATE.value and self._take_partial(reason, plan)))
         self.replans.append(Replan(t, reason, seconds, status, cost, adopt, warm_intervals,
                                    msg))
         log.info("replan at t = %g (%s): %s in %.3g s%s", t, reason, status, seconds,

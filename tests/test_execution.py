@@ -184,7 +184,7 @@ def test_a_warm_start_that_still_reaches_the_goal_is_a_solution_at_once(si):
     res = sg.plan(problem, "rrt", seed=9, time_limit=5, warm_start=plan)
     assert res.solved and res.stats["iterations"] == 0
     assert np.array_equal(res.plan.controls, plan.controls)
-    assert res.stats["warm_intervals"] == plan.n_intervals
+    assert res.stats["warm_intervals"] == [plan.n_intervals]
     sst = sg.plan(problem, "sst", seed=9, max_iterations=200, warm_start=plan)
     assert sst.solved and sst.cost <= plan.length() + 1e-9
     with pytest.raises(DimensionError, match="warm_start"):

@@ -570,15 +570,19 @@ class Controller:
         """
         return self.system.wrap(self.mean - self.nominal_at(t))
 
-    def rest(self, k):
+    def rest(self, k, share=1.0):
         """The plan's controls from interval ``k`` re-anchored at the current estimate: each
-        ``ǔ_j − K_j wrap(x_j − x̌(t_j))`` along the mean they steer from it, which returns
-        to the plan's nominal as the feedback would (a warm start for replanning from here).
+        ``ǔ_j − share · K_j wrap(x_j − x̌(t_j))`` along the mean they steer from it, which
+        returns to the plan's nominal as the feedback would (``share = 1``), more gently
+        (``0 < share < 1``), or not at all (``share = 0``: the plan's controls as they were);
+        a warm start for replanning from here.
 
         Parameters
         ----------
         k : int
             The first interval (the current estimate is taken as at ``t_k``).
+        share : float
+            How much of the feedback's correction, in [0, 1].
 
         Returns
         -------
@@ -587,7 +591,7 @@ class Controller:
         x, out, dt = self.mean.copy(), [], self.dt
         wrap, stride = self.system.wrap, self.plan.substeps
         for j in range(k, self.plan.n_intervals):
-            u = self.controls[j] - self.gains[j] @ wrap(x - self.nominal[j * stride])
+            u = self.controls[j] - share * (self.gains[j] @ wrap(x - self.nominal[j * stride]))
             out.append(u)
             x = self.filter.mean(x, u, dt)
         return np.array(out).reshape(-1, self.controls.shape[1])

@@ -69,7 +69,7 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
         ``callback(iteration, nodes, best_cost, elapsed)``; returning True stops.
     callback_every : int
         Iterations between callbacks.
-    warm_start : Plan or array_like, shape (k, m), optional
+    warm_start : Plan, array_like of shape (k, m), or a list of them, optional
         Controls followed from the start first, their valid intervals the tree's first
         branch (:meth:`TreePlanner.solve`).
     **params

@@ -483,12 +483,13 @@ class TreePlanner:
             iterations and when the search ends; returning True stops the search.
         callback_every : int
             Iterations between callbacks.
-        warm_start : Plan or array_like, shape (k, m), optional
+        warm_start : Plan, array_like of shape (k, m), or a list of them, optional
             Controls to follow from the start before the search (replanning: the rest of
             the plan being flown): their valid intervals enter the tree as its first
             branch, each admitted as the planner admits its own edges, so a warm start
-            that still reaches the goal is a solution at once (RRT returns it). A
-            :class:`~symgbt.Plan` brings its gains where the model has a choice of them.
+            that still reaches the goal is a solution at once (RRT returns the first). A
+            :class:`~symgbt.Plan` brings its gains where the model has a choice of them; a
+            list gives several branches, followed in turn until one reaches the goal.
 
         Returns
         -------
@@ -519,7 +520,9 @@ class TreePlanner:
         seed_record = seed if seed is None or isinstance(seed, int) else None
         t_setup = time.perf_counter()
         model = models.model(problem, mode, backend=self.backend)
-        warm = None if warm_start is None else _warm_controls(warm_start, model)
+        warm = None if warm_start is None else [
+            _warm_controls(w, model) for w in
+            (warm_start if isinstance(warm_start, list) else [warm_start])]
         try:
             model.check_feasible()
         except InvalidGoalError as exc:
@@ -536,7 +539,9 @@ class TreePlanner:
             search.record_solution(search.root, 0.0, elapsed=0.0)
         self._begin(search)
         if warm is not None:
-            stats["warm_intervals"] = self._warm(search, *warm)
+            # branches in turn, until one reaches the goal
+            stats["warm_intervals"] = [self._warm(search, *w) for w in warm
+                                       if search.best is None]
         stats["setup_time"] = time.perf_counter() - t_setup
         t0 = search.t0 = time.perf_counter()
         if time_limit is not None:
