@@ -130,6 +130,45 @@ class LinearFilter(_Filter):
     #: The covariance's prediction is independent of the control (:meth:`covariance`).
     separable = True
 
+    def __init__(self, system):
+        super().__init__(system)
+        self._predict_update = compiled_for("symgbt_kalman_after_", system,
+                                            self._predict_update_function)
+
+    def _predict_update_function(self):
+        n, p = self.system.n_states, self.system.n_outputs
+        x, P, Phi, W = (ca.SX.sym(k, *sh) for k, sh in (("x", (n, 1)), ("P", (n, n)),
+                                                         ("Phi", (n, n)), ("W", (n, n))))
+        z, R = ca.SX.sym("z", p), ca.SX.sym("R", p, p)
+        y, C = self._innovation_expr(x, z)
+        x1, P1, nis = kalman_update(C, R, ca.mtimes([Phi, P, Phi.T]) + W, x, y)
+        return ca.Function("kalman_after", [x, P, z, R, Phi, W], [x1, P1, nis],
+                           {"cse": True})
+
+    def update_after(self, x, P, tau, z, R):
+        """The covariance predicted over ``tau`` (:meth:`covariance`), then the update
+        (:meth:`update`), in one compiled call.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            The estimate (predicted already).
+        P : ndarray, shape (n, n)
+            Its covariance ``tau`` earlier.
+        tau : float
+            Elapsed time, ``tau > 0``.
+        z, R : ndarray
+            The measurement and its noise covariance.
+
+        Returns
+        -------
+        x, P : ndarray
+        nis : float
+        """
+        Phi, _, W = self._flow(tau)
+        x1, P1, nis = self._predict_update(x, P, z, R, Phi, W)
+        return x1.copy(), P1.copy(), float(nis[0])
+
     def _flow(self, tau):
         return _lti_flow(self.system, tau)[:3]
 
@@ -552,10 +591,13 @@ class Controller:
         used : bool
         """
         self.advance(t)
-        mean, P, nis = self.filter.update(self.mean, self.P, z, R)
+        if self._P_tau > 0.0:             # the covariance's prediction folded in
+            mean, P, nis = self.filter.update_after(self.mean, self._P, self._P_tau, z, R)
+        else:
+            mean, P, nis = self.filter.update(self.mean, self._P, z, R)
         if nis > nis_max:
             return nis, False
-        self.mean, self._P = mean, P
+        self.mean, self._P, self._P_tau = mean, P, 0.0
         return nis, True
 
     @shared
