@@ -246,6 +246,7 @@ def test_a_run_is_drawn_and_animated(si, tmp_path):
         sg.plotting.animate_run(problem, run, tmp_path / "run.avi")
 
 
+@pytest.mark.filterwarnings("ignore:.*:UserWarning")   # the checker's advice on spaces
 def test_the_gym_environment_is_the_executed_world(si):
     gym = pytest.importorskip("symgbt.gym")
     from gymnasium.utils.env_checker import check_env
