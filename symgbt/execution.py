@@ -20,21 +20,21 @@ flown, after the update, on the robot's current belief ``N(x̂, P)``:
 * ``"control"``: the control the feedback gives now lies outside ``U``;
 * ``"period"``: ``period`` seconds have passed since the plan was adopted.
 
-The first that holds is the reason. A replan plans from the current belief (mean ``x̂``,
-``Σ = P``, ``Λ = 0``: the estimate is known now) and time, with the problem's obstacles and
+The first that holds is the reason. A replan plans from the current belief (mean ``x̂``, ``Σ
+= P``, ``Λ = 0``: the estimate is known now) and time, with the problem's obstacles and
 those revealed, warm started with the rest of the current plan as the tree's first branch
 (the rest re-anchored: its controls corrected by the feedback along the mean they steer from
-the estimate, back to the plan's nominal; and the rest as it was, a second branch, for when
-the feedback's correction is what left ``U``; a rest still valid from there is a solution
-at once), within ``time_limit``. Planning is synchronous: the new plan starts at the
-measurement time that triggered it (its latency is recorded, not flown). A solved plan is
-adopted; an approximate one (safe, ending short of the goal, where the goal trigger replans
-again) when the current plan is no longer valid (a revealed obstacle across it, a control
-outside ``U`` now) or has ended short of the goal and the new one ends nearer; otherwise
-the current plan is kept and the trigger is tried again at the next measurement. Every
-attempt is recorded (:class:`Replan`). Replanning needs the "reach the goal" task (a
-temporal task's deadlines would have to be shifted by the time flown and its progress
-carried: not offered).
+the estimate, back to the plan's nominal, within the range of the plan's own controls; then
+half corrected, then as it was, for when the feedback's correction is what left ``U``; a
+rest still valid from there is a solution at once), within ``time_limit``. Planning is
+synchronous: the new plan starts at the measurement time that triggered it (its latency is
+recorded, not flown). A solved plan is adopted; an approximate one (safe, ending short of
+the goal, where the goal trigger replans again) when the current plan is no longer valid (a
+revealed obstacle across it, a control outside ``U`` now) or has ended short of the goal and
+the new one ends nearer; otherwise the current plan is kept and the trigger is tried again
+at the next measurement. Every attempt is recorded (:class:`Replan`). Replanning needs the
+"reach the goal" task (a temporal task's deadlines would have to be shifted by the time
+flown and its progress carried: not offered).
 
 **Measurements**: ``None`` is no measurement; a measurement of the wrong shape is an error;
 one with NaN or inf is rejected with a warning and treated as missing; one whose normalised
@@ -188,8 +188,8 @@ class Replan:
     adopted : bool
         Whether the executor flies the new plan from :attr:`time`.
     warm_intervals : int
-        Intervals of the current plan's rest that entered the new tree (the longer of its
-        two branches).
+        Intervals of the current plan's rest that entered the new tree (the longest of its
+        branches).
     message : str
         What the planner said.
     """
@@ -545,9 +545,9 @@ class Executor:
         rp, ctl = self.replanning, self._ctl
         t0 = time.perf_counter()
         x, P = ctl.mean.copy(), ctl.P.copy()
-        # the rest re-anchored, and as it was (the first alone may start outside U when
-        # the feedback is what triggered)
-        rest = [ctl.rest(k), self.plan.controls[k:]] if rp.warm else None
+        # the rest re-anchored, half re-anchored, and as it was (a full correction may leave
+        # the room the check needs when the feedback is what triggered)
+        rest = [ctl.rest(k, share) for share in (1.0, 0.5, 0.0)] if rp.warm else None
         warm_intervals, cost, msg = 0, math.inf, ""
         try:
             problem = self._problem_now(GaussianBelief(x, P))

@@ -616,8 +616,10 @@ class Controller:
         """The plan's controls from interval ``k`` re-anchored at the current estimate: each
         ``ǔ_j − share · K_j wrap(x_j − x̌(t_j))`` along the mean they steer from it, which
         returns to the plan's nominal as the feedback would (``share = 1``), more gently
-        (``0 < share < 1``), or not at all (``share = 0``: the plan's controls as they were);
-        a warm start for replanning from here.
+        (``0 < share < 1``), or not at all (``share = 0``: the plan's controls as they were),
+        each component kept within the range of the plan's own controls (where its check
+        had room for the feedback's spread); a warm start for replanning from here (the
+        planner's check decides whether it holds).
 
         Parameters
         ----------
@@ -632,8 +634,10 @@ class Controller:
         """
         x, out, dt = self.mean.copy(), [], self.dt
         wrap, stride = self.system.wrap, self.plan.substeps
+        lo, hi = self.controls.min(axis=0), self.controls.max(axis=0)
         for j in range(k, self.plan.n_intervals):
             u = self.controls[j] - share * (self.gains[j] @ wrap(x - self.nominal[j * stride]))
+            u = np.clip(u, lo, hi)       # within the range of the plan's own controls
             out.append(u)
             x = self.filter.mean(x, u, dt)
         return np.array(out).reshape(-1, self.controls.shape[1])
