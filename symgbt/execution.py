@@ -49,6 +49,7 @@ with sensing regions), and returns a :class:`Run`.
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import numbers
@@ -73,7 +74,6 @@ from ._validation import (
 from .belief import GaussianBelief
 from .errors import ArgumentError, ArgumentTypeError, DimensionError, SymgbtError
 from .geometry import Polytope
-from .montecarlo import fine_steps_for
 from .plan import Plan, PlanStatus
 from .problem import Problem
 from .tasks import ReachGoal
@@ -293,7 +293,6 @@ class Executor:
             self._tube_max = None if self.replanning.tube is None \
                 else float(chi2.ppf(self.replanning.tube, n))
         self._adopt(plan, 0.0, estimate.mean, estimate.Sigma)
-        self._ended = False
 
     # ---------------------------------------------------------------- state
     @property
@@ -687,7 +686,7 @@ def execute(problem, plan, seed=0, replan=False, reveal=(), fine_steps=None, gat
     Run
     """
     events = _reveal_events(reveal, problem)
-    fine = fine_steps_for(plan, fine_steps)
+    fine = plan.fine_steps(fine_steps)
     rng = _generator(seed)
     s = problem.system
     max_duration = 4 * plan.duration + 10 * s.dt if max_duration is None \
@@ -754,8 +753,7 @@ def _generator(seed):
 
 def _with_seed(replanning, rng):
     """The replanning settings with the replans' stream drawn from the run's."""
-    out = object.__new__(Replanning)
-    out.__dict__.update(replanning.__dict__)
+    out = copy.copy(replanning)
     out.seed = np.random.default_rng(int(rng.integers(2 ** 63)))
     return out
 

@@ -26,7 +26,6 @@ from . import models
 from ._linalg import sqrt_psd
 from ._validation import as_choice, as_positive
 from .execution import Executor
-from .montecarlo import fine_steps_for
 
 __all__ = ["ExecutionEnv"]
 
@@ -62,7 +61,7 @@ class ExecutionEnv(gymnasium.Env):
                  violation_penalty=10.0):
         self.problem, self.plan = problem, plan
         self.mode = as_choice("action", action, ("residual", "control"))
-        self.fine = fine_steps_for(plan, fine_steps)
+        self.fine = plan.fine_steps(fine_steps)
         self.goal_reward = as_positive("goal_reward", goal_reward)
         self.violation_penalty = as_positive("violation_penalty", violation_penalty)
         s = problem.system

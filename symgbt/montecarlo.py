@@ -32,6 +32,7 @@ from scipy.stats import beta as beta_dist
 from . import models
 from ._validation import as_count, as_seed, check_names
 from .errors import ArgumentError, ArgumentTypeError
+from .execution import REASONS, Replanning, execute
 from .plan import Plan
 
 __all__ = ["evaluate", "MonteCarloReport", "clopper_pearson_upper", "SEED_BLOCK", "runs",
@@ -264,7 +265,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     Plan.judged_on(plan, problem, "the rollouts are checked against this problem")
     n_rollouts = _positive_int("n_rollouts", n_rollouts)
     chunk_size = _positive_int("chunk_size", chunk_size)
-    fine_steps = fine_steps_for(plan, fine_steps)
+    fine_steps = plan.fine_steps(fine_steps)
     as_count("n_samples", n_samples)
     _check_confidence_progress(confidence, progress)
     if schedule not in ("plan", "true"):
@@ -297,19 +298,6 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     return tally.report(n_rollouts, seed if isinstance(seed, numbers.Integral) else None,
                         confidence)
 
-
-
-def fine_steps_for(plan, fine_steps):
-    """The fine steps ``M`` per interval of a simulation of ``plan``: ``4 m`` by default, else
-    a multiple of its sub-steps ``m`` (an error naming ``fine_steps`` otherwise)."""
-    substeps = plan.substeps
-    if fine_steps is None:
-        return 4 * substeps
-    fine_steps = _positive_int("fine_steps", fine_steps)
-    if fine_steps % substeps:
-        raise ArgumentError(f"fine_steps must be a multiple of the plan's substeps m = "
-                            f"{substeps}; got {fine_steps}.", "fine_steps")
-    return fine_steps
 
 
 def _check_confidence_progress(confidence, progress):
@@ -543,8 +531,6 @@ class RunsReport:
     """
 
     def __init__(self, outcomes, samples, seed, replan, confidence):
-        from .execution import REASONS
-
         N = len(outcomes)
         self.n_runs, self.seed, self.replan, self.confidence = N, seed, replan, confidence
         self.outcomes, self.samples = outcomes, samples
@@ -638,8 +624,6 @@ def runs(problem, plan, n_runs=100, seed=0, replan=False, reveal=(), fine_steps=
     -------
     RunsReport
     """
-    from .execution import Replanning
-
     keep, replanning = as_count("keep", keep), Replanning.of(replan)
     Plan.judged_on(plan, problem, "the runs fly it in this problem")
     n_runs, chunk_size = _positive_int("n_runs", n_runs), _positive_int("chunk_size", chunk_size)
@@ -673,8 +657,6 @@ def runs(problem, plan, n_runs=100, seed=0, replan=False, reveal=(), fine_steps=
 
 def _run_chunk(indices, seeds, problem, plan, replanning, reveal, fine_steps, gate, keep):
     """Runs of one chunk: their outcomes, and the whole runs among the first ``keep``."""
-    from .execution import execute
-
     outs, kept = [], []
     for i, ss in zip(indices, seeds):
         run = execute(problem, plan, seed=np.random.default_rng(ss), replan=replanning,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import enum
 import hashlib
 import json
+import numbers
 import warnings
 from pathlib import Path
 
@@ -205,6 +206,30 @@ class Plan:
         if self.schedule is None:
             return np.repeat(self.system.R[None], self.n_intervals, axis=0)
         return self.schedule.matrices(p)
+
+    def fine_steps(self, fine_steps=None):
+        """The fine steps ``M`` per interval of a simulation of the plan (Monte Carlo, an
+        execution): ``4 m`` by default, else a multiple of its sub-steps ``m``.
+
+        Parameters
+        ----------
+        fine_steps : int, optional
+            The steps asked for.
+
+        Returns
+        -------
+        int
+        """
+        if fine_steps is None:
+            return 4 * self.substeps
+        if isinstance(fine_steps, bool) or not isinstance(fine_steps, numbers.Integral) \
+                or fine_steps < 1:
+            raise ArgumentError(f"fine_steps must be a positive integer; got {fine_steps!r}.",
+                                "fine_steps")
+        if fine_steps % self.substeps:
+            raise ArgumentError(f"fine_steps must be a multiple of the plan's substeps m = "
+                                f"{self.substeps}; got {fine_steps}.", "fine_steps")
+        return int(fine_steps)
 
     @classmethod
     def from_model(cls, model, controls, gains=None):

@@ -17,7 +17,8 @@ from __future__ import annotations
 from .._docs import shared
 from ..errors import ArgumentError
 from ..systems import NonlinearSystem
-from ._base import CAPABILITIES, AffineBelief, BeliefModel
+from ._affine import AffineBelief
+from ._base import CAPABILITIES, BeliefModel
 from ._check import CheckResult, Passage
 from ._loop import ClosedLoop, LTIClosedLoop
 from ._loop_nonlinear import NonlinearClosedLoop

@@ -181,15 +181,6 @@ class LinearFilter(_Filter):
         Phi, Psi, _ = self._flow(tau)
         return Phi @ x + Psi @ u
 
-    @shared
-    def predict(self, x, P, u, tau):
-        """The filter's prediction with the control applied.
-
-        {filter_predict}
-        """
-        Phi, Psi, W = self._flow(tau)
-        return Phi @ x + Psi @ u, symmetrize(Phi @ P @ Phi.T + W)
-
     def covariance(self, P, tau):
         """The prediction of the covariance alone (it does not depend on the control).
 
@@ -313,10 +304,11 @@ class ExtendedFilter(_Filter):
         Longest step of the prediction's integration.
     """
 
+    separable = False
+
     def __init__(self, system, step):
         super().__init__(system)
         self.max_step = float(step)
-        self.separable = False
         self._predict = compiled_for("symgbt_ekf_", system, lambda: _ekf_step(system)[0])
         self._rk4 = compiled_for("symgbt_rk4_", system, lambda: _ekf_step(system)[1])
         self._D = np.asarray(system.process_noise, dtype=float)

@@ -39,7 +39,8 @@ from ..errors import ArgumentError, InvalidGoalError
 from ..kernels import CertificationFlow, IntervalKernel, certified_reference, interval_reference
 from ..sensing import Schedule
 from ..systems import check_gain, dlqr_gain, lqr_gain
-from ._base import AffineBelief, BeliefModel
+from ._affine import AffineBelief
+from ._base import BeliefModel
 from ._check import grid_verdict
 from ._loop import LTIClosedLoop
 from ._online import LinearFilter, LinearPlant

@@ -54,7 +54,8 @@ from ..dynamics import (
 from ..errors import ArgumentError, InvalidGoalError
 from ..kernels import LinearisedKernel, bind_buffers
 from ..sensing import Schedule
-from ._base import AffineBelief, BeliefModel
+from ._affine import AffineBelief
+from ._base import BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
 from ._linearised import Buffered, LinearisedSteering, NewtonGain, length_function
 from ._loop_nonlinear import NonlinearClosedLoop
