@@ -125,7 +125,7 @@ class Replanning:
         self.control, self.revealed = as_bool("control", control), as_bool("revealed", revealed)
         self.goal, self.warm = as_bool("goal", goal), as_bool("warm", warm)
         self.period = None if period is None else as_positive("period", period)
-        if isinstance(planner, planners.TreePlanner):
+        if isinstance(planner, planners.Planner):
             if params:
                 raise ArgumentTypeError(f"params must be empty when planner is an instance; "
                                         f"got {sorted(params)}.", "params")

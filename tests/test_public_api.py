@@ -96,7 +96,7 @@ def test_no_keyword_argument_is_silently_ignored():
         if any(p.kind is p.VAR_KEYWORD for p in params):
             takes.add(qual)
     assert takes == {
-        "symgbt.Problem.replace", "symgbt.plan", "symgbt.planners.TreePlanner.set_params",
+        "symgbt.Problem.replace", "symgbt.plan", "symgbt.planners.Planner.set_params",
         "symgbt.planners.planner", "symgbt.montecarlo.MonteCarloReport",
         "symgbt.CheckSettings.replace", "symgbt.Replanning", "symgbt.Run",
     }

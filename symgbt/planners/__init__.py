@@ -3,6 +3,7 @@
 from .._docs import shared
 from ..errors import ArgumentError, ArgumentTypeError
 from ._base import TreePlanner
+from ._planner import Planner
 from ._tree import BeliefTree
 from .rrbt import RRBT
 from .rrt import RRT
@@ -18,7 +19,7 @@ from .termination import (
     TimeLimit,
 )
 
-__all__ = ["RRT", "SST", "RRBT", "TreePlanner", "BeliefTree", "StopCondition", "SearchState",
+__all__ = ["RRT", "SST", "RRBT", "Planner", "TreePlanner", "BeliefTree", "StopCondition", "SearchState",
            "TimeLimit", "IterationLimit", "FirstSolution", "CostReached", "AnyOf", "AllOf",
            "planner", "plan", "PLANNERS"]
 
@@ -79,7 +80,7 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
     -------
     PlanResult
     """
-    if isinstance(planner, TreePlanner):
+    if isinstance(planner, Planner):
         if params:
             raise ArgumentTypeError(f"params must be empty when planner is an instance; got "
                                     f"{sorted(params)} (use planner.set_params).", "params")

@@ -14,7 +14,6 @@ only its parameters (and, afterwards, ``tree_``) and :meth:`TreePlanner.solve` i
 
 from __future__ import annotations
 
-import inspect
 import logging
 import math
 import numbers
@@ -22,23 +21,13 @@ import time
 
 import numpy as np
 
-from .. import models
-from .._docs import shared
-from .._validation import (
-    as_array,
-    as_bool,
-    as_choice,
-    as_covariance,
-    as_positive,
-    as_seed,
-    check_names,
-)
-from ..errors import ArgumentError, ArgumentTypeError, InfeasibleControlError, InvalidGoalError
-from ..plan import Plan, PlanResult, PlanStatus
-from ..problem import Problem
+from .._validation import as_array, as_bool, as_choice, as_covariance
+from ..errors import ArgumentError
+from ..plan import Plan, PlanStatus
 from ..refinement import ALLOCATIONS, Refiner
+from ._planner import Found, Planner
 from ._tree import BeliefTree
-from .termination import IterationLimit, SearchState, StopCondition, TimeLimit
+from .termination import SearchState
 
 __all__ = ["TreePlanner"]
 
@@ -250,11 +239,11 @@ class _Search:
             self.closest = (d, *self.tree.edges_to(i))
 
 
-class TreePlanner:
-    """Base class of the belief-tree planners (parameters in the scikit-learn manner).
+class TreePlanner(Planner):
+    """Base class of the belief-tree planners: GBT-RRT, GBT-SST and RRBT.
 
-    Parameters are stored as given and validated by :meth:`solve`; their names and
-    defaults are those of the ``__init__`` signatures (this class's and a subclass's).
+    Parameters are stored as given and validated by :meth:`solve`
+    (:class:`~symgbt.planners.Planner`).
 
     Parameters
     ----------
@@ -286,8 +275,6 @@ class TreePlanner:
         with ``risk="tight"``).
     """
 
-    name = None
-
     def __init__(self, goal_bias=0.05, max_steps=5, n_candidates=4, steer=True,
                  keep_prefix=True, sample_cov=0.0, cost="length", backend="auto",
                  refine=False, refine_allocation="fixed"):
@@ -301,57 +288,6 @@ class TreePlanner:
         self.backend = backend
         self.refine = refine
         self.refine_allocation = refine_allocation
-
-    def __init_subclass__(cls, **kw):
-        super().__init_subclass__(**kw)
-        # The signature users see: every parameter of the class and its bases.
-        params = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default)
-                  for name, default in cls._defaults().items()]
-        cls.__signature__ = inspect.Signature(params)
-
-    @classmethod
-    def _defaults(cls):
-        """Parameter names and defaults, from the ``__init__`` signatures along the MRO."""
-        out = {}
-        for klass in reversed(cls.__mro__):
-            init = vars(klass).get("__init__")
-            if init is None or not issubclass(klass, TreePlanner):
-                continue
-            for p in inspect.signature(init).parameters.values():
-                if p.name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
-                    out[p.name] = p.default
-        return out
-
-    def get_params(self):
-        """The planner's parameters as a dict.
-
-        Returns
-        -------
-        dict
-        """
-        return {k: getattr(self, k) for k in self._defaults()}
-
-    def set_params(self, **params):
-        """Change parameters (validated at the next :meth:`solve`).
-
-        Parameters
-        ----------
-        **params
-            Parameter values by name.
-
-        Returns
-        -------
-        self
-        """
-        check_names(f"{type(self).__name__} got unknown parameters", params, self._defaults())
-        for k, v in params.items():
-            setattr(self, k, v)
-        return self
-
-    def __repr__(self):
-        defaults = self._defaults()
-        changed = {k: v for k, v in self.get_params().items() if not _same(v, defaults[k])}
-        return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in changed.items())})"
 
     # ---------------------------------------------------------------- validation
     def _validate(self, problem):
@@ -378,6 +314,7 @@ class TreePlanner:
                                 "keeps the number of intervals, so it cannot shorten a plan; "
                                 "got True.", "refine")
         as_choice("refine_allocation", p["refine_allocation"], ALLOCATIONS)
+        self._validate_extra(problem)
         ns = len(problem.sample_indices)
         sc = p["sample_cov"]
         if np.isscalar(sc) and not isinstance(sc, str):
@@ -456,97 +393,31 @@ class TreePlanner:
         return (x, S, L, cost, np.repeat(u[None], done, axis=0), run.reached, g,
                 run.progress)
 
-    # ---------------------------------------------------------------- driver
-    @shared
-    def solve(self, problem, mode="ct", seed=None, stop=None, time_limit=None,
-              max_iterations=None, callback=None, callback_every=100, warm_start=None):
-        """Search for a plan.
+    # ---------------------------------------------------------------- search
+    def _warm_starts(self, warm_start, model):
+        if warm_start is None:
+            return None
+        return [_warm_controls(w, model) for w in
+                (warm_start if isinstance(warm_start, list) else [warm_start])]
 
-        {problem}
-        mode : str
-            The belief model (:data:`symgbt.models.MODES`): ``"ct"`` checks every interval on
-            the dense grid with the barrier condition, ``"dt"`` the measurement times only.
-        seed : int, numpy.random.SeedSequence or numpy.random.Generator, optional
-            Randomness of the search. The same seed gives the same tree and plan when the
-            search stops by iterations or a cost (not by time: the iterations done within a
-            time limit vary with the machine's speed); RRT's plan, found at its first
-            solution, is the same whatever the time limit as long as it is found within it.
-        stop : StopCondition or callable, optional
-            When to stop; by default the planner's own (see the subclass) combined with
-            ``time_limit`` and ``max_iterations``.
-        time_limit : float, optional
-            Wall-clock budget in seconds (added to ``stop``).
-        max_iterations : int, optional
-            Iteration budget (added to ``stop``).
-        callback : callable, optional
-            ``callback(iteration, nodes, best_cost, elapsed)`` every ``callback_every``
-            iterations and when the search ends; returning True stops the search.
-        callback_every : int
-            Iterations between callbacks.
-        warm_start : Plan, array_like of shape (k, m), or a list of them, optional
-            Controls to follow from the start before the search (replanning: the rest of
-            the plan being flown): their valid intervals enter the tree as its first
-            branch, each admitted as the planner admits its own edges, so a warm start
-            that still reaches the goal is a solution at once (RRT returns the first). A
-            :class:`~symgbt.Plan` brings its gains where the model has a choice of them; a
-            list gives several branches, followed in turn until one reaches the goal.
-
-        Returns
-        -------
-        PlanResult
-            With status ``INVALID_GOAL`` when the model's spread cannot meet the goal test,
-            ``INVALID_START`` when no control from the start keeps the control constraints,
-            ``SOLVED``, ``APPROXIMATE`` (a plan to the node closest to the goal) or
-            ``TIMEOUT`` (no edge left the start). An interrupt (``KeyboardInterrupt``,
-            Ctrl-C) ends the search like a stop condition: the result is what it found, with
-            ``stats["interrupted"]`` True.
-        """
-        if not isinstance(problem, Problem):
-            raise ArgumentTypeError(f"problem must be a Problem; got {type(problem).__name__}.",
-                                    "problem")
-        models.model_class(mode, problem.system)
-        sample_cov = self._validate(problem)
-        self._validate_extra(problem)
-        stop = self._stop_condition(stop, time_limit, max_iterations)
-        if callback is not None and not callable(callback):
-            raise ArgumentTypeError(
-                f"callback must be callable; got {type(callback).__name__}.", "callback")
-        if isinstance(callback_every, bool) or not isinstance(callback_every, numbers.Integral) \
-                or callback_every < 1:
-            raise ArgumentError(f"callback_every must be an integer >= 1; got "
-                                f"{callback_every!r}.", "callback_every")
-        seed = as_seed("seed", seed)
-        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        seed_record = seed if seed is None or isinstance(seed, int) else None
-        t_setup = time.perf_counter()
-        model = models.model(problem, mode, backend=self.backend)
-        warm = None if warm_start is None else [
-            _warm_controls(w, model) for w in
-            (warm_start if isinstance(warm_start, list) else [warm_start])]
-        try:
-            model.check_feasible()
-        except InvalidGoalError as exc:
-            return self._result(PlanStatus.INVALID_GOAL, None, problem, mode, seed_record,
-                                {}, str(exc))
-        except InfeasibleControlError as exc:
-            return self._result(PlanStatus.INVALID_START, None, problem, mode, seed_record,
-                                {}, f"no control from the start keeps the control chance "
-                                    f"constraints: {exc}")
-        model.prepare()
-        search = _Search(self, problem, model, rng, sample_cov)
+    def _search(self, request):
+        """Grow the tree until the stop condition holds (see :meth:`Planner.solve`)."""
+        problem, model, stop, callback = request.problem, request.model, request.stop, \
+            request.callback
+        search = _Search(self, problem, model, request.rng, request.validated)
         stats, state, tree, st = search.stats, search.state, search.tree, search.stream
         if search.task.accepting(tree.progress[search.root]):
             search.record_solution(search.root, 0.0, elapsed=0.0)
         self._begin(search)
-        if warm is not None:
+        if request.warm is not None:
             # branches in turn, until one reaches the goal
-            stats["warm_intervals"] = [self._warm(search, *w) for w in warm
+            stats["warm_intervals"] = [self._warm(search, *w) for w in request.warm
                                        if search.best is None]
-        stats["setup_time"] = time.perf_counter() - t_setup
+        stats["setup_time"] = time.perf_counter() - request.setup_started
         t0 = search.t0 = time.perf_counter()
-        if time_limit is not None:
-            search.deadline = t0 + time_limit
-        it, interrupted = 0, False
+        if request.time_limit is not None:
+            search.deadline = t0 + request.time_limit
+        it, interrupted, every = 0, False, request.callback_every
         try:
             while not stop(state):
                 if st.i == _BLOCK:
@@ -557,7 +428,7 @@ class TreePlanner:
                 state.iteration = it
                 state.nodes = tree.n_alive
                 state.elapsed = time.perf_counter() - t0
-                if callback is not None and it % callback_every == 0:
+                if callback is not None and it % every == 0:
                     if callback(it, tree.n_alive, state.best_cost, state.elapsed):
                         break
         except KeyboardInterrupt:  # an interrupt ends the search; what it found is returned
@@ -571,7 +442,7 @@ class TreePlanner:
             iterations=it, nodes=tree.n_alive, nodes_added=tree.n_added, elapsed=elapsed,
             iterations_per_second=it / elapsed if elapsed > 0 else 0.0,
             time_to_first_solution=search.first, cost_history=search.history,
-            memory_bytes=tree.nbytes, seed=seed_record, interrupted=interrupted,
+            memory_bytes=tree.nbytes, seed=request.seed, interrupted=interrupted,
         )
         stats.update(self._extra_stats(search))
         if search.refiner is not None:
@@ -598,49 +469,9 @@ class TreePlanner:
             else:
                 status = PlanStatus.APPROXIMATE
                 msg = f"stopped without reaching the goal; the plan ends {dist:.3g} from it"
-        plan = None
-        if len(controls) or status is PlanStatus.SOLVED:
-            plan = Plan.from_model(model, controls, gains)
-            if status is not PlanStatus.SOLVED:
-                cost = self._plan_cost(plan)
-        log.info("%s-%s: %s after %d iterations, %d nodes, %.3g s", mode, self.name, msg, it,
-                 tree.n_alive, elapsed)
-        return self._result(status, plan, problem, mode, seed_record, stats, msg, cost)
-
-    def _plan_cost(self, plan):
-        if self.cost == "length":
-            return plan.length()
-        if self.cost == "duration":
-            return plan.duration
-        return float(np.sum(plan.controls ** 2) * plan.system.dt)
-
-    def _result(self, status, plan, problem, mode, seed, stats, msg, cost=math.inf):
-        return PlanResult(status, plan, cost, stats, seed, self.name, mode, self.get_params(),
-                          problem, msg)
-
-    def _stop_condition(self, stop, time_limit, max_iterations):
-        conds = []
-        if stop is not None:
-            if not callable(stop):
-                raise ArgumentTypeError(
-                    f"stop must be a StopCondition or callable; got {stop!r}.", "stop")
-            conds.append(stop)
-        else:
-            conds += self._default_stop()
-        if time_limit is not None:
-            conds.append(TimeLimit(as_positive("time_limit", time_limit)))
-        if max_iterations is not None:
-            conds.append(IterationLimit(as_positive("max_iterations", max_iterations,
-                                                    integer=True)))
-        if not conds:
-            raise ArgumentError("the search needs a budget: give time_limit, max_iterations "
-                                "or stop; got none.", "time_limit")
-        if len(conds) == 1:
-            return conds[0]
-        out = conds[0]
-        for c in conds[1:]:
-            out = (out if isinstance(out, StopCondition) else _Wrap(out)) | c
-        return out
+        log.info("%s-%s: %s after %d iterations, %d nodes, %.3g s", request.mode, self.name,
+                 msg, it, tree.n_alive, elapsed)
+        return Found(status, controls, gains, cost, msg, stats, model)
 
     def _warm(self, search, controls, gains):
         """Follow a warm start from the root in edges of at most ``max_steps`` intervals of
@@ -682,9 +513,6 @@ class TreePlanner:
         search.arrived(j, reached, cost)
         return j
 
-    def _default_stop(self):
-        return []
-
     def _validate_extra(self, problem):
         pass
 
@@ -712,18 +540,3 @@ def _warm_controls(warm, model):
     controls = np.zeros((0, m)) if np.size(warm) == 0 else \
         as_array("warm_start", warm, shape=(None, m))
     return controls, np.zeros(len(controls), dtype=np.int64)
-
-
-class _Wrap(StopCondition):
-    def __init__(self, fn):
-        self.fn = fn
-
-    def __call__(self, state):
-        return bool(self.fn(state))
-
-
-def _same(a, b):
-    try:
-        return bool(np.all(a == b)) and np.shape(a) == np.shape(b)
-    except (TypeError, ValueError):
-        return a is b
