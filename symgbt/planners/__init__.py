@@ -19,8 +19,8 @@ from .termination import (
     TimeLimit,
 )
 
-__all__ = ["RRT", "SST", "RRBT", "Planner", "TreePlanner", "BeliefTree", "StopCondition", "SearchState",
-           "TimeLimit", "IterationLimit", "FirstSolution", "CostReached", "AnyOf", "AllOf",
+__all__ = ["RRT", "SST", "RRBT", "Planner", "TreePlanner", "BeliefTree", "StopCondition",
+           "SearchState", "TimeLimit", "IterationLimit", "FirstSolution", "CostReached", "AnyOf", "AllOf",
            "planner", "plan", "PLANNERS"]
 
 _PLANNERS = {"rrt": RRT, "sst": SST, "rrbt": RRBT}
