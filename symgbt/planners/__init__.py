@@ -20,8 +20,8 @@ from .termination import (
 )
 
 __all__ = ["RRT", "SST", "RRBT", "Planner", "TreePlanner", "BeliefTree", "StopCondition",
-           "SearchState", "TimeLimit", "IterationLimit", "FirstSolution", "CostReached", "AnyOf", "AllOf",
-           "planner", "plan", "PLANNERS"]
+           "SearchState", "TimeLimit", "IterationLimit", "FirstSolution", "CostReached", "AnyOf",
+           "AllOf", "planner", "plan", "PLANNERS"]
 
 _PLANNERS = {"rrt": RRT, "sst": SST, "rrbt": RRBT}
 
