@@ -68,7 +68,7 @@ def build_parser():
     """
     from . import benchmarks, models
     from .barriers import CHECKS
-    from .planners import PLANNERS
+    from .planners import OMPL_PLANNERS, PLANNERS
 
     parser = _Parser(
         prog="symgbt",
@@ -85,7 +85,7 @@ def build_parser():
                    help="an integrator of the suite or a built-in nonlinear robot")
     p.add_argument("--control-limit", type=_POS_FLOAT, default=10.0)
     p.add_argument("--problem", metavar="FILE", help="a TOML problem (overrides --env)")
-    p.add_argument("--planner", choices=PLANNERS, default=None)
+    p.add_argument("--planner", choices=PLANNERS + OMPL_PLANNERS, default=None)
     p.add_argument("--mode", choices=models.MODES, default=None)
     p.add_argument("--seed", type=_NONNEG_INT, default=None)
     p.add_argument("--time-limit", type=_POS_FLOAT, default=None,
@@ -136,7 +136,8 @@ def build_parser():
                    choices=benchmarks.SYSTEMS)
     b.add_argument("--envs", nargs="+", default=benchmarks.names(),
                    choices=benchmarks.names() + benchmarks.scene_names())
-    b.add_argument("--planners", nargs="+", default=["rrt", "sst"], choices=PLANNERS)
+    b.add_argument("--planners", nargs="+", default=["rrt", "sst"],
+                   choices=PLANNERS + OMPL_PLANNERS)
     b.add_argument("--modes", nargs="+", default=list(models.MODES), choices=models.MODES)
     b.add_argument("--runs", type=_POS_INT, default=20)
     b.add_argument("--seed", type=_NONNEG_INT, default=0)
@@ -293,7 +294,7 @@ def _plan(args):
         raise SymgbtError(f"{res.status.value}: {res.message} (wrote {out / 'plan.json'})")
     written = [out / "plan.json"] + ([out / "plan.npz"] if res.plan is not None else [])
     try:  # the work is saved: a figure that cannot be drawn is reported, not fatal
-        written.append(_draw_result(res, out / "plan.png", tree=algo.tree_, title=name))
+        written.append(_draw_result(res, out / "plan.png", tree=getattr(algo, "tree_", None), title=name))
     except Exception as exc:  # noqa: BLE001
         print(f"symgbt plan: warning: no figure ({type(exc).__name__}: {exc})", file=sys.stderr)
     st = res.stats

@@ -25,6 +25,7 @@ __all__ = [
     "ResultFileError",
     "KernelCompileError",
     "SolverError",
+    "MissingExtraError",
 ]
 
 
@@ -118,3 +119,8 @@ class KernelCompileError(SymgbtError, RuntimeError):
 
 class SolverError(SymgbtError, RuntimeError):
     """A convex solver did not reach an optimal solution of a subproblem that has one."""
+
+
+class MissingExtraError(SymgbtError, ImportError):
+    """An optional part of symgbt needs a package that is not installed; the message names
+    the extra to install (``pip install "symgbt[ompl]"``)."""

@@ -30,7 +30,7 @@ from ._ompl_logs import ANYTIME, machine, write_ompl_logs
 from ._version import __version__
 from .errors import ArgumentError
 from .montecarlo import evaluate
-from .planners import PLANNERS, FirstSolution, TimeLimit
+from .planners import OMPL_PLANNERS, PLANNERS, FirstSolution, TimeLimit
 from .planners import plan as make_plan
 
 __all__ = ["RunSpec", "RunRecord", "run_specs", "run", "sweep", "table1", "table_markdown",
@@ -198,7 +198,7 @@ def run_specs(systems=benchmarks.SYSTEMS, envs=None, planners=SUITE_PLANNERS, mo
     for e in envs:
         benchmarks.describe(e)  # names an unknown environment
     for what, given, allowed in (("systems", systems, benchmarks.SYSTEMS),
-                                 ("planners", planners, PLANNERS),
+                                 ("planners", planners, PLANNERS + OMPL_PLANNERS),
                                  ("modes", modes, models.MODES)):
         for v in given:
             if v not in allowed:

@@ -21,12 +21,14 @@ from .termination import (
 
 __all__ = ["RRT", "SST", "RRBT", "Planner", "TreePlanner", "BeliefTree", "StopCondition",
            "SearchState", "TimeLimit", "IterationLimit", "FirstSolution", "CostReached", "AnyOf",
-           "AllOf", "planner", "plan", "PLANNERS"]
+           "AllOf", "planner", "plan", "PLANNERS", "OMPL_PLANNERS"]
 
 _PLANNERS = {"rrt": RRT, "sst": SST, "rrbt": RRBT}
 
 #: The planners by name.
 PLANNERS = tuple(_PLANNERS)
+#: OMPL's control planners by name (:mod:`symgbt.planners.ompl`, the extra ``symgbt[ompl]``).
+OMPL_PLANNERS = tuple(f"ompl:{a}" for a in ("RRT", "SST", "KPIECE1", "PDST", "EST"))
 
 
 def planner(name, **params):
@@ -34,8 +36,9 @@ def planner(name, **params):
 
     Parameters
     ----------
-    name : {"rrt", "sst", "rrbt"}
-        Planner name.
+    name : {"rrt", "sst", "rrbt"} or "ompl:<name>"
+        Planner name: symgbt's, or one of OMPL's control planners (:data:`OMPL_PLANNERS`,
+        :class:`symgbt.planners.ompl.OMPLPlanner`).
     **params
         Its parameters.
 
@@ -52,8 +55,10 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
     """Plan on ``problem``: the one-call entry point.
 
     {problem}
-    planner : {"rrt", "sst", "rrbt"} or TreePlanner
-        The planner, by name (then ``params`` are its parameters) or as an instance.
+    planner : {"rrt", "sst", "rrbt"}, "ompl:<name>" or Planner
+        The planner, by name (then ``params`` are its parameters) or as an instance:
+        symgbt's, or one of OMPL's control planners (``"ompl:KPIECE1"``,
+        :data:`OMPL_PLANNERS`; the extra ``symgbt[ompl]``).
     mode : str
         The belief model (:data:`symgbt.models.MODES`): ``"ct"`` (continuous-time checks on
         the dense grid) or ``"dt"`` (the discrete-time baseline).
@@ -93,9 +98,13 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
 
 
 def _by_name(name, params):
+    if isinstance(name, str) and name.startswith("ompl:"):
+        from .ompl import OMPLPlanner     # ompl itself is imported by the search
+        return OMPLPlanner(name[len("ompl:"):], **params)
     try:
         cls = _PLANNERS[name]
     except (KeyError, TypeError):
-        raise ArgumentError(f"planner must be one of {sorted(_PLANNERS)} or a TreePlanner; "
-                            f"got {name!r}.", "planner") from None
+        raise ArgumentError(f"planner must be one of {sorted(_PLANNERS)}, 'ompl:<name>' "
+                            f"({list(OMPL_PLANNERS)}) or a Planner; got {name!r}.",
+                            "planner") from None
     return cls(**params)

@@ -25,7 +25,7 @@ from .._validation import as_array, as_bool, as_choice, as_covariance
 from ..errors import ArgumentError
 from ..plan import Plan, PlanStatus
 from ..refinement import ALLOCATIONS, Refiner
-from ._planner import Found, Planner
+from ._planner import COSTS, Found, Planner, interval_cost
 from ._tree import BeliefTree
 from .termination import SearchState
 
@@ -33,7 +33,6 @@ __all__ = ["TreePlanner"]
 
 log = logging.getLogger("symgbt")
 
-_COSTS = ("length", "duration", "effort")
 _BACKENDS = ("auto", "jit", "sx")
 _BLOCK = 512
 
@@ -307,7 +306,7 @@ class TreePlanner(Planner):
         if v == 0 and not steer:
             raise ArgumentError("n_candidates must be >= 1 when steer is False; got 0.",
                                 "n_candidates")
-        as_choice("cost", p["cost"], _COSTS)
+        as_choice("cost", p["cost"], COSTS)
         as_choice("backend", p["backend"], _BACKENDS)
         if as_bool("refine", p["refine"]) and p["cost"] == "duration":
             raise ArgumentError("refine must be False with cost='duration': a refinement "
@@ -349,11 +348,7 @@ class TreePlanner(Planner):
         return search.lo + u * search.span
 
     def _interval_cost(self, search, x, u):
-        if self.cost == "length":
-            return search.model.interval_length(x, u)
-        if self.cost == "duration":
-            return search.dt
-        return float(u @ u) * search.dt
+        return interval_cost(self.cost, search.model, x, u)
 
     def _lower_bound(self, search, x, progress=0):
         """A lower bound of the cost from mean ``x`` to the task's acceptance (0 unless the

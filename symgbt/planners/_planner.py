@@ -25,7 +25,36 @@ from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem
 from .termination import IterationLimit, StopCondition, TimeLimit
 
-__all__ = ["Planner", "Request", "Found"]
+__all__ = ["Planner", "Request", "Found", "interval_cost", "COSTS"]
+
+#: The planners' costs: nominal path length in the workspace, duration, control effort.
+COSTS = ("length", "duration", "effort")
+
+
+def interval_cost(cost, model, mean, u):
+    """The cost of one measurement interval from ``mean`` under the nominal ``u``.
+
+    Parameters
+    ----------
+    cost : {"length", "duration", "effort"}
+        Nominal path length in the workspace, the interval's duration ``Δt``, or the
+        control effort ``|u|² Δt``.
+    model : BeliefModel
+        The belief model (its :meth:`~symgbt.models.BeliefModel.interval_length`).
+    mean : ndarray, shape (n,)
+        Mean at the interval's start.
+    u : ndarray, shape (m,)
+        The nominal control.
+
+    Returns
+    -------
+    float
+    """
+    if cost == "length":
+        return model.interval_length(mean, u)
+    if cost == "duration":
+        return model.system.dt
+    return float(u @ u) * model.system.dt
 
 
 @dataclasses.dataclass
