@@ -294,7 +294,8 @@ def _plan(args):
         raise SymgbtError(f"{res.status.value}: {res.message} (wrote {out / 'plan.json'})")
     written = [out / "plan.json"] + ([out / "plan.npz"] if res.plan is not None else [])
     try:  # the work is saved: a figure that cannot be drawn is reported, not fatal
-        written.append(_draw_result(res, out / "plan.png", tree=getattr(algo, "tree_", None), title=name))
+        written.append(_draw_result(res, out / "plan.png", tree=getattr(algo, "tree_", None),
+                                    title=name))
     except Exception as exc:  # noqa: BLE001
         print(f"symgbt plan: warning: no figure ({type(exc).__name__}: {exc})", file=sys.stderr)
     st = res.stats

@@ -99,7 +99,7 @@ def plan(problem, planner="rrt", mode="ct", seed=None, time_limit=30.0, max_iter
 
 def _by_name(name, params):
     if isinstance(name, str) and name.startswith("ompl:"):
-        from .ompl import OMPLPlanner     # ompl itself is imported by the search
+        from .ompl import OMPLPlanner  # ompl itself is imported by the search
         return OMPLPlanner(name[len("ompl:"):], **params)
     try:
         cls = _PLANNERS[name]
