@@ -20,7 +20,7 @@ from ._version import __version__
 from .plan import PlanStatus
 from .planners import planner as make_planner
 
-__all__ = ["ANYTIME", "machine", "write_ompl_logs"]
+__all__ = ["ANYTIME", "machine", "write_ompl_logs", "ompl_tools_benchmark"]
 
 #: The planners that improve their plan until the budget (their runs carry a cost history).
 ANYTIME = ("sst", "rrbt")
@@ -178,3 +178,107 @@ def machine():
     return {"python": platform.python_version(), "platform": platform.platform(),
             "host": socket.gethostname(), "cpus": os.cpu_count(), "symgbt": __version__,
             "argv": list(sys.argv)}
+
+
+def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KPIECE1"),
+                         mode="ct", runs=10, time_limit=10.0, directory=".", validate=0,
+                         seed=0):
+    """Benchmark OMPL's control planners on a suite problem with ``ompl.tools.Benchmark``
+    itself, which writes OMPL's own log (the extra ``symgbt[ompl]``).
+
+    The problem is the suite's (:func:`symgbt.benchmarks.problem`) under its belief model,
+    set up as for ``sg.plan(problem, planner="ompl:<name>")``
+    (:func:`symgbt.planners.ompl.setup`); OMPL runs every planner ``runs`` times and records
+    its run properties. After each run symgbt adds its own: the plan's cost (its
+    ``"length"``), the propagations, the seconds spent in the Python propagation callback and
+    per propagation, and with ``validate`` the Monte-Carlo success probability of the plan
+    (:func:`symgbt.montecarlo.evaluate`, ``validate`` rollouts). The log loads with the
+    package's ``ompl_benchmark_statistics.py`` beside :func:`write_ompl_logs`'s.
+
+    Parameters
+    ----------
+    env : str
+        An environment or scene name.
+    system : str
+        The system (:data:`symgbt.benchmarks.SYSTEMS`; the scenes have their own).
+    algorithms : sequence of str
+        OMPL planners (:func:`symgbt.planners.ompl.constructible`).
+    mode : str
+        The belief model.
+    runs : int
+        Runs per planner.
+    time_limit : float
+        Seconds per run.
+    directory : str or Path
+        Where the log goes (created).
+    validate : int
+        Monte-Carlo rollouts per solved plan (0: none).
+    seed : int
+        OMPL's seed (set once per process, :mod:`symgbt.planners.ompl`).
+
+    Returns
+    -------
+    Path
+        The log, ``<env>_<system>_ompl_tools.log``.
+    """
+    from . import models
+    from .montecarlo import evaluate
+    from .plan import Plan
+    from .planners import ompl as so
+
+    oc = so.load()[1]
+    from ompl import tools
+
+    if env in benchmarks.SCENES:
+        system = "single_integrator"
+    prob = benchmarks.problem(env, system=system)
+    settings = benchmarks.planner_settings(env)
+    model = models.model(prob, mode)
+    model.check_feasible()
+    model.prepare()
+    so.seed_once(seed)
+    ss, space, world = so.setup(prob, model, None, max_steps=settings.get("max_steps", 5))
+    si = ss.getSpaceInformation()
+    name = f"{env}_{system}_ompl_tools"
+    bench = tools.Benchmark(ss, name)
+    for key, value in (("p_safe", prob.p_safe), ("dt", prob.system.dt), ("mode", mode)):
+        bench.addExperimentParameter(key, "REAL" if key != "mode" else "ENUM",
+                                     str(value) if key != "mode" else "0")
+    for a in algorithms:
+        so.check_constructible(a)
+        bench.addPlanner(getattr(oc, a)(si))
+    m = prob.system.n_controls
+    counts = {}
+
+    def before(planner):
+        counts.update(propagations=world.propagations, seconds=world.seconds)
+
+    def after(planner, run):
+        calls = world.propagations - counts["propagations"]
+        seconds = world.seconds - counts["seconds"]
+        run["propagations INTEGER"] = str(calls)
+        run["propagation seconds REAL"] = repr(seconds)
+        run["seconds per propagation REAL"] = repr(seconds / max(calls, 1))
+        cost, success = math.inf, None
+        if ss.haveExactSolutionPath():
+            plan = Plan.from_model(model, so.path_controls(ss.getSolutionPath(), m,
+                                                           prob.system.dt))
+            cost = plan.length()
+            if validate:
+                success = evaluate(prob, plan, n_rollouts=int(validate), seed=seed,
+                                   n_samples=0).success_probability
+        run["symgbt cost REAL"] = _ompl_value(float(cost))
+        run["mc success REAL"] = _ompl_value(success)
+
+    bench.setPreRunEvent(before)
+    bench.setPostRunEvent(after)
+    req = tools.Request()
+    req.maxTime = float(time_limit)
+    req.runCount = int(runs)
+    req.displayProgress = False
+    bench.benchmark(req)
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{name}.log"
+    bench.saveResultsToFile(str(path))
+    return path

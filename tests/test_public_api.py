@@ -99,6 +99,8 @@ def test_no_keyword_argument_is_silently_ignored():
         "symgbt.Problem.replace", "symgbt.plan", "symgbt.planners.Planner.set_params",
         "symgbt.planners.planner", "symgbt.montecarlo.MonteCarloReport",
         "symgbt.CheckSettings.replace", "symgbt.Replanning", "symgbt.Run",
+        # OMPL's planner parameters by name, checked against its bound setters at solve
+        "symgbt.planners.ompl.OMPLPlanner.set_params", "symgbt.planners.ompl.setup",
     }
     with pytest.raises(TypeError, match="bogus"):
         sg.Replanning(bogus=1)

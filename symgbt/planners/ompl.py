@@ -65,7 +65,8 @@ from ..plan import PlanStatus
 from ._planner import COSTS, Found, Planner, interval_cost
 from .termination import SearchState
 
-__all__ = ["OMPLPlanner", "BeliefSpace", "ALGORITHMS", "STATUSES", "load", "setup"]
+__all__ = ["OMPLPlanner", "BeliefSpace", "ALGORITHMS", "STATUSES", "load", "setup",
+           "constructible", "check_constructible", "path_controls", "seed_once"]
 
 log = logging.getLogger("symgbt")
 
@@ -286,6 +287,27 @@ class _World:
         self.space.write(state, mean, zero, zero, root=True)
 
 
+def seed_once(seed):
+    """Seed OMPL's random numbers, once per process (OMPL seeds every generator it creates
+    from one stream; changing its seed after the first has no defined effect).
+
+    Parameters
+    ----------
+    seed : int or None
+        The seed (None: OMPL's own).
+
+    Returns
+    -------
+    int
+        OMPL's seed.
+    """
+    util = load()[2]
+    if isinstance(seed, int | np.integer) and not _LOADED["seeded"]:
+        util.RNG.setSeed(int(seed) % (2 ** 31 - 1) + 1)
+        _LOADED["seeded"] = True
+    return int(util.RNG.getSeed())
+
+
 def setup(problem, model, algorithm="RRT", max_steps=5, min_steps=1, cost="length", rng=None,
           **ompl_params):
     """An ``ompl.control.SimpleSetup`` of a problem under its belief model.
@@ -373,7 +395,7 @@ def setup(problem, model, algorithm="RRT", max_steps=5, min_steps=1, cost="lengt
 
 
 def _planner(oc, si, algorithm, params):
-    _check_constructible(algorithm)
+    check_constructible(algorithm)
     planner = getattr(oc, algorithm)(si)
     for name, value in params.items():
         setter = "set" + "".join(w.capitalize() for w in name.split("_"))
@@ -403,7 +425,19 @@ def constructible():
     return [a for a in ALGORITHMS if _has_init(getattr(oc, a, None))]
 
 
-def _check_constructible(algorithm):
+def check_constructible(algorithm):
+    """Raise a clear error when the installed ompl package cannot build ``algorithm``.
+
+    Parameters
+    ----------
+    algorithm : str
+        One of :data:`ALGORITHMS`.
+
+    Raises
+    ------
+    ArgumentError
+        Naming the planners it can build.
+    """
     if algorithm not in constructible():
         from importlib.metadata import version
         raise ArgumentError(
@@ -480,10 +514,10 @@ class OMPLPlanner(Planner):
             raise ArgumentError(f"cost must be one of {list(COSTS)}; got {self.cost!r}.",
                                 "cost")
         load()
-        _check_constructible(self.algorithm)
+        check_constructible(self.algorithm)
 
     def _search(self, request):
-        ob, oc, ou = load()
+        ob, _, _ = load()
         problem, model, mode = request.problem, request.model, request.mode
         m = problem.system.n_controls
         b, task = problem.start, problem.task
@@ -491,10 +525,7 @@ class OMPLPlanner(Planner):
         if task.accepting(task.start(b.mean, b.Sigma, b.Lambda)):
             return Found(PlanStatus.SOLVED, np.zeros((0, m)), None, 0.0, "reached the goal",
                          stats, model)
-        if isinstance(request.seed, int) and not _LOADED["seeded"]:
-            ou.RNG.setSeed(int(request.seed) % (2 ** 31 - 1) + 1)
-            _LOADED["seeded"] = True
-        stats["ompl_seed"] = int(ou.RNG.getSeed())
+        stats["ompl_seed"] = seed_once(request.seed)
         ss, space, world = setup(problem, model, self.algorithm, self.max_steps,
                                  self.min_steps, self.cost, request.rng, **self.ompl_params)
         stats["setup_time"] = time.perf_counter() - request.setup_started
@@ -537,7 +568,7 @@ class OMPLPlanner(Planner):
                               f"({status.asString()}).")
         controls = np.zeros((0, m))
         if ss.haveSolutionPath():
-            controls = _path_controls(ss.getSolutionPath(), m, problem.system.dt)
+            controls = path_controls(ss.getSolutionPath(), m, problem.system.dt)
         data = ob.PlannerData(ss.getSpaceInformation())
         ss.getPlannerData(data)
         first = flags["first"]
@@ -586,8 +617,21 @@ class OMPLPlanner(Planner):
                         f"{task.distance(x, run.progress):.3g} from it"), math.inf
 
 
-def _path_controls(path, m, dt):
-    """One control per measurement interval along an OMPL control path."""
+def path_controls(path, m, dt):
+    """One control per measurement interval along an OMPL control path.
+
+    Parameters
+    ----------
+    path : ompl.control.PathControl
+    m : int
+        Control dimension.
+    dt : float
+        The measurement interval (the propagation step).
+
+    Returns
+    -------
+    ndarray, shape (k, m)
+    """
     rows = []
     for i in range(path.getControlCount()):
         k = max(1, int(round(path.getControlDuration(i) / dt)))
