@@ -248,7 +248,7 @@ def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KP
         so.check_constructible(a)
         bench.addPlanner(getattr(oc, a)(si))
     m = prob.system.n_controls
-    counts = {}
+    counts, added = {}, {}
 
     def before(planner):
         counts.update(propagations=world.propagations, seconds=world.seconds)
@@ -256,9 +256,6 @@ def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KP
     def after(planner, run):
         calls = world.propagations - counts["propagations"]
         seconds = world.seconds - counts["seconds"]
-        run["propagations INTEGER"] = str(calls)
-        run["propagation seconds REAL"] = repr(seconds)
-        run["seconds per propagation REAL"] = repr(seconds / max(calls, 1))
         cost, success = math.inf, None
         if ss.haveExactSolutionPath():
             plan = Plan.from_model(model, so.path_controls(ss.getSolutionPath(), m,
@@ -267,8 +264,8 @@ def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KP
             if validate:
                 success = evaluate(prob, plan, n_rollouts=int(validate), seed=seed,
                                    n_samples=0).success_probability
-        run["symgbt cost REAL"] = _ompl_value(float(cost))
-        run["mc success REAL"] = _ompl_value(success)
+        added.setdefault(planner.getName(), []).append(
+            [calls, seconds, seconds / max(calls, 1), float(cost), success])
 
     bench.setPreRunEvent(before)
     bench.setPostRunEvent(after)
@@ -281,4 +278,39 @@ def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KP
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"{name}.log"
     bench.saveResultsToFile(str(path))
+    # OMPL's bindings hand the post-run event a copy of the run's properties, so symgbt's
+    # columns are appended to each planner block of the log OMPL wrote
+    path.write_text(_append_columns(path.read_text(), added, _TOOLS_COLUMNS))
     return path
+
+
+#: The run properties symgbt adds to an ``ompl.tools.Benchmark`` log.
+_TOOLS_COLUMNS = (("propagations", "INTEGER"), ("propagation seconds", "REAL"),
+                  ("seconds per propagation", "REAL"), ("symgbt cost", "REAL"),
+                  ("mc success", "REAL"))
+
+
+def _append_columns(text, added, columns):
+    """Append run properties to the planner blocks of an OMPL log: ``added[planner]`` holds
+    one row of values per run, in the order of the block's runs."""
+    lines, out, i = text.splitlines(), [], 0
+    while i < len(lines):
+        line = lines[i]
+        out.append(line)
+        rows = added.get(line.removeprefix("control_").removeprefix("geometric_"))
+        i += 1
+        if rows is None:
+            continue
+        while not lines[i].endswith("properties for each run"):
+            out.append(lines[i])
+            i += 1
+        n = int(lines[i].split()[0])
+        out.append(f"{n + len(columns)} properties for each run")
+        out += lines[i + 1:i + 1 + n] + [f"{c} {t}" for c, t in columns]
+        i += 1 + n
+        k = int(lines[i].split()[0])
+        out.append(lines[i])
+        for row, run in zip(rows, lines[i + 1:i + 1 + k]):
+            out.append(run + "".join(_ompl_value(v) + "; " for v in row))
+        i += 1 + k
+    return "\n".join(out) + "\n"

@@ -153,6 +153,12 @@ def build_parser():
     b.add_argument("--format", nargs="+", default=["tables"], choices=("tables", "ompl"),
                    help="ompl: also write OMPL benchmark logs (OUT/ompl/*.log) for "
                         "ompl_benchmark_statistics.py and Planner Arena")
+    b.add_argument("--ompl-tools", nargs="+", default=None, metavar="PLANNER",
+                   choices=[p.removeprefix("ompl:") for p in OMPL_PLANNERS],
+                   help="also run these OMPL control planners through ompl.tools.Benchmark "
+                        "itself on every problem of the sweep (OUT/ompl/*_ompl_tools.log; "
+                        "the extra symgbt[ompl]); with --format ompl, OUT/ompl/benchmark.db "
+                        "holds every log")
     again = b.add_mutually_exclusive_group()
     again.add_argument("--resume", action="store_true",
                        help="skip the runs already in OUT/runs.jsonl and complete the tables")
@@ -526,12 +532,26 @@ def _bench(args):
     records = [r for r in (experiments.read_records(jsonl)[0] if jsonl.exists() else [])
                if experiments.run_key(r) in wanted]
     _bench_tables(args, out, records, len(specs), wall)
+    logs = []
     if "ompl" in args.format:
         logs = experiments.write_ompl_logs(records, out / "ompl", seed=args.seed,
                                            started=started)
+    if args.ompl_tools and not interrupted:
+        for env, system, limit in sorted({(sp.env, sp.system, sp.time_limit) for sp in specs}):
+            logs.append(experiments.ompl_tools_benchmark(
+                env, system, args.ompl_tools, args.modes[0], args.runs, limit, out / "ompl",
+                args.validate, args.seed))
+    if logs:
         print("wrote " + ", ".join(str(p) for p in logs) + " (OMPL benchmark logs: "
               "ompl_benchmark_statistics.py LOG ... -d benchmark.db, then open the database "
               "in Planner Arena)")
+    if logs and "ompl" in args.format and args.ompl_tools:
+        from ompl.tools import readBenchmarkLog
+
+        db = out / "ompl" / "benchmark.db"
+        db.unlink(missing_ok=True)
+        readBenchmarkLog(str(db), [str(p) for p in logs], False)
+        print(f"wrote {db} (every log above, for Planner Arena)")
     if interrupted:
         print(f"symgbt bench: interrupted after {len(records)} of {len(specs)} runs; the "
               f"tables cover those; `--resume` completes the sweep", file=sys.stderr)

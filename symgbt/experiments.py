@@ -26,7 +26,7 @@ import numpy as np
 
 from . import benchmarks, models
 from ._docs import shared
-from ._ompl_logs import ANYTIME, machine, write_ompl_logs
+from ._ompl_logs import ANYTIME, machine, ompl_tools_benchmark, write_ompl_logs
 from ._version import __version__
 from .errors import ArgumentError
 from .montecarlo import evaluate
@@ -36,6 +36,7 @@ from .planners import plan as make_plan
 __all__ = ["RunSpec", "RunRecord", "run_specs", "run", "sweep", "table1", "table_markdown",
            "write_csv", "machine", "run_key", "read_records", "RUN_KEY", "paper_tables",
            "PaperTables", "PAPER_TABLE2", "PAPER_TABLE3", "write_ompl_logs", "ANYTIME",
+           "ompl_tools_benchmark",
            "SUITE_PLANNERS"]
 
 #: The planners of the paper's Table I (the sweep's default).

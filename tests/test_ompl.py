@@ -180,3 +180,36 @@ def test_without_the_extra_importing_symgbt_never_imports_ompl_and_asking_names_
                          check=True).stdout
     assert 'pip install "symgbt[ompl]"' in out
     assert issubclass(MissingExtraError, ImportError)
+
+
+def test_ompl_benchmark_logs_and_symgbt_sweeps_load_into_one_planner_arena_database(tmp_path):
+    """A sweep with OMPL's planners beside symgbt's, its OMPL logs, and a run of
+    ompl.tools.Benchmark itself: one database through the package's statistics reader."""
+    import sqlite3
+
+    from ompl.tools import readBenchmarkLog
+
+    from symgbt import experiments
+
+    specs = experiments.run_specs(["single_integrator"], ["env1"], ["rrt", "ompl:KPIECE1"],
+                                  ["ct"], runs=1, seed=3, time_limit=20.0)
+    records = [experiments.run(sp) for sp in specs]
+    assert all(r.solved for r in records) and {r.planner for r in records} == \
+        {"rrt", "ompl:KPIECE1"}
+    ours = experiments.write_ompl_logs(records, tmp_path / "ompl")
+    theirs = experiments.ompl_tools_benchmark("env1", "single_integrator", ["RRT"], runs=2,
+                                              time_limit=20.0, directory=tmp_path / "ompl")
+    text = theirs.read_text()
+    assert text.startswith("OMPL version") and "control_RRT" in text
+    db = tmp_path / "benchmark.db"
+    readBenchmarkLog(str(db), [str(p) for p in ours + [theirs]], False)
+    con = sqlite3.connect(db)
+    planners = {name for (name,) in con.execute("SELECT name FROM plannerConfigs")}
+    assert {"CT-RRT", "CT-OMPL:KPIECE1", "control_RRT"} <= planners
+    cols = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
+    assert {"propagations", "seconds_per_propagation", "symgbt_cost"} <= cols
+    rows = con.execute("SELECT solved, propagations, symgbt_cost FROM runs "
+                       "WHERE propagations IS NOT NULL").fetchall()
+    assert len(rows) == 2 and all(p > 0 for _, p, _ in rows)
+    # a solved run's symgbt cost is its plan's length, finite
+    assert all(c < float("inf") for s, _, c in rows if s)
