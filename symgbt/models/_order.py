@@ -39,9 +39,9 @@ class BeliefMetric:
 
         {node_covariances}
         """
+        if self._point:   # tr Γ on the sampled coordinates, from the diagonals alone
+            return float((Sigma.diagonal() + Lambda.diagonal())[self.key_index].sum())
         G = (Sigma + Lambda)[self._kx]
-        if self._point:
-            return float(np.trace(G))
         return float(bures2(G, self.sample_cov, root2=self._sample_root))
 
 

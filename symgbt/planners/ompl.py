@@ -178,6 +178,7 @@ class BeliefSpace:
         self.space.registerDefaultProjection(ob.SubspaceProjectionEvaluator(self.space, 0))
         self._parts = (metric, belief)
         self.valid_index = self._tail + 3
+        self._metric_size = ns + 1
 
     def write(self, state, mean, Sigma, Lambda, time=0.0, progress=0, cost=0.0, valid=True,
               reached=False, root=False):
@@ -202,10 +203,10 @@ class BeliefSpace:
         """
         mean = np.asarray(mean, dtype=float)
         spread = 0.0 if root else math.sqrt(max(self.metric.constant(Sigma, Lambda), 0.0))
-        state[0][0:len(self.key_index) + 1] = [*mean[self.key_index].tolist(), spread]
-        state[1][0:self.size] = [*mean.tolist(), *np.ravel(Sigma).tolist(),
-                                 *np.ravel(Lambda).tolist(), float(time), float(progress),
-                                 float(cost), float(valid), float(reached)]
+        state[0][0:self._metric_size] = np.append(mean[self.key_index], spread).tolist()
+        state[1][0:self.size] = np.concatenate(
+            (mean, np.ravel(Sigma), np.ravel(Lambda),
+             (time, progress, cost, valid, reached))).tolist()
 
     def read(self, state):
         """The belief an OMPL state of this space holds.
