@@ -273,6 +273,7 @@ def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KP
     req.maxTime = float(time_limit)
     req.runCount = int(runs)
     req.displayProgress = False
+    req.saveConsoleOutput = False
     bench.benchmark(req)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

@@ -125,6 +125,23 @@ def test_ompl_plans_pass_the_models_check_and_the_exact_risk_on_a_finer_grid(env
     assert 0 < st["time_to_first_solution"] <= st["elapsed"]
 
 
+@pytest.mark.parametrize("mode,system", [("dt", "single_integrator"), ("ct", "unicycle"),
+                                         ("dt", "unicycle")])
+def test_every_belief_model_plans_through_ompl(mode, system):
+    """The DT-LTI, CT- and DT-nonlinear models through OMPL: the plan is the model's and its
+    re-check from the start reaches the goal with every interval valid."""
+    p = sg.benchmarks.problem("env1", system=system)
+    r = sg.plan(p, planner="ompl:RRT", mode=mode, seed=4, time_limit=60)
+    assert r.status is sg.PlanStatus.SOLVED, r.message
+    assert r.plan.mode == mode
+    model = models.model(p, mode)
+    run = model.follow(p.start.mean, p.start.Sigma, p.start.Lambda, r.plan.controls, 0,
+                       p.task, 0, 0.0, stop_on_accept=False)
+    assert run.failure is None and run.reached
+    b = r.plan.belief
+    assert p.goal_test(b.means[-1], b.Sigma[-1], b.Lambda[-1])
+
+
 def test_ompl_status_is_mapped_and_a_short_budget_returns_what_it_found(env4):
     p = env4["double_integrator"]
     assert so.STATUSES["EXACT_SOLUTION"] is sg.PlanStatus.SOLVED

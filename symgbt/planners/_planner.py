@@ -41,10 +41,8 @@ def interval_cost(cost, model, mean, u):
         control effort ``|u|² Δt``.
     model : BeliefModel
         The belief model (its :meth:`~symgbt.models.BeliefModel.interval_length`).
-    mean : ndarray, shape (n,)
-        Mean at the interval's start.
-    u : ndarray, shape (m,)
-        The nominal control.
+    mean, u : ndarray
+        The mean at the interval's start, shape ``(n,)``, and its nominal control, ``(m,)``.
 
     Returns
     -------

@@ -281,7 +281,6 @@ class _World:
         g = glo + self.rng.random(self.d) * gspan
         if np.all(H @ g <= h):
             key[:self.d] = g
-        state[0][0:len(key) + 1] = [*key.tolist(), 0.0]
         mean = np.zeros(self.space.n)
         mean[self.space.key_index] = key
         zero = np.zeros((self.space.n, self.space.n))
