@@ -230,3 +230,20 @@ def test_ompl_benchmark_logs_and_symgbt_sweeps_load_into_one_planner_arena_datab
     assert len(rows) == 2 and all(p > 0 for _, p, _ in rows)
     # a solved run's symgbt cost is its plan's length, finite
     assert all(c < float("inf") for s, _, c in rows if s)
+
+
+def test_a_temporal_task_plans_through_ompl_with_its_progress_in_the_state():
+    """The task's progress rides in OMPL's state: a plan for "visit A by 15 s, B by 40 s,
+    never D in the first 25 s" that the model's re-check with the task accepts."""
+    from pathlib import Path
+
+    from symgbt.io import load_toml
+
+    p, _ = load_toml(Path(__file__).parent.parent / "examples/problems/inspection.toml")
+    r = sg.plan(p, planner="ompl:RRT", seed=1, time_limit=60)
+    assert r.status is sg.PlanStatus.SOLVED, r.message
+    task = p.task
+    b = p.start
+    run = _model(p).follow(b.mean, b.Sigma, b.Lambda, r.plan.controls, 0, task,
+                           task.start(b.mean, b.Sigma, b.Lambda), 0.0, stop_on_accept=False)
+    assert run.failure is None and run.reached and task.accepting(run.progress)
