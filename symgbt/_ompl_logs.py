@@ -214,7 +214,8 @@ def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KP
     validate : int
         Monte-Carlo rollouts per solved plan (0: none).
     seed : int
-        OMPL's seed (set once per process, :mod:`symgbt.planners.ompl`).
+        OMPL's seed (:func:`symgbt.planners.ompl.reseed`, before the benchmark) and the
+        Monte Carlo's.
 
     Returns
     -------
@@ -236,7 +237,6 @@ def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KP
     model = models.model(prob, mode)
     model.check_feasible()
     model.prepare()
-    so.seed_once(seed)
     ss, space, world = so.setup(prob, model, None, max_steps=settings.get("max_steps", 5))
     si = ss.getSpaceInformation()
     name = f"{env}_{system}_ompl_tools"
@@ -267,6 +267,7 @@ def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KP
         added.setdefault(planner.getName(), []).append(
             [calls, seconds, seconds / max(calls, 1), float(cost), success])
 
+    so.reseed(seed)
     bench.setPreRunEvent(before)
     bench.setPostRunEvent(after)
     req = tools.Request()

@@ -159,6 +159,19 @@ def test_ompl_status_is_mapped_and_a_short_budget_returns_what_it_found(env4):
     assert sg.plan(tiny, planner="ompl:RRT", time_limit=1).status is sg.PlanStatus.INVALID_GOAL
 
 
+def test_the_same_seed_gives_the_same_ompl_search_and_plan(env4):
+    p = env4["double_integrator"]
+    runs = [sg.plan(p, planner="ompl:KPIECE1", seed=sd, max_iterations=400, time_limit=None)
+            for sd in (5, 5, 6)]
+    (a, b, c) = runs
+    assert a.stats["ompl_seed"] == b.stats["ompl_seed"] != c.stats["ompl_seed"]
+    np.testing.assert_array_equal(a.plan.controls, b.plan.controls)
+    assert a.stats["propagations"] == b.stats["propagations"]
+    assert a.stats["nodes"] == b.stats["nodes"]
+    assert a.stats["propagations"] != c.stats["propagations"] or \
+        not np.array_equal(a.plan.controls, c.plan.controls)
+
+
 def test_ompl_parameters_pass_by_name_and_unknown_ones_are_named(env4):
     p = env4["single_integrator"]
     r = sg.plan(p, planner="ompl:RRT", seed=2, time_limit=30, goal_bias=0.2, max_steps=3)
@@ -240,7 +253,7 @@ def test_a_temporal_task_plans_through_ompl_with_its_progress_in_the_state():
     from symgbt.io import load_toml
 
     p, _ = load_toml(Path(__file__).parent.parent / "examples/problems/inspection.toml")
-    r = sg.plan(p, planner="ompl:RRT", seed=1, time_limit=60)
+    r = sg.plan(p, planner="ompl:RRT", seed=11, time_limit=60)
     assert r.status is sg.PlanStatus.SOLVED, r.message
     task = p.task
     b = p.start

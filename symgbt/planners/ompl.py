@@ -43,9 +43,9 @@ What the published bindings (``ompl`` 2.0.1) allow shapes what is offered: ``RRT
 ``KPIECE1`` and ``EST`` construct; ``SST`` and ``PDST`` are bound without a constructor, so
 asking for them is a clear error until a release binds one (then they run as the others).
 OMPL's ``ParamSet`` is not bound either: parameters pass by name to the planner's bound
-setters (``goal_bias`` → ``setGoalBias``). OMPL seeds its random numbers once per process
-(``ompl.util.RNG.setSeed`` before the first planner): the first seeded solve of a process
-fixes OMPL's stream, later ones continue it.
+setters (``goal_bias`` → ``setGoalBias``). A seed restarts OMPL's stream of generator seeds
+before the solve (:func:`reseed`), so the same seed gives the same plan, as with symgbt's
+planners (stopped by iterations, or found within the time limit).
 
 Importing symgbt never imports ompl; :func:`load` does, on the first OMPL planner.
 """
@@ -66,7 +66,7 @@ from ._planner import COSTS, Found, Planner, interval_cost
 from .termination import SearchState
 
 __all__ = ["OMPLPlanner", "BeliefSpace", "ALGORITHMS", "STATUSES", "load", "setup",
-           "constructible", "check_constructible", "path_controls", "seed_once"]
+           "constructible", "check_constructible", "path_controls", "reseed"]
 
 log = logging.getLogger("symgbt")
 
@@ -88,7 +88,7 @@ _UNBOUNDED = 1e100
 #: The distance to the goal of a state it does not accept, at least, and the goal's
 #: threshold (OMPL: satisfied where the distance is below it), so only acceptance satisfies.
 _NOT_REACHED = 1e-9
-_LOADED = {"seeded": False}
+_LOADED = {}
 
 
 def load():
@@ -287,25 +287,35 @@ class _World:
         self.space.write(state, mean, zero, zero, root=True)
 
 
-def seed_once(seed):
-    """Seed OMPL's random numbers, once per process (OMPL seeds every generator it creates
-    from one stream; changing its seed after the first has no defined effect).
+def reseed(seed):
+    """Seed OMPL's random numbers for the next solve.
+
+    OMPL's generators take their seeds, when created, from one process-wide stream;
+    ``ompl.util.RNG.setSeed`` restarts that stream (OMPL logs an error once a generator
+    exists, since those already made keep theirs: silenced here). Every generator of a solve
+    is made after this call (the setup builds them), so the same seed gives the same search.
 
     Parameters
     ----------
     seed : int or None
-        The seed (None: OMPL's own).
+        The seed (None: OMPL's stream goes on).
 
     Returns
     -------
-    int
-        OMPL's seed.
+    int or None
+        The seed OMPL was given (in ``1 .. 2**31 - 1``).
     """
     util = load()[2]
-    if isinstance(seed, int | np.integer) and not _LOADED["seeded"]:
-        util.RNG.setSeed(int(seed) % (2 ** 31 - 1) + 1)
-        _LOADED["seeded"] = True
-    return int(util.RNG.getSeed())
+    if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
+        return None
+    value = int(seed) % (2 ** 31 - 1) + 1
+    level = util.getLogLevel()
+    util.setLogLevel(util.LOG_NONE)
+    try:
+        util.RNG.setSeed(value)
+    finally:
+        util.setLogLevel(level)
+    return value
 
 
 def setup(problem, model, algorithm="RRT", max_steps=5, min_steps=1, cost="length", rng=None,
@@ -525,7 +535,7 @@ class OMPLPlanner(Planner):
         if task.accepting(task.start(b.mean, b.Sigma, b.Lambda)):
             return Found(PlanStatus.SOLVED, np.zeros((0, m)), None, 0.0, "reached the goal",
                          stats, model)
-        stats["ompl_seed"] = seed_once(request.seed)
+        stats["ompl_seed"] = reseed(request.seed)
         ss, space, world = setup(problem, model, self.algorithm, self.max_steps,
                                  self.min_steps, self.cost, request.rng, **self.ompl_params)
         stats["setup_time"] = time.perf_counter() - request.setup_started
