@@ -13,7 +13,7 @@ import numpy as np
 
 from ._linalg import sqrt_psd, symmetrize
 from ._validation import as_array, as_covariance, as_vector
-from .errors import DimensionError
+from .errors import DimensionError, NonFiniteError
 
 __all__ = ["GaussianBelief", "BeliefTrajectory", "IntervalGrid", "wasserstein2", "bures2"]
 
@@ -38,6 +38,36 @@ class GaussianBelief:
         n = self.mean.shape[0]
         self.Sigma = as_covariance("Sigma", Sigma, n=n)
         self.Lambda = np.zeros((n, n)) if Lambda is None else as_covariance("Lambda", Lambda, n=n)
+
+    @classmethod
+    def computed(cls, mean, Sigma, Lambda):
+        """A belief the library computed itself (the dynamics' Kalman update): shapes and
+        the PSD test are its own, so only finiteness is checked; the covariances are
+        symmetrised as the constructor does.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+        Sigma, Lambda : ndarray, shape (n, n)
+
+        Returns
+        -------
+        GaussianBelief
+
+        Raises
+        ------
+        NonFiniteError
+            When an entry is NaN or infinite.
+        """
+        mean = np.array(mean, dtype=float)
+        Sigma, Lambda = np.asarray(Sigma, dtype=float), np.asarray(Lambda, dtype=float)
+        if not (np.isfinite(mean).all() and np.isfinite(Sigma).all()
+                and np.isfinite(Lambda).all()):
+            raise NonFiniteError("the propagated belief must be finite; got NaN or inf (the "
+                                 "dynamics diverged).", "belief")
+        b = object.__new__(cls)
+        b.mean, b.Sigma, b.Lambda = mean, 0.5 * (Sigma + Sigma.T), 0.5 * (Lambda + Lambda.T)
+        return b
 
     @property
     def n(self):

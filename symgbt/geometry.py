@@ -39,6 +39,13 @@ __all__ = [
 ]
 
 
+#: Intersections of polytopes already built, by content (:meth:`Polytope.intersect`: the
+#: planners and the models' feasibility screens ask it of the same target and workspace at
+#: every search, and each construction solves linear programs).
+_INTERSECTIONS = {}
+_INTERSECTIONS_SIZE = 256
+
+
 @dataclass(frozen=True)
 class Halfspace:
     """The half-space ``{p : alpha^T p >= gamma}``.
@@ -156,12 +163,19 @@ class Polytope:
         return np.max(p @ self._unit_H.T - self._unit_g, axis=-1)
 
     def bounding_box(self):
-        """The smallest axis-aligned box holding the polytope, one LP per face of the box.
+        """The smallest axis-aligned box holding the polytope, one LP per face of the box
+        (solved once per polytope).
 
         Returns
         -------
         lo, hi : ndarray, shape (d,)
         """
+        box = self.__dict__.get("_bbox")
+        if box is None:
+            box = self.__dict__["_bbox"] = self._bounding_box()
+        return box[0].copy(), box[1].copy()
+
+    def _bounding_box(self):
         d = self.dim
         lo, hi = np.empty(d), np.empty(d)
         for i in range(d):
@@ -193,7 +207,15 @@ class Polytope:
         """
         if isinstance(self, Box) and isinstance(other, Box):
             return Box(np.maximum(self.lo, other.lo), np.minimum(self.hi, other.hi))
-        return Polytope(np.vstack([self.H, other.H]), np.concatenate([self.g, other.g]))
+        key = (self.H.shape, self.H.tobytes(), self.g.tobytes(), other.H.shape,
+               other.H.tobytes(), other.g.tobytes())
+        hit = _INTERSECTIONS.get(key)
+        if hit is None:
+            hit = Polytope(np.vstack([self.H, other.H]), np.concatenate([self.g, other.g]))
+            if len(_INTERSECTIONS) >= _INTERSECTIONS_SIZE:
+                _INTERSECTIONS.pop(next(iter(_INTERSECTIONS)))
+            _INTERSECTIONS[key] = hit
+        return hit
 
     def contains_polytope(self, other, tol=1e-9):
         """Whether ``other`` lies inside this polytope: one LP per face, no vertices.

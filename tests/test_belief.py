@@ -72,3 +72,16 @@ def test_sample_is_exact_between_grid_points():
     np.testing.assert_allclose(coarse.sample(0.5).Sigma, fine.Sigma[20], atol=1e-12)
     with pytest.raises(ValueError, match=r"t must lie in \[0.0, 1.5\]; got 2.0"):
         coarse.sample(2.0)
+
+
+def test_a_computed_belief_is_the_constructors_without_its_checks_but_finiteness():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(3, 3))
+    S, L, x = a @ a.T + 1e-3 * np.eye(3), 0.1 * np.eye(3), rng.normal(size=3)
+    S[0, 1] += 1e-15            # an asymmetry below the tolerance: symmetrised alike
+    b, c = sg.GaussianBelief(x, S, L), sg.GaussianBelief.computed(x, S, L)
+    for u, v in ((b.mean, c.mean), (b.Sigma, c.Sigma), (b.Lambda, c.Lambda)):
+        np.testing.assert_array_equal(u, v)
+    S[2, 2] = np.nan
+    with pytest.raises(sg.errors.NonFiniteError):
+        sg.GaussianBelief.computed(x, S, L)

@@ -157,3 +157,15 @@ def test_shortest_path_length_around_a_block_and_through_the_workspace():
     assert shortest_path_length([5, 5], goal, [wall]) == pytest.approx(left, rel=1e-9)
     # closed: a wall across the whole workspace
     assert shortest_path_length([5, 5], goal, [Box([0, 20], [50, 25])], ws) == np.inf
+
+
+def test_an_intersection_is_built_once_and_its_bounding_box_solved_once():
+    tri = sg.Polytope(np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 1.0]]), np.array([0.0, 0.0, 4.0]))
+    ws = sg.Box([1.0, -5.0], [10.0, 10.0])
+    a, b = tri.intersect(ws), tri.intersect(sg.Box([1.0, -5.0], [10.0, 10.0]))
+    assert a is b                                   # the same content, the same polytope
+    lo, hi = a.bounding_box()
+    np.testing.assert_allclose(lo, [1.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(hi, [4.0, 3.0], atol=1e-9)
+    lo[0] = 99.0                                    # the caller's copy, not the memo
+    np.testing.assert_allclose(a.bounding_box()[0], [1.0, 0.0], atol=1e-9)

@@ -240,3 +240,20 @@ def test_the_steering_box_is_tightened_by_the_transient_spread():
     np.testing.assert_allclose(u, p.control_bounds.hi - (c * peak)[:2], rtol=1e-12)
     u = steer(p.start.mean, np.array([0.0, 0.0]), 1, cands, 0, True)
     np.testing.assert_allclose(u, p.control_bounds.lo + (c * peak)[2:], rtol=1e-12)
+
+
+def test_the_steady_state_is_remembered_by_content_and_shared_read_only():
+    from symgbt.models import lti
+
+    p = sg.benchmarks.problem("env4", system="double_integrator")
+    m1, m2 = sg.models.model(p, "ct"), sg.models.model(p, "ct")
+    lti._STEADY.clear()
+    a = m1.steady_state()
+    b = m2.steady_state()                            # another model, the same content
+    assert b["Lambda"] is a["Lambda"] and not a["Lambda"].flags.writeable
+    lti._STEADY.clear()
+    c = m2.steady_state()                            # computed afresh: the same numbers
+    for k in a:
+        np.testing.assert_array_equal(a[k], c[k])
+    d = m2.steady_state(R=2.0 * p.system.R)          # another sensor: another entry
+    assert not np.array_equal(d["Sigma"], c["Sigma"])

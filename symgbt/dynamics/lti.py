@@ -186,7 +186,7 @@ class BeliefDynamics:
         X, S, L = tab.flow(belief.mean, belief.Sigma, belief.Lambda, u)
         S, L = symmetrize(S), symmetrize(L)
         Sp, Lp = self.update(S[-1], L[-1], R)
-        return X, S, L, GaussianBelief(X[-1], Sp, Lp)
+        return X, S, L, GaussianBelief.computed(X[-1], Sp, Lp)
 
     @shared
     def propagate(self, b0, u, steps=None, substeps=10, t0=0.0, schedule=None):

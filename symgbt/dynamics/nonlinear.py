@@ -282,7 +282,7 @@ class NonlinearBeliefDynamics:
         else:
             C = np.array(s.measurement(X[-1])[1], dtype=float)
             Sp, Lp = kalman_update(C, R, S[-1], L[-1])
-        return X, S, L, GaussianBelief(X[-1], Sp, Lp)
+        return X, S, L, GaussianBelief.computed(X[-1], Sp, Lp)
 
     @shared
     def flow(self, belief, u, tau):

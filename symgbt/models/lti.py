@@ -25,6 +25,9 @@ Both models certify an interval under their own controller (:meth:`certify_inter
 
 from __future__ import annotations
 
+import collections
+import dataclasses
+import hashlib
 import math
 
 import numpy as np
@@ -47,6 +50,26 @@ from ._online import LinearFilter, LinearPlant
 from ._steering import LeastSquaresSteering, control_spread, require_control_room
 
 __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
+
+#: Steady states computed so far, by the content that decides them (the model's tables, ``C``,
+#: ``R``, the start, the tolerance): a sweep or a replanning loop builds the same model again
+#: and again, and the iteration is most of a model's fixed cost. Least recently used first.
+_STEADY = collections.OrderedDict()
+_STEADY_SIZE = 64
+
+
+def _steady_key(tables, C, R, start, max_intervals, tol):
+    h = hashlib.blake2b(digest_size=16)
+    arrays = [getattr(tables, f.name) for f in dataclasses.fields(tables)] + [C, R]
+    if start is not None:
+        arrays += [start.Sigma, start.Lambda]
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=float)
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(repr((start is None, int(max_intervals), float(tol))).encode())
+    return h.digest()
+
 
 
 class _LTIModel(BeliefModel):
@@ -214,6 +237,11 @@ class _LTIModel(BeliefModel):
         """
         tab, C = self.gain_tables[gain], self.system.C
         R = self.system.R if R is None else R
+        key = _steady_key(tab, C, R, start, max_intervals, tol)
+        hit = _STEADY.get(key)
+        if hit is not None:
+            _STEADY.move_to_end(key)
+            return dict(hit)
         n = self.system.n_states
         S, L = np.zeros((n, n)), np.zeros((n, n))
         if start is not None:
@@ -228,8 +256,14 @@ class _LTIModel(BeliefModel):
             if done:
                 break
         _, Sg, Lg = tab.flow(None, S, L)
-        return {"Sigma": Sg, "Lambda": Lg, "Gamma_meas": S + L,
-                "Lambda_transient": np.concatenate(transient + [Lg])}
+        out = {"Sigma": Sg, "Lambda": Lg, "Gamma_meas": S + L,
+               "Lambda_transient": np.concatenate(transient + [Lg])}
+        for v in out.values():
+            v.flags.writeable = False       # shared by every model that asks the same
+        _STEADY[key] = out
+        if len(_STEADY) > _STEADY_SIZE:
+            _STEADY.popitem(last=False)
+        return dict(out)
 
     def check_feasible(self):
         """Raise when the model's steady state rules every plan out.

@@ -25,7 +25,7 @@ from .._validation import as_array, as_bool, as_choice, as_covariance
 from ..errors import ArgumentError
 from ..plan import Plan, PlanStatus
 from ..refinement import ALLOCATIONS, Refiner
-from ._planner import COSTS, Found, Planner, interval_cost
+from ._planner import COSTS, Found, Planner, interval_cost, target_box
 from ._tree import BeliefTree
 from .termination import SearchState
 
@@ -172,8 +172,7 @@ class _Search:
         return d2 if self.mask is None else np.where(self.mask, d2, np.inf)
 
     def _target_box(self, target):
-        glo, ghi = target.intersect(self.problem.bounds).bounding_box()
-        return (glo, ghi - glo, *target.unit_faces)
+        return target_box(self.problem, target)
 
     def _group(self, progress):
         """``(key, rank, target box)`` of a progress state's group (:meth:`Task.group`)."""

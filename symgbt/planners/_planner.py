@@ -25,7 +25,7 @@ from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem
 from .termination import IterationLimit, StopCondition, TimeLimit
 
-__all__ = ["Planner", "Request", "Found", "interval_cost", "COSTS"]
+__all__ = ["Planner", "Request", "Found", "interval_cost", "target_box", "COSTS"]
 
 #: The planners' costs: nominal path length in the workspace, duration, control effort.
 COSTS = ("length", "duration", "effort")
@@ -112,6 +112,28 @@ class Found:
     message: str
     stats: dict
     model: object
+
+
+def target_box(problem, target):
+    """Where a goal-biased sample of a target falls: its box within the workspace and its
+    faces (a sample in the box is kept when it lies in the target).
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem (its workspace bounds).
+    target : Polytope
+        The task's target region.
+
+    Returns
+    -------
+    lo, span : ndarray, shape (d,)
+        The box ``[lo, lo + span]``.
+    H, g : ndarray
+        The target's unit faces.
+    """
+    lo, hi = target.intersect(problem.bounds).bounding_box()
+    return (lo, hi - lo, *target.unit_faces)
 
 
 class Planner:

@@ -62,7 +62,7 @@ import numpy as np
 
 from ..errors import ArgumentError, MissingExtraError, SolverError
 from ..plan import PlanStatus
-from ._planner import COSTS, Found, Planner, interval_cost
+from ._planner import COSTS, Found, Planner, interval_cost, target_box
 from .termination import SearchState
 
 __all__ = ["OMPLPlanner", "BeliefSpace", "ALGORITHMS", "STATUSES", "load", "setup",
@@ -239,8 +239,7 @@ class _World:
         self.seconds = 0.0
         target = task.target(task.start(problem.start.mean, problem.start.Sigma,
                                          problem.start.Lambda))
-        glo, ghi = target.intersect(problem.bounds).bounding_box()
-        self.goal_box = (glo, ghi - glo, *target.unit_faces)
+        self.goal_box = target_box(problem, target)
         self.sample_lo, self.sample_hi = problem.sample_bounds
         self.d = len(problem.system.position)
 
