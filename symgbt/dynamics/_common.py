@@ -189,6 +189,47 @@ class FlowTables:
         return X, S, L
 
 
+    def end(self, Sigma, Lambda):
+        """The covariances at the interval's end alone (no jump, not symmetrised): the
+        flow's last grid point, for the recursions that need only the interval ends.
+
+        Parameters
+        ----------
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances at the interval's start.
+
+        Returns
+        -------
+        Sigma, Lambda : ndarray, shape (n, n)
+        """
+        P, C = self.Phi[-1], self.Phi_cl[-1]
+        return P @ Sigma @ P.T + self.W[-1], C @ Lambda @ C.T
+
+    def grids(self, means, Sigma, Lambda, controls=None):
+        """The flow from many interval starts at once (:meth:`flow` of each, not
+        symmetrised).
+
+        Parameters
+        ----------
+        means : ndarray, shape (k, n) or None
+            Means at the starts (None: covariances only).
+        Sigma, Lambda : ndarray, shape (k, n, n)
+            Covariances at the starts.
+        controls : ndarray, shape (k, m_u), optional
+            Each interval's nominal control (needed with ``means``).
+
+        Returns
+        -------
+        means : ndarray, shape (k, N, n) or None
+        Sigma, Lambda : ndarray, shape (k, N, n, n)
+        """
+        X = None if means is None else (np.einsum("jab,ib->ija", self.Phi, means)
+                                        + np.einsum("jab,ib->ija", self.Psi, controls))
+        S = self.Phi[None] @ Sigma[:, None] @ np.swapaxes(self.Phi, 1, 2)[None] + self.W[None]
+        L = self.Phi_cl[None] @ Lambda[:, None] @ np.swapaxes(self.Phi_cl, 1, 2)[None]
+        return X, S, L
+
+
 def _tables(A, B, D, Acl, dt, substeps):
     taus = np.linspace(0.0, dt, substeps + 1)
     n, mu = B.shape
@@ -247,6 +288,52 @@ def propagate_grid(system, b0, u, steps, substeps, t0, schedule, interval):
         sl = slice(i * m, (i + 1) * m)
         means[sl], Sig[sl], Lam[sl] = X[:-1], S[:-1], L[:-1]
     means[-1], Sig[-1], Lam[-1] = b.mean, b.Sigma, b.Lambda
+    times = t0 + np.arange(N) * (system.dt / m)
+    times[::m] = t0 + np.arange(k + 1) * system.dt       # exact at the measurement times
+    return times, means, Sig, Lam, U
+
+
+def propagate_tables(system, b0, u, steps, substeps, t0, schedule, tables, update):
+    """:func:`propagate_grid` for dynamics whose interval is a flow of its tables (the LTI
+    models): the interval ends one after another (the flow's end, the jump), then the grid
+    of every interval from its start at once (:meth:`FlowTables.grids`).
+
+    Parameters
+    ----------
+    system, b0, u, steps, substeps, t0, schedule
+        As :func:`propagate_grid`.
+    tables : FlowTables
+        The flow of one interval on the grid.
+    update : callable
+        ``update(Sigma, Lambda, R) -> (Sigma, Lambda)``, the jump at an interval's end.
+
+    Returns
+    -------
+    times, means, Sigma, Lambda, controls : ndarray
+        As :func:`propagate_grid`.
+    """
+    _check_belief(b0, system.n_states)
+    U = _controls(u, steps, system.n_controls)
+    k = U.shape[0]
+    m = as_positive("substeps", substeps, integer=True)
+    n = system.n_states
+    noises = _noises(schedule, k)
+    x0, S0, L0 = np.empty((k, n)), np.empty((k, n, n)), np.empty((k, n, n))
+    x, S, L = b0.mean, b0.Sigma, b0.Lambda
+    P, Q = tables.Phi[-1], tables.Psi[-1]
+    for i in range(k):
+        x0[i], S0[i], L0[i] = x, S, L
+        Se, Le = tables.end(S, L)
+        S, L = update(symmetrize(Se), symmetrize(Le), noises[i])
+        x = P @ x + Q @ U[i]
+    end = GaussianBelief.computed(x, S, L)
+    X, Sg, Lg = tables.grids(x0, S0, L0, U)
+    N = k * m + 1
+    means, Sig, Lam = np.empty((N, n)), np.empty((N, n, n)), np.empty((N, n, n))
+    means[:-1] = X[:, :-1].reshape(k * m, n)
+    Sig[:-1] = symmetrize(Sg[:, :-1]).reshape(k * m, n, n)
+    Lam[:-1] = symmetrize(Lg[:, :-1]).reshape(k * m, n, n)
+    means[-1], Sig[-1], Lam[-1] = end.mean, end.Sigma, end.Lambda
     times = t0 + np.arange(N) * (system.dt / m)
     times[::m] = t0 + np.arange(k + 1) * system.dt       # exact at the measurement times
     return times, means, Sig, Lam, U

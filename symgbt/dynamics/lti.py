@@ -21,7 +21,7 @@ from ._common import (
     belief_rhs,
     kalman_jump,
     kalman_update,
-    propagate_grid,
+    propagate_tables,
 )
 
 __all__ = ["BeliefDynamics", "DiscreteBeliefDynamics"]
@@ -203,9 +203,9 @@ class BeliefDynamics:
         BeliefTrajectory
             ``k * m + 1`` grid points; at each measurement time the belief after the update.
         """
-        times, means, Sig, Lam, U = propagate_grid(
+        times, means, Sig, Lam, U = propagate_tables(
             self.system, b0, u, steps, substeps, t0, schedule,
-            lambda i, b, ui, m, R: self.interval(b, ui, m, R))
+            self.flow_tables(substeps), self.update)
         return BeliefTrajectory(times, means, Sig, Lam, controls=U, dynamics=self, t0=t0)
 
     def __getstate__(self):

@@ -246,18 +246,19 @@ class _LTIModel(BeliefModel):
         S, L = np.zeros((n, n)), np.zeros((n, n))
         if start is not None:
             S, L = start.Sigma.copy(), start.Lambda.copy()
-        transient = []
+        starts = []     # the interval ends one after another, then every grid at once
         for _ in range(max_intervals):
-            _, Sg, Lg = tab.flow(None, S, L)
-            transient.append(Lg)
-            Sp, Lp = kalman_update(C, R, Sg[-1], Lg[-1])
+            starts.append((S, L))
+            Sp, Lp = kalman_update(C, R, *tab.end(S, L))
             done = max(np.abs(Sp - S).max(), np.abs(Lp - L).max()) <= tol * (1 + np.abs(Lp).max())
             S, L = Sp, Lp
             if done:
                 break
         _, Sg, Lg = tab.flow(None, S, L)
+        S0, L0 = (np.array(a) for a in zip(*starts))
+        transient = tab.grids(None, S0, L0)[2].reshape(-1, n, n)
         out = {"Sigma": Sg, "Lambda": Lg, "Gamma_meas": S + L,
-               "Lambda_transient": np.concatenate(transient + [Lg])}
+               "Lambda_transient": np.concatenate([transient, Lg])}
         for v in out.values():
             v.flags.writeable = False       # shared by every model that asks the same
         _STEADY[key] = out
