@@ -286,7 +286,7 @@ class DiscreteBeliefDynamics:
         # discreteKF2-4: the Kalman gain, the posterior Σ, and Λ⁺ = Λ⁻ + L S Lᵀ
         Sp, Lp = kalman_update(self.system.C, self.system.R if R is SYSTEM_NOISE else R,
                                Sm, Lm)
-        return symmetrize(Sm), GaussianBelief(x, Sp, Lp)
+        return symmetrize(Sm), GaussianBelief.computed(x, Sp, Lp)
 
     @shared
     def propagate(self, b0, u, steps=None, t0=0.0, schedule=None):
