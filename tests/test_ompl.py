@@ -180,6 +180,9 @@ def test_ompl_parameters_pass_by_name_and_unknown_ones_are_named(env4):
     with pytest.raises(ArgumentError, match="ompl:KPIECE1 has no parameter 'range'") as e:
         sg.plan(p, planner="ompl:KPIECE1", time_limit=1, range=3.0)
     assert e.value.parameter == "range"
+    with pytest.raises(sg.errors.ArgumentTypeError, match="goal_bias of ompl:RRT") as e:
+        sg.plan(p, planner="ompl:RRT", time_limit=1, goal_bias="high")
+    assert e.value.parameter == "goal_bias"
     with pytest.raises(ArgumentError, match="'ompl:FOO'"):
         sg.plan(p, planner="ompl:FOO", time_limit=1)
     with pytest.raises(ArgumentError, match="min_steps must be <= max_steps"):

@@ -60,7 +60,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import ArgumentError, MissingExtraError, SolverError
+from ..errors import ArgumentError, ArgumentTypeError, MissingExtraError, SolverError
 from ..plan import PlanStatus
 from ._planner import COSTS, Found, Planner, interval_cost, target_box
 from .termination import SearchState
@@ -415,7 +415,12 @@ def _planner(oc, si, algorithm, params):
             raise ArgumentError(
                 f"ompl:{algorithm} has no parameter {name!r} in this ompl package's bindings "
                 f"(no {setter}); its parameters: {offered or 'none'}.", name)
-        getattr(planner, setter)(value)
+        try:
+            getattr(planner, setter)(value)
+        except TypeError:
+            raise ArgumentTypeError(f"{name} of ompl:{algorithm} has the wrong type for "
+                                    f"{setter}; got {type(value).__name__} {value!r}.",
+                                    name) from None
     return planner
 
 
