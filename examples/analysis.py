@@ -9,9 +9,7 @@ beliefs. ``SYMGBT_QUICK=1`` (or ``--quick``) keeps everything small.
 """
 
 # %%
-import argparse
 import json
-import os
 from pathlib import Path
 
 import matplotlib
@@ -22,13 +20,7 @@ import numpy as np  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out = sg.experiments.script_options(__doc__).out
 
 # %% Benchmark records
 path = Path(__file__).resolve().parent.parent / "docs" / "bench" / "runs.jsonl"

@@ -10,9 +10,6 @@ shorter run.
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -26,11 +23,7 @@ from symgbt.barriers import risk_quantile  # noqa: E402
 from symgbt.constraints import Constraints  # noqa: E402
 from symgbt.kernels import IntervalKernel  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out", help="directory for the figure")
-parser.add_argument("--quick", action="store_true", help="fewer intervals")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
+out_dir, quick, _ = sg.experiments.script_options(__doc__)
 
 # %% The system, its LQR gain and the hybrid belief model
 system = sg.double_integrator()
@@ -96,7 +89,5 @@ ax2.set(xlabel="t", title="Barrier values on the grid (both sides of each jump)"
         ylabel="below 0: chance constraint or barrier condition fails")
 ax2.legend(fontsize=8)
 fig.tight_layout()
-out_dir = Path(args.out)
-out_dir.mkdir(parents=True, exist_ok=True)
 fig.savefig(out_dir / "belief.png", dpi=110)
 print(f"wrote {out_dir / 'belief.png'}")

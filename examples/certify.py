@@ -10,8 +10,6 @@ the certificate names where, with the exact value there. Writes ``certificates.p
 """
 
 # %%
-import argparse
-from pathlib import Path
 
 import matplotlib
 
@@ -20,12 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out = sg.experiments.script_options(__doc__).out
 
 # %% three plans
 problem = sg.benchmarks.problem("env4")

@@ -8,9 +8,6 @@ the barrier condition. Monte Carlo of the true closed loop shows the difference.
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -21,13 +18,7 @@ import numpy as np  # noqa: E402
 import symgbt as sg  # noqa: E402
 from symgbt import plotting  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 n = 300 if quick else 3000
 
 # %% Plan env5 with both variants; keep the first DT plan that the Monte Carlo rejects

@@ -7,9 +7,6 @@ a hexagon and a triangle, the goal a pentagon. ``SYMGBT_QUICK=1`` uses fewer rol
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -20,13 +17,7 @@ import numpy as np  # noqa: E402
 import symgbt as sg  # noqa: E402
 from symgbt import plotting  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 
 # %% The system: state (px, vx, py), positions at indices 0 and 2
 A = np.array([[0.0, 1.0, 0.0], [0.0, -0.5, 0.0], [0.0, 0.0, 0.0]])

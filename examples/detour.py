@@ -9,9 +9,6 @@ everywhere is solved through the direct gap. Writes ``detour.png``: both plans w
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -20,13 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 
 # %% the same scene measured everywhere, and with its sensing regions
 lit = sg.benchmarks.detour(sensing=False)

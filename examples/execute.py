@@ -11,9 +11,6 @@ plans) and ``execute.gif`` (the replanning run, animated).
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -22,13 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 
 # %% plan, and a box across the plan's path revealed a quarter of the way in
 problem = sg.benchmarks.problem("env4", system="unicycle")

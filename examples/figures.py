@@ -15,9 +15,6 @@ Set ``SYMGBT_QUICK=1`` (or pass ``--quick``) for fewer rollouts.
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -27,13 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import symgbt as sg  # noqa: E402
 from symgbt import plotting  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 
 # %% Figure 2: the environments
 fig, axes = plt.subplots(2, 3, figsize=(12, 8))

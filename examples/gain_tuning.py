@@ -9,9 +9,6 @@ cost, Monte-Carlo success and the control-constraint violation probability.
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -21,13 +18,7 @@ import numpy as np  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 weights = [0.1, 1.0, 10.0]
 n_plans, n_roll = (2, 200) if quick else (8, 1000)
 

@@ -9,9 +9,6 @@ time. Set ``SYMGBT_QUICK=1`` (or pass ``--quick``) for short budgets.
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -22,29 +19,22 @@ from matplotlib.patches import Ellipse, Rectangle  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out", help="directory for the figure and the results")
-parser.add_argument("--quick", action="store_true", help="short budgets")
-parser.add_argument("--seed", type=int, default=0)
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, seed = sg.experiments.script_options(__doc__)
 
 # %% The problem: env6 of the suite (a passage 3 units wide), single integrator
 problem = sg.benchmarks.problem("env6", system="single_integrator")
 print(problem)
 
 # %% CT-RRT and DT-RRT: first solutions
-ct = sg.plan(problem, "rrt", "ct", seed=args.seed, time_limit=30)
-dt = sg.plan(problem, "rrt", "dt", seed=args.seed, time_limit=30)
+ct = sg.plan(problem, "rrt", "ct", seed=seed, time_limit=30)
+dt = sg.plan(problem, "rrt", "dt", seed=seed, time_limit=30)
 for r in (ct, dt):
     print(f"{r.mode.upper()}-RRT: {r.status.value}, cost {r.cost:.1f}, "
           f"{r.stats['iterations']} iterations, {r.stats['nodes']} nodes, "
           f"first solution after {r.stats['time_to_first_solution']:.3f} s")
 
 # %% CT-SST: anytime improvement
-sst = sg.plan(problem, "sst", "ct", seed=args.seed, time_limit=1.0 if quick else 5.0)
+sst = sg.plan(problem, "sst", "ct", seed=seed, time_limit=1.0 if quick else 5.0)
 print(f"CT-SST: cost {sst.cost:.1f} after {sst.stats['iterations']} iterations "
       f"({sst.stats['pruned']} nodes pruned, {sst.stats['nodes']} left)")
 sst.save(out / "plan_sst.json")

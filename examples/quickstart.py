@@ -5,9 +5,6 @@ Runs as a script (``python examples/quickstart.py --out out``) or cell by cell a
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -17,13 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import symgbt as sg  # noqa: E402
 from symgbt import plotting  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 
 # %% A problem of the suite: env4 (clutter), the 2-D single integrator
 problem = sg.benchmarks.problem("env4", system="single_integrator")

@@ -9,9 +9,6 @@ Writes ``refine.png`` (plans, cost per iterate, risk per constraint) and ``risk_
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -21,13 +18,7 @@ import numpy as np  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 
 # %% one plan, refined with fixed and with optimal risks
 problem = sg.benchmarks.problem("env6", system="double_integrator")

@@ -6,10 +6,7 @@ success and worst p̂(t). ``SYMGBT_QUICK=1`` (or ``--quick``) uses fewer seeds a
 """
 
 # %%
-import argparse
 import itertools
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -19,13 +16,7 @@ import numpy as np  # noqa: E402
 
 import symgbt as sg  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 p_values = [0.05, 0.2] if quick else [0.02, 0.05, 0.1, 0.2]
 n_seeds, n_roll = (1, 200) if quick else (5, 1000)
 

@@ -10,9 +10,6 @@ different heights. Writes ``unicycle_env6.png`` and ``fixed_wing_env4.png``.
 """
 
 # %%
-import argparse
-import os
-from pathlib import Path
 
 import matplotlib
 
@@ -23,13 +20,7 @@ import numpy as np  # noqa: E402
 import symgbt as sg  # noqa: E402
 from symgbt import plotting  # noqa: E402
 
-parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-parser.add_argument("--out", default="out")
-parser.add_argument("--quick", action="store_true")
-args, _ = parser.parse_known_args()
-quick = args.quick or os.environ.get("SYMGBT_QUICK") == "1"
-out = Path(args.out)
-out.mkdir(parents=True, exist_ok=True)
+out, quick, _ = sg.experiments.script_options(__doc__)
 rollouts = 200 if quick else 2000
 env2d, env3d = ("env1", "env1") if quick else ("env6", "env4")
 

@@ -16,10 +16,13 @@ anytime planners as progress data.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import dataclasses
 import json
+import os
 import socket
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +39,7 @@ from .planners import plan as make_plan
 __all__ = ["RunSpec", "RunRecord", "run_specs", "run", "sweep", "table1", "table_markdown",
            "write_csv", "machine", "run_key", "read_records", "RUN_KEY", "paper_tables",
            "PaperTables", "PAPER_TABLE2", "PAPER_TABLE3", "write_ompl_logs", "ANYTIME",
-           "ompl_tools_benchmark",
+           "ompl_tools_benchmark", "script_options", "ScriptOptions",
            "SUITE_PLANNERS"]
 
 #: The planners of the paper's Table I (the sweep's default).
@@ -643,3 +646,51 @@ def _positive_int(name, v):
     if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
         raise ArgumentError(f"{name} must be a positive integer; got {v!r}.", name)
     return int(v)
+
+
+class ScriptOptions(typing.NamedTuple):
+    """What an example or experiment script was asked (:func:`script_options`).
+
+    Parameters
+    ----------
+    out : Path
+        The output directory (created).
+    quick : bool
+        Short budgets (``--quick`` or ``SYMGBT_QUICK=1``).
+    seed : int
+        The seed.
+    """
+
+    out: Path
+    quick: bool
+    seed: int
+
+
+def script_options(doc, argv=None, seed=0):
+    """The options every example script takes: ``--out DIR`` (created; default ``out``),
+    ``--quick`` (or ``SYMGBT_QUICK=1`` in the environment: short budgets) and ``--seed``.
+    Arguments it does not know are ignored, so a script also runs as a notebook.
+
+    Parameters
+    ----------
+    doc : str
+        The script's docstring (its first line is the description).
+    argv : list of str, optional
+        The arguments (``sys.argv[1:]`` by default).
+    seed : int
+        The default seed.
+
+    Returns
+    -------
+    ScriptOptions
+    """
+    description = doc.strip().splitlines()[0] if doc and doc.strip() else None
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--out", default="out", help="directory for the figures and results")
+    parser.add_argument("--quick", action="store_true", help="short budgets")
+    parser.add_argument("--seed", type=int, default=seed)
+    args, _ = parser.parse_known_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    return ScriptOptions(out, bool(args.quick or os.environ.get("SYMGBT_QUICK") == "1"),
+                         args.seed)

@@ -52,3 +52,12 @@ def test_an_example_runs_as_its_own_process(tmp_path):
                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "quickstart.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_scripts_options_read_out_quick_and_seed_and_ignore_the_rest(tmp_path, monkeypatch):
+    monkeypatch.delenv("SYMGBT_QUICK", raising=False)
+    o = sg.experiments.script_options("Title.\n\nMore.", [
+        "--out", str(tmp_path / "d"), "--seed", "4", "-f", "kernel.json"])
+    assert o.out.is_dir() and o.quick is False and o.seed == 4
+    monkeypatch.setenv("SYMGBT_QUICK", "1")
+    assert sg.experiments.script_options(None, ["--out", str(tmp_path / "e")]).quick is True
