@@ -274,23 +274,17 @@ def propagate_grid(system, b0, u, steps, substeps, t0, schedule, interval):
         ``k m + 1`` grid points; at each measurement time the belief after the update.
     controls : ndarray, shape (k, m)
     """
-    _check_belief(b0, system.n_states)
-    U = _controls(u, steps, system.n_controls)
-    k = U.shape[0]
-    m = as_positive("substeps", substeps, integer=True)
+    U, k, m, noises = _grid_inputs(system, b0, u, steps, substeps, schedule)
     n = system.n_states
     N = k * m + 1
     means, Sig, Lam = np.empty((N, n)), np.empty((N, n, n)), np.empty((N, n, n))
-    noises = _noises(schedule, k)
     b = b0
     for i in range(k):
         X, S, L, b = interval(i, b, U[i], m, noises[i])
         sl = slice(i * m, (i + 1) * m)
         means[sl], Sig[sl], Lam[sl] = X[:-1], S[:-1], L[:-1]
     means[-1], Sig[-1], Lam[-1] = b.mean, b.Sigma, b.Lambda
-    times = t0 + np.arange(N) * (system.dt / m)
-    times[::m] = t0 + np.arange(k + 1) * system.dt       # exact at the measurement times
-    return times, means, Sig, Lam, U
+    return _grid_times(system, t0, k, m), means, Sig, Lam, U
 
 
 def propagate_tables(system, b0, u, steps, substeps, t0, schedule, tables, update):
@@ -312,12 +306,8 @@ def propagate_tables(system, b0, u, steps, substeps, t0, schedule, tables, updat
     times, means, Sigma, Lambda, controls : ndarray
         As :func:`propagate_grid`.
     """
-    _check_belief(b0, system.n_states)
-    U = _controls(u, steps, system.n_controls)
-    k = U.shape[0]
-    m = as_positive("substeps", substeps, integer=True)
+    U, k, m, noises = _grid_inputs(system, b0, u, steps, substeps, schedule)
     n = system.n_states
-    noises = _noises(schedule, k)
     x0, S0, L0 = np.empty((k, n)), np.empty((k, n, n)), np.empty((k, n, n))
     x, S, L = b0.mean, b0.Sigma, b0.Lambda
     P, Q = tables.Phi[-1], tables.Psi[-1]
@@ -334,9 +324,24 @@ def propagate_tables(system, b0, u, steps, substeps, t0, schedule, tables, updat
     Sig[:-1] = symmetrize(Sg[:, :-1]).reshape(k * m, n, n)
     Lam[:-1] = symmetrize(Lg[:, :-1]).reshape(k * m, n, n)
     means[-1], Sig[-1], Lam[-1] = end.mean, end.Sigma, end.Lambda
-    times = t0 + np.arange(N) * (system.dt / m)
-    times[::m] = t0 + np.arange(k + 1) * system.dt       # exact at the measurement times
-    return times, means, Sig, Lam, U
+    return _grid_times(system, t0, k, m), means, Sig, Lam, U
+
+
+def _grid_inputs(system, b0, u, steps, substeps, schedule):
+    """The checked inputs of a propagation: controls ``(k, m_u)``, ``k``, sub-steps ``m``
+    and each interval's measurement covariance."""
+    _check_belief(b0, system.n_states)
+    U = _controls(u, steps, system.n_controls)
+    k = U.shape[0]
+    return U, k, as_positive("substeps", substeps, integer=True), _noises(schedule, k)
+
+
+def _grid_times(system, t0, k, m):
+    """The times of ``k`` intervals of ``m`` sub-steps from ``t0``, exact at the
+    measurement times."""
+    times = t0 + np.arange(k * m + 1) * (system.dt / m)
+    times[::m] = t0 + np.arange(k + 1) * system.dt
+    return times
 
 
 # --------------------------------------------------------------------------- controls
