@@ -52,6 +52,7 @@ Importing symgbt never imports ompl; :func:`load` does, on the first OMPL planne
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import re
@@ -365,42 +366,54 @@ def setup(problem, model, algorithm="RRT", max_steps=5, min_steps=1, cost="lengt
     si.setPropagationStepSize(s.dt)
     si.setMinMaxControlDuration(int(min_steps), int(max_steps))
 
-    class Goal(ob.GoalSampleableRegion):
-        def __init__(self, si):
-            super().__init__(si)
-            self.setThreshold(_NOT_REACHED)   # (OMPL: satisfied where distance < threshold)
-
-        def distanceGoal(self, state):  # noqa: N802 (OMPL's names)
-            return world.distance_goal(state)
-
-        def sampleGoal(self, state):  # noqa: N802
-            world.sample_goal(state)
-
-        def maxSampleCount(self):  # noqa: N802
-            return 2 ** 31 - 1
-
-    class Objective(ob.OptimizationObjective):
-        def __init__(self, si):
-            super().__init__(si)
-
-        def stateCost(self, state):  # noqa: N802
-            return ob.Cost(0.0)
-
-        def motionCost(self, s1, s2):  # noqa: N802
-            return ob.Cost(space.read(s2).cost - space.read(s1).cost)
-
     b = problem.start
     start = space.space.allocState()
     task = problem.task
     space.write(start, b.mean, b.Sigma, b.Lambda, 0.0, task.start(b.mean, b.Sigma, b.Lambda),
                 0.0, True, False, root=True)
     ss.setStartState(start)
-    ss.setGoal(Goal(si))
-    ss.setOptimizationObjective(Objective(si))
+    goal, objective = _callback_classes()
+    ss.setGoal(goal(si, world))
+    ss.setOptimizationObjective(objective(si, world))
     if algorithm is not None:
         ss.setPlanner(_planner(oc, si, algorithm, ompl_params))
     ss.setup()
     return ss, space, world
+
+
+@functools.cache
+def _callback_classes():
+    """OMPL's goal and objective with symgbt's callbacks (made once: they subclass OMPL's
+    bound classes, so ompl is imported first)."""
+    ob = load()[0]
+
+    class Goal(ob.GoalSampleableRegion):
+        def __init__(self, si, world):
+            super().__init__(si)
+            self.world = world
+            self.setThreshold(_NOT_REACHED)   # (OMPL: satisfied where distance < threshold)
+
+        def distanceGoal(self, state):  # noqa: N802 (OMPL's names)
+            return self.world.distance_goal(state)
+
+        def sampleGoal(self, state):  # noqa: N802
+            self.world.sample_goal(state)
+
+        def maxSampleCount(self):  # noqa: N802
+            return 2 ** 31 - 1
+
+    class Objective(ob.OptimizationObjective):
+        def __init__(self, si, world):
+            super().__init__(si)
+            self.read = world.space.read
+
+        def stateCost(self, state):  # noqa: N802
+            return ob.Cost(0.0)
+
+        def motionCost(self, s1, s2):  # noqa: N802
+            return ob.Cost(self.read(s2).cost - self.read(s1).cost)
+
+    return Goal, Objective
 
 
 def _planner(oc, si, algorithm, params):
