@@ -31,7 +31,8 @@ def exact_flow(A, B, D, tau):
 
 def symmetrize(M):
     """Return the symmetric part of ``M`` (last two axes)."""
-    return 0.5 * (M + np.swapaxes(M, -1, -2))
+    M = np.asarray(M)
+    return 0.5 * (M + M.swapaxes(-1, -2))
 
 
 def sqrt_psd(M):

@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 
 from .._linalg import exact_flow, symmetrize
+from .._memo import ContentMemo, frozen
 from .._validation import as_array, as_positive
 from ..belief import GaussianBelief
 from ..errors import DimensionError
@@ -126,11 +127,13 @@ def kalman_update(C, R, Sigma, Lambda):
     """
     if R is None:
         return symmetrize(Sigma), symmetrize(Lambda)
-    S = C @ Sigma @ C.T + R
-    L = np.swapaxes(np.linalg.solve(S, C @ Sigma), -1, -2)
+    CS = C @ Sigma
+    S = CS @ C.T + R
+    L = np.linalg.solve(S, CS).swapaxes(-1, -2)
+    LT = L.swapaxes(-1, -2)
     IL = np.eye(Sigma.shape[-1]) - L @ C
-    Sp = IL @ Sigma @ np.swapaxes(IL, -1, -2) + L @ R @ np.swapaxes(L, -1, -2)
-    Lp = Lambda + L @ S @ np.swapaxes(L, -1, -2)
+    Sp = IL @ Sigma @ IL.swapaxes(-1, -2) + L @ R @ LT
+    Lp = Lambda + L @ S @ LT
     return symmetrize(Sp), symmetrize(Lp)
 
 
@@ -230,7 +233,20 @@ class FlowTables:
         return X, S, L
 
 
+#: Flow tables by their content (the same system and gain give the same tables).
+_TABLES = ContentMemo(64)
+
+
 def _tables(A, B, D, Acl, dt, substeps):
+    key = ContentMemo.key(*(np.asarray(M, dtype=float) for M in (A, B, D, Acl)), float(dt),
+                          int(substeps))
+    hit = _TABLES.get(key)
+    if hit is None:
+        hit = _TABLES.put(key, _compute_tables(A, B, D, Acl, dt, substeps))
+    return hit
+
+
+def _compute_tables(A, B, D, Acl, dt, substeps):
     taus = np.linspace(0.0, dt, substeps + 1)
     n, mu = B.shape
     Phi = np.empty((substeps + 1, n, n))
@@ -241,7 +257,7 @@ def _tables(A, B, D, Acl, dt, substeps):
     for j, tau in enumerate(taus):
         Phi[j], Psi[j], W[j] = exact_flow(A, B, D, tau)
         Pcl[j] = exact_flow(Acl, zero_b, np.zeros((n, n)), tau)[0]
-    return FlowTables(taus, Phi, Psi, W, Pcl)
+    return FlowTables(*frozen(taus, Phi, Psi, W, Pcl))
 
 
 def propagate_grid(system, b0, u, steps, substeps, t0, schedule, interval):
@@ -287,7 +303,8 @@ def propagate_grid(system, b0, u, steps, substeps, t0, schedule, interval):
     return _grid_times(system, t0, k, m), means, Sig, Lam, U
 
 
-def propagate_tables(system, b0, u, steps, substeps, t0, schedule, tables, update):
+def propagate_tables(system, b0, u, steps, substeps, t0, schedule, tables, update,
+                     chain=None):
     """:func:`propagate_grid` for dynamics whose interval is a flow of its tables (the LTI
     models): the interval ends one after another (the flow's end, the jump), then the grid
     of every interval from its start at once (:meth:`FlowTables.grids`).
@@ -300,6 +317,11 @@ def propagate_tables(system, b0, u, steps, substeps, t0, schedule, tables, updat
         The flow of one interval on the grid.
     update : callable
         ``update(Sigma, Lambda, R) -> (Sigma, Lambda)``, the jump at an interval's end.
+    chain : callable, optional
+        ``chain(mean, Sigma, Lambda, controls, noises) -> (means, Sigma, Lambda)``: the
+        belief at every interval's start and after the last, in place of the numpy
+        recursion of the tables' ends and ``update`` (a compiled kernel's
+        :meth:`~symgbt.kernels.IntervalKernel.chain`; ``noises`` holds ``R`` or None).
 
     Returns
     -------
@@ -308,15 +330,22 @@ def propagate_tables(system, b0, u, steps, substeps, t0, schedule, tables, updat
     """
     U, k, m, noises = _grid_inputs(system, b0, u, steps, substeps, schedule)
     n = system.n_states
-    x0, S0, L0 = np.empty((k, n)), np.empty((k, n, n)), np.empty((k, n, n))
-    x, S, L = b0.mean, b0.Sigma, b0.Lambda
-    P, Q = tables.Phi[-1], tables.Psi[-1]
-    for i in range(k):
-        x0[i], S0[i], L0[i] = x, S, L
-        Se, Le = tables.end(S, L)
-        S, L = update(symmetrize(Se), symmetrize(Le), noises[i])
-        x = P @ x + Q @ U[i]
-    end = GaussianBelief.computed(x, S, L)
+    if chain is not None:
+        R = system.R
+        x0, S0, L0 = chain(b0.mean, b0.Sigma, b0.Lambda, U,
+                           [R if r is SYSTEM_NOISE else r for r in noises])
+        end = GaussianBelief.computed(x0[-1], S0[-1], L0[-1])
+        x0, S0, L0 = x0[:-1], S0[:-1], L0[:-1]
+    else:
+        x0, S0, L0 = np.empty((k, n)), np.empty((k, n, n)), np.empty((k, n, n))
+        x, S, L = b0.mean, b0.Sigma, b0.Lambda
+        P, Q = tables.Phi[-1], tables.Psi[-1]
+        for i in range(k):
+            x0[i], S0[i], L0[i] = x, S, L
+            Se, Le = tables.end(S, L)
+            S, L = update(symmetrize(Se), symmetrize(Le), noises[i])
+            x = P @ x + Q @ U[i]
+        end = GaussianBelief.computed(x, S, L)
     X, Sg, Lg = tables.grids(x0, S0, L0, U)
     N = k * m + 1
     means, Sig, Lam = np.empty((N, n)), np.empty((N, n, n)), np.empty((N, n, n))

@@ -189,7 +189,7 @@ class BeliefDynamics:
         return X, S, L, GaussianBelief.computed(X[-1], Sp, Lp)
 
     @shared
-    def propagate(self, b0, u, steps=None, substeps=10, t0=0.0, schedule=None):
+    def propagate(self, b0, u, steps=None, substeps=10, t0=0.0, schedule=None, chain=None):
         """Propagate the expected belief over whole measurement intervals (the belief at
         ``t0`` is not updated at ``t0``).
 
@@ -197,6 +197,10 @@ class BeliefDynamics:
         substeps : int
             Grid sub-steps ``m`` per interval.
         {t0_schedule}
+        chain : callable, optional
+            The interval ends by a compiled kernel of these dynamics
+            (:meth:`symgbt.kernels.IntervalKernel.chain`) instead of numpy; the grid
+            between them is the tables' flow either way.
 
         Returns
         -------
@@ -205,7 +209,7 @@ class BeliefDynamics:
         """
         times, means, Sig, Lam, U = propagate_tables(
             self.system, b0, u, steps, substeps, t0, schedule,
-            self.flow_tables(substeps), self.update)
+            self.flow_tables(substeps), self.update, chain)
         return BeliefTrajectory(times, means, Sig, Lam, controls=U, dynamics=self, t0=t0)
 
     def __getstate__(self):

@@ -263,6 +263,43 @@ class IntervalKernel:
         self._eval()
         return self._result
 
+    def chain(self, mean, Sigma, Lambda, controls, noises):
+        """The belief at the start of each of consecutive intervals and after the last: each
+        interval's end (the compiled flow and jump) the next one's start.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean at the first interval's start.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances there.
+        controls : ndarray, shape (k, m)
+            Each interval's nominal control.
+        noises : sequence of ndarray or None
+            Each interval's measurement covariance at its end (None: no measurement).
+
+        Returns
+        -------
+        means : ndarray, shape (k + 1, n)
+        Sigma, Lambda : ndarray, shape (k + 1, n, n)
+        """
+        k, n = len(controls), self.dynamics.system.n_states
+        X, S, L = np.empty((k + 1, n)), np.empty((k + 1, n, n)), np.empty((k + 1, n, n))
+        X[0], S[0], L[0] = mean, Sigma, Lambda
+        x0, S0, L0, u = self._x0, self._S0v, self._L0v, self._u
+        xe, Se, Le = self._xe, self._Se, self._Le
+        x0[:], S0[...], L0[...] = mean, Sigma, Lambda
+        last = ()
+        for i in range(k):
+            if noises[i] is not last:
+                self.set_measurement(noises[i])
+                last = noises[i]
+            u[:] = controls[i]
+            self._eval()
+            x0[:], S0[...], L0[...] = xe, Se, Le
+            X[i + 1], S[i + 1], L[i + 1] = xe, Se, Le
+        return X, S, L
+
     @property
     def inputs(self):
         """The input buffers ``(mean, Sigma (flat), Lambda (flat), u)`` for in-place writes."""

@@ -7,11 +7,37 @@ import numpy as np
 from scipy.optimize import linprog
 
 from .._docs import shared
+from .._memo import ContentMemo
 from ..barriers import risk_quantile
 from ..errors import InfeasibleControlError
 from ..geometry import Box
 
 __all__ = ["LeastSquaresSteering", "control_spread", "require_control_room"]
+
+
+#: The steering's tables by the content that decides them (``F``, ``H``, the sampled
+#: coordinates, the edge length): the same for every start of one system.
+_TABLES = ContentMemo(32)
+
+
+def _powers(F, H, idx, max_steps):
+    """``F^k`` and the sampled rows of ``F^k`` and of ``Ψ_k = Σ F^i H`` with the latter's
+    pseudo-inverses, for ``k = 0 .. max_steps``, and the exact connections' ``M_k`` (the full
+    state after ``k`` intervals of one control each is ``F^k x + M_k [u_0; …; u_{k−1}]``,
+    ``M_k = [F^{k−1} H, …, F H, H]``) with theirs."""
+    n, m = H.shape
+    PhiK, PsiK = [np.eye(n)], [np.zeros((n, m))]
+    for _ in range(max_steps):
+        PhiK.append(F @ PhiK[-1])
+        PsiK.append(F @ PsiK[-1] + H)
+    PsiKs = [P[idx] for P in PsiK]
+    Mk, Mk_pinv = [None], [None]
+    for k in range(1, max_steps + 1):
+        M = np.hstack([PhiK[k - 1 - i] @ H for i in range(k)])
+        Mk.append(M)
+        Mk_pinv.append(np.linalg.pinv(M))
+    return ([P[idx] for P in PhiK], [np.ascontiguousarray(P.T) for P in PsiKs],
+            [np.linalg.pinv(P) if k else None for k, P in enumerate(PsiKs)], PhiK, Mk, Mk_pinv)
 
 
 class LeastSquaresSteering:
@@ -35,14 +61,9 @@ class LeastSquaresSteering:
         p, s = model.problem, model.system
         idx = p.sample_indices
         F, H = s.discretize()[:2]
-        PhiK, PsiK = [np.eye(s.n_states)], [np.zeros((s.n_states, s.n_controls))]
-        for _ in range(max_steps):
-            PhiK.append(F @ PhiK[-1])
-            PsiK.append(F @ PsiK[-1] + H)
-        self._PhiK = [P[idx] for P in PhiK]
-        PsiKs = [P[idx] for P in PsiK]
-        self._PsiKT = [np.ascontiguousarray(P.T) for P in PsiKs]
-        self._pinv = [np.linalg.pinv(P) if k else None for k, P in enumerate(PsiKs)]
+        key = ContentMemo.key(F, H, np.asarray(idx), int(max_steps))
+        tables = _TABLES.get(key) or _TABLES.put(key, _powers(F, H, idx, max_steps))
+        self._PhiK, self._PsiKT, self._pinv, PhiK, self._Mk, self._Mk_pinv = tables
         # The steering box: U tightened by the largest spread of the control, the transient
         # from the start included.
         U = p.control_bounds
@@ -63,14 +84,7 @@ class LeastSquaresSteering:
         else:  # vertices for small control sets, else support points along the axes (LPs)
             corners = U.vertices() if U.dim <= 3 else _axis_supports(U)
         self.reach = float(np.max(np.linalg.norm(corners @ self._PsiKT[max_steps], axis=1)))
-        # Exact connections (:meth:`connect`): the full state after k intervals of one
-        # control each is F^k x + M_k [u_0; ...; u_{k-1}], M_k = [F^{k-1} H, ..., F H, H].
         self._Fk = PhiK
-        self._Mk, self._Mk_pinv = [None], [None]
-        for k in range(1, max_steps + 1):
-            M = np.hstack([PhiK[k - 1 - i] @ H for i in range(k)])
-            self._Mk.append(M)
-            self._Mk_pinv.append(np.linalg.pinv(M))
         self.m = s.n_controls
         self.max_steps = max_steps
 

@@ -25,15 +25,14 @@ Both models certify an interval under their own controller (:meth:`certify_inter
 
 from __future__ import annotations
 
-import collections
 import dataclasses
-import hashlib
 import math
 
 import numpy as np
 from scipy.linalg import expm
 
 from .._docs import shared
+from .._memo import ContentMemo, frozen
 from ..barriers import quantile_risk
 from ..belief import BeliefTrajectory, IntervalGrid
 from ..constraints import goal_risk
@@ -53,23 +52,16 @@ __all__ = ["ContinuousLTI", "DiscreteLTI", "control_spread"]
 
 #: Steady states computed so far, by the content that decides them (the model's tables, ``C``,
 #: ``R``, the start, the tolerance): a sweep or a replanning loop builds the same model again
-#: and again, and the iteration is most of a model's fixed cost. Least recently used first.
-_STEADY = collections.OrderedDict()
-_STEADY_SIZE = 64
+#: and again, and the iteration is most of a model's fixed cost.
+_STEADY = ContentMemo(64)
 
 
 def _steady_key(tables, C, R, start, max_intervals, tol):
-    h = hashlib.blake2b(digest_size=16)
     arrays = [getattr(tables, f.name) for f in dataclasses.fields(tables)] + [C, R]
     if start is not None:
         arrays += [start.Sigma, start.Lambda]
-    for a in arrays:
-        a = np.ascontiguousarray(a, dtype=float)
-        h.update(repr(a.shape).encode())
-        h.update(a.tobytes())
-    h.update(repr((start is None, int(max_intervals), float(tol))).encode())
-    return h.digest()
-
+    return ContentMemo.key(*(np.asarray(a, dtype=float) for a in arrays),
+                           (start is None, int(max_intervals), float(tol)))
 
 
 class _LTIModel(BeliefModel):
@@ -240,31 +232,34 @@ class _LTIModel(BeliefModel):
         key = _steady_key(tab, C, R, start, max_intervals, tol)
         hit = _STEADY.get(key)
         if hit is not None:
-            _STEADY.move_to_end(key)
             return dict(hit)
-        n = self.system.n_states
+        n, m = self.system.n_states, self.system.n_controls
         S, L = np.zeros((n, n)), np.zeros((n, n))
         if start is not None:
             S, L = start.Sigma.copy(), start.Lambda.copy()
-        starts = []     # the interval ends one after another, then every grid at once
-        for _ in range(max_intervals):
-            starts.append((S, L))
-            Sp, Lp = kalman_update(C, R, *tab.end(S, L))
-            done = max(np.abs(Sp - S).max(), np.abs(Lp - L).max()) <= tol * (1 + np.abs(Lp).max())
-            S, L = Sp, Lp
-            if done:
+        # the interval ends by the kernel's chain, a block at a time, to the first interval
+        # whose update moves neither covariance by more than tol; then every grid at once
+        chain, block, mean = self._chain(gain), 64, np.zeros(n)
+        S0, L0 = [], []
+        while sum(len(a) for a in S0) < max_intervals:
+            b = min(block, max_intervals - sum(len(a) for a in S0))
+            _, Ss, Ls = chain(mean, S, L, np.zeros((b, m)), [R] * b)
+            moved = np.maximum(np.abs(np.diff(Ss, axis=0)).max(axis=(1, 2)),
+                               np.abs(np.diff(Ls, axis=0)).max(axis=(1, 2)))
+            done = np.flatnonzero(moved <= tol * (1 + np.abs(Ls[1:]).max(axis=(1, 2))))
+            j = int(done[0]) + 1 if done.size else b
+            S0.append(Ss[:j])
+            L0.append(Ls[:j])
+            S, L = Ss[j], Ls[j]
+            if done.size:
                 break
         _, Sg, Lg = tab.flow(None, S, L)
-        S0, L0 = (np.array(a) for a in zip(*starts))
+        S0, L0 = np.concatenate(S0), np.concatenate(L0)
         transient = tab.grids(None, S0, L0)[2].reshape(-1, n, n)
         out = {"Sigma": Sg, "Lambda": Lg, "Gamma_meas": S + L,
                "Lambda_transient": np.concatenate([transient, Lg])}
-        for v in out.values():
-            v.flags.writeable = False       # shared by every model that asks the same
-        _STEADY[key] = out
-        if len(_STEADY) > _STEADY_SIZE:
-            _STEADY.popitem(last=False)
-        return dict(out)
+        frozen(*out.values())           # shared by every model that asks the same
+        return dict(_STEADY.put(key, out))
 
     def check_feasible(self):
         """Raise when the model's steady state rules every plan out.
@@ -448,6 +443,18 @@ class _LTIModel(BeliefModel):
         self._kernel.evaluate_loaded()
         return self._verdict()
 
+    def _chain(self, gain):
+        """The kernel's :meth:`~symgbt.kernels.IntervalKernel.chain` under gain ``gain``."""
+        self.prepare()
+        if gain != self._gain_loaded:
+            self._kernel.load(self._gain_buffers[gain])
+            self._gain_loaded = gain
+
+        def chain(mean, Sigma, Lambda, controls, noises):
+            self._sensor = None          # the chain sets the kernel's measurements
+            return self._kernel.chain(mean, Sigma, Lambda, controls, noises)
+        return chain
+
     # ---------------------------------------------------------------- closed loop
     def closed_loop(self, plan, fine_steps, true_schedule=False):
         gains, index = plan.gain_choices()
@@ -511,8 +518,9 @@ class ContinuousLTI(_LTIModel):
         return self._grid_tables()
 
     def _propagate(self, dynamics, start, controls, schedule, t0=0.0):
+        # the interval ends by the check's kernel (what the search saw), the grid by numpy
         return dynamics.propagate(start, controls, substeps=self.substeps, schedule=schedule,
-                                  t0=t0)
+                                  t0=t0, chain=self._chain(self.gain_dynamics.index(dynamics)))
 
     def _control_points(self):
         return np.arange(self.tables.taus.shape[0])     # every grid point
