@@ -248,3 +248,13 @@ def test_dynamics_pickle_drops_symbolic_objects():
     back = pickle.loads(pickle.dumps(dyn))
     assert back._symbolic is None
     np.testing.assert_allclose(back.K, dyn.K)
+
+
+def test_flow_tables_are_shared_by_content_and_read_only():
+    s = sg.double_integrator()
+    a = sg.BeliefDynamics(s).flow_tables(10)
+    b = sg.BeliefDynamics(sg.double_integrator()).flow_tables(10)
+    assert a is b                                   # the same content: computed once
+    assert sg.BeliefDynamics(s).flow_tables(5) is not a
+    with pytest.raises(ValueError):
+        a.Phi[0, 0, 0] = 2.0                        # shared, so nobody may change it

@@ -64,6 +64,31 @@ def test_kernel_matches_numpy_reference_double_integrator(risk, check, rng):
         assert_matches(out, ref)
 
 
+
+def test_kernel_chain_matches_the_numpy_propagation(rng):
+    # the plan's interval ends by the compiled flow and jump: the numpy recursion's numbers,
+    # with a measurement missing and another R among them
+    s = sg.double_integrator()
+    dyn = sg.BeliefDynamics(s)
+    cons = env4_constraints(s)
+    c = risk_quantile(np.full(cons.n_constraints, 0.1 / cons.n_constraints))
+    k = IntervalKernel(dyn, cons, c)
+    x, S, L, _ = next(random_beliefs(4, 2, 1, rng))
+    U = rng.uniform(-2, 2, (9, 2))
+    noises = [s.R, s.R, None, 4.0 * s.R, s.R, None, None, s.R, 0.5 * s.R]
+    X, Ss, Ls = k.chain(x, S, L, U, noises)
+    b = sg.GaussianBelief(x, S, L)
+    ref = dyn.propagate(b, U, substeps=10, schedule=sg.sensing.Schedule(noises))
+    assert X.shape == (10, 4) and Ss.shape == (10, 4, 4)
+    for A, B in ((X, ref.means[::10]), (Ss, ref.Sigma[::10]), (Ls, ref.Lambda[::10])):
+        np.testing.assert_allclose(A, B, rtol=1e-11, atol=1e-12)
+    chained = dyn.propagate(b, U, substeps=10, schedule=sg.sensing.Schedule(noises),
+                            chain=k.chain)
+    for name in ("means", "Sigma", "Lambda"):
+        np.testing.assert_allclose(getattr(chained, name), getattr(ref, name), rtol=1e-11,
+                                   atol=1e-12)
+
+
 @pytest.mark.parametrize("make", [sg.single_integrator, triple_integrator])
 def test_kernel_matches_reference_other_systems(make, rng):
     s = make()
