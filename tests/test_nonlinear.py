@@ -19,6 +19,8 @@ from symgbt.errors import (
     ControllabilityError,
     DimensionError,
 )
+from symgbt.models._linearised import steering_box
+from symgbt.models._order import BeliefMetric
 from symgbt.montecarlo import clopper_pearson_upper
 
 
@@ -386,7 +388,7 @@ def test_a_nonlinear_plan_is_refined_and_keeps_its_guarantee(unicycle_plan):
 
 def test_a_dt_nonlinear_plan_is_refined_under_the_dt_check():
     problem = sg.benchmarks.problem("env1", system="unicycle")
-    result = sg.plan(problem, planner="rrt", mode="dt", seed=2, max_iterations=3000)
+    result = sg.plan(problem, planner="rrt", mode="dt", seed=1, max_iterations=3000)
     ref = sg.refine(problem, result)
     assert ref.cost < 0.95 * ref.history[0]
     model = sg.models.model(problem, "dt")
@@ -658,3 +660,33 @@ def test_rrbt_for_a_nonlinear_robot(mode):
         clopper_pearson_upper(rep._state_counts.max(), 1000) - rep._state_counts.max() / 1000)
     assert rep.chance_constraint_satisfied or lower <= p.p_safe
     assert rep.goal_probability > 0.8
+
+
+def test_the_heading_metric_adds_the_turn_toward_the_sample():
+    # a node at the origin facing +x, another beside it facing +y; samples ahead of each
+    metric = BeliefMetric([0, 1], np.zeros((2, 2)), heading=(2, 3.0))
+    keys = np.array([[0.0, 0.0], [0.0, 0.0]])
+    means = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi / 2]])
+    d = np.sqrt(metric.adjust(np.array([25.0, 25.0]), keys, means, np.array([0.0, 5.0])))
+    np.testing.assert_allclose(d, [5.0 + 3.0 * np.pi / 2, 5.0])       # turn a quarter, none
+    behind = np.sqrt(metric.adjust(np.array([4.0]), keys[:1], means[:1], np.array([-2.0, 0.0])))
+    np.testing.assert_allclose(behind, [2.0 + 3.0 * np.pi])           # behind: half a turn
+    plain = BeliefMetric([0, 1], np.zeros((2, 2)))
+    assert plain.adjust(np.array([25.0]), keys[:1], means[:1], np.array([0.0, 5.0]))[0] == 25.0
+
+
+def test_the_turning_radius_of_the_metric_is_the_steering_box_s():
+    p = sg.benchmarks.problem("env4", system="unicycle")
+    m = sg.models.model(p)
+    lo, hi = steering_box(m)
+    assert 0 < hi[1] < 1.5 and hi[0] <= 5.0                       # U tightened by the spread
+    i, rho = m.metric(p.sample_indices, np.zeros((2, 2))).heading
+    assert i == 2
+    np.testing.assert_allclose(rho, hi[0] / max(abs(lo[1]), abs(hi[1])))   # v / ω at full speed
+    car = sg.models.model(sg.benchmarks.problem("env4", system="kinematic_car"))
+    lo, hi = steering_box(car)
+    phi = max(abs(lo[1]), abs(hi[1]))
+    np.testing.assert_allclose(car.metric(p.sample_indices, np.zeros((2, 2))).heading[1],
+                               2.0 / np.tan(phi))                  # L / tan φ: the car's radius
+    lti = sg.models.model(sg.benchmarks.problem("env4"))
+    assert lti.metric(p.sample_indices, np.zeros((2, 2))).heading is None

@@ -32,6 +32,32 @@ def _control_spread_along(model, intervals):
     return sig
 
 
+def steering_box(model):
+    """The box the steering draws its controls in: ``U``'s bounding box, for a box ``U``
+    tightened on each face by ``c(δ)`` times the feedback's control spread along it
+    (:func:`_control_spread_along` over 20 intervals; a face whose tightening would close
+    the box keeps its bound). Computed once per model.
+
+    Returns
+    -------
+    lo, hi : ndarray, shape (m,)
+    """
+    box = getattr(model, "_steering_box", None)
+    if box is not None:
+        return box
+    p = model.problem
+    U = p.control_bounds
+    lo, hi = U.bounding_box()
+    if isinstance(U, Box):
+        c = p.quantiles[~p.state_columns] * _control_spread_along(model, 20)
+        d = U.dim
+        tlo, thi = U.lo + c[d:], U.hi - c[:d]
+        ok = tlo < thi
+        lo, hi = np.where(ok, tlo, lo), np.where(ok, thi, hi)
+    model._steering_box = (lo, hi)
+    return lo, hi
+
+
 #: Newton–Kleinman iterations of the compiled gain (quadratic convergence from the last
 #: interval's gain; the residual test decides).
 _NEWTON_ITERATIONS = 4
@@ -164,15 +190,8 @@ class LinearisedSteering:
         self.idx = list(p.sample_indices)
         self.U = p.control_bounds
         self._box = isinstance(self.U, Box)
-        self.lo, self.hi = self.U.bounding_box()
+        self.lo, self.hi = steering_box(model)
         self._H, self._g = self.U.unit_faces
-        if self._box:   # U tightened by the spread of the feedback's control
-            sig = _control_spread_along(model, 20)
-            c = p.quantiles[~p.state_columns] * sig
-            d = self.U.dim
-            lo, hi = self.U.lo + c[d:], self.U.hi - c[:d]
-            ok = lo < hi
-            self.lo, self.hi = np.where(ok, lo, self.lo), np.where(ok, hi, self.hi)
         self.m = s.n_controls
         self.d = len(self.idx)
         self._backend = model.backend

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._docs import shared
-from .._linalg import sqrt_psd
+from .._linalg import sqrt_psd, wrap_angle
 from ..belief import bures2
 
 __all__ = ["BeliefMetric", "loewner_orders"]
@@ -23,15 +23,48 @@ class BeliefMetric:
         The sampled state indices.
     sample_cov : ndarray, shape (ns, ns)
         The sample's covariance (zeros for point samples).
+    heading : tuple of (int, float), optional
+        ``(i, ρ)`` for a robot that must face where it goes: the state ``x_i`` is its
+        heading in the plane of the first two sampled coordinates and ``ρ`` its turning
+        radius at full speed. The distance to a sample is then ``W2 + ρ |φ|`` with ``φ``
+        the turn from the node's mean heading toward the sample (:meth:`adjust`): at full
+        speed, the length driven while turning to face it, before driving there.
     """
 
-    def __init__(self, key_index, sample_cov):
+    def __init__(self, key_index, sample_cov, heading=None):
         self.key_index = np.asarray(key_index, dtype=int)
         ns = self.key_index.shape[0]
         self.sample_cov = np.asarray(sample_cov, dtype=float).reshape(ns, ns)
         self._point = not np.any(self.sample_cov)
         self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
         self._kx = np.ix_(self.key_index, self.key_index)
+        self.heading = None if heading is None else (int(heading[0]), float(heading[1]))
+
+    def adjust(self, d2, keys, means, sample_key):
+        """The squared distances ``d2`` (``W2²``, one per node) with the heading's turn
+        added (``(W2 + ρ|φ|)²``); ``d2`` itself without a heading.
+
+        Parameters
+        ----------
+        d2 : ndarray, shape (r,)
+            ``W2²`` of each node.
+        keys : ndarray, shape (r, ns)
+            The nodes' sampled coordinates.
+        means : ndarray, shape (r, n)
+            Their means.
+        sample_key : ndarray, shape (ns,)
+            The sample.
+
+        Returns
+        -------
+        ndarray, shape (r,)
+        """
+        if self.heading is None:
+            return d2
+        i, rho = self.heading
+        dx, dy = sample_key[0] - keys[:, 0], sample_key[1] - keys[:, 1]
+        turn = np.abs(wrap_angle(np.arctan2(dy, dx) - means[:, i]))
+        return np.square(np.sqrt(np.maximum(d2, 0.0)) + rho * turn)
 
     @shared
     def constant(self, Sigma, Lambda):

@@ -57,9 +57,16 @@ from ..sensing import Schedule
 from ._affine import AffineBelief
 from ._base import BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
-from ._linearised import Buffered, LinearisedSteering, NewtonGain, length_function
+from ._linearised import (
+    Buffered,
+    LinearisedSteering,
+    NewtonGain,
+    length_function,
+    steering_box,
+)
 from ._loop_nonlinear import NonlinearClosedLoop
 from ._online import ExtendedFilter, NonlinearPlant
+from ._order import BeliefMetric
 from ._steering import control_spread, require_control_room
 
 __all__ = ["ContinuousNonlinear", "DiscreteNonlinear", "LinearisedSteering"]
@@ -297,6 +304,31 @@ class _LinearisedModel(BeliefModel):
 
     def steering(self, max_steps):
         return LinearisedSteering(self, max_steps)
+
+    def metric(self, key_index, sample_cov):
+        """Wasserstein-2 on the sampled coordinates, and for a robot with a heading (its
+        first angle, turning in the plane of the first two sampled coordinates) the turn
+        toward the sample at its turning radius (:class:`BeliefMetric` ``heading``): a node
+        that faces the sample is nearer than one beside it that faces away, as the robot's
+        own motion has it.
+
+        The turning radius ``ρ`` is the largest planar speed over the corners of the
+        steering's box (:func:`steering_box`: the controls the search proposes) over the
+        largest heading rate there (``f`` at heading 0), so ``ρ |φ|`` is the length the
+        robot drives at full speed while it turns by ``φ``.
+        """
+        s = self.system
+        if not s.angles or len(key_index) < 2:
+            return BeliefMetric(key_index, sample_cov)
+        i, (a, b) = s.angles[0], key_index[:2]
+        lo, hi = steering_box(self)
+        corners = np.array(np.meshgrid(*zip(lo, hi))).reshape(len(lo), -1).T
+        x = np.zeros(s.n_states)
+        rates = np.array([np.asarray(s.f(x, u), dtype=float).ravel() for u in corners])
+        speed, turn = np.hypot(rates[:, a], rates[:, b]).max(), np.abs(rates[:, i]).max()
+        if turn <= 0.0 or speed <= 0.0:
+            return BeliefMetric(key_index, sample_cov)
+        return BeliefMetric(key_index, sample_cov, heading=(i, speed / turn))
 
     def interval_length(self, mean, u):
         if self._length is None:

@@ -54,6 +54,7 @@ class BeliefTree:
         self.metric = BeliefMetric(key_index, sample_cov) if metric is None else metric
         self.sample_cov = self.metric.sample_cov
         self._constant = self.metric.constant
+        self._heading = getattr(self.metric, "heading", None) is not None
         self.size = 0          # high-water mark of used slots
         self.n_alive = 0
         self.n_added = 0
@@ -199,7 +200,10 @@ class BeliefTree:
         ndarray, shape (size,)
         """
         s = self.size
-        return self.base[:s] - 2.0 * (self.key[:s] @ sample_key) + sample_key @ sample_key
+        d2 = self.base[:s] - 2.0 * (self.key[:s] @ sample_key) + sample_key @ sample_key
+        if self._heading:
+            return self.metric.adjust(d2, self.key[:s], self.mean[:s], sample_key)
+        return d2
 
     @shared
     def nearest(self, sample_key):
