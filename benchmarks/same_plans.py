@@ -68,6 +68,8 @@ def main(argv=None):
     ap.add_argument("--compare", default=None, help="a saved run to compare with")
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
+    # read before anything is written: --compare may name the file --out overwrites
+    old = json.loads(Path(args.compare).read_text()) if args.compare else None
     out, t0 = {}, time.time()
     for cell in cells(args.quick):
         key = " ".join(str(c) for c in cell)
@@ -79,8 +81,7 @@ def main(argv=None):
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")
-    if args.compare:
-        old = json.loads(Path(args.compare).read_text())
+    if old is not None:
         diff = [k for k in out if k in old and out[k] != old[k]]
         missing = [k for k in out if k not in old]
         for k in diff:

@@ -190,10 +190,13 @@ class BeliefTree:
 
     # ---------------------------------------------------------------- queries
     @shared
-    def distances2(self, sample_key):
-        """``W2²`` from every slot to the sample (``inf`` for inactive and free slots).
+    def distances2(self, sample_key, turn=True):
+        """``W2²`` from every slot to the sample (``inf`` for inactive and free slots), with
+        the metric's turn toward the sample where it has one (:meth:`BeliefMetric.adjust`).
 
         {sample_key}
+        turn : bool
+            Whether to add the metric's turn (off: ``W2²`` alone).
 
         Returns
         -------
@@ -201,7 +204,7 @@ class BeliefTree:
         """
         s = self.size
         d2 = self.base[:s] - 2.0 * (self.key[:s] @ sample_key) + sample_key @ sample_key
-        if self._heading:
+        if self._heading and turn:
             return self.metric.adjust(d2, self.key[:s], self.mean[:s], sample_key)
         return d2
 

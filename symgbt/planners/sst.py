@@ -175,7 +175,10 @@ class SST(TreePlanner):
     def _iterate(self, search):
         tree = search.tree
         key = self._sample(search)
-        d2 = search.distances2(key)
+        # the best node in a W2 ball: its cost decides, not which way it faces (with the
+        # metric's turn here the car's and the unicycle's first solutions on env4 and env6
+        # took 1.5-2 times as long; benchmarks/bench_nonlinear.py)
+        d2 = search.distances2(key, turn=False)
         near = d2 <= search.selection_radius ** 2
         if near.any():
             i = int(np.argmin(np.where(near, tree.cost[: tree.size], np.inf)))
