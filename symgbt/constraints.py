@@ -443,6 +443,10 @@ class GoalTest:
         self._H, self._g = goal.unit_faces
         self._ix = np.ix_(self.position, self.position)
         self._half = self.p_safe < 0.5
+        # the position as a view where it is consecutive states (the hot path's fast reject)
+        pos = self.position
+        consecutive = pos.size and np.array_equal(pos, np.arange(pos[0], pos[0] + pos.size))
+        self._take = slice(int(pos[0]), int(pos[0]) + pos.size) if consecutive else pos
 
     def risk(self, mean, Sigma, Lambda):
         """Boole bound on ``P(x ∉ X_goal)``.
@@ -476,7 +480,7 @@ class GoalTest:
         -------
         bool
         """
-        if self._half and (self._H @ mean[self.position] - self._g).max() > 0.0:
+        if self._half and (self._H @ mean[self._take] - self._g).max() > 0.0:
             return False  # a mean outside the goal leaves at least half the mass outside
         return self.risk(mean, Sigma, Lambda) <= self.p_safe
 

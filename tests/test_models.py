@@ -257,3 +257,33 @@ def test_the_steady_state_is_remembered_by_content_and_shared_read_only():
         np.testing.assert_array_equal(a[k], c[k])
     d = m2.steady_state(R=2.0 * p.system.R)          # another sensor: another entry
     assert not np.array_equal(d["Sigma"], c["Sigma"])
+
+
+def test_a_run_decides_its_measurements_as_each_interval_would(rng):
+    # the LTI model's follow decides every interval's sensor at once from the nominal ends:
+    # the same beliefs and failures as deciding them interval by interval
+    from symgbt.models._base import BeliefModel
+    p = sg.benchmarks.problem("gbt-narrow")
+    assert p.sensing is not None
+    m = model(p, "ct")
+    b = p.start
+    runs = reached = 0
+    for _ in range(60):
+        mean = b.mean.copy()
+        mean[:2] = rng.uniform(5, 95, 2)
+        U = [rng.uniform(-2, 2, 2)] * int(rng.integers(1, 12))
+        if rng.random() < 0.5:
+            U = [rng.uniform(-2, 2, 2) for _ in U]
+        fast = m.follow(mean, b.Sigma, b.Lambda, U)
+        m._run_check = lambda *a: BeliefModel._run_check(m, *a)
+        slow = m.follow(mean, b.Sigma, b.Lambda, U)
+        del m._run_check
+        assert fast.done == slow.done and (fast.failure is None) == (slow.failure is None)
+        if fast.failure is not None:
+            assert fast.failure.index == slow.failure.index
+        for x, y in zip(fast.beliefs, slow.beliefs):
+            for a, c in zip(x, y):
+                np.testing.assert_array_equal(a, c)
+        runs += 1
+        reached += fast.done == len(U)
+    assert 0 < reached < runs                  # whole runs and stopped ones both exercised

@@ -66,6 +66,13 @@ class IntervalKernel:
         later (:meth:`gain_buffers`, :meth:`load`) without a recompile: ``K`` and ``Φ_cl``
         are compiled with the union of their sparsity patterns.
 
+    Attributes
+    ----------
+    barrier_values : ndarray, shape (2, N, M)
+        The last evaluation's ``h`` and ``ḣ + λh`` in one array (the outputs' own memory), so
+        that one reduction tests both; with ``check="certified"``, shape (1, N − 1, M), the
+        lower bounds.
+
     Raises
     ------
     KernelCompileError
@@ -156,6 +163,11 @@ class IntervalKernel:
         else:
             shapes = [(N, M), (N, M)] + ([(N, M), (N,)] if tight else [])
         self._out = [np.zeros(sh) for sh in shapes]
+        if self.check != "certified":   # h and ḣ + λh side by side: one reduction tests both
+            self.barrier_values = np.zeros((2, N, M))
+            self._out[:2] = list(self.barrier_values)
+        else:
+            self.barrier_values = self._out[0][None]
         self._xe, self._Se, self._Le = np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
         o = self._out
         if self.check == "certified":

@@ -230,6 +230,16 @@ class BeliefModel(ABC):
                                x.copy(), S.copy(), L.copy())
         return failure
 
+    def _run_check(self, mean, controls, gain, each):
+        """The check of each interval of a run (:meth:`follow`): ``check(i, mean, Sigma,
+        Lambda)`` gives :meth:`_check`'s verdict of interval ``i`` from that belief. A model
+        may prepare once what the whole run shares (the LTI models: every interval's
+        measurement, decided by the nominal); ``each``: one gain per interval."""
+        check = self._check
+        if each:
+            return lambda i, x, S, L: check(x, S, L, controls[i], int(gain[i]))
+        return lambda i, x, S, L: check(x, S, L, controls[i], gain)
+
     @abstractmethod
     def _check(self, mean, Sigma, Lambda, u, gain):
         """The check's verdict: :data:`VALID` (then ``self._end`` holds views of the belief
@@ -271,15 +281,15 @@ class BeliefModel(ABC):
         """
         beliefs = [(mean, Sigma, Lambda)]
         failure, reached = None, False
-        check = self._check                 # the hot path: no result object per valid step
         dense = task is not None and task.dense
         if task is not None:
             advance, accepting, dt = task.advance, task.accepting, self.problem.system.dt
             t0 = float(t0)
         each = type(gain) is not int and np.ndim(gain) > 0
+        check = self._run_check(mean, controls, gain, each)  # no result object per step
         for i, u in enumerate(controls):
             g = int(gain[i]) if each else gain
-            r = check(mean, Sigma, Lambda, u, g)
+            r = check(i, mean, Sigma, Lambda)
             if r != VALID:
                 failure = self._no_gain if r == NO_GAIN else self._failures[r]
                 break

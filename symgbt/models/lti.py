@@ -108,6 +108,7 @@ class _LTIModel(BeliefModel):
         self._kernel = None
         self._cert = None
         self._end = None
+        self._maps = {}                 # the nominal's end positions over runs (_run_maps)
         # The nominal path of one interval: straight under a constant control when A = 0,
         # else the positions on the dense grid, P = T [x; u].
         s, pos = self.system, list(self.system.position)
@@ -353,6 +354,9 @@ class _LTIModel(BeliefModel):
         self._Sv, self._Lv = self._S.reshape(n, n), self._L.reshape(n, n)
         self._n_state = self.constraints.n_state
         self._barrier = self.settings.check == "barrier"
+        self._hc = k.barrier_values
+        # the CT barrier check under uniform risk holds where no h and no ḣ + λh is negative
+        self._fast_verdict = self._barrier and self._risk is None and self.dense_grid
         self._p_safe = self.problem.constraint_budget   # the tight check's total
 
     def certification_flow(self):
@@ -425,7 +429,8 @@ class _LTIModel(BeliefModel):
         if self._kernel is None:
             self._build_kernel()
 
-    def _check(self, mean, Sigma, Lambda, u, gain):
+    def _check(self, mean, Sigma, Lambda, u, gain, sensor=None):
+        # sensor: the interval's measurement where the caller decided it (a run's)
         if self._kernel is None:
             self._build_kernel()
         if gain != self._gain_loaded:
@@ -436,12 +441,49 @@ class _LTIModel(BeliefModel):
         self._Lv[...] = Lambda
         self._u[:] = u
         if self.sensing is not None:
-            i = self._end_sensor(mean, u)
+            i = self._end_sensor(mean, u) if sensor is None else sensor
             if i != self._sensor:
                 self._kernel.set_measurement(self.sensing.noise(i))
                 self._sensor = i
         self._kernel.evaluate_loaded()
+        if self._fast_verdict and self._hc.min() >= 0.0:
+            return -1                   # every h and ḣ + λh holds: one reduction
         return self._verdict()
+
+    def _run_check(self, mean, controls, gain, each):
+        if self.sensing is None or not len(controls):
+            return super()._run_check(mean, controls, gain, each)
+        # every interval's measurement at once, from the nominal ends of the whole run
+        U = np.asarray(controls, dtype=float).reshape(len(controls), -1)
+        E, M = self._run_maps(len(U))
+        ends = (E @ mean + M @ U.ravel()).reshape(len(U), -1)
+        sensors = np.atleast_1d(self.sensing.sensor(ends)).tolist()
+        check = self._check
+        if each:
+            return lambda i, x, S, L: check(x, S, L, U[i], int(gain[i]), sensors[i])
+        return lambda i, x, S, L: check(x, S, L, U[i], gain, sensors[i])
+
+    def _run_maps(self, k):
+        """``(E, M)`` with the nominal positions at the ends of ``k`` intervals from mean
+        ``x`` under controls ``u_0 .. u_{k−1}`` equal to ``E x + M [u_0; …; u_{k−1}]``
+        (stacked, ``(k d, n)`` and ``(k d, k m)``), built once per ``k``."""
+        maps = self._maps.get(k)
+        if maps is None:
+            P, Q = self._end_Phi, self._end_Psi
+            n, m, pos = P.shape[0], Q.shape[1], self._pos
+            d = len(pos)
+            E, M = np.zeros((k * d, n)), np.zeros((k * d, k * m))
+            F = np.eye(n)
+            powers = []                                  # Φ^j Ψ, j = 0 .. k − 1
+            for i in range(k):
+                powers.append(F @ Q)
+                F = P @ F
+                E[i * d:(i + 1) * d] = F[pos]
+            for i in range(k):
+                for j in range(i + 1):
+                    M[i * d:(i + 1) * d, j * m:(j + 1) * m] = powers[i - j][pos]
+            maps = self._maps[k] = (E, M)
+        return maps
 
     def _chain(self, gain):
         """The kernel's :meth:`~symgbt.kernels.IntervalKernel.chain` under gain ``gain``."""
