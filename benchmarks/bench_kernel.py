@@ -18,11 +18,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 import symgbt as sg
 from symgbt.barriers import risk_quantile
-from symgbt.kernels import IntervalKernel, interval_reference
+from symgbt.kernels import IntervalKernel, bind_buffers, compiled_function, interval_reference
+from symgbt.kernels._compile import signature
 
 
 def setup():
@@ -43,6 +45,18 @@ def per_call(fn, calls, repeats):
             fn()
         times.append((time.perf_counter() - t) / calls * 1e6)
     return float(np.median(times)), float(np.min(times))
+
+
+def call_floor():
+    """A compiled one-operation function called through its buffers, as the kernel is: what
+    a call costs whatever it computes (the share that evaluating several intervals in one
+    call could save)."""
+    x = ca.SX.sym("x")
+    name = "symgbt_floor_" + signature({"what": "one operation"})
+    fn, _, _ = compiled_function(name, lambda: ca.Function(name, [x], [2.0 * x]))
+    a, b = np.zeros(1), np.zeros(1)
+    keep = bind_buffers(fn, [a], [b])
+    return lambda keep=keep: keep[1]()
 
 
 CACHED_LOAD = """
@@ -75,6 +89,7 @@ def main(argv=None):
     root = str(Path(__file__).resolve().parent.parent)
     with tempfile.TemporaryDirectory() as cache:
         os.environ["SYMGBT_CACHE_DIR"] = cache
+        floor = call_floor()
         for risk in ("uniform", "tight"):
             t = time.perf_counter()
             k = IntervalKernel(dyn, cons, c, risk=risk)
@@ -97,6 +112,7 @@ def main(argv=None):
                 "numpy reference": lambda risk=risk: interval_reference(
                     dyn, cons, c, x0, S0, L0, u, risk=risk),
             }
+            variants["compiled, one operation (the call's floor)"] = floor
             for name, fn in variants.items():
                 calls = args.calls if "numpy" not in name and "SX" not in name else args.calls // 20
                 timings[name] = per_call(fn, max(calls, 50), args.repeats)

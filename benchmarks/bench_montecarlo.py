@@ -3,7 +3,8 @@
 For both systems of the suite: a 40-interval plan on env1 (hand-made, the figures do not
 depend on the path), 5,000 rollouts with M = 40 fine steps per interval (1,601 fine steps per
 rollout), in chunks of 2,000 rollouts; rollout fine-steps per second (median of repeats) and
-the peak memory the simulation allocates (tracemalloc).
+the peak memory the simulation allocates (tracemalloc). Beside them, the rate of numpy's
+standard normals and the ceiling it alone sets (``n`` draws per rollout fine step).
 
 Prints a table and writes ``benchmarks/results/bench_montecarlo.json``.
 
@@ -65,7 +66,19 @@ def main(argv=None):
     for r in rows:
         print(f"{r['system']:18s} {r['mode']:4s} {r['rollouts']:8d} {r['seconds']:8.2f} "
               f"{r['rollout_steps_per_second'] / 1e6:10.2f} {r['peak_bytes'] / 1e6:8.1f}")
-    out = {"machine": sg.experiments.machine(), "rows": rows}
+    # the ceiling the random numbers alone set: n standard normals per rollout fine step
+    # (the process noise; the measurement's p per interval aside), numpy's generator
+    rng, buf = np.random.default_rng(0), np.empty((2000, 2 * 40))
+    t = time.perf_counter()
+    for _ in range(100):
+        rng.standard_normal(out=buf)
+    normals = 100 * buf.size / (time.perf_counter() - t)
+    ceiling = {system: normals / sg.benchmarks.problem("env1", system=system).system.n_states
+               for system in sg.benchmarks.SYSTEMS}
+    print(f"numpy normals: {normals / 1e6:.1f} M/s; the draws alone allow at most "
+          + ", ".join(f"{k} {v / 1e6:.1f}" for k, v in ceiling.items()) + " M steps/s")
+    out = {"machine": sg.experiments.machine(), "rows": rows, "normals_per_second": normals,
+           "rng_ceiling_steps_per_second": ceiling}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")

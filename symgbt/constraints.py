@@ -359,7 +359,8 @@ class Constraints:
         -------
         ndarray of bool, shape (c,)
         """
-        return (U @ self.beta.T < self.eta).any(axis=1)
+        out = (self.beta @ U.T < self.eta[:, None])    # one row per face: fast to combine
+        return np.logical_or.reduce(out, axis=0) if len(out) else np.zeros(len(U), bool)
 
     def __repr__(self):
         counts = {k: self.kinds.count(k) for k in KINDS if k in self.kinds}

@@ -338,6 +338,17 @@ class _BlockStreams:
             i += k
         return out
 
+    def normal_steps(self, steps, cols):
+        """``steps`` calls of :meth:`normal` at once, ``(steps, rows, cols)``: each block's
+        stream fills its ``(steps, k, cols)`` in one draw, in the same order (C order: step
+        after step), so the numbers are those of the calls one by one."""
+        out = np.empty((steps, self.rows, cols))
+        i = 0
+        for rng, k in zip(self.streams, self.sizes):
+            out[:, i:i + k] = rng.standard_normal((steps, k, cols))
+            i += k
+        return out
+
 
 class _Tally:
     """What the Monte Carlo counts while a closed loop runs (the loop calls ``begin``,
@@ -387,28 +398,38 @@ class _Tally:
     def record(self, i, x, ctrl_bad):
         """Count the violations of the rollouts' states ``x`` and controls at fine step
         ``i`` and mark the rollouts that violated."""
+        self.record_steps(i, x[None], np.asarray(ctrl_bad)[None])
+
+    def record_steps(self, i, X, ctrl_bad):
+        """:meth:`record` of the fine steps ``i, i + 1, …`` at once: states ``X`` of shape
+        ``(steps, rows, n)``, ``ctrl_bad`` ``(steps, rows)``."""
         acc = self.acc
-        st = np.zeros(len(x), dtype=bool)
-        for kind, hit in self.constraints.state_violations(x).items():
-            acc[kind][i] += np.count_nonzero(hit)
+        steps, rows, n = X.shape
+        at = slice(i, i + steps)
+        st = np.zeros((steps, rows), dtype=bool)
+        for kind, hit in self.constraints.state_violations(X.reshape(-1, n)).items():
+            hit = hit.reshape(steps, rows)
+            acc[kind][at] += np.count_nonzero(hit, axis=1)
             st |= hit
-        acc["state"][i] += np.count_nonzero(st)
-        acc["control"][i] += np.count_nonzero(ctrl_bad)
+        acc["state"][at] += np.count_nonzero(st, axis=1)
+        acc["control"][at] += np.count_nonzero(ctrl_bad, axis=1)
         if "task" in acc:
-            fail = np.zeros(len(x), dtype=bool)
-            p = x[:, self.position]
-            for region, inside in self.needed.get(i, ()):
-                within = np.all(p @ region.H.T <= region.g, axis=1)
-                fail |= ~within if inside else within
-            acc["task"][i] += np.count_nonzero(fail)
-            acc["with_task"][i] += np.count_nonzero(fail | st | ctrl_bad)
-        np.logical_or(self.bad_state, st, out=self.bad_state)
-        np.logical_or(self.bad_ctrl, ctrl_bad, out=self.bad_ctrl)
+            for j in range(steps):
+                fail = np.zeros(rows, dtype=bool)
+                p = X[j][:, self.position]
+                for region, inside in self.needed.get(i + j, ()):
+                    within = np.all(p @ region.H.T <= region.g, axis=1)
+                    fail |= ~within if inside else within
+                acc["task"][i + j] += np.count_nonzero(fail)
+                acc["with_task"][i + j] += np.count_nonzero(fail | st[j] | ctrl_bad[j])
+        np.logical_or(self.bad_state, st.any(axis=0), out=self.bad_state)
+        np.logical_or(self.bad_ctrl, ctrl_bad.any(axis=0), out=self.bad_ctrl)
         keep = self.keep
         if keep:
-            acc["samples"][acc["kept"]:acc["kept"] + keep, i] = x[:keep, self.position]
+            acc["samples"][acc["kept"]:acc["kept"] + keep, at] = \
+                X[:, :keep][:, :, self.position].transpose(1, 0, 2)
         if self._window is None:
-            self._trail.append(x[:, self.position].copy())
+            self._trail.extend(X[:, :, self.position])
 
     def moments(self, x, e, d):
         """Add the state's, the estimation error's and the estimate's deviation's moments at

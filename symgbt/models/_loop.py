@@ -57,10 +57,13 @@ class ClosedLoop:
 
     ``run(noise, tally)`` simulates ``noise.rows`` rollouts: ``tally.begin(rows)``, then
     ``tally.record(i, x, ctrl_bad)`` at fine step ``i`` (true states ``x``, rows of rollouts;
-    whether each control left ``U``), ``tally.moments(x, e, d)`` at every belief grid point
-    (the state's deviation measured as :attr:`moment_offset` says, the estimation error,
-    the estimate's deviation from the nominal) and ``tally.finish(x)`` with the final
-    states. ``noise.normal(cols)`` gives standard normals, ``(rows, cols)``.
+    whether each control left ``U``) or ``tally.record_steps(i, X, ctrl_bad)`` for the fine
+    steps from ``i`` on at once (a leading axis of steps), ``tally.moments(x, e, d)`` at
+    every belief grid point (the state's deviation measured as :attr:`moment_offset` says,
+    the estimation error, the estimate's deviation from the nominal) and
+    ``tally.finish(x)`` with the final states. ``noise.normal(cols)`` gives standard
+    normals, ``(rows, cols)``; ``noise.normal_steps(steps, cols)`` those of ``steps``
+    such calls at once, ``(steps, rows, cols)``.
 
     {loop}
 
@@ -139,10 +142,13 @@ class ContinuousFeedback(_Feedback):
         g = self.index[k]
         self._closed_T, self._gain_T = self.closed_T[g], self.gains_T[g]
 
-    def step(self, j, d):
-        """``(d, u)`` at fine step ``j`` of the interval from ``d`` one fine step earlier."""
-        d = d @ self._closed_T
-        return d, self._uk - d @ self._gain_T
+    def interval(self, d, fine):
+        """The deviations at fine steps ``1 .. fine`` of the interval from ``d`` at its start,
+        ``(fine, c, n)``, and the controls there, ``(fine, c, m)``."""
+        D = np.empty((fine, *d.shape))
+        for j in range(fine):          # one fine step of the exact closed-loop flow each
+            d = D[j] = d @ self._closed_T
+        return D, self._uk - D @ self._gain_T
 
 
 class HeldFeedback(_Feedback):
@@ -167,9 +173,10 @@ class HeldFeedback(_Feedback):
         self._u = self.control(k, d)
         self._held_T = self.held_T[self.index[k]]
 
-    def step(self, j, d):
-        """``(d, u)`` at fine step ``j``: exact from ``t_k``."""
-        return self._dk @ self._held_T[j], self._u
+    def interval(self, d, fine):
+        """The deviations at fine steps ``1 .. fine``, exact from ``t_k``, ``(fine, c, n)``,
+        and the control held over them, ``(1, c, m)``."""
+        return self._dk @ self._held_T[1:fine + 1], self._u[None]
 
 
 @shared
@@ -198,6 +205,7 @@ class LTIClosedLoop(ClosedLoop):
         self.controller = feedback(s, gains, index, self.controls, h, fine_steps)
         Phi, Psi, W = exact_flow(s.A, s.B, s.process_noise, h)
         self.Phi_T = Phi.T.copy()
+        self._identity_flow = bool(np.array_equal(Phi, np.eye(n)))   # A = 0: e sums its noise
         self.noise_T = sqrt_psd(W).T.copy()               # W = R Rᵀ, R symmetric
         xn = np.empty((self.steps + 1, n))
         xn[0] = problem.start.mean
@@ -246,36 +254,38 @@ class LTIClosedLoop(ClosedLoop):
         tally.moments(x, e, d)
         p = self.C_T.shape[1]
         P = None if self.sensing is None else np.repeat(b0.Sigma[None], c, axis=0)
+        # fine steps 1 .. M of each interval at once: the noise of all of them, then the
+        # estimation error by its exact flow step after step, the deviation and the
+        # control by the controller's, the states, and what they violate
+        grid = np.flatnonzero(np.arange(1, fine + 1) % self.stride == 0)
         for k in range(self.n_intervals):
             ctrl.begin(k, d)
-            held_bad = None
-            for j in range(1, fine + 1):
-                i = k * fine + j
-                e = e @ self.Phi_T + noise.normal(n) @ self.noise_T
-                d, u = ctrl.step(j, d)
-                if ctrl.held:
-                    if held_bad is None:
-                        held_bad = cons.control_violations(u)
-                    ctrl_bad = held_bad
-                else:
-                    ctrl_bad = cons.control_violations(u)
-                x = xn[i] + d + e
-                if j == fine:
-                    z = noise.normal(p)            # drawn measured or not: same streams
-                    if P is not None:
-                        P, Ly = self._own_update(P, x, e, z)
-                        e = e - Ly
-                        d = d + Ly
-                    elif self.kalman_T[k] is not None:
-                        y = e @ self.C_T + z @ self.R_root_T[k]
-                        Ly = y @ self.kalman_T[k]
-                        e = e - Ly
-                        d = d + Ly
-                    if k + 1 < self.n_intervals:  # the control after the update applies from t_k
-                        ctrl_bad = ctrl_bad | cons.control_violations(ctrl.control(k + 1, d))
-                tally.record(i, x, ctrl_bad)
-                if i % self.stride == 0:
-                    tally.moments(x, e, d)
+            W = noise.normal_steps(fine, n) @ self.noise_T        # same draws, step by step
+            if self._identity_flow:                # e_j = e_{j-1} + w_j: sums in the same order
+                E = np.cumsum(np.concatenate([e[None], W]), axis=0)[1:]
+            else:
+                E = np.empty((fine, c, n))
+                for j in range(fine):
+                    e = E[j] = e @ self.Phi_T + W[j]
+            D, U = ctrl.interval(d, fine)
+            bad = cons.control_violations(U.reshape(-1, U.shape[-1])).reshape(U.shape[:2])
+            bad = np.broadcast_to(bad, (fine, c)).copy()
+            X = xn[k * fine + 1:(k + 1) * fine + 1, None] + D + E
+            x, e, d = X[-1], E[-1], D[-1]
+            z = noise.normal(p)            # drawn measured or not: same streams
+            if P is not None:
+                P, Ly = self._own_update(P, x, e, z)
+                e, d = e - Ly, d + Ly
+            elif self.kalman_T[k] is not None:
+                y = e @ self.C_T + z @ self.R_root_T[k]
+                Ly = y @ self.kalman_T[k]
+                e, d = e - Ly, d + Ly
+            if k + 1 < self.n_intervals:  # the control after the update applies from t_k
+                bad[-1] |= cons.control_violations(ctrl.control(k + 1, d))
+            tally.record_steps(k * fine + 1, X, bad)
+            for j in grid:                 # the belief grid's points (the last after the update)
+                last = j == fine - 1
+                tally.moments(X[j], e if last else E[j], d if last else D[j])
         tally.finish(x)
 
     def _own_update(self, P, x, e, z):
