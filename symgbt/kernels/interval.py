@@ -281,10 +281,8 @@ class IntervalKernel:
 
         Parameters
         ----------
-        mean : ndarray, shape (n,)
-            Mean at the first interval's start.
-        Sigma, Lambda : ndarray, shape (n, n)
-            Covariances there.
+        mean, Sigma, Lambda : ndarray
+            The belief where the first interval starts (shapes (n,), (n, n), (n, n)).
         controls : ndarray, shape (k, m)
             Each interval's nominal control.
         noises : sequence of ndarray or None
