@@ -193,6 +193,15 @@ def test_feasibility_checks_belong_to_the_model():
     model(p.replace(control_bounds=sg.Box([-10, -10], [10, 10])), "dt").check_feasible()
 
 
+def H_half(s):
+    """Ψ(Δt/2) = ∫₀^{Δt/2} e^{As} ds B, by the block exponential."""
+    from scipy.linalg import expm
+    n, m = s.B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = s.A, s.B
+    return expm(M * s.dt / 2)[:n, n:]
+
+
 def test_the_models_closed_loop_is_the_one_it_checks():
     """CT feedback: d(t) = e^{(A−BK)t} d0 on the fine grid; DT: (Φ(τ) − Ψ(τ)K_d) d_k, held u."""
     from scipy.linalg import expm
@@ -206,10 +215,9 @@ def test_the_models_closed_loop_is_the_one_it_checks():
         fb = loop.controller
         assert fb.held == m.can("held_feedback")
         fb.begin(0, d0)
-        d, us = d0, []
-        for j in range(1, 21):
-            d, u = fb.step(j, d)
-            us.append(u)
+        D, us = fb.interval(d0, 20)          # every fine step of the interval at once
+        assert D.shape == (20, 5, 4)
+        d = D[-1]
         s = p.system
         if mode == "ct":
             want = d0 @ expm((s.A - s.B @ m.gain) * s.dt).T
@@ -217,9 +225,13 @@ def test_the_models_closed_loop_is_the_one_it_checks():
         else:
             F, H, _ = s.discretize()
             want = d0 @ (F - H @ m.gain).T
-            assert fb.held and all(u is us[0] for u in us)
+            assert fb.held and us.shape == (1, 5, 2)       # one control, held
             np.testing.assert_allclose(us[0], U[0] - d0 @ m.gain.T)
+            np.testing.assert_allclose(D[9], d0 @ (expm(s.A * s.dt / 2)
+                                                   - H_half(s) @ m.gain).T, atol=1e-12)
         np.testing.assert_allclose(d, want, rtol=1e-10, atol=1e-12)
+        if mode == "ct":                          # the controls follow the deviations
+            np.testing.assert_allclose(us, U[0] - D @ m.gain.T, rtol=1e-12)
 
 
 def test_the_steering_box_is_tightened_by_the_transient_spread():
