@@ -243,6 +243,19 @@ def _constraint_outputs(sym, cons, x, S, L, bd, u, K, c, lam, risk, check):
     return hs, gs, rs
 
 
+def _mirrored(M):
+    """The symmetric matrix of ``M``'s upper triangle (the lower one's expressions unused,
+    so the generated code never computes them)."""
+    n = M.shape[0]
+    out = ca.SX(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            out[i, j] = M[i, j]
+            if j > i:
+                out[j, i] = M[i, j]
+    return out
+
+
 def _build_functions(dyn, cons, layout, risk, check, name):
     sym = {nm: ca.SX.sym(nm, sp) for nm, sp in zip(layout.names, layout.sparsity)}
     x0, S0, L0, u = sym["x0"], sym["S0"], sym["L0"], sym["u"]
@@ -252,11 +265,13 @@ def _build_functions(dyn, cons, layout, risk, check, name):
     S0s = 0.5 * (S0 + S0.T)
     L0s = 0.5 * (L0 + L0.T)
 
-    # Belief at the grid point and its time derivative (Theorem 1).
+    # Belief at the grid point and its time derivative (Theorem 1); the covariances and
+    # their rates are symmetric, so each is its upper triangle mirrored (half the work).
     x = ca.mtimes(Phi, x0) + ca.mtimes(Psi, u)
-    S = ca.mtimes(ca.mtimes(Phi, S0s), Phi.T) + W
-    L = ca.mtimes(ca.mtimes(Pcl, L0s), Pcl.T)
+    S = _mirrored(ca.mtimes(ca.mtimes(Phi, S0s), Phi.T) + W)
+    L = _mirrored(ca.mtimes(ca.mtimes(Pcl, L0s), Pcl.T))
     xd, Sd, Ld = belief_rhs(A, B, D, K, x, S, L, u)
+    Sd, Ld = _mirrored(Sd), _mirrored(Ld)
     # The barrier terms and their rates along ḃ (one symbolic derivative, barriers.py).
     bd = ca.vertcat(xd, ca.vec(Sd), ca.vec(Ld))
     hs, gs, rs = _constraint_outputs(sym, cons, x, S, L, bd, u, K, c, lam, risk, check)
