@@ -160,16 +160,25 @@ def bures2(cov1, cov2, root2=None):
     cov2 : array_like, shape (..., n, n)
         Covariance(s) ``C2``.
     root2 : array_like, shape (..., n, n), optional
-        ``C2^{1/2}`` when already known (a fixed ``C2`` queried many times).
+        ``C2^{1/2}`` when already known (a fixed ``C2`` queried many times); unused for
+        ``n = 2``, whose trace of the root has a closed form.
 
     Returns
     -------
     float or ndarray
     """
     c1, c2 = np.asarray(cov1, dtype=float), np.asarray(cov2, dtype=float)
+    tr = np.trace(c1, axis1=-2, axis2=-1) + np.trace(c2, axis1=-2, axis2=-1)
+    if c1.shape[-1] == 2:
+        # X = C2^{1/2} C1 C2^{1/2} is 2 × 2: tr X^{1/2} = sqrt(tr X + 2 sqrt(det X)), with
+        # tr X = tr(C1 C2) and det X = det C1 det C2 (no square root of a matrix)
+        det = lambda c: c[..., 0, 0] * c[..., 1, 1] - c[..., 0, 1] * c[..., 1, 0]  # noqa: E731
+        trX = np.einsum("...ij,...ji->...", c1, c2)
+        root = np.sqrt(np.maximum(trX + 2.0 * np.sqrt(np.maximum(det(c1) * det(c2), 0.0)),
+                                  0.0))
+        return np.maximum(tr - 2.0 * root, 0.0)
     r2 = sqrt_psd(c2) if root2 is None else root2
     ev = np.linalg.eigvalsh(symmetrize(r2 @ c1 @ r2))
-    tr = np.trace(c1, axis1=-2, axis2=-1) + np.trace(c2, axis1=-2, axis2=-1)
     return np.maximum(tr - 2.0 * np.sqrt(np.clip(ev, 0.0, None)).sum(axis=-1), 0.0)
 
 

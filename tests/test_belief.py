@@ -85,3 +85,22 @@ def test_a_computed_belief_is_the_constructors_without_its_checks_but_finiteness
     S[2, 2] = np.nan
     with pytest.raises(sg.errors.NonFiniteError):
         sg.GaussianBelief.computed(x, S, L)
+
+
+def test_the_bures_distance_of_2x2_covariances_in_closed_form(rng):
+    # the closed form for 2 × 2 against the square roots of the general formula
+    from symgbt._linalg import sqrt_psd
+    from symgbt.belief import bures2
+    A = rng.normal(size=(50, 2, 2))
+    B = rng.normal(size=(50, 2, 2))
+    C1 = A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(2)
+    C2 = B @ np.swapaxes(B, 1, 2)
+    C2[0] = np.diag([1.0, 0.0])                    # singular: the root of a PSD matrix
+    r2 = sqrt_psd(C2)
+    X = r2 @ C1 @ r2
+    want = np.trace(C1, axis1=1, axis2=2) + np.trace(C2, axis1=1, axis2=2) - 2 * np.trace(
+        sqrt_psd(X), axis1=1, axis2=2)
+    np.testing.assert_allclose(bures2(C1, C2), np.maximum(want, 0.0), atol=1e-10)
+    assert bures2(C1[0], C1[0]) < 1e-12 and bures2(C1[0], C1[0]) >= 0.0
+    # batched against one covariance (SST's witnesses)
+    np.testing.assert_allclose(bures2(C1, C2[3]), [bures2(c, C2[3]) for c in C1], atol=1e-12)

@@ -299,3 +299,25 @@ def test_a_run_decides_its_measurements_as_each_interval_would(rng):
         runs += 1
         reached += fast.done == len(U)
     assert 0 < reached < runs                  # whole runs and stopped ones both exercised
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_the_loewner_order_matches_the_eigenvalues(d, rng):
+    from symgbt.models._order import _extreme_eigenvalues, loewner_orders
+    A = rng.normal(size=(200, d, d))
+    D = A + np.swapaxes(A, 1, 2)
+    lo, hi = _extreme_eigenvalues(D)
+    ev = np.linalg.eigvalsh(D)
+    np.testing.assert_allclose(lo, ev[:, 0], atol=1e-12)
+    np.testing.assert_allclose(hi, ev[:, -1], atol=1e-12)
+    # ordered pairs: C + PSD ⪰ C, C − PSD ⪯ C, and an indefinite difference neither way
+    C = np.eye(d) * 2.0
+    B = rng.normal(size=(d, d))
+    P = B @ B.T + 0.1 * np.eye(d)
+    J = np.diag([1.0] + [-1.0] * (d - 1)) if d > 1 else None
+    covs = np.array([C + P, C - 0.5 * P / np.linalg.eigvalsh(P).max()] +
+                    ([C + 0.5 * J] if J is not None else []))
+    over, under = loewner_orders(covs, C, 1e-9)
+    assert over[0] and not under[0] and under[1] and not over[1]
+    if d > 1:
+        assert not over[2] and not under[2]

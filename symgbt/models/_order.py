@@ -93,8 +93,22 @@ def loewner_orders(covs, cov, tol):
     under = over.copy()
     rest = np.flatnonzero(~over)
     if rest.size:
-        Dr = D[rest]
-        ev = np.linalg.eigvalsh(0.5 * (Dr + np.swapaxes(Dr, 1, 2)))
-        over[rest] = ev[:, 0] >= -big[rest]
-        under[rest] = ev[:, -1] <= big[rest]
+        lo, hi = _extreme_eigenvalues(D[rest])
+        over[rest] = lo >= -big[rest]
+        under[rest] = hi <= big[rest]
     return over, under
+
+
+def _extreme_eigenvalues(D):
+    """The smallest and largest eigenvalue of the symmetric part of each of ``D`` (r, d, d):
+    in closed form for ``d ≤ 2`` (the mean of the diagonal ∓ the radius
+    ``hypot((a − c)/2, b)``), by ``eigvalsh`` beyond."""
+    d = D.shape[-1]
+    if d == 1:
+        return D[:, 0, 0], D[:, 0, 0]
+    if d == 2:
+        a, c, b = D[:, 0, 0], D[:, 1, 1], 0.5 * (D[:, 0, 1] + D[:, 1, 0])
+        mid, rad = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
+        return mid - rad, mid + rad
+    ev = np.linalg.eigvalsh(0.5 * (D + np.swapaxes(D, 1, 2)))
+    return ev[:, 0], ev[:, -1]

@@ -30,7 +30,6 @@ import numbers
 import numpy as np
 
 from .._docs import shared
-from .._linalg import sqrt_psd
 from ..belief import bures2
 from ..errors import ArgumentError
 from ..models import loewner_orders
@@ -261,6 +260,6 @@ class _Witnesses:
         cand = np.flatnonzero(d2 <= self.r2)          # |Δmean| <= W2, so a safe pre-filter
         if cand.size == 0:
             return -1
-        w2 = d2[cand] + bures2(self.cov[cand], cov, root2=sqrt_psd(cov))
+        w2 = d2[cand] + bures2(self.cov[cand], cov)
         j = int(np.argmin(w2))
         return int(cand[j]) if w2[j] <= self.r2 else -1
