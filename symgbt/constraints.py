@@ -448,6 +448,10 @@ class GoalTest:
         pos = self.position
         consecutive = pos.size and np.array_equal(pos, np.arange(pos[0], pos[0] + pos.size))
         self._take = slice(int(pos[0]), int(pos[0]) + pos.size) if consecutive else pos
+        # and before it, the goal's bounding box coordinate by coordinate (floats: a mean
+        # outside it is outside the goal, the common case, decided in a few comparisons)
+        lo, hi = goal.bounding_box()
+        self._box = [(int(i), float(a), float(b)) for i, a, b in zip(pos, lo, hi)]
 
     def risk(self, mean, Sigma, Lambda):
         """Boole bound on ``P(x ∉ X_goal)``.
@@ -481,8 +485,13 @@ class GoalTest:
         -------
         bool
         """
-        if self._half and (self._H @ mean[self._take] - self._g).max() > 0.0:
-            return False  # a mean outside the goal leaves at least half the mass outside
+        if self._half:    # a mean outside the goal leaves at least half the mass outside
+            for i, lo, hi in self._box:
+                v = mean[i]
+                if v < lo or v > hi:
+                    return False
+            if (self._H @ mean[self._take] - self._g).max() > 0.0:
+                return False
         return self.risk(mean, Sigma, Lambda) <= self.p_safe
 
     def distance(self, mean):
