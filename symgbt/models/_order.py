@@ -90,6 +90,9 @@ def loewner_orders(covs, cov, tol):
     # |eigenvalues| <= d max|D_ij|: equal within the tolerance without an eigen-solve (the
     # common case: beliefs at one place that share their covariance)
     over = cov.shape[0] * np.abs(D).max(axis=(1, 2)) <= big
+    if cov.shape[0] <= 2:           # the closed form for every one: cheaper than choosing
+        lo, hi = _extreme_eigenvalues(D)
+        return over | (lo >= -big), over | (hi <= big)
     under = over.copy()
     rest = np.flatnonzero(~over)
     if rest.size:
