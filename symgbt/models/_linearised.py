@@ -59,8 +59,11 @@ def steering_box(model):
 
 
 #: Newton–Kleinman iterations of the compiled gain (quadratic convergence from the last
-#: interval's gain; the residual test decides).
-_NEWTON_ITERATIONS = 4
+#: interval's gain; the residual test decides). Four left the car on env4 to the Hamiltonian
+#: fallback on about one interval in five (a new edge's control far from the warm start's:
+#: 18 446 times in six CT-RRT searches); six, 6 times in the same searches, whose first
+#: solutions came 15 % sooner.
+_NEWTON_ITERATIONS = 6
 
 
 def _newton_gain(system, iterations):
