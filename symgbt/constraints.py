@@ -359,8 +359,8 @@ class Constraints:
         -------
         ndarray of bool, shape (c,)
         """
-        out = (self.beta @ U.T < self.eta[:, None])    # one row per face: fast to combine
-        return np.logical_or.reduce(out, axis=0) if len(out) else np.zeros(len(U), bool)
+        # one row per face, fast to combine (no face: nothing is outside)
+        return np.logical_or.reduce(self.beta @ U.T < self.eta[:, None], axis=0)
 
     def __repr__(self):
         counts = {k: self.kinds.count(k) for k in KINDS if k in self.kinds}

@@ -241,9 +241,9 @@ class _LTIModel(BeliefModel):
         # the interval ends by the kernel's chain, a block at a time, to the first interval
         # whose update moves neither covariance by more than tol; then every grid at once
         chain, block, mean = self._chain(gain), 64, np.zeros(n)
-        S0, L0 = [], []
-        while sum(len(a) for a in S0) < max_intervals:
-            b = min(block, max_intervals - sum(len(a) for a in S0))
+        S0, L0, done_intervals = [], [], 0
+        while done_intervals < max_intervals:
+            b = min(block, max_intervals - done_intervals)
             _, Ss, Ls = chain(mean, S, L, np.zeros((b, m)), [R] * b)
             moved = np.maximum(np.abs(np.diff(Ss, axis=0)).max(axis=(1, 2)),
                                np.abs(np.diff(Ls, axis=0)).max(axis=(1, 2)))
@@ -251,6 +251,7 @@ class _LTIModel(BeliefModel):
             j = int(done[0]) + 1 if done.size else b
             S0.append(Ss[:j])
             L0.append(Ls[:j])
+            done_intervals += j
             S, L = Ss[j], Ls[j]
             if done.size:
                 break
@@ -450,8 +451,13 @@ class _LTIModel(BeliefModel):
             return -1                   # every h and ḣ + λh holds: one reduction
         return self._verdict()
 
+    #: The longest run whose measurements :meth:`_run_check` decides at once (a planner's
+    #: edge; a whole plan's follow decides them interval by interval, without the run's
+    #: maps, which grow with the square of its length).
+    RUN_MAPS = 32
+
     def _run_check(self, mean, controls, gain, each):
-        if self.sensing is None or not len(controls):
+        if self.sensing is None or not 0 < len(controls) <= self.RUN_MAPS:
             return super()._run_check(mean, controls, gain, each)
         # every interval's measurement at once, from the nominal ends of the whole run
         U = np.asarray(controls, dtype=float).reshape(len(controls), -1)
@@ -466,7 +472,7 @@ class _LTIModel(BeliefModel):
     def _run_maps(self, k):
         """``(E, M)`` with the nominal positions at the ends of ``k`` intervals from mean
         ``x`` under controls ``u_0 .. u_{k−1}`` equal to ``E x + M [u_0; …; u_{k−1}]``
-        (stacked, ``(k d, n)`` and ``(k d, k m)``), built once per ``k``."""
+        (stacked, ``(k d, n)`` and ``(k d, k m)``), built once per ``k ≤ RUN_MAPS``."""
         maps = self._maps.get(k)
         if maps is None:
             P, Q = self._end_Phi, self._end_Psi
@@ -488,11 +494,11 @@ class _LTIModel(BeliefModel):
     def _chain(self, gain):
         """The kernel's :meth:`~symgbt.kernels.IntervalKernel.chain` under gain ``gain``."""
         self.prepare()
-        if gain != self._gain_loaded:
-            self._kernel.load(self._gain_buffers[gain])
-            self._gain_loaded = gain
 
         def chain(mean, Sigma, Lambda, controls, noises):
+            if gain != self._gain_loaded:      # checks between calls may load another
+                self._kernel.load(self._gain_buffers[gain])
+                self._gain_loaded = gain
             self._sensor = None          # the chain sets the kernel's measurements
             return self._kernel.chain(mean, Sigma, Lambda, controls, noises)
         return chain
