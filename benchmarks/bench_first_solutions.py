@@ -1,0 +1,59 @@
+"""Time to a first solution of CT-RRBT and CT-SST on the GaussianBeliefTrees scenes, against
+the figures issue 26 names (CT-RRBT ≤ 0.45 s on gbt-block and ≤ 3 s on gbt-narrow, CT-SST ≤
+0.09 s on gbt-narrow).
+
+Seeds 0..runs-1, each search stopped at its first solution (``FirstSolution``) or at the
+time limit; the scenes' planner settings. To compare two revisions, run the script from
+each at the same time, one per core (``PYTHONPATH`` at a ``git worktree`` of the other).
+
+Prints a table and writes ``benchmarks/results/bench_first_solutions.json``.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_first_solutions.py [--runs 10] [--out F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+import symgbt as sg
+from symgbt.experiments import machine
+from symgbt.planners import FirstSolution, TimeLimit
+
+ROOT = Path(__file__).resolve().parent.parent
+CELLS = [("gbt-block", "rrbt", 20.0, 0.45), ("gbt-narrow", "rrbt", 40.0, 3.0),
+         ("gbt-narrow", "sst", 20.0, 0.09)]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" /
+                                         "bench_first_solutions.json"))
+    args = ap.parse_args(argv)
+    out = {"machine": machine(), "runs": args.runs, "rows": []}
+    print("| scene | planner | solved | first solution, median (s) | target (s) | seeds (s) |")
+    print("|---|---|---|---|---|---|")
+    for scene, planner, limit, target in CELLS:
+        p = sg.benchmarks.problem(scene)
+        settings = sg.benchmarks.planner_settings(scene)
+        times = []
+        for seed in range(args.runs):
+            r = sg.plan(p, planner=planner, seed=seed, stop=TimeLimit(limit) | FirstSolution(),
+                        **settings)
+            first = r.stats.get("time_to_first_solution")
+            times.append(float("inf") if first is None else first)
+        row = {"scene": scene, "planner": planner, "times": times, "target": target,
+               "solved": sum(t < float("inf") for t in times),
+               "median": statistics.median(times), "time_limit": limit}
+        out["rows"].append(row)
+        print(f"| {scene} | {planner} | {row['solved']}/{args.runs} | {row['median']:.3f} | "
+              f"{target} | {' '.join(f'{t:.2f}' for t in times)} |", flush=True)
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
