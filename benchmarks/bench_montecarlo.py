@@ -3,8 +3,10 @@
 For both systems of the suite: a 40-interval plan on env1 (hand-made, the figures do not
 depend on the path), 5,000 rollouts with M = 40 fine steps per interval (1,601 fine steps per
 rollout), in chunks of 2,000 rollouts; rollout fine-steps per second (median of repeats) and
-the peak memory the simulation allocates (tracemalloc). Beside them, the rate of numpy's
-standard normals and the ceiling it alone sets (``n`` draws per rollout fine step).
+the peak memory the simulation allocates (tracemalloc), for the compiled rollout loop
+(``backend="auto"``) and the numpy loop (``backend="numpy"``), their repeats interleaved.
+Beside them, the rate of numpy's standard normals and the ceiling it alone sets (``n``
+draws per rollout fine step).
 
 Prints a table and writes ``benchmarks/results/bench_montecarlo.json``.
 
@@ -41,31 +43,43 @@ def main(argv=None):
                                           "bench_montecarlo.json"))
     args = ap.parse_args(argv)
     rows = []
+    backends = ("auto", "numpy")
     for system in sg.benchmarks.SYSTEMS:
         p = sg.benchmarks.problem("env1", system=system)
         for mode in ("ct", "dt"):
             plan = sg.Plan.from_controls(p, plan_for(p), mode)
-            times = []
+            times = {b: [] for b in backends}
             for r in range(args.repeats):
-                t = time.perf_counter()
-                rep = evaluate(p, plan, n_rollouts=args.rollouts, seed=r,
-                               fine_steps=args.fine_steps)
-                times.append(time.perf_counter() - t)
+                for b in backends:                 # interleaved: the machine's drift shared
+                    t = time.perf_counter()
+                    rep = evaluate(p, plan, n_rollouts=args.rollouts, seed=r,
+                                   fine_steps=args.fine_steps, backend=b)
+                    times[b].append(time.perf_counter() - t)
             steps = args.rollouts * (len(rep.times) - 1)
-            tracemalloc.start()
-            evaluate(p, plan, n_rollouts=args.rollouts, seed=0, fine_steps=args.fine_steps)
-            peak = tracemalloc.get_traced_memory()[1]
-            tracemalloc.stop()
-            med = float(np.median(times))
-            rows.append({"system": system, "mode": mode, "rollouts": args.rollouts,
-                         "intervals": plan.n_intervals, "fine_steps": args.fine_steps,
-                         "seconds": med, "rollout_steps_per_second": steps / med,
-                         "peak_bytes": peak})
-    print(f"{'system':18s} {'mode':4s} {'rollouts':>8s} {'seconds':>8s} {'M steps/s':>10s} "
-          f"{'peak MB':>8s}")
+            for b in backends:
+                tracemalloc.start()
+                evaluate(p, plan, n_rollouts=args.rollouts, seed=0, fine_steps=args.fine_steps,
+                         backend=b)
+                peak = tracemalloc.get_traced_memory()[1]
+                tracemalloc.stop()
+                med = float(np.median(times[b]))
+                rows.append({"system": system, "mode": mode,
+                             "backend": "compiled" if b == "auto" else b,
+                             "rollouts": args.rollouts, "intervals": plan.n_intervals,
+                             "fine_steps": args.fine_steps, "seconds": med,
+                             "rollout_steps_per_second": steps / med, "peak_bytes": peak})
+    print(f"{'system':18s} {'mode':4s} {'backend':8s} {'rollouts':>8s} {'seconds':>8s} "
+          f"{'M steps/s':>10s} {'peak MB':>8s}")
     for r in rows:
-        print(f"{r['system']:18s} {r['mode']:4s} {r['rollouts']:8d} {r['seconds']:8.2f} "
-              f"{r['rollout_steps_per_second'] / 1e6:10.2f} {r['peak_bytes'] / 1e6:8.1f}")
+        print(f"{r['system']:18s} {r['mode']:4s} {r['backend']:8s} {r['rollouts']:8d} "
+              f"{r['seconds']:8.2f} {r['rollout_steps_per_second'] / 1e6:10.2f} "
+              f"{r['peak_bytes'] / 1e6:8.1f}")
+    rate = {(r["system"], r["mode"], r["backend"]): r["rollout_steps_per_second"] for r in rows}
+    for mode in ("ct", "dt"):
+        si, di = (rate[(s, mode, "compiled")] for s in sg.benchmarks.SYSTEMS)
+        print(f"{mode}: compiled / numpy {si / rate[(sg.benchmarks.SYSTEMS[0], mode, 'numpy')]:.2f}x"
+              f" (SI), {di / rate[(sg.benchmarks.SYSTEMS[1], mode, 'numpy')]:.2f}x (DI); "
+              f"SI / DI {si / di:.2f}")
     # the ceiling the random numbers alone set: n standard normals per rollout fine step
     # (the process noise; the measurement's p per interval aside), numpy's generator
     rng, buf = np.random.default_rng(0), np.empty((2000, 2 * 40))

@@ -225,7 +225,7 @@ class MonteCarloReport:
 
 
 def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size=2000,
-             n_samples=20, confidence=0.95, schedule="plan", progress=None):
+             n_samples=20, confidence=0.95, schedule="plan", progress=None, backend="auto"):
     """Simulate the true closed loop of ``plan`` and report what it measured.
 
     Parameters
@@ -257,6 +257,11 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
         schedule and Kalman gains), to show how far the nominal rule is from it.
     progress : callable, optional
         ``progress(done, n_rollouts)`` after each chunk.
+    backend : {"auto", "numpy"}
+        ``"auto"``: LTI plans with the plan's schedule run their fine steps in the compiled
+        rollout loop (:mod:`symgbt.kernels.rollout`) when a C compiler is found;
+        ``"numpy"``: the numpy loop everywhere (the reference: the same draws, the same
+        counts; the moments agree to rounding).
 
     Returns
     -------
@@ -273,6 +278,8 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     if schedule == "true" and problem.sensing is None:
         raise ArgumentError("schedule must be 'plan' for a problem without sensing regions "
                             "(every t_k is measured); got 'true'.", "schedule")
+    if backend not in ("auto", "numpy"):
+        raise ArgumentError(f"backend must be 'auto' or 'numpy'; got {backend!r}.", "backend")
     seed = as_seed("seed", seed)
     blocks = -(-n_rollouts // SEED_BLOCK)
     if isinstance(seed, np.random.Generator):
@@ -285,6 +292,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     if schedule == "true":
         model.require("true_schedule", "schedule", "schedule='true'")
     loop = model.closed_loop(plan, fine_steps, true_schedule=schedule == "true")
+    loop.backend = backend
     tally = _Tally(problem, loop, n_samples, model)
     done = 0
     for b0 in range(0, blocks, per_chunk):
@@ -349,6 +357,34 @@ class _BlockStreams:
             i += k
         return out
 
+    def interval_layout(self, steps, n, p):
+        """Where each row's normals lie in the buffer :meth:`interval_normals` fills: the
+        offsets of a row's first process normal, between its steps' normals and of its
+        measurement normals (int64 arrays, one entry per row)."""
+        zproc, zstride, zmeas = (np.empty(self.rows, dtype=np.int64) for _ in range(3))
+        start = row = 0
+        for k in self.sizes:
+            local = np.arange(k)
+            zproc[row:row + k] = start + local * n
+            zstride[row:row + k] = k * n
+            zmeas[row:row + k] = start + steps * k * n + local * p
+            start += k * (steps * n + p)
+            row += k
+        self._interval = np.empty(start)
+        return zproc, zstride, zmeas
+
+    def interval_normals(self):
+        """One interval's normals for every row, in the layout of :meth:`interval_layout`:
+        each block's stream draws its ``steps`` process normals then its measurement
+        normals in one call, the numbers of ``normal_steps(steps, n)`` then ``normal(p)``.
+        The buffer is overwritten by the next call."""
+        out, i = self._interval, 0
+        for rng, k in zip(self.streams, self.sizes):
+            size = out.size * k // self.rows
+            rng.standard_normal(out=out[i:i + size])
+            i += size
+        return out
+
 
 class _Tally:
     """What the Monte Carlo counts while a closed loop runs (the loop calls ``begin``,
@@ -403,20 +439,47 @@ class _Tally:
     def record_steps(self, i, X, ctrl_bad):
         """:meth:`record` of the fine steps ``i, i + 1, …`` at once: states ``X`` of shape
         ``(steps, rows, n)``, ``ctrl_bad`` ``(steps, rows)``."""
-        acc = self.acc
         steps, rows, n = X.shape
-        at = slice(i, i + steps)
         st = np.zeros((steps, rows), dtype=bool)
+        counts = {}
         for kind, hit in self.constraints.state_violations(X.reshape(-1, n)).items():
             hit = hit.reshape(steps, rows)
-            acc[kind][at] += np.count_nonzero(hit, axis=1)
+            counts[kind] = np.count_nonzero(hit, axis=1)
             st |= hit
+        r = self.position_rows(rows)
+        self.record_counted(i, counts, st, ctrl_bad, X[:, :r][:, :, self.position])
+
+    def position_rows(self, rows):
+        """How many of a chunk's first rows :meth:`record_counted` needs the positions of:
+        all with a task read at every step, else those kept for plotting."""
+        return rows if "task" in self.acc or self._window is None else self.keep
+
+    def record_counted(self, i, counts, st, ctrl_bad, positions):
+        """What :meth:`record_steps` records, from the violations already found (the
+        compiled rollout loop finds them itself).
+
+        Parameters
+        ----------
+        i : int
+            The first fine step.
+        counts : dict of str to ndarray of int, shape (steps,)
+            Rollouts violating each kind of state constraint at each step.
+        st, ctrl_bad : ndarray of bool, shape (steps, rows)
+            Whether each rollout violates some state constraint, its control ``U``.
+        positions : ndarray, shape (steps, r, d)
+            The positions of the first ``r = position_rows(rows)`` rollouts.
+        """
+        acc = self.acc
+        steps = st.shape[0]
+        at = slice(i, i + steps)
+        for kind, c in counts.items():
+            acc[kind][at] += c
         acc["state"][at] += np.count_nonzero(st, axis=1)
         acc["control"][at] += np.count_nonzero(ctrl_bad, axis=1)
         if "task" in acc:
             for j in range(steps):
-                fail = np.zeros(rows, dtype=bool)
-                p = X[j][:, self.position]
+                fail = np.zeros(st.shape[1], dtype=bool)
+                p = positions[j]
                 for region, inside in self.needed.get(i + j, ()):
                     within = np.all(p @ region.H.T <= region.g, axis=1)
                     fail |= ~within if inside else within
@@ -427,9 +490,20 @@ class _Tally:
         keep = self.keep
         if keep:
             acc["samples"][acc["kept"]:acc["kept"] + keep, at] = \
-                X[:, :keep][:, :, self.position].transpose(1, 0, 2)
-        if self._window is None:
-            self._trail.extend(X[:, :, self.position])
+                positions[:, :keep].transpose(1, 0, 2)
+        if self._window is None:           # (a copy: the compiled loop reuses its buffer)
+            self._trail.extend(np.array(positions))
+
+    def add_moments(self, S1, S2):
+        """:meth:`moments` of the next belief grid points from their sums: ``S1`` of shape
+        ``(g, 3, n)`` (the sums of x, e and d), ``S2`` ``(g, 3, n, n)`` (of their outer
+        products)."""
+        acc, g = self.acc, self.g
+        at = slice(g, g + S1.shape[0])
+        for j, key in enumerate("xed"):
+            acc["s" + key][at] += S1[:, j]
+            acc["s" + key + key][at] += S2[:, j]
+        self.g += S1.shape[0]
 
     def moments(self, x, e, d):
         """Add the state's, the estimation error's and the estimate's deviation's moments at

@@ -150,3 +150,56 @@ def test_dt_plans_violate_between_measurements_on_a_walled_environment():
         rep = evaluate(p, r.plan, n_rollouts=500, seed=seed)
         worst = max(worst, rep.max_violation_probability)
     assert worst > p.p_safe
+
+
+def _rollout_cases():
+    """Plans that take every branch of the compiled loop: missed measurements (the dark of
+    the detour), the held feedback with velocity bounds, two gains, a dense task."""
+    detour = sg.benchmarks.detour()
+    yield "dark", detour, sg.Plan.from_controls(detour, np.tile([4.0, 0.2], (40, 1)))
+    di = open_problem(sg.double_integrator())
+    u = np.array([[9.0, 1.0], [9.0, 4.0], [-9.5, 3.0], [-2.0, 2.0], [1.0, -9.9], [2.0, 0.0]])
+    yield "held", di, sg.Plan.from_controls(di, u, "dt")
+    two = sg.benchmarks.problem("env1").replace(gains=[0.3, 3.0])
+    yield "gains", two, sg.Plan.from_model(model(two, "ct"), np.tile([9.9, 2.9], (12, 1)),
+                                           gains=[0, 1] * 6)
+
+
+@pytest.mark.parametrize("case", ["dark", "held", "gains"])
+def test_the_compiled_rollout_loop_counts_what_the_numpy_loop_counts(case):
+    """The same draws give the same violations at every fine step and the same outcomes;
+    the kept samples and the moments equal to rounding (products and sums in another
+    order). 1003 rollouts: two seed blocks, the second not a whole group of lanes."""
+    p, plan = next((p, plan) for name, p, plan in _rollout_cases() if name == case)
+    loop = model(p, plan.mode).closed_loop(plan, plan.fine_steps(None))
+    assert loop._kernel() is not None                     # the machine has a compiler
+    a = evaluate(p, plan, n_rollouts=SEED_BLOCK + 3, seed=5, backend="numpy")
+    b = evaluate(p, plan, n_rollouts=SEED_BLOCK + 3, seed=5)
+    for name in ("_state_counts", "_control_counts"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_allclose(a.samples, b.samples, rtol=0, atol=1e-10)
+    for k in a.violation_by_kind:
+        np.testing.assert_array_equal(a.violation_by_kind[k], b.violation_by_kind[k])
+    for name in ("success_probability", "collision_free_probability", "goal_probability",
+                 "control_ok_probability"):
+        assert getattr(a, name) == getattr(b, name), name
+    assert a._state_counts.sum() > 0 and a._control_counts.sum() + a._state_counts.sum() > 0
+    for name in ("mean", "cov", "Sigma_hat", "Lambda_hat"):    # |x| ~ 50: sums ~1e-12
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9,
+                                   atol=1e-9, err_msg=name)
+
+
+def test_the_compiled_loop_serves_dense_tasks_with_every_position():
+    """A temporal task reads every rollout's position at every step: the compiled loop hands
+    them over, and the task's counts are the numpy loop's."""
+    base = sg.benchmarks.problem("env1")
+    regions = {"A": sg.Box([19.0, 9.2], [25.0, 9.5])}       # brushed by the mean
+    p = base.replace(task=sg.TemporalTask("F[0,6] A", regions))
+    plan = sg.Plan.from_controls(p, np.tile([4.0, 1.0], (12, 1)))
+    a = evaluate(p, plan, n_rollouts=600, seed=2, backend="numpy")
+    b = evaluate(p, plan, n_rollouts=600, seed=2)
+    for name in ("task_violation_probability", "instant_violation_probability",
+                 "_state_counts"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.task_satisfaction_probability == b.task_satisfaction_probability
+    assert 0 < a.task_satisfaction_probability < 1

@@ -5,6 +5,7 @@ to preallocated arrays, or run on CasADi's SX virtual machine without a compiler
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import logging
@@ -21,7 +22,8 @@ from .. import _cache
 from .._version import __version__
 from ..errors import ArgumentError, KernelCompileError
 
-__all__ = ["bind_buffers", "cache_dir", "compiled_function", "signature", "KERNEL_SOURCES"]
+__all__ = ["bind_buffers", "cache_dir", "compiled_function", "compiled_library",
+           "machine_isa", "signature", "KERNEL_SOURCES"]
 
 log = logging.getLogger("symgbt")
 
@@ -63,20 +65,65 @@ def _compile(functions, name, cc, out):
         for f in functions:
             cg.add(f)
         cg.generate(tmp + os.sep)
-        cmd = [cc, *_cflags(), "-fPIC", "-shared", str(Path(tmp) / f"{name}.c"), "-o",
-               str(out), "-lm"]
-        try:
-            res = subprocess.run(cmd, capture_output=True, text=True)
-        except OSError as exc:
-            raise KernelCompileError(f"the C compiler {cc!r} could not be run ({exc}); set CC "
-                                     "to a working compiler.") from None
-        if res.returncode != 0:
-            first = next((ln for ln in res.stderr.splitlines() if "error" in ln.lower()),
-                         res.stderr.strip().splitlines()[0] if res.stderr.strip() else "")
-            raise KernelCompileError(
-                f"compiling the interval kernel with {cc!r} failed (exit {res.returncode})"
-                + (f": {first.strip()}" if first else "") + "; set CC to a working compiler.",
-                details=f"{' '.join(cmd)}\n{res.stderr}")
+        _build(cc, Path(tmp) / f"{name}.c", out, what="the interval kernel")
+
+
+def _build(cc, source, out, extra=(), what="the interval kernel"):
+    """Compile the C file ``source`` (``what`` it is, for the error) with ``cc`` and the
+    flags ``extra`` after the configured ones into the shared library ``out``."""
+    cmd = [cc, *_cflags(), *extra, "-fPIC", "-shared", str(source), "-o", str(out), "-lm"]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise KernelCompileError(f"the C compiler {cc!r} could not be run ({exc}); set CC "
+                                 "to a working compiler.") from None
+    if res.returncode != 0:
+        first = next((ln for ln in res.stderr.splitlines() if "error" in ln.lower()),
+                     res.stderr.strip().splitlines()[0] if res.stderr.strip() else "")
+        raise KernelCompileError(
+            f"compiling {what} with {cc!r} failed (exit {res.returncode})"
+            + (f": {first.strip()}" if first else "") + "; set CC to a working compiler.",
+            details=f"{' '.join(cmd)}\n{res.stderr}")
+
+
+def compiled_library(name, source, extra=(), what="a compiled loop"):
+    """The C text ``source`` compiled into the cache as ``name`` and loaded with ctypes, or
+    None without a compiler or a writable cache (the caller runs its numpy path).
+
+    Parameters
+    ----------
+    name : str
+        The cache entry (a signature of the source and everything compiled in, the flags
+        ``extra`` too).
+    source : str
+        The C translation unit.
+    extra : sequence of str
+        Flags after the configured ones.
+    what : str
+        What the source is, for a compiler's error.
+
+    Returns
+    -------
+    ctypes.CDLL or None
+    """
+    so = _cache.lookup(name)
+    if so is None:
+        cc = _find_compiler()
+        if cc is None:
+            return None
+        with _cache.building(name):
+            so = _cache.lookup(name)
+            if so is None:
+                def write(out):
+                    with tempfile.TemporaryDirectory(prefix="symgbt-") as tmp:
+                        c = Path(tmp) / f"{name}.c"
+                        c.write_text(source)
+                        _build(cc, c, out, extra, what)
+                so = _cache.store(name, write)
+        if so is None:
+            return None
+        log.info("compiled %s", so)
+    return ctypes.CDLL(str(so))
 
 
 def bind_buffers(function, inputs, outputs):
@@ -160,6 +207,27 @@ def _compiled(name, fn, backend):
                       "directory to compile them.", RuntimeWarning, stacklevel=4)
         _WARNED_NO_CC = True
     return fn, "sx", None
+
+
+def machine_isa():
+    """What the machine's instruction set is, for libraries compiled for it
+    (``-march=native``): the processor's model and feature flags where the system says
+    them, else the platform's description.
+
+    Returns
+    -------
+    str
+    """
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        text = ""
+    lines = [ln for ln in text.splitlines()
+             if ln.split(":")[0].strip() in ("model name", "flags", "Features", "CPU part")]
+    import platform
+
+    ident = "\n".join(dict.fromkeys(lines)) or f"{platform.machine()} {platform.processor()}"
+    return hashlib.sha256(ident.encode()).hexdigest()[:16]
 
 
 def signature(spec):

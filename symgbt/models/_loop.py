@@ -85,6 +85,9 @@ class ClosedLoop:
     """
 
     schedule = "plan"
+    #: ``"auto"``: a compiled loop where the loop has one and a compiler exists; ``"numpy"``:
+    #: the numpy loop (the reference).
+    backend = "auto"
 
     def __init__(self, problem, plan, fine_steps):
         s = problem.system
@@ -135,6 +138,7 @@ class ContinuousFeedback(_Feedback):
     def __init__(self, system, gains, index, controls, step, fine_steps):
         super().__init__(system, gains, index, controls, step, fine_steps)
         self.closed_T = [expm((system.A - system.B @ K) * step).T.copy() for K in gains]
+        self.flows = np.stack(self.closed_T)          # the compiled loop's, one per gain
 
     def begin(self, k, d):
         """Start interval ``k`` with the deviations ``d`` at ``t_k`` (after its update)."""
@@ -165,7 +169,7 @@ class HeldFeedback(_Feedback):
         for j in range(fine_steps + 1):
             P, Q, _ = exact_flow(system.A, system.B, np.zeros((n, n)), j * step)
             D[:, j] = P - Q @ gains
-        self.held_T = np.swapaxes(D, 2, 3).copy()
+        self.held_T = self.flows = np.swapaxes(D, 2, 3).copy()
 
     def begin(self, k, d):
         """Start interval ``k`` with the deviations ``d`` at ``t_k`` (after its update)."""
@@ -241,6 +245,9 @@ class LTIClosedLoop(ClosedLoop):
             self.sensor_roots = [None if R is None else sqrt_psd(R).T.copy() for R in sensors]
 
     def run(self, noise, tally):
+        kernel = self._kernel()
+        if kernel is not None:
+            return self._run_compiled(kernel, noise, tally)
         s = self.system
         n, c = s.n_states, noise.rows
         cons, ctrl, xn = self.problem.constraints, self.controller, self.nominal
@@ -286,6 +293,55 @@ class LTIClosedLoop(ClosedLoop):
             for j in grid:                 # the belief grid's points (the last after the update)
                 last = j == fine - 1
                 tally.moments(X[j], e if last else E[j], d if last else D[j])
+        tally.finish(x)
+
+    def _kernel(self):
+        """The compiled rollout loop (:mod:`symgbt.kernels.rollout`) when it runs this loop:
+        with the plan's schedule, ``backend="auto"`` and a C compiler; else None."""
+        if self.backend != "auto" or self.sensing is not None:
+            return None
+        if not hasattr(self, "_rollout"):
+            from ..kernels.rollout import rollout_kernel
+
+            s = self.system
+            k = self._rollout = rollout_kernel(self.problem.constraints, s.n_states,
+                                               s.n_controls, s.C.shape[0])
+            if k is not None:
+                ctrl = self.controller
+                k.flows(self.Phi_T, self.noise_T, self._identity_flow, ctrl.held, ctrl.flows)
+        return self._rollout
+
+    def _run_compiled(self, kernel, noise, tally):
+        """:meth:`run` with each interval's fine steps in the compiled loop (the same draws,
+        the same counts; the moments to rounding)."""
+        s = self.system
+        n, c = s.n_states, noise.rows
+        cons, ctrl, xn, fine = self.problem.constraints, self.controller, self.nominal, \
+            self.fine_steps
+        b0 = self.problem.start
+        e = noise.normal(n) @ sqrt_psd(b0.Sigma)
+        d = noise.normal(n) @ sqrt_psd(b0.Lambda)
+        tally.begin(c)
+        x = xn[0] + d + e
+        tally.record(0, x, cons.control_violations(ctrl.control(0, d)))
+        tally.moments(x, e, d)
+        e, d, x = (np.ascontiguousarray(v, dtype=float) for v in (e, d, x))
+        offsets = noise.interval_layout(fine, n, self.C_T.shape[1])
+        grid = np.flatnonzero(np.arange(1, fine + 1) % self.stride == 0)
+        kernel.chunk(c, fine, e, d, x, offsets, grid, tally.position_rows(c))
+        gains, index, K = ctrl.gains_T, ctrl.index, self.n_intervals
+        for k in range(K):
+            g = index[k]
+            update = None if self.kalman_T[k] is None else \
+                (self.C_T, self.R_root_T[k], self.kalman_T[k])
+            nxt = (self.controls[k + 1], gains[index[k + 1]]) if k + 1 < K else None
+            kernel.interval(noise.interval_normals(), xn[k * fine + 1:(k + 1) * fine + 1], g,
+                            gains[g], self.controls[k], update, nxt)
+            flags = kernel.flags
+            tally.record_counted(k * fine + 1, dict(zip(kernel.state_kinds, kernel.counts)),
+                                 (flags & 1).astype(bool), (flags & 2).astype(bool),
+                                 kernel.positions)
+            tally.add_moments(kernel.S1, kernel.S2)
         tally.finish(x)
 
     def _own_update(self, P, x, e, z):
