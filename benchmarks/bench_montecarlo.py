@@ -4,7 +4,8 @@ For both systems of the suite: a 40-interval plan on env1 (hand-made, the figure
 depend on the path), 5,000 rollouts with M = 40 fine steps per interval (1,601 fine steps per
 rollout), in chunks of 2,000 rollouts; rollout fine-steps per second (median of repeats) and
 the peak memory the simulation allocates (tracemalloc), for the compiled rollout loop
-(``backend="auto"``) and the numpy loop (``backend="numpy"``), their repeats interleaved.
+(``backend="auto"``; one thread, and two simulating a chunk's two seed blocks at once) and
+the numpy loop (``backend="numpy"``), their repeats interleaved.
 Beside them, the rate of numpy's standard normals and the ceiling it alone sets (``n``
 draws per rollout fine step).
 
@@ -43,43 +44,45 @@ def main(argv=None):
                                           "bench_montecarlo.json"))
     args = ap.parse_args(argv)
     rows = []
-    backends = ("auto", "numpy")
+    variants = {"compiled": ("auto", 1), "threads2": ("auto", 2), "numpy": ("numpy", 1)}
     for system in sg.benchmarks.SYSTEMS:
         p = sg.benchmarks.problem("env1", system=system)
         for mode in ("ct", "dt"):
             plan = sg.Plan.from_controls(p, plan_for(p), mode)
-            times = {b: [] for b in backends}
+            times = {v: [] for v in variants}
             for r in range(args.repeats):
-                for b in backends:                 # interleaved: the machine's drift shared
+                for v, (backend, workers) in variants.items():   # interleaved repeats
                     t = time.perf_counter()
                     rep = evaluate(p, plan, n_rollouts=args.rollouts, seed=r,
-                                   fine_steps=args.fine_steps, backend=b)
-                    times[b].append(time.perf_counter() - t)
+                                   fine_steps=args.fine_steps, backend=backend,
+                                   workers=workers)
+                    times[v].append(time.perf_counter() - t)
             steps = args.rollouts * (len(rep.times) - 1)
-            for b in backends:
+            for v, (backend, workers) in variants.items():
                 tracemalloc.start()
                 evaluate(p, plan, n_rollouts=args.rollouts, seed=0, fine_steps=args.fine_steps,
-                         backend=b)
+                         backend=backend, workers=workers)
                 peak = tracemalloc.get_traced_memory()[1]
                 tracemalloc.stop()
-                med = float(np.median(times[b]))
-                rows.append({"system": system, "mode": mode,
-                             "backend": "compiled" if b == "auto" else b,
+                med = float(np.median(times[v]))
+                rows.append({"system": system, "mode": mode, "variant": v,
+                             "backend": backend, "workers": workers,
                              "rollouts": args.rollouts, "intervals": plan.n_intervals,
                              "fine_steps": args.fine_steps, "seconds": med,
                              "rollout_steps_per_second": steps / med, "peak_bytes": peak})
-    print(f"{'system':18s} {'mode':4s} {'backend':8s} {'rollouts':>8s} {'seconds':>8s} "
+    print(f"{'system':18s} {'mode':4s} {'variant':8s} {'rollouts':>8s} {'seconds':>8s} "
           f"{'M steps/s':>10s} {'peak MB':>8s}")
     for r in rows:
-        print(f"{r['system']:18s} {r['mode']:4s} {r['backend']:8s} {r['rollouts']:8d} "
+        print(f"{r['system']:18s} {r['mode']:4s} {r['variant']:8s} {r['rollouts']:8d} "
               f"{r['seconds']:8.2f} {r['rollout_steps_per_second'] / 1e6:10.2f} "
               f"{r['peak_bytes'] / 1e6:8.1f}")
-    rate = {(r["system"], r["mode"], r["backend"]): r["rollout_steps_per_second"] for r in rows}
+    rate = {(r["system"], r["mode"], r["variant"]): r["rollout_steps_per_second"] for r in rows}
+    si_name, di_name = sg.benchmarks.SYSTEMS
     for mode in ("ct", "dt"):
-        si, di = (rate[(s, mode, "compiled")] for s in sg.benchmarks.SYSTEMS)
-        print(f"{mode}: compiled / numpy {si / rate[(sg.benchmarks.SYSTEMS[0], mode, 'numpy')]:.2f}x"
-              f" (SI), {di / rate[(sg.benchmarks.SYSTEMS[1], mode, 'numpy')]:.2f}x (DI); "
-              f"SI / DI {si / di:.2f}")
+        for v in ("compiled", "threads2"):
+            si, di = rate[(si_name, mode, v)], rate[(di_name, mode, v)]
+            print(f"{mode} {v}: / numpy {si / rate[(si_name, mode, 'numpy')]:.2f}x (SI), "
+                  f"{di / rate[(di_name, mode, 'numpy')]:.2f}x (DI); SI / DI {si / di:.2f}")
     # the ceiling the random numbers alone set: n standard normals per rollout fine step
     # (the process noise; the measurement's p per interval aside), numpy's generator
     rng, buf = np.random.default_rng(0), np.empty((2000, 2 * 40))

@@ -225,7 +225,8 @@ class MonteCarloReport:
 
 
 def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size=2000,
-             n_samples=20, confidence=0.95, schedule="plan", progress=None, backend="auto"):
+             n_samples=20, confidence=0.95, schedule="plan", progress=None, backend="auto",
+             workers=1):
     """Simulate the true closed loop of ``plan`` and report what it measured.
 
     Parameters
@@ -262,6 +263,10 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
         rollout loop (:mod:`symgbt.kernels.rollout`) when a C compiler is found;
         ``"numpy"``: the numpy loop everywhere (the reference: the same draws, the same
         counts; the moments agree to rounding).
+    workers : int
+        Threads that simulate a chunk's seed blocks at once in the compiled loop (each block
+        draws from its own stream, so the counts are the same whatever the number; at most
+        the blocks of a chunk, ``chunk_size / SEED_BLOCK``). The numpy loop runs in one.
 
     Returns
     -------
@@ -270,6 +275,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     Plan.judged_on(plan, problem, "the rollouts are checked against this problem")
     n_rollouts = _positive_int("n_rollouts", n_rollouts)
     chunk_size = _positive_int("chunk_size", chunk_size)
+    workers = _positive_int("workers", workers)
     fine_steps = plan.fine_steps(fine_steps)
     as_count("n_samples", n_samples)
     _check_confidence_progress(confidence, progress)
@@ -292,7 +298,7 @@ def evaluate(problem, plan, n_rollouts=1000, seed=0, fine_steps=None, chunk_size
     if schedule == "true":
         model.require("true_schedule", "schedule", "schedule='true'")
     loop = model.closed_loop(plan, fine_steps, true_schedule=schedule == "true")
-    loop.backend = backend
+    loop.backend, loop.workers = backend, workers
     tally = _Tally(problem, loop, n_samples, model)
     done = 0
     for b0 in range(0, blocks, per_chunk):
@@ -356,6 +362,13 @@ class _BlockStreams:
             out[:, i:i + k] = rng.standard_normal((steps, k, cols))
             i += k
         return out
+
+    def split(self, parts):
+        """The chunk's seed blocks in at most ``parts`` runs of consecutive blocks with
+        about equal rows, each a :class:`_BlockStreams` of its own (the rows in order)."""
+        groups = [g for g in np.array_split(np.arange(len(self.sizes)), parts) if len(g)]
+        return [_BlockStreams([self.streams[i] for i in g], [self.sizes[i] for i in g])
+                for g in groups]
 
     def interval_layout(self, steps, n, p):
         """Where each row's normals lie in the buffer :meth:`interval_normals` fills: the

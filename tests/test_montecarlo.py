@@ -110,6 +110,10 @@ def test_input_errors():
         evaluate(p, plan, n_rollouts=0)
     with pytest.raises(TypeError, match="plan must be a Plan"):
         evaluate(p, "plan")
+    with pytest.raises(ValueError, match="workers must be a positive integer; got 0"):
+        evaluate(p, plan, workers=0)
+    with pytest.raises(ValueError, match="backend must be 'auto' or 'numpy'; got 'jit'"):
+        evaluate(p, plan, backend="jit")
     q = sg.benchmarks.problem("env1", system="double_integrator")
     with pytest.raises(ValueError, match="plan must be a plan for problem.system"):
         evaluate(q, plan)
@@ -175,8 +179,12 @@ def test_the_compiled_rollout_loop_counts_what_the_numpy_loop_counts(case):
     assert loop._kernel() is not None                     # the machine has a compiler
     a = evaluate(p, plan, n_rollouts=SEED_BLOCK + 3, seed=5, backend="numpy")
     b = evaluate(p, plan, n_rollouts=SEED_BLOCK + 3, seed=5)
+    c = evaluate(p, plan, n_rollouts=SEED_BLOCK + 3, seed=5, workers=2)   # a block each
     for name in ("_state_counts", "_control_counts"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        np.testing.assert_array_equal(getattr(a, name), getattr(c, name), err_msg=name)
+    np.testing.assert_array_equal(b.samples, c.samples)
+    np.testing.assert_allclose(b.cov, c.cov, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(a.samples, b.samples, rtol=0, atol=1e-10)
     for k in a.violation_by_kind:
         np.testing.assert_array_equal(a.violation_by_kind[k], b.violation_by_kind[k])

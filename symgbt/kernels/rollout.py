@@ -424,56 +424,66 @@ class RolloutKernel:
         a.identity, a.held = int(identity), int(held)
         self._flow_stride = self._mats[2][0].size * 8
 
-    def chunk(self, rows, fine, E, D, X, offsets, grid, prow):
-        """Start a chunk of rollouts and allocate its outputs (:attr:`counts`, :attr:`flags`,
-        :attr:`positions`, :attr:`S1`, :attr:`S2`, rewritten by every :meth:`interval`).
+    def chunk(self, fine, E, D, X, parts, grid, prow):
+        """Start a chunk of rollouts: its rows in parts that :meth:`interval` simulates at
+        once (one thread each), each part drawing its own normals.
 
         Parameters
         ----------
-        rows : int
-            Rollouts.
         fine : int
             Fine steps per interval ``M``.
         E, D, X : ndarray, shape (rows, n)
             Estimation errors, deviations and states, contiguous float64, updated in place.
-        offsets : tuple of ndarray of int64
-            Per row: its first process normal, the distance between its steps' normals,
-            its measurement normals (``_BlockStreams.interval_layout``).
+        parts : sequence of tuple
+            ``(start, stop, offsets, draw)``: the part's rows, per row its first process
+            normal, the distance between its steps' normals and its measurement normals
+            (``_BlockStreams.interval_layout``, from the part's first row), and ``draw()``
+            giving the part's normals of the next interval.
         grid : ndarray of int
             The interval's steps (0-based, ascending) at the belief grid.
         prow : int
             The first rows whose positions are written.
         """
-        a, n = self._args, self.n
-        k = len(self.state_kinds)
-        g = _c(grid, np.int64)
-        self.counts = np.zeros((k, fine), dtype=np.int64)
-        self.flags = np.zeros((fine, rows), dtype=np.uint8)
-        self.positions = np.zeros((fine, prow, len(self._keep["pos"])))
-        self.S1 = np.zeros((len(g), 3, n))
-        self.S2 = np.zeros((len(g), 3, n, n))
-        self._scratch = np.zeros(len(g) * 3 * (n + n * n) * LANES + LANES)   # + alignment
-        self._chunk = [E, D, X, *offsets, g]
         for arr in (E, D, X):
             if not (arr.flags.c_contiguous and arr.dtype == np.float64):
                 raise ValueError("the rollout states must be contiguous float64 arrays.")
-        a.rows, a.fine = rows, fine
-        a.E, a.Dv, a.X = E.ctypes.data, D.ctypes.data, X.ctypes.data
-        a.zproc, a.zstride, a.zmeas = (o.ctypes.data for o in offsets)
-        a.counts, a.flags = self.counts.ctypes.data, self.flags.ctypes.data
-        a.prow, a.positions = prow, self.positions.ctypes.data
-        a.n_grid, a.grid = len(g), g.ctypes.data
-        a.S1, a.S2 = self.S1.ctypes.data, self.S2.ctypes.data
-        base = self._scratch.ctypes.data
-        a.scratch = base + (-base) % (8 * LANES)      # the vectors' alignment
+        n, k, d = self.n, len(self.state_kinds), len(self._keep["pos"])
+        g = _c(grid, np.int64)
+        self._grid = g
+        self._parts = []
+        for start, stop, offsets, draw in parts:
+            rows = stop - start
+            a = _Args.from_buffer_copy(self._args)
+            pr = min(max(prow - start, 0), rows)
+            out = {"counts": np.zeros((k, fine), dtype=np.int64),
+                   "flags": np.zeros((fine, rows), dtype=np.uint8),
+                   "positions": np.zeros((fine, pr, d)),
+                   "S1": np.zeros((len(g), 3, n)), "S2": np.zeros((len(g), 3, n, n)),
+                   "scratch": np.zeros(len(g) * 3 * (n + n * n) * LANES + LANES)}
+            a.rows, a.fine, a.prow, a.n_grid, a.grid = rows, fine, pr, len(g), g.ctypes.data
+            e, dv, x = E[start:stop], D[start:stop], X[start:stop]
+            a.E, a.Dv, a.X = e.ctypes.data, dv.ctypes.data, x.ctypes.data
+            a.zproc, a.zstride, a.zmeas = (o.ctypes.data for o in offsets)
+            for name in ("counts", "flags", "positions", "S1", "S2"):
+                setattr(a, name, out[name].ctypes.data)
+            base = out["scratch"].ctypes.data
+            a.scratch = base + (-base) % (8 * LANES)      # the vectors' alignment
+            self._parts.append((a, draw, out, (e, dv, x, offsets)))
+        if len(self._parts) == 1:
+            out = self._parts[0][2]
+            self.counts, self.flags, self.positions = out["counts"], out["flags"], \
+                out["positions"]
+            self.S1, self.S2 = out["S1"], out["S2"]
 
-    def interval(self, Z, xn, gain_index, gain_T, u, update, nxt):
-        """Simulate one interval of the chunk in place.
+    def interval(self, xn, gain_index, gain_T, u, update, nxt, pool=None):
+        """Simulate one interval of the chunk in place; then :attr:`counts` ``(kinds,
+        fine)``, :attr:`flags` ``(fine, rows)`` (bit 0: a state constraint, bit 1: the
+        control), :attr:`positions` ``(fine, prow, d)``, :attr:`S1` ``(g, 3, n)`` and
+        :attr:`S2` ``(g, 3, n, n)`` (the sums of x, e, d and of their outer products at the
+        belief grid) say what it found.
 
         Parameters
         ----------
-        Z : ndarray of float64
-            The interval's standard normals (laid out as the chunk's offsets say).
         xn : ndarray, shape (fine, n)
             The nominal at the interval's fine steps 1 .. fine.
         gain_index : int
@@ -486,26 +496,43 @@ class RolloutKernel:
             ``(Cᵀ, R^{1/2}ᵀ, Lᵀ)`` when ``t_{k+1}`` is measured.
         nxt : tuple or None
             ``(ǔ_{k+1}, K_{k+1}ᵀ)``: the control after the update is checked at the last step.
+        pool : concurrent.futures.Executor, optional
+            Runs the parts at once (the compiled loop and numpy's draws release the GIL).
         """
-        a = self._args
-        hold = [_c(Z), _c(xn), _c(gain_T), _c(u)]
-        a.Z, a.xn, a.gainT, a.uk = (h.ctypes.data for h in hold)
-        a.flowT = self._mats[2].ctypes.data + int(gain_index) * self._flow_stride
-        if update is None:
-            a.measured = 0
-        else:
+        hold = [_c(xn), _c(gain_T), _c(u)]
+        if update is not None:
             hold += [_c(v) for v in update]
-            a.measured = 1
-            a.CT, a.RrootT, a.LT = (h.ctypes.data for h in hold[4:7])
-        if nxt is None:
-            a.next = 0
+        if nxt is not None:
+            hold += [_c(v) for v in nxt]
+        flow = self._mats[2].ctypes.data + int(gain_index) * self._flow_stride
+        for a, *_ in self._parts:
+            a.xn, a.gainT, a.uk = (h.ctypes.data for h in hold[:3])
+            a.flowT = flow
+            a.measured = int(update is not None)
+            if update is not None:
+                a.CT, a.RrootT, a.LT = (h.ctypes.data for h in hold[3:6])
+            a.next = int(nxt is not None)
+            if nxt is not None:
+                a.unext, a.gainTnext = (h.ctypes.data for h in hold[-2:])
+        if pool is None or len(self._parts) == 1:
+            for part in self._parts:
+                self._run(part)
         else:
-            more = [_c(v) for v in nxt]
-            hold += more
-            a.next = 1
-            a.unext, a.gainTnext = more[0].ctypes.data, more[1].ctypes.data
-        self._fn(ctypes.byref(a))
+            list(pool.map(self._run, self._parts))
         del hold
+        if len(self._parts) > 1:              # the parts' findings, in the rows' order
+            outs = [part[2] for part in self._parts]
+            self.counts = sum(o["counts"] for o in outs)
+            self.flags = np.concatenate([o["flags"] for o in outs], axis=1)
+            self.positions = np.concatenate([o["positions"] for o in outs], axis=1)
+            self.S1 = sum(o["S1"] for o in outs)
+            self.S2 = sum(o["S2"] for o in outs)
+
+    def _run(self, part):
+        a, draw, _, _ = part
+        Z = draw()
+        a.Z = Z.ctypes.data
+        self._fn(ctypes.byref(a))
 
 
 def rollout_kernel(constraints, n, m, p):

@@ -17,6 +17,8 @@ update, so that the simulation checks the model rather than repeating it.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from scipy.linalg import expm
 
@@ -63,7 +65,9 @@ class ClosedLoop:
     the estimation error, the estimate's deviation from the nominal) and
     ``tally.finish(x)`` with the final states. ``noise.normal(cols)`` gives standard
     normals, ``(rows, cols)``; ``noise.normal_steps(steps, cols)`` those of ``steps``
-    such calls at once, ``(steps, rows, cols)``.
+    such calls at once, ``(steps, rows, cols)``; a compiled loop splits the rows into runs of
+    seed blocks (``noise.split(parts)``) and has each draw an interval's normals at once
+    (``interval_layout``, ``interval_normals``).
 
     {loop}
 
@@ -88,6 +92,8 @@ class ClosedLoop:
     #: ``"auto"``: a compiled loop where the loop has one and a compiler exists; ``"numpy"``:
     #: the numpy loop (the reference).
     backend = "auto"
+    #: Threads a compiled loop may simulate a chunk's seed blocks in.
+    workers = 1
 
     def __init__(self, problem, plan, fine_steps):
         s = problem.system
@@ -326,22 +332,32 @@ class LTIClosedLoop(ClosedLoop):
         tally.record(0, x, cons.control_violations(ctrl.control(0, d)))
         tally.moments(x, e, d)
         e, d, x = (np.ascontiguousarray(v, dtype=float) for v in (e, d, x))
-        offsets = noise.interval_layout(fine, n, self.C_T.shape[1])
+        parts, start = [], 0
+        for group in noise.split(self.workers):   # whole seed blocks: each its own stream
+            offsets = group.interval_layout(fine, n, self.C_T.shape[1])
+            parts.append((start, start + group.rows, offsets, group.interval_normals))
+            start += group.rows
         grid = np.flatnonzero(np.arange(1, fine + 1) % self.stride == 0)
-        kernel.chunk(c, fine, e, d, x, offsets, grid, tally.position_rows(c))
+        kernel.chunk(fine, e, d, x, parts, grid, tally.position_rows(c))
         gains, index, K = ctrl.gains_T, ctrl.index, self.n_intervals
-        for k in range(K):
-            g = index[k]
-            update = None if self.kalman_T[k] is None else \
-                (self.C_T, self.R_root_T[k], self.kalman_T[k])
-            nxt = (self.controls[k + 1], gains[index[k + 1]]) if k + 1 < K else None
-            kernel.interval(noise.interval_normals(), xn[k * fine + 1:(k + 1) * fine + 1], g,
-                            gains[g], self.controls[k], update, nxt)
-            flags = kernel.flags
-            tally.record_counted(k * fine + 1, dict(zip(kernel.state_kinds, kernel.counts)),
-                                 (flags & 1).astype(bool), (flags & 2).astype(bool),
-                                 kernel.positions)
-            tally.add_moments(kernel.S1, kernel.S2)
+        pool = ThreadPoolExecutor(len(parts)) if len(parts) > 1 else None
+        try:
+            for k in range(K):
+                g = index[k]
+                update = None if self.kalman_T[k] is None else \
+                    (self.C_T, self.R_root_T[k], self.kalman_T[k])
+                nxt = (self.controls[k + 1], gains[index[k + 1]]) if k + 1 < K else None
+                kernel.interval(xn[k * fine + 1:(k + 1) * fine + 1], g, gains[g],
+                                self.controls[k], update, nxt, pool)
+                flags = kernel.flags
+                tally.record_counted(k * fine + 1,
+                                     dict(zip(kernel.state_kinds, kernel.counts)),
+                                     (flags & 1).astype(bool), (flags & 2).astype(bool),
+                                     kernel.positions)
+                tally.add_moments(kernel.S1, kernel.S2)
+        finally:
+            if pool is not None:
+                pool.shutdown()
         tally.finish(x)
 
     def _own_update(self, P, x, e, z):
