@@ -29,9 +29,10 @@ log = logging.getLogger("symgbt")
 
 # The generated expressions are written by these modules: their text is part of every
 # compiled function's signature, so that no library built from other code is ever loaded.
+# (The rollout loop is C text of its own, its signature that text.)
 _HERE = Path(__file__).parent
 KERNEL_SOURCES = hashlib.sha256(b"".join(
-    p.read_bytes() for p in [*sorted(_HERE.glob("*.py")),
+    p.read_bytes() for p in [*sorted(q for q in _HERE.glob("*.py") if q.name != "rollout.py"),
                              *sorted((_HERE.parent / "dynamics").glob("*.py")),
                              _HERE.parent / "barriers.py", _HERE.parent / "constraints.py"]
 )).hexdigest()[:16]
