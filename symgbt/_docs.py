@@ -248,8 +248,8 @@ ndarray of bool""",
     "orders": _PARAMETERS + """\
 covs : ndarray, shape (r, d, d)
     Covariances.
-cov : ndarray, shape (d, d)
-    The covariance they are compared with.
+cov : ndarray, shape (d, d) or (r, d, d)
+    The covariance they are compared with (or one for each).
 tol : float
     Relative tolerance (of ``max(1, largest entry)``).
 

@@ -86,11 +86,13 @@ def loewner_orders(covs, cov, tol):
     {orders}
     """
     D = covs - cov
-    big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)), max(1.0, float(np.abs(cov).max())))
+    big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)),
+                           np.maximum(1.0, np.abs(cov).max(axis=(-2, -1))))
     # |eigenvalues| <= d max|D_ij|: equal within the tolerance without an eigen-solve (the
     # common case: beliefs at one place that share their covariance)
-    over = cov.shape[0] * np.abs(D).max(axis=(1, 2)) <= big
-    if cov.shape[0] <= 2:           # the closed form for every one: cheaper than choosing
+    d = cov.shape[-1]
+    over = d * np.abs(D).max(axis=(1, 2)) <= big
+    if d <= 2:           # the closed form for every one: cheaper than choosing
         lo, hi = _extreme_eigenvalues(D)
         return over | (lo >= -big), over | (hi <= big)
     under = over.copy()

@@ -241,7 +241,8 @@ class RRBT(TreePlanner):
         src, dst, controls, g = graph.edges[e]
         best = search.state.best_cost
         known = graph.edge_cost[e]          # the nominal's cost, once an edge was traversed
-        if self.bound and tree.cost[n] + max(known, self._lower_bound(
+        bound = self.bound and best < np.inf     # (nothing to prune before a solution)
+        if bound and tree.cost[n] + max(known, self._lower_bound(
                 search, graph.means[src])) >= best:
             search.counts["bounded"] += 1
             return
@@ -261,7 +262,7 @@ class RRBT(TreePlanner):
                 ec += self._interval_cost(search, b[0], u)
             graph.edge_cost[e] = known = ec
         cost = tree.cost[n] + known
-        if self.bound and cost + self._lower_bound(search, graph.means[dst]) >= best:
+        if bound and cost + self._lower_bound(search, graph.means[dst]) >= best:
             search.counts["bounded"] += 1
             return
         _, S, L = run.end
@@ -282,13 +283,15 @@ class RRBT(TreePlanner):
         if here.size:
             tol = self.dominance_tol
             same = search.task.comparable(tree.progress[here], progress)
-            overS, underS = order(tree.Sigma[here], S, tol)
-            overL, underL = order(tree.Lambda[here], L, tol)
+            k, d = here.size, S.shape[0]        # Σ's and Λ's orders in one call
+            over, under = order(np.concatenate([tree.Sigma[here], tree.Lambda[here]]),
+                                np.concatenate([np.broadcast_to(S, (k, d, d)),
+                                                np.broadcast_to(L, (k, d, d))]), tol)
             c = tree.cost[here]
-            if np.any((c <= cost) & underS & underL & same):
+            if np.any((c <= cost) & under[:k] & under[k:] & same):
                 search.counts["discarded"] += 1
                 return None
-            beaten = here[(cost <= c) & overS & overL & same]
+            beaten = here[(cost <= c) & over[:k] & over[k:] & same]
         reached = search.task.accepting(progress)
         j = tree.add(parent, graph.means[dst], S, L, cost, controls, g, progress)
         graph.attach(j, dst)
