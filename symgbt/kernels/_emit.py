@@ -318,8 +318,11 @@ def _build_interval(dyn, cons, layout, risk, check, name, N):
         names = ["lower"] + (["cap", "risk"] if risk == "tight" else [])
     else:
         names = ["h", "cond"] + (["cap", "risk"] if risk == "tight" else [])
-    return ca.Function(name, args, [*grid, *end], layout.names,
-                       names + ["x", "Sigma", "Lambda"])
+    # the smallest barrier value of the interval: a verdict without a reduction in numpy
+    barrier = grid[:1] if check == "certified" else grid[:2]
+    lowest = ca.mmin(ca.vertcat(*[ca.vec(v) for v in barrier]))
+    return ca.Function(name, args, [*grid, *end, lowest], layout.names,
+                       names + ["x", "Sigma", "Lambda", "lowest"])
 
 
 def _certified_grid(dyn, cons, layout, risk, name, N, a):
