@@ -156,11 +156,12 @@ class Sensing:
             return -1
         P = np.atleast_2d(position)
         out = np.full(P.shape[0], -1, dtype=np.int64)
-        free = np.ones(P.shape[0], dtype=bool)
-        for i, (H, g) in enumerate(zip(self._H, self._g)):
-            hit = free & (P @ H.T <= g).all(axis=1)
-            out[hit] = i
-            free &= ~hit
+        if not self._slices:
+            return out
+        ok = P @ self._H_all.T <= self._g_all           # every face at once
+        for i in range(len(self._slices) - 1, -1, -1):  # the first region holding it wins
+            a, b = self._slices[i]
+            out[np.logical_and.reduce(ok[:, a:b], axis=1)] = i
         return out
 
     def noise(self, index):

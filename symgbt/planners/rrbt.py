@@ -284,9 +284,9 @@ class RRBT(TreePlanner):
             tol = self.dominance_tol
             same = search.task.comparable(tree.progress[here], progress)
             k, d = here.size, S.shape[0]        # Σ's and Λ's orders in one call
-            over, under = order(np.concatenate([tree.Sigma[here], tree.Lambda[here]]),
-                                np.concatenate([np.broadcast_to(S, (k, d, d)),
-                                                np.broadcast_to(L, (k, d, d))]), tol)
+            covs, ref = np.empty((2 * k, d, d)), np.empty((2 * k, d, d))
+            covs[:k], covs[k:], ref[:k], ref[k:] = tree.Sigma[here], tree.Lambda[here], S, L
+            over, under = order(covs, ref, tol)
             c = tree.cost[here]
             if np.any((c <= cost) & under[:k] & under[k:] & same):
                 search.counts["discarded"] += 1
