@@ -29,6 +29,31 @@ def exact_flow(A, B, D, tau):
     return Phi, Psi, symmetrize(W)
 
 
+def flow_powers(F, H, k):
+    """The powers of a discretised flow and its stacked input maps: ``F^j`` for
+    ``j = 0 .. k`` and ``M_j = [F^{j−1}H, …, FH, H]`` for ``j = 1 .. k`` (None for ``j = 0``),
+    so that ``j`` intervals of one control each take ``x`` to ``F^j x + M_j [u_0; …; u_{j−1}]``.
+
+    Parameters
+    ----------
+    F : ndarray, shape (n, n)
+        The state's flow over one interval.
+    H : ndarray, shape (n, m)
+        The control's.
+    k : int
+        The most intervals.
+
+    Returns
+    -------
+    powers, maps : list of ndarray
+    """
+    powers = [np.eye(F.shape[0])]
+    for _ in range(k):
+        powers.append(F @ powers[-1])
+    FH = [P @ H for P in powers[:k]]                  # F^i H, i = 0 .. k − 1
+    return powers, [None] + [np.hstack(FH[j - 1::-1]) for j in range(1, k + 1)]
+
+
 def symmetrize(M):
     """Return the symmetric part of ``M`` (last two axes)."""
     M = np.asarray(M)

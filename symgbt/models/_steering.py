@@ -7,6 +7,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from .._docs import shared
+from .._linalg import flow_powers
 from .._memo import ContentMemo
 from ..barriers import risk_quantile
 from ..errors import InfeasibleControlError
@@ -26,16 +27,12 @@ def _powers(F, H, idx, max_steps):
     state after ``k`` intervals of one control each is ``F^k x + M_k [u_0; …; u_{k−1}]``,
     ``M_k = [F^{k−1} H, …, F H, H]``) with theirs."""
     n, m = H.shape
-    PhiK, PsiK = [np.eye(n)], [np.zeros((n, m))]
+    PhiK, Mk = flow_powers(F, H, max_steps)
+    PsiK = [np.zeros((n, m))]
     for _ in range(max_steps):
-        PhiK.append(F @ PhiK[-1])
         PsiK.append(F @ PsiK[-1] + H)
     PsiKs = [P[idx] for P in PsiK]
-    Mk, Mk_pinv = [None], [None]
-    for k in range(1, max_steps + 1):
-        M = np.hstack([PhiK[k - 1 - i] @ H for i in range(k)])
-        Mk.append(M)
-        Mk_pinv.append(np.linalg.pinv(M))
+    Mk_pinv = [None] + [np.linalg.pinv(M) for M in Mk[1:]]
     return ([P[idx] for P in PhiK], [np.ascontiguousarray(P.T) for P in PsiKs],
             [np.linalg.pinv(P) if k else None for k, P in enumerate(PsiKs)], PhiK, Mk, Mk_pinv)
 

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .._docs import shared
+from .._linalg import flow_powers
 from .._memo import ContentMemo, frozen
 from ..barriers import quantile_risk
 from ..belief import BeliefTrajectory, IntervalGrid
@@ -475,19 +476,13 @@ class _LTIModel(BeliefModel):
         (stacked, ``(k d, n)`` and ``(k d, k m)``), built once per ``k ≤ RUN_MAPS``."""
         maps = self._maps.get(k)
         if maps is None:
-            P, Q = self._end_Phi, self._end_Psi
-            n, m, pos = P.shape[0], Q.shape[1], self._pos
+            powers, stacked = flow_powers(self._end_Phi, self._end_Psi, k)
+            pos, m = self._pos, self._end_Psi.shape[1]
             d = len(pos)
-            E, M = np.zeros((k * d, n)), np.zeros((k * d, k * m))
-            F = np.eye(n)
-            powers = []                                  # Φ^j Ψ, j = 0 .. k − 1
-            for i in range(k):
-                powers.append(F @ Q)
-                F = P @ F
-                E[i * d:(i + 1) * d] = F[pos]
-            for i in range(k):
-                for j in range(i + 1):
-                    M[i * d:(i + 1) * d, j * m:(j + 1) * m] = powers[i - j][pos]
+            E, M = np.zeros((k * d, self._end_Phi.shape[0])), np.zeros((k * d, k * m))
+            for i in range(k):                        # the ends of intervals 1 .. k
+                E[i * d:(i + 1) * d] = powers[i + 1][pos]
+                M[i * d:(i + 1) * d, :(i + 1) * m] = stacked[i + 1][pos]
             maps = self._maps[k] = (E, M)
         return maps
 
