@@ -19,7 +19,6 @@ from symgbt.errors import (
     ControllabilityError,
     DimensionError,
 )
-from symgbt.models._linearised import steering_box
 from symgbt.models._order import BeliefMetric
 from symgbt.montecarlo import clopper_pearson_upper
 
@@ -678,13 +677,13 @@ def test_the_heading_metric_adds_the_turn_toward_the_sample():
 def test_the_turning_radius_of_the_metric_is_the_steering_box_s():
     p = sg.benchmarks.problem("env4", system="unicycle")
     m = sg.models.model(p)
-    lo, hi = steering_box(m)
+    lo, hi = m.steering_box
     assert 0 < hi[1] < 1.5 and hi[0] <= 5.0                       # U tightened by the spread
     i, rho = m.metric(p.sample_indices, np.zeros((2, 2))).heading
     assert i == 2
     np.testing.assert_allclose(rho, hi[0] / max(abs(lo[1]), abs(hi[1])))   # v / ω at full speed
     car = sg.models.model(sg.benchmarks.problem("env4", system="kinematic_car"))
-    lo, hi = steering_box(car)
+    lo, hi = car.steering_box
     phi = max(abs(lo[1]), abs(hi[1]))
     np.testing.assert_allclose(car.metric(p.sample_indices, np.zeros((2, 2))).heading[1],
                                2.0 / np.tan(phi))                  # L / tan φ: the car's radius

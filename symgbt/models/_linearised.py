@@ -36,15 +36,12 @@ def steering_box(model):
     """The box the steering draws its controls in: ``U``'s bounding box, for a box ``U``
     tightened on each face by ``c(δ)`` times the feedback's control spread along it
     (:func:`_control_spread_along` over 20 intervals; a face whose tightening would close
-    the box keeps its bound). Computed once per model.
+    the box keeps its bound). The model keeps it (its ``steering_box``).
 
     Returns
     -------
     lo, hi : ndarray, shape (m,)
     """
-    box = getattr(model, "_steering_box", None)
-    if box is not None:
-        return box
     p = model.problem
     U = p.control_bounds
     lo, hi = U.bounding_box()
@@ -54,7 +51,6 @@ def steering_box(model):
         tlo, thi = U.lo + c[d:], U.hi - c[:d]
         ok = tlo < thi
         lo, hi = np.where(ok, tlo, lo), np.where(ok, thi, hi)
-    model._steering_box = (lo, hi)
     return lo, hi
 
 
@@ -193,7 +189,7 @@ class LinearisedSteering:
         self.idx = list(p.sample_indices)
         self.U = p.control_bounds
         self._box = isinstance(self.U, Box)
-        self.lo, self.hi = steering_box(model)
+        self.lo, self.hi = model.steering_box
         self._H, self._g = self.U.unit_faces
         self.m = s.n_controls
         self.d = len(self.idx)

@@ -35,6 +35,8 @@ step, and keeps only what the model's own check accepts. Not offered: the certif
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .._docs import shared
@@ -62,8 +64,8 @@ from ._linearised import (
     LinearisedSteering,
     NewtonGain,
     length_function,
-    steering_box,
 )
+from ._linearised import steering_box as _steering_box
 from ._loop_nonlinear import NonlinearClosedLoop
 from ._online import ExtendedFilter, NonlinearPlant
 from ._order import BeliefMetric
@@ -305,6 +307,13 @@ class _LinearisedModel(BeliefModel):
     def steering(self, max_steps):
         return LinearisedSteering(self, max_steps)
 
+    @functools.cached_property
+    def steering_box(self):
+        """The box the steering draws its controls in, ``(lo, hi)``: ``U``'s bounding box
+        tightened by the feedback's control spread (:func:`symgbt.models._linearised.
+        steering_box`), computed once."""
+        return _steering_box(self)
+
     def metric(self, key_index, sample_cov):
         """Wasserstein-2 on the sampled coordinates, and for a robot with a heading (its
         first angle, turning in the plane of the first two sampled coordinates) the turn
@@ -313,7 +322,7 @@ class _LinearisedModel(BeliefModel):
         own motion has it.
 
         The turning radius ``ρ`` is the largest planar speed over the corners of the
-        steering's box (:func:`steering_box`: the controls the search proposes) over the
+        steering's box (:attr:`steering_box`: the controls the search proposes) over the
         largest heading rate there (``f`` at heading 0), so ``ρ |φ|`` is the length the
         robot drives at full speed while it turns by ``φ``.
         """
@@ -321,7 +330,7 @@ class _LinearisedModel(BeliefModel):
         if not s.angles or len(key_index) < 2:
             return BeliefMetric(key_index, sample_cov)
         i, (a, b) = s.angles[0], key_index[:2]
-        lo, hi = steering_box(self)
+        lo, hi = self.steering_box
         corners = np.array(np.meshgrid(*zip(lo, hi))).reshape(len(lo), -1).T
         x = np.zeros(s.n_states)
         rates = np.array([np.asarray(s.f(x, u), dtype=float).ravel() for u in corners])
