@@ -110,6 +110,8 @@ class _LTIModel(BeliefModel):
         self._cert = None
         self._end = None
         self._maps = {}                 # the nominal's end positions over runs (_run_maps)
+        self._run_sensors = ContentMemo(4096)   # a run's sensors by its nominal (RRBT's
+        # propagations follow the same edges from many beliefs)
         # The nominal path of one interval: straight under a constant control when A = 0,
         # else the positions on the dense grid, P = T [x; u].
         s, pos = self.system, list(self.system.position)
@@ -462,9 +464,13 @@ class _LTIModel(BeliefModel):
             return super()._run_check(mean, controls, gain, each)
         # every interval's measurement at once, from the nominal ends of the whole run
         U = np.asarray(controls, dtype=float).reshape(len(controls), -1)
-        E, M = self._run_maps(len(U))
-        ends = (E @ mean + M @ U.ravel()).reshape(len(U), -1)
-        sensors = np.atleast_1d(self.sensing.sensor(ends)).tolist()
+        key = np.asarray(mean, dtype=float).tobytes() + U.tobytes()
+        sensors = self._run_sensors.get(key)
+        if sensors is None:             # decided by the nominal alone: the same every time
+            E, M = self._run_maps(len(U))
+            ends = (E @ mean + M @ U.ravel()).reshape(len(U), -1)
+            sensors = self._run_sensors.put(
+                key, np.atleast_1d(self.sensing.sensor(ends)).tolist())
         check = self._check
         if each:
             return lambda i, x, S, L: check(x, S, L, U[i], int(gain[i]), sensors[i])
