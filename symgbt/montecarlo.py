@@ -459,17 +459,28 @@ class _Tally:
             hit = hit.reshape(steps, rows)
             counts[kind] = np.count_nonzero(hit, axis=1)
             st |= hit
+        ctrl_bad = np.broadcast_to(ctrl_bad, st.shape)
+        bad = st.any(axis=0).view(np.uint8) | (ctrl_bad.any(axis=0).view(np.uint8) << 1)
         r = self.position_rows(rows)
-        self.record_counted(i, counts, st, ctrl_bad, X[:, :r][:, :, self.position])
+        self.record_counted(i, counts, np.count_nonzero(st, axis=1),
+                            np.count_nonzero(ctrl_bad, axis=1), bad,
+                            X[:, :r][:, :, self.position],
+                            (st, ctrl_bad) if self.needs_flags else None)
 
     def position_rows(self, rows):
         """How many of a chunk's first rows :meth:`record_counted` needs the positions of:
         all with a task read at every step, else those kept for plotting."""
         return rows if "task" in self.acc or self._window is None else self.keep
 
-    def record_counted(self, i, counts, st, ctrl_bad, positions):
-        """What :meth:`record_steps` records, from the violations already found (the
-        compiled rollout loop finds them itself).
+    @property
+    def needs_flags(self):
+        """Whether :meth:`record_counted` needs every rollout's violations at every step (a
+        task with constraints of its own counts them with its own)."""
+        return "task" in self.acc
+
+    def record_counted(self, i, counts, state, control, bad, positions, flags=None):
+        """What :meth:`record_steps` records, from the violations already counted (the
+        compiled rollout loop counts them itself).
 
         Parameters
         ----------
@@ -477,19 +488,26 @@ class _Tally:
             The first fine step.
         counts : dict of str to ndarray of int, shape (steps,)
             Rollouts violating each kind of state constraint at each step.
-        st, ctrl_bad : ndarray of bool, shape (steps, rows)
-            Whether each rollout violates some state constraint, its control ``U``.
+        state, control : ndarray of int, shape (steps,)
+            Rollouts violating some state constraint, their control set, at each step.
+        bad : ndarray of uint8, shape (rows,)
+            Each rollout's violations over these steps (bit 0: a state constraint, bit 1:
+            the control).
         positions : ndarray, shape (steps, r, d)
             The positions of the first ``r = position_rows(rows)`` rollouts.
+        flags : tuple of ndarray of bool, shape (steps, rows), optional
+            ``(state, control)`` violations of every rollout at every step, when
+            :attr:`needs_flags`.
         """
         acc = self.acc
-        steps = st.shape[0]
+        steps = len(state)
         at = slice(i, i + steps)
         for kind, c in counts.items():
             acc[kind][at] += c
-        acc["state"][at] += np.count_nonzero(st, axis=1)
-        acc["control"][at] += np.count_nonzero(ctrl_bad, axis=1)
+        acc["state"][at] += state
+        acc["control"][at] += control
         if "task" in acc:
+            st, ctrl_bad = flags
             for j in range(steps):
                 fail = np.zeros(st.shape[1], dtype=bool)
                 p = positions[j]
@@ -498,8 +516,8 @@ class _Tally:
                     fail |= ~within if inside else within
                 acc["task"][i + j] += np.count_nonzero(fail)
                 acc["with_task"][i + j] += np.count_nonzero(fail | st[j] | ctrl_bad[j])
-        np.logical_or(self.bad_state, st.any(axis=0), out=self.bad_state)
-        np.logical_or(self.bad_ctrl, ctrl_bad.any(axis=0), out=self.bad_ctrl)
+        self.bad_state |= (bad & 1).view(bool)
+        self.bad_ctrl |= (bad >> 1).view(bool)
         keep = self.keep
         if keep:
             acc["samples"][acc["kept"]:acc["kept"] + keep, at] = \

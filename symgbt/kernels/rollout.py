@@ -68,7 +68,7 @@ typedef struct {
     int64_t n_keep; const double *KA, *Kg; const int64_t *kkind;
     int64_t n_cf; const double *CB, *Ce;
     int64_t obst_kind, n_kinds;
-    int64_t *counts; uint8_t *flags;
+    int64_t *counts; uint8_t *flags, *bad;
     int64_t prow; double *positions;
     int64_t n_grid; const int64_t *grid; double *S1, *S2;
     void *scratch;
@@ -117,7 +117,7 @@ void lanes(const rollout_t *restrict r, const int64_t *rw, int valid, const int 
         zs[w] = r->zstride[rw[w]];
     }
     const double *z0 = zl[0];
-    vi cbad = zero;
+    vi cbad = zero, rowbad = zero;
 #define CONTROL_BAD(u, bad) \
     for (int64_t f = 0; f < n_cf; f++) { \
         vd s = u[0] * CB[f * M]; \
@@ -212,11 +212,19 @@ void lanes(const rollout_t *restrict r, const int64_t *rw, int valid, const int 
             hit |= (s < Kg[f]) & ((int64_t)1 << kkind[f]);
         }
         hit &= live;
-        for (int64_t k = 0; k < n_kinds; k++) {
-            vi b = (hit & ((int64_t)1 << k)) != 0;     /* -1 where the kind is violated */
+        int64_t any = 0;
+        for (int w = 0; w < LANES; w++) any |= hit[w];
+        if (any) {
+            vi b = hit != 0;                           /* -1 where some kind is violated */
             int64_t n_hit = 0;
             for (int w = 0; w < LANES; w++) n_hit -= b[w];
-            counts[k * fine + j] += n_hit;
+            counts[n_kinds * fine + j] += n_hit;
+            for (int64_t k = 0; k < n_kinds; k++) {
+                b = (hit & ((int64_t)1 << k)) != 0;
+                n_hit = 0;
+                for (int w = 0; w < LANES; w++) n_hit -= b[w];
+                counts[k * fine + j] += n_hit;
+            }
         }
         vi cb = cbad;
         if (j == fine - 1) {
@@ -245,8 +253,14 @@ void lanes(const rollout_t *restrict r, const int64_t *rw, int valid, const int 
                 CONTROL_BAD(v, cb)
             }
         }
-        for (int w = 0; w < valid; w++)
-            flags[j * nrows + rw[w]] = (uint8_t)((hit[w] != 0) | (cb[w] << 1));
+        cb &= live;
+        int64_t n_cb = 0;
+        for (int w = 0; w < LANES; w++) n_cb += cb[w];
+        counts[(n_kinds + 1) * fine + j] += n_cb;
+        const vi step_bad = ((hit != 0) & one) | (cb << 1);
+        rowbad |= step_bad;
+        if (flags)                                     /* per rollout and step, when asked */
+            for (int w = 0; w < valid; w++) flags[j * nrows + rw[w]] = (uint8_t)step_bad[w];
         for (int w = 0; w < valid && rw[w] < prow; w++)
             for (int a = 0; a < D; a++)
                 r->positions[(j * prow + rw[w]) * D + a] = x[pos[a]][w];
@@ -265,6 +279,7 @@ void lanes(const rollout_t *restrict r, const int64_t *rw, int valid, const int 
     }
 #undef CONTROL_BAD
 #undef FEEDBACK
+    for (int w = 0; w < valid; w++) r->bad[rw[w]] |= (uint8_t)rowbad[w];
     for (int w = 0; w < valid; w++)
         for (int i = 0; i < N; i++) {
             r->E[rw[w] * N + i] = e[i][w];
@@ -274,7 +289,8 @@ void lanes(const rollout_t *restrict r, const int64_t *rw, int valid, const int 
 }
 
 void symgbt_rollout_interval(const rollout_t *r) {
-    memset(r->counts, 0, sizeof(int64_t) * (size_t)(r->n_kinds * r->fine));
+    memset(r->counts, 0, sizeof(int64_t) * (size_t)((r->n_kinds + 2) * r->fine));
+    memset(r->bad, 0, (size_t)r->rows);
     memset(r->scratch, 0, sizeof(vd) * (size_t)(r->n_grid * 3 * NM));
     for (int64_t c = 0; c < r->rows; c += LANES) {
         int64_t rw[LANES];
@@ -327,7 +343,7 @@ class _Args(ctypes.Structure):
         ("n_keep", _I), ("KA", _P), ("Kg", _P), ("kkind", _P),
         ("n_cf", _I), ("CB", _P), ("Ce", _P),
         ("obst_kind", _I), ("n_kinds", _I),
-        ("counts", _P), ("flags", _P),
+        ("counts", _P), ("flags", _P), ("bad", _P),
         ("prow", _I), ("positions", _P),
         ("n_grid", _I), ("grid", _P), ("S1", _P), ("S2", _P),
         ("scratch", _P),
@@ -424,7 +440,7 @@ class RolloutKernel:
         a.identity, a.held = int(identity), int(held)
         self._flow_stride = self._mats[2][0].size * 8
 
-    def chunk(self, fine, E, D, X, parts, grid, prow):
+    def chunk(self, fine, E, D, X, parts, grid, prow, flags=False):
         """Start a chunk of rollouts: its rows in parts that :meth:`interval` simulates at
         once (one thread each), each part drawing its own normals.
 
@@ -443,6 +459,9 @@ class RolloutKernel:
             The interval's steps (0-based, ascending) at the belief grid.
         prow : int
             The first rows whose positions are written.
+        flags : bool
+            Whether to write :attr:`flags`, the violations of every rollout at every step
+            (a task that counts them with its own); else None.
         """
         for arr in (E, D, X):
             if not (arr.flags.c_contiguous and arr.dtype == np.float64):
@@ -455,8 +474,9 @@ class RolloutKernel:
             rows = stop - start
             a = _Args.from_buffer_copy(self._args)
             pr = min(max(prow - start, 0), rows)
-            out = {"counts": np.zeros((k, fine), dtype=np.int64),
-                   "flags": np.zeros((fine, rows), dtype=np.uint8),
+            out = {"counts": np.zeros((k + 2, fine), dtype=np.int64),
+                   "bad": np.zeros(rows, dtype=np.uint8),
+                   "flags": np.zeros((fine, rows), dtype=np.uint8) if flags else None,
                    "positions": np.zeros((fine, pr, d)),
                    "S1": np.zeros((len(g), 3, n)), "S2": np.zeros((len(g), 3, n, n)),
                    "scratch": np.zeros(len(g) * 3 * (n + n * n) * LANES + LANES)}
@@ -464,23 +484,26 @@ class RolloutKernel:
             e, dv, x = E[start:stop], D[start:stop], X[start:stop]
             a.E, a.Dv, a.X = e.ctypes.data, dv.ctypes.data, x.ctypes.data
             a.zproc, a.zstride, a.zmeas = (o.ctypes.data for o in offsets)
-            for name in ("counts", "flags", "positions", "S1", "S2"):
+            for name in ("counts", "bad", "positions", "S1", "S2"):
                 setattr(a, name, out[name].ctypes.data)
+            a.flags = out["flags"].ctypes.data if flags else None
             base = out["scratch"].ctypes.data
             a.scratch = base + (-base) % (8 * LANES)      # the vectors' alignment
             self._parts.append((a, draw, out, (e, dv, x, offsets)))
         if len(self._parts) == 1:
             out = self._parts[0][2]
-            self.counts, self.flags, self.positions = out["counts"], out["flags"], \
-                out["positions"]
-            self.S1, self.S2 = out["S1"], out["S2"]
+            self.counts, self.bad, self.flags = out["counts"], out["bad"], out["flags"]
+            self.positions, self.S1, self.S2 = out["positions"], out["S1"], out["S2"]
 
     def interval(self, xn, gain_index, gain_T, u, update, nxt, pool=None):
-        """Simulate one interval of the chunk in place; then :attr:`counts` ``(kinds,
-        fine)``, :attr:`flags` ``(fine, rows)`` (bit 0: a state constraint, bit 1: the
-        control), :attr:`positions` ``(fine, prow, d)``, :attr:`S1` ``(g, 3, n)`` and
-        :attr:`S2` ``(g, 3, n, n)`` (the sums of x, e, d and of their outer products at the
-        belief grid) say what it found.
+        """Simulate one interval of the chunk in place; then what it found:
+        :attr:`counts` ``(kinds + 2, fine)``, the rollouts violating each state kind
+        (:attr:`state_kinds`), some state constraint, and ``U``, at each step; :attr:`bad`
+        ``(rows,)``, each rollout's violations in the interval (bit 0: a state constraint,
+        bit 1: the control); :attr:`flags` ``(fine, rows)``, the same step by step (when the
+        chunk asked for them); :attr:`positions` ``(fine, prow, d)``; :attr:`S1` ``(g, 3,
+        n)`` and :attr:`S2` ``(g, 3, n, n)``, the sums of x, e, d and of their outer
+        products at the belief grid.
 
         Parameters
         ----------
@@ -523,7 +546,9 @@ class RolloutKernel:
         if len(self._parts) > 1:              # the parts' findings, in the rows' order
             outs = [part[2] for part in self._parts]
             self.counts = sum(o["counts"] for o in outs)
-            self.flags = np.concatenate([o["flags"] for o in outs], axis=1)
+            self.bad = np.concatenate([o["bad"] for o in outs])
+            self.flags = None if outs[0]["flags"] is None else \
+                np.concatenate([o["flags"] for o in outs], axis=1)
             self.positions = np.concatenate([o["positions"] for o in outs], axis=1)
             self.S1 = sum(o["S1"] for o in outs)
             self.S2 = sum(o["S2"] for o in outs)

@@ -338,7 +338,7 @@ class LTIClosedLoop(ClosedLoop):
             parts.append((start, start + group.rows, offsets, group.interval_normals))
             start += group.rows
         grid = np.flatnonzero(np.arange(1, fine + 1) % self.stride == 0)
-        kernel.chunk(fine, e, d, x, parts, grid, tally.position_rows(c))
+        kernel.chunk(fine, e, d, x, parts, grid, tally.position_rows(c), tally.needs_flags)
         gains, index, K = ctrl.gains_T, ctrl.index, self.n_intervals
         pool = ThreadPoolExecutor(len(parts)) if len(parts) > 1 else None
         try:
@@ -350,10 +350,12 @@ class LTIClosedLoop(ClosedLoop):
                 kernel.interval(xn[k * fine + 1:(k + 1) * fine + 1], g, gains[g],
                                 self.controls[k], update, nxt, pool)
                 flags = kernel.flags
+                nk = len(kernel.state_kinds)
                 tally.record_counted(k * fine + 1,
-                                     dict(zip(kernel.state_kinds, kernel.counts)),
-                                     (flags & 1).astype(bool), (flags & 2).astype(bool),
-                                     kernel.positions)
+                                     dict(zip(kernel.state_kinds, kernel.counts[:nk])),
+                                     kernel.counts[nk], kernel.counts[nk + 1], kernel.bad,
+                                     kernel.positions, None if flags is None else
+                                     ((flags & 1).view(bool), (flags >> 1).view(bool)))
                 tally.add_moments(kernel.S1, kernel.S2)
         finally:
             if pool is not None:
