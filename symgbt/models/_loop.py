@@ -220,9 +220,10 @@ class LTIClosedLoop(ClosedLoop):
         xn = np.empty((self.steps + 1, n))
         xn[0] = problem.start.mean
         for k in range(self.n_intervals):
+            bu = Psi @ self.controls[k]                  # the control's step, held
             for j in range(fine_steps):
                 i = k * fine_steps + j
-                xn[i + 1] = Phi @ xn[i] + Psi @ self.controls[k]
+                xn[i + 1] = Phi @ xn[i] + bu
         self.nominal = xn
         # The filter's own covariance recursion and gains (independent of the belief model),
         # with the measurements of the plan's schedule (the R of each t_k, or none).
