@@ -62,8 +62,9 @@ def test_kernel_matches_numpy_reference_double_integrator(risk, check, rng):
         out = k(x, S, L, u)
         ref = interval_reference(dyn, cons, c, x, S, L, u, risk=risk, check=check)
         assert_matches(out, ref)
-        # the kernel's own verdict value: the smallest h and ḣ + λh of the interval
-        assert k.lowest[0] == min(out.h.min(), out.condition.min())
+        # the kernel's own verdict: how many h and ḣ + λh fail
+        assert k.violations[0] == np.count_nonzero(~(out.h >= 0)) + np.count_nonzero(
+            ~(out.condition >= 0))
 
 
 

@@ -282,6 +282,10 @@ def _build_functions(dyn, cons, layout, risk, check, name):
         r = ca.vertcat(*rs)
         outs += [r, ca.sum1(0.5 * (1 - ca.erf(r / np.sqrt(2.0))))]
         out_names += ["cap", "risk"]
+    # how many of the grid point's h and ḣ + λh are not >= 0 (NaN included): comparisons,
+    # inline in the C where a min would call libm's fmin for every value
+    outs.append(ca.sum1(ca.logic_not(ca.vertcat(outs[0], outs[1]) >= 0)))
+    out_names.append("bad")
     args = [sym[nm] for nm in layout.names]
     point = ca.Function(f"{name}_point", args, outs, layout.names, out_names,
                         {"cse": True})
@@ -308,8 +312,10 @@ def _build_interval(dyn, cons, layout, risk, check, name, N):
     n, m = dyn.system.n_states, dyn.system.n_controls
     if check == "certified":
         grid = _certified_grid(dyn, cons, layout, risk, name, N, a)
+        violations = ca.sum2(ca.sum1(ca.logic_not(grid[0] >= 0)))
     else:
-        grid = point.map(N, layout.shared, [False] * point.n_out())(*args)
+        *grid, bad = point.map(N, layout.shared, [False] * point.n_out())(*args)
+        violations = ca.sum2(bad)
     last = {nm: a[nm][:, (N - 1) * w:N * w] for nm, w in
             (("Phi", n), ("Psi", m), ("W", n), ("Phi_cl", n))}
     end = jump(a["x0"], a["S0"], a["L0"], a["u"], last["Phi"], last["Psi"], last["W"],
@@ -318,11 +324,9 @@ def _build_interval(dyn, cons, layout, risk, check, name, N):
         names = ["lower"] + (["cap", "risk"] if risk == "tight" else [])
     else:
         names = ["h", "cond"] + (["cap", "risk"] if risk == "tight" else [])
-    # the smallest barrier value of the interval: a verdict without a reduction in numpy
-    barrier = grid[:1] if check == "certified" else grid[:2]
-    lowest = ca.mmin(ca.vertcat(*[ca.vec(v) for v in barrier]))
-    return ca.Function(name, args, [*grid, *end, lowest], layout.names,
-                       names + ["x", "Sigma", "Lambda", "lowest"])
+    # with the count of barrier values that fail: a verdict without a numpy reduction
+    return ca.Function(name, args, [*grid, *end, violations], layout.names,
+                       names + ["x", "Sigma", "Lambda", "violations"])
 
 
 def _certified_grid(dyn, cons, layout, risk, name, N, a):

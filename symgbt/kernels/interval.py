@@ -72,9 +72,10 @@ class IntervalKernel:
         The last evaluation's ``h`` and ``ḣ + λh`` in one array (the outputs' own memory), so
         that one reduction tests both; with ``check="certified"``, shape (1, N − 1, M), the
         lower bounds.
-    lowest : ndarray, shape (1,)
-        The smallest of :attr:`barrier_values` after the last evaluation (computed in the
-        kernel: the verdict of a uniform check without a reduction in numpy).
+    violations : ndarray, shape (1,)
+        How many of :attr:`barrier_values` are not ``>= 0`` (NaN counts) after the last
+        evaluation, counted in the kernel: the verdict of a uniform check without a
+        reduction in numpy.
 
     Raises
     ------
@@ -179,9 +180,9 @@ class IntervalKernel:
         else:
             self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
                                           o[3] if tight else None, self._xe, self._Se, self._Le)
-        self.lowest = np.zeros(1)
+        self.violations = np.zeros(1)
         self._buf, self._eval = bind_buffers(self._function, [self._in[nm] for nm in lay.names],
-                                             [*o, self._xe, self._Se, self._Le, self.lowest])
+                                             [*o, self._xe, self._Se, self._Le, self.violations])
 
     def _certification_constants(self):
         s = self.dynamics.system

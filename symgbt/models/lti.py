@@ -358,7 +358,7 @@ class _LTIModel(BeliefModel):
         self._Sv, self._Lv = self._S.reshape(n, n), self._L.reshape(n, n)
         self._n_state = self.constraints.n_state
         self._barrier = self.settings.check == "barrier"
-        self._lowest = k.lowest
+        self._violations = k.violations
         # the CT barrier check under uniform risk holds where no h and no ḣ + λh is negative
         self._fast_verdict = self._barrier and self._risk is None and self.dense_grid
         self._p_safe = self.problem.constraint_budget   # the tight check's total
@@ -450,7 +450,7 @@ class _LTIModel(BeliefModel):
                 self._kernel.set_measurement(self.sensing.noise(i))
                 self._sensor = i
         self._kernel.evaluate_loaded()
-        if self._fast_verdict and self._lowest[0] >= 0.0:
+        if self._fast_verdict and self._violations[0] == 0.0:
             return -1                   # every h and ḣ + λh holds: one reduction
         return self._verdict()
 
