@@ -255,17 +255,11 @@ class LTIClosedLoop(ClosedLoop):
         kernel = self._kernel()
         if kernel is not None:
             return self._run_compiled(kernel, noise, tally)
-        s = self.system
-        n, c = s.n_states, noise.rows
+        n, c = self.system.n_states, noise.rows
         cons, ctrl, xn = self.problem.constraints, self.controller, self.nominal
         fine = self.fine_steps
         b0 = self.problem.start
-        e = noise.normal(n) @ sqrt_psd(b0.Sigma)
-        d = noise.normal(n) @ sqrt_psd(b0.Lambda)
-        tally.begin(c)
-        x = xn[0] + d + e
-        tally.record(0, x, cons.control_violations(ctrl.control(0, d)))
-        tally.moments(x, e, d)
+        e, d, x = self._start(noise, tally)
         p = self.C_T.shape[1]
         P = None if self.sensing is None else np.repeat(b0.Sigma[None], c, axis=0)
         # fine steps 1 .. M of each interval at once: the noise of all of them, then the
@@ -302,6 +296,18 @@ class LTIClosedLoop(ClosedLoop):
                 tally.moments(X[j], e if last else E[j], d if last else D[j])
         tally.finish(x)
 
+    def _start(self, noise, tally):
+        """A chunk's start: the estimation errors and the deviations drawn from the start
+        belief, the states, and what the tally records at ``t_0``; returns ``(e, d, x)``."""
+        n, b0, ctrl = self.system.n_states, self.problem.start, self.controller
+        e = noise.normal(n) @ sqrt_psd(b0.Sigma)
+        d = noise.normal(n) @ sqrt_psd(b0.Lambda)
+        tally.begin(noise.rows)
+        x = self.nominal[0] + d + e
+        tally.record(0, x, self.problem.constraints.control_violations(ctrl.control(0, d)))
+        tally.moments(x, e, d)
+        return e, d, x
+
     def _kernel(self):
         """The compiled rollout loop (:mod:`symgbt.kernels.rollout`) when it runs this loop:
         with the plan's schedule, ``backend="auto"`` and a C compiler; else None."""
@@ -321,18 +327,9 @@ class LTIClosedLoop(ClosedLoop):
     def _run_compiled(self, kernel, noise, tally):
         """:meth:`run` with each interval's fine steps in the compiled loop (the same draws,
         the same counts; the moments to rounding)."""
-        s = self.system
-        n, c = s.n_states, noise.rows
-        cons, ctrl, xn, fine = self.problem.constraints, self.controller, self.nominal, \
-            self.fine_steps
-        b0 = self.problem.start
-        e = noise.normal(n) @ sqrt_psd(b0.Sigma)
-        d = noise.normal(n) @ sqrt_psd(b0.Lambda)
-        tally.begin(c)
-        x = xn[0] + d + e
-        tally.record(0, x, cons.control_violations(ctrl.control(0, d)))
-        tally.moments(x, e, d)
-        e, d, x = (np.ascontiguousarray(v, dtype=float) for v in (e, d, x))
+        n, c = self.system.n_states, noise.rows
+        ctrl, xn, fine = self.controller, self.nominal, self.fine_steps
+        e, d, x = (np.ascontiguousarray(v, dtype=float) for v in self._start(noise, tally))
         parts, start = [], 0
         for group in noise.split(self.workers):   # whole seed blocks: each its own stream
             offsets = group.interval_layout(fine, n, self.C_T.shape[1])
