@@ -193,6 +193,7 @@ class LinearisedSteering:
         self._H, self._g = self.U.unit_faces
         self.m = s.n_controls
         self.d = len(self.idx)
+        self._diag = (np.arange(self.d), np.arange(self.d))     # JJᵀ's diagonal
         self._backend = model.backend
         self._step, self._substeps = None, model.substeps
         self._fns = {}
@@ -322,7 +323,7 @@ class LinearisedSteering:
         r = key - Pk[:, i]
         # the least-norm Gauss–Newton step Jᵀ(JJᵀ + εI)⁻¹ r
         JJ = Ji @ Ji.T
-        JJ[np.diag_indices_from(JJ)] += 1e-9 * (1.0 + np.trace(JJ))
+        JJ[self._diag] += 1e-9 * (1.0 + np.trace(JJ))
         u = candidates[nc]
         np.minimum(np.maximum(best + Ji.T @ np.linalg.solve(JJ, r), self.lo, out=u), self.hi,
                    out=u)
