@@ -453,8 +453,8 @@ class RolloutKernel:
         parts : sequence of tuple
             ``(start, stop, offsets, draw)``: the part's rows, per row its first process
             normal, the distance between its steps' normals and its measurement normals
-            (``_BlockStreams.interval_layout``, from the part's first row), and ``draw()``
-            giving the part's normals of the next interval.
+            (``symgbt._tally._BlockStreams.interval_layout``, from the part's first row),
+            and ``draw()`` giving the part's normals of the next interval.
         grid : ndarray of int
             The interval's steps (0-based, ascending) at the belief grid.
         prow : int
