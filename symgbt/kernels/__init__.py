@@ -25,6 +25,9 @@ The function is generated as C, compiled with the machine's C compiler (``$CC``,
 or the user cache directory, never the working directory) and called through
 ``Function.buffer()`` on preallocated arrays. Without a compiler the same function runs on
 CasADi's virtual machines through the same buffer API, with one warning.
+
+Beside the kernels, :mod:`symgbt.kernels.rollout` holds the Monte Carlo's compiled rollout
+loop (C written for it, not generated), which the LTI closed loop runs its fine steps in.
 """
 
 from ._compile import bind_buffers, cache_dir, compiled_function, signature

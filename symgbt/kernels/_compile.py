@@ -6,10 +6,12 @@ to preallocated arrays, or run on CasADi's SX virtual machine without a compiler
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import json
 import logging
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -66,7 +68,7 @@ def _compile(functions, name, cc, out):
         for f in functions:
             cg.add(f)
         cg.generate(tmp + os.sep)
-        _build(cc, Path(tmp) / f"{name}.c", out, what="the interval kernel")
+        _build(cc, Path(tmp) / f"{name}.c", out)
 
 
 def _build(cc, source, out, extra=(), what="the interval kernel"):
@@ -210,10 +212,11 @@ def _compiled(name, fn, backend):
     return fn, "sx", None
 
 
+@functools.cache
 def machine_isa():
     """What the machine's instruction set is, for libraries compiled for it
     (``-march=native``): the processor's model and feature flags where the system says
-    them, else the platform's description.
+    them, else the platform's description (read once per process).
 
     Returns
     -------
@@ -225,8 +228,6 @@ def machine_isa():
         text = ""
     lines = [ln for ln in text.splitlines()
              if ln.split(":")[0].strip() in ("model name", "flags", "Features", "CPU part")]
-    import platform
-
     ident = "\n".join(dict.fromkeys(lines)) or f"{platform.machine()} {platform.processor()}"
     return hashlib.sha256(ident.encode()).hexdigest()[:16]
 
