@@ -25,6 +25,7 @@ import symgbt as sg
 from symgbt.barriers import risk_quantile
 from symgbt.kernels import IntervalKernel, bind_buffers, compiled_function, interval_reference
 from symgbt.kernels._compile import signature
+from symgbt.kernels.lanes import LANES
 
 
 def setup():
@@ -57,6 +58,25 @@ def call_floor():
     a, b = np.zeros(1), np.zeros(1)
     keep = bind_buffers(fn, [a], [b])
     return lambda keep=keep: keep[1]()
+
+
+#: Groups of lanes the batched variant evaluates in one call.
+LANE_GROUPS = 16
+
+
+def _lane_variant(k, lanes, x0, S0, L0, u):
+    """``LANE_GROUPS × LANES`` copies of the interval in the kernel's lanes, checked equal to
+    the kernel's own result (bit for bit), as a callable evaluating them all."""
+    lanes.mean[...], lanes.Sigma[...], lanes.Lambda[...] = x0, S0, L0
+    lanes.u[0], lanes.R[0] = u, k._R.reshape(lanes.R.shape[-2:])
+    lanes.measured[0] = k._meas[0]
+    active = np.array([LANE_GROUPS])
+    lanes.evaluate(active)
+    one = k(x0, S0, L0, u)
+    if not (np.all(lanes.end_mean[0] == one.mean) and np.all(lanes.end_Sigma[0] == one.Sigma)
+            and np.all(lanes.violations[0] == k.violations[0])):
+        raise AssertionError("the lanes differ from the kernel")
+    return lambda: lanes.evaluate(active)
 
 
 CACHED_LOAD = """
@@ -113,10 +133,19 @@ def main(argv=None):
                     dyn, cons, c, x0, S0, L0, u, risk=risk),
             }
             variants["compiled, one operation (the call's floor)"] = floor
+            lanes = k.lanes(LANE_GROUPS)
+            if lanes is not None:       # 64 intervals a call: the time per interval
+                variants[f"compiled lanes ({LANE_GROUPS * LANES} intervals a call)"] = \
+                    _lane_variant(k, lanes, x0, S0, L0, u)
             for name, fn in variants.items():
                 calls = args.calls if "numpy" not in name and "SX" not in name else args.calls // 20
                 timings[name] = per_call(fn, max(calls, 50), args.repeats)
             ratio = timings["numpy reference"][0] / timings["compiled (call)"][0]
+            lane_name = next((nm for nm in timings if nm.startswith("compiled lanes")), None)
+            if lane_name is not None:       # per interval: the time of a call / intervals
+                timings[lane_name] = tuple(v / (LANE_GROUPS * LANES)
+                                           for v in timings[lane_name])
+                lane_ratio = timings["numpy reference"][0] / timings[lane_name][0]
             record["variants"][risk] = {
                 "first_compile_s": first, "cached_load_same_process_s": cached_in,
                 "cached_load_new_process_s": cached_new,
@@ -127,6 +156,10 @@ def main(argv=None):
             for name, (med, best) in timings.items():
                 rows.append((risk, name, f"{med:9.2f}", f"{best:9.2f}"))
             rows.append((risk, "speed-up compiled vs numpy", f"{ratio:9.1f}x", ""))
+            if lane_name is not None:
+                record["variants"][risk]["speedup_lanes_vs_numpy"] = lane_ratio
+                rows.append((risk, "speed-up compiled lanes vs numpy", f"{lane_ratio:9.1f}x",
+                             ""))
             rows.append((risk, "first JIT compile (s)", f"{first:9.3f}", ""))
             rows.append((risk, "cached load, new process (s)", f"{cached_new:9.4f}", ""))
             rows.append((risk, "cached load, same process (s)", f"{cached_in:9.4f}", ""))

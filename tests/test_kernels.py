@@ -1,6 +1,7 @@
 import os
 import pickle
 
+import casadi as ca
 import numpy as np
 import pytest
 from _helpers import triple_integrator
@@ -212,3 +213,58 @@ def test_bad_kernel_input():
         Constraints.build(s, [sg.Box([0, 0, 0], [1, 1, 1])])
     with pytest.raises(ValueError, match="barrier_rate must be a positive finite number"):
         IntervalKernel(dyn, cons, [1.0], barrier_rate=0.0)
+
+
+def test_lanes_step_runs_bit_for_bit_as_the_kernel(rng):
+    # 8 runs (two groups of lanes) of up to 3 intervals, each interval with its own control,
+    # measurement covariance or none; every lane's numbers are the kernel's to the bit
+    s = sg.single_integrator()
+    cons = Constraints.build(s, [hexagon((30, 30), 4.0)],
+                             control_bounds=sg.Box([-4, -4], [4, 4]))
+    c = risk_quantile(np.full(cons.n_constraints, 0.02))
+    k = IntervalKernel(sg.BeliefDynamics(s), cons, c, substeps=4)
+    lanes = k.lanes(2, 3)
+    assert lanes is not None and lanes.u.shape == (3, 2, kernels.LANES, 2)
+    runs, start = 2 * kernels.LANES, []
+    for r, (x, S, L, _) in enumerate(random_beliefs(2, 2, runs, rng)):
+        g, lane = divmod(r, kernels.LANES)
+        lanes.mean[g, lane], lanes.Sigma[g, lane], lanes.Lambda[g, lane] = x, S, L
+        start.append((x, S, L))
+    U = rng.uniform(-5, 5, (3, runs, 2))            # some beyond the control bounds
+    noises = [[None if rng.random() < 0.3 else rng.uniform(0.5, 2) * s.R for _ in range(runs)]
+              for _ in range(3)]
+    for j in range(3):
+        for r in range(runs):
+            g, lane = divmod(r, kernels.LANES)
+            lanes.u[j, g, lane] = U[j, r]
+            R = noises[j][r]
+            lanes.R[j, g, lane] = (s.R if R is None else R).T
+            lanes.measured[j, g, lane] = R is not None
+    lanes.evaluate([2, 2, 1])                     # the last interval for the first group only
+    failed = 0
+    for r in range(runs):
+        g, lane = divmod(r, kernels.LANES)
+        x, S, L = start[r]
+        for j in range(3 if g == 0 else 2):
+            k.set_measurement(noises[j][r])
+            out = k(x, S, L, U[j, r])
+            for a, b in ((lanes.end_mean, out.mean), (lanes.end_Sigma, out.Sigma),
+                         (lanes.end_Lambda, out.Lambda), (lanes.violations, k.violations[0])):
+                np.testing.assert_array_equal(a[j, g, lane], b)
+            failed += k.violations[0] > 0
+            x, S, L = out.mean.copy(), out.Sigma.copy(), out.Lambda.copy()
+    assert 0 < failed < 20                        # the check both passes and fails here
+    with pytest.raises(ValueError, match="at most 3 steps of at most 2 groups"):
+        lanes.evaluate([3])
+
+
+def test_lane_source_needs_sx_operations_it_knows():
+    from symgbt.kernels.lanes import lane_source
+    x = ca.MX.sym("x")
+    with pytest.raises(TypeError, match="needs an SX function"):
+        lane_source(ca.Function("f", [x], [2 * x]), "f", [True])
+    y = ca.SX.sym("y")
+    with pytest.raises(NotImplementedError, match="has no lane form"):
+        lane_source(ca.Function("g", [y], [ca.sign(y)]), "g", [True])
+    text = lane_source(ca.Function("h", [y], [ca.erf(y) + ca.sqrt(y)]), "h", [False])
+    assert "void h(int64_t groups" in text and "void h_steps(" in text

@@ -321,3 +321,34 @@ def test_the_loewner_order_matches_the_eigenvalues(d, rng):
     assert over[0] and not under[0] and under[1] and not over[1]
     if d > 1:
         assert not over[2] and not under[2]
+
+
+@pytest.mark.parametrize("make", [sg.benchmarks.detour, sg.benchmarks.two_gains])
+def test_follow_many_is_follow_run_by_run(make, rng):
+    # runs from one belief side by side in the kernel's lanes: every passage (beliefs to the
+    # bit, the failed constraint) is follow's, through dark and lit sensors (detour) and
+    # with two gains (two_gains)
+    p = make()
+    mdl = model(p, "ct")
+    assert mdl._lanes_ok()
+    lo, hi = p.control_bounds.lo, p.control_bounds.hi
+    failed = count = 0
+    for mean in ([5.0, 10.0], [10.0, 15.0], [14.0, 6.0]):
+        b = sg.GaussianBelief(mean, p.start.Sigma, 0.1 * p.start.Sigma)
+        runs = [rng.uniform(lo, hi, size=(rng.integers(1, 25), 2)) * rng.uniform(0.02, 0.5)
+                for _ in range(11)]
+        gains = rng.integers(0, mdl.n_gains, size=len(runs))
+        many = mdl.follow_many(b.mean, b.Sigma, b.Lambda, runs, gains)
+        count += len(runs)
+        for U, g, a in zip(runs, gains, many):
+            one = mdl.follow(b.mean, b.Sigma, b.Lambda, U, int(g))
+            assert len(a.beliefs) == len(one.beliefs)
+            for x, y in zip(a.beliefs, one.beliefs):
+                for u, v in zip(x, y):
+                    np.testing.assert_array_equal(u, v)
+            assert (a.failure is None) == (one.failure is None)
+            if one.failure is not None:
+                failed += 1
+                assert (a.failure.kind, a.failure.index) == (one.failure.kind,
+                                                             one.failure.index)
+    assert 0 < failed < count, (failed, count)

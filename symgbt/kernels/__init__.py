@@ -26,17 +26,25 @@ or the user cache directory, never the working directory) and called through
 ``Function.buffer()`` on preallocated arrays. Without a compiler the same function runs on
 CasADi's virtual machines through the same buffer API, with one warning.
 
+:meth:`IntervalKernel.lanes` evaluates the same algorithm for many runs of intervals in one
+call (:class:`KernelLanes`): :mod:`symgbt.kernels.lanes` writes it as C over GCC's vectors of
+:data:`LANES` doubles, compiled for the machine's own vector instructions, each lane rounding
+as the scalar kernel does, and steps each run from one interval to the next in compiled code.
+
 Beside the kernels, :mod:`symgbt.kernels.rollout` holds the Monte Carlo's compiled rollout
 loop (C written for it, not generated), which the LTI closed loop runs its fine steps in.
 """
 
 from ._compile import bind_buffers, cache_dir, compiled_function, signature
-from .interval import IntervalKernel, IntervalOutput, LinearisedKernel
+from .interval import IntervalKernel, IntervalOutput, KernelLanes, LinearisedKernel
+from .lanes import LANES
 from .reference import CertificationFlow, CertifiedOutput, certified_reference, interval_reference
 
 __all__ = [
     "IntervalKernel",
     "IntervalOutput",
+    "KernelLanes",
+    "LANES",
     "LinearisedKernel",
     "compiled_function",
     "bind_buffers",

@@ -98,8 +98,9 @@ def compiled_library(name, source, extra=(), what="a compiled loop"):
     name : str
         The cache entry (a signature of the source and everything compiled in, the flags
         ``extra`` too).
-    source : str
-        The C translation unit.
+    source : str or callable
+        The C translation unit (or a function that writes it, called only when the cache
+        has no such entry).
     extra : sequence of str
         Flags after the configured ones.
     what : str
@@ -120,7 +121,7 @@ def compiled_library(name, source, extra=(), what="a compiled loop"):
                 def write(out):
                     with tempfile.TemporaryDirectory(prefix="symgbt-") as tmp:
                         c = Path(tmp) / f"{name}.c"
-                        c.write_text(source)
+                        c.write_text(source() if callable(source) else source)
                         _build(cc, c, out, extra, what)
                 so = _cache.store(name, write)
         if so is None:

@@ -24,9 +24,14 @@ from ._emit import (
     _signature,
     _unpack_check,
 )
+from .lanes import LANES, lane_function
 from .reference import CertificationFlow
 
-__all__ = ["IntervalKernel", "IntervalOutput", "LinearisedKernel"]
+__all__ = ["IntervalKernel", "IntervalOutput", "KernelLanes", "LinearisedKernel"]
+
+#: The inputs of one interval that differ between the lanes of :meth:`IntervalKernel.lanes`
+#: (the others, the gain, tables and constraints, are the kernel's own buffers, shared).
+_PER_LANE = ("x0", "S0", "L0", "u", "R", "meas")
 
 
 # --------------------------------------------------------------------------- kernel
@@ -120,6 +125,7 @@ class IntervalKernel:
         self.name = f"symgbt_{key}"
         self._function = self._load(backend)
         self._setup_buffers(N, M)
+        self._lanes = None              # its lane form, compiled on the first lanes()
 
     # ---------------------------------------------------------- construction
     def _load(self, backend):
@@ -320,6 +326,34 @@ class IntervalKernel:
         """The input buffers ``(mean, Sigma (flat), Lambda (flat), u)`` for in-place writes."""
         return self._x0, self._S0, self._L0, self._u
 
+    def lanes(self, groups, steps=1):
+        """This kernel for ``groups × LANES`` runs of ``steps`` intervals at once
+        (:class:`KernelLanes`), or None where it has no lane form (no C compiler, the SX
+        virtual machine, or an operation without one).
+
+        Parameters
+        ----------
+        groups : int
+            Groups of :data:`~symgbt.kernels.lanes.LANES` runs the buffers hold.
+        steps : int
+            Intervals per run the buffers hold.
+
+        Returns
+        -------
+        KernelLanes or None
+        """
+        if self._lanes is None:
+            if self.backend == "sx":
+                self._lanes = False
+            else:
+                per = [nm in _PER_LANE for nm in self._layout.names]
+                N = self.tables.taus.shape[0]
+                self._lanes = lane_function(
+                    self._function, lambda: _build_interval(
+                        self.dynamics, self.constraints, self._layout, self.risk, self.check,
+                        self.name, N), self.name, per) or False
+        return KernelLanes(self, self._lanes, groups, steps) if self._lanes else None
+
     def __getstate__(self):
         raise TypeError("IntervalKernel holds compiled code and cannot be pickled; "
                         "rebuild it from its dynamics and constraints.")
@@ -328,6 +362,76 @@ class IntervalKernel:
         c = self.constraints
         return (f"IntervalKernel(backend={self.backend!r}, M={c.n_constraints}, "
                 f"substeps={self.substeps}, risk={self.risk!r}, check={self.check!r})")
+
+
+class KernelLanes:
+    """An :class:`IntervalKernel` evaluated for many runs of intervals in one call
+    (:meth:`IntervalKernel.lanes`): the kernel's algorithm over vectors of
+    :data:`~symgbt.kernels.lanes.LANES` runs, each lane rounding exactly as the kernel does,
+    and stepped from one interval to the next in compiled code (each interval's end belief
+    is the next one's start). The gain, tables, constraints and quantiles are the kernel's
+    own buffers (what :meth:`IntervalKernel.load` and :meth:`IntervalKernel.set_quantiles`
+    set applies here too).
+
+    Run ``r`` is lane ``r % LANES`` of group ``r // LANES``; the arrays below are views in
+    the lanes' layout (assign into them), with the axes ``(groups, LANES)`` or, per
+    interval, ``(steps, groups, LANES)`` first.
+
+    Attributes
+    ----------
+    groups, steps : int
+        Groups of runs and intervals per run the buffers hold.
+    mean, Sigma, Lambda : ndarray, shape (groups, LANES, …)
+        Each run's belief at its start (``n``, ``(n, n)``, ``(n, n)``).
+    u : ndarray, shape (steps, groups, LANES, m)
+        Each interval's nominal control.
+    R : ndarray, shape (steps, groups, LANES, p, p)
+        Each interval's measurement covariance (column-major, as the kernel reads it).
+    measured : ndarray, shape (steps, groups, LANES)
+        1 where the interval ends with a measurement, 0 where it does not.
+    end_mean, end_Sigma, end_Lambda : ndarray, shape (steps, groups, LANES, …)
+        The beliefs after the update at each interval's end (``end_Sigma`` and
+        ``end_Lambda`` as the kernel's own outputs).
+    violations : ndarray, shape (steps, groups, LANES)
+        How many barrier values of each interval are not ``>= 0``
+        (:attr:`IntervalKernel.violations`).
+    """
+
+    def __init__(self, kernel, function, groups, steps=1):
+        self.kernel, self.groups, self.steps = kernel, int(groups), int(steps)
+        names = kernel._layout.names
+        at = {nm: k for k, nm in enumerate(names)}
+        stepped = [at["u"], at["R"], at["meas"]]
+        ins, outs = function.buffers(self.groups, self.steps, stepped, (-4, -3, -2, -1))
+        for k, nm in enumerate(names):
+            if nm not in _PER_LANE:
+                ins[k] = kernel._in[nm]           # shared: the kernel's own buffer
+        s = kernel.dynamics.system
+        n, m, p = s.n_states, s.n_controls, s.C.shape[0]
+        lane = dict(zip(names, ins))
+        self.mean = _rows(lane["x0"], (n,))
+        self.Sigma, self.Lambda = _rows(lane["S0"], (n, n)), _rows(lane["L0"], (n, n))
+        self.u, self.R = _rows(lane["u"], (m,)), _rows(lane["R"], (p, p))
+        self.measured = _rows(lane["meas"], ())
+        # outputs: h, ḣ + λh (the tight risk's capacity and risk), mean, Σ, Λ, violations
+        self.end_mean, self.end_Sigma, self.end_Lambda = (
+            _rows(outs[k], sh) for k, sh in zip((-4, -3, -2), ((n,), (n, n), (n, n))))
+        self.violations = _rows(outs[-1], ())
+        self._evaluate = function.bind(
+            ins, outs, {at["x0"]: -4, at["S0"]: -3, at["L0"]: -2})
+
+    def evaluate(self, active):
+        """Evaluate ``len(active)`` intervals of the runs in turn, interval ``s`` for the
+        first ``active[s]`` groups (non-increasing: a group's runs are done or idle after)."""
+        if len(active) > self.steps or (len(active) and max(active) > self.groups):
+            raise ValueError(f"active must be at most {self.steps} steps of at most "
+                             f"{self.groups} groups; got {list(active)!r}.")
+        self._evaluate(active)
+
+
+def _rows(a, shape):
+    """A ``(…, groups, nnz, LANES)`` lane buffer seen as ``(…, groups, LANES, *shape)``."""
+    return np.swapaxes(a, -1, -2).reshape(*a.shape[:-2], LANES, *shape)
 
 
 class LinearisedKernel:

@@ -313,6 +313,28 @@ class BeliefModel(ABC):
             reached = True
         return Passage(beliefs, failure, progress, reached)
 
+    def follow_many(self, mean, Sigma, Lambda, runs, gains):
+        """Follow several runs from one belief, each as :meth:`follow` without a task (the
+        edges out of one vertex of RRBT). A model may check the runs' intervals side by
+        side; the passages are those :meth:`follow` gives, run by run.
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+            Mean where every run starts.
+        Sigma, Lambda : ndarray, shape (n, n)
+            Covariances there.
+        runs : sequence of ndarray, shape (k_i, m)
+            Each run's nominal controls, one per interval.
+        gains : sequence of int
+            Each run's gain (one for all its intervals).
+
+        Returns
+        -------
+        list of Passage
+        """
+        return [self.follow(mean, Sigma, Lambda, U, g) for U, g in zip(runs, gains)]
+
     @abstractmethod
     @shared
     def interval_length(self, mean, u):

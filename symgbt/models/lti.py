@@ -45,6 +45,7 @@ from ..systems import check_gain, dlqr_gain, lqr_gain
 from ._affine import AffineBelief
 from ._base import BeliefModel
 from ._check import grid_verdict
+from ._lanes import follow_lanes
 from ._loop import LTIClosedLoop
 from ._online import LinearFilter, LinearPlant
 from ._steering import LeastSquaresSteering, control_spread, require_control_room
@@ -110,6 +111,7 @@ class _LTIModel(BeliefModel):
         self._cert = None
         self._end = None
         self._maps = {}                 # the nominal's end positions over runs (_run_maps)
+        self._lanes_for = self._lanes_found = None     # follow_many's lanes, once per kernel
         self._run_sensors = ContentMemo(4096)   # a run's sensors by its nominal (RRBT's
         # propagations follow the same edges from many beliefs)
         # The nominal path of one interval: straight under a constant control when A = 0,
@@ -464,17 +466,40 @@ class _LTIModel(BeliefModel):
             return super()._run_check(mean, controls, gain, each)
         # every interval's measurement at once, from the nominal ends of the whole run
         U = np.asarray(controls, dtype=float).reshape(len(controls), -1)
-        key = np.asarray(mean, dtype=float).tobytes() + U.tobytes()
-        sensors = self._run_sensors.get(key)
-        if sensors is None:             # decided by the nominal alone: the same every time
-            E, M = self._run_maps(len(U))
-            ends = (E @ mean + M @ U.ravel()).reshape(len(U), -1)
-            sensors = self._run_sensors.put(
-                key, np.atleast_1d(self.sensing.sensor(ends)).tolist())
+        sensors = self._run_sensor_list(mean, U)
         check = self._check
         if each:
             return lambda i, x, S, L: check(x, S, L, U[i], int(gain[i]), sensors[i])
         return lambda i, x, S, L: check(x, S, L, U[i], gain, sensors[i])
+
+    def _run_sensor_list(self, mean, U):
+        """Every interval's measurement (sensor index) of the run of controls ``U`` (at most
+        :data:`RUN_MAPS` intervals) from ``mean``: decided by the nominal alone, the same
+        every time (kept by content)."""
+        key = np.asarray(mean, dtype=float).tobytes() + U.tobytes()
+        sensors = self._run_sensors.get(key)
+        if sensors is None:
+            E, M = self._run_maps(len(U))
+            ends = (E @ mean + M @ U.ravel()).reshape(len(U), -1)
+            sensors = self._run_sensors.put(
+                key, np.atleast_1d(self.sensing.sensor(ends)).tolist())
+        return sensors
+
+    def follow_many(self, mean, Sigma, Lambda, runs, gains):
+        # the runs' intervals side by side in the kernel's lanes (the fast verdict only)
+        if (len(runs) < 2 or not self._lanes_ok() or max(len(U) for U in runs) > self.RUN_MAPS):
+            return super().follow_many(mean, Sigma, Lambda, runs, gains)
+        return follow_lanes(self, mean, Sigma, Lambda, runs, gains)
+
+    def _lanes_ok(self):
+        """Whether :meth:`follow_many` runs on the kernel's lanes."""
+        if self._kernel is None:
+            self._build_kernel()
+        k = self._kernel
+        if self._lanes_for is not k:             # once per kernel
+            self._lanes_for, self._lanes_found = k, self._fast_verdict and \
+                k.lanes(1) is not None
+        return self._lanes_found
 
     def _run_maps(self, k):
         """``(E, M)`` with the nominal positions at the ends of ``k`` intervals from mean

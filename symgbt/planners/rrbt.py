@@ -230,29 +230,58 @@ class RRBT(TreePlanner):
             n, serial = queue.popleft()
             if graph.serial.get(n) != serial:
                 continue                         # out of its set (or its slot reused) since
-            for e in list(graph.out[graph.vertex[n]]):
+            edges = list(graph.out[graph.vertex[n]])
+            ahead = self._follow_ahead(search, n, edges)
+            for e in edges:
                 if n not in graph.vertex:
                     break
-                self._push(search, n, e, queue)
+                self._push(search, n, e, queue, ahead.get(e))
 
-    def _push(self, search, n, e, queue):
-        """Propagate belief node ``n`` along edge ``e``; keep the result when it survives."""
+    def _follow_ahead(self, search, n, edges):
+        """Node ``n``'s passages along those of ``edges`` the cost bound lets through now,
+        followed side by side (:meth:`BeliefModel.follow_many`; a task with constraints of
+        its own is followed edge by edge). The bound only tightens while they are taken in
+        turn, so :meth:`_push` meets each edge as it would have without them."""
+        if search.task.dense:
+            return {}
+        keep = [e for e in edges if not self._beyond_bound(search, n, e)]
+        if len(keep) < 2:
+            return {}
+        graph, tree = search.graph, search.tree
+        runs = search.model.follow_many(
+            graph.means[graph.edges[keep[0]][0]], tree.Sigma[n], tree.Lambda[n],
+            [graph.edges[e][2] for e in keep], [graph.edges[e][3] for e in keep])
+        return dict(zip(keep, runs))
+
+    def _beyond_bound(self, search, n, e):
+        """Whether the cost bound cuts node ``n``'s push along edge ``e`` before it is
+        followed (its cost so far plus the edge's, known or bounded below, cannot beat the
+        best solution)."""
+        best = search.state.best_cost
+        if not (self.bound and best < np.inf):       # (nothing to prune before a solution)
+            return False
+        src = search.graph.edges[e][0]
+        return search.tree.cost[n] + max(search.graph.edge_cost[e], self._lower_bound(
+            search, search.graph.means[src])) >= best
+
+    def _push(self, search, n, e, queue, run=None):
+        """Propagate belief node ``n`` along edge ``e`` (its passage ``run`` when already
+        followed); keep the result when it survives."""
         tree, graph, model = search.tree, search.graph, search.model
         src, dst, controls, g = graph.edges[e]
-        best = search.state.best_cost
-        known = graph.edge_cost[e]          # the nominal's cost, once an edge was traversed
-        bound = self.bound and best < np.inf     # (nothing to prune before a solution)
-        if bound and tree.cost[n] + max(known, self._lower_bound(
-                search, graph.means[src])) >= best:
+        if self._beyond_bound(search, n, e):
             search.counts["bounded"] += 1
             return
+        known = graph.edge_cost[e]          # the nominal's cost, once an edge was traversed
         search.counts["propagations"] += 1
         task = search.task
         t0 = tree.depth[n] * search.dt
         # a task with constraints of its own is followed along the edge's grid; the others
         # advance at the edge's end
-        run = model.follow(graph.means[src], tree.Sigma[n], tree.Lambda[n], controls, g,
-                           *((task, int(tree.progress[n]), t0, False) if task.dense else ()))
+        if run is None:
+            run = model.follow(graph.means[src], tree.Sigma[n], tree.Lambda[n], controls, g,
+                               *((task, int(tree.progress[n]), t0, False) if task.dense
+                                 else ()))
         if run.failure is not None:
             search.stats["rejected"][run.failure.kind] += 1
             return
@@ -262,7 +291,9 @@ class RRBT(TreePlanner):
                 ec += self._interval_cost(search, b[0], u)
             graph.edge_cost[e] = known = ec
         cost = tree.cost[n] + known
-        if bound and cost + self._lower_bound(search, graph.means[dst]) >= best:
+        best = search.state.best_cost
+        if self.bound and best < np.inf and cost + self._lower_bound(
+                search, graph.means[dst]) >= best:
             search.counts["bounded"] += 1
             return
         _, S, L = run.end
