@@ -47,6 +47,45 @@ def test_the_partial_order():
     assert not dominates(1.0, 1.05 * I, I, 2.0, I, I, tol=0.01)
 
 
+def _near_ties(rng, count, d):
+    """Pairs of covariances, equal, a rounding apart, a little apart or far apart."""
+    for _ in range(count):
+        r = int(rng.integers(1, 7))
+        A = rng.normal(size=(r, d, d))
+        A = (A @ A.swapaxes(1, 2)) * rng.choice([1e-3, 1.0, 1e3])
+        E = rng.normal(size=(d, d))
+        B = A[int(rng.integers(r))] + rng.choice([0.0, 1e-15, 1e-9, 1e-3, 1.0]) * (E + E.T)
+        yield A, B, float(rng.choice([0.0, 1e-9, 1e-6]))
+
+
+@pytest.mark.parametrize("d", [1, 2])
+def test_compiled_loewner_order_gives_numpy_verdicts(d, rng):
+    from symgbt.kernels.order import compiled_dominance, compiled_loewner
+    from symgbt.models._order import _loewner_numpy
+    from symgbt.planners.rrbt import _dominance
+    fast, dominance = compiled_loewner(), compiled_dominance()
+    assert fast is not None and dominance is not None
+    kept = discarded = 0
+    for A, B, tol in _near_ties(rng, 400, d):
+        for ref in (B, np.broadcast_to(B, A.shape).copy()):
+            for x, y in zip(fast(A, ref, tol), _loewner_numpy(A, ref, tol)):
+                np.testing.assert_array_equal(x, y)
+        # the dominance of a belief (B, B/2) against nodes (A, A/2) of costs around its own
+        tree = type("Tree", (), {})()
+        tree.Sigma, tree.Lambda = A, 0.5 * A
+        tree.cost = rng.choice([0.5, 1.0, 2.0], size=len(A))
+        here, same = np.arange(len(A)), rng.random(len(A)) < 0.8
+        want = _dominance(sg.models.loewner_orders, tree, here, same, B, 0.5 * B, 1.0, tol)
+        got = dominance(list(here), tree.Sigma, tree.Lambda, tree.cost, same, B, 0.5 * B,
+                        1.0, tol)
+        assert (got is None) == (want is None)
+        if want is not None:
+            assert got == want.tolist()
+            kept += 1
+        discarded += want is None
+    assert kept and discarded
+
+
 def test_two_beliefs_at_a_vertex_and_the_more_certain_one_wins(detour_run):
     p, algo, r = detour_run
     assert r.solved

@@ -381,8 +381,12 @@ class KernelLanes:
     ----------
     groups, steps : int
         Groups of runs and intervals per run the buffers hold.
-    mean, Sigma, Lambda : ndarray, shape (groups, LANES, …)
-        Each run's belief at its start (``n``, ``(n, n)``, ``(n, n)``).
+    mean : ndarray, shape (groups, LANES, n)
+        Each run's mean at its start.
+    Sigma : ndarray, shape (groups, LANES, n, n)
+        Its estimation covariance there.
+    Lambda : ndarray, shape (groups, LANES, n, n)
+        Its estimate covariance there.
     u : ndarray, shape (steps, groups, LANES, m)
         Each interval's nominal control.
     R : ndarray, shape (steps, groups, LANES, p, p)

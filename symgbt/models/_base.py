@@ -424,16 +424,10 @@ class BeliefModel(ABC):
         """
         return BeliefMetric(key_index, sample_cov)
 
-    @staticmethod
-    @shared
-    def covariance_order(covs, cov, tol):
-        """The order between covariances that the planners' dominance uses: for each of
-        ``covs`` whether it is ⪰ ``cov`` and whether it is ⪯ ``cov`` (Loewner order, to
-        the relative tolerance ``tol``; :func:`loewner_orders`).
-
-        {orders}
-        """
-        return loewner_orders(covs, cov, tol)
+    #: The order between covariances that the planners' dominance uses
+    #: (``covariance_order(covs, cov, tol) -> (over, under)``): the Loewner order,
+    #: :func:`loewner_orders` (the planners compile it for small covariances).
+    covariance_order = staticmethod(loewner_orders)
 
     # ---------------------------------------------------------------- optional pieces
     @shared

@@ -114,7 +114,15 @@ def _lanes(model, groups, steps):
 def _noise_table(model):
     """Each sensor's ``R`` laid out as the kernel reads it (column-major) and whether it
     measures, rows ``0 ..`` for sensor indices ``-1 ..`` (outside first). A sensor that
-    does not measure keeps the system's ``R`` (the update is then not applied)."""
+    does not measure keeps the system's ``R`` (the update is then not applied). Kept on the
+    model (its sensing does not change)."""
+    table = model.__dict__.get("_noise_table")
+    if table is None:
+        table = model._noise_table = _noise_rows(model)
+    return table
+
+
+def _noise_rows(model):
     sensing = model.sensing
     R, meas = [], []
     for i in range(-1, len(sensing.regions)):

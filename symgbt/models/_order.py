@@ -8,6 +8,7 @@ import numpy as np
 from .._docs import shared
 from .._linalg import sqrt_psd, wrap_angle
 from ..belief import bures2
+from ..kernels.order import compiled_loewner
 
 __all__ = ["BeliefMetric", "loewner_orders"]
 
@@ -85,6 +86,14 @@ def loewner_orders(covs, cov, tol):
 
     {orders}
     """
+    d = cov.shape[-1]
+    if d <= 2 and (fast := compiled_loewner()) is not None:    # the same verdicts, compiled
+        return fast(covs, cov, float(tol))
+    return _loewner_numpy(covs, cov, tol)
+
+
+def _loewner_numpy(covs, cov, tol):
+    """:func:`loewner_orders` in numpy (every ``d``; the compiled one's reference)."""
     D = covs - cov
     big = tol * np.maximum(np.abs(covs).max(axis=(1, 2)),
                            np.maximum(1.0, np.abs(cov).max(axis=(-2, -1))))

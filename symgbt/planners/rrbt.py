@@ -54,6 +54,8 @@ import numpy as np
 
 from .._docs import shared
 from ..errors import ArgumentError
+from ..kernels.order import compiled_dominance
+from ..models import loewner_orders
 from . import sst
 from ._base import TreePlanner
 from .sst import check_dominance_tol
@@ -309,24 +311,24 @@ class RRBT(TreePlanner):
         and remove the nodes it dominates."""
         tree, graph, order = search.tree, search.graph, search.model.covariance_order
         _, dst, controls, g = graph.edges[e]
-        here = np.array(graph.nodes[dst], dtype=np.int64)
-        beaten = np.zeros(0, dtype=np.int64)
-        if here.size:
+        here = graph.nodes[dst]
+        beaten = ()
+        if here:
             tol = self.dominance_tol
             same = search.task.comparable(tree.progress[here], progress)
-            k, d = here.size, S.shape[0]        # Σ's and Λ's orders in one call
-            covs, ref = np.empty((2 * k, d, d)), np.empty((2 * k, d, d))
-            covs[:k], covs[k:], ref[:k], ref[k:] = tree.Sigma[here], tree.Lambda[here], S, L
-            over, under = order(covs, ref, tol)
-            c = tree.cost[here]
-            if np.any((c <= cost) & under[:k] & under[k:] & same):
+            fast = _compiled_dominance(order, S.shape[0])
+            if fast is not None:               # the same verdicts, compiled
+                beaten = fast(here, tree.Sigma, tree.Lambda, tree.cost, same, S, L, cost, tol)
+            else:
+                beaten = _dominance(order, tree, np.array(here, dtype=np.int64), same, S, L,
+                                    cost, tol)
+            if beaten is None:
                 search.counts["discarded"] += 1
                 return None
-            beaten = here[(cost <= c) & over[:k] & over[k:] & same]
         reached = search.task.accepting(progress)
         j = tree.add(parent, graph.means[dst], S, L, cost, controls, g, progress)
         graph.attach(j, dst)
-        if beaten.size:
+        if len(beaten):
             ancestors = set(tree.path(j))
             for b in beaten:
                 if int(b) not in ancestors:
@@ -415,3 +417,22 @@ class _Graph:
         idx = np.flatnonzero(d2 <= radius * radius)
         idx = idx[np.argsort(d2[idx])][:most]
         return [always, *idx.tolist()]
+
+
+def _compiled_dominance(order, d):
+    """The compiled dominance test where the order is the Loewner order of ``d ≤ 2``
+    covariances (:func:`~symgbt.kernels.order.compiled_dominance`), else None."""
+    return compiled_dominance() if order is loewner_orders and d <= 2 else None
+
+
+def _dominance(order, tree, here, same, S, L, cost, tol):
+    """Whether a node of ``here`` dominates the belief ``(S, L)`` of cost ``cost`` (then
+    None), else the nodes it dominates: Bry and Roy's partial order by ``order``."""
+    k, d = here.size, S.shape[0]        # Σ's and Λ's orders in one call
+    covs, ref = np.empty((2 * k, d, d)), np.empty((2 * k, d, d))
+    covs[:k], covs[k:], ref[:k], ref[k:] = tree.Sigma[here], tree.Lambda[here], S, L
+    over, under = order(covs, ref, tol)
+    c = tree.cost[here]
+    if np.any((c <= cost) & under[:k] & under[k:] & same):
+        return None
+    return here[(cost <= c) & over[:k] & over[k:] & same]

@@ -1,0 +1,179 @@
+"""The Loewner order of small covariances, compiled: :func:`symgbt.models.loewner_orders`
+for ``d ≤ 2`` (the planners' dominance test at every arrival, on a handful of matrices, where
+numpy's per-call cost is most of the time).
+
+The C follows the numpy arithmetic operation by operation (the difference, the largest
+absolute entries, the closed-form extreme eigenvalues ``mid ∓ hypot((a − c)/2, b)`` with the
+C library's ``hypot``, as numpy's), without fused multiply-adds, so both give the same
+verdicts bit for bit.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from ..errors import KernelCompileError
+from ._compile import compiled_library, signature
+
+__all__ = ["compiled_dominance", "compiled_loewner"]
+
+_SOURCE = r"""
+#include <math.h>
+#include <stdint.h>
+/* For each of r matrices covs[i] (d x d, d <= 2) against cov (its own when cov_step = d*d,
+   one for all when 0): whether covs[i] >= cov and <= cov in the Loewner order, to the
+   tolerance tol * max(max|covs[i]|, 1, max|cov|). */
+static void order1(int64_t d, const double *A, const double *B, double tol, uint8_t *over,
+                   uint8_t *under) {
+  double amax = 0.0, bmax = 0.0, dmax = 0.0, D[4];
+  for (int64_t j = 0; j < d * d; j++) {
+    D[j] = A[j] - B[j];
+    amax = fmax(amax, fabs(A[j]));
+    bmax = fmax(bmax, fabs(B[j]));
+    dmax = fmax(dmax, fabs(D[j]));
+  }
+  const double big = tol * fmax(amax, fmax(1.0, bmax));
+  const int same = (double)d * dmax <= big;
+  double lo, hi;
+  if (d == 1) {
+    lo = hi = D[0];
+  } else {
+    const double a = D[0], c = D[3], b = 0.5 * (D[1] + D[2]);
+    const double mid = 0.5 * (a + c), rad = hypot(0.5 * (a - c), b);
+    lo = mid - rad;
+    hi = mid + rad;
+  }
+  *over = same | (lo >= -big);
+  *under = same | (hi <= big);
+}
+
+void loewner(int64_t r, int64_t d, const double *covs, const double *cov, int64_t cov_step,
+             double tol, uint8_t *over, uint8_t *under) {
+  for (int64_t i = 0; i < r; i++)
+    order1(d, covs + i * d * d, cov + i * cov_step, tol, over + i, under + i);
+}
+
+/* Bry and Roy's dominance between a new belief (S, L, cost) and the nodes here[0..k) of a
+   tree (Sigma, Lambda: (.., d, d), costs) comparable where same[i]: 1 when a node dominates
+   it (c_i <= cost, Sigma_i <= S, Lambda_i <= L), else 0 with beaten[i] = 1 for the nodes
+   it dominates (cost <= c_i, Sigma_i >= S, Lambda_i >= L). */
+int dominance(int64_t k, int64_t d, const int64_t *here, const double *Sigma,
+              const double *Lambda, const double *costs, const uint8_t *same,
+              const double *S, const double *L, double cost, double tol, uint8_t *beaten) {
+  uint8_t os, us, ol, ul;
+  for (int64_t i = 0; i < k; i++) {
+    const int64_t j = here[i];
+    order1(d, Sigma + j * d * d, S, tol, &os, &us);
+    order1(d, Lambda + j * d * d, L, tol, &ol, &ul);
+    if (costs[j] <= cost && us && ul && same[i]) return 1;
+    beaten[i] = cost <= costs[j] && os && ol && same[i];
+  }
+  return 0;
+}
+"""
+
+_LIB = []
+
+
+def _library():
+    if not _LIB:
+        try:
+            lib = compiled_library("symgbt_loewner_" + signature({"source": _SOURCE}),
+                                   _SOURCE, ("-ffp-contract=off",), "the Loewner order")
+        except KernelCompileError:
+            lib = None
+        _LIB.append(None if lib is None else (_bind(lib), _bind_dominance(lib)))
+    return _LIB[0]
+
+
+def compiled_loewner():
+    """``f(covs, cov, tol) -> (over, under)`` for arrays ``covs`` (r, d, d) and ``cov``
+    (d, d) or (r, d, d), ``d ≤ 2``; or None without a C compiler."""
+    lib = _library()
+    return None if lib is None else lib[0]
+
+
+def compiled_dominance():
+    """``f(here, Sigma, Lambda, costs, same, S, L, cost, tol) -> None or beaten``: whether
+    one of the nodes ``here`` (indices into the arrays ``Sigma``, ``Lambda`` (N, d, d),
+    ``d ≤ 2``, and ``costs`` (N,)), comparable where ``same``, dominates the belief ``(S, L)``
+    of cost ``cost`` (then None), else the nodes it dominates (their indices). Bry and Roy's
+    partial order of :mod:`symgbt.planners.rrbt` with :func:`compiled_loewner`'s order; None
+    without a C compiler."""
+    lib = _library()
+    return None if lib is None else lib[1]
+
+
+class _Addresses:
+    """Arrays' addresses, taken once per array (an array's address costs more than the
+    order of a few matrices): the arrays are kept, so an address stays valid."""
+
+    def __init__(self):
+        self._seen = {}
+
+    def __call__(self, a):
+        hit = self._seen.get(id(a))
+        if hit is None or hit[0] is not a:
+            if len(self._seen) >= 8:
+                self._seen.clear()
+            hit = self._seen[id(a)] = (a, a.ctypes.data)
+        return hit[1]
+
+
+def _bind_dominance(lib):
+    call = lib.dominance
+    call.restype = ctypes.c_int
+    p = ctypes.c_void_p
+    call.argtypes = [ctypes.c_int64, ctypes.c_int64, p, p, p, p, p, p, p, ctypes.c_double,
+                     ctypes.c_double, p]
+    address = _Addresses()
+    scratch = {}
+
+    def dominance(here, Sigma, Lambda, costs, same, S, L, cost, tol):
+        k, d = len(here), S.shape[-1]
+        if scratch.get("size", 0) < k:
+            size = max(k, 2 * scratch.get("size", 0), 16)
+            bufs = (np.empty(size, dtype=np.int64), np.empty(size, dtype=bool),
+                    np.empty(size, dtype=bool), np.empty(4), np.empty(4))
+            scratch.update(size=size, bufs=bufs, ptrs=[b.ctypes.data for b in bufs])
+        (idx, ok, beaten, s, l), ptrs = scratch["bufs"], scratch["ptrs"]
+        idx[:k], ok[:k] = here, same
+        s[:d * d], l[:d * d] = S.reshape(-1), L.reshape(-1)
+        if call(k, d, ptrs[0], address(Sigma), address(Lambda), address(costs), ptrs[1],
+                ptrs[3], ptrs[4], cost, tol, ptrs[2]):
+            return None
+        return idx[:k][beaten[:k]].tolist()
+    return dominance
+
+
+def _bind(lib):
+    call = lib.loewner
+    call.restype = None
+    p = ctypes.c_void_p
+    call.argtypes = [ctypes.c_int64, ctypes.c_int64, p, p, ctypes.c_int64, ctypes.c_double,
+                     p, p]
+    # the arrays are copied into buffers whose addresses are taken once (an array's
+    # address costs more than the whole order of a few matrices)
+    scratch = {}
+
+    def buffers(r):
+        if scratch.get("size", 0) < r:
+            size = max(r, 2 * scratch.get("size", 0), 16)
+            bufs = (np.empty((size, 4)), np.empty((size, 4)), np.empty((2, size), dtype=bool))
+            scratch.update(size=size, bufs=bufs,
+                           ptrs=[b.ctypes.data for b in bufs[:2]]
+                           + [bufs[2].ctypes.data, bufs[2][1].ctypes.data])
+        return scratch["bufs"], scratch["ptrs"]
+
+    def loewner(covs, cov, tol):
+        r, d = covs.shape[0], covs.shape[-1]
+        (A, B, out), (pa, pb, po, pu) = buffers(r)
+        dd = d * d
+        A.reshape(-1)[:r * dd] = covs.reshape(-1)
+        own = cov.ndim == 3
+        B.reshape(-1)[:r * dd if own else dd] = cov.reshape(-1)
+        call(r, d, pa, pb, dd if own else 0, tol, po, pu)
+        return out[0, :r].copy(), out[1, :r].copy()
+    return loewner
