@@ -323,11 +323,19 @@ def test_the_loewner_order_matches_the_eigenvalues(d, rng):
         assert not over[2] and not under[2]
 
 
-@pytest.mark.parametrize("make", [sg.benchmarks.detour, sg.benchmarks.two_gains])
+def _dark_two_gains():
+    """two_gains with a sensor on its left only (no measurement elsewhere): the kernel's
+    structure is two_gains' own, so its lanes are compiled once for both."""
+    p = sg.benchmarks.two_gains()
+    return p.replace(sensing=sg.Sensing([sg.SensingRegion(sg.Box([0.0, 0.0], [12.0, 20.0]),
+                                                          0.01 * np.eye(2))], outside=None))
+
+
+@pytest.mark.parametrize("make", [sg.benchmarks.two_gains, _dark_two_gains])
 def test_follow_many_is_follow_run_by_run(make, rng):
     # runs from one belief side by side in the kernel's lanes: every passage (beliefs to the
-    # bit, the failed constraint) is follow's, through dark and lit sensors (detour) and
-    # with two gains (two_gains)
+    # bit, the failed constraint) is follow's, with two gains, measured everywhere or
+    # through a sensor and the dark
     p = make()
     mdl = model(p, "ct")
     assert mdl._lanes_ok()

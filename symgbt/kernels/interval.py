@@ -377,10 +377,21 @@ class KernelLanes:
     the lanes' layout (assign into them), with the axes ``(groups, LANES)`` or, per
     interval, ``(steps, groups, LANES)`` first.
 
+    Parameters
+    ----------
+    kernel : IntervalKernel
+        The kernel.
+    function : symgbt.kernels.lanes.LaneFunction
+        Its compiled lane form.
+    groups : int
+        Groups of runs the buffers hold.
+    steps : int
+        Intervals per run the buffers hold.
+
     Attributes
     ----------
     groups, steps : int
-        Groups of runs and intervals per run the buffers hold.
+        As given.
     mean : ndarray, shape (groups, LANES, n)
         Each run's mean at its start.
     Sigma : ndarray, shape (groups, LANES, n, n)
@@ -425,8 +436,14 @@ class KernelLanes:
             ins, outs, {at["x0"]: -4, at["S0"]: -3, at["L0"]: -2})
 
     def evaluate(self, active):
-        """Evaluate ``len(active)`` intervals of the runs in turn, interval ``s`` for the
-        first ``active[s]`` groups (non-increasing: a group's runs are done or idle after)."""
+        """Evaluate ``len(active)`` intervals of the runs in turn.
+
+        Parameters
+        ----------
+        active : sequence of int
+            Interval ``s`` is evaluated for the first ``active[s]`` groups (non-increasing:
+            a group's runs are done, or idle, after).
+        """
         if len(active) > self.steps or (len(active) and max(active) > self.groups):
             raise ValueError(f"active must be at most {self.steps} steps of at most "
                              f"{self.groups} groups; got {list(active)!r}.")

@@ -195,10 +195,22 @@ class LaneFunction:
         self.nnz_out = [fn.nnz_out(i) for i in range(fn.n_out())]
 
     def buffers(self, groups, steps=1, inputs=(), outputs=()):
-        """Input and output arrays for ``groups`` groups of :data:`LANES` lanes: per-lane
-        inputs and every output of shape ``(groups, nnz, LANES)``, shared inputs
-        ``(nnz,)``, 64-byte aligned; the inputs and outputs listed (indices) with a leading
-        axis of ``steps`` (see :meth:`bind`)."""
+        """Input and output arrays: per-lane inputs and every output of shape ``(groups,
+        nnz, LANES)``, shared inputs ``(nnz,)``, 64-byte aligned.
+
+        Parameters
+        ----------
+        groups : int
+            Groups of :data:`LANES` lanes.
+        steps : int
+            The leading axis of the inputs and outputs listed (see :meth:`bind`).
+        inputs, outputs : sequence of int
+            Which inputs and outputs have it (indices; negative ones count from the end).
+
+        Returns
+        -------
+        tuple of list of ndarray
+        """
         inputs, outputs = {i % len(self.nnz_in) for i in inputs}, \
             {o % len(self.nnz_out) for o in outputs}
         ins = [_aligned(((steps,) if i in inputs else ())

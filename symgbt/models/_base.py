@@ -172,10 +172,15 @@ class BeliefModel(ABC):
         """
 
     # ---------------------------------------------------------------- planning
-    def prepare(self):
+    def prepare(self, many=False):
         """Build what the checks need (a compiled kernel, say) before a search starts its clock.
 
         A model builds it on the first :meth:`check` otherwise.
+
+        Parameters
+        ----------
+        many : bool
+            Also what :meth:`follow_many` needs (a planner that calls it, before its clock).
         """
         return None  # a model with nothing to build
 

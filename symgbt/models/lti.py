@@ -431,9 +431,11 @@ class _LTIModel(BeliefModel):
         Gd = s.A @ S + S @ At + s.process_noise + F @ L + L @ Ft
         return IntervalGrid(tab.taus, X, X @ At + s.B @ u, S + L, Gd, rate)
 
-    def prepare(self):
+    def prepare(self, many=False):
         if self._kernel is None:
             self._build_kernel()
+        if many:
+            self._lanes_ok()            # the kernel's lanes compiled (or found unavailable)
 
     def _check(self, mean, Sigma, Lambda, u, gain, sensor=None):
         # sensor: the interval's measurement where the caller decided it (a run's)

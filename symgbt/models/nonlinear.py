@@ -528,7 +528,7 @@ class ContinuousNonlinear(_LinearisedModel):
             self.prepare()
         return self._kernel
 
-    def prepare(self):
+    def prepare(self, many=False):
         if self._newton_ok and self._newton is None:
             self._newton = NewtonGain(self.system, self.backend)
         if self._kernel is None:
@@ -678,7 +678,7 @@ class DiscreteNonlinear(_LinearisedModel):
         """None: the discrete-time check evaluates two points in numpy."""
         return None
 
-    def prepare(self):
+    def prepare(self, many=False):
         if self._dstep is None:
             self._dstep = Buffered(discrete_function(self.system, self.substeps))
 

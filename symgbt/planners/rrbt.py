@@ -151,6 +151,7 @@ class RRBT(TreePlanner):
             raise ArgumentError(f"planner 'rrbt' needs a belief model that joins two means "
                                 f"exactly (steering with connect); the {search.model.mode!r} "
                                 f"model {type(search.model).__name__} has none.", "planner")
+        search.model.prepare(many=True)         # its out-edges are followed side by side
         p = search.problem
         graph = search.graph = _Graph(p.system.n_states, search.key_index)
         graph.add_vertex(p.start.mean)
