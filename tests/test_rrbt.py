@@ -196,6 +196,39 @@ def test_connect_is_exact_and_respects_the_control_set():
     assert steer.connect(x0, np.array([45.0, 45.0, 0.0, 0.0])) is None   # beyond 5 intervals
 
 
+@pytest.mark.parametrize("system, control", [
+    ("single_integrator", None), ("double_integrator", None),
+    ("single_integrator", sg.Polytope([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, -1.0]],
+                                      [8.0, 6.0, 6.0, 7.0]))])
+def test_connect_screen_skips_no_interval_count_the_loop_takes(system, control, rng,
+                                                                monkeypatch):
+    # the screen of every k at once only starts connect's own loop later where no k before
+    # can join: the controls are those of the loop from k = 1, to the bit
+    from symgbt.models._steering import LeastSquaresSteering
+    p = sg.benchmarks.problem("env1", system=system)
+    if control is not None:
+        p = p.replace(control_bounds=control)
+    steer = sg.models.model(p, "ct").steering(12)
+    n, pairs = p.system.n_states, []
+    for _ in range(300):
+        a, b = np.zeros(n), np.zeros(n)
+        a[:2] = rng.uniform(5, 45, 2)
+        b[:2] = a[:2] + rng.normal(scale=rng.choice([0.3, 2.0, 6.0, 20.0]), size=2)
+        if n == 4:
+            a[2:], b[2:] = rng.normal(size=2), rng.normal(size=2) * rng.choice([0.0, 1.0])
+        pairs.append((a, b))
+    screened = [steer.connect(a, b) for a, b in pairs]
+    monkeypatch.setattr(LeastSquaresSteering, "_screen", lambda self, m, t, tol: 1)
+    plain = [steer.connect(a, b) for a, b in pairs]
+    lengths = set()
+    for x, y in zip(screened, plain):
+        assert (x is None) == (y is None)
+        if y is not None:
+            np.testing.assert_array_equal(x, y)
+        lengths.add(None if y is None else len(y))
+    assert None in lengths and len(lengths) >= 4      # joined in several k, and not at all
+
+
 @pytest.mark.parametrize("param, value", [("connect_radius", -1.0), ("connect_radius", "a"),
                                           ("max_neighbors", -1), ("max_neighbors", 1.5),
                                           ("bound", 1), ("dominance_tol", -0.1)])

@@ -4,6 +4,7 @@ control set tightened by the feedback's spread, and RRBT's exact connections."""
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import block_diag
 from scipy.optimize import linprog
 
 from .._docs import shared
@@ -84,6 +85,7 @@ class LeastSquaresSteering:
         self._Fk = PhiK
         self.m = s.n_controls
         self.max_steps = max_steps
+        self._screens = None            # connect's tables over every k, on its first call
 
     @shared
     def connect(self, mean, target):
@@ -98,7 +100,10 @@ class LeastSquaresSteering:
         {connect}
         """
         tol = 1e-9 * max(1.0, float(np.abs(target - mean).max()))
-        for k in range(1, self.max_steps + 1):
+        first = self._screen(mean, target, tol)
+        if first is None:
+            return None
+        for k in range(first, self.max_steps + 1):
             r = target - self._Fk[k] @ mean
             u = self._Mk_pinv[k] @ r
             if np.abs(self._Mk[k] @ u - r).max() > tol:
@@ -110,6 +115,34 @@ class LeastSquaresSteering:
             elif np.all(U @ self._U_H.T <= self._U_g_tight):
                 return U
         return None
+
+    def _screen(self, mean, target, tol):
+        """The fewest intervals :meth:`connect` may join in, all at once: every ``k`` by one
+        batch of products, each test loosened by far more than the batch's rounding can
+        differ from :meth:`connect`'s own (``1e-9`` of the magnitudes involved), so that no
+        ``k`` it would take is skipped; None where no ``k`` can be."""
+        if self._screens is None:
+            self._screens = _screen_tables(self._Fk, self._Mk, self._Mk_pinv, self.max_steps,
+                                           self.m)
+            if self._box:                        # the tightened box, every k's controls
+                rows = self._screens[4].shape[0] // self.m
+                self._screen_box = np.tile(self._lo, rows), np.tile(self._hi, rows)
+        I, F, absF, Q, P, S, In, Qn, r_starts, u_starts = self._screens
+        r = I @ target - F @ mean                             # every k's (K n,), stacked
+        scale = In @ (np.abs(r) + absF @ np.abs(mean))       # (K,): the magnitudes
+        ok = np.logical_and.reduceat(np.abs(Q @ r) <= In.T @ (tol + 1e-9 * Qn * scale),
+                                     r_starts)               # reaches the target
+        u = P @ r                                            # every k's controls, stacked
+        slack = 1e-9 * (S @ scale) + 1e-300
+        if self._box:
+            lo, hi = self._screen_box
+            fits = (u >= lo - slack) & (u <= hi + slack)
+        else:
+            V, sl = u.reshape(-1, self.m), slack.reshape(-1, self.m)
+            fits = np.repeat((V @ self._U_H.T <= self._U_g_tight + sl @ np.abs(
+                self._U_H).T).all(axis=1), self.m)
+        ok &= np.logical_and.reduceat(fits, u_starts)
+        return int(np.argmax(ok)) + 1 if ok.any() else None
 
     def __call__(self, mean, key, k, candidates, n_candidates, steer):
         """The nominal control of an edge: the candidate whose mean ends nearest the sample.
@@ -157,6 +190,27 @@ class LeastSquaresSteering:
             return cands[0]
         diff = cands @ self._PsiKT[k] - r
         return cands[int(np.argmin((diff * diff).sum(axis=1)))]
+
+
+def _screen_tables(PhiK, Mk, Mk_pinv, K, m):
+    """:meth:`LeastSquaresSteering._screen`'s tables for ``k = 1 .. K``, every ``k``'s
+    vectors stacked: ``[I; …; I]``, ``[F; …; F^K]`` and its absolute values, the residual
+    maps ``M_k M_k⁺ − I`` and the least-norm maps ``M_k⁺`` block-diagonal, the least-norm
+    maps' absolute row sums by ``k``, the sums over each ``k``'s states, a bound of the
+    residuals' rounding growth, and where each ``k`` starts in the stacked residuals and
+    controls."""
+    n = PhiK[0].shape[0]
+    ks = range(1, K + 1)
+    F = np.concatenate(PhiK[1:K + 1])
+    Q = block_diag(*[Mk[k] @ Mk_pinv[k] - np.eye(n) for k in ks])
+    P = block_diag(*[Mk_pinv[k] for k in ks])                      # (m K(K+1)/2, K n)
+    In = np.kron(np.eye(K), np.ones((1, n)))                        # (K, K n)
+    S = block_diag(*[np.abs(Mk_pinv[k]).sum(axis=1, keepdims=True) for k in ks])
+    Qn = np.array([float((np.abs(Mk[k]) @ np.abs(Mk_pinv[k])).sum(axis=1).max()) + 1.0
+                   for k in ks])
+    u_starts = m * np.concatenate([[0], np.cumsum(np.arange(1, K))])
+    return (np.tile(np.eye(n), (K, 1)), F, np.abs(F), Q, P, S, In, Qn, n * np.arange(K),
+            u_starts)
 
 
 def _axis_supports(polytope):
