@@ -45,7 +45,12 @@ typedef double vd __attribute__((vector_size(8 * LANES)));
 typedef int64_t vi __attribute__((vector_size(8 * LANES)));
 static const vd ONE = {%(ones)s};
 #define EACH(e) vd r; for (int l = 0; l < LANES; l++) r[l] = e; return r;
+#if defined(__AVX__) && LANES == 4   /* one instruction, correctly rounded as sqrt */
+#include <immintrin.h>
+static inline vd vsqrt(vd a) { return (vd)_mm256_sqrt_pd((__m256d)a); }
+#else
 static inline vd vsqrt(vd a) { EACH(sqrt(a[l])) }
+#endif
 /* the C library's functions lane by lane (the scalar code calls the same ones) */
 #define LANEWISE1(f) static inline vd v_##f(vd a) { EACH(f(a[l])) }
 #define LANEWISE2(f) static inline vd v_##f(vd a, vd b) { EACH(f(a[l], b[l])) }
