@@ -404,3 +404,28 @@ def test_solve_is_re_entrant():
     outer = planner.solve(p, "ct", seed=7, max_iterations=600, callback=cb, callback_every=100)
     np.testing.assert_array_equal(outer.plan.controls, alone.plan.controls)
     assert outer.stats["nodes"] == alone.stats["nodes"] and inner[0].mode == "dt"
+
+
+def test_the_compiled_nearest_witness_is_numpy_s(rng, monkeypatch):
+    # SST's witness query compiled for 2-D keys: the witness numpy's W2 (the Bures closed
+    # form) picks, or none, for sets with exact and near ties
+    import symgbt.planners.sst as sst
+    from symgbt.kernels.small import compiled_nearest_witness
+    assert compiled_nearest_witness() is not None
+    cases, found = [], 0
+    for t in range(300):
+        w = sst._Witnesses(2, float(rng.choice([0.5, 2.0, 5.0])), capacity=4)
+        for _ in range(int(rng.integers(1, 30))):
+            A = rng.normal(size=(2, 2))
+            w.add(rng.uniform(0, 10, 2), A @ A.T * rng.choice([0.01, 1.0]), 0)
+        A = rng.normal(size=(2, 2))
+        key, cov = rng.uniform(0, 10, 2), 0.1 * A @ A.T
+        if t % 4 == 0:                       # on (or a rounding beside) a witness
+            j = int(rng.integers(w.count))
+            key, cov = w.key[j] + rng.choice([0.0, 1e-12, 1e-3]), w.cov[j].copy()
+        cases.append((w, key, cov, w.nearest(key, cov)))
+    monkeypatch.setattr(sst, "compiled_nearest_witness", lambda: None)
+    for w, key, cov, fast in cases:
+        assert fast == w.nearest(key, cov)
+        found += fast >= 0
+    assert 0 < found < len(cases)

@@ -60,7 +60,7 @@ def _near_ties(rng, count, d):
 
 @pytest.mark.parametrize("d", [1, 2])
 def test_compiled_loewner_order_gives_numpy_verdicts(d, rng):
-    from symgbt.kernels.order import compiled_dominance, compiled_loewner
+    from symgbt.kernels.small import compiled_dominance, compiled_loewner
     from symgbt.models._order import _loewner_numpy
     from symgbt.planners.rrbt import _dominance
     fast, dominance = compiled_loewner(), compiled_dominance()

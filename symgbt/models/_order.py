@@ -8,7 +8,7 @@ import numpy as np
 from .._docs import shared
 from .._linalg import sqrt_psd, wrap_angle
 from ..belief import bures2
-from ..kernels.order import compiled_loewner
+from ..kernels.small import compiled_loewner
 
 __all__ = ["BeliefMetric", "loewner_orders"]
 

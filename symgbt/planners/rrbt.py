@@ -54,7 +54,7 @@ import numpy as np
 
 from .._docs import shared
 from ..errors import ArgumentError
-from ..kernels.order import compiled_dominance
+from ..kernels.small import compiled_dominance
 from ..models import loewner_orders
 from . import sst
 from ._base import TreePlanner
@@ -422,7 +422,7 @@ class _Graph:
 
 def _compiled_dominance(order, d):
     """The compiled dominance test where the order is the Loewner order of ``d ≤ 2``
-    covariances (:func:`~symgbt.kernels.order.compiled_dominance`), else None."""
+    covariances (:func:`~symgbt.kernels.small.compiled_dominance`), else None."""
     return compiled_dominance() if order is loewner_orders and d <= 2 else None
 
 

@@ -32,6 +32,7 @@ import numpy as np
 from .._docs import shared
 from ..belief import bures2
 from ..errors import ArgumentError
+from ..kernels.small import compiled_nearest_witness
 from ..models import loewner_orders
 from ._base import TreePlanner
 
@@ -255,6 +256,8 @@ class _Witnesses:
 
     def nearest(self, key, cov):
         """Index of the witness nearest (W2) to the belief ``N(key, cov)``, or -1 beyond δ_s."""
+        if key.shape[0] == 2 and (fast := compiled_nearest_witness()) is not None:
+            return fast(self.key, self.cov, self.count, key, cov, self.r2)   # the same, in C
         dk = self.key[: self.count] - key
         d2 = np.einsum("ij,ij->i", dk, dk)
         cand = np.flatnonzero(d2 <= self.r2)          # |Δmean| <= W2, so a safe pre-filter

@@ -1,11 +1,12 @@
-"""The Loewner order of small covariances, compiled: :func:`symgbt.models.loewner_orders`
-for ``d ≤ 2`` (the planners' dominance test at every arrival, on a handful of matrices, where
-numpy's per-call cost is most of the time).
+"""Compiled tests on a few small covariances, where numpy's per-call cost is most of the
+time: the Loewner order for ``d ≤ 2`` (:func:`symgbt.models.loewner_orders`) with RRBT's
+dominance test at every arrival, and SST's nearest witness for 2-D sampled coordinates (the
+Wasserstein-2 distance with :func:`symgbt.belief.bures2`'s closed form).
 
 The C follows the numpy arithmetic operation by operation (the difference, the largest
 absolute entries, the closed-form extreme eigenvalues ``mid ∓ hypot((a − c)/2, b)`` with the
-C library's ``hypot``, as numpy's), without fused multiply-adds, so both give the same
-verdicts bit for bit.
+C library's ``hypot``, as numpy's; the traces and products in numpy's order of summation),
+without fused multiply-adds, so both give the same verdicts bit for bit.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 from ..errors import KernelCompileError
 from ._compile import compiled_library, signature
 
-__all__ = ["compiled_dominance", "compiled_loewner"]
+__all__ = ["compiled_dominance", "compiled_loewner", "compiled_nearest_witness"]
 
 _SOURCE = r"""
 #include <math.h>
@@ -59,6 +60,33 @@ void loewner(int64_t r, int64_t d, const double *covs, const double *cov, int64_
    tree (Sigma, Lambda: (.., d, d), costs) comparable where same[i]: 1 when a node dominates
    it (c_i <= cost, Sigma_i <= S, Lambda_i <= L), else 0 with beaten[i] = 1 for the nodes
    it dominates (cost <= c_i, Sigma_i >= S, Lambda_i >= L). */
+/* numpy's maximum(x, 0): NaN stays NaN */
+static double max0(double x) { return x != x ? x : (x > 0.0 ? x : 0.0); }
+
+/* The witness nearest (W2) to the belief N(key, cov) among count witnesses (keys: (count, 2),
+   covs: (count, 2, 2)), or -1 when none is within W2^2 <= r2: |dkey|^2 first (a safe
+   pre-filter), then the Bures part by the 2 x 2 closed form. */
+int64_t nearest2(int64_t count, const double *keys, const double *covs, const double *key,
+                 const double *cov, double r2) {
+  const double trc = cov[0] + cov[3], detc = cov[0] * cov[3] - cov[1] * cov[2];
+  int64_t best = -1;
+  double low = 0.0;
+  for (int64_t i = 0; i < count; i++) {
+    const double d0 = keys[2 * i] - key[0], d1 = keys[2 * i + 1] - key[1];
+    const double d2 = d0 * d0 + d1 * d1;
+    if (!(d2 <= r2)) continue;
+    const double *c = covs + 4 * i;
+    const double tr = (c[0] + c[3]) + trc;
+    const double trX = (c[0] * cov[0] + c[1] * cov[2]) + (c[2] * cov[1] + c[3] * cov[3]);
+    const double det = c[0] * c[3] - c[1] * c[2];
+    const double root = sqrt(max0(trX + 2.0 * sqrt(max0(det * detc))));
+    const double w2 = d2 + max0(tr - 2.0 * root);
+    if (w2 != w2) return -1;              /* numpy's argmin takes the first NaN */
+    if (best < 0 || w2 < low) { best = i; low = w2; }
+  }
+  return best >= 0 && low <= r2 ? best : -1;
+}
+
 int dominance(int64_t k, int64_t d, const int64_t *here, const double *Sigma,
               const double *Lambda, const double *costs, const uint8_t *same,
               const double *S, const double *L, double cost, double tol, uint8_t *beaten) {
@@ -84,7 +112,8 @@ def _library():
                                    _SOURCE, ("-ffp-contract=off",), "the Loewner order")
         except KernelCompileError:
             lib = None
-        _LIB.append(None if lib is None else (_bind(lib), _bind_dominance(lib)))
+        _LIB.append(None if lib is None else (_bind(lib), _bind_dominance(lib),
+                                              _bind_nearest(lib)))
     return _LIB[0]
 
 
@@ -104,6 +133,30 @@ def compiled_dominance():
     without a C compiler."""
     lib = _library()
     return None if lib is None else lib[1]
+
+
+def compiled_nearest_witness():
+    """``f(keys, covs, count, key, cov, r2) -> int``: the index of the witness nearest (W2)
+    to ``N(key, cov)`` among the first ``count`` of ``keys`` (N, 2) and ``covs`` (N, 2, 2),
+    or -1 beyond ``W2² = r2`` (SST's :meth:`nearest`, its numpy verdicts bit for bit); None
+    without a C compiler."""
+    lib = _library()
+    return None if lib is None else lib[2]
+
+
+def _bind_nearest(lib):
+    call = lib.nearest2
+    call.restype = ctypes.c_int64
+    p = ctypes.c_void_p
+    call.argtypes = [ctypes.c_int64, p, p, p, p, ctypes.c_double]
+    address = _Addresses()
+    query = np.empty(6)                  # key (2) and cov (4), by one address
+    pk, pc = query.ctypes.data, query[2:].ctypes.data
+
+    def nearest(keys, covs, count, key, cov, r2):
+        query[:2], query[2:] = key, cov.reshape(-1)
+        return int(call(count, address(keys), address(covs), pk, pc, r2))
+    return nearest
 
 
 class _Addresses:
