@@ -186,10 +186,6 @@ class LaneFunction:
     """
 
     def __init__(self, library, name, fn, per_lane):
-        self._call = getattr(library, name)
-        self._call.restype = None
-        self._call.argtypes = [ctypes.c_int64, ctypes.POINTER(ctypes.c_void_p),
-                               ctypes.POINTER(ctypes.c_void_p)]
         self._steps = getattr(library, f"{name}_steps")
         self._steps.restype = None
         self._steps.argtypes = [ctypes.c_int64, ctypes.c_void_p,
@@ -227,7 +223,8 @@ class LaneFunction:
 
     def bind(self, ins, outs, chain=None):
         """A callable ``f(active)`` evaluating the bound arrays over successive steps: step
-        ``s`` evaluates the first ``active[s]`` groups (``active``: int64, one per step).
+        ``s`` evaluates the first ``active[s]`` groups (at most as many steps as the arrays
+        hold).
 
         Parameters
         ----------
@@ -252,12 +249,16 @@ class LaneFunction:
                 raise ValueError(f"input {i} cannot read output {o}: it needs the same "
                                  "entries, recorded step by step.")
             links[i] = o
-        call, tables = self._steps, (in_step, links, out_step)
+        # the groups of each step, copied into a buffer whose address is taken once
+        steps = max([a.shape[0] for a, k in zip(ins, in_step) if k]
+                    + [a.shape[0] for a, k in zip(outs, out_step) if k] + [1])
+        groups = np.zeros(steps, dtype=np.int64)
+        call, tables = self._steps, (groups, in_step, links, out_step)
         pointers = [t.ctypes.data for t in tables]
 
         def evaluate(active):
-            active = np.ascontiguousarray(active, dtype=np.int64)
-            call(active.size, active.ctypes.data, arg, res, *pointers)
+            groups[:len(active)] = active
+            call(len(active), *pointers[:1], arg, res, *pointers[1:])
         evaluate.keep = (ins, outs, arg, res, tables)
         return evaluate
 

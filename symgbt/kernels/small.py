@@ -112,7 +112,7 @@ def _library():
                                    _SOURCE, ("-ffp-contract=off",), "the Loewner order")
         except KernelCompileError:
             lib = None
-        _LIB.append(None if lib is None else (_bind(lib), _bind_dominance(lib),
+        _LIB.append(None if lib is None else (_bind_loewner(lib), _bind_dominance(lib),
                                               _bind_nearest(lib)))
     return _LIB[0]
 
@@ -144,21 +144,6 @@ def compiled_nearest_witness():
     return None if lib is None else lib[2]
 
 
-def _bind_nearest(lib):
-    call = lib.nearest2
-    call.restype = ctypes.c_int64
-    p = ctypes.c_void_p
-    call.argtypes = [ctypes.c_int64, p, p, p, p, ctypes.c_double]
-    address = _Addresses()
-    query = np.empty(6)                  # key (2) and cov (4), by one address
-    pk, pc = query.ctypes.data, query[2:].ctypes.data
-
-    def nearest(keys, covs, count, key, cov, r2):
-        query[:2], query[2:] = key, cov.reshape(-1)
-        return int(call(count, address(keys), address(covs), pk, pc, r2))
-    return nearest
-
-
 class _Addresses:
     """Arrays' addresses, taken once per array (an array's address costs more than the
     order of a few matrices): the arrays are kept, so an address stays valid."""
@@ -175,6 +160,42 @@ class _Addresses:
         return hit[1]
 
 
+class _Scratch:
+    """Buffers the arguments are copied into, with their addresses taken once; ``make(size)``
+    gives them for ``size`` rows, grown by doubling."""
+
+    def __init__(self, make):
+        self._make, self.size = make, 0
+
+    def __call__(self, rows):
+        """``(buffers, addresses)`` with room for ``rows``."""
+        if self.size < rows:
+            self.size = max(rows, 2 * self.size, 16)
+            self.bufs = self._make(self.size)
+            self.ptrs = [b.ctypes.data for b in self.bufs]
+        return self.bufs, self.ptrs
+
+
+def _bind_loewner(lib):
+    call = lib.loewner
+    call.restype = None
+    p = ctypes.c_void_p
+    call.argtypes = [ctypes.c_int64, ctypes.c_int64, p, p, ctypes.c_int64, ctypes.c_double,
+                     p, p]
+    scratch = _Scratch(lambda size: (np.empty(4 * size), np.empty(4 * size),
+                                     np.empty(size, dtype=bool), np.empty(size, dtype=bool)))
+
+    def loewner(covs, cov, tol):
+        r, d = covs.shape[0], covs.shape[-1]
+        (A, B, over, under), ptrs = scratch(r)
+        dd = d * d
+        own = cov.ndim == 3
+        A[:r * dd], B[:r * dd if own else dd] = covs.reshape(-1), cov.reshape(-1)
+        call(r, d, ptrs[0], ptrs[1], dd if own else 0, tol, ptrs[2], ptrs[3])
+        return over[:r].copy(), under[:r].copy()
+    return loewner
+
+
 def _bind_dominance(lib):
     call = lib.dominance
     call.restype = ctypes.c_int
@@ -182,16 +203,12 @@ def _bind_dominance(lib):
     call.argtypes = [ctypes.c_int64, ctypes.c_int64, p, p, p, p, p, p, p, ctypes.c_double,
                      ctypes.c_double, p]
     address = _Addresses()
-    scratch = {}
+    scratch = _Scratch(lambda size: (np.empty(size, dtype=np.int64), np.empty(size, dtype=bool),
+                                     np.empty(size, dtype=bool), np.empty(4), np.empty(4)))
 
     def dominance(here, Sigma, Lambda, costs, same, S, L, cost, tol):
         k, d = len(here), S.shape[-1]
-        if scratch.get("size", 0) < k:
-            size = max(k, 2 * scratch.get("size", 0), 16)
-            bufs = (np.empty(size, dtype=np.int64), np.empty(size, dtype=bool),
-                    np.empty(size, dtype=bool), np.empty(4), np.empty(4))
-            scratch.update(size=size, bufs=bufs, ptrs=[b.ctypes.data for b in bufs])
-        (idx, ok, beaten, s, l), ptrs = scratch["bufs"], scratch["ptrs"]
+        (idx, ok, beaten, s, l), ptrs = scratch(k)
         idx[:k], ok[:k] = here, same
         s[:d * d], l[:d * d] = S.reshape(-1), L.reshape(-1)
         if call(k, d, ptrs[0], address(Sigma), address(Lambda), address(costs), ptrs[1],
@@ -201,32 +218,16 @@ def _bind_dominance(lib):
     return dominance
 
 
-def _bind(lib):
-    call = lib.loewner
-    call.restype = None
+def _bind_nearest(lib):
+    call = lib.nearest2
+    call.restype = ctypes.c_int64
     p = ctypes.c_void_p
-    call.argtypes = [ctypes.c_int64, ctypes.c_int64, p, p, ctypes.c_int64, ctypes.c_double,
-                     p, p]
-    # the arrays are copied into buffers whose addresses are taken once (an array's
-    # address costs more than the whole order of a few matrices)
-    scratch = {}
+    call.argtypes = [ctypes.c_int64, p, p, p, p, ctypes.c_double]
+    address = _Addresses()
+    query = np.empty(6)                  # key (2) and cov (4), by one address
+    pk, pc = query.ctypes.data, query[2:].ctypes.data
 
-    def buffers(r):
-        if scratch.get("size", 0) < r:
-            size = max(r, 2 * scratch.get("size", 0), 16)
-            bufs = (np.empty((size, 4)), np.empty((size, 4)), np.empty((2, size), dtype=bool))
-            scratch.update(size=size, bufs=bufs,
-                           ptrs=[b.ctypes.data for b in bufs[:2]]
-                           + [bufs[2].ctypes.data, bufs[2][1].ctypes.data])
-        return scratch["bufs"], scratch["ptrs"]
-
-    def loewner(covs, cov, tol):
-        r, d = covs.shape[0], covs.shape[-1]
-        (A, B, out), (pa, pb, po, pu) = buffers(r)
-        dd = d * d
-        A.reshape(-1)[:r * dd] = covs.reshape(-1)
-        own = cov.ndim == 3
-        B.reshape(-1)[:r * dd if own else dd] = cov.reshape(-1)
-        call(r, d, pa, pb, dd if own else 0, tol, po, pu)
-        return out[0, :r].copy(), out[1, :r].copy()
-    return loewner
+    def nearest(keys, covs, count, key, cov, r2):
+        query[:2], query[2:] = key, cov.reshape(-1)
+        return int(call(count, address(keys), address(covs), pk, pc, r2))
+    return nearest

@@ -38,9 +38,7 @@ _CHUNK = 16 * LANES
 
 def _follow(model, mean, Sigma, Lambda, runs, g):
     kernel = model._kernel
-    if g != model._gain_loaded:        # the lanes read the kernel's own gain buffers
-        kernel.load(model._gain_buffers[g])
-        model._gain_loaded = g
+    model._load_gain(g)                # the lanes read the kernel's own gain buffers
     count = len(runs)
     groups = -(-count // LANES)
     rows = groups * LANES
@@ -79,18 +77,17 @@ def _follow(model, mean, Sigma, Lambda, runs, g):
         (steps[:, None] < lengths[None, :])
     done = lengths.copy()                        # each run's valid intervals
     failure = [None] * rows
+    start = (mean, Sigma, Lambda)
     for pos in np.flatnonzero(bad.any(axis=0)):
         for j in np.flatnonzero(bad[:, pos]):    # the kernel's own check names the violation
-            start = (mean, Sigma, Lambda) if j == 0 else (X[pos, j - 1], S[pos, j - 1],
-                                                          L[pos, j - 1])
-            v = model._check(*start, U[j, pos], g,
+            at = start if j == 0 else (X[pos, j - 1], S[pos, j - 1], L[pos, j - 1])
+            v = model._check(*at, U[j, pos], g,
                              None if model.sensing is None else int(sensors[j, pos]) - 1)
             if v != VALID:
                 failure[pos] = model._no_gain if v == NO_GAIN else model._failures[v]
                 done[pos] = j
                 break
     out = [None] * count
-    start = (mean, Sigma, Lambda)
     for pos, r in enumerate(order):
         d = done[pos]
         out[r] = Passage([start, *zip(X[pos, :d], S[pos, :d], L[pos, :d])], failure[pos],
@@ -99,16 +96,17 @@ def _follow(model, mean, Sigma, Lambda, runs, g):
 
 
 def _lanes(model, groups, steps):
-    """The model's kernel lanes with room for ``groups`` groups of ``steps`` intervals
-    (grown by doubling)."""
-    lanes = model.__dict__.get("_kernel_lanes")
-    if lanes is None or lanes.kernel is not model._kernel:
-        lanes = model._kernel_lanes = model._kernel.lanes(groups, steps)
-    elif lanes.groups < groups or lanes.steps < steps:
-        lanes = model._kernel_lanes = model._kernel.lanes(
-            max(groups, lanes.groups * (lanes.groups < groups) * 2, lanes.groups),
-            max(steps, lanes.steps * (lanes.steps < steps) * 2, lanes.steps))
+    """The model's kernel lanes (:meth:`_lanes_ok` made the first) with room for ``groups``
+    groups of ``steps`` intervals, grown by doubling."""
+    lanes = model._lanes
+    if lanes.groups < groups or lanes.steps < steps:
+        lanes = model._lanes = model._kernel.lanes(_room(lanes.groups, groups),
+                                                   _room(lanes.steps, steps))
     return lanes
+
+
+def _room(have, need):
+    return have if have >= need else max(need, 2 * have)
 
 
 def _noise_table(model):
@@ -116,10 +114,9 @@ def _noise_table(model):
     measures, rows ``0 ..`` for sensor indices ``-1 ..`` (outside first). A sensor that
     does not measure keeps the system's ``R`` (the update is then not applied). Kept on the
     model (its sensing does not change)."""
-    table = model.__dict__.get("_noise_table")
-    if table is None:
-        table = model._noise_table = _noise_rows(model)
-    return table
+    if model._noise_rows is None:
+        model._noise_rows = _noise_rows(model)
+    return model._noise_rows
 
 
 def _noise_rows(model):

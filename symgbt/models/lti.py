@@ -111,7 +111,8 @@ class _LTIModel(BeliefModel):
         self._cert = None
         self._end = None
         self._maps = {}                 # the nominal's end positions over runs (_run_maps)
-        self._lanes_for = self._lanes_found = None     # follow_many's lanes, once per kernel
+        self._lanes = None              # follow_many's KernelLanes (False: the kernel has none)
+        self._noise_rows = None         # the sensors' R as the lanes read them (_lanes)
         self._run_sensors = ContentMemo(4096)   # a run's sensors by its nominal (RRBT's
         # propagations follow the same edges from many beliefs)
         # The nominal path of one interval: straight under a constant control when A = 0,
@@ -441,9 +442,7 @@ class _LTIModel(BeliefModel):
         # sensor: the interval's measurement where the caller decided it (a run's)
         if self._kernel is None:
             self._build_kernel()
-        if gain != self._gain_loaded:
-            self._kernel.load(self._gain_buffers[gain])
-            self._gain_loaded = gain
+        self._load_gain(gain)
         self._x[:] = mean
         self._Sv[...] = Sigma
         self._Lv[...] = Lambda
@@ -494,14 +493,17 @@ class _LTIModel(BeliefModel):
         return follow_lanes(self, mean, Sigma, Lambda, runs, gains)
 
     def _lanes_ok(self):
-        """Whether :meth:`follow_many` runs on the kernel's lanes."""
-        if self._kernel is None:
-            self._build_kernel()
-        k = self._kernel
-        if self._lanes_for is not k:             # once per kernel
-            self._lanes_for, self._lanes_found = k, self._fast_verdict and \
-                k.lanes(1) is not None
-        return self._lanes_found
+        """Whether :meth:`follow_many` runs on the kernel's lanes (compiled on the first call)."""
+        if self._lanes is None:
+            self.prepare()
+            self._lanes = (self._fast_verdict and self._kernel.lanes(1)) or False
+        return self._lanes is not False
+
+    def _load_gain(self, gain):
+        """Gain ``gain`` in the kernel's buffers (the check, the chain and the lanes read it)."""
+        if gain != self._gain_loaded:
+            self._kernel.load(self._gain_buffers[gain])
+            self._gain_loaded = gain
 
     def _run_maps(self, k):
         """``(E, M)`` with the nominal positions at the ends of ``k`` intervals from mean
@@ -524,9 +526,7 @@ class _LTIModel(BeliefModel):
         self.prepare()
 
         def chain(mean, Sigma, Lambda, controls, noises):
-            if gain != self._gain_loaded:      # checks between calls may load another
-                self._kernel.load(self._gain_buffers[gain])
-                self._gain_loaded = gain
+            self._load_gain(gain)              # checks between calls may load another
             self._sensor = None          # the chain sets the kernel's measurements
             return self._kernel.chain(mean, Sigma, Lambda, controls, noises)
         return chain

@@ -252,7 +252,7 @@ class RRBT(TreePlanner):
             return {}
         graph, tree = search.graph, search.tree
         runs = search.model.follow_many(
-            graph.means[graph.edges[keep[0]][0]], tree.Sigma[n], tree.Lambda[n],
+            graph.means[graph.vertex[n]], tree.Sigma[n], tree.Lambda[n],
             [graph.edges[e][2] for e in keep], [graph.edges[e][3] for e in keep])
         return dict(zip(keep, runs))
 
