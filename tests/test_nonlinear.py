@@ -515,6 +515,31 @@ def test_the_compiled_newton_gain_is_the_riccati_gain_or_declines():
                                control.lqr(A, B, np.eye(3), np.eye(2))[0], atol=1e-10)
 
 
+def test_the_compiled_step_and_length_are_the_symbolic_ones_to_the_bit():
+    """The DT model's step and the connections' shooting (``compiled_step``) and the path
+    length (``compiled_length``) are compiled C; on the same inputs they return what CasADi's
+    virtual machine returns for the same expressions, to the bit."""
+    from symgbt.dynamics import INTERNAL_STEPS, discrete_step
+    from symgbt.models._linearised import (
+        Buffered,
+        compiled_length,
+        compiled_step,
+        length_function,
+    )
+
+    s = sg.unicycle()
+    vm_step, vm_len = Buffered(discrete_step(s, 10 * INTERNAL_STEPS)), Buffered(
+        length_function(s))
+    step, length = compiled_step(s, 10), compiled_length(s)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        x, u = rng.uniform(-4, 4, 3), rng.uniform([0, -1.5], [5, 1.5])
+        a = [v.copy() for v in vm_step(x, u, s.dt)]
+        for p, q in zip(a, step(x, u, s.dt)):
+            np.testing.assert_array_equal(p, q)
+        np.testing.assert_array_equal(vm_len(x, u)[0], length(x, u)[0])
+
+
 # --------------------------------------------------------------------------- the seam
 def _integrator_twins(sensing):
     """The single integrator as a LinearSystem and as a NonlinearSystem ``f(x, u) = u``:

@@ -340,7 +340,7 @@ class NonlinearBeliefDynamics:
         return f"NonlinearBeliefDynamics({self.system!r})"
 
 
-def discrete_step(system, steps):
+def discrete_step(system, steps, name="discrete_step"):
     """The flow of a nonlinear system over a time ``length`` and its sensitivities, as a
     CasADi SX function ``(x0, u, length) -> (x, F, H, W)``: ``F = ∂x/∂x0``, ``H = ∂x/∂u``
     (the variational equations ``Φ̇ = AΦ``, ``Ψ̇ = AΨ + B``) and
@@ -354,6 +354,8 @@ def discrete_step(system, steps):
         The system.
     steps : int
         RK4 steps over ``length``.
+    name : str
+        The function's name.
 
     Returns
     -------
@@ -375,7 +377,7 @@ def discrete_step(system, steps):
     z = ca.vertcat(x0, ca.vec(ca.DM.eye(n)), ca.DM.zeros(n * m), ca.DM.zeros(n * n))
     z = rk4(rhs, z, T / steps, steps)
     W = ca.reshape(z[n + n * n + n * m:], n, n)
-    return ca.Function("discrete_step", [x0, u, T],
+    return ca.Function(name, [x0, u, T],
                        [z[:n], ca.reshape(z[n:n + n * n], n, n),
                         ca.reshape(z[n + n * n:n + n * n + n * m], n, m), 0.5 * (W + W.T)],
                        ["x0", "u", "length"], ["x", "F", "H", "W"], {"cse": True})

@@ -10,12 +10,13 @@ import casadi as ca
 import numpy as np
 
 from .._docs import shared
-from ..dynamics import discrete_function, rk4
+from ..dynamics import INTERNAL_STEPS, discrete_step, rk4
 from ..geometry import Box
 from ..kernels import bind_buffers, compiled_function, signature
 from ._steering import control_spread
 
-__all__ = ["LinearisedSteering", "NewtonGain", "Buffered", "length_function"]
+__all__ = ["LinearisedSteering", "NewtonGain", "Buffered", "length_function", "compiled_length",
+           "compiled_step"]
 
 
 def _control_spread_along(model, intervals):
@@ -62,34 +63,60 @@ def steering_box(model):
 _NEWTON_ITERATIONS = 6
 
 
-def _newton_gain(system, iterations):
+def _newton_gain(system, iterations, name="newton_gain"):
     """``(x, u, K0, Qx, Ru) -> (K, residual, minor)``: Newton–Kleinman on the Riccati equation
     of the linearisation at ``(x, u)`` from ``K0``: solve ``A_clᵀP + PA_cl + Qx + KᵀRuK = 0``
     (``A_cl = A − BK``, as a linear system in ``vec P``), then ``K = Ru⁻¹BᵀP``. ``residual``
     is the largest Riccati residual over ``1 + max|P|``, ``minor`` the smallest leading
-    principal minor of ``P`` (all positive: ``P ≻ 0``)."""
+    principal minor of ``P`` (all positive: ``P ≻ 0``).
+
+    One iteration is one SX function (:func:`_newton_step`), folded ``iterations`` times (a
+    loop in the generated C, not the iterations unrolled: the fixed-wing's six were 47 000
+    instructions and 32-45 s of compiling, folded 3 s, and the same gains to the bit)."""
     n, m = system.n_states, system.n_controls
-    x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
-    K0, Qx, Ru = ca.SX.sym("K0", m, n), ca.SX.sym("Qx", n, n), ca.SX.sym("Ru", m, m)
+    step = _newton_step(system).fold(iterations)
+    x, u = ca.MX.sym("x", n), ca.MX.sym("u", m)
+    K0, Qx, Ru = ca.MX.sym("K0", m, n), ca.MX.sym("Qx", n, n), ca.MX.sym("Ru", m, m)
+    z = step(ca.vertcat(ca.vec(K0), ca.MX.zeros(n * n)), x, u, Qx, Ru)
+    K, P = ca.reshape(z[:m * n], m, n), ca.reshape(z[m * n:], n, n)
+    residual, minor = _riccati_test(system)(P, x, u, Qx, Ru)
+    return ca.Function(name, [x, u, K0, Qx, Ru], [K, residual, minor],
+                       ["x", "u", "K0", "Qx", "Ru"], ["K", "residual", "minor"])
+
+
+def _newton_step(system):
+    """``([vec K; vec P_prev], x, u, Qx, Ru) -> [vec K⁺; vec P]``: one Newton–Kleinman
+    iteration (``P`` from the Lyapunov equation of ``K``, ``K⁺ = Ru⁻¹BᵀP``; the previous
+    ``P`` rides along unused, so that input and output match for the fold)."""
+    n, m = system.n_states, system.n_controls
+    z, x, u = ca.SX.sym("z", m * n + n * n), ca.SX.sym("x", n), ca.SX.sym("u", m)
+    Qx, Ru = ca.SX.sym("Qx", n, n), ca.SX.sym("Ru", m, m)
     _, A, B = system.linearization(x, u)
-    Ri = ca.inv(Ru)
+    K = ca.reshape(z[:m * n], m, n)
+    Acl = A - ca.mtimes(B, K)
+    M = Qx + ca.mtimes(ca.mtimes(K.T, Ru), K)
     eye = ca.DM.eye(n)
-    K = K0
-    P = None
-    for _ in range(iterations):
-        Acl = A - ca.mtimes(B, K)
-        M = Qx + ca.mtimes(ca.mtimes(K.T, Ru), K)
-        lyap = ca.kron(eye, Acl.T) + ca.kron(Acl.T, eye)
-        P = ca.reshape(ca.solve(lyap, -ca.vec(M)), n, n)
-        P = 0.5 * (P + P.T)
-        K = ca.mtimes(ca.mtimes(Ri, B.T), P)
+    lyap = ca.kron(eye, Acl.T) + ca.kron(Acl.T, eye)
+    P = ca.reshape(ca.solve(lyap, -ca.vec(M)), n, n)
+    P = 0.5 * (P + P.T)
+    K = ca.mtimes(ca.mtimes(ca.inv(Ru), B.T), P)
+    return ca.Function("newton_step", [z, x, u, Qx, Ru], [ca.vertcat(ca.vec(K), ca.vec(P))],
+                       {"cse": True})
+
+
+def _riccati_test(system):
+    """``(P, x, u, Qx, Ru) -> (residual, minor)`` of :func:`_newton_gain`."""
+    n, m = system.n_states, system.n_controls
+    P, x, u = ca.SX.sym("P", n, n), ca.SX.sym("x", n), ca.SX.sym("u", m)
+    Qx, Ru = ca.SX.sym("Qx", n, n), ca.SX.sym("Ru", m, m)
+    _, A, B = system.linearization(x, u)
     res = (ca.mtimes(A.T, P) + ca.mtimes(P, A)
-           - ca.mtimes(ca.mtimes(ca.mtimes(P, B), Ri), ca.mtimes(B.T, P)) + Qx)
+           - ca.mtimes(ca.mtimes(ca.mtimes(P, B), ca.inv(Ru)), ca.mtimes(B.T, P)) + Qx)
     scale = 1 + ca.mmax(ca.fabs(P))
     minors = [ca.det(P[:i, :i]) for i in range(1, n + 1)]
-    return ca.Function("newton_gain", [x, u, K0, Qx, Ru],
-                       [K, ca.mmax(ca.fabs(res)) / scale, ca.mmin(ca.vertcat(*minors))],
-                       ["x", "u", "K0", "Qx", "Ru"], ["K", "residual", "minor"], {"cse": True})
+    return ca.Function("riccati_test", [P, x, u, Qx, Ru],
+                       [ca.mmax(ca.fabs(res)) / scale, ca.mmin(ca.vertcat(*minors))],
+                       {"cse": True})
 
 
 class NewtonGain:
@@ -97,10 +124,10 @@ class NewtonGain:
 
     def __init__(self, system, backend="auto"):
         name = "symgbt_gain_" + signature({"system": system.signature,
-                                           "iterations": _NEWTON_ITERATIONS,
+                                           "iterations": _NEWTON_ITERATIONS, "form": "fold",
                                            "n": system.n_states, "m": system.n_controls})
-        fn, _, _ = compiled_function(name, lambda: _rename(
-            _newton_gain(system, _NEWTON_ITERATIONS), name), backend)
+        fn, _, _ = compiled_function(name, lambda: _newton_gain(
+            system, _NEWTON_ITERATIONS, name), backend)
         self._call = Buffered(fn)
         self._Qx, self._Ru = system.Qx, system.Ru
 
@@ -108,10 +135,18 @@ class NewtonGain:
         return self._call(x, u, K0, self._Qx, self._Ru if Ru is None else Ru)
 
 
-def _rename(fn, name):
-    """``fn`` under another name (the compiled library's)."""
-    args = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(fn.n_in())]
-    return ca.Function(name, args, fn(*args), fn.name_in(), fn.name_out())
+def compiled_step(system, substeps, backend="auto"):
+    """The discrete step of one interval (:func:`symgbt.dynamics.discrete_step`, ``substeps ×
+    INTERNAL_STEPS`` RK4 steps: ``(x0, u, length) -> (x, F, H, W)``) compiled and called
+    through buffers (:class:`Buffered`): the DT model's prediction and the exact connections'
+    shooting. On CasADi's virtual machine one call of the unicycle's took 77 us."""
+    name = "symgbt_step_" + signature({"system": system.signature, "substeps": substeps,
+                                       "internal": INTERNAL_STEPS, "n": system.n_states,
+                                       "m": system.n_controls,
+                                       "noise": np.asarray(system.process_noise).tolist()})
+    fn, _, _ = compiled_function(name, lambda: discrete_step(
+        system, substeps * INTERNAL_STEPS, name), backend)
+    return Buffered(fn)
 
 
 class Buffered:
@@ -140,7 +175,7 @@ class Buffered:
 _COARSE_STEPS = 4
 
 
-def length_function(system):
+def length_function(system, name="length"):
     """``(x, u) -> ∫ ‖ṗ‖ dt`` over one interval (the path length of the nominal)."""
     n = system.n_states
     pos = list(system.position)
@@ -152,7 +187,17 @@ def length_function(system):
 
     zT = rk4(lambda zz: rhs(zz, u), z, system.dt / _COARSE_STEPS, _COARSE_STEPS)
     x = ca.SX.sym("x", n)
-    return ca.Function("length", [x, u], [ca.substitute(zT[n], z, ca.vertcat(x, 0))])
+    return ca.Function(name, [x, u], [ca.substitute(zT[n], z, ca.vertcat(x, 0))])
+
+
+def compiled_length(system, backend="auto"):
+    """:func:`length_function` compiled and called through buffers (:class:`Buffered`)."""
+    name = "symgbt_length_" + signature({"system": system.signature, "dt": system.dt,
+                                         "coarse": _COARSE_STEPS, "n": system.n_states,
+                                         "m": system.n_controls,
+                                         "position": list(system.position)})
+    fn, _, _ = compiled_function(name, lambda: length_function(system, name), backend)
+    return Buffered(fn)
 
 
 class LinearisedSteering:
@@ -222,7 +267,7 @@ class LinearisedSteering:
         {connect}
         """
         if self._step is None:
-            self._step = Buffered(discrete_function(self.system, self._substeps))
+            self._step = compiled_step(self.system, self._substeps, self._backend)
         s, m = self.system, self.m
         tol = 1e-9 * max(1.0, float(np.abs(s.wrap(target - mean)).max()))
         scratch = np.zeros((1, m))
@@ -341,21 +386,19 @@ def _rollouts(system, idx, max_steps, c, backend="auto"):
     n, m = system.n_states, system.n_controls
     name = "symgbt_steer_" + signature({"system": system.signature, "dt": system.dt,
                                         "idx": list(map(int, idx)), "steps": max_steps,
-                                        "c": c, "coarse": _COARSE_STEPS})
+                                        "c": c, "coarse": _COARSE_STEPS, "form": "map"})
 
-    def build():
-        x, U = ca.SX.sym("x", n), ca.SX.sym("U", m, c)
-        Ps, Js = [], []
-        for i in range(c):
-            u = U[:, i]
-            z = x
-            for _ in range(max_steps):
-                z = rk4(lambda a, u=u: system.f(a, u), z, system.dt / _COARSE_STEPS,
-                        _COARSE_STEPS)
-                pk = z[idx]
-                Ps.append(pk)
-                Js.append(ca.jacobian(pk, u))
-        return ca.Function(name, [x, U], [ca.densify(ca.horzcat(*Ps)),
-                                          ca.densify(ca.horzcat(*Js))], {"cse": True})
+    def build():        # one control's rollout, mapped over the c columns (a loop in C)
+        x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+        Ps, Js, z = [], [], x
+        for _ in range(max_steps):
+            z = rk4(lambda a: system.f(a, u), z, system.dt / _COARSE_STEPS, _COARSE_STEPS)
+            pk = z[idx]
+            Ps.append(pk)
+            Js.append(ca.jacobian(pk, u))
+        one = ca.Function("rollout", [x, u], [ca.densify(ca.horzcat(*Ps)),
+                                              ca.densify(ca.horzcat(*Js))], {"cse": True})
+        X, U = ca.MX.sym("x", n), ca.MX.sym("U", m, c)
+        return ca.Function(name, [X, U], one.map(c)(X, U))
 
     return compiled_function(name, build, backend)[0]

@@ -49,7 +49,6 @@ from ..dynamics import (
     DiscreteNonlinearDynamics,
     NonlinearBeliefDynamics,
     belief_rates,
-    discrete_function,
     kalman_update,
     nominal_sensitivities,
 )
@@ -60,10 +59,10 @@ from ._affine import AffineBelief
 from ._base import BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
 from ._linearised import (
-    Buffered,
     LinearisedSteering,
     NewtonGain,
-    length_function,
+    compiled_length,
+    compiled_step,
 )
 from ._linearised import steering_box as _steering_box
 from ._loop_nonlinear import NonlinearClosedLoop
@@ -341,7 +340,7 @@ class _LinearisedModel(BeliefModel):
 
     def interval_length(self, mean, u):
         if self._length is None:
-            self._length = Buffered(length_function(self.system))
+            self._length = compiled_length(self.system, self.backend)
         return float(self._length(mean, u)[0][0, 0])
 
     @property
@@ -680,7 +679,7 @@ class DiscreteNonlinear(_LinearisedModel):
 
     def prepare(self, many=False):
         if self._dstep is None:
-            self._dstep = Buffered(discrete_function(self.system, self.substeps))
+            self._dstep = compiled_step(self.system, self.substeps, self.backend)
 
     def _terms(self, x, G, u=None, K=None, L=None):
         cons = self.constraints
