@@ -56,8 +56,8 @@ def call_floor():
     name = "symgbt_floor_" + signature({"what": "one operation"})
     fn, _, _ = compiled_function(name, lambda: ca.Function(name, [x], [2.0 * x]))
     a, b = np.zeros(1), np.zeros(1)
-    keep = bind_buffers(fn, [a], [b])
-    return lambda keep=keep: keep[1]()
+    keep = (a, b, *bind_buffers(fn, [a], [b]))     # the arrays too: the buffer has addresses
+    return lambda keep=keep: keep[3]()
 
 
 #: Groups of lanes the batched variant evaluates in one call.

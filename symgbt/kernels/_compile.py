@@ -139,6 +139,8 @@ def bind_buffers(function, inputs, outputs):
         The function.
     inputs, outputs : sequence of ndarray
         Contiguous arrays holding each argument's and result's non-zeros (column-major).
+        The buffer holds their addresses, not the arrays: the caller keeps them alive as
+        long as it calls (an array freed before is memory the call then writes into).
 
     Returns
     -------
