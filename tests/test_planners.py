@@ -406,6 +406,32 @@ def test_solve_is_re_entrant():
     assert outer.stats["nodes"] == alone.stats["nodes"] and inner[0].mode == "dt"
 
 
+def test_the_compiled_nearest_with_a_turn_is_numpy_s(rng):
+    # the heading metric's nearest node (W2 plus the turn toward the sample, the robots'
+    # RRT and RRBT query) compiled: numpy's argmin of BeliefMetric.adjust, the first of exact
+    # ties, with free slots (inf) and headings past +-pi
+    from symgbt.kernels.small import compiled_nearest_turn
+    from symgbt.models._order import BeliefMetric
+
+    fast = compiled_nearest_turn()
+    assert fast is not None
+    metric = BeliefMetric([0, 1], np.zeros((2, 2)), heading=(2, 13.2))
+    picks = set()
+    for t in range(1000):
+        r = int(rng.integers(1, 200))
+        means = np.column_stack([rng.uniform(0, 50, (r + 3, 2)), rng.uniform(-7, 7, r + 3)])
+        if t % 3 == 0:                                   # ties: a grid of keys and headings
+            means = np.round(means)
+        keys = np.ascontiguousarray(means[:, :2])
+        s = np.round(rng.uniform(0, 50, 2)) if t % 2 else rng.uniform(0, 50, 2)
+        d2 = ((keys[:r] - s) ** 2).sum(axis=1) + (t % 5 != 0) * rng.uniform(0, 0.2, r)
+        d2[rng.uniform(size=r) < 0.2] = np.inf
+        want = int(np.argmin(metric.adjust(d2, keys[:r], means[:r], s)))
+        assert fast(d2, keys, means, 2, s, 13.2) == want == metric.nearest(d2, keys, means, s)
+        picks.add(want > 0)
+    assert picks == {True, False}
+
+
 def test_the_compiled_nearest_witness_is_numpy_s(rng, monkeypatch):
     # SST's witness query compiled for 2-D keys: the witness numpy's W2 (the Bures closed
     # form) picks, or none, for sets with exact and near ties

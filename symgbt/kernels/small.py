@@ -18,7 +18,8 @@ import numpy as np
 from ..errors import KernelCompileError
 from ._compile import compiled_library, signature
 
-__all__ = ["compiled_dominance", "compiled_loewner", "compiled_nearest_witness"]
+__all__ = ["compiled_dominance", "compiled_loewner", "compiled_nearest_turn",
+           "compiled_nearest_witness"]
 
 _SOURCE = r"""
 #include <math.h>
@@ -87,6 +88,42 @@ int64_t nearest2(int64_t count, const double *keys, const double *covs, const do
   return best >= 0 && low <= r2 ? best : -1;
 }
 
+/* numpy's remainder(a, b) (npy_divmod's modulus) */
+static double remainder_np(double a, double b) {
+  double mod = fmod(a, b);
+  if (mod) {
+    if ((b < 0) != (mod < 0)) mod += b;
+  } else {
+    mod = copysign(0.0, b);
+  }
+  return mod;
+}
+
+/* The node nearest a sample s under W2 with the turn toward it: the first index of the least
+   (sqrt(max(d2[i], 0)) + rho |wrap(atan2(s1 - y_i, s0 - x_i) - theta_i)|)^2, wrap(a) =
+   remainder(a + pi, 2 pi) - pi, in numpy's operations (keys (x_i, y_i) every key_step
+   doubles, headings every theta_step). A node whose w^2 = sqrt(max(d2, 0))^2 alone exceeds
+   the least so far is passed over (the turn only adds to w, and rounding keeps the order);
+   the first NaN is the answer, as numpy's argmin has it (of the nodes not passed over: for
+   finite headings the same). */
+int64_t nearest_turn(int64_t count, const double *d2, const double *keys, int64_t key_step,
+                     const double *theta, int64_t theta_step, const double *s, double rho) {
+  const double pi = 3.141592653589793, two_pi = 2.0 * 3.141592653589793;
+  int64_t best = -1;
+  double low = 0.0;
+  for (int64_t i = 0; i < count; i++) {
+    const double w = sqrt(max0(d2[i]));
+    if (best >= 0 && w * w > low) continue;
+    const double dx = s[0] - keys[i * key_step], dy = s[1] - keys[i * key_step + 1];
+    const double turn = fabs(remainder_np(atan2(dy, dx) - theta[i * theta_step] + pi,
+                                          two_pi) - pi);
+    const double x = w + rho * turn, v = x * x;
+    if (v != v) return i;
+    if (best < 0 || v < low) { best = i; low = v; }
+  }
+  return best;
+}
+
 int dominance(int64_t k, int64_t d, const int64_t *here, const double *Sigma,
               const double *Lambda, const double *costs, const uint8_t *same,
               const double *S, const double *L, double cost, double tol, uint8_t *beaten) {
@@ -113,7 +150,7 @@ def _library():
         except KernelCompileError:
             lib = None
         _LIB.append(None if lib is None else (_bind_loewner(lib), _bind_dominance(lib),
-                                              _bind_nearest(lib)))
+                                              _bind_nearest(lib), _bind_turn(lib)))
     return _LIB[0]
 
 
@@ -142,6 +179,16 @@ def compiled_nearest_witness():
     without a C compiler."""
     lib = _library()
     return None if lib is None else lib[2]
+
+
+def compiled_nearest_turn():
+    """``f(d2, keys, means, angle, sample, rho) -> int``: the index of the least ``(W2 +
+    ρ|φ|)²`` over the rows of ``d2`` (``W2²``, (r,)), ``keys`` (r, ≥ 2: the first two sampled
+    coordinates) and ``means`` (r, n: the heading in column ``angle``), ``φ`` the turn toward
+    the 2-D ``sample`` (:meth:`symgbt.models.BeliefMetric.nearest`, numpy's index bit for
+    bit); None without a C compiler."""
+    lib = _library()
+    return None if lib is None else lib[3]
 
 
 class _Addresses:
@@ -230,4 +277,23 @@ def _bind_nearest(lib):
     def nearest(keys, covs, count, key, cov, r2):
         query[:2], query[2:] = key, cov.reshape(-1)
         return int(call(count, address(keys), address(covs), pk, pc, r2))
+    return nearest
+
+
+def _bind_turn(lib):
+    call = lib.nearest_turn
+    call.restype = ctypes.c_int64
+    p = ctypes.c_void_p
+    call.argtypes = [ctypes.c_int64, p, p, ctypes.c_int64, p, ctypes.c_int64, p,
+                     ctypes.c_double]
+    address = _Addresses()
+    sample = np.empty(2)
+    ps = sample.ctypes.data
+
+    def nearest(d2, keys, means, angle, key, rho):
+        if not (d2.flags.c_contiguous and keys.strides[1] == 8 and means.strides[1] == 8):
+            raise ValueError("nearest_turn needs contiguous d2 and rows of keys and means.")
+        sample[:] = key[:2]
+        return int(call(d2.shape[0], d2.ctypes.data, address(keys), keys.strides[0] // 8,
+                        address(means) + 8 * angle, means.strides[0] // 8, ps, rho))
     return nearest

@@ -8,7 +8,7 @@ import numpy as np
 from .._docs import shared
 from .._linalg import sqrt_psd, wrap_angle
 from ..belief import bures2
-from ..kernels.small import compiled_loewner
+from ..kernels.small import compiled_loewner, compiled_nearest_turn
 
 __all__ = ["BeliefMetric", "loewner_orders"]
 
@@ -66,6 +66,30 @@ class BeliefMetric:
         dx, dy = sample_key[0] - keys[:, 0], sample_key[1] - keys[:, 1]
         turn = np.abs(wrap_angle(np.arctan2(dy, dx) - means[:, i]))
         return np.square(np.sqrt(np.maximum(d2, 0.0)) + rho * turn)
+
+    def nearest(self, d2, keys, means, sample_key):
+        """The index of the least of :meth:`adjust`'s distances (the first of equal ones):
+        compiled for a heading (:func:`symgbt.kernels.small.compiled_nearest_turn`, the same
+        index as numpy's, and it passes over the nodes whose ``W2`` alone is farther than
+        the best so far), else numpy's argmin.
+
+        Parameters
+        ----------
+        d2, keys, means, sample_key
+            As for :meth:`adjust` (``keys`` and ``means`` may be longer than ``d2``: their
+            first rows are used).
+
+        Returns
+        -------
+        int
+        """
+        if self.heading is not None:
+            fast = compiled_nearest_turn()
+            if fast is not None:
+                return fast(d2, keys, means, self.heading[0], sample_key, self.heading[1])
+            r = d2.shape[0]
+            d2 = self.adjust(d2, keys[:r], means[:r], sample_key)
+        return int(np.argmin(d2))
 
     @shared
     def constant(self, Sigma, Lambda):

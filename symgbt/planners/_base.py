@@ -172,6 +172,11 @@ class _Search:
         d2 = self.tree.distances2(key, turn)
         return d2 if self.mask is None else np.where(self.mask, d2, np.inf)
 
+    def nearest(self, key):
+        """The node nearest a sample (:meth:`BeliefTree.nearest`), only the focused group's
+        in reach (:meth:`focus`)."""
+        return self.tree.nearest(key, self.mask)
+
     def _target_box(self, target):
         return target_box(self.problem, target)
 

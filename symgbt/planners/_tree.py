@@ -209,16 +209,24 @@ class BeliefTree:
         return d2
 
     @shared
-    def nearest(self, sample_key):
-        """Index of the active node nearest to the sample.
+    def nearest(self, sample_key, mask=None):
+        """Index of the active node nearest to the sample (under the metric's turn where it
+        has one: :meth:`BeliefMetric.nearest`).
 
         {sample_key}
+        mask : ndarray of bool, shape (size,), optional
+            Only these slots.
 
         Returns
         -------
         int
         """
-        return int(np.argmin(self.distances2(sample_key)))
+        d2 = self.distances2(sample_key, turn=False)
+        if mask is not None:
+            d2 = np.where(mask, d2, np.inf)
+        if not self._heading:
+            return int(np.argmin(d2))
+        return self.metric.nearest(d2, self.key, self.mean, sample_key)
 
     @shared
     def path(self, i):

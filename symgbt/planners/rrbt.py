@@ -177,7 +177,7 @@ class RRBT(TreePlanner):
     def _iterate(self, search):
         tree, graph = search.tree, search.graph
         key = self._sample(search)
-        i = int(np.argmin(search.distances2(key)))
+        i = search.nearest(key)
         if not np.isfinite(tree.base[i]):      # no node left to extend
             return
         edge = self._extend(search, i, key)

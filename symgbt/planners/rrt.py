@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from ._base import TreePlanner
 from .termination import FirstSolution
 
@@ -63,7 +61,7 @@ class RRT(TreePlanner):
 
     def _iterate(self, search):
         key = self._sample(search)
-        i = int(np.argmin(search.distances2(key)))
+        i = search.nearest(key)
         edge = self._extend(search, i, key)
         if edge is not None:
             self._admit(search, i, edge)
