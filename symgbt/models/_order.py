@@ -75,9 +75,14 @@ class BeliefMetric:
 
         Parameters
         ----------
-        d2, keys, means, sample_key
-            As for :meth:`adjust` (``keys`` and ``means`` may be longer than ``d2``: their
-            first rows are used).
+        d2 : ndarray, shape (r,)
+            ``W2²`` of each node (``inf`` for the slots to pass over).
+        keys : ndarray, shape (≥ r, ns)
+            The nodes' sampled coordinates (the first ``r`` rows are used).
+        means : ndarray, shape (≥ r, n)
+            Their means.
+        sample_key : ndarray, shape (ns,)
+            The sample.
 
         Returns
         -------
