@@ -1,5 +1,6 @@
 """The nonlinear robots' first solutions on the cells the speed targets name: the unicycle on
-env6 and the kinematic car on env4, CT-RRT, ``--runs`` seeds each within ``--time`` s.
+env6 and the kinematic car on env4, CT-RRT (and the car with a dynamic domain of two
+steering reaches, ``RRT(dynamic_domain=2)``), ``--runs`` seeds each within ``--time`` s.
 
 Only public API, so that the same script measures an older revision side by side (one
 process per core, at the same time; the searches of two revisions are identical where the
@@ -26,13 +27,26 @@ import symgbt as sg
 from symgbt.experiments import machine
 
 RESULTS = Path(__file__).resolve().parent / "results"
-CELLS = (("unicycle", "env6", "rrt"), ("kinematic_car", "env4", "rrt"))
+CELLS = (("unicycle", "env6", "rrt"), ("kinematic_car", "env4", "rrt"),
+         ("kinematic_car", "env4", "rrt dynamic_domain=2"))
+
+
+def _planner(name):
+    """``"rrt"`` or ``"rrt key=value ..."``: the planner with those parameters."""
+    kind, *params = name.split()
+    return sg.planners.planner(kind, **{k: float(v) for k, v in
+                                        (p.split("=") for p in params)})
 
 
 def run(robot, env, planner, seed, limit):
-    """One search to its first solution; its record."""
+    """One search to its first solution; its record (None where this revision's planner
+    has no such parameter)."""
     p = sg.benchmarks.problem(env, system=robot)
-    r = sg.plan(p, planner, "ct", seed=seed, time_limit=limit,
+    try:
+        algo = _planner(planner)
+    except TypeError:
+        return None
+    r = sg.plan(p, algo, "ct", seed=seed, time_limit=limit,
                 stop=sg.planners.FirstSolution())
     st = r.stats
     return {"robot": robot, "env": env, "planner": planner, "seed": seed,
@@ -64,18 +78,21 @@ def main(argv=None):
     ap.add_argument("--label", default="")
     ap.add_argument("--out", default=str(RESULTS / "bench_robots.json"))
     args = ap.parse_args(argv)
-    for robot, env, planner in CELLS:           # compile (or load) before any clock
+    for robot, env, planner in CELLS[:2]:       # compile (or load) before any clock
         run(robot, env, planner, 0, 0.5)
     runs = []
     for robot, env, planner in CELLS:
         for seed in range(args.runs):
-            runs.append(run(robot, env, planner, seed, args.time))
-            print(json.dumps(runs[-1]), flush=True)
+            rec = run(robot, env, planner, seed, args.time)
+            if rec is None:
+                break
+            runs.append(rec)
+            print(json.dumps(rec), flush=True)
     rows = summary(runs, args.time)
     print(f"\n{args.label} ({sg.__file__})")
-    print(f"{'cell':28s} {'solved':>7s} {'median (s)':>11s} {'max (s)':>9s} {'iterations':>11s}")
+    print(f"{'cell':45s} {'solved':>7s} {'median (s)':>11s} {'max (s)':>9s} {'iterations':>11s}")
     for r in rows:
-        print(f"{r['cell']:28s} {r['solved']:>7s} {r['median (s)']:11.3f} {r['max (s)']:9.3f} "
+        print(f"{r['cell']:45s} {r['solved']:>7s} {r['median (s)']:11.3f} {r['max (s)']:9.3f} "
               f"{r['median iterations']:11.0f}")
     Path(args.out).write_text(json.dumps(
         {"label": args.label, "symgbt": sg.__file__, "machine": machine(),

@@ -213,6 +213,36 @@ def test_costs(problems):
     assert r.cost == pytest.approx(np.sum(r.plan.controls ** 2) * p.system.dt)
 
 
+def test_a_dynamic_domain_keeps_failed_nodes_to_their_radius(problems):
+    """RRT(dynamic_domain=ρ): a node an extension from failed samples only within ρ times
+    the steering's reach (then grows by DOMAIN_GROWTH at each success from it); samples
+    beyond are drawn again, not extended. The search still solves, its plan passes the
+    model's check, and without the option the search is RRT's own."""
+    from symgbt.planners.rrt import DOMAIN_GROWTH, _Domain
+
+    dom = _Domain(3.0)
+    assert dom.admits(7, 1e9)                       # no failure yet: everywhere
+    dom.record(7, False)
+    assert dom.admits(7, 9.0) and not dom.admits(7, 9.0 + 1e-9) and dom.outside == 1
+    dom.record(7, True)
+    assert dom.radius[7] == pytest.approx(3.0 * (1 + DOMAIN_GROWTH))
+    dom.record(8, True)
+    assert 8 not in dom.radius                      # successes alone bound nothing
+    p = problems[("env6", "single_integrator")]
+    plain = sg.plan(p, "rrt", seed=3, stop=RRT_BUDGET)
+    assert sg.plan(p, sg.RRT(dynamic_domain=None), seed=3, stop=RRT_BUDGET).stats[
+        "iterations"] == plain.stats["iterations"]
+    algo = sg.RRT(dynamic_domain=0.5)
+    r = sg.plan(p, algo, seed=3, stop=RRT_BUDGET)
+    assert r.solved and r.stats["outside_domain"] > 0 and r.stats["bounded_nodes"] > 0
+    model = sg.models.model(p, "ct")
+    b = p.start
+    assert model.follow(b.mean, b.Sigma, b.Lambda, r.plan.controls).failure is None
+    reach = model.steering(algo.max_steps).reach
+    radii = np.array(list(algo.domain_.values()))
+    assert len(radii) == r.stats["bounded_nodes"] and np.all(radii >= 0.5 * reach - 1e-12)
+
+
 def test_parameters_in_the_scikit_learn_manner(problems):
     p = problems[("env1", "single_integrator")]
     sst = sg.SST(selection_radius=2.0)
@@ -235,6 +265,9 @@ def test_parameters_in_the_scikit_learn_manner(problems):
         sg.plan(p, "rrt", cost="risk", max_iterations=5)
     with pytest.raises(ValueError, match="selection_radius must be a positive number"):
         sg.plan(p, "sst", selection_radius=-1.0, max_iterations=5)
+    for bad in (0.0, -1.0, float("nan"), True, "wide"):
+        with pytest.raises(ValueError, match=r"dynamic_domain must be None or a number > 0"):
+            sg.plan(p, "rrt", dynamic_domain=bad, max_iterations=5)
     with pytest.raises(ValueError, match="planner must be one of"):
         sg.plan(p, "prm")
     with pytest.raises(ValueError, match=r"mode must be one of \('ct', 'dt'\)"):

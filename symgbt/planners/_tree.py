@@ -208,6 +208,27 @@ class BeliefTree:
             return self.metric.adjust(d2, self.key[:s], self.mean[:s], sample_key)
         return d2
 
+    def distance2(self, i, sample_key):
+        """The squared distance of node ``i`` to the sample, as :meth:`distances2` has it
+        (with the metric's turn).
+
+        Parameters
+        ----------
+        i : int
+            The node.
+        sample_key : ndarray, shape (ns,)
+            The sample.
+
+        Returns
+        -------
+        float
+        """
+        d2 = self.base[i:i + 1] - 2.0 * (self.key[i:i + 1] @ sample_key) \
+            + sample_key @ sample_key
+        if self._heading:
+            d2 = self.metric.adjust(d2, self.key[i:i + 1], self.mean[i:i + 1], sample_key)
+        return float(d2[0])
+
     @shared
     def nearest(self, sample_key, mask=None):
         """Index of the active node nearest to the sample (under the metric's turn where it

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import math
+import numbers
+
+from ..errors import ArgumentError
 from ._base import TreePlanner
 from .termination import FirstSolution
 
 __all__ = ["RRT"]
+
+#: How much a dynamic domain's radius grows at each extension from its node that adds a
+#: node (Jaillet et al.'s adaptive variant: a node whose failure was a near miss regains
+#: its reach).
+DOMAIN_GROWTH = 0.1
 
 
 class RRT(TreePlanner):
@@ -17,8 +26,20 @@ class RRT(TreePlanner):
     candidate controls, checks it and adds it. By default the search stops at the first
     solution (``FirstSolution``), within the budget given to :meth:`solve`.
 
+    With ``dynamic_domain`` (Yershova et al.'s dynamic-domain RRT, with Jaillet et al.'s
+    growth), a node from which an extension added nothing samples only within a radius of
+    it: ``dynamic_domain`` times the steering's reach (the distance one edge of
+    ``max_steps`` intervals can move the mean), grown by :data:`DOMAIN_GROWTH` at each
+    extension from it that adds a node. A sample farther from its nearest node than that
+    node's radius is drawn again at the next iteration, without an extension (counted in
+    ``stats["outside_domain"]``): the nodes pressed against an obstacle stop drawing the
+    samples beyond it, which for a robot that must turn (the car on env4) are most of them.
+
     Parameters
     ----------
+    dynamic_domain : float, optional
+        The radius of a node after a failed extension, in steering reaches (> 0); None (the
+        default) samples everywhere from every node.
     goal_bias : float
         Probability of sampling in the goal, in [0, 1). Default 0.05.
     max_steps : int
@@ -52,16 +73,71 @@ class RRT(TreePlanner):
     ----------
     tree_ : BeliefTree
         The tree of the last :meth:`solve`.
+    domain_ : dict or None
+        With ``dynamic_domain``: the radius of each node of that tree an extension from
+        failed, by node index.
     """
 
     name = "rrt"
 
+    def __init__(self, dynamic_domain=None, **common):
+        super().__init__(**common)
+        self.dynamic_domain = dynamic_domain
+
+    def _validate_extra(self, problem):
+        v = self.dynamic_domain
+        if v is not None and (isinstance(v, bool) or not (
+                isinstance(v, numbers.Real) and math.isfinite(v) and v > 0)):
+            raise ArgumentError("dynamic_domain must be None or a number > 0 (a node's "
+                                f"radius in steering reaches); got {v!r}.", "dynamic_domain")
+
     def _default_stop(self):
         return [FirstSolution()]
+
+    def _begin(self, search):
+        search.domain = None if self.dynamic_domain is None else _Domain(
+            self.dynamic_domain * search.steer.reach)
 
     def _iterate(self, search):
         key = self._sample(search)
         i = search.nearest(key)
+        domain = search.domain
+        if domain is not None and not domain.admits(i, search.tree.distance2(i, key)):
+            return
         edge = self._extend(search, i, key)
+        if domain is not None:
+            domain.record(i, edge is not None)
         if edge is not None:
             self._admit(search, i, edge)
+
+    def _extra_stats(self, search):
+        self.domain_ = None if search.domain is None else search.domain.radius
+        if search.domain is None:
+            return {}
+        return {"outside_domain": search.domain.outside,
+                "bounded_nodes": len(search.domain.radius)}
+
+
+class _Domain:
+    """The dynamic domains of a search's nodes: a radius for each node an extension from
+    failed (the others sample everywhere)."""
+
+    def __init__(self, radius):
+        self.reset, self.radius, self.outside = float(radius), {}, 0
+
+    def admits(self, i, d2):
+        """Whether a sample at squared distance ``d2`` from node ``i`` lies in its domain
+        (counting those that do not)."""
+        r = self.radius.get(i)
+        if r is None or d2 <= r * r:
+            return True
+        self.outside += 1
+        return False
+
+    def record(self, i, added):
+        """An extension from node ``i``: its radius is the reset one after a failure and
+        grows after a success."""
+        if not added:
+            self.radius[i] = self.reset
+        elif i in self.radius:
+            self.radius[i] *= 1.0 + DOMAIN_GROWTH
