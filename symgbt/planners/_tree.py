@@ -208,20 +208,14 @@ class BeliefTree:
             return self.metric.adjust(d2, self.key[:s], self.mean[:s], sample_key)
         return d2
 
+    @shared
     def distance2(self, i, sample_key):
         """The squared distance of node ``i`` to the sample, as :meth:`distances2` has it
-        (with the metric's turn).
+        (with the metric's turn): a float.
 
-        Parameters
-        ----------
-        i : int
-            The node.
+        {node}
         sample_key : ndarray, shape (ns,)
-            The sample.
-
-        Returns
-        -------
-        float
+            Sampled mean.
         """
         d2 = self.base[i:i + 1] - 2.0 * (self.key[i:i + 1] @ sample_key) \
             + sample_key @ sample_key
