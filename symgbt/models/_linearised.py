@@ -156,16 +156,21 @@ class Buffered:
 
     def __init__(self, fn):
         self._ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        # each dense input's buffer seen column-major in its shape: a matrix copies in at once
+        self._mats = [a.reshape(fn.size_in(i), order="F") if fn.sparsity_in(i).is_dense()
+                      else None for i, a in enumerate(self._ins)]
         outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
         self._views = [o.reshape(fn.size_out(i), order="F") for i, o in enumerate(outs)]
         self._buf, self._eval = bind_buffers(fn, self._ins, outs)
 
     def __call__(self, *args):
-        for a, v in zip(self._ins, args):
-            if np.ndim(v) == 2:
-                a.reshape(v.shape[::-1])[...] = v.T
-            else:
+        for a, mat, v in zip(self._ins, self._mats, args):
+            if getattr(v, "ndim", 0) != 2:
                 a[:] = v
+            elif mat is not None and mat.shape == v.shape:
+                mat[...] = v
+            else:
+                a.reshape(v.shape[::-1])[...] = v.T
         self._eval()
         return self._views
 
