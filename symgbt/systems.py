@@ -521,6 +521,23 @@ class NonlinearSystem(_Sampled):
                              "are cached by it).")
 
     # ----------------------------------------------------------------- maths
+    def output_jacobian(self, x):
+        """``∂h/∂x`` at ``x``, shape (p, n): ``C`` itself for a linear measurement (shared:
+        do not modify it), else the measurement's Jacobian there.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            The state.
+
+        Returns
+        -------
+        ndarray
+        """
+        if self.C is not None:
+            return self.C
+        return np.array(self.measurement(x)[1], dtype=float)
+
     def linearize(self, x, u, name="x"):
         """``(A, B) = (∂f/∂x, ∂f/∂u)`` at ``(x, u)``.
 

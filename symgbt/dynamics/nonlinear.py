@@ -280,7 +280,7 @@ class NonlinearBeliefDynamics:
         if R is None:
             Sp, Lp = S[-1], L[-1]
         else:
-            C = np.array(s.measurement(X[-1])[1], dtype=float)
+            C = s.output_jacobian(X[-1])
             Sp, Lp = kalman_update(C, R, S[-1], L[-1])
         return X, S, L, GaussianBelief.computed(X[-1], Sp, Lp)
 
@@ -504,7 +504,7 @@ class DiscreteNonlinearDynamics:
         L = symmetrize(Fc @ belief.Lambda @ Fc.T)
         R = self.system.R if R is SYSTEM_NOISE else R
         if R is not None:
-            C = np.array(self.system.measurement(x)[1], dtype=float)
+            C = self.system.output_jacobian(x)
             S, L = kalman_update(C, R, S, L)
         return GaussianBelief(x, S, L), K
 

@@ -705,7 +705,7 @@ class DiscreteNonlinear(_LinearisedModel):
         R = self.system.R if self.sensing is None else self.sensing.noise(
             self.sensing.sensor(x[list(self.system.position)]))
         if R is not None:
-            C = np.array(self.system.measurement(x)[1], dtype=float)
+            C = self.system.output_jacobian(x)
             Sm, Lm = kalman_update(C, R, Sm, Lm)
         return x, 0.5 * (Sm + Sm.T), 0.5 * (Lm + Lm.T)
 
@@ -755,7 +755,7 @@ class DiscreteNonlinear(_LinearisedModel):
                                 f"interval {i}.", "controls")
         x1, K, Sm, Lm = step
         if R is not None:
-            C = np.array(self.system.measurement(x1)[1], dtype=float)
+            C = self.system.output_jacobian(x1)
             Sm, Lm = kalman_update(C, R, Sm, Lm)
         return dict(points=self._check_points(),
                     covariances=dict(Gamma=np.stack([S + L, step[2] + step[3]]),
