@@ -73,6 +73,9 @@ rng : numpy.random.Generator
 Returns
 -------
 ndarray, shape (n,)""",
+    "at_state": _PARAMETERS + """\
+x : array_like, shape (n,)
+    The state.""",
     "output": _PARAMETERS + """\
 x : ndarray, shape (n,)
     The true state.

@@ -15,6 +15,7 @@ import numbers
 import casadi as ca
 import numpy as np
 
+from ._docs import shared
 from ._linalg import care_gain, exact_flow, wrap_angle
 from ._validation import as_array, as_covariance, as_matrix, as_positive
 from .errors import (
@@ -521,18 +522,12 @@ class NonlinearSystem(_Sampled):
                              "are cached by it).")
 
     # ----------------------------------------------------------------- maths
+    @shared
     def output_jacobian(self, x):
-        """``∂h/∂x`` at ``x``, shape (p, n): ``C`` itself for a linear measurement (shared:
-        do not modify it), else the measurement's Jacobian there.
+        """``∂h/∂x`` at ``x``, an ndarray (p, n): ``C`` itself for a linear measurement
+        (shared: do not modify it), else the measurement's Jacobian there.
 
-        Parameters
-        ----------
-        x : array_like, shape (n,)
-            The state.
-
-        Returns
-        -------
-        ndarray
+        {at_state}
         """
         if self.C is not None:
             return self.C
