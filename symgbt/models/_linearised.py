@@ -123,12 +123,10 @@ class NewtonGain:
     """The compiled :func:`_newton_gain` of a system, called through buffers."""
 
     def __init__(self, system, backend="auto"):
-        name = "symgbt_gain_" + signature({"system": system.signature,
-                                           "iterations": _NEWTON_ITERATIONS, "form": "fold",
-                                           "n": system.n_states, "m": system.n_controls})
-        fn, _, _ = compiled_function(name, lambda: _newton_gain(
-            system, _NEWTON_ITERATIONS, name), backend)
-        self._call = Buffered(fn)
+        self._call = _buffered(
+            "symgbt_gain_", {"system": system.signature, "iterations": _NEWTON_ITERATIONS,
+                             "form": "fold", "n": system.n_states, "m": system.n_controls},
+            lambda name: _newton_gain(system, _NEWTON_ITERATIONS, name), backend)
         self._Qx, self._Ru = system.Qx, system.Ru
 
     def __call__(self, x, u, K0, Ru=None):
@@ -140,13 +138,20 @@ def compiled_step(system, substeps, backend="auto"):
     INTERNAL_STEPS`` RK4 steps: ``(x0, u, length) -> (x, F, H, W)``) compiled and called
     through buffers (:class:`Buffered`): the DT model's prediction and the exact connections'
     shooting. On CasADi's virtual machine one call of the unicycle's took 77 us."""
-    name = "symgbt_step_" + signature({"system": system.signature, "substeps": substeps,
-                                       "internal": INTERNAL_STEPS, "n": system.n_states,
-                                       "m": system.n_controls,
-                                       "noise": np.asarray(system.process_noise).tolist()})
-    fn, _, _ = compiled_function(name, lambda: discrete_step(
-        system, substeps * INTERNAL_STEPS, name), backend)
-    return Buffered(fn)
+    return _buffered(
+        "symgbt_step_", {"system": system.signature, "substeps": substeps,
+                         "internal": INTERNAL_STEPS, "n": system.n_states,
+                         "m": system.n_controls,
+                         "noise": np.asarray(system.process_noise).tolist()},
+        lambda name: discrete_step(system, substeps * INTERNAL_STEPS, name), backend)
+
+
+def _buffered(prefix, spec, build, backend):
+    """``build(name)`` (a CasADi function named ``name``) compiled into the cache under
+    ``prefix`` and the signature of ``spec`` (everything compiled in), called through
+    buffers (:class:`Buffered`)."""
+    name = prefix + signature(spec)
+    return Buffered(compiled_function(name, lambda: build(name), backend)[0])
 
 
 class Buffered:
@@ -197,12 +202,11 @@ def length_function(system, name="length"):
 
 def compiled_length(system, backend="auto"):
     """:func:`length_function` compiled and called through buffers (:class:`Buffered`)."""
-    name = "symgbt_length_" + signature({"system": system.signature, "dt": system.dt,
-                                         "coarse": _COARSE_STEPS, "n": system.n_states,
-                                         "m": system.n_controls,
-                                         "position": list(system.position)})
-    fn, _, _ = compiled_function(name, lambda: length_function(system, name), backend)
-    return Buffered(fn)
+    return _buffered(
+        "symgbt_length_", {"system": system.signature, "dt": system.dt,
+                           "coarse": _COARSE_STEPS, "n": system.n_states,
+                           "m": system.n_controls, "position": list(system.position)},
+        lambda name: length_function(system, name), backend)
 
 
 class LinearisedSteering:
@@ -323,8 +327,8 @@ class LinearisedSteering:
         """The compiled rollouts of ``c`` candidates (:func:`_rollouts`), built once."""
         f = self._fns.get(c)
         if f is None:
-            f = self._fns[c] = Buffered(_rollouts(self.system, self.idx, self.max_steps, c,
-                                                   self._backend))
+            f = self._fns[c] = _rollouts(self.system, self.idx, self.max_steps, c,
+                                         self._backend)
         return f
 
     def __call__(self, mean, key, k, candidates, n_candidates, steer):
@@ -384,16 +388,14 @@ class LinearisedSteering:
 
 
 def _rollouts(system, idx, max_steps, c, backend="auto"):
-    """``(x, U) -> (P, J)`` for ``c`` controls (the columns of ``U``) held from ``x``: the
-    sampled coordinates after ``1 .. max_steps`` intervals (column ``i K + k − 1`` of ``P``,
-    ``K = max_steps``) and their Jacobians in the control (columns ``(i K + k − 1) m ...``
-    of ``J``), by RK4 with :data:`_COARSE_STEPS` steps per interval, compiled."""
+    """``(x, U) -> (P, J)`` through buffers (:class:`Buffered`) for ``c`` controls (the
+    columns of ``U``) held from ``x``: the sampled coordinates after ``1 .. max_steps``
+    intervals (column ``i K + k − 1`` of ``P``, ``K = max_steps``) and their Jacobians in
+    the control (columns ``(i K + k − 1) m ...`` of ``J``), by RK4 with
+    :data:`_COARSE_STEPS` steps per interval, compiled."""
     n, m = system.n_states, system.n_controls
-    name = "symgbt_steer_" + signature({"system": system.signature, "dt": system.dt,
-                                        "idx": list(map(int, idx)), "steps": max_steps,
-                                        "c": c, "coarse": _COARSE_STEPS, "form": "map"})
 
-    def build():        # one control's rollout, mapped over the c columns (a loop in C)
+    def build(name):    # one control's rollout, mapped over the c columns (a loop in C)
         x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
         Ps, Js, z = [], [], x
         for _ in range(max_steps):
@@ -406,4 +408,7 @@ def _rollouts(system, idx, max_steps, c, backend="auto"):
         X, U = ca.MX.sym("x", n), ca.MX.sym("U", m, c)
         return ca.Function(name, [X, U], one.map(c)(X, U))
 
-    return compiled_function(name, build, backend)[0]
+    return _buffered("symgbt_steer_", {"system": system.signature, "dt": system.dt,
+                                       "idx": list(map(int, idx)), "steps": max_steps,
+                                       "c": c, "coarse": _COARSE_STEPS, "form": "map"},
+                     build, backend)

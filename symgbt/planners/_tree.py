@@ -202,10 +202,13 @@ class BeliefTree:
         -------
         ndarray, shape (size,)
         """
-        s = self.size
-        d2 = self.base[:s] - 2.0 * (self.key[:s] @ sample_key) + sample_key @ sample_key
+        return self._rows2(slice(0, self.size), sample_key, turn)
+
+    def _rows2(self, rows, sample_key, turn):
+        """:meth:`distances2` of the slots ``rows`` (a slice)."""
+        d2 = self.base[rows] - 2.0 * (self.key[rows] @ sample_key) + sample_key @ sample_key
         if self._heading and turn:
-            return self.metric.adjust(d2, self.key[:s], self.mean[:s], sample_key)
+            return self.metric.adjust(d2, self.key[rows], self.mean[rows], sample_key)
         return d2
 
     @shared
@@ -217,11 +220,7 @@ class BeliefTree:
         sample_key : ndarray, shape (ns,)
             Sampled mean.
         """
-        d2 = self.base[i:i + 1] - 2.0 * (self.key[i:i + 1] @ sample_key) \
-            + sample_key @ sample_key
-        if self._heading:
-            d2 = self.metric.adjust(d2, self.key[i:i + 1], self.mean[i:i + 1], sample_key)
-        return float(d2[0])
+        return float(self._rows2(slice(i, i + 1), sample_key, True)[0])
 
     @shared
     def nearest(self, sample_key, mask=None):

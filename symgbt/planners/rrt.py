@@ -111,11 +111,10 @@ class RRT(TreePlanner):
             self._admit(search, i, edge)
 
     def _extra_stats(self, search):
-        self.domain_ = None if search.domain is None else search.domain.radius
-        if search.domain is None:
-            return {}
-        return {"outside_domain": search.domain.outside,
-                "bounded_nodes": len(search.domain.radius)}
+        domain = search.domain
+        self.domain_ = None if domain is None else domain.radius
+        return {} if domain is None else {"outside_domain": domain.outside,
+                                          "bounded_nodes": len(domain.radius)}
 
 
 class _Domain:
