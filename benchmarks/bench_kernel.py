@@ -79,6 +79,31 @@ def _lane_variant(k, lanes, x0, S0, L0, u):
     return lambda: lanes.evaluate(active)
 
 
+#: Intervals of the run variant (one edge of a planner, each interval's end the next start).
+RUN_INTERVALS = 10
+
+
+def _run_variant(k, x0, S0, L0, u):
+    """``RUN_INTERVALS`` consecutive intervals in one call (:meth:`IntervalKernel.run`, no
+    stop), checked equal to the kernel called interval by interval (bit for bit)."""
+    U = np.tile(u, (RUN_INTERVALS, 1))
+    x, S, L = x0, S0, L0
+    for _ in range(RUN_INTERVALS):
+        out = k(x, S, L, u)
+        x, S, L = out.mean.copy(), out.Sigma.copy(), out.Lambda.copy()
+    k(x0, S0, L0, u)          # the start in the inputs
+    k(x0, S0, L0, u)
+    X, Ss, Ls, done = k.run(U, stop=False)
+    if not (done == RUN_INTERVALS and np.all(X[-1] == x) and np.all(Ss[-1] == S)):
+        raise AssertionError("the run differs from the kernel's calls")
+    x0v, S0v, L0v = k.inputs[:3]
+
+    def run():
+        x0v[:], S0v[:], L0v[:] = x0, S0.ravel(), L0.ravel()
+        k.run(U, stop=False)
+    return run
+
+
 CACHED_LOAD = """
 import time, sys
 sys.path.insert(0, {root!r})
@@ -137,10 +162,14 @@ def main(argv=None):
             if lanes is not None:       # 64 intervals a call: the time per interval
                 variants[f"compiled lanes ({LANE_GROUPS * LANES} intervals a call)"] = \
                     _lane_variant(k, lanes, x0, S0, L0, u)
+            variants[f"compiled run ({RUN_INTERVALS} intervals a call)"] = _run_variant(
+                k, x0, S0, L0, u)
             for name, fn in variants.items():
                 calls = args.calls if "numpy" not in name and "SX" not in name else args.calls // 20
                 timings[name] = per_call(fn, max(calls, 50), args.repeats)
             ratio = timings["numpy reference"][0] / timings["compiled (call)"][0]
+            run_name = f"compiled run ({RUN_INTERVALS} intervals a call)"
+            timings[run_name] = tuple(v / RUN_INTERVALS for v in timings[run_name])
             lane_name = next((nm for nm in timings if nm.startswith("compiled lanes")), None)
             if lane_name is not None:       # per interval: the time of a call / intervals
                 timings[lane_name] = tuple(v / (LANE_GROUPS * LANES)

@@ -258,6 +258,52 @@ def test_lanes_step_runs_bit_for_bit_as_the_kernel(rng):
         lanes.evaluate([3])
 
 
+def test_kernel_run_is_its_calls_one_by_one_bit_for_bit(rng):
+    # runs of up to 12 intervals, each with a measurement of a table row (one measuring
+    # nothing), some beyond the control bounds: the compiled loop records what the calls
+    # one by one give, to the bit, and stops where the first violation is counted, with
+    # that interval's barrier values in the kernel's outputs; the Python loop is the same
+    s = sg.single_integrator()
+    cons = Constraints.build(s, [hexagon((30, 30), 4.0)],
+                             control_bounds=sg.Box([-4, -4], [4, 4]))
+    c = risk_quantile(np.full(cons.n_constraints, 0.02))
+    k = IntervalKernel(sg.BeliefDynamics(s), cons, c, substeps=4)
+    table = (np.array([s.R.T, 0.5 * s.R.T, 3.0 * s.R.T]).reshape(3, -1), np.array([0., 1, 1]))
+    stops = set()
+    for i, (x, S, L, _) in enumerate(random_beliefs(2, 2, 30, rng)):
+        U = rng.uniform(-1, 1, (12, 2)) * (4.5 if i % 2 else 0.5)
+        rows = rng.integers(0, 3, 12)
+        results = []
+        for run in (k.run, k._python_run):
+            k.inputs[0][:], k.inputs[1][:], k.inputs[2][:] = x, S.ravel(), L.ravel()
+            X, Ss, Ls, done = run(U, rows, table)
+            results.append((X[:done].copy(), Ss[:done].copy(), Ls[:done].copy(), done,
+                            k.barrier_values.copy()))
+        (X, Ss, Ls, done, values), other = results
+        for a, b in zip(results[0][:4], other[:4]):
+            np.testing.assert_array_equal(a, b)
+        if done < 12:
+            np.testing.assert_array_equal(values, other[4])
+        stops.add(done == 12)
+        xi, Si, Li = x, S, L
+        for j in range(done + 1 if done < 12 else 12):
+            R = table[0][rows[j]].reshape(2, 2).T
+            k.set_measurement(R if table[1][rows[j]] else None)
+            out = k(xi, Si, Li, U[j])
+            if j == done:                  # the interval that stopped the run
+                assert k.violations[0] > 0
+                np.testing.assert_array_equal(k.barrier_values, values)
+                break
+            assert k.violations[0] == 0
+            for a, b in ((X[j], out.mean), (Ss[j], out.Sigma), (Ls[j], out.Lambda)):
+                np.testing.assert_array_equal(a, b)
+            xi, Si, Li = out.mean.copy(), out.Sigma.copy(), out.Lambda.copy()
+    assert stops == {True, False}           # runs both end and stop here
+    # without a stop every interval is recorded, violations or not
+    k.inputs[0][:], k.inputs[1][:], k.inputs[2][:] = x, S.ravel(), L.ravel()
+    assert k.run(rng.uniform(-9, 9, (5, 2)), stop=False)[3] == 5
+
+
 def test_lane_source_needs_sx_operations_it_knows():
     from symgbt.kernels.lanes import lane_source
     x = ca.MX.sym("x")

@@ -11,7 +11,7 @@ from .._validation import as_choice, as_positive, as_vector
 from ..barriers import CHECKS, RISKS
 from ..constraints import Constraints
 from ..dynamics import INTERNAL_STEPS, BeliefDynamics, DiscreteBeliefDynamics, FlowTables
-from ..errors import ArgumentError, ArgumentTypeError
+from ..errors import ArgumentError, ArgumentTypeError, KernelCompileError
 from ._compile import bind_buffers, compiled_function, signature
 from ._emit import (
     IntervalOutput,
@@ -26,6 +26,7 @@ from ._emit import (
 )
 from .lanes import LANES, lane_function
 from .reference import CertificationFlow
+from .runs import KernelRun
 
 __all__ = ["IntervalKernel", "IntervalOutput", "KernelLanes", "LinearisedKernel"]
 
@@ -187,8 +188,10 @@ class IntervalKernel:
             self._result = IntervalOutput(o[0], o[1], o[2] if tight else None,
                                           o[3] if tight else None, self._xe, self._Se, self._Le)
         self.violations = np.zeros(1)
+        self._outputs = [*o, self._xe, self._Se, self._Le, self.violations]
         self._buf, self._eval = bind_buffers(self._function, [self._in[nm] for nm in lay.names],
-                                             [*o, self._xe, self._Se, self._Le, self.violations])
+                                             self._outputs)
+        self._run = None                # the compiled run loop, made on the first run()
 
     def _certification_constants(self):
         s = self.dynamics.system
@@ -286,9 +289,74 @@ class IntervalKernel:
         self._eval()
         return self._result
 
+    def run(self, controls, rows=None, table=None, stop=True):
+        """Consecutive intervals from the belief in the input buffers (:attr:`inputs`), each
+        interval's end the next one's start, in one compiled call
+        (:class:`~symgbt.kernels.runs.KernelRun`; on the SX virtual machine, or without a
+        C compiler for the loop, the same loop in Python).
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+            Each interval's nominal control.
+        rows : ndarray of int, shape (k,), optional
+            Each interval's row of ``table``; without them every interval ends with the
+            measurement in the buffers (:meth:`set_measurement`).
+        table : tuple of ndarray, optional
+            ``(R, measured)``: each row's measurement covariance (column-major, ``(r, p,
+            p)`` or ``(r, p p)``) and whether it measures (``(r,)``, 1 or 0).
+        stop : bool
+            End the run at the first interval whose :attr:`violations` are not 0; its
+            outputs are then the kernel's (:attr:`barrier_values`, for its verdict), and the
+            inputs hold its start.
+
+        Returns
+        -------
+        means : ndarray, shape (k, n)
+        Sigma, Lambda : ndarray, shape (k, n, n)
+            The belief after each interval (rows ``0 .. done − 1`` written).
+        done : int
+            The intervals run to their end (``k``, or the index of the one that stopped
+            the run).
+        """
+        if self._run is None:
+            self._run = self._run_loop()
+        return self._run(controls, rows, table, stop)
+
+    def _run_loop(self):
+        if self.backend == "jit":
+            try:
+                return KernelRun(self.library, self.name, self._function,
+                                 [self._in[nm] for nm in self._layout.names], self._outputs,
+                                 (self._x0, self._S0, self._L0), self._u,
+                                 (self._R, self._meas),
+                                 (self._xe, self._Se, self._Le, self.violations))
+            except (KernelCompileError, RuntimeError):
+                pass
+        return self._python_run
+
+    def _python_run(self, controls, rows=None, table=None, stop=True):
+        """:meth:`run` interval by interval from Python (the compiled loop's semantics)."""
+        U = np.asarray(controls, dtype=float).reshape(len(controls), -1)
+        k, n = U.shape[0], self.dynamics.system.n_states
+        X, S, L = np.empty((k, n)), np.empty((k, n, n)), np.empty((k, n, n))
+        x0, S0, L0, u = self._x0, self._S0v, self._L0v, self._u
+        for i in range(k):
+            u[:] = U[i]
+            if rows is not None:
+                self._R[:] = np.ravel(table[0][rows[i]])
+                self._meas[0] = table[1][rows[i]]
+            self._eval()
+            if stop and self.violations[0] != 0.0:
+                return X, S, L, i
+            X[i], S[i], L[i] = self._xe, self._Se, self._Le
+            x0[:], S0[...], L0[...] = self._xe, self._Se, self._Le
+        return X, S, L, k
+
     def chain(self, mean, Sigma, Lambda, controls, noises):
         """The belief at the start of each of consecutive intervals and after the last: each
-        interval's end (the compiled flow and jump) the next one's start.
+        interval's end (the compiled flow and jump) the next one's start (:meth:`run`
+        without a stop).
 
         Parameters
         ----------
@@ -304,22 +372,21 @@ class IntervalKernel:
         means : ndarray, shape (k + 1, n)
         Sigma, Lambda : ndarray, shape (k + 1, n, n)
         """
-        k, n = len(controls), self.dynamics.system.n_states
-        X, S, L = np.empty((k + 1, n)), np.empty((k + 1, n, n)), np.empty((k + 1, n, n))
-        X[0], S[0], L[0] = mean, Sigma, Lambda
-        x0, S0, L0, u = self._x0, self._S0v, self._L0v, self._u
-        xe, Se, Le = self._xe, self._Se, self._Le
-        x0[:], S0[...], L0[...] = mean, Sigma, Lambda
-        last = ()
-        for i in range(k):
-            if noises[i] is not last:
-                self.set_measurement(noises[i])
-                last = noises[i]
-            u[:] = controls[i]
-            self._eval()
-            x0[:], S0[...], L0[...] = xe, Se, Le
-            X[i + 1], S[i + 1], L[i + 1] = xe, Se, Le
-        return X, S, L
+        # the noises as a table of rows (a None keeps the R in the buffers, unmeasured)
+        rows, Rs, meas, seen = [], [], [], {}
+        for R in noises:
+            r = seen.get(id(R))
+            if r is None:
+                r = seen[id(R)] = len(Rs)
+                Rs.append(self._R.copy() if R is None else np.ravel(R, order="F"))
+                meas.append(0.0 if R is None else 1.0)
+            rows.append(r)
+        self._x0[:], self._S0v[...], self._L0v[...] = mean, Sigma, Lambda
+        X, S, L, _ = self.run(controls, np.array(rows, dtype=np.int64),
+                              (np.array(Rs).reshape(len(Rs), -1), np.array(meas)), stop=False)
+        return (np.concatenate([np.asarray(mean, float)[None], X]),
+                np.concatenate([np.asarray(Sigma, float)[None], S]),
+                np.concatenate([np.asarray(Lambda, float)[None], L]))
 
     @property
     def inputs(self):

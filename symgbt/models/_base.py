@@ -245,6 +245,21 @@ class BeliefModel(ABC):
             return lambda i, x, S, L: check(x, S, L, controls[i], int(gain[i]))
         return lambda i, x, S, L: check(x, S, L, controls[i], gain)
 
+    def _ends(self, mean, Sigma, Lambda, controls, gain, each):
+        """Each interval's end belief ``(mean, Sigma, Lambda)`` of a run in turn, checked;
+        at the first that fails, its failure instead, and no more (:meth:`follow`'s
+        intervals). A model may run them all at once (the LTI models: the kernel's compiled
+        run); the beliefs and the failure are those of the checks one by one."""
+        check = self._run_check(mean, controls, gain, each)  # no result object per step
+        for i in range(len(controls)):
+            r = check(i, mean, Sigma, Lambda)
+            if r != VALID:
+                yield self._no_gain if r == NO_GAIN else self._failures[r]
+                return
+            x, S, L = self._end
+            mean, Sigma, Lambda = x.copy(), S.copy(), L.copy()
+            yield mean, Sigma, Lambda
+
     @abstractmethod
     def _check(self, mean, Sigma, Lambda, u, gain):
         """The check's verdict: :data:`VALID` (then ``self._end`` holds views of the belief
@@ -291,26 +306,22 @@ class BeliefModel(ABC):
             advance, accepting, dt = task.advance, task.accepting, self.problem.system.dt
             t0 = float(t0)
         each = type(gain) is not int and np.ndim(gain) > 0
-        check = self._run_check(mean, controls, gain, each)  # no result object per step
-        for i, u in enumerate(controls):
-            g = int(gain[i]) if each else gain
-            r = check(i, mean, Sigma, Lambda)
-            if r != VALID:
-                failure = self._no_gain if r == NO_GAIN else self._failures[r]
+        for i, end in enumerate(self._ends(mean, Sigma, Lambda, controls, gain, each)):
+            if type(end) is not tuple:           # the failure of interval i
+                failure = end
                 break
             if dense:
+                g = int(gain[i]) if each else gain
                 after = task.advance_grid(progress, t0 + i * dt,
-                                          self.interval_grid(mean, Sigma, Lambda, u, g))
+                                          self.interval_grid(*beliefs[-1], controls[i], g))
                 if after == task.VIOLATED:
                     failure = self._task_failure
                     break
                 progress = after
-            x, S, L = self._end
-            mean, Sigma, Lambda = x.copy(), S.copy(), L.copy()
-            beliefs.append((mean, Sigma, Lambda))
+            beliefs.append(end)
             if task is not None:
                 if not dense:
-                    progress = advance(progress, t0 + (i + 1) * dt, mean, Sigma, Lambda)
+                    progress = advance(progress, t0 + (i + 1) * dt, *end)
                 if accepting(progress) and stop_on_accept:
                     reached = True
                     break

@@ -14,7 +14,7 @@ import numpy as np
 from ..kernels.lanes import LANES
 from ._check import NO_GAIN, VALID, Passage
 
-__all__ = ["follow_lanes"]
+__all__ = ["follow_lanes", "noise_table"]
 
 
 def follow_lanes(model, mean, Sigma, Lambda, runs, gains):
@@ -61,7 +61,7 @@ def _follow(model, mean, Sigma, Lambda, runs, g):
         for pos in range(count):
             sensors[:lengths[pos], pos] = np.add(model._run_sensor_list(
                 mean, U[:lengths[pos], pos].copy()), 1)
-        table_R, table_meas = _noise_table(model)
+        table_R, table_meas = noise_table(model)
     p = table_R.shape[-1]
     lanes.u[:k, :groups] = U.reshape(k, groups, LANES, m)
     lanes.R[:k, :groups] = table_R[sensors].reshape(k, groups, LANES, p, p)
@@ -109,7 +109,7 @@ def _room(have, need):
     return have if have >= need else max(need, 2 * have)
 
 
-def _noise_table(model):
+def noise_table(model):
     """Each sensor's ``R`` laid out as the kernel reads it (column-major) and whether it
     measures, rows ``0 ..`` for sensor indices ``-1 ..`` (outside first). A sensor that
     does not measure keeps the system's ``R`` (the update is then not applied). Kept on the

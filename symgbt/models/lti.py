@@ -44,8 +44,8 @@ from ..sensing import Schedule
 from ..systems import check_gain, dlqr_gain, lqr_gain
 from ._affine import AffineBelief
 from ._base import BeliefModel
-from ._check import grid_verdict
-from ._lanes import follow_lanes
+from ._check import VALID, grid_verdict
+from ._lanes import follow_lanes, noise_table
 from ._loop import LTIClosedLoop
 from ._online import LinearFilter, LinearPlant
 from ._steering import LeastSquaresSteering, control_spread, require_control_room
@@ -472,6 +472,41 @@ class _LTIModel(BeliefModel):
         if each:
             return lambda i, x, S, L: check(x, S, L, U[i], int(gain[i]), sensors[i])
         return lambda i, x, S, L: check(x, S, L, U[i], gain, sensors[i])
+
+    def _ends(self, mean, Sigma, Lambda, controls, gain, each):
+        # a run under one gain checked by the uniform CT verdict: the kernel's compiled run,
+        # stopped at the first interval with a violation (then the verdict names it)
+        k = len(controls)
+        if not each and 0 < k <= self.RUN_MAPS:
+            self.prepare()
+        if each or not 0 < k <= self.RUN_MAPS or not self._fast_verdict:
+            yield from super()._ends(mean, Sigma, Lambda, controls, gain, each)
+            return
+        self._load_gain(gain)
+        U = np.asarray(controls, dtype=float).reshape(k, -1)
+        rows = table = None
+        if self.sensing is not None:
+            rows = np.add(self._run_sensor_list(mean, U), 1)   # sensor -1 is row 0
+            table = noise_table(self)
+            self._sensor = None               # the run sets the kernel's measurements
+        self._x[:], self._Sv[...], self._Lv[...] = mean, Sigma, Lambda
+        start = 0
+        while start < k:
+            X, S, L, done = self._kernel.run(U[start:], None if rows is None else
+                                             rows[start:], table)
+            for j in range(done):
+                yield X[j], S[j], L[j]
+            start += done
+            if start == k:
+                return
+            v = self._verdict()                 # the interval that stopped the run
+            if v != VALID:
+                yield self._failures[v]
+                return
+            x, S1, L1 = (a.copy() for a in self._end)     # it holds after all: on from it
+            yield x, S1, L1
+            self._x[:], self._Sv[...], self._Lv[...] = x, S1, L1
+            start += 1
 
     def _run_sensor_list(self, mean, U):
         """Every interval's measurement (sensor index) of the run of controls ``U`` (at most
