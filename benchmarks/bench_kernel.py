@@ -91,8 +91,7 @@ def _run_variant(k, x0, S0, L0, u):
     for _ in range(RUN_INTERVALS):
         out = k(x, S, L, u)
         x, S, L = out.mean.copy(), out.Sigma.copy(), out.Lambda.copy()
-    k(x0, S0, L0, u)          # the start in the inputs
-    k(x0, S0, L0, u)
+    k(x0, S0, L0, u)          # (the start in the inputs)
     X, Ss, Ls, done = k.run(U, stop=False)
     if not (done == RUN_INTERVALS and np.all(X[-1] == x) and np.all(Ss[-1] == S)):
         raise AssertionError("the run differs from the kernel's calls")
