@@ -38,7 +38,7 @@ def main(argv=None):
     print("|---|---|---|---|---|---|")
     for scene, planner, limit, target in CELLS:
         p = sg.benchmarks.problem(scene)
-        settings = sg.benchmarks.planner_settings(scene)
+        settings = sg.benchmarks.planner_settings(scene, planner)
         times = []
         for seed in range(args.runs):
             r = sg.plan(p, planner=planner, seed=seed, stop=TimeLimit(limit) | FirstSolution(),

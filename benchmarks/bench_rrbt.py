@@ -53,7 +53,7 @@ def fine_grid_ok(problem, plan, factor=4):
 
 def one_run(scene, mode, seed, limit, rollouts, planner="rrbt"):
     p = sg.benchmarks.problem(scene)
-    algo = sg.planners.planner(planner, **sg.benchmarks.planner_settings(scene))
+    algo = sg.planners.planner(planner, **sg.benchmarks.planner_settings(scene, planner))
     stop = sg.planners.FirstSolution() if mode == "dt" or planner == "rrt" else None
     r = sg.plan(p, algo, mode, seed=seed, time_limit=limit, stop=stop)
     st = r.stats

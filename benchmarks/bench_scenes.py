@@ -39,7 +39,7 @@ CELLS = [("rrt", "ct"), ("sst", "ct"), ("rrt", "dt"), ("sst", "dt")]
 
 def one_run(scene, planner, mode, seed, sst_time, rrt_limit, rollouts):
     p = sg.benchmarks.problem(scene)
-    algo = sg.planners.planner(planner, **sg.benchmarks.planner_settings(scene))
+    algo = sg.planners.planner(planner, **sg.benchmarks.planner_settings(scene, planner))
     limit = sst_time if planner == "sst" else rrt_limit
     r = sg.plan(p, algo, mode, seed=seed, time_limit=limit)
     st = r.stats

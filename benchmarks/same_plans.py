@@ -49,7 +49,7 @@ def cells(quick=False):
 def fingerprint(env, system, mode, planner):
     problem = (sg.benchmarks.problem(env) if system is None
                else sg.benchmarks.problem(env, system=system))
-    params = sg.benchmarks.planner_settings(env)
+    params = sg.benchmarks.planner_settings(env, planner)
     r = sg.plan(problem, planner, mode, seed=0, time_limit=None,
                 max_iterations=BUDGET[planner], **params)
     h = hashlib.sha256()

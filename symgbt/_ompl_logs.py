@@ -139,7 +139,7 @@ def write_ompl_logs(records, directory, seed=0, started=None):
 
 
 def _ompl_block(env, mode, planner, rows):
-    params = make_planner(planner, **benchmarks.planner_settings(env)).get_params()
+    params = make_planner(planner, **benchmarks.planner_settings(env, planner)).get_params()
     lines = [f"{mode.upper()}-{planner.upper()}", f"{len(params) + 1} common properties",
              f"mode = {mode}"]
     lines += [f"{k} = {v}" for k, v in params.items()]

@@ -47,7 +47,7 @@ from .systems import double_integrator, single_integrator
 __all__ = ["problem", "names", "scene_names", "describe", "planner_settings", "anchor_gain",
            "detour", "two_gains", "regular_polygon", "temporal",
            "ENVIRONMENTS", "SCENES", "SYSTEMS", "ROBOT_SETTINGS", "BUILDING_HEIGHTS",
-           "TEMPORAL_TASKS", "TASK_REGIONS", "blocking_box"]
+           "TEMPORAL_TASKS", "TASK_REGIONS", "SCENE_SST_RADII", "blocking_box"]
 
 #: Obstacles of each environment, boxes as ``((x_lo, x_hi), (y_lo, y_hi))``.
 ENVIRONMENTS = {
@@ -124,22 +124,34 @@ def scene_names():
     return list(SCENES)
 
 
-def planner_settings(name):
+def planner_settings(name, planner=None):
     """The planner parameters a problem of the suites is meant to be solved with.
 
     Parameters
     ----------
     name : str
         An environment or scene name.
+    planner : str, optional
+        The planner (:func:`symgbt.planners.planner`'s names): its own parameters too.
 
     Returns
     -------
     dict
-        Empty for the environments (the planners' defaults); ``max_steps=20`` for the
-        scenes (edges of 1 to 20 measurement intervals, the anchor's setting).
+        Empty for the environments (the planners' defaults). For the scenes, the anchor's
+        settings: ``max_steps=20`` (edges of 1 to 20 measurement intervals) and, for
+        ``"sst"``, its radii :data:`SCENE_SST_RADII` (δ_BN = 5, δ_s = 1; SST's defaults
+        scale with the workspace, 7.1 and 3.5 here).
     """
     _check_name(name)
-    return {"max_steps": 20} if name in SCENES else {}
+    if name not in SCENES:
+        return {}
+    return {"max_steps": 20, **(SCENE_SST_RADII if planner == "sst" else {})}
+
+
+#: SST's selection and pruning radii in the anchor's configuration of every scene.
+#: Against SST's defaults on gbt-narrow (a scratch comparison, 4 seeds, 30 s): first
+#: solutions sooner and a lower cost at 30 s, a higher one at 5 s (more witnesses to fill).
+SCENE_SST_RADII = {"selection_radius": 5.0, "pruning_radius": 1.0}
 
 
 def anchor_gain(mode, dt=0.1, gain=0.7):

@@ -251,7 +251,7 @@ def _plan(args):
     else:
         problem = benchmarks.problem(args.env, args.system, args.control_limit)
         name = args.env if args.env in benchmarks.SCENES else f"{args.env} {args.system}"
-        settings = benchmarks.planner_settings(args.env)
+        settings = benchmarks.planner_settings(args.env, args.planner or "rrt")
     changes = {k: v for k, v in (("risk", args.risk), ("check", args.check),
                                  ("barrier_rate", args.barrier_rate)) if v is not None}
     if (args.task is None) != (args.regions is None):

@@ -244,7 +244,7 @@ def run(spec):
     prob = benchmarks.problem(spec.env, system=spec.system, control_limit=spec.control_limit)
     if spec.changes:
         prob = prob.replace(**dict(spec.changes))
-    settings = benchmarks.planner_settings(spec.env)
+    settings = benchmarks.planner_settings(spec.env, spec.planner)
     if spec.planner in ANYTIME:
         stop = TimeLimit(spec.time_limit) | (FirstSolution() & TimeLimit(spec.sst_time))
         res = make_plan(prob, spec.planner, spec.mode, seed=spec.seed, time_limit=None,

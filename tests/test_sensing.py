@@ -371,6 +371,20 @@ def test_every_gbt_scene_is_solved_and_keeps_its_chance_constraint(scene):
     assert np.all(s.sensor(np.array([[1.0, 1.0], [60.0, 10.0]])) >= -1)
 
 
+def test_scene_settings_are_the_anchors_for_each_planner():
+    # edges of 1..20 intervals for every planner, SST's radii of the anchor's configuration
+    # for SST alone (another planner would reject them), nothing for the environments
+    for scene in sg.benchmarks.scene_names():
+        assert sg.benchmarks.planner_settings(scene) == {"max_steps": 20}
+        assert sg.benchmarks.planner_settings(scene, "rrbt") == {"max_steps": 20}
+        sst = sg.benchmarks.planner_settings(scene, "sst")
+        assert sst == {"max_steps": 20, "selection_radius": 5.0, "pruning_radius": 1.0}
+        assert sg.SST(**sst).get_params()["pruning_radius"] == 1.0
+    assert sg.benchmarks.planner_settings("env4", "sst") == {}
+    with pytest.raises(ValueError, match="env9"):
+        sg.benchmarks.planner_settings("env9", "sst")
+
+
 def test_anchor_gain_conversion():
     dt, g = 0.1, 0.7
     Kd = sg.benchmarks.anchor_gain("dt", dt, g)
