@@ -148,9 +148,9 @@ def planner_settings(name, planner=None):
     return {"max_steps": 20, **(SCENE_SST_RADII if planner == "sst" else {})}
 
 
-#: SST's selection and pruning radii in the anchor's configuration of every scene.
-#: Against SST's defaults on gbt-narrow (a scratch comparison, 4 seeds, 30 s): first
-#: solutions sooner and a lower cost at 30 s, a higher one at 5 s (more witnesses to fill).
+#: SST's selection and pruning radii in the anchor's configuration of every scene. Against
+#: SST's defaults there (``benchmarks/bench_sst_radii.py``): first solutions sooner, a
+#: higher cost after 5 s (more witnesses to fill), about the same after 20 s.
 SCENE_SST_RADII = {"selection_radius": 5.0, "pruning_radius": 1.0}
 
 
