@@ -465,6 +465,42 @@ def test_the_compiled_nearest_with_a_turn_is_numpy_s(rng):
     assert picks == {True, False}
 
 
+def test_the_compiled_scan_of_a_tree_is_numpy_s_nearest(rng):
+    # BeliefTree.nearest without a mask in one compiled pass over the slots: numpy's argmin
+    # of the tree's own distances (and of the heading metric's turned ones), the first of
+    # exact ties (repeated means and samples on a grid), with deactivated and freed slots,
+    # 2-D and 4-D keys
+    from symgbt.kernels.small import compiled_nearest_scan
+    from symgbt.models._order import BeliefMetric
+
+    assert compiled_nearest_scan() is not None
+    for heading, ns in ((None, 2), (None, 4), ((2, 13.2), 2)):
+        n = max(ns, 3)
+        metric = BeliefMetric(list(range(ns)), np.zeros((ns, ns)), heading=heading)
+        tree = BeliefTree(n, 2, 3, list(range(ns)), np.zeros((ns, ns)), metric=metric)
+        picks, ties = set(), 0
+        for t in range(600):
+            mean, var = rng.uniform(0, 20, n), rng.uniform(0, 0.3)
+            if t % 3 == 0:                      # on a grid with one covariance: ties
+                mean, var = np.round(mean / 4), 0.1
+            if heading:
+                mean[2] = rng.uniform(-7, 7) if t % 3 else 0.5
+            tree.add(-1 if t == 0 else 0, mean, var * np.eye(n), np.zeros((n, n)), 1.0,
+                     np.zeros((1, 2)))
+            if t % 4 == 3:
+                i = int(rng.integers(1, tree.size))
+                if tree.alive[i] and tree.children[i] == 0:
+                    tree.remove(i) if t % 8 == 3 else tree.deactivate(i)
+            s = rng.uniform(0, 20, ns)
+            s = np.round(s / 4) + 0.5 if t % 2 else s
+            d2 = tree.distances2(s)
+            ties += int(np.sum(d2 == d2.min()) > 1)
+            want = int(np.argmin(d2))
+            assert tree.nearest(s) == want == tree.nearest(s, np.ones(tree.size, bool))
+            picks.add(want)
+        assert len(picks) > 50 and ties > 20
+
+
 def test_the_compiled_nearest_witness_is_numpy_s(rng, monkeypatch):
     # SST's witness query compiled for 2-D keys: the witness numpy's W2 (the Bures closed
     # form) picks, or none, for sets with exact and near ties

@@ -18,8 +18,8 @@ import numpy as np
 from ..errors import KernelCompileError
 from ._compile import compiled_library, signature
 
-__all__ = ["compiled_dominance", "compiled_loewner", "compiled_nearest_turn",
-           "compiled_nearest_witness"]
+__all__ = ["compiled_dominance", "compiled_loewner", "compiled_nearest_scan",
+           "compiled_nearest_turn", "compiled_nearest_witness"]
 
 _SOURCE = r"""
 #include <math.h>
@@ -99,20 +99,50 @@ static double remainder_np(double a, double b) {
   return mod;
 }
 
+/* Row i's W2^2 to the sample s as BeliefTree._rows2 computes it: base_i - 2 (k_i . s) + ss,
+   the dot product k_0 s_0 + k_1 s_1 + ... summed in that order (keys: ns doubles a row). */
+static double row2(const double *base, const double *keys, int64_t ns, const double *s,
+                   double ss, int64_t i) {
+  const double *k = keys + i * ns;
+  double dot = k[0] * s[0];
+  for (int64_t j = 1; j < ns; j++) dot += k[j] * s[j];
+  return base[i] - 2.0 * dot + ss;
+}
+
+/* The first index of the least row2 over count rows: numpy's argmin over
+   BeliefTree.distances2 (the first NaN is the answer; all infinite: 0). */
+int64_t nearest_scan(int64_t count, const double *base, const double *keys, int64_t ns,
+                     const double *s, double ss) {
+  int64_t best = 0;
+  double low = INFINITY;
+  for (int64_t i = 0; i < count; i++) {
+    const double v = ns == 2 ? base[i] - 2.0 * (keys[2 * i] * s[0] + keys[2 * i + 1] * s[1]) + ss
+                             : row2(base, keys, ns, s, ss, i);
+    if (!(v >= low)) {                      /* less, or NaN */
+      if (v != v) return i;
+      best = i;
+      low = v;
+    }
+  }
+  return best;
+}
+
 /* The node nearest a sample s under W2 with the turn toward it: the first index of the least
    (sqrt(max(d2[i], 0)) + rho |wrap(atan2(s1 - y_i, s0 - x_i) - theta_i)|)^2, wrap(a) =
    remainder(a + pi, 2 pi) - pi, in numpy's operations (keys (x_i, y_i) every key_step
-   doubles, headings every theta_step). A node whose w^2 = sqrt(max(d2, 0))^2 alone exceeds
-   the least so far is passed over (the turn only adds to w, and rounding keeps the order);
-   the first NaN is the answer, as numpy's argmin has it (of the nodes not passed over: for
-   finite headings the same). */
+   doubles, headings every theta_step; without d2, d2[i] is row2 of base and keys, key_step
+   = ns). A node whose w^2 = sqrt(max(d2, 0))^2 alone exceeds the least so far is passed
+   over (the turn only adds to w, and rounding keeps the order); the first NaN is the
+   answer, as numpy's argmin has it (of the nodes not passed over: for finite headings the
+   same). */
 int64_t nearest_turn(int64_t count, const double *d2, const double *keys, int64_t key_step,
-                     const double *theta, int64_t theta_step, const double *s, double rho) {
+                     const double *theta, int64_t theta_step, const double *s, double rho,
+                     const double *base, double ss) {
   const double pi = 3.141592653589793, two_pi = 2.0 * 3.141592653589793;
   int64_t best = -1;
   double low = 0.0;
   for (int64_t i = 0; i < count; i++) {
-    const double w = sqrt(max0(d2[i]));
+    const double w = sqrt(max0(d2 ? d2[i] : row2(base, keys, key_step, s, ss, i)));
     if (best >= 0 && w * w > low) continue;
     const double dx = s[0] - keys[i * key_step], dy = s[1] - keys[i * key_step + 1];
     const double turn = fabs(remainder_np(atan2(dy, dx) - theta[i * theta_step] + pi,
@@ -150,7 +180,8 @@ def _library():
         except KernelCompileError:
             lib = None
         _LIB.append(None if lib is None else (_bind_loewner(lib), _bind_dominance(lib),
-                                              _bind_nearest(lib), _bind_turn(lib)))
+                                              _bind_nearest(lib), _bind_turn(lib),
+                                              _bind_scan(lib)))
     return _LIB[0]
 
 
@@ -189,6 +220,16 @@ def compiled_nearest_turn():
     bit); None without a C compiler."""
     lib = _library()
     return None if lib is None else lib[3]
+
+
+def compiled_nearest_scan():
+    """``f(count, base, keys, means, sample, heading=None) -> int``: the first ``count`` rows'
+    nearest to ``sample`` as :meth:`symgbt.planners.BeliefTree.nearest` has it without a mask
+    (``base − 2 key·s + |s|²``, the tree's own expression, and with ``heading = (i, ρ)`` the
+    turn of :func:`compiled_nearest_turn`), in one pass over the rows: the same index as
+    numpy's argmin; None without a C compiler."""
+    lib = _library()
+    return None if lib is None else lib[4]
 
 
 class _Addresses:
@@ -285,7 +326,7 @@ def _bind_turn(lib):
     call.restype = ctypes.c_int64
     p = ctypes.c_void_p
     call.argtypes = [ctypes.c_int64, p, p, ctypes.c_int64, p, ctypes.c_int64, p,
-                     ctypes.c_double]
+                     ctypes.c_double, p, ctypes.c_double]
     address = _Addresses()
     sample = np.empty(2)
     ps = sample.ctypes.data
@@ -295,5 +336,30 @@ def _bind_turn(lib):
             raise ValueError("nearest_turn needs contiguous d2 and rows of keys and means.")
         sample[:] = key[:2]
         return int(call(d2.shape[0], d2.ctypes.data, address(keys), keys.strides[0] // 8,
-                        address(means) + 8 * angle, means.strides[0] // 8, ps, rho))
+                        address(means) + 8 * angle, means.strides[0] // 8, ps, rho, None,
+                        0.0))
+    return nearest
+
+
+def _bind_scan(lib):
+    plain, turn = lib.nearest_scan, lib.nearest_turn
+    plain.restype = ctypes.c_int64
+    p = ctypes.c_void_p
+    plain.argtypes = [ctypes.c_int64, p, p, ctypes.c_int64, p, ctypes.c_double]
+    address = _Addresses()
+    sample = np.empty(8)
+    ps = sample.ctypes.data
+
+    def nearest(count, base, keys, means, key, heading=None):
+        ns = keys.shape[1]
+        if not (keys.flags.c_contiguous and means.flags.c_contiguous and
+                base.flags.c_contiguous and ns <= sample.size):
+            raise ValueError("nearest_scan needs contiguous base, keys and means.")
+        sample[:ns] = key
+        ss = float(key @ key)
+        if heading is None:
+            return int(plain(count, address(base), address(keys), ns, ps, ss))
+        angle, rho = heading
+        return int(turn(count, None, address(keys), ns, address(means) + 8 * angle,
+                        means.shape[1], ps, rho, address(base), ss))
     return nearest

@@ -1,8 +1,9 @@
 """Array storage of a belief tree and its Wasserstein-2 nearest neighbour.
 
 Nodes live in a structure of arrays grown geometrically (doubling); removed nodes free
-their slot for reuse. The nearest-neighbour query is one vectorised expression over the
-stored nodes.
+their slot for reuse. The nearest-neighbour query is one compiled pass over the stored
+nodes (:func:`~symgbt.kernels.small.compiled_nearest_scan`; numpy's expression where a
+mask restricts it, or without a C compiler: the same index).
 
 The metric is the Wasserstein-2 distance between the node's state distribution
 ``N(x̄, Γ)`` and the sample ``N(s, S_s)``, both restricted to the sampled coordinates (the
@@ -13,8 +14,8 @@ fixed, so the covariance part of
 
 is a constant of each node, computed once when the node is added; with the default point
 sample (``S_s = 0``) it is ``tr Γ``. A query is then ``base − 2 key·s + |s|²`` with
-``base = |key|² + (that constant)`` stored per node, so the distance to every node costs one
-matrix-vector product. Nodes that may not be expanded carry ``base = inf``.
+``base = |key|² + (that constant)`` stored per node, so the distance to every node costs a
+few operations. Nodes that may not be expanded carry ``base = inf``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._docs import shared
+from ..kernels.small import compiled_nearest_scan
 from ..models import BeliefMetric
 
 
@@ -205,8 +207,14 @@ class BeliefTree:
         return self._rows2(slice(0, self.size), sample_key, turn)
 
     def _rows2(self, rows, sample_key, turn):
-        """:meth:`distances2` of the slots ``rows`` (a slice)."""
-        d2 = self.base[rows] - 2.0 * (self.key[rows] @ sample_key) + sample_key @ sample_key
+        """:meth:`distances2` of the slots ``rows`` (a slice): each row's value by
+        elementwise operations (a matrix-vector product's rounding may depend on a row's
+        position in the block), which the compiled scan of :meth:`nearest` repeats."""
+        key = self.key[rows]
+        dot = key[:, 0] * sample_key[0]
+        for j in range(1, key.shape[1]):
+            dot += key[:, j] * sample_key[j]
+        d2 = self.base[rows] - 2.0 * dot + sample_key @ sample_key
         if self._heading and turn:
             return self.metric.adjust(d2, self.key[rows], self.mean[rows], sample_key)
         return d2
@@ -235,6 +243,9 @@ class BeliefTree:
         -------
         int
         """
+        if mask is None and (scan := compiled_nearest_scan()) is not None:
+            return scan(self.size, self.base, self.key, self.mean, sample_key,
+                        self.metric.heading if self._heading else None)
         d2 = self.distances2(sample_key, turn=False)
         if mask is not None:
             d2 = np.where(mask, d2, np.inf)
