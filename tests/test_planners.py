@@ -465,11 +465,11 @@ def test_the_compiled_nearest_with_a_turn_is_numpy_s(rng):
     assert picks == {True, False}
 
 
-def test_the_compiled_scan_of_a_tree_is_numpy_s_nearest(rng):
-    # BeliefTree.nearest without a mask in one compiled pass over the slots: numpy's argmin
-    # of the tree's own distances (and of the heading metric's turned ones), the first of
-    # exact ties (repeated means and samples on a grid), with deactivated and freed slots,
-    # 2-D and 4-D keys
+def test_the_compiled_scans_of_a_tree_are_numpy_s_nearest_and_selection(rng):
+    # BeliefTree.nearest and SST's best_within without a mask in one compiled pass over the
+    # slots: numpy's argmin of the tree's own distances (and of the heading metric's turned
+    # ones), the first of exact ties (repeated means and samples on a grid, rounded costs),
+    # with deactivated and freed slots, 2-D and 4-D keys
     from symgbt.kernels.small import compiled_nearest_scan
     from symgbt.models._order import BeliefMetric
 
@@ -478,7 +478,7 @@ def test_the_compiled_scan_of_a_tree_is_numpy_s_nearest(rng):
         n = max(ns, 3)
         metric = BeliefMetric(list(range(ns)), np.zeros((ns, ns)), heading=heading)
         tree = BeliefTree(n, 2, 3, list(range(ns)), np.zeros((ns, ns)), metric=metric)
-        picks, ties = set(), 0
+        picks, ties, within = set(), 0, 0
         for t in range(600):
             mean, var = rng.uniform(0, 20, n), rng.uniform(0, 0.3)
             if t % 3 == 0:                      # on a grid with one covariance: ties
@@ -498,7 +498,18 @@ def test_the_compiled_scan_of_a_tree_is_numpy_s_nearest(rng):
             want = int(np.argmin(d2))
             assert tree.nearest(s) == want == tree.nearest(s, np.ones(tree.size, bool))
             picks.add(want)
-        assert len(picks) > 50 and ties > 20
+            # SST's selection: the least cost within a radius (costs with ties), else the
+            # nearest by W2 alone
+            tree.cost[: tree.size] = np.round(rng.uniform(0, 5, tree.size))
+            w2 = tree.distances2(s, turn=False)
+            for r2 in (0.0, 0.5, 4.0, 50.0):
+                near = w2 <= r2
+                pick = int(np.argmin(np.where(near, tree.cost[: tree.size], np.inf))
+                           if near.any() else np.argmin(w2))
+                assert tree.best_within(s, r2) == pick == tree.best_within(
+                    s, r2, np.ones(tree.size, bool))
+                within += bool(near.any())
+        assert len(picks) > 50 and ties > 20 and 600 < within < 1800
 
 
 def test_the_compiled_nearest_witness_is_numpy_s(rng, monkeypatch):

@@ -18,8 +18,8 @@ import numpy as np
 from ..errors import KernelCompileError
 from ._compile import compiled_library, signature
 
-__all__ = ["compiled_dominance", "compiled_loewner", "compiled_nearest_scan",
-           "compiled_nearest_turn", "compiled_nearest_witness"]
+__all__ = ["compiled_best_within", "compiled_dominance", "compiled_loewner",
+           "compiled_nearest_scan", "compiled_nearest_turn", "compiled_nearest_witness"]
 
 _SOURCE = r"""
 #include <math.h>
@@ -127,6 +127,32 @@ int64_t nearest_scan(int64_t count, const double *base, const double *keys, int6
   return best;
 }
 
+/* SST's selection: the first index of the least of m_i = (row2_i <= r2 ? cost_i : inf) when
+   some row2_i <= r2, else the first index of the least row2 (numpy's argmin of
+   where(d2 <= r2, cost, inf), or of d2; the first NaN is the answer of either). */
+int64_t best_within(int64_t count, const double *base, const double *keys, int64_t ns,
+                    const double *s, double ss, const double *cost, double r2) {
+  int64_t near = 0, best = 0, within = 0, nan_d = -1, nan_m = -1;
+  double low_d = INFINITY, low_m = INFINITY;
+  for (int64_t i = 0; i < count; i++) {
+    const double v = row2(base, keys, ns, s, ss, i);
+    if (nan_d < 0 && !(v >= low_d)) {
+      if (v != v) nan_d = i;
+      else { near = i; low_d = v; }
+    }
+    if (v <= r2) {
+      within = 1;
+      const double m = cost[i];
+      if (nan_m < 0 && !(m >= low_m)) {
+        if (m != m) nan_m = i;
+        else { best = i; low_m = m; }
+      }
+    }
+  }
+  if (within) return nan_m >= 0 ? nan_m : best;
+  return nan_d >= 0 ? nan_d : near;
+}
+
 /* The node nearest a sample s under W2 with the turn toward it: the first index of the least
    (sqrt(max(d2[i], 0)) + rho |wrap(atan2(s1 - y_i, s0 - x_i) - theta_i)|)^2, wrap(a) =
    remainder(a + pi, 2 pi) - pi, in numpy's operations (keys (x_i, y_i) every key_step
@@ -229,7 +255,17 @@ def compiled_nearest_scan():
     turn of :func:`compiled_nearest_turn`), in one pass over the rows: the same index as
     numpy's argmin; None without a C compiler."""
     lib = _library()
-    return None if lib is None else lib[4]
+    return None if lib is None else lib[4][0]
+
+
+def compiled_best_within():
+    """``f(count, base, keys, costs, sample, r2) -> int``: SST's selection over the first
+    ``count`` rows, the node of least cost within ``W2² ≤ r2`` of ``sample`` (the tree's own
+    distances, as :func:`compiled_nearest_scan`), else the nearest
+    (:meth:`symgbt.planners.BeliefTree.best_within`, numpy's index); None without a C
+    compiler."""
+    lib = _library()
+    return None if lib is None else lib[4][1]
 
 
 class _Addresses:
@@ -350,6 +386,20 @@ def _bind_scan(lib):
     sample = np.empty(8)
     ps = sample.ctypes.data
 
+    within = lib.best_within
+    within.restype = ctypes.c_int64
+    within.argtypes = [ctypes.c_int64, p, p, ctypes.c_int64, p, ctypes.c_double, p,
+                       ctypes.c_double]
+
+    def best(count, base, keys, costs, key, r2):
+        if not (keys.flags.c_contiguous and base.flags.c_contiguous and
+                costs.flags.c_contiguous and keys.shape[1] <= sample.size):
+            raise ValueError("best_within needs contiguous base, keys and costs.")
+        ns = keys.shape[1]
+        sample[:ns] = key
+        return int(within(count, address(base), address(keys), ns, ps, float(key @ key),
+                          address(costs), r2))
+
     def nearest(count, base, keys, means, key, heading=None):
         ns = keys.shape[1]
         if not (keys.flags.c_contiguous and means.flags.c_contiguous and
@@ -362,4 +412,4 @@ def _bind_scan(lib):
         angle, rho = heading
         return int(turn(count, None, address(keys), ns, address(means) + 8 * angle,
                         means.shape[1], ps, rho, address(base), ss))
-    return nearest
+    return nearest, best

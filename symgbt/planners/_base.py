@@ -177,6 +177,11 @@ class _Search:
         in reach (:meth:`focus`)."""
         return self.tree.nearest(key, self.mask)
 
+    def best_within(self, key, r2):
+        """SST's selection (:meth:`BeliefTree.best_within`), only the focused group's nodes
+        in reach (:meth:`focus`)."""
+        return self.tree.best_within(key, r2, self.mask)
+
     def _target_box(self, target):
         return target_box(self.problem, target)
 

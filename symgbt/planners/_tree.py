@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._docs import shared
-from ..kernels.small import compiled_nearest_scan
+from ..kernels.small import compiled_best_within, compiled_nearest_scan
 from ..models import BeliefMetric
 
 
@@ -252,6 +252,31 @@ class BeliefTree:
         if not self._heading:
             return int(np.argmin(d2))
         return self.metric.nearest(d2, self.key, self.mean, sample_key)
+
+    @shared
+    def best_within(self, sample_key, r2, mask=None):
+        """SST's selection: the active node of least cost within ``W2² ≤ r2`` of the sample
+        (the first of equal costs), else the nearest by ``W2`` alone.
+
+        {sample_key}
+        r2 : float
+            The squared radius.
+        mask : ndarray of bool, shape (size,), optional
+            Only these slots.
+
+        Returns
+        -------
+        int
+        """
+        if mask is None and (best := compiled_best_within()) is not None:
+            return best(self.size, self.base, self.key, self.cost, sample_key, r2)
+        d2 = self.distances2(sample_key, turn=False)
+        if mask is not None:
+            d2 = np.where(mask, d2, np.inf)
+        near = d2 <= r2
+        if near.any():
+            return int(np.argmin(np.where(near, self.cost[: self.size], np.inf)))
+        return int(np.argmin(d2))
 
     @shared
     def path(self, i):

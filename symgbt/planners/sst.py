@@ -173,17 +173,11 @@ class SST(TreePlanner):
 
     # ---------------------------------------------------------------- iteration
     def _iterate(self, search):
-        tree = search.tree
         key = self._sample(search)
         # the best node in a W2 ball: its cost decides, not which way it faces (with the
         # metric's turn here the car's and the unicycle's first solutions on env4 and env6
         # took 1.5-2 times as long; benchmarks/bench_nonlinear.py)
-        d2 = search.distances2(key, turn=False)
-        near = d2 <= search.selection_radius ** 2
-        if near.any():
-            i = int(np.argmin(np.where(near, tree.cost[: tree.size], np.inf)))
-        else:
-            i = int(np.argmin(d2))
+        i = search.best_within(key, search.selection_radius ** 2)
         edge = self._extend(search, i, key)
         if edge is not None:
             self._admit(search, i, edge)
