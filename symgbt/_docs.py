@@ -291,6 +291,13 @@ i : int
     "sample_key": _PARAMETERS + """\
 sample_key : ndarray, shape (ns,)
     Sampled mean.""",
+    "slots_mask": """\
+mask : ndarray of bool, shape (size,), optional
+    Only these slots.
+
+Returns
+-------
+int""",
     # what every tree planner takes
     "planner_common": """\
 goal_bias, max_steps, n_candidates, steer, keep_prefix, sample_cov, cost, backend : object

@@ -236,19 +236,12 @@ class BeliefTree:
         has one: :meth:`BeliefMetric.nearest`).
 
         {sample_key}
-        mask : ndarray of bool, shape (size,), optional
-            Only these slots.
-
-        Returns
-        -------
-        int
+        {slots_mask}
         """
         if mask is None and (scan := compiled_nearest_scan()) is not None:
             return scan(self.size, self.base, self.key, self.mean, sample_key,
                         self.metric.heading if self._heading else None)
-        d2 = self.distances2(sample_key, turn=False)
-        if mask is not None:
-            d2 = np.where(mask, d2, np.inf)
+        d2 = self._masked2(sample_key, mask)
         if not self._heading:
             return int(np.argmin(d2))
         return self.metric.nearest(d2, self.key, self.mean, sample_key)
@@ -261,22 +254,21 @@ class BeliefTree:
         {sample_key}
         r2 : float
             The squared radius.
-        mask : ndarray of bool, shape (size,), optional
-            Only these slots.
-
-        Returns
-        -------
-        int
+        {slots_mask}
         """
         if mask is None and (best := compiled_best_within()) is not None:
             return best(self.size, self.base, self.key, self.cost, sample_key, r2)
-        d2 = self.distances2(sample_key, turn=False)
-        if mask is not None:
-            d2 = np.where(mask, d2, np.inf)
+        d2 = self._masked2(sample_key, mask)
         near = d2 <= r2
         if near.any():
             return int(np.argmin(np.where(near, self.cost[: self.size], np.inf)))
         return int(np.argmin(d2))
+
+    def _masked2(self, sample_key, mask):
+        """``W2²`` of every slot (:meth:`distances2` without the turn), ``inf`` outside
+        ``mask``."""
+        d2 = self.distances2(sample_key, turn=False)
+        return d2 if mask is None else np.where(mask, d2, np.inf)
 
     @shared
     def path(self, i):
