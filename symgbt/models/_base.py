@@ -363,6 +363,24 @@ class BeliefModel(ABC):
         float
         """
 
+    def interval_lengths(self, means, u):
+        """The length of the nominal path over each interval of a run under one control,
+        from each of ``means`` (:meth:`interval_length` of each; a model whose length does
+        not depend on the mean computes it once).
+
+        Parameters
+        ----------
+        means : sequence of ndarray, shape (n,)
+            The mean at each interval's start.
+        u : ndarray, shape (m,)
+            The run's nominal control.
+
+        Returns
+        -------
+        list of float
+        """
+        return [self.interval_length(x, u) for x in means]
+
     @abstractmethod
     @shared
     def interval_grid(self, mean, Sigma, Lambda, u, gain=0):

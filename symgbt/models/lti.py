@@ -315,6 +315,11 @@ class _LTIModel(BeliefModel):
     def steering(self, max_steps):
         return LeastSquaresSteering(self, max_steps)
 
+    def interval_lengths(self, means, u):
+        if self._straight and len(means):    # the same for every mean: one computation
+            return [self.interval_length(means[0], u)] * len(means)
+        return super().interval_lengths(means, u)
+
     def interval_length(self, mean, u):
         if self._straight:
             dp = self._H_pos @ u

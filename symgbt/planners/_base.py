@@ -25,7 +25,7 @@ from .._validation import as_array, as_bool, as_choice, as_covariance
 from ..errors import ArgumentError
 from ..plan import Plan, PlanStatus
 from ..refinement import ALLOCATIONS, Refiner
-from ._planner import COSTS, Found, Planner, interval_cost, target_box
+from ._planner import COSTS, Found, Planner, interval_cost, run_costs, target_box
 from ._tree import BeliefTree
 from .termination import SearchState
 
@@ -392,8 +392,8 @@ class TreePlanner(Planner):
         if done == 0 or (done < k and not run.reached and not self.keep_prefix):
             return None
         cost = tree.cost[i]
-        for j in range(done):
-            cost += self._interval_cost(search, beliefs[j][0], u)
+        for c in run_costs(self.cost, model, [b[0] for b in beliefs[:done]], u):
+            cost += c
         x, S, L = beliefs[done]
         return (x, S, L, cost, np.repeat(u[None], done, axis=0), run.reached, g,
                 run.progress)

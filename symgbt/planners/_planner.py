@@ -25,7 +25,8 @@ from ..plan import Plan, PlanResult, PlanStatus
 from ..problem import Problem
 from .termination import IterationLimit, StopCondition, TimeLimit
 
-__all__ = ["Planner", "Request", "Found", "interval_cost", "target_box", "COSTS"]
+__all__ = ["Planner", "Request", "Found", "interval_cost", "run_costs", "target_box",
+           "COSTS"]
 
 #: The planners' costs: nominal path length in the workspace, duration, control effort.
 COSTS = ("length", "duration", "effort")
@@ -48,11 +49,17 @@ def interval_cost(cost, model, mean, u):
     -------
     float
     """
+    return run_costs(cost, model, (mean,), u)[0]
+
+
+def run_costs(cost, model, means, u):
+    """The cost of each interval of a run under one nominal control ``u`` (:func:`interval_cost`
+    of each), from each of ``means``: a list of floats."""
     if cost == "length":
-        return model.interval_length(mean, u)
+        return model.interval_lengths(means, u)
     if cost == "duration":
-        return model.system.dt
-    return float(u @ u) * model.system.dt
+        return [model.system.dt] * len(means)
+    return [float(u @ u) * model.system.dt] * len(means)
 
 
 @dataclasses.dataclass
