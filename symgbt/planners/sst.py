@@ -149,17 +149,26 @@ class SST(TreePlanner):
         search.selection_radius, search.pruning_radius = self._radii(search)
         search.witnesses = _Witnesses(len(search.key_index), search.pruning_radius)
         search.kx = np.ix_(search.key_index, search.key_index)
+        # the sampled coordinates every state in order (the integrators in the plane): the
+        # covariances as they are
+        search.whole = np.array_equal(search.key_index, np.arange(search.tree.n))
         search.counts = {"pruned": 0, "discarded": 0, "bounded": 0, "kept_beside": 0}
         self._new_witness(search, search.root)
 
     def _new_witness(self, search, i):
         tree = search.tree
-        search.witnesses.add(tree.key[i], (tree.Sigma[i] + tree.Lambda[i])[search.kx], i)
+        search.witnesses.add(tree.key[i], self._sampled(search, tree.Sigma[i] + tree.Lambda[i]),
+                             i)
+
+    def _sampled(self, search, G):
+        """The total covariance ``G`` (one, or a stack) on the sampled coordinates."""
+        if search.whole:
+            return G
+        return G[search.kx] if G.ndim == 2 else G[:, search.key_index][:, :, search.key_index]
 
     def _covs(self, search, nodes):
         tree = search.tree
-        G = tree.Sigma[nodes] + tree.Lambda[nodes]
-        return G[:, search.key_index][:, :, search.key_index]
+        return self._sampled(search, tree.Sigma[nodes] + tree.Lambda[nodes])
 
     def _prune(self, search, i):
         """Deactivate node ``i``; remove it and its inactive ancestors while they are leaves."""
@@ -185,11 +194,12 @@ class SST(TreePlanner):
     def _admit(self, search, i, edge):
         tree, wit = search.tree, search.witnesses
         x, S, L, cost, controls, reached, g, progress = edge
-        if self.bound and cost + self._lower_bound(search, x, progress) >= \
-                search.state.best_cost:
+        best = search.state.best_cost          # (no bound to compute before a solution)
+        if self.bound and best < np.inf and cost + self._lower_bound(search, x, progress) >= \
+                best:
             search.counts["bounded"] += 1
             return None
-        cov = (S + L)[search.kx]
+        cov = self._sampled(search, S + L)
         w = wit.nearest(x[search.key_index], cov)
         if w >= 0:
             reps = np.array([r for r in wit.reps[w] if tree.alive[r]], dtype=np.int64)
