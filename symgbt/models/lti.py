@@ -495,23 +495,14 @@ class _LTIModel(BeliefModel):
             table = noise_table(self)
             self._sensor = None               # the run sets the kernel's measurements
         self._x[:], self._Sv[...], self._Lv[...] = mean, Sigma, Lambda
-        start = 0
-        while start < k:
-            X, S, L, done = self._kernel.run(U[start:], None if rows is None else
-                                             rows[start:], table)
-            for j in range(done):
-                yield X[j], S[j], L[j]
-            start += done
-            if start == k:
-                return
-            v = self._verdict()                 # the interval that stopped the run
-            if v != VALID:
-                yield self._failures[v]
-                return
-            x, S1, L1 = (a.copy() for a in self._end)     # it holds after all: on from it
-            yield x, S1, L1
-            self._x[:], self._Sv[...], self._Lv[...] = x, S1, L1
-            start += 1
+        X, S, L, done = self._kernel.run(U, rows, table)
+        # the interval that stopped the run: a value below 0 or NaN, which the verdict names
+        # (read now: the kernel's outputs are its until the next evaluation)
+        v = self._verdict() if done < k else VALID
+        for j in range(done):
+            yield X[j], S[j], L[j]
+        if done < k:
+            yield self._failures[v]
 
     def _run_sensor_list(self, mean, U):
         """Every interval's measurement (sensor index) of the run of controls ``U`` (at most
