@@ -302,6 +302,9 @@ def test_kernel_run_is_its_calls_one_by_one_bit_for_bit(rng):
     # without a stop every interval is recorded, violations or not
     k.inputs[0][:], k.inputs[1][:], k.inputs[2][:] = x, S.ravel(), L.ravel()
     assert k.run(rng.uniform(-9, 9, (5, 2)), stop=False)[3] == 5
+    assert k.run(np.zeros((0, 2)))[3] == k._python_run(np.zeros((0, 2)))[3] == 0
+    X, Ss, Ls = k.chain(x, S, L, np.zeros((0, 2)), [])      # no interval: the start alone
+    np.testing.assert_array_equal(X, x[None])
 
 
 def test_lane_source_needs_sx_operations_it_knows():

@@ -337,8 +337,9 @@ class IntervalKernel:
 
     def _python_run(self, controls, rows=None, table=None, stop=True):
         """:meth:`run` interval by interval from Python (the compiled loop's semantics)."""
-        U = np.asarray(controls, dtype=float).reshape(len(controls), -1)
-        k, n = U.shape[0], self.dynamics.system.n_states
+        s = self.dynamics.system
+        U = np.asarray(controls, dtype=float).reshape(len(controls), s.n_controls)
+        k, n = U.shape[0], s.n_states
         X, S, L = np.empty((k, n)), np.empty((k, n, n)), np.empty((k, n, n))
         x0, S0, L0, u = self._x0, self._S0v, self._L0v, self._u
         for i in range(k):
@@ -383,7 +384,8 @@ class IntervalKernel:
             rows.append(r)
         self._x0[:], self._S0v[...], self._L0v[...] = mean, Sigma, Lambda
         X, S, L, _ = self.run(controls, np.array(rows, dtype=np.int64),
-                              (np.array(Rs).reshape(len(Rs), -1), np.array(meas)), stop=False)
+                              (np.array(Rs).reshape(len(Rs), self._R.size), np.array(meas)),
+                              stop=False)
         return (np.concatenate([np.asarray(mean, float)[None], X]),
                 np.concatenate([np.asarray(Sigma, float)[None], S]),
                 np.concatenate([np.asarray(Lambda, float)[None], L]))

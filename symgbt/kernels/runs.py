@@ -142,6 +142,7 @@ class KernelRun:
         self._address = ctypes.addressof(k)
         self._keep = (inputs, outputs, arg, res, iw, w)
         self._room, self._table = 0, None
+        self._grow(8)
 
     def _grow(self, k):
         """Room for runs of ``k`` intervals: the controls, rows and ends the loop reads and
