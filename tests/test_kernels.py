@@ -215,14 +215,19 @@ def test_bad_kernel_input():
         IntervalKernel(dyn, cons, [1.0], barrier_rate=0.0)
 
 
-def test_lanes_step_runs_bit_for_bit_as_the_kernel(rng):
-    # 8 runs (two groups of lanes) of up to 3 intervals, each interval with its own control,
-    # measurement covariance or none; every lane's numbers are the kernel's to the bit
+def hexagon_kernel():
+    """The single integrator's kernel around a hexagon with a control box (4 sub-steps)."""
     s = sg.single_integrator()
     cons = Constraints.build(s, [hexagon((30, 30), 4.0)],
                              control_bounds=sg.Box([-4, -4], [4, 4]))
     c = risk_quantile(np.full(cons.n_constraints, 0.02))
-    k = IntervalKernel(sg.BeliefDynamics(s), cons, c, substeps=4)
+    return s, IntervalKernel(sg.BeliefDynamics(s), cons, c, substeps=4)
+
+
+def test_lanes_step_runs_bit_for_bit_as_the_kernel(rng):
+    # 8 runs (two groups of lanes) of up to 3 intervals, each interval with its own control,
+    # measurement covariance or none; every lane's numbers are the kernel's to the bit
+    s, k = hexagon_kernel()
     lanes = k.lanes(2, 3)
     assert lanes is not None and lanes.u.shape == (3, 2, kernels.LANES, 2)
     runs, start = 2 * kernels.LANES, []
@@ -263,11 +268,7 @@ def test_kernel_run_is_its_calls_one_by_one_bit_for_bit(rng):
     # nothing), some beyond the control bounds: the compiled loop records what the calls
     # one by one give, to the bit, and stops where the first violation is counted, with
     # that interval's barrier values in the kernel's outputs; the Python loop is the same
-    s = sg.single_integrator()
-    cons = Constraints.build(s, [hexagon((30, 30), 4.0)],
-                             control_bounds=sg.Box([-4, -4], [4, 4]))
-    c = risk_quantile(np.full(cons.n_constraints, 0.02))
-    k = IntervalKernel(sg.BeliefDynamics(s), cons, c, substeps=4)
+    s, k = hexagon_kernel()
     table = (np.array([s.R.T, 0.5 * s.R.T, 3.0 * s.R.T]).reshape(3, -1), np.array([0., 1, 1]))
     stops = set()
     for i, (x, S, L, _) in enumerate(random_beliefs(2, 2, 30, rng)):
