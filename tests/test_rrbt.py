@@ -179,6 +179,25 @@ def test_solves_a_scene(mode):
         assert_keeps_its_chance_constraint(p, r.plan)
 
 
+def test_few_neighbors_until_the_first_solution_then_the_graph():
+    """With ``neighbors_until_solution`` the search to the first solution is the one with
+    that many neighbours (the same plan), and after it the new vertices join up to
+    ``max_neighbors`` (more edges than with that many throughout)."""
+    p = sg.benchmarks.problem("env1")
+    first = [sg.plan(p, sg.RRBT(**kw), "ct", seed=0, stop=sg.planners.FirstSolution(),
+                     time_limit=None)
+             for kw in ({"max_neighbors": 0}, {"neighbors_until_solution": 0})]
+    assert first[0].solved
+    np.testing.assert_array_equal(first[0].plan.controls, first[1].plan.controls)
+    assert first[0].stats["iterations"] == first[1].stats["iterations"]
+    n = first[0].stats["iterations"] + 150
+    runs = [sg.plan(p, sg.RRBT(**kw), "ct", seed=0, max_iterations=n, time_limit=None)
+            for kw in ({"max_neighbors": 0}, {"neighbors_until_solution": 0})]
+    a, b = (r.stats for r in runs)
+    assert b["edges"] > a["edges"] and b["vertices"] > 0
+    assert runs[1].cost <= first[1].cost
+
+
 def test_connect_is_exact_and_respects_the_control_set():
     p = sg.benchmarks.problem("env1", system="double_integrator")
     model = sg.models.model(p, "ct")
@@ -231,6 +250,9 @@ def test_connect_screen_skips_no_interval_count_the_loop_takes(system, control, 
 
 @pytest.mark.parametrize("param, value", [("connect_radius", -1.0), ("connect_radius", "a"),
                                           ("max_neighbors", -1), ("max_neighbors", 1.5),
+                                          ("max_neighbors", None),
+                                          ("neighbors_until_solution", -2),
+                                          ("neighbors_until_solution", 0.5),
                                           ("bound", 1), ("dominance_tol", -0.1)])
 def test_bad_parameters(param, value):
     p = sg.benchmarks.problem("env1")

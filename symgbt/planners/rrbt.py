@@ -100,6 +100,10 @@ class RRBT(TreePlanner):
     max_neighbors : int
         Most neighbours joined to a new vertex (>= 0; 0: only the vertex it grew from).
         Default 4.
+    neighbors_until_solution : int, optional
+        Most neighbours joined to a new vertex while there is no solution (>= 0; then
+        ``max_neighbors``): fewer beliefs to propagate before the first solution, the graph
+        filled in after it. Default None (``max_neighbors`` throughout).
     bound : bool
         Do not add nodes that cannot improve on the best solution. Default True.
     dominance_tol : float
@@ -123,11 +127,12 @@ class RRBT(TreePlanner):
 
     name = "rrbt"
 
-    def __init__(self, connect_radius=None, max_neighbors=4, bound=True,
-                 dominance_tol=DOMINANCE_TOLERANCE, **common):
+    def __init__(self, connect_radius=None, max_neighbors=4, neighbors_until_solution=None,
+                 bound=True, dominance_tol=DOMINANCE_TOLERANCE, **common):
         super().__init__(**common)
         self.connect_radius = connect_radius
         self.max_neighbors = max_neighbors
+        self.neighbors_until_solution = neighbors_until_solution
         self.bound = bound
         self.dominance_tol = dominance_tol
 
@@ -137,10 +142,12 @@ class RRBT(TreePlanner):
                 isinstance(v, numbers.Real) and np.isfinite(v) and v > 0)):
             raise ArgumentError(f"connect_radius must be a positive number; got {v!r}.",
                                 "connect_radius")
-        v = self.max_neighbors
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
-            raise ArgumentError(f"max_neighbors must be an integer >= 0; got {v!r}.",
-                                "max_neighbors")
+        for name in ("max_neighbors", "neighbors_until_solution"):
+            v = getattr(self, name)
+            if v is None and name != "max_neighbors":
+                continue
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
+                raise ArgumentError(f"{name} must be an integer >= 0; got {v!r}.", name)
         if not isinstance(self.bound, bool | np.bool_):
             raise ArgumentError(f"bound must be True or False; got {self.bound!r}.", "bound")
         check_dominance_tol(self.dominance_tol)
@@ -183,6 +190,9 @@ class RRBT(TreePlanner):
         edge = self._extend(search, i, key)
         if edge is None:
             return
+        most = self.max_neighbors          # (as the iteration starts: before its arrivals)
+        if self.neighbors_until_solution is not None and search.state.best_cost == np.inf:
+            most = self.neighbors_until_solution
         v = graph.vertex[i]
         queue = deque()
         w, e, _ = self._new_vertex(search, i, edge, queue)
@@ -192,7 +202,7 @@ class RRBT(TreePlanner):
         g = edge[6]
         search.radius = self._radius(search)
         connect = search.steer.connect
-        for u in graph.near(w, search.radius, self.max_neighbors, v):
+        for u in graph.near(w, search.radius, most, v):
             c = connect(graph.means[w], graph.means[u])
             if c is not None:
                 graph.add_edge(w, u, c, g)       # w's nodes take it when they are popped
