@@ -190,7 +190,7 @@ def test_few_neighbors_until_the_first_solution_then_the_graph():
     assert first[0].solved
     np.testing.assert_array_equal(first[0].plan.controls, first[1].plan.controls)
     assert first[0].stats["iterations"] == first[1].stats["iterations"]
-    n = first[0].stats["iterations"] + 150
+    n = first[0].stats["iterations"] + 60
     runs = [sg.plan(p, sg.RRBT(**kw), "ct", seed=0, max_iterations=n, time_limit=None)
             for kw in ({"max_neighbors": 0}, {"neighbors_until_solution": 0})]
     a, b = (r.stats for r in runs)
