@@ -2,11 +2,10 @@
 kernel's own compiled function (:meth:`symgbt.kernels.IntervalKernel.run`).
 
 A planner's edge is a run of up to ``max_steps`` intervals, each one's end belief the next
-one's start; called interval by interval from Python, the copies, the measurement of each
-interval and the verdict cost several times the interval itself. The loop here calls the
-kernel's symbol with the kernel's own input and output arrays, so every interval is the
-computation a single call makes, bit for bit, and the copies between intervals are
-``memcpy`` of those arrays.
+one's start. The loop here calls the kernel's symbol with the kernel's own input and output
+arrays, so every interval is the computation a single call makes, bit for bit, and the
+copies between intervals are ``memcpy`` of those arrays (per interval 9.9 µs against 11.7
+µs called one by one for env4's double integrator, ``benchmarks/bench_kernel.py``).
 """
 
 from __future__ import annotations
@@ -152,8 +151,8 @@ class KernelRun:
         self._U = np.zeros((self._room, self.m))
         self._rows = np.zeros(self._room, dtype=np.int64)
         self._ends = np.zeros((self._room, n + 2 * n * n))
-        k = self._kernel
-        k.U, k.ends = self._U.ctypes.data, self._ends.ctypes.data
+        kern = self._kernel
+        kern.U, kern.ends = self._U.ctypes.data, self._ends.ctypes.data
         self._rows_at = self._rows.ctypes.data
 
     def __call__(self, controls, rows=None, table=None, stop=True):

@@ -116,8 +116,7 @@ int64_t nearest_scan(int64_t count, const double *base, const double *keys, int6
   int64_t best = 0;
   double low = INFINITY;
   for (int64_t i = 0; i < count; i++) {
-    const double v = ns == 2 ? base[i] - 2.0 * (keys[2 * i] * s[0] + keys[2 * i + 1] * s[1]) + ss
-                             : row2(base, keys, ns, s, ss, i);
+    const double v = row2(base, keys, ns, s, ss, i);
     if (!(v >= low)) {                      /* less, or NaN */
       if (v != v) return i;
       best = i;

@@ -482,9 +482,7 @@ class _LTIModel(BeliefModel):
         # a run under one gain checked by the uniform CT verdict: the kernel's compiled run,
         # stopped at the first interval with a violation (then the verdict names it)
         k = len(controls)
-        if not each and 0 < k <= self.RUN_MAPS:
-            self.prepare()
-        if each or not 0 < k <= self.RUN_MAPS or not self._fast_verdict:
+        if not self._runs_compiled(k, each):
             yield from super()._ends(mean, Sigma, Lambda, controls, gain, each)
             return
         self._load_gain(gain)
@@ -503,6 +501,15 @@ class _LTIModel(BeliefModel):
             yield X[j], S[j], L[j]
         if done < k:
             yield self._failures[v]
+
+    def _runs_compiled(self, k, each):
+        """Whether a run of ``k`` intervals (one gain each when ``each``) is checked by the
+        kernel's compiled run: one gain, at most :data:`RUN_MAPS` intervals (its sensors
+        decided at once), the uniform CT verdict."""
+        if each or not 0 < k <= self.RUN_MAPS:
+            return False
+        self.prepare()
+        return self._fast_verdict
 
     def _run_sensor_list(self, mean, U):
         """Every interval's measurement (sensor index) of the run of controls ``U`` (at most

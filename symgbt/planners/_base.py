@@ -165,13 +165,6 @@ class _Search:
         if self.first_refined is None:
             self.first_refined = now
 
-    def distances2(self, key, turn=True):
-        """``W2²`` from every node to a sample (:meth:`BeliefTree.distances2`, with the
-        metric's turn unless ``turn`` is off), only the nodes of the focused group in reach
-        (:meth:`focus`)."""
-        d2 = self.tree.distances2(key, turn)
-        return d2 if self.mask is None else np.where(self.mask, d2, np.inf)
-
     def nearest(self, key):
         """The node nearest a sample (:meth:`BeliefTree.nearest`), only the focused group's
         in reach (:meth:`focus`)."""
