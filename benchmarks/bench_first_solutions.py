@@ -1,7 +1,7 @@
 """Time to a first solution of CT-RRBT and CT-SST on the GaussianBeliefTrees scenes, against
 the figures issue 26 names (CT-RRBT ≤ 0.45 s on gbt-block and ≤ 3 s on gbt-narrow, CT-SST ≤
-0.09 s on gbt-narrow), and of CT-RRBT with no neighbours until its first solution
-(``neighbors_until_solution=0``).
+0.09 s on gbt-narrow), and of CT-RRBT with its neighbours from the start
+(``neighbors_until_solution=None``; the default joins none until the first solution).
 
 Seeds 0..runs-1, each search stopped at its first solution (``FirstSolution``) or at the
 time limit; the scenes' planner settings. To compare two revisions, run the script from
@@ -26,14 +26,15 @@ from symgbt.planners import FirstSolution, TimeLimit
 ROOT = Path(__file__).resolve().parent.parent
 CELLS = [("gbt-block", "rrbt", 20.0, 0.45), ("gbt-narrow", "rrbt", 40.0, 3.0),
          ("gbt-narrow", "sst", 20.0, 0.09),
-         ("gbt-block", "rrbt neighbors_until_solution=0", 20.0, 0.45),
-         ("gbt-narrow", "rrbt neighbors_until_solution=0", 40.0, 3.0)]
+         ("gbt-block", "rrbt neighbors_until_solution=None", 20.0, 0.45),
+         ("gbt-narrow", "rrbt neighbors_until_solution=None", 40.0, 3.0)]
 
 
 def _parameters(planner):
-    """``"rrbt"`` or ``"rrbt key=value ..."`` (integers): the planner and its parameters."""
+    """``"rrbt"`` or ``"rrbt key=value ..."`` (integers or None): the planner and its
+    parameters."""
     kind, *params = planner.split()
-    return kind, {k: int(v) for k, v in (p.split("=") for p in params)}
+    return kind, {k: None if v == "None" else int(v) for k, v in (p.split("=") for p in params)}
 
 
 def main(argv=None):

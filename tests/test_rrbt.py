@@ -198,6 +198,33 @@ def test_few_neighbors_until_the_first_solution_then_the_graph():
     assert runs[1].cost <= first[1].cost
 
 
+def test_the_graph_is_filled_in_after_the_first_solution():
+    """The vertices added with no neighbours until the first solution are joined, in the
+    iteration after it, to every vertex within the radius that the exact connection reaches
+    (``max_neighbors`` above their number): each such ordered pair has its edge, more than
+    the graph had at the first solution."""
+    p = sg.benchmarks.problem("env1")
+    kw = {"neighbors_until_solution": 0, "max_neighbors": 10_000, "connect_radius": 10.0}
+    first = sg.plan(p, sg.RRBT(**kw), "ct", seed=0, stop=sg.planners.FirstSolution(),
+                    time_limit=None)
+    planner = sg.RRBT(**kw)
+    after = sg.plan(p, planner, "ct", seed=0, max_iterations=first.stats["iterations"] + 1,
+                    time_limit=None)
+    n = first.stats["vertices"]
+    assert after.stats["filled_in"] == n - 1          # every vertex but the start's
+    graph = planner.graph_
+    edges = {(s, d) for s, d, *_ in graph.edges}
+    connect = sg.models.model(p, "ct").steering(planner.max_steps).connect
+    keys = graph.keys[:n]
+    pairs = [(a, b) for a in range(n) for b in range(n)
+             if a != b and np.sum((keys[a] - keys[b]) ** 2) <= 10.0 ** 2
+             and connect(graph.means[a], graph.means[b]) is not None]
+    assert all(pair in edges for pair in pairs)
+    before = sg.RRBT(**kw)           # a tree until then: each vertex and its parent, both ways
+    sg.plan(p, before, "ct", seed=0, stop=sg.planners.FirstSolution(), time_limit=None)
+    assert len(before.graph_.edges) <= 2 * (n - 1) < len(pairs)
+
+
 def test_connect_is_exact_and_respects_the_control_set():
     p = sg.benchmarks.problem("env1", system="double_integrator")
     model = sg.models.model(p, "ct")

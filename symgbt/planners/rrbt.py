@@ -10,9 +10,11 @@ propagated from as its parent, so they form a tree, stored in a
    intervals under one control, the valid prefix kept, stopped at the goal); its end is a
    new vertex, with the propagated belief as its first node;
 3. joins the new vertex to its neighbours — the vertices within the connection radius (at
-   most ``max_neighbors``, nearest first) and the vertex it grew from — both ways, by the
-   model's exact connection (``steer.connect``: one control per interval, the fewest
-   intervals that reach the other mean inside the tightened control set);
+   most ``max_neighbors``, nearest first; ``neighbors_until_solution`` while there is no
+   solution) and the vertex it grew from — both ways, by the model's exact connection
+   (``steer.connect``: one control per interval, the fewest intervals that reach the other
+   mean inside the tightened control set); in the iteration after the first solution, the
+   vertices joined to fewer are joined to theirs within the radius then (oldest first);
 4. propagates breadth first: every belief node at a vertex with a new out-edge is pushed
    along it, and every new belief node along all the out-edges of its vertex, until no new
    node survives. Each push checks every interval with the model's check (CT: the dense
@@ -39,7 +41,8 @@ Statistics (``result.stats``, besides the common ones): ``vertices``, ``edges``,
 ``belief_nodes`` (alive) and ``belief_nodes_added``, ``propagations`` (pushes of a node
 along an edge), ``dominated`` (nodes taken out of their vertex's set), ``discarded``
 (arrivals dominated there), ``bounded`` (cut by the cost bound), ``cut_by_time`` (queued
-nodes left when the budget ran out in the middle of a propagation), ``connect_radius`` (the
+nodes left when the budget ran out in the middle of a propagation), ``filled_in``
+(vertices joined to their neighbours after the first solution), ``connect_radius`` (the
 last radius) and ``rejected`` per constraint kind.
 """
 
@@ -101,9 +104,14 @@ class RRBT(TreePlanner):
         Most neighbours joined to a new vertex (>= 0; 0: only the vertex it grew from).
         Default 4.
     neighbors_until_solution : int, optional
-        Most neighbours joined to a new vertex while there is no solution (>= 0; then
-        ``max_neighbors``): fewer beliefs to propagate before the first solution, the graph
-        filled in after it. Default None (``max_neighbors`` throughout).
+        Most neighbours joined to a new vertex while there is no solution (>= 0). In the
+        iteration after the first solution the vertices joined to fewer than
+        ``max_neighbors`` are joined to their neighbours within the radius then, and the
+        graph grows with ``max_neighbors``: fewer beliefs to propagate before the first
+        solution, the same graph after it. Default 0 (a tree until the first solution: on
+        the GaussianBeliefTrees scenes 6-9 times sooner than with 4 neighbours throughout,
+        the cost after 30 s within 0.5 %: docs/results); None: ``max_neighbors``
+        throughout.
     bound : bool
         Do not add nodes that cannot improve on the best solution. Default True.
     dominance_tol : float
@@ -127,7 +135,7 @@ class RRBT(TreePlanner):
 
     name = "rrbt"
 
-    def __init__(self, connect_radius=None, max_neighbors=4, neighbors_until_solution=None,
+    def __init__(self, connect_radius=None, max_neighbors=4, neighbors_until_solution=0,
                  bound=True, dominance_tol=DOMINANCE_TOLERANCE, **common):
         super().__init__(**common)
         self.connect_radius = connect_radius
@@ -169,8 +177,9 @@ class RRBT(TreePlanner):
         ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1)
         search.gamma = 2 * (1 + 1 / d) ** (1 / d) * (volume / ball) ** (1 / d)
         search.counts = {"propagations": 0, "dominated": 0, "discarded": 0, "bounded": 0,
-                         "cut_by_time": 0}
+                         "cut_by_time": 0, "filled_in": 0}
         search.radius = self._radius(search)
+        search.sparse = deque()      # vertices joined to fewer neighbours than max_neighbors
 
     def _radius(self, search):
         if self.connect_radius is not None:
@@ -183,6 +192,8 @@ class RRBT(TreePlanner):
     # ---------------------------------------------------------------- iteration
     def _iterate(self, search):
         tree, graph = search.tree, search.graph
+        if search.sparse and search.state.best_cost < np.inf:
+            self._fill_in(search)
         key = self._sample(search)
         i = search.nearest(key)
         if not np.isfinite(tree.base[i]):      # no node left to extend
@@ -191,7 +202,8 @@ class RRBT(TreePlanner):
         if edge is None:
             return
         most = self.max_neighbors          # (as the iteration starts: before its arrivals)
-        if self.neighbors_until_solution is not None and search.state.best_cost == np.inf:
+        solved = search.state.best_cost < np.inf
+        if self.neighbors_until_solution is not None and not solved:
             most = self.neighbors_until_solution
         v = graph.vertex[i]
         queue = deque()
@@ -199,13 +211,37 @@ class RRBT(TreePlanner):
         for n in list(graph.nodes[v]):
             if n != i:
                 self._push(search, n, e, queue)
-        g = edge[6]
         search.radius = self._radius(search)
-        connect = search.steer.connect
-        for u in graph.near(w, search.radius, most, v):
+        self._join(search, w, v, most, edge[6], queue)
+        if most < self.max_neighbors:
+            search.sparse.append((w, edge[6]))
+        self._spread(search, queue)
+
+    def _fill_in(self, search):
+        """Join the vertices added with fewer than ``max_neighbors`` neighbours (oldest first)
+        to their neighbours within the present radius, and propagate the beliefs along the
+        new edges."""
+        graph, queue = search.graph, deque()
+        while search.sparse:
+            w, g = search.sparse.popleft()
+            for e in self._join(search, w, None, self.max_neighbors, g, queue):
+                for n in list(graph.nodes[w]):
+                    self._push(search, n, e, queue)
+            search.counts["filled_in"] += 1
+        self._spread(search, queue)
+
+    def _join(self, search, w, v, most, g, queue):
+        """Join vertex ``w`` both ways to its neighbours within the radius it is not yet
+        joined to (at most ``most``, nearest first) and to ``v`` (the vertex it grew from,
+        one way: the edge from ``v`` exists), queueing the beliefs that take the new
+        in-edges; the new out-edges (``w``'s beliefs are not pushed along them)."""
+        graph, connect = search.graph, search.steer.connect
+        joined = {graph.edges[e][1] for e in graph.out[w]}
+        out = []
+        for u in graph.near(w, search.radius, most, v, joined):
             c = connect(graph.means[w], graph.means[u])
             if c is not None:
-                graph.add_edge(w, u, c, g)       # w's nodes take it when they are popped
+                out.append(graph.add_edge(w, u, c, g))
             if u == v:
                 continue
             c = connect(graph.means[u], graph.means[w])
@@ -213,7 +249,7 @@ class RRBT(TreePlanner):
                 e2 = graph.add_edge(u, w, c, g)
                 for n in list(graph.nodes[u]):
                     self._push(search, n, e2, queue)
-        self._spread(search, queue)
+        return out
 
     def _new_vertex(self, search, i, edge, queue):
         """A new vertex at the end of ``edge`` from node ``i``, the edge to it and the
@@ -419,15 +455,17 @@ class _Graph:
         self.nodes[self.vertex.pop(node)].remove(node)
         del self.serial[node]
 
-    def near(self, w, radius, most, always):
-        """The vertices within ``radius`` of ``w`` (nearest first, at most ``most``), and
-        ``always``."""
+    def near(self, w, radius, most, always=None, skip=()):
+        """``always`` (when given) and the vertices within ``radius`` of ``w`` (nearest first,
+        at most ``most``) other than those of ``skip``."""
         d2 = ((self.keys[: self.n_vertices] - self.keys[w]) ** 2).sum(axis=1)
         d2[w] = np.inf
-        d2[always] = np.inf
+        d2[list(skip)] = np.inf
+        if always is not None:
+            d2[always] = np.inf
         idx = np.flatnonzero(d2 <= radius * radius)
-        idx = idx[np.argsort(d2[idx])][:most]
-        return [always, *idx.tolist()]
+        idx = idx[np.argsort(d2[idx])][:most].tolist()
+        return idx if always is None else [always, *idx]
 
 
 def _compiled_dominance(order, d):
