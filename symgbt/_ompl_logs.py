@@ -173,11 +173,33 @@ def machine():
     Returns
     -------
     dict
-        Python version, platform, host, CPU count and the symgbt version.
+        Python version, platform, host, CPU count, the processor (:func:`processor`) and
+        the symgbt version.
     """
     return {"python": platform.python_version(), "platform": platform.platform(),
-            "host": socket.gethostname(), "cpus": os.cpu_count(), "symgbt": __version__,
-            "argv": list(sys.argv)}
+            "host": socket.gethostname(), "cpus": os.cpu_count(), "processor": processor(),
+            "symgbt": __version__, "argv": list(sys.argv)}
+
+
+def processor():
+    """The processor a benchmark ran on, as the system describes its first core: its
+    name, family and model, and which of the vector extensions the figures depend on it
+    has (machines of one name differ by generation). Empty where the system says nothing.
+
+    Returns
+    -------
+    dict
+    """
+    try:
+        first = Path("/proc/cpuinfo").read_text().split("\n\n")[0]
+    except OSError:
+        return {}
+    fields = dict(line.split(":", 1) for line in first.splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    return {"name": fields.get("model name"), "family": fields.get("cpu family"),
+            "model": fields.get("model"), "mhz": fields.get("cpu MHz"),
+            "vector": [f for f in ("avx2", "fma", "avx512f") if f in flags]}
 
 
 def ompl_tools_benchmark(env, system="single_integrator", algorithms=("RRT", "KPIECE1"),

@@ -328,3 +328,20 @@ def test_plan_a_nonlinear_robot_from_the_command_line_and_a_file(tmp_path, capsy
     (tmp_path / "bad.toml").write_text(text.replace('dt = 0.5\n', 'dt = 0.5\nwheels = 4\n'))
     with pytest.raises(ProblemFileError, match=re.escape("'system.wheels'")):
         load_toml(tmp_path / "bad.toml")
+
+
+def test_a_benchmark_record_names_its_processor(tmp_path, monkeypatch):
+    """``machine()`` reads the processor from the system's description of its first core."""
+    from symgbt import _ompl_logs
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nmodel name\t: Some CPU\ncpu family\t: 26\nmodel\t\t: 2\n"
+                    "cpu MHz\t\t: 2596.1\nflags\t\t: fpu avx2 fma\n\nprocessor\t: 1\n"
+                    "model name\t: Other\nflags\t\t: avx512f\n")
+    real = _ompl_logs.Path
+    monkeypatch.setattr(_ompl_logs, "Path",
+                        lambda p: real(info) if p == "/proc/cpuinfo" else real(p))
+    assert experiments.machine()["processor"] == {
+        "name": "Some CPU", "family": "26", "model": "2", "mhz": "2596.1",
+        "vector": ["avx2", "fma"]}
+    monkeypatch.setattr(_ompl_logs, "Path", lambda p: real(tmp_path / "none"))
+    assert experiments.machine()["processor"] == {}
