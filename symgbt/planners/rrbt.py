@@ -108,10 +108,10 @@ class RRBT(TreePlanner):
         iteration after the first solution the vertices joined to fewer than
         ``max_neighbors`` are joined to their neighbours within the radius then, and the
         graph grows with ``max_neighbors``: fewer beliefs to propagate before the first
-        solution, the same graph after it. Default 0 (a tree until the first solution: on
-        the GaussianBeliefTrees scenes 6-9 times sooner than with 4 neighbours throughout,
-        the cost after 30 s within 0.5 %: docs/results); None: ``max_neighbors``
-        throughout.
+        solution, the same kind of graph after it. Default 0 (a tree until the first
+        solution: on the GaussianBeliefTrees scenes 3.4-8.7 times sooner than with 4
+        neighbours throughout, the cost after 30 s within 0.2 %: docs/results); None:
+        ``max_neighbors`` throughout.
     bound : bool
         Do not add nodes that cannot improve on the best solution. Default True.
     dominance_tol : float
@@ -220,9 +220,11 @@ class RRBT(TreePlanner):
     def _fill_in(self, search):
         """Join the vertices added with fewer than ``max_neighbors`` neighbours (oldest first)
         to their neighbours within the present radius, and propagate the beliefs along the
-        new edges."""
-        graph, queue = search.graph, deque()
+        new edges (until the time budget is spent)."""
+        graph, queue, deadline = search.graph, deque(), search.deadline
         while search.sparse:
+            if deadline is not None and time.perf_counter() > deadline:
+                break
             w, g = search.sparse.popleft()
             for e in self._join(search, w, None, self.max_neighbors, g, queue):
                 for n in list(graph.nodes[w]):
@@ -234,7 +236,7 @@ class RRBT(TreePlanner):
         """Join vertex ``w`` both ways to its neighbours within the radius it is not yet
         joined to (at most ``most``, nearest first) and to ``v`` (the vertex it grew from,
         one way: the edge from ``v`` exists), queueing the beliefs that take the new
-        in-edges; the new out-edges (``w``'s beliefs are not pushed along them)."""
+        in-edges. Returns the new out-edges (``w``'s beliefs are not pushed along them)."""
         graph, connect = search.graph, search.steer.connect
         joined = {graph.edges[e][1] for e in graph.out[w]}
         out = []
