@@ -45,9 +45,10 @@ def fine_grid_ok(problem, plan, factor=4):
     model = sg.models.model(fine, plan.mode)
     x, S, L = plan.belief.means[0], plan.belief.Sigma[0], plan.belief.Lambda[0]
     for u in plan.controls:
-        if model.check(x, S, L, u) >= 0:
+        result = model.check(x, S, L, u)
+        if not result.valid:
             return False
-        x, S, L = (a.copy() for a in model.end)
+        x, S, L = result.end
     return True
 
 
