@@ -205,7 +205,8 @@ def test_the_graph_is_filled_in_after_the_first_solution():
     the graph had at the first solution."""
     p = sg.benchmarks.problem("env1")
     kw = {"neighbors_until_solution": 0, "max_neighbors": 10_000, "connect_radius": 10.0}
-    first = sg.plan(p, sg.RRBT(**kw), "ct", seed=0, stop=sg.planners.FirstSolution(),
+    before = sg.RRBT(**kw)
+    first = sg.plan(p, before, "ct", seed=0, stop=sg.planners.FirstSolution(),
                     time_limit=None)
     planner = sg.RRBT(**kw)
     after = sg.plan(p, planner, "ct", seed=0, max_iterations=first.stats["iterations"] + 1,
@@ -220,8 +221,7 @@ def test_the_graph_is_filled_in_after_the_first_solution():
              if a != b and np.sum((keys[a] - keys[b]) ** 2) <= 10.0 ** 2
              and connect(graph.means[a], graph.means[b]) is not None]
     assert all(pair in edges for pair in pairs)
-    before = sg.RRBT(**kw)           # a tree until then: each vertex and its parent, both ways
-    sg.plan(p, before, "ct", seed=0, stop=sg.planners.FirstSolution(), time_limit=None)
+    # a tree until then: each vertex and its parent, both ways
     assert len(before.graph_.edges) <= 2 * (n - 1) < len(pairs)
 
 
