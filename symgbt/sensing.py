@@ -164,6 +164,20 @@ class Sensing:
             out[np.logical_and.reduce(ok[:, a:b], axis=1)] = i
         return out
 
+    def faces(self):
+        """Every region's faces at once, as :meth:`sensor` tests them: ``(H, g, starts)``
+        with region ``i`` the rows ``starts[i] .. starts[i + 1] − 1`` of ``H p <= g`` (unit
+        normals), the first region holding a position its sensor.
+
+        Returns
+        -------
+        H : ndarray, shape (faces, d)
+        g : ndarray, shape (faces,)
+        starts : ndarray of int, shape (regions + 1,)
+        """
+        starts = [a for a, _ in self._slices] + [len(self._g_all)]
+        return self._H_all, self._g_all, np.array(starts, dtype=np.int64)
+
     def noise(self, index):
         """The ``R`` of a sensor, or None for no measurement.
 

@@ -515,6 +515,52 @@ def test_the_compiled_newton_gain_is_the_riccati_gain_or_declines():
                                control.lqr(A, B, np.eye(3), np.eye(2))[0], atol=1e-10)
 
 
+def test_a_compiled_run_is_the_checks_one_by_one_to_the_bit():
+    """An edge's intervals in one compiled call (gains designed in the loop, the
+    measurement decided by the end's sensing region, the check's verdict) give the beliefs,
+    failures and warm starts of the checks one by one, to the bit: with two gain designs,
+    a sensor in one corner and none elsewhere, and edges from random states, where the
+    Newton iterations from the last gain sometimes decline and the run hands the rest of
+    the edge to the one-by-one checks."""
+    from symgbt.models._base import BeliefModel
+    p = sg.benchmarks.problem("env4", system="unicycle").replace(
+        gains=[1.0, 10.0], sensing=sg.Sensing([sg.SensingRegion(
+            sg.Box([0.0, 0.0], [25.0, 25.0]), 0.01 * np.eye(3))], outside=None))
+    m = sg.models.model(p, "ct")
+    b = p.start
+    rng = np.random.default_rng(5)
+    m.interval_gain(b.mean, np.array([2.0, 0.0]))        # a first warm start
+    statuses = set()
+    for _ in range(80):
+        mean = np.array([*rng.uniform(2, 48, 2), rng.uniform(-np.pi, np.pi)])
+        U = [rng.uniform([0.0, -1.5], [5.0, 1.5])] * int(rng.integers(1, 8))
+        if rng.random() < 0.5:
+            U = [rng.uniform([0.0, -1.5], [5.0, 1.5]) for _ in U]
+        g = int(rng.integers(0, 2))
+        warm, last = dict(m._warm), list(m._K_last)
+        m._sensor = None
+        fast = m.follow(mean, b.Sigma, b.Lambda, U, g)
+        statuses.add((int(m._run._k.status), fast.done > 0))
+        after = m._warm, m._K_last
+        m._warm, m._K_last, m._sensor = warm, last, None
+        m._ends = lambda *a: BeliefModel._ends(m, *a)
+        slow = m.follow(mean, b.Sigma, b.Lambda, U, g)
+        del m._ends
+        assert fast.done == slow.done and (fast.failure is None) == (slow.failure is None)
+        if fast.failure is not None:
+            assert fast.failure.index == slow.failure.index
+        for x, y in zip(fast.beliefs, slow.beliefs):
+            for a, c in zip(x, y):
+                np.testing.assert_array_equal(a, c)
+        assert after[0].keys() == m._warm.keys()
+        for key, K in after[0].items():
+            np.testing.assert_array_equal(K, m._warm[key])
+        for K, L in zip(after[1], m._K_last):
+            np.testing.assert_array_equal(K, L)
+    # whole runs, failed intervals and declined gains, first in a run and later
+    assert statuses == {(0, True), (1, False), (1, True), (2, False), (2, True)}, statuses
+
+
 def test_the_compiled_step_and_length_are_the_symbolic_ones_to_the_bit():
     """The DT model's step and the connections' shooting (``compiled_step``) and the path
     length (``compiled_length``) are compiled C; on the same inputs they return what CasADi's

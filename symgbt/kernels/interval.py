@@ -26,7 +26,7 @@ from ._emit import (
 )
 from .lanes import LANES, lane_function
 from .reference import CertificationFlow
-from .runs import KernelRun
+from .runs import KernelRun, LinearisedRun
 
 __all__ = ["IntervalKernel", "IntervalOutput", "KernelLanes", "LinearisedKernel"]
 
@@ -658,6 +658,54 @@ class LinearisedKernel:
         self._Kv[...] = K
         self._eval()
         return self._result
+
+    def load_belief(self, mean, Sigma, Lambda):
+        """The belief at the next interval's start, in the inputs (for :meth:`runner`'s
+        runs)."""
+        self._x0[:] = mean
+        self._S0v[...] = Sigma
+        self._L0v[...] = Lambda
+
+    @property
+    def gain(self):
+        """The gain in the inputs, ``(m, n)`` (a view)."""
+        return self._Kv
+
+    @property
+    def end_mean(self):
+        """The mean after the last interval evaluated (a view)."""
+        return self._xe
+
+    def runner(self, gain, p_safe, tol, sensing=None):
+        """Runs of intervals with their gains designed in one compiled call
+        (:class:`~symgbt.kernels.runs.LinearisedRun`), or None where the kernel or the gain
+        design is not compiled or there is no C compiler for the loop.
+
+        Parameters
+        ----------
+        gain : tuple or None
+            The compiled gain design's ``(library, name, function, inputs, outputs)``.
+        p_safe : float
+            The risk bound of the tight verdict.
+        tol : float
+            The residual the gain design is accepted at.
+        sensing : tuple, optional
+            As for :class:`~symgbt.kernels.runs.LinearisedRun`.
+        """
+        if self.backend != "jit" or gain is None:
+            return None
+        o = self._out
+        names = {"x0": self._x0, "S0": self._S0, "L0": self._L0, "u": self._u, "K": self._K,
+                 "R": self._R, "meas": self._meas, "xe": self._xe, "Se": self._Se,
+                 "Le": self._Le, "h": o[0], "cond": o[1],
+                 "risk": o[3] if self.risk == "tight" else None}
+        try:
+            return LinearisedRun((self.library, self.name, self._function,
+                                  [self._in[nm] for nm in self._layout.names],
+                                  [*o, self._xe, self._Se, self._Le]), gain, names,
+                                 self.check == "barrier", p_safe, tol, sensing)
+        except (KernelCompileError, RuntimeError):
+            return None
 
     def __getstate__(self):
         raise TypeError("LinearisedKernel holds compiled code and cannot be pickled.")

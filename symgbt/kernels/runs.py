@@ -6,6 +6,16 @@ one's start. The loop here calls the kernel's symbol with the kernel's own input
 arrays, so every interval is the computation a single call makes, bit for bit, and the
 copies between intervals are ``memcpy`` of those arrays (per interval 9.9 µs against 11.7
 µs called one by one for env4's double integrator, ``benchmarks/bench_kernel.py``).
+
+A nonlinear system's edge (:class:`LinearisedRun`) designs each interval's gain before its
+check: the loop there calls two compiled functions per interval, the Newton–Kleinman gain
+from the previous interval's (the model's own acceptance test on its residual and minors)
+and the linearised kernel with it, decides the measurement at the interval's end from the
+end mean's sensing region (the kernel evaluated again where it changes, as the model's
+interval by interval check does) and tests the grid's barrier values; it hands back to
+the caller the interval whose gain the Newton iterations do not accept (the caller designs
+that one otherwise) and the interval that fails the check (the caller names the
+constraint from the kernel's outputs).
 """
 
 from __future__ import annotations
@@ -16,7 +26,7 @@ import numpy as np
 
 from ._compile import compiled_library, signature
 
-__all__ = ["KernelRun"]
+__all__ = ["KernelRun", "LinearisedRun"]
 
 _SOURCE = r"""
 #include <stdint.h>
@@ -71,6 +81,111 @@ int64_t run(const Kernel *k, int64_t count, int stop) {
   }
   return count;
 }
+
+/* A compiled function called on its own argument and result arrays and work. */
+typedef struct {
+  void *f;
+  const double **arg;
+  double **res;
+  casadi_int *iw;
+  double *w;
+} Fn;
+
+static int call(const Fn *fn) {
+  return ((kernel_fn)fn->f)(fn->arg, fn->res, fn->iw, fn->w, 0);
+}
+
+/* A linearised kernel and its gain design (see LinearisedRun): the kernel's belief, control,
+   gain and measurement inputs and its end-belief and barrier outputs (checks values of h
+   and of the barrier condition, or with risk the grid's needed risks, nrisk of them), the
+   gain's state, control and warm-start inputs and its gain, residual and minor outputs; the
+   sensing regions (regions of them, faces rows of H (d columns) and g, region r's faces
+   starts[r] .. starts[r+1]-1, on the state coordinates pos) with each sensor's row of Rtab
+   and meastab (row 0 outside), the sensor the kernel's measurement is of (-2: none yet);
+   a run's controls U and the record of its ends (each row n + 2 n n + m n doubles: mean,
+   Sigma, Lambda, gain); after a run, status and the interval it ended at. */
+typedef struct {
+  Fn kernel, gain;
+  double *x0, *S0, *L0, *u, *K, *R, *meas;
+  const double *xe, *Se, *Le, *h, *cond, *risk;
+  double *gx, *gu, *gK0;
+  const double *gK, *gres, *gminor;
+  int64_t n, m, pp, checks, nrisk, barrier;
+  double p_safe, tol;
+  int64_t regions, d;
+  const int64_t *pos, *starts;
+  const double *H, *g, *Rtab, *meastab;
+  int64_t sensor;
+  const double *U;
+  double *ends;
+  int64_t status;
+} Linearised;
+
+/* The sensor at the end mean: the first region holding its position, else -1. */
+static int64_t sensor_at(const Linearised *k) {
+  for (int64_t r = 0; r < k->regions; r++) {
+    int inside = 1;
+    for (int64_t f = k->starts[r]; f < k->starts[r + 1] && inside; f++) {
+      double s = 0.0;
+      for (int64_t j = 0; j < k->d; j++) s += k->H[f * k->d + j] * k->xe[k->pos[j]];
+      inside = s <= k->g[f];
+    }
+    if (inside) return r;
+  }
+  return -1;
+}
+
+/* Whether every grid point holds (NaN does not). */
+static int holds(const Linearised *k) {
+  if (k->risk) {
+    for (int64_t i = 0; i < k->nrisk; i++) if (!(k->risk[i] <= k->p_safe)) return 0;
+    return 1;
+  }
+  for (int64_t i = 0; i < k->checks; i++) if (!(k->h[i] >= 0.0)) return 0;
+  if (k->barrier)
+    for (int64_t i = 0; i < k->checks; i++) if (!(k->cond[i] >= 0.0)) return 0;
+  return 1;
+}
+
+/* Intervals 0 .. count-1 from the belief in the kernel's inputs and the warm start in the
+   gain's, interval i under U[i], each one's gain designed from the previous one's and each
+   end recorded. Returns the intervals recorded, with status 0 (all of them), 1 (interval i
+   fails the check: the kernel's outputs are its), 2 (interval i's gain is not accepted: the
+   inputs hold its start) or 3 (a compiled function failed at interval i). */
+int64_t run_linearised(Linearised *k, int64_t count) {
+  const size_t n = (size_t)k->n, m = (size_t)k->m, nn = n * n, mn = m * n;
+  const size_t row = n + 2 * nn + mn;
+  k->status = 0;
+  for (int64_t i = 0; i < count; i++) {
+    memcpy(k->u, k->U + i * k->m, m * sizeof(double));
+    memcpy(k->gu, k->u, m * sizeof(double));
+    memcpy(k->gx, k->x0, n * sizeof(double));
+    if (call(&k->gain)) { k->status = 3; return i; }
+    if (!(k->gres[0] <= k->tol && k->gminor[0] > 0.0)) { k->status = 2; return i; }
+    memcpy(k->K, k->gK, mn * sizeof(double));
+    if (call(&k->kernel)) { k->status = 3; return i; }
+    if (k->regions >= 0) {
+      int64_t s = sensor_at(k);
+      if (s != k->sensor) {
+        memcpy(k->R, k->Rtab + (s + 1) * k->pp, (size_t)k->pp * sizeof(double));
+        k->meas[0] = k->meastab[s + 1];
+        k->sensor = s;
+        if (call(&k->kernel)) { k->status = 3; return i; }
+      }
+    }
+    if (!holds(k)) { k->status = 1; return i; }
+    double *e = k->ends + i * row;
+    memcpy(e, k->xe, n * sizeof(double));
+    memcpy(e + n, k->Se, nn * sizeof(double));
+    memcpy(e + n + nn, k->Le, nn * sizeof(double));
+    memcpy(e + n + 2 * nn, k->K, mn * sizeof(double));
+    memcpy(k->x0, k->xe, n * sizeof(double));
+    memcpy(k->S0, k->Se, nn * sizeof(double));
+    memcpy(k->L0, k->Le, nn * sizeof(double));
+    memcpy(k->gK0, k->K, mn * sizeof(double));
+  }
+  return count;
+}
 """
 
 _P = ctypes.c_void_p
@@ -84,19 +199,56 @@ class _Kernel(ctypes.Structure):
                 ("U", _P), ("rows", _P), ("Rtab", _P), ("meastab", _P), ("ends", _P)]
 
 
+class _Fn(ctypes.Structure):
+    _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P)]
+
+
+class _Linearised(ctypes.Structure):
+    _fields_ = ([("kernel", _Fn), ("gain", _Fn)]
+                + [(nm, _P) for nm in ("x0", "S0", "L0", "u", "K", "R", "meas", "xe", "Se",
+                                       "Le", "h", "cond", "risk", "gx", "gu", "gK0", "gK",
+                                       "gres", "gminor")]
+                + [(nm, ctypes.c_int64) for nm in ("n", "m", "pp", "checks", "nrisk",
+                                                   "barrier")]
+                + [("p_safe", ctypes.c_double), ("tol", ctypes.c_double),
+                   ("regions", ctypes.c_int64), ("d", ctypes.c_int64)]
+                + [(nm, _P) for nm in ("pos", "starts", "H", "g", "Rtab", "meastab")]
+                + [("sensor", ctypes.c_int64), ("U", _P), ("ends", _P),
+                   ("status", ctypes.c_int64)])
+
+
 _LIBRARY = []
+
+#: The loops' flags: no contraction into fused multiply-adds, so that the sensing regions'
+#: face products round as numpy's do.
+_FLAGS = ("-ffp-contract=off",)
 
 
 def _driver():
-    """The compiled loop (once per process), or None without a compiler."""
+    """The compiled loops (once per process), or None without a compiler."""
     if not _LIBRARY:
-        lib = compiled_library("symgbt_runs_" + signature({"what": "runs", "source": _SOURCE}),
-                               _SOURCE, (), "the kernel's run loop")
+        lib = compiled_library("symgbt_runs_" + signature({"what": "runs", "source": _SOURCE,
+                                                           "flags": list(_FLAGS)}),
+                               _SOURCE, _FLAGS, "the kernel's run loop")
         if lib is not None:
             lib.run.restype = ctypes.c_int64
             lib.run.argtypes = [_P, ctypes.c_int64, ctypes.c_int]
+            lib.run_linearised.restype = ctypes.c_int64
+            lib.run_linearised.argtypes = [_P, ctypes.c_int64]
         _LIBRARY.append(lib)
     return _LIBRARY[0]
+
+
+def _function(library, name, function, inputs, outputs):
+    """A compiled function's symbol with argument and result arrays over ``inputs`` and
+    ``outputs`` and its work, and what must stay alive while it is called."""
+    fn = ctypes.cast(ctypes.CDLL(str(library))[name], _P).value
+    arg = (_P * max(function.sz_arg(), len(inputs)))(*[a.ctypes.data for a in inputs])
+    res = (_P * max(function.sz_res(), len(outputs)))(*[a.ctypes.data for a in outputs])
+    iw = np.zeros(max(function.sz_iw(), 1), dtype=np.int64)
+    w = np.zeros(max(function.sz_w(), 1))
+    return (fn, ctypes.addressof(arg), ctypes.addressof(res), iw.ctypes.data,
+            w.ctypes.data), (inputs, outputs, arg, res, iw, w)
 
 
 class KernelRun:
@@ -125,21 +277,14 @@ class KernelRun:
         if lib is None:
             raise RuntimeError("no C compiler for the run loop")
         self._call = lib.run
-        fn = ctypes.cast(ctypes.CDLL(str(library))[name], _P).value
-        arg = (_P * max(function.sz_arg(), len(inputs)))(*[a.ctypes.data for a in inputs])
-        res = (_P * max(function.sz_res(), len(outputs)))(*[a.ctypes.data for a in outputs])
-        iw = np.zeros(max(function.sz_iw(), 1), dtype=np.int64)
-        w = np.zeros(max(function.sz_w(), 1))
+        fn, self._keep = _function(library, name, function, inputs, outputs)
         x0, S0, L0 = belief
         R, meas = measurement
         xe, Se, Le, viol = ends
         self.n, self.m = x0.size, control.size
-        self._kernel = k = _Kernel(fn, ctypes.addressof(arg), ctypes.addressof(res),
-                                   iw.ctypes.data, w.ctypes.data, *(a.ctypes.data for a in (
-                                       x0, S0, L0, control, R, meas, xe, Se, Le, viol)),
-                                   self.n, self.m, R.size)
+        self._kernel = k = _Kernel(*fn, *(a.ctypes.data for a in (
+            x0, S0, L0, control, R, meas, xe, Se, Le, viol)), self.n, self.m, R.size)
         self._address = ctypes.addressof(k)
-        self._keep = (inputs, outputs, arg, res, iw, w)
         self._room, self._table = 0, None
         self._grow(8)
 
@@ -178,3 +323,135 @@ class KernelRun:
         nn = n * n
         return (ends[:, :n], ends[:, n:n + nn].reshape(done, n, n),
                 ends[:, n + nn:].reshape(done, n, n), done)
+
+
+class LinearisedRun:
+    """A :class:`~symgbt.kernels.LinearisedKernel` and the compiled gain design of its
+    intervals driven over runs of intervals by the C loop (see the module docstring).
+
+    Parameters
+    ----------
+    kernel : tuple
+        ``(library, name, function, inputs, outputs)`` of the kernel: its compiled
+        library, symbol and function, and its input and output arrays in the function's
+        order (kept alive here: the loop holds their addresses).
+    gain : tuple
+        The same of the gain design ``(x, u, K0, ...) -> (K, residual, minor)``: the
+        Newton–Kleinman iterations from ``K0``, accepted where ``residual <= tol`` and
+        ``minor > 0``.
+    names : dict
+        Which kernel arrays are ``x0, S0, L0, u, K, R, meas`` (inputs) and ``xe, Se, Le, h,
+        cond`` and ``risk`` (outputs; ``risk`` None unless the verdict is the needed risk's).
+    barrier : bool
+        Whether the barrier condition is checked (else ``h`` alone).
+    p_safe : float
+        The risk bound (with ``risk``).
+    tol : float
+        The residual the gain design is accepted at.
+    sensing : tuple or None
+        ``(positions, H, g, starts, table)``: the state coordinates of the workspace
+        position, the sensing regions' faces ``H p <= g`` stacked (region ``r``'s rows
+        ``starts[r] .. starts[r+1] − 1``, the first region holding the end wins) and each
+        sensor's ``(R, measured)`` rows, row 0 outside (:func:`symgbt.models._lanes.
+        noise_table`); None: no sensing (the kernel's own measurement throughout).
+    """
+
+    def __init__(self, kernel, gain, names, barrier, p_safe, tol, sensing=None):
+        lib = _driver()
+        if lib is None:
+            raise RuntimeError("no C compiler for the run loop")
+        self._call = lib.run_linearised
+        kfn, kkeep = _function(*kernel)
+        gfn, gkeep = _function(*gain)
+        a = {nm: (None if v is None else v.ctypes.data) for nm, v in names.items()}
+        gx, gu, gK0 = gain[3][:3]
+        gK, gres, gminor = gain[4][:3]
+        self.n, self.m = names["x0"].size, names["u"].size
+        risk = names["risk"]
+        checks = names["h"].size
+        keep = [kkeep, gkeep]
+        if sensing is None:
+            regions, d, tables = -1, 0, (np.zeros(1, dtype=np.int64), np.zeros(1, np.int64),
+                                         np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1))
+        else:
+            pos, H, g, starts, (Rtab, meastab) = sensing
+            regions, d = len(starts) - 1, H.shape[1]
+            tables = (np.ascontiguousarray(pos, dtype=np.int64),
+                      np.ascontiguousarray(starts, dtype=np.int64),
+                      np.ascontiguousarray(H, dtype=float), np.ascontiguousarray(g, float),
+                      np.ascontiguousarray(Rtab, dtype=float).reshape(len(meastab), -1),
+                      np.ascontiguousarray(meastab, dtype=float))
+        keep.append(tables)
+        self._k = k = _Linearised(
+            _Fn(*kfn), _Fn(*gfn),
+            *(a[nm] for nm in ("x0", "S0", "L0", "u", "K", "R", "meas", "xe", "Se", "Le",
+                               "h", "cond", "risk")),
+            *(v.ctypes.data for v in (gx, gu, gK0, gK, gres, gminor)),
+            self.n, self.m, names["R"].size, checks, 0 if risk is None else risk.size,
+            int(bool(barrier)), float(p_safe), float(tol), regions, d,
+            *(t.ctypes.data for t in tables), -2, None, None, 0)
+        self._gK0 = gK0
+        self._address = ctypes.addressof(k)
+        self._keep = keep
+        self._room = 0
+        self._grow(8)
+
+    def _grow(self, k):
+        """Room for runs of ``k`` intervals (as :meth:`KernelRun._grow`)."""
+        self._room = max(k, 2 * self._room, 8)
+        n, m = self.n, self.m
+        self._U = np.zeros((self._room, m))
+        self._ends = np.zeros((self._room, n + 2 * n * n + m * n))
+        self._k.U, self._k.ends = self._U.ctypes.data, self._ends.ctypes.data
+
+    @property
+    def sensor(self):
+        """The sensor of the kernel's measurement (``-2``: not set by a run)."""
+        return int(self._k.sensor)
+
+    @sensor.setter
+    def sensor(self, value):
+        self._k.sensor = -2 if value is None else int(value)
+
+    def __call__(self, controls, K0):
+        """Run ``controls`` from the belief in the kernel's inputs, the first interval's
+        gain designed from ``K0``.
+
+        Parameters
+        ----------
+        controls : ndarray, shape (k, m)
+        K0 : ndarray, shape (m, n)
+            The first gain design's warm start.
+
+        Returns
+        -------
+        means : ndarray, shape (done, n)
+        Sigma, Lambda : ndarray, shape (done, n, n)
+        gains : ndarray, shape (done, m, n)
+            The belief after each interval run to its end and its gain.
+        done : int
+            Those intervals.
+        status : int
+            0: every interval; 1: interval ``done`` fails the check (the kernel's outputs
+            are its, its gain in the kernel's input); 2: its gain is not accepted (the
+            inputs hold its start).
+
+        Raises
+        ------
+        RuntimeError
+            Where a compiled function fails.
+        """
+        k, n, m = len(controls), self.n, self.m
+        if k > self._room:
+            self._grow(k)
+        self._U[:k] = controls
+        self._gK0.reshape(n, m).T[...] = K0          # column-major (m, n)
+        done = self._call(self._address, k)
+        status = int(self._k.status)
+        if status == 3:
+            raise RuntimeError(f"a compiled function of the run failed at interval {done}")
+        ends = self._ends[:done].copy()
+        nn = n * n
+        return (ends[:, :n], ends[:, n:n + nn].reshape(done, n, n),
+                ends[:, n + nn:n + 2 * nn].reshape(done, n, n),
+                ends[:, n + 2 * nn:].reshape(done, n, m).transpose(0, 2, 1), done, status)

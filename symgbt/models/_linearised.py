@@ -62,6 +62,9 @@ def steering_box(model):
 #: solutions came 15 % sooner.
 _NEWTON_ITERATIONS = 6
 
+#: The Riccati residual (relative to its terms) the Newton–Kleinman gain is accepted at.
+NEWTON_TOL = 1e-11
+
 
 def _newton_gain(system, iterations, name="newton_gain"):
     """``(x, u, K0, Qx, Ru) -> (K, residual, minor)``: Newton–Kleinman on the Riccati equation
@@ -132,6 +135,21 @@ class NewtonGain:
     def __call__(self, x, u, K0, Ru=None):
         return self._call(x, u, K0, self._Qx, self._Ru if Ru is None else Ru)
 
+    def loop_parts(self):
+        """The compiled function and its arrays for a loop in C
+        (:attr:`Buffered.compiled`), the state weight ``Qx`` in its inputs and the control
+        weight the system's (:meth:`set_weight`); None where it is not compiled."""
+        f = self._call
+        if f.compiled is None:
+            return None
+        f.set_input(3, self._Qx)
+        f.set_input(4, self._Ru)
+        return f.compiled
+
+    def set_weight(self, Ru):
+        """The control weight in the inputs, for a loop in C over them."""
+        self._call.set_input(4, Ru)
+
 
 def compiled_step(system, substeps, backend="auto"):
     """The discrete step of one interval (:func:`symgbt.dynamics.discrete_step`, ``substeps ×
@@ -151,15 +169,24 @@ def _buffered(prefix, spec, build, backend):
     ``prefix`` and the signature of ``spec`` (everything compiled in), called through
     buffers (:class:`Buffered`)."""
     name = prefix + signature(spec)
-    return Buffered(compiled_function(name, lambda: build(name), backend)[0])
+    fn, _, library = compiled_function(name, lambda: build(name), backend)
+    return Buffered(fn, library, name)
 
 
 class Buffered:
     """A CasADi function called through preallocated buffers (no argument conversion):
     ``f(*arrays)`` copies the inputs in (vectors as they are, matrices column-major) and
-    returns views of the outputs (column-major, their shapes), overwritten by the next call."""
+    returns views of the outputs (column-major, their shapes), overwritten by the next call.
 
-    def __init__(self, fn):
+    Attributes
+    ----------
+    compiled : tuple or None
+        ``(library, name, function, inputs, outputs)`` where the function is compiled (for a
+        loop in C over the same arrays, :class:`symgbt.kernels.runs.LinearisedRun`), else
+        None.
+    """
+
+    def __init__(self, fn, library=None, name=None):
         self._ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
         # each dense input's buffer seen column-major in its shape: a matrix copies in at once
         self._mats = [a.reshape(fn.size_in(i), order="F") if fn.sparsity_in(i).is_dense()
@@ -167,6 +194,15 @@ class Buffered:
         outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
         self._views = [o.reshape(fn.size_out(i), order="F") for i, o in enumerate(outs)]
         self._buf, self._eval = bind_buffers(fn, self._ins, outs)
+        self.compiled = None if library is None else (library, name, fn, self._ins, outs)
+
+    def set_input(self, i, value):
+        """Input ``i``'s value for the next calls (a matrix column-major)."""
+        v = np.asarray(value, dtype=float)
+        if v.ndim == 2:
+            self._mats[i][...] = v
+        else:
+            self._ins[i][:] = v
 
     def __call__(self, *args):
         for a, mat, v in zip(self._ins, self._mats, args):

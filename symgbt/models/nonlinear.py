@@ -58,7 +58,9 @@ from ..sensing import Schedule
 from ._affine import AffineBelief
 from ._base import BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
+from ._lanes import noise_table
 from ._linearised import (
+    NEWTON_TOL,
     LinearisedSteering,
     NewtonGain,
     compiled_length,
@@ -108,6 +110,7 @@ class _LinearisedModel(BeliefModel):
         self._warm = {}
         self._newton = None          # built by prepare() or on the first gain
         self._newton_ok = bool(np.linalg.eigvalsh(s.Qx)[0] > 0.0)
+        self._noise_rows = None         # the sensors' R as a compiled run reads them (_lanes)
 
     #: The belief dynamics of a saved plan (:meth:`belief_dynamics`).
     _dynamics_class = NonlinearBeliefDynamics
@@ -153,7 +156,7 @@ class _LinearisedModel(BeliefModel):
             K0 = self._warm.get(key, self._K_last[gain])
             if K0 is not None:
                 K, res, minor = self._newton(mean, u, K0, Ru)
-                if res[0, 0] <= 1e-11 and minor[0, 0] > 0.0:
+                if res[0, 0] <= NEWTON_TOL and minor[0, 0] > 0.0:
                     return self._remember(key, K.copy(), gain)
         self._lin_x[:] = mean
         self._lin_u[:] = u
@@ -537,6 +540,56 @@ class ContinuousNonlinear(_LinearisedModel):
                                                           out.risk)
             self._end = (out.mean, out.Sigma, out.Lambda)
             self._sensor = None
+            self._run = False                # the compiled run, built on the first edge
+
+    def _compiled_run(self):
+        """The kernel's compiled runs with their gains designed in the loop
+        (:meth:`LinearisedKernel.runner`), or None (no compiler, the SX backend, or gains
+        that need the Hamiltonian: state weights not positive definite)."""
+        if self._run is False:
+            sensing = None
+            if self.sensing is not None:
+                sensing = (list(self.system.position), *self.sensing.faces(),
+                           noise_table(self))
+            self._run = None if not self._newton_ok else self._kernel.runner(
+                self._newton.loop_parts(), self._p_safe, NEWTON_TOL, sensing)
+        return self._run
+
+    def _ends(self, mean, Sigma, Lambda, controls, gain, each):
+        # a run under one design: its gains and checks in one compiled call, each interval's
+        # gain from the previous one's as interval_gain designs them one by one, the warm
+        # starts and the measurement left as the checks one by one leave them; an interval
+        # whose gain the Newton iterations do not accept, and the rest, one by one
+        if self._kernel is None:
+            self.prepare()
+        run = None if each or not len(controls) else self._compiled_run()
+        K0 = None if run is None else self._warm.get(self._key(mean, gain),
+                                                      self._K_last[gain])
+        if K0 is None:
+            yield from super()._ends(mean, Sigma, Lambda, controls, gain, each)
+            return
+        k = self._kernel
+        k.load_belief(mean, Sigma, Lambda)
+        self._newton.set_weight(self._weights[gain])
+        run.sensor = self._sensor
+        X, S, L, Ks, done, status = run(np.asarray(controls, dtype=float), K0)
+        self._sensor = None if run.sensor == -2 else run.sensor
+        start = mean
+        for j in range(done):
+            self._remember(self._key(start, gain), Ks[j], gain)
+            self._warm[self._key(X[j], gain)] = Ks[j]
+            start = X[j]
+            yield X[j], S[j], L[j]
+        if status == 1:                        # interval `done` fails: the kernel's outputs
+            K = k.gain.copy()
+            self._remember(self._key(start, gain), K, gain)
+            self._warm[self._key(k.end_mean, gain)] = K
+            yield self._failures[grid_verdict(self._h, self._cond, self._cap, self._risk,
+                                              self._barrier, self._p_safe)]
+        elif status == 2:                      # its gain from the Hamiltonian, one by one
+            if done:
+                Sigma, Lambda = S[done - 1], L[done - 1]
+            yield from super()._ends(start, Sigma, Lambda, controls[done:], gain, each)
 
     def _linearised_kernel(self, risk):
         p, st = self.problem, self.settings
