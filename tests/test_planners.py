@@ -171,6 +171,28 @@ def test_stop_conditions_and_callback(problems):
     assert len((TimeLimit(1) | FirstSolution() | IterationLimit(5)).conditions) == 3
 
 
+def test_the_steering_control_joins_the_candidates_as_the_model_says():
+    """steer=None takes the model's steering's word: the LTI least-squares control joins
+    the drawn candidates, the nonlinear Gauss–Newton one does not; each search is then the
+    one with steer given so (the same plan, iterations and tree), and the other differs."""
+    for env, system, adds in (("env1", "double_integrator", True), ("env1", "unicycle", False)):
+        p = sg.benchmarks.problem(env, system=system)
+        assert sg.models.model(p, "ct").steering(5).adds_control is adds
+        runs = {steer: sg.plan(p, "rrt", "ct", seed=3, max_iterations=3000, steer=steer)
+                for steer in (None, True, False)}
+        assert all(r.solved for r in runs.values())
+        same, other = runs[adds], runs[not adds]
+        np.testing.assert_array_equal(runs[None].plan.controls, same.plan.controls)
+        assert runs[None].stats["iterations"] == same.stats["iterations"]
+        assert runs[None].stats["nodes"] == same.stats["nodes"]
+        assert (other.stats["iterations"], other.stats["nodes"]) != (
+            same.stats["iterations"], same.stats["nodes"])
+    # no drawn candidate and no steering control: nothing to extend with
+    with pytest.raises(ValueError, match="n_candidates must be >= 1 when steer is False"):
+        sg.plan(sg.benchmarks.problem("env1", system="unicycle"), "rrt", n_candidates=0,
+                max_iterations=5)
+
+
 def test_a_search_that_runs_out_returns_what_it_found(problems):
     p = problems[("env6", "double_integrator")]
     r = sg.plan(p, "rrt", seed=0, max_iterations=40)

@@ -661,7 +661,13 @@ class LinearisedKernel:
 
     def load_belief(self, mean, Sigma, Lambda):
         """The belief at the next interval's start, in the inputs (for :meth:`runner`'s
-        runs)."""
+        runs).
+
+        Parameters
+        ----------
+        mean : ndarray, shape (n,)
+        Sigma, Lambda : ndarray, shape (n, n)
+        """
         self._x0[:] = mean
         self._S0v[...] = Sigma
         self._L0v[...] = Lambda

@@ -271,7 +271,16 @@ class LinearisedSteering:
     reach : float
         The largest distance the sampled coordinates move from the start in one edge of
         ``max_steps`` intervals, over the corners of ``U``'s bounding box.
+    adds_control : bool
+        Whether the planners add the Gauss–Newton control to the drawn candidates unless
+        told (``steer=None``): no. Aiming each edge's end at its sample makes the tree
+        greedy: the drawn candidates alone, the nearest of them kept, found the first
+        solutions in fewer iterations for every robot and environment measured (the
+        unicycle on env6 in 3603 against 5121, median of 20 seeds; the kinematic car on
+        env4 10/10 against 9/10 within 30 s; ``docs/results.md``).
     """
+
+    adds_control = False
 
     def __init__(self, model, max_steps):
         p, s = model.problem, model.system

@@ -53,7 +53,12 @@ class LeastSquaresSteering:
     reach : float
         The largest distance, in the sampled coordinates, that the mean moves in one edge
         of ``max_steps`` intervals under a control of the (tightened) control set.
+    adds_control : bool
+        Whether the planners add the least-squares control to the drawn candidates unless
+        told (``steer=None``): yes, it is the exact answer for the linear dynamics.
     """
+
+    adds_control = True
 
     def __init__(self, model, max_steps):
         p, s = model.problem, model.system

@@ -98,6 +98,14 @@ class _Search:
         s, b = problem.system, problem.start
         self.problem, self.model, self.task = problem, model, problem.task
         self.steer = model.steering(planner.max_steps)
+        # whether the steering control joins the candidates: the planner's word, else the
+        # steering's
+        self.steer_control = (self.steer.adds_control if planner.steer is None
+                              else bool(planner.steer))
+        if planner.n_candidates == 0 and not self.steer_control:
+            raise ArgumentError("n_candidates must be >= 1 when steer is False (given, or "
+                                f"the {model.mode!r} model's steering's default); got 0.",
+                                "n_candidates")
         self.key_index = problem.sample_indices
         self.tree = BeliefTree(s.n_states, s.n_controls, planner.max_steps, self.key_index,
                                sample_cov, metric=model.metric(self.key_index, sample_cov))
@@ -255,8 +263,9 @@ class TreePlanner(Planner):
         Most measurement intervals of one edge (>= 1).
     n_candidates : int
         Controls drawn uniformly in ``U`` per iteration (>= 0).
-    steer : bool
-        Add the model's steering control to the candidates.
+    steer : bool or None
+        Add the model's steering control to the candidates; None: as the model's steering
+        says (:attr:`adds_control`).
     keep_prefix : bool
         Keep the valid intervals of an edge that fails later on.
     sample_cov : float or array_like
@@ -277,7 +286,7 @@ class TreePlanner(Planner):
         with ``risk="tight"``).
     """
 
-    def __init__(self, goal_bias=0.05, max_steps=5, n_candidates=4, steer=True,
+    def __init__(self, goal_bias=0.05, max_steps=5, n_candidates=4, steer=None,
                  keep_prefix=True, sample_cov=0.0, cost="length", backend="auto",
                  refine=False, refine_allocation="fixed"):
         self.goal_bias = goal_bias
@@ -304,11 +313,9 @@ class TreePlanner(Planner):
         if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < 0:
             raise ArgumentError(f"n_candidates must be an integer >= 0; got {v!r}.",
                                 "n_candidates")
-        steer = as_bool("steer", p["steer"])
+        if p["steer"] is not None:
+            as_bool("steer", p["steer"])
         as_bool("keep_prefix", p["keep_prefix"])
-        if v == 0 and not steer:
-            raise ArgumentError("n_candidates must be >= 1 when steer is False; got 0.",
-                                "n_candidates")
         as_choice("cost", p["cost"], COSTS)
         as_choice("backend", p["backend"], _BACKENDS)
         if as_bool("refine", p["refine"]) and p["cost"] == "duration":
@@ -373,7 +380,8 @@ class TreePlanner(Planner):
         k = int(st.steps[st.i])
         g = int(st.gains[st.i])
         x = tree.mean[i]
-        u = search.steer(x, key, k, st.controls[st.i], self.n_candidates, self.steer)
+        u = search.steer(x, key, k, st.controls[st.i], self.n_candidates,
+                         search.steer_control)
         if u is None:
             return None
         run = model.follow(x, tree.Sigma[i], tree.Lambda[i], (u,) * k, g, search.task,

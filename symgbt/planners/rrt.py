@@ -48,9 +48,12 @@ class RRT(TreePlanner):
     n_candidates : int
         Controls drawn uniformly in ``U`` per iteration (>= 0); the one whose propagated
         mean ends nearest the sample is used. Default 4.
-    steer : bool
-        Add the model's steering control (for LTI models the least-squares control toward
-        the sample) to the candidates. Default True.
+    steer : bool or None
+        Add the model's steering control to the candidates. Default None: as the model's
+        steering says (``adds_control``): for LTI models the least-squares control toward
+        the sample is added, for nonlinear ones the Gauss–Newton step is not (the random
+        candidates alone reach a first solution in fewer iterations, on every environment
+        measured: ``docs/results.md``).
     keep_prefix : bool
         Keep the valid intervals of an edge that fails later on. Default True.
     sample_cov : float or array_like
