@@ -289,7 +289,7 @@ class IntervalKernel:
         self._eval()
         return self._result
 
-    def run(self, controls, rows=None, table=None, stop=True):
+    def run(self, controls, rows=None, table=None, stop=True, sensing=None, sensor=None):
         """Consecutive intervals from the belief in the input buffers (:attr:`inputs`), each
         interval's end the next one's start, in one compiled call
         (:class:`~symgbt.kernels.runs.KernelRun`; on the SX virtual machine, or without a
@@ -309,6 +309,13 @@ class IntervalKernel:
             End the run at the first interval whose :attr:`violations` are not 0; its
             outputs are then the kernel's (:attr:`barrier_values`, for its verdict), and the
             inputs hold its start.
+        sensing : SensingRegions, optional
+            Without ``rows``: each interval's measurement that of the region its end mean
+            lies in (:class:`~symgbt.kernels.runs.SensingRegions`), the interval evaluated
+            again where it is not the one in the buffers; only where :attr:`compiled_runs`.
+        sensor : int, optional
+            With ``sensing``: the sensor whose measurement the buffers hold (None: not
+            known); :attr:`run_sensor` is that after the run.
 
         Returns
         -------
@@ -321,7 +328,25 @@ class IntervalKernel:
         """
         if self._run is None:
             self._run = self._run_loop()
+        if sensing is not None:
+            if not self.compiled_runs:
+                raise ArgumentError("sensing needs the compiled run loop (compiled_runs); "
+                                    "give each interval's rows instead.", "sensing")
+            return self._run(controls, rows, table, stop, sensing, sensor)
         return self._run(controls, rows, table, stop)
+
+    @property
+    def compiled_runs(self):
+        """Whether :meth:`run` is the compiled loop (else the same loop in Python)."""
+        if self._run is None:
+            self._run = self._run_loop()
+        return self._run != self._python_run
+
+    @property
+    def run_sensor(self):
+        """The sensor whose measurement the buffers hold after a run that decided them by
+        ``sensing`` (None: not known)."""
+        return self._run.sensor if self.compiled_runs else None
 
     def _run_loop(self):
         if self.backend == "jit":
@@ -695,7 +720,7 @@ class LinearisedKernel:
             The risk bound of the tight verdict.
         tol : float
             The residual the gain design is accepted at.
-        sensing : tuple, optional
+        sensing : SensingRegions, optional
             As for :class:`~symgbt.kernels.runs.LinearisedRun`.
         """
         if self.backend != "jit" or gain is None:

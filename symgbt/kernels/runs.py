@@ -34,12 +34,49 @@ _SOURCE = r"""
 typedef long long casadi_int;
 typedef int (*kernel_fn)(const double **arg, double **res, casadi_int *iw, double *w, int mem);
 
+/* Sensing regions decided in a loop: regions of them (-1: not decided here), faces rows of H
+   (d columns) and g, region r's faces starts[r] .. starts[r+1]-1, on the state coordinates
+   pos of the end mean; each sensor's row of Rtab (pp doubles) and meastab (1 where it
+   measures), row 0 outside; the sensor the kernel's measurement is of (-2: none yet). */
+typedef struct {
+  int64_t regions, d;
+  const int64_t *pos, *starts;
+  const double *H, *g, *Rtab, *meastab;
+  int64_t sensor;
+} Regions;
+
+/* The sensor at the end mean xe: the first region holding its position, else -1. */
+static int64_t sensor_at(const Regions *s, const double *xe) {
+  for (int64_t r = 0; r < s->regions; r++) {
+    int inside = 1;
+    for (int64_t f = s->starts[r]; f < s->starts[r + 1] && inside; f++) {
+      double v = 0.0;
+      for (int64_t j = 0; j < s->d; j++) v += s->H[f * s->d + j] * xe[s->pos[j]];
+      inside = v <= s->g[f];
+    }
+    if (inside) return r;
+  }
+  return -1;
+}
+
+/* Whether the measurement at the end xe is another than the one in (R, meas): then the
+   sensor's is loaded (the caller evaluates again). */
+static int resensed(Regions *s, const double *xe, double *R, double *meas, size_t pp) {
+  if (s->regions < 0) return 0;
+  int64_t r = sensor_at(s, xe);
+  if (r == s->sensor) return 0;
+  memcpy(R, s->Rtab + (r + 1) * pp, pp * sizeof(double));
+  meas[0] = s->meastab[r + 1];
+  s->sensor = r;
+  return 1;
+}
+
 /* A compiled interval kernel: its function, its argument and result arrays and work, where
    its belief, control and measurement inputs and its end-belief and violation outputs are
    (n states, m controls, pp entries of R), and a run's controls U, measurement rows (NULL:
-   the kernel's own throughout) with their table (Rtab: pp doubles a row, meastab: 1 where
-   it measures) and the record of its ends (each row n + 2 n n doubles: mean, Sigma,
-   Lambda). */
+   the kernel's own throughout, or the sensing regions' at each end) with their table (Rtab:
+   pp doubles a row, meastab: 1 where it measures) and the record of its ends (each row
+   n + 2 n n doubles: mean, Sigma, Lambda). */
 typedef struct {
   void *f;
   const double **arg;
@@ -53,14 +90,16 @@ typedef struct {
   const int64_t *rows;
   const double *Rtab, *meastab;
   double *ends;
+  Regions sense;
 } Kernel;
 
 /* Intervals 0 .. count-1 from the belief in the kernel's inputs, each interval's end the
-   next one's start, interval i under the control U[i] (and the measurement of row rows[i]),
-   each end recorded. With stop the run ends at the first interval whose violation count is
-   not 0 (its outputs stay in the kernel's, its start in the inputs). Returns the intervals
-   recorded, or -1 - i when the kernel's function failed at interval i. */
-int64_t run(const Kernel *k, int64_t count, int stop) {
+   next one's start, interval i under the control U[i] (and the measurement of row rows[i],
+   or of the region its end lies in), each end recorded. With stop the run ends at the first
+   interval whose violation count is not 0 (its outputs stay in the kernel's, its start in
+   the inputs). Returns the intervals recorded, or -1 - i when the kernel's function failed
+   at interval i. */
+int64_t run(Kernel *k, int64_t count, int stop) {
   const kernel_fn f = (kernel_fn)k->f;
   const size_t n = (size_t)k->n, nn = n * n, row = n + 2 * nn;
   for (int64_t i = 0; i < count; i++) {
@@ -70,6 +109,8 @@ int64_t run(const Kernel *k, int64_t count, int stop) {
       k->meas[0] = k->meastab[k->rows[i]];
     }
     if (f(k->arg, k->res, k->iw, k->w, 0)) return -1 - i;
+    if (!k->rows && resensed(&k->sense, k->xe, k->R, k->meas, (size_t)k->pp)
+        && f(k->arg, k->res, k->iw, k->w, 0)) return -1 - i;
     if (stop && k->viol[0] != 0.0) return i;
     double *e = k->ends + i * row;
     memcpy(e, k->xe, n * sizeof(double));
@@ -99,11 +140,8 @@ static int call(const Fn *fn) {
    gain and measurement inputs and its end-belief and barrier outputs (checks values of h
    and of the barrier condition, or with risk the grid's needed risks, nrisk of them), the
    gain's state, control and warm-start inputs and its gain, residual and minor outputs; the
-   sensing regions (regions of them, faces rows of H (d columns) and g, region r's faces
-   starts[r] .. starts[r+1]-1, on the state coordinates pos) with each sensor's row of Rtab
-   and meastab (row 0 outside), the sensor the kernel's measurement is of (-2: none yet);
-   a run's controls U and the record of its ends (each row n + 2 n n + m n doubles: mean,
-   Sigma, Lambda, gain); after a run, status and the interval it ended at. */
+   sensing regions; a run's controls U and the record of its ends (each row n + 2 n n + m n
+   doubles: mean, Sigma, Lambda, gain); after a run, status and the interval it ended at. */
 typedef struct {
   Fn kernel, gain;
   double *x0, *S0, *L0, *u, *K, *R, *meas;
@@ -112,28 +150,11 @@ typedef struct {
   const double *gK, *gres, *gminor;
   int64_t n, m, pp, checks, nrisk, barrier;
   double p_safe, tol;
-  int64_t regions, d;
-  const int64_t *pos, *starts;
-  const double *H, *g, *Rtab, *meastab;
-  int64_t sensor;
+  Regions sense;
   const double *U;
   double *ends;
   int64_t status;
 } Linearised;
-
-/* The sensor at the end mean: the first region holding its position, else -1. */
-static int64_t sensor_at(const Linearised *k) {
-  for (int64_t r = 0; r < k->regions; r++) {
-    int inside = 1;
-    for (int64_t f = k->starts[r]; f < k->starts[r + 1] && inside; f++) {
-      double s = 0.0;
-      for (int64_t j = 0; j < k->d; j++) s += k->H[f * k->d + j] * k->xe[k->pos[j]];
-      inside = s <= k->g[f];
-    }
-    if (inside) return r;
-  }
-  return -1;
-}
 
 /* Whether every grid point holds (NaN does not). */
 static int holds(const Linearised *k) {
@@ -164,14 +185,9 @@ int64_t run_linearised(Linearised *k, int64_t count) {
     if (!(k->gres[0] <= k->tol && k->gminor[0] > 0.0)) { k->status = 2; return i; }
     memcpy(k->K, k->gK, mn * sizeof(double));
     if (call(&k->kernel)) { k->status = 3; return i; }
-    if (k->regions >= 0) {
-      int64_t s = sensor_at(k);
-      if (s != k->sensor) {
-        memcpy(k->R, k->Rtab + (s + 1) * k->pp, (size_t)k->pp * sizeof(double));
-        k->meas[0] = k->meastab[s + 1];
-        k->sensor = s;
-        if (call(&k->kernel)) { k->status = 3; return i; }
-      }
+    if (resensed(&k->sense, k->xe, k->R, k->meas, (size_t)k->pp) && call(&k->kernel)) {
+      k->status = 3;
+      return i;
     }
     if (!holds(k)) { k->status = 1; return i; }
     double *e = k->ends + i * row;
@@ -191,16 +207,58 @@ int64_t run_linearised(Linearised *k, int64_t count) {
 _P = ctypes.c_void_p
 
 
+class _Regions(ctypes.Structure):
+    _fields_ = ([("regions", ctypes.c_int64), ("d", ctypes.c_int64)]
+                + [(nm, _P) for nm in ("pos", "starts", "H", "g", "Rtab", "meastab")]
+                + [("sensor", ctypes.c_int64)])
+
+
 class _Kernel(ctypes.Structure):
     _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P),
                 ("x0", _P), ("S0", _P), ("L0", _P), ("u", _P), ("R", _P), ("meas", _P),
                 ("xe", _P), ("Se", _P), ("Le", _P), ("viol", _P),
                 ("n", ctypes.c_int64), ("m", ctypes.c_int64), ("pp", ctypes.c_int64),
-                ("U", _P), ("rows", _P), ("Rtab", _P), ("meastab", _P), ("ends", _P)]
+                ("U", _P), ("rows", _P), ("Rtab", _P), ("meastab", _P), ("ends", _P),
+                ("sense", _Regions)]
 
 
 class _Fn(ctypes.Structure):
     _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P)]
+
+
+class SensingRegions:
+    """Sensing regions as the loops decide them at each interval's end (the C structure
+    and the arrays it reads).
+
+    Parameters
+    ----------
+    positions : sequence of int
+        The state coordinates of the workspace position.
+    faces : tuple
+        ``(H, g, starts)`` (:meth:`symgbt.Sensing.faces`): the regions' faces ``H p <= g``
+        stacked, region ``r``'s rows ``starts[r] .. starts[r+1] − 1``; the first region
+        holding the end mean's position is its sensor, none ``-1``.
+    table : tuple of ndarray
+        Each sensor's ``(R, measured)`` rows, row 0 for ``-1``
+        (:func:`symgbt.models._lanes.noise_table`).
+    """
+
+    def __init__(self, positions, faces, table):
+        H, g, starts = faces
+        Rtab, meastab = table
+        self._arrays = (np.ascontiguousarray(positions, dtype=np.int64),
+                        np.ascontiguousarray(starts, dtype=np.int64),
+                        np.ascontiguousarray(H, dtype=float),
+                        np.ascontiguousarray(g, dtype=float),
+                        np.ascontiguousarray(Rtab, dtype=float).reshape(len(meastab), -1),
+                        np.ascontiguousarray(meastab, dtype=float))
+        self.struct = _Regions(len(starts) - 1, np.shape(H)[1],
+                               *(a.ctypes.data for a in self._arrays), -2)
+
+    @staticmethod
+    def none():
+        """No regions: the loop keeps the kernel's measurement."""
+        return _Regions(-1, 0, None, None, None, None, None, None, -2)
 
 
 class _Linearised(ctypes.Structure):
@@ -211,10 +269,7 @@ class _Linearised(ctypes.Structure):
                 + [(nm, ctypes.c_int64) for nm in ("n", "m", "pp", "checks", "nrisk",
                                                    "barrier")]
                 + [("p_safe", ctypes.c_double), ("tol", ctypes.c_double),
-                   ("regions", ctypes.c_int64), ("d", ctypes.c_int64)]
-                + [(nm, _P) for nm in ("pos", "starts", "H", "g", "Rtab", "meastab")]
-                + [("sensor", ctypes.c_int64), ("U", _P), ("ends", _P),
-                   ("status", ctypes.c_int64)])
+                   ("sense", _Regions), ("U", _P), ("ends", _P), ("status", ctypes.c_int64)])
 
 
 _LIBRARY = []
@@ -284,6 +339,8 @@ class KernelRun:
         self.n, self.m = x0.size, control.size
         self._kernel = k = _Kernel(*fn, *(a.ctypes.data for a in (
             x0, S0, L0, control, R, meas, xe, Se, Le, viol)), self.n, self.m, R.size)
+        k.sense = SensingRegions.none()
+        self._none, self._sensing = k.sense, None
         self._address = ctypes.addressof(k)
         self._room, self._table = 0, None
         self._grow(8)
@@ -300,13 +357,26 @@ class KernelRun:
         kern.U, kern.ends = self._U.ctypes.data, self._ends.ctypes.data
         self._rows_at = self._rows.ctypes.data
 
-    def __call__(self, controls, rows=None, table=None, stop=True):
+    @property
+    def sensor(self):
+        """The sensor of the kernel's measurement after a run that decided them by
+        regions (None: not known)."""
+        v = int(self._kernel.sense.sensor)
+        return None if v == -2 or self._sensing is None else v
+
+    def __call__(self, controls, rows=None, table=None, stop=True, sensing=None,
+                 sensor=None):
         """Run ``controls`` (see :meth:`symgbt.kernels.IntervalKernel.run`)."""
         k, n = len(controls), self.n
         if k > self._room:
             self._grow(k)
         self._U[:k] = controls
         kern = self._kernel
+        if sensing is not self._sensing:      # (kept: the loop reads its arrays by address)
+            kern.sense = self._none if sensing is None else sensing.struct
+            self._sensing = sensing
+        if sensing is not None:
+            kern.sense.sensor = -2 if sensor is None else int(sensor)
         if rows is None:
             kern.rows = None
         else:
@@ -348,12 +418,9 @@ class LinearisedRun:
         The risk bound (with ``risk``).
     tol : float
         The residual the gain design is accepted at.
-    sensing : tuple or None
-        ``(positions, H, g, starts, table)``: the state coordinates of the workspace
-        position, the sensing regions' faces ``H p <= g`` stacked (region ``r``'s rows
-        ``starts[r] .. starts[r+1] − 1``, the first region holding the end wins) and each
-        sensor's ``(R, measured)`` rows, row 0 outside (:func:`symgbt.models._lanes.
-        noise_table`); None: no sensing (the kernel's own measurement throughout).
+    sensing : SensingRegions or None
+        Where each interval's measurement is decided from its end; None: the kernel's own
+        measurement throughout.
     """
 
     def __init__(self, kernel, gain, names, barrier, p_safe, tol, sensing=None):
@@ -369,29 +436,18 @@ class LinearisedRun:
         self.n, self.m = names["x0"].size, names["u"].size
         risk = names["risk"]
         checks = names["h"].size
-        keep = [kkeep, gkeep]
-        if sensing is None:
-            regions, d, tables = -1, 0, (np.zeros(1, dtype=np.int64), np.zeros(1, np.int64),
-                                         np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1))
-        else:
-            pos, H, g, starts, (Rtab, meastab) = sensing
-            regions, d = len(starts) - 1, H.shape[1]
-            tables = (np.ascontiguousarray(pos, dtype=np.int64),
-                      np.ascontiguousarray(starts, dtype=np.int64),
-                      np.ascontiguousarray(H, dtype=float), np.ascontiguousarray(g, float),
-                      np.ascontiguousarray(Rtab, dtype=float).reshape(len(meastab), -1),
-                      np.ascontiguousarray(meastab, dtype=float))
-        keep.append(tables)
-        self._k = k = _Linearised(
+        self._sensing = sensing
+        regions = SensingRegions.none() if sensing is None else sensing.struct
+        self._k = _Linearised(
             _Fn(*kfn), _Fn(*gfn),
             *(a[nm] for nm in ("x0", "S0", "L0", "u", "K", "R", "meas", "xe", "Se", "Le",
                                "h", "cond", "risk")),
             *(v.ctypes.data for v in (gx, gu, gK0, gK, gres, gminor)),
             self.n, self.m, names["R"].size, checks, 0 if risk is None else risk.size,
-            int(bool(barrier)), float(p_safe), float(tol), regions, d,
-            *(t.ctypes.data for t in tables), -2, None, None, 0)
+            int(bool(barrier)), float(p_safe), float(tol), regions, None, None, 0)
+        keep = [kkeep, gkeep]
         self._gK0 = gK0
-        self._address = ctypes.addressof(k)
+        self._address = ctypes.addressof(self._k)
         self._keep = keep
         self._room = 0
         self._grow(8)
@@ -406,12 +462,13 @@ class LinearisedRun:
 
     @property
     def sensor(self):
-        """The sensor of the kernel's measurement (``-2``: not set by a run)."""
-        return int(self._k.sensor)
+        """The sensor of the kernel's measurement (None: not set by a run)."""
+        v = int(self._k.sense.sensor)
+        return None if v == -2 else v
 
     @sensor.setter
     def sensor(self, value):
-        self._k.sensor = -2 if value is None else int(value)
+        self._k.sense.sensor = -2 if value is None else int(value)
 
     def __call__(self, controls, K0):
         """Run ``controls`` from the belief in the kernel's inputs, the first interval's

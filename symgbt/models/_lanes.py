@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels.lanes import LANES
+from ..kernels.runs import SensingRegions
 from ._check import NO_GAIN, VALID, Passage
 
 __all__ = ["follow_lanes", "noise_table"]
@@ -117,6 +118,18 @@ def noise_table(model):
     if model._noise_rows is None:
         model._noise_rows = _noise_rows(model)
     return model._noise_rows
+
+
+def sensing_regions(model):
+    """The model's sensing regions as the compiled run loops decide each interval's
+    measurement from its end mean (:class:`symgbt.kernels.runs.SensingRegions`), or None
+    without sensing. Kept on the model."""
+    if model.sensing is None:
+        return None
+    if model._regions is None:
+        model._regions = SensingRegions(list(model.system.position), model.sensing.faces(),
+                                        noise_table(model))
+    return model._regions
 
 
 def _noise_rows(model):

@@ -45,7 +45,7 @@ from ..systems import check_gain, dlqr_gain, lqr_gain
 from ._affine import AffineBelief
 from ._base import BeliefModel
 from ._check import VALID, grid_verdict
-from ._lanes import follow_lanes, noise_table
+from ._lanes import follow_lanes, noise_table, sensing_regions
 from ._loop import LTIClosedLoop
 from ._online import LinearFilter, LinearPlant
 from ._steering import LeastSquaresSteering, control_spread, require_control_room
@@ -113,6 +113,7 @@ class _LTIModel(BeliefModel):
         self._maps = {}                 # the nominal's end positions over runs (_run_maps)
         self._lanes = None              # follow_many's KernelLanes (False: the kernel has none)
         self._noise_rows = None         # the sensors' R as the lanes read them (_lanes)
+        self._regions = None            # the sensing regions as the run loop reads them
         self._run_sensors = ContentMemo(4096)   # a run's sensors by its nominal (RRBT's
         # propagations follow the same edges from many beliefs)
         # The nominal path of one interval: straight under a constant control when A = 0,
@@ -487,13 +488,17 @@ class _LTIModel(BeliefModel):
             return
         self._load_gain(gain)
         U = np.asarray(controls, dtype=float).reshape(k, -1)
-        rows = table = None
-        if self.sensing is not None:
+        rows = table = regions = None
+        if self.sensing is not None and self._kernel.compiled_runs:
+            regions = sensing_regions(self)   # each measurement decided from its end
+        elif self.sensing is not None:
             rows = np.add(self._run_sensor_list(mean, U), 1)   # sensor -1 is row 0
             table = noise_table(self)
             self._sensor = None               # the run sets the kernel's measurements
         self._x[:], self._Sv[...], self._Lv[...] = mean, Sigma, Lambda
-        X, S, L, done = self._kernel.run(U, rows, table)
+        X, S, L, done = self._kernel.run(U, rows, table, sensing=regions, sensor=self._sensor)
+        if regions is not None:
+            self._sensor = self._kernel.run_sensor
         # the interval that stopped the run: a value below 0 or NaN, which the verdict names
         # (read now: the kernel's outputs are its until the next evaluation)
         v = self._verdict() if done < k else VALID

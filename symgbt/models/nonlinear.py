@@ -58,7 +58,7 @@ from ..sensing import Schedule
 from ._affine import AffineBelief
 from ._base import BeliefModel
 from ._check import NO_GAIN, VALID, grid_verdict
-from ._lanes import noise_table
+from ._lanes import sensing_regions
 from ._linearised import (
     NEWTON_TOL,
     LinearisedSteering,
@@ -111,6 +111,7 @@ class _LinearisedModel(BeliefModel):
         self._newton = None          # built by prepare() or on the first gain
         self._newton_ok = bool(np.linalg.eigvalsh(s.Qx)[0] > 0.0)
         self._noise_rows = None         # the sensors' R as a compiled run reads them (_lanes)
+        self._regions = None            # the sensing regions as the run loop reads them
 
     #: The belief dynamics of a saved plan (:meth:`belief_dynamics`).
     _dynamics_class = NonlinearBeliefDynamics
@@ -547,12 +548,8 @@ class ContinuousNonlinear(_LinearisedModel):
         (:meth:`LinearisedKernel.runner`), or None (no compiler, the SX backend, or gains
         that need the Hamiltonian: state weights not positive definite)."""
         if self._run is False:
-            sensing = None
-            if self.sensing is not None:
-                sensing = (list(self.system.position), *self.sensing.faces(),
-                           noise_table(self))
             self._run = None if not self._newton_ok else self._kernel.runner(
-                self._newton.loop_parts(), self._p_safe, NEWTON_TOL, sensing)
+                self._newton.loop_parts(), self._p_safe, NEWTON_TOL, sensing_regions(self))
         return self._run
 
     def _ends(self, mean, Sigma, Lambda, controls, gain, each):
@@ -573,7 +570,7 @@ class ContinuousNonlinear(_LinearisedModel):
         self._newton.set_weight(self._weights[gain])
         run.sensor = self._sensor
         X, S, L, Ks, done, status = run(np.asarray(controls, dtype=float), K0)
-        self._sensor = None if run.sensor == -2 else run.sensor
+        self._sensor = run.sensor
         start = mean
         for j in range(done):
             self._remember(self._key(start, gain), Ks[j], gain)
