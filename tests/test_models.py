@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from _helpers import assert_same_passage
 from _risk import box_probability
 
 import symgbt as sg
@@ -290,12 +291,7 @@ def test_a_run_decides_its_measurements_as_each_interval_would(rng):
         m._run_check = lambda *a: BeliefModel._run_check(m, *a)
         slow = m.follow(mean, b.Sigma, b.Lambda, U)
         del m._run_check
-        assert fast.done == slow.done and (fast.failure is None) == (slow.failure is None)
-        if fast.failure is not None:
-            assert fast.failure.index == slow.failure.index
-        for x, y in zip(fast.beliefs, slow.beliefs):
-            for a, c in zip(x, y):
-                np.testing.assert_array_equal(a, c)
+        assert_same_passage(fast, slow)
         runs += 1
         reached += fast.done == len(U)
     assert 0 < reached < runs                  # whole runs and stopped ones both exercised

@@ -10,6 +10,7 @@ import casadi as ca
 import control
 import numpy as np
 import pytest
+from _helpers import assert_same_passage
 from scipy.integrate import solve_ivp
 
 import symgbt as sg
@@ -546,12 +547,7 @@ def test_a_compiled_run_is_the_checks_one_by_one_to_the_bit():
         m._ends = lambda *a: BeliefModel._ends(m, *a)
         slow = m.follow(mean, b.Sigma, b.Lambda, U, g)
         del m._ends
-        assert fast.done == slow.done and (fast.failure is None) == (slow.failure is None)
-        if fast.failure is not None:
-            assert fast.failure.index == slow.failure.index
-        for x, y in zip(fast.beliefs, slow.beliefs):
-            for a, c in zip(x, y):
-                np.testing.assert_array_equal(a, c)
+        assert_same_passage(fast, slow)
         assert after[0].keys() == m._warm.keys()
         for key, K in after[0].items():
             np.testing.assert_array_equal(K, m._warm[key])

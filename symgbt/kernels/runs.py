@@ -71,6 +71,31 @@ static int resensed(Regions *s, const double *xe, double *R, double *meas, size_
   return 1;
 }
 
+/* A compiled function called on its own argument and result arrays and work. */
+typedef struct {
+  void *f;
+  const double **arg;
+  double **res;
+  casadi_int *iw;
+  double *w;
+} Fn;
+
+static int call(const Fn *fn) {
+  return ((kernel_fn)fn->f)(fn->arg, fn->res, fn->iw, fn->w, 0);
+}
+
+/* The end (xe, Se, Le) recorded in the row e and made the next interval's start. */
+static void record(double *e, const double *xe, const double *Se, const double *Le,
+                   double *x0, double *S0, double *L0, size_t n) {
+  const size_t nn = n * n;
+  memcpy(e, xe, n * sizeof(double));
+  memcpy(e + n, Se, nn * sizeof(double));
+  memcpy(e + n + nn, Le, nn * sizeof(double));
+  memcpy(x0, xe, n * sizeof(double));
+  memcpy(S0, Se, nn * sizeof(double));
+  memcpy(L0, Le, nn * sizeof(double));
+}
+
 /* A compiled interval kernel: its function, its argument and result arrays and work, where
    its belief, control and measurement inputs and its end-belief and violation outputs are
    (n states, m controls, pp entries of R), and a run's controls U, measurement rows (NULL:
@@ -78,11 +103,7 @@ static int resensed(Regions *s, const double *xe, double *R, double *meas, size_
    pp doubles a row, meastab: 1 where it measures) and the record of its ends (each row
    n + 2 n n doubles: mean, Sigma, Lambda). */
 typedef struct {
-  void *f;
-  const double **arg;
-  double **res;
-  casadi_int *iw;
-  double *w;
+  Fn fn;
   double *x0, *S0, *L0, *u, *R, *meas;
   const double *xe, *Se, *Le, *viol;
   int64_t n, m, pp;
@@ -100,40 +121,20 @@ typedef struct {
    the inputs). Returns the intervals recorded, or -1 - i when the kernel's function failed
    at interval i. */
 int64_t run(Kernel *k, int64_t count, int stop) {
-  const kernel_fn f = (kernel_fn)k->f;
-  const size_t n = (size_t)k->n, nn = n * n, row = n + 2 * nn;
+  const size_t n = (size_t)k->n, row = n + 2 * n * n;
   for (int64_t i = 0; i < count; i++) {
     memcpy(k->u, k->U + i * k->m, (size_t)k->m * sizeof(double));
     if (k->rows) {
       memcpy(k->R, k->Rtab + k->rows[i] * k->pp, (size_t)k->pp * sizeof(double));
       k->meas[0] = k->meastab[k->rows[i]];
     }
-    if (f(k->arg, k->res, k->iw, k->w, 0)) return -1 - i;
+    if (call(&k->fn)) return -1 - i;
     if (!k->rows && resensed(&k->sense, k->xe, k->R, k->meas, (size_t)k->pp)
-        && f(k->arg, k->res, k->iw, k->w, 0)) return -1 - i;
+        && call(&k->fn)) return -1 - i;
     if (stop && k->viol[0] != 0.0) return i;
-    double *e = k->ends + i * row;
-    memcpy(e, k->xe, n * sizeof(double));
-    memcpy(e + n, k->Se, nn * sizeof(double));
-    memcpy(e + n + nn, k->Le, nn * sizeof(double));
-    memcpy(k->x0, k->xe, n * sizeof(double));
-    memcpy(k->S0, k->Se, nn * sizeof(double));
-    memcpy(k->L0, k->Le, nn * sizeof(double));
+    record(k->ends + i * row, k->xe, k->Se, k->Le, k->x0, k->S0, k->L0, n);
   }
   return count;
-}
-
-/* A compiled function called on its own argument and result arrays and work. */
-typedef struct {
-  void *f;
-  const double **arg;
-  double **res;
-  casadi_int *iw;
-  double *w;
-} Fn;
-
-static int call(const Fn *fn) {
-  return ((kernel_fn)fn->f)(fn->arg, fn->res, fn->iw, fn->w, 0);
 }
 
 /* A linearised kernel and its gain design (see LinearisedRun): the kernel's belief, control,
@@ -191,13 +192,8 @@ int64_t run_linearised(Linearised *k, int64_t count) {
     }
     if (!holds(k)) { k->status = 1; return i; }
     double *e = k->ends + i * row;
-    memcpy(e, k->xe, n * sizeof(double));
-    memcpy(e + n, k->Se, nn * sizeof(double));
-    memcpy(e + n + nn, k->Le, nn * sizeof(double));
+    record(e, k->xe, k->Se, k->Le, k->x0, k->S0, k->L0, n);
     memcpy(e + n + 2 * nn, k->K, mn * sizeof(double));
-    memcpy(k->x0, k->xe, n * sizeof(double));
-    memcpy(k->S0, k->Se, nn * sizeof(double));
-    memcpy(k->L0, k->Le, nn * sizeof(double));
     memcpy(k->gK0, k->K, mn * sizeof(double));
   }
   return count;
@@ -207,6 +203,10 @@ int64_t run_linearised(Linearised *k, int64_t count) {
 _P = ctypes.c_void_p
 
 
+class _Fn(ctypes.Structure):
+    _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P)]
+
+
 class _Regions(ctypes.Structure):
     _fields_ = ([("regions", ctypes.c_int64), ("d", ctypes.c_int64)]
                 + [(nm, _P) for nm in ("pos", "starts", "H", "g", "Rtab", "meastab")]
@@ -214,16 +214,11 @@ class _Regions(ctypes.Structure):
 
 
 class _Kernel(ctypes.Structure):
-    _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P),
-                ("x0", _P), ("S0", _P), ("L0", _P), ("u", _P), ("R", _P), ("meas", _P),
+    _fields_ = [("fn", _Fn), ("x0", _P), ("S0", _P), ("L0", _P), ("u", _P), ("R", _P), ("meas", _P),
                 ("xe", _P), ("Se", _P), ("Le", _P), ("viol", _P),
                 ("n", ctypes.c_int64), ("m", ctypes.c_int64), ("pp", ctypes.c_int64),
                 ("U", _P), ("rows", _P), ("Rtab", _P), ("meastab", _P), ("ends", _P),
                 ("sense", _Regions)]
-
-
-class _Fn(ctypes.Structure):
-    _fields_ = [("f", _P), ("arg", _P), ("res", _P), ("iw", _P), ("w", _P)]
 
 
 class SensingRegions:
@@ -337,7 +332,7 @@ class KernelRun:
         R, meas = measurement
         xe, Se, Le, viol = ends
         self.n, self.m = x0.size, control.size
-        self._kernel = k = _Kernel(*fn, *(a.ctypes.data for a in (
+        self._kernel = k = _Kernel(_Fn(*fn), *(a.ctypes.data for a in (
             x0, S0, L0, control, R, meas, xe, Se, Le, viol)), self.n, self.m, R.size)
         k.sense = SensingRegions.none()
         self._none, self._sensing = k.sense, None
