@@ -122,5 +122,5 @@ def grid_verdict(h, cond, cap, risk, barrier, p_safe):
         if h.min() >= 0.0:
             return -1
         bad = h < 0.0
-    i = int(np.argmax(bad.any(axis=1)))
-    return int(np.argmax(bad[i]))
+    # the first grid point that fails, its first constraint: the first True in C order
+    return int(np.argmax(bad)) % bad.shape[1]
