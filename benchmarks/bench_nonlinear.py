@@ -16,10 +16,13 @@ and the Monte Carlo of the true nonlinear SDE, with the LTI numbers beside.
    integrator beside; ``--workers`` processes, each run appended to
    ``bench_nonlinear_runs.jsonl`` (kept by a new start; delete it to start over).
 4. **Monte Carlo**: ``--plans`` CT-RRT plans of the unicycle on env1, env4, env6,
-   ``--rollouts`` rollouts each: max ``p̂`` with its Clopper–Pearson bound, and the relative
-   error of the empirical position covariance against the predicted one at the plan's end.
+   ``--rollouts`` rollouts each: max ``p̂`` with its Clopper–Pearson bound, whether every
+   interval keeps its chance constraint on a grid four times finer (dense check, tight
+   risk), and the relative error of the empirical position covariance against the
+   predicted one at the plan's end.
 
-Prints the tables and writes ``benchmarks/results/bench_nonlinear.json`` and ``.md``.
+Prints the tables and writes ``benchmarks/results/bench_nonlinear.json`` and ``.md``
+(with ``--skip-suite`` the suite's table is the previous run's).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_nonlinear.py [--runs 20] [--time 60]
 """
@@ -168,6 +171,21 @@ def suite(args, log):
     return rows
 
 
+def fine_grid_ok(problem, plan, factor=4):
+    """Whether every interval of a CT plan keeps its chance constraint on a grid ``factor``
+    times finer (dense check, tight risk), each interval under its own design."""
+    fine = problem.replace(substeps=factor * problem.substeps, check="dense", risk="tight")
+    model = sg.models.model(fine, plan.mode)
+    _, index = sg.models.plan_model(problem, plan)
+    x, S, L = plan.belief.means[0], plan.belief.Sigma[0], plan.belief.Lambda[0]
+    for u, g in zip(plan.controls, index):
+        result = model.check(x, S, L, u, int(g))
+        if not result.valid:
+            return False
+        x, S, L = result.end
+    return True
+
+
 def monte_carlo(args):
     rows = []
     for env in ("env1", "env4", "env6"):
@@ -183,6 +201,7 @@ def monte_carlo(args):
                          "max p": rep.max_violation_probability,
                          "upper": rep.max_violation_upper,
                          "held": rep.chance_constraint_satisfied,
+                         "fine grid": fine_grid_ok(p, r.plan),
                          "success": rep.success_probability,
                          "cov error at end": float(err[-1]),
                          "cov error max": float(err.max())})
@@ -224,7 +243,11 @@ def main():
     mc = monte_carlo(args)
     print("## Monte Carlo (unicycle, CT-RRT plans)\n")
     print(table(mc), "\n", flush=True)
-    rows = [] if args.skip_suite else suite(args, RESULTS / "bench_nonlinear_runs.jsonl")
+    if args.skip_suite:      # the suite's table of the run before
+        before = RESULTS / "bench_nonlinear.json"
+        rows = json.loads(before.read_text()).get("suite", []) if before.exists() else []
+    else:
+        rows = suite(args, RESULTS / "bench_nonlinear_runs.jsonl")
     if rows:
         print("## Suite (first solution)\n")
         print(table(rows), "\n")
@@ -236,7 +259,9 @@ def main():
           "## Accuracy of one interval against DOP853 (v = 5, ω = 1.5)", "", table(acc), "",
           "## Monte Carlo (unicycle, CT-RRT plans)", "", table(mc), ""]
     if rows:
-        md += ["## Suite (first solution)", "", table(rows), ""]
+        title = "## Suite (first solution" + (", the previous run's: not rerun" if
+                                              args.skip_suite else "") + ")"
+        md += [title, "", table(rows), ""]
     (RESULTS / "bench_nonlinear.md").write_text("\n".join(md))
 
 
