@@ -340,13 +340,13 @@ class IntervalKernel:
         """Whether :meth:`run` is the compiled loop (else the same loop in Python)."""
         if self._run is None:
             self._run = self._run_loop()
-        return self._run != self._python_run
+        return isinstance(self._run, KernelRun)
 
     @property
     def run_sensor(self):
         """The sensor whose measurement the buffers hold after a run that decided them by
         ``sensing`` (None: not known)."""
-        return self._run.sensor if self.compiled_runs else None
+        return self._run.sensor if isinstance(self._run, KernelRun) else None
 
     def _run_loop(self):
         if self.backend == "jit":

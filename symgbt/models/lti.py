@@ -490,7 +490,7 @@ class _LTIModel(BeliefModel):
         U = np.asarray(controls, dtype=float).reshape(k, -1)
         rows = table = regions = None
         if self.sensing is not None and self._kernel.compiled_runs:
-            regions = sensing_regions(self)   # each measurement decided from its end
+            regions = self._regions or sensing_regions(self)   # each decided from its end
         elif self.sensing is not None:
             rows = np.add(self._run_sensor_list(mean, U), 1)   # sensor -1 is row 0
             table = noise_table(self)
