@@ -160,7 +160,8 @@ class Polytope:
         float or ndarray
         """
         p = np.asarray(point, dtype=float)
-        return np.max(p @ self._unit_H.T - self._unit_g, axis=-1)
+        v = p @ self._unit_H.T - self._unit_g
+        return v.max() if v.ndim == 1 else v.max(axis=-1)
 
     def bounding_box(self):
         """The smallest axis-aligned box holding the polytope, one LP per face of the box

@@ -318,3 +318,24 @@ def test_lane_source_needs_sx_operations_it_knows():
         lane_source(ca.Function("g", [y], [ca.sign(y)]), "g", [True])
     text = lane_source(ca.Function("h", [y], [ca.erf(y) + ca.sqrt(y)]), "h", [False])
     assert "void h(int64_t groups" in text and "void h_steps(" in text
+
+
+def test_the_compiled_grid_verdict_is_numpy_s(rng, monkeypatch):
+    # the constraint named for a failed interval: the first grid point's first violated
+    # constraint in C order, -1 when all hold, with NaNs as numpy's min and argmax have them
+    import symgbt.models._check as check
+    from symgbt.kernels.small import compiled_grid_verdict
+    assert compiled_grid_verdict() is not None
+    cases = []
+    for t in range(600):
+        N, M = int(rng.integers(1, 15)), int(rng.integers(1, 12))
+        h, cond = rng.uniform(0.0, 1.0, (N, M)), rng.uniform(0.0, 1.0, (N, M))
+        for a in (h, cond):
+            for _ in range(int(rng.integers(0, 3))):
+                a[rng.integers(N), rng.integers(M)] = rng.choice([-1e-9, -2.0, np.nan, 0.0])
+        cases.append((h, cond, bool(t % 3), check.grid_verdict(h, cond, None, None,
+                                                               bool(t % 3), 0.05)))
+    monkeypatch.setattr(check, "compiled_grid_verdict", lambda: None)
+    verdicts = [check.grid_verdict(h, c, None, None, b, 0.05) for h, c, b, _ in cases]
+    assert verdicts == [v for *_, v in cases]
+    assert 100 < sum(v == -1 for v in verdicts) < 500 and len(set(verdicts)) > 8

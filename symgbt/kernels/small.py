@@ -1,7 +1,9 @@
-"""Compiled tests on a few small covariances, where numpy's per-call cost is most of the
-time: the Loewner order for ``d ≤ 2`` (:func:`symgbt.models.loewner_orders`) with RRBT's
-dominance test at every arrival, and SST's nearest witness for 2-D sampled coordinates (the
-Wasserstein-2 distance with :func:`symgbt.belief.bures2`'s closed form).
+"""Compiled tests on a few small arrays, where numpy's per-call cost is most of the time:
+the Loewner order for ``d ≤ 2`` (:func:`symgbt.models.loewner_orders`) with RRBT's dominance
+test at every arrival, SST's nearest witness for 2-D sampled coordinates (the
+Wasserstein-2 distance with :func:`symgbt.belief.bures2`'s closed form), the belief tree's
+nearest-node and selection scans, and the verdict of a failed interval's grid
+(:func:`symgbt.models.grid_verdict`, which names the constraint of every rejected edge).
 
 The C follows the numpy arithmetic operation by operation (the difference, the largest
 absolute entries, the closed-form extreme eigenvalues ``mid ∓ hypot((a − c)/2, b)`` with the
@@ -18,7 +20,8 @@ import numpy as np
 from ..errors import KernelCompileError
 from ._compile import compiled_library, signature
 
-__all__ = ["compiled_best_within", "compiled_dominance", "compiled_loewner",
+__all__ = ["compiled_best_within", "compiled_dominance", "compiled_grid_verdict",
+           "compiled_loewner",
            "compiled_nearest_scan", "compiled_nearest_turn", "compiled_nearest_witness"]
 
 _SOURCE = r"""
@@ -179,6 +182,21 @@ int64_t nearest_turn(int64_t count, const double *d2, const double *keys, int64_
   return best;
 }
 
+/* grid_verdict's barrier verdict over count = N M values of h and cond (C order, M a row):
+   the constraint (flat index mod M) of the first value with h < 0 or cond < 0 (cond only
+   when barrier), -1 when every value is >= 0; with a NaN and no negative value 0, as
+   numpy's argmax of an all-false mask after a NaN minimum. */
+int64_t grid_first_bad(int64_t count, int64_t M, const double *h, const double *cond,
+                       int64_t barrier) {
+  int nan = 0;
+  for (int64_t i = 0; i < count; i++) {
+    const double a = h[i], b = barrier ? cond[i] : 0.0;
+    if (a < 0.0 || b < 0.0) return i % M;
+    if (!(a >= 0.0) || !(b >= 0.0)) nan = 1;
+  }
+  return nan ? 0 : -1;
+}
+
 int dominance(int64_t k, int64_t d, const int64_t *here, const double *Sigma,
               const double *Lambda, const double *costs, const uint8_t *same,
               const double *S, const double *L, double cost, double tol, uint8_t *beaten) {
@@ -206,7 +224,7 @@ def _library():
             lib = None
         _LIB.append(None if lib is None else (_bind_loewner(lib), _bind_dominance(lib),
                                               _bind_nearest(lib), _bind_turn(lib),
-                                              _bind_scan(lib)))
+                                              _bind_scan(lib), _bind_grid(lib)))
     return _LIB[0]
 
 
@@ -265,6 +283,15 @@ def compiled_best_within():
     compiler."""
     lib = _library()
     return None if lib is None else lib[4][1]
+
+
+def compiled_grid_verdict():
+    """``f(h, cond, barrier) -> int``: :func:`symgbt.models.grid_verdict`'s verdict without a
+    risk (``-1``, or the constraint violated at the first grid point that fails) for
+    C-contiguous float arrays ``h`` and ``cond`` (N, M), the same integer as numpy's; None
+    without a C compiler."""
+    lib = _library()
+    return None if lib is None else lib[5]
 
 
 class _Addresses:
@@ -412,3 +439,19 @@ def _bind_scan(lib):
         return int(turn(count, None, address(keys), ns, address(means) + 8 * angle,
                         means.shape[1], ps, rho, address(base), ss))
     return nearest, best
+
+
+def _bind_grid(lib):
+    call = lib.grid_first_bad
+    call.restype = ctypes.c_int64
+    p = ctypes.c_void_p
+    call.argtypes = [ctypes.c_int64, ctypes.c_int64, p, p, ctypes.c_int64]
+    address = _Addresses()
+
+    def verdict(h, cond, barrier):
+        if not (h.flags.c_contiguous and cond.flags.c_contiguous and h.dtype == np.float64
+                and cond.dtype == np.float64 and h.shape == cond.shape and h.ndim == 2):
+            raise ValueError("grid_verdict needs C-contiguous float arrays h and cond of one "
+                             "(N, M) shape.")
+        return int(call(h.size, h.shape[1], address(h), address(cond), 1 if barrier else 0))
+    return verdict

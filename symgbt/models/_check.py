@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..kernels.small import compiled_grid_verdict
+
 __all__ = ["CheckResult", "Passage", "VALID", "NO_GAIN", "grid_verdict"]
 
 #: :meth:`BeliefModel._check`'s verdict for a valid interval (else a constraint's index).
@@ -109,6 +111,8 @@ def grid_verdict(h, cond, cap, risk, barrier, p_safe):
     -------
     int
     """
+    if risk is None and (fast := compiled_grid_verdict()) is not None:
+        return fast(h, cond, barrier)                 # the same, in C
     if risk is not None:
         if risk.max() <= p_safe:
             return -1

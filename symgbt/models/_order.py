@@ -39,6 +39,7 @@ class BeliefMetric:
         self._point = not np.any(self.sample_cov)
         self._sample_root = sqrt_psd(self.sample_cov) if not self._point else None
         self._kx = np.ix_(self.key_index, self.key_index)
+        self._keys, self._few = self.key_index.tolist(), ns < 8
         self.heading = None if heading is None else (int(heading[0]), float(heading[1]))
 
     def adjust(self, d2, keys, means, sample_key):
@@ -103,6 +104,11 @@ class BeliefMetric:
         {node_covariances}
         """
         if self._point:   # tr Γ on the sampled coordinates, from the diagonals alone
+            if self._few:     # in order, as numpy sums fewer than 8 terms (and sooner)
+                t = 0.0
+                for j in self._keys:
+                    t += Sigma.item(j, j) + Lambda.item(j, j)
+                return t
             return float((Sigma.diagonal() + Lambda.diagonal())[self.key_index].sum())
         G = (Sigma + Lambda)[self._kx]
         return float(bures2(G, self.sample_cov, root2=self._sample_root))

@@ -194,7 +194,11 @@ class LeastSquaresSteering:
         if len(cands) == 1:
             return cands[0]
         diff = cands @ self._PsiKT[k] - r
-        return cands[int(np.argmin((diff * diff).sum(axis=1)))]
+        diff *= diff
+        d2 = diff[:, 0]              # the squared distances, summed column by column: the
+        for j in range(1, diff.shape[1]):   # rounding of numpy's row sums for m < 8
+            d2 = d2 + diff[:, j]
+        return cands[int(d2.argmin())]
 
 
 def _screen_tables(PhiK, Mk, Mk_pinv, K, m):

@@ -513,7 +513,8 @@ class _LTIModel(BeliefModel):
         decided at once), the uniform CT verdict."""
         if each or not 0 < k <= self.RUN_MAPS:
             return False
-        self.prepare()
+        if self._kernel is None:
+            self._build_kernel()
         return self._fast_verdict
 
     def _run_sensor_list(self, mean, U):

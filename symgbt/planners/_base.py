@@ -384,7 +384,9 @@ class TreePlanner(Planner):
                          search.steer_control)
         if u is None:
             return None
-        run = model.follow(x, tree.Sigma[i], tree.Lambda[i], (u,) * k, g, search.task,
+        U = np.empty((k, u.shape[0]))
+        U[:] = u                                # the edge's controls, one row per interval
+        run = model.follow(x, tree.Sigma[i], tree.Lambda[i], U, g, search.task,
                            tree.progress[i], tree.depth[i] * search.dt)
         if run.failure is not None:
             search.stats["rejected"][run.failure.kind] += 1
@@ -396,8 +398,7 @@ class TreePlanner(Planner):
         for c in run_costs(self.cost, model, [b[0] for b in beliefs[:done]], u):
             cost += c
         x, S, L = beliefs[done]
-        return (x, S, L, cost, np.repeat(u[None], done, axis=0), run.reached, g,
-                run.progress)
+        return x, S, L, cost, U[:done], run.reached, g, run.progress
 
     # ---------------------------------------------------------------- search
     def _warm_starts(self, warm_start, model):
