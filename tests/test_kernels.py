@@ -322,7 +322,8 @@ def test_lane_source_needs_sx_operations_it_knows():
 
 def test_the_compiled_grid_verdict_is_numpy_s(rng, monkeypatch):
     # the constraint named for a failed interval: the first grid point's first violated
-    # constraint in C order, -1 when all hold, with NaNs as numpy's min and argmax have them
+    # constraint in C order, -1 when all hold, with NaNs as numpy's min and argmax have them,
+    # and without the barrier condition whether or not there are conditions
     import symgbt.models._check as check
     from symgbt.kernels.small import compiled_grid_verdict
     assert compiled_grid_verdict() is not None
@@ -333,6 +334,8 @@ def test_the_compiled_grid_verdict_is_numpy_s(rng, monkeypatch):
         for a in (h, cond):
             for _ in range(int(rng.integers(0, 3))):
                 a[rng.integers(N), rng.integers(M)] = rng.choice([-1e-9, -2.0, np.nan, 0.0])
+        if not t % 3 and t % 2:  # without the barrier condition there may be none
+            cond = None
         cases.append((h, cond, bool(t % 3), check.grid_verdict(h, cond, None, None,
                                                                bool(t % 3), 0.05)))
     monkeypatch.setattr(check, "compiled_grid_verdict", lambda: None)

@@ -449,6 +449,8 @@ def _bind_grid(lib):
     address = _Addresses()
 
     def verdict(h, cond, barrier):
+        if not barrier:  # the conditions are not read (and may be None)
+            cond = h
         if not (h.flags.c_contiguous and cond.flags.c_contiguous and h.dtype == np.float64
                 and cond.dtype == np.float64 and h.shape == cond.shape and h.ndim == 2):
             raise ValueError("grid_verdict needs C-contiguous float arrays h and cond of one "
