@@ -277,7 +277,7 @@ class LinearisedSteering:
         greedy: the drawn candidates alone, the nearest of them kept, found the first
         solutions in fewer iterations for every robot and environment measured (the
         unicycle on env6 in 3603 against 5121, median of 20 seeds; the kinematic car on
-        env4 10/10 against 9/10 within 30 s; ``docs/results.md``).
+        env4 10/10 against 9/10 within 30 s; ``docs/results.rst``).
     """
 
     adds_control = False

@@ -53,7 +53,7 @@ class RRT(TreePlanner):
         steering says (``adds_control``): for LTI models the least-squares control toward
         the sample is added, for nonlinear ones the Gauss–Newton step is not (the random
         candidates alone reach a first solution in fewer iterations, on every environment
-        measured: ``docs/results.md``).
+        measured: ``docs/results.rst``).
     keep_prefix : bool
         Keep the valid intervals of an edge that fails later on. Default True.
     sample_cov : float or array_like
